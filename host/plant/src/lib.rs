@@ -30,8 +30,10 @@
 //! samples bit for bit.
 
 mod disc;
+mod overrides;
 mod params;
 
+pub use overrides::{OverrideError, Param, PlantOverrides, Setting};
 pub use params::PlantParams;
 
 use disc::{Coeffs, Disc};
@@ -55,13 +57,18 @@ pub enum Drive {
 impl Drive {
     /// The board's H-bridge: what `outputs` does with a `supply_v` supply.
     pub fn from_outputs(outputs: &ActuatorOutputs, supply_v: f64) -> Self {
+        Self::from_outputs_scaled(outputs, supply_v, PWM_PERIOD_COUNTS.unsigned_abs().into())
+    }
+
+    /// The same with `period_counts` compare counts meaning full supply.
+    pub fn from_outputs_scaled(outputs: &ActuatorOutputs, supply_v: f64, period_counts: u32) -> Self {
         if outputs.brake {
             Drive::Brake
         } else if outputs.pwm_counts == 0 {
             Drive::Coast
         } else {
             let duty =
-                (f64::from(outputs.pwm_counts) / f64::from(PWM_PERIOD_COUNTS)).clamp(-1.0, 1.0);
+                (f64::from(outputs.pwm_counts) / f64::from(period_counts.max(1))).clamp(-1.0, 1.0);
             Drive::Voltage(duty * supply_v)
         }
     }
@@ -329,7 +336,8 @@ impl Plant {
     /// Hold `outputs` for `duration_us` and integrate.
     pub fn advance(&mut self, outputs: &ActuatorOutputs, duration_us: u32) {
         self.clamps = outputs.clamps_engaged;
-        self.advance_drive(Drive::from_outputs(outputs, self.p.supply_v), duration_us);
+        let drive = Drive::from_outputs_scaled(outputs, self.p.supply_v, self.p.pwm_period_counts);
+        self.advance_drive(drive, duration_us);
     }
 
     /// Hold an explicit bridge state for `duration_us` (identification runs

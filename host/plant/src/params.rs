@@ -39,6 +39,9 @@ pub struct PlantParams {
 
     /// Encoder counts per motor revolution (quadrature edges).
     pub encoder_counts_per_rev: u32,
+    /// PWM compare counts that mean full supply (`io::PWM_PERIOD_COUNTS`,
+    /// the core's period register; another value is a bridge mismatch test).
+    pub pwm_period_counts: u32,
     /// Distance between neighbouring slots, m.
     pub slot_pitch_m: f64,
     /// Number of slots; slot 1 sits at x = 0, slot n at (n-1)·pitch.
@@ -100,6 +103,7 @@ impl Default for PlantParams {
             diode_drop_v: 0.7,
             g_m_s2: model::G_M_S2,
             encoder_counts_per_rev: model::ENCODER_COUNTS_PER_REV,
+            pwm_period_counts: sledge_core::io::PWM_PERIOD_COUNTS.unsigned_abs().into(),
             slot_pitch_m: model::SLOT_PITCH_M,
             slot_count: model::SLOT_COUNT,
             end_stop_overtravel_m: model::END_STOP_OVERTRAVEL_M,
