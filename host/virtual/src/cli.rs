@@ -7,7 +7,7 @@ use std::str::FromStr;
 use std::time::Duration;
 
 use sledge_core::model;
-use sledge_plant::PlantParams;
+use sledge_plant::{PlantOverrides, PlantParams};
 
 use crate::server::{spawn_pty_with, VirtualConfig, VirtualHandle};
 use crate::{SimConfig, VirtualError, DEFAULT_BAUD, DEFAULT_COMPUTE_DELAY_US};
@@ -82,8 +82,9 @@ pub struct VirtualArgs {
     /// Glass cover open at start.
     #[arg(long)]
     pub glass_open: bool,
-    /// Encoder counts per motor revolution of the simulated encoder (the
-    /// core assumes the model's value; a different one tests a mismatch).
+    /// Encoder counts per motor revolution of the simulated encoder alone
+    /// (the core assumes the model's value: a mismatch test; for a
+    /// resolution study use `--plant encoder_counts_per_rev=N`).
     #[arg(long, default_value_t = model::ENCODER_COUNTS_PER_REV)]
     pub encoder_counts: u32,
     /// Slot pitch of plant and core, mm.
@@ -98,6 +99,14 @@ pub struct VirtualArgs {
     /// The paper's ideal plant: no current noise, no friction irregularities.
     #[arg(long)]
     pub ideal: bool,
+    /// Plant variation KEY=VALUE[,KEY=VALUE…], repeatable, applied after the
+    /// options above: a key with its unit is absolute (`m_total_kg=0.4`),
+    /// without it a factor (`m_total=0.7` = −30 %). Every parameter of
+    /// `host/plant/src/params.rs` and `compute_delay_us`;
+    /// `encoder_counts_per_rev` changes plant and core (resolution study),
+    /// `plant_encoder_counts_per_rev` the plant alone (mismatch test).
+    #[arg(long = "plant", value_name = "KEY=VALUE,…")]
+    pub plant: Vec<PlantOverrides>,
 }
 
 impl Default for VirtualArgs {
@@ -116,6 +125,7 @@ impl Default for VirtualArgs {
             initial_position_mm: 2.5 * model::SLOT_PITCH_M * 1e3,
             compute_delay_us: DEFAULT_COMPUTE_DELAY_US,
             ideal: false,
+            plant: Vec::new(),
         }
     }
 }
@@ -160,7 +170,7 @@ impl VirtualArgs {
             glass_open: self.glass_open,
             ..base
         };
-        let sim = SimConfig {
+        let mut sim = SimConfig {
             plant,
             seed: self.seed,
             compute_delay_us: self.compute_delay_us,
@@ -169,6 +179,11 @@ impl VirtualArgs {
             ..SimConfig::default()
         }
         .with_slot_pitch_m(self.slot_pitch_mm * 1e-3);
+        for o in &self.plant {
+            sim = sim
+                .with_overrides(o)
+                .map_err(|e| VirtualError::Config(e.to_string()))?;
+        }
         Ok(VirtualConfig {
             sim,
             speed: self.speed,
@@ -327,6 +342,27 @@ mod tests {
             d.sim.device.slot_pitch_um,
             sledge_core::device::SLOT_PITCH_UM
         );
+        let cli = Cli::try_parse_from([
+            "x",
+            "--plant",
+            "m_total=0.7,f_coulomb_n=2",
+            "--plant",
+            "encoder_counts_per_rev=500",
+            "--plant",
+            "compute_delay_us=300",
+        ])
+        .unwrap_or_else(|e| panic!("{e}"));
+        let c = cli.v.config().unwrap_or_else(|e| panic!("{e}"));
+        assert!((c.sim.plant.m_total_kg - 0.7 * model::M_TOTAL_KG).abs() < 1e-12);
+        assert_eq!(c.sim.plant.f_coulomb_n, 2.0);
+        assert_eq!(c.sim.plant.encoder_counts_per_rev, 500);
+        assert!(c.sim.encoder_study);
+        assert_eq!(c.sim.compute_delay_us, 300);
+        let err = Cli::try_parse_from(["x", "--plant", "mass=0.7"])
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(err.contains("unknown plant parameter `mass`"), "{err}");
         assert!(VirtualArgs {
             baud: 0,
             ..VirtualArgs::default()

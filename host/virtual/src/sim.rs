@@ -18,7 +18,8 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use sledge_core::io::{ActuatorOutputs, SensorInputs, CONTROL_PERIOD_US};
 use sledge_core::{Device, DeviceConfig, Identity};
-use sledge_plant::{Plant, PlantParams};
+use sledge_core::model;
+use sledge_plant::{OverrideError, Param, Plant, PlantOverrides, PlantParams};
 use sledge_protocol::{
     encode, Accumulator, DeviceKind, DeviceMessage, FirmwareVersion, Frame, FrameError,
     HostMessage, MAX_FRAME_LEN,
@@ -43,6 +44,11 @@ pub struct SimConfig {
     /// UART rate, baud; `None` hands every frame out in the period it is
     /// produced (no link limit).
     pub baud: Option<u32>,
+    /// Encoder resolution study: the core sees a sensor of the plant's
+    /// resolution (`plant.encoder_counts_per_rev`) in its own units (see
+    /// [`EncoderView`]). Off: the core reads the plant's counts as if they
+    /// were its own 1,000 per revolution (a mismatch test).
+    pub encoder_study: bool,
 }
 
 impl Default for SimConfig {
@@ -54,6 +60,7 @@ impl Default for SimConfig {
             device_id: 0x5EED_0001,
             device: DeviceConfig::default(),
             baud: Some(DEFAULT_BAUD),
+            encoder_study: false,
         }
     }
 }
@@ -65,6 +72,23 @@ impl SimConfig {
         self.plant.slot_pitch_m = pitch_m;
         self.device.slot_pitch_um = (pitch_m * 1e6).round().clamp(0.0, f64::from(u32::MAX)) as u32;
         self
+    }
+
+    /// Applies plant variations (see `sledge_plant::PlantOverrides`) on top
+    /// of this configuration: plant parameters, the compute delay, the slot
+    /// pitch of plant and core, and whether the core follows the encoder.
+    pub fn with_overrides(mut self, o: &PlantOverrides) -> Result<Self, OverrideError> {
+        o.apply(&mut self.plant, &mut self.compute_delay_us)?;
+        if o.get(Param::SlotPitch).is_some() {
+            let pitch_m = self.plant.slot_pitch_m;
+            self = self.with_slot_pitch_m(pitch_m);
+        }
+        if o.get(Param::EncoderCounts).is_some() {
+            self.encoder_study = true;
+        } else if o.get(Param::PlantEncoderCounts).is_some() {
+            self.encoder_study = false;
+        }
+        Ok(self)
     }
 
     fn identity(&self) -> Identity {
@@ -96,6 +120,38 @@ pub fn build_id() -> u32 {
         .unwrap_or(0)
 }
 
+/// How the core sees an encoder of another resolution in a resolution
+/// study: the plant's counts scaled to the core's 1,000 per revolution, the
+/// capture times (real µs) untouched. The core's M/T estimator computes
+/// `Δcount · m_per_count / window`, so position and speed are what a core
+/// built for the plant's resolution would compute, up to rounding, from the
+/// plant encoder's information (its quantisation, its edge timing). One
+/// difference is left: without an edge in a period the core bounds the
+/// speed by one of *its* counts per `since_edge`, a coarser encoder's core
+/// by one of its own (it would decay faster).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EncoderView {
+    /// Core counts per plant count.
+    ratio: f64,
+}
+
+impl EncoderView {
+    /// `None` when the resolutions agree (nothing to translate).
+    pub fn new(plant_counts_per_rev: u32) -> Option<Self> {
+        let core = model::ENCODER_COUNTS_PER_REV;
+        (plant_counts_per_rev != core && plant_counts_per_rev > 0).then(|| EncoderView {
+            ratio: f64::from(core) / f64::from(plant_counts_per_rev),
+        })
+    }
+
+    pub fn translate(&self, s: SensorInputs) -> SensorInputs {
+        SensorInputs {
+            encoder_count: (f64::from(s.encoder_count) * self.ratio).round() as i32,
+            ..s
+        }
+    }
+}
+
 /// The device's UART transmitter: bytes leave at `baud / 10` per second;
 /// the next frame is fetched from the core when the previous one is out,
 /// as the firmware's TX interrupt does.
@@ -120,6 +176,7 @@ pub struct Simulation {
     garbage_rng: Pcg64,
     host_seq: u16,
     decoder: Accumulator,
+    encoder_view: Option<EncoderView>,
 }
 
 impl Simulation {
@@ -147,6 +204,10 @@ impl Simulation {
             garbage_rng: Pcg64::seed_from_u64(config.seed ^ 0x6a7b_a6e0),
             host_seq: 0,
             decoder: Accumulator::new(),
+            encoder_view: config
+                .encoder_study
+                .then(|| EncoderView::new(config.plant.encoder_counts_per_rev))
+                .flatten(),
             config,
         }
     }
@@ -158,6 +219,9 @@ impl Simulation {
     /// One 4 ms control period (see module docs).
     pub fn step_period(&mut self) {
         self.inputs = self.plant.sample();
+        if let Some(v) = &self.encoder_view {
+            self.inputs = v.translate(self.inputs);
+        }
         let new = self.device.tick(&self.inputs);
         let delay = self.config.compute_delay_us;
         self.plant.advance(&self.outputs, delay);

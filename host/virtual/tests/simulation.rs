@@ -200,3 +200,50 @@ fn reset_reboots_the_core_but_not_the_mechanics() {
         "the MCU's encoder count restarts"
     );
 }
+
+/// Homes, then moves to slot 6 in fast mode with the watchdog fed; returns
+/// where the plant ends up, m.
+fn move_to_slot_6(config: SimConfig) -> f64 {
+    let mut sim = Simulation::new(config);
+    assert!(sim.run_until(5_000, |s| s.device().is_homed()));
+    for msg in [
+        HostMessage::Command(Command::SetMode(sledge_protocol::ModeRequest::Fast)),
+        HostMessage::Command(Command::MoveTo { slot: 6 }),
+    ] {
+        sim.send(&msg).unwrap_or_else(|e| panic!("{e:?}"));
+    }
+    for k in 0..1_000 {
+        if k % 25 == 0 {
+            sim.send(&HostMessage::Command(Command::Ping { nonce: k }))
+                .unwrap_or_else(|e| panic!("{e:?}"));
+        }
+        sim.step_period();
+        let _ = sim.take_output();
+    }
+    sim.plant().state().position_m
+}
+
+#[test]
+fn encoder_resolution_study_moves_core_and_plant_together_mismatch_does_not() {
+    let slot6 = 0.5;
+    let base = move_to_slot_6(SimConfig::default());
+    assert!((base - slot6).abs() < 2e-3, "{base}");
+    // Study: a 250-count encoder presented to the core in its units.
+    let study = SimConfig::default()
+        .with_overrides(&"encoder_counts_per_rev=250".parse().unwrap())
+        .unwrap();
+    assert!(study.encoder_study);
+    let x = move_to_slot_6(study);
+    // Quantisation is 4 core counts (0.23 mm); the core still finds the
+    // slot (3.5 mm short with this coarse an encoder).
+    assert!((x - base).abs() < 5e-3, "study ended at {x}, base at {base}");
+    // Mismatch: the same plant encoder read as if it had 1,000 counts; the
+    // core believes it travelled a quarter of the way: it runs into the
+    // end stop beyond slot 6 (0.503 m).
+    let mismatch = SimConfig::default()
+        .with_overrides(&"plant_encoder_counts_per_rev=250".parse().unwrap())
+        .unwrap();
+    assert!(!mismatch.encoder_study);
+    let x = move_to_slot_6(mismatch);
+    assert!(x >= slot6 + 3e-3 - 1e-9, "mismatch ended at {x}");
+}
