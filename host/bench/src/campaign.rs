@@ -26,16 +26,28 @@
 //! added_mass_g = 100
 //! layout_angle_mdeg = 0
 //! glass_open = false
+//! f_coulomb = 1.2                      # any plant parameter: factor (no unit) ...
+//! supply_v = 13.0                      # ... or absolute (key with its unit)
+//!
+//! [[variant]]                          # optional: every run once per variant,
+//! name = "light"                       # on top of [plant]
+//! m_total = 0.7
 //! ```
 //!
-//! Unknown keys are errors. Runs expand controllers × (sequences, then slot
-//! pairs × modes) × repetitions, repetitions innermost.
+//! The parameter keys are those of `sledge_plant::PlantOverrides` (every
+//! field of `host/plant/src/params.rs`, and `compute_delay_us`). Unknown
+//! keys are errors. Runs expand controllers × (sequences, then slot pairs ×
+//! modes) × variants × repetitions, repetitions innermost. Each run starts a
+//! fresh built-in virtual device with its own plant and seed (from power-up:
+//! it homes first); plant parameters cannot be sent to a board or to a
+//! virtual device on a port.
 
 use std::fmt;
 use std::path::Path;
 
 use serde::Deserialize;
 use sledge_core::model;
+use sledge_plant::PlantOverrides;
 use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand};
 use toml::Spanned;
 
@@ -67,7 +79,9 @@ struct RawCampaign {
     #[serde(default)]
     limits: Option<Spanned<Limits>>,
     #[serde(default)]
-    plant: Option<Spanned<RawPlant>>,
+    plant: Option<Spanned<toml::Table>>,
+    #[serde(default, rename = "variant")]
+    variants: Vec<Spanned<toml::Table>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -88,22 +102,57 @@ struct RawController {
     l_speed_ppm: Option<i64>,
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawPlant {
-    seed: Option<u64>,
-    added_mass_g: Option<i64>,
-    layout_angle_mdeg: Option<i64>,
-    glass_open: Option<bool>,
-}
-
 /// Virtual-plant settings applied before every run.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct PlantSettings {
     pub seed: Option<u64>,
     pub added_mass_g: Option<u16>,
     pub layout_angle_mdeg: Option<i32>,
     pub glass_open: Option<bool>,
+    /// Every other key of `[plant]`: parameter variations
+    /// (`sledge_plant::PlantOverrides`), the base of every run.
+    pub overrides: PlantOverrides,
+}
+
+/// One `[[variant]]`: plant variations on top of `[plant]`; every run of
+/// the campaign is made once per variant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Variant {
+    pub name: String,
+    pub overrides: PlantOverrides,
+}
+
+/// The numeric keys of a TOML table as override pairs; anything else is a
+/// problem (the message names the key).
+fn override_pairs(table: &toml::Table, skip: &[&str]) -> (Vec<(String, f64)>, Vec<String>) {
+    let mut pairs = Vec::new();
+    let mut problems = Vec::new();
+    for (k, v) in table {
+        if skip.contains(&k.as_str()) {
+            continue;
+        }
+        match v {
+            toml::Value::Float(f) => pairs.push((k.clone(), *f)),
+            toml::Value::Integer(i) => pairs.push((k.clone(), *i as f64)),
+            other => problems.push(format!(
+                "`{k}` must be a number, not {}",
+                other.type_str()
+            )),
+        }
+    }
+    (pairs, problems)
+}
+
+fn overrides_of(table: &toml::Table, skip: &[&str]) -> Result<PlantOverrides, Vec<String>> {
+    let (pairs, mut problems) = override_pairs(table, skip);
+    match PlantOverrides::from_pairs(pairs.iter().map(|(k, v)| (k.as_str(), *v))) {
+        Ok(o) if problems.is_empty() => Ok(o),
+        Ok(_) => Err(problems),
+        Err(errs) => {
+            problems.extend(errs.iter().map(ToString::to_string));
+            Err(problems)
+        }
+    }
 }
 
 impl PlantSettings {
@@ -135,6 +184,8 @@ pub struct Campaign {
     pub controllers: Vec<(String, ControllerConfig)>,
     pub limits: Limits,
     pub plant: PlantSettings,
+    /// `[[variant]]` tables, in file order (empty: one run on `[plant]`).
+    pub variants: Vec<Variant>,
 }
 
 /// One problem in a campaign file, with its line when known.
@@ -464,19 +515,66 @@ impl Campaign {
         let mut plant = PlantSettings::default();
         if let Some(p) = &raw.plant {
             let r = p.get_ref();
-            plant.seed = r.seed;
-            plant.glass_open = r.glass_open;
-            if let Some(m) = r.added_mass_g {
-                match u16::try_from(m) {
-                    Ok(m) => plant.added_mass_g = Some(m),
-                    Err(_) => c.at(p, format!("added_mass_g = {m} must be 0..=65535")),
+            match r.get("seed") {
+                None => {}
+                Some(toml::Value::Integer(s)) if *s >= 0 => plant.seed = Some(*s as u64),
+                Some(v) => c.at(p, format!("[plant] seed = {v} must be a whole number ≥ 0")),
+            }
+            match r.get("glass_open") {
+                None => {}
+                Some(toml::Value::Boolean(b)) => plant.glass_open = Some(*b),
+                Some(v) => c.at(p, format!("[plant] glass_open = {v} must be true or false")),
+            }
+            match r.get("added_mass_g") {
+                None => {}
+                Some(toml::Value::Integer(m)) if u16::try_from(*m).is_ok() => {
+                    plant.added_mass_g = Some(*m as u16)
+                }
+                Some(v) => c.at(
+                    p,
+                    format!("added_mass_g = {v} must be 0..=65535 (or set `added_mass_kg`, `m_total`)"),
+                ),
+            }
+            match r.get("layout_angle_mdeg") {
+                None => {}
+                Some(toml::Value::Integer(a)) if (-90_000..=90_000).contains(a) => {
+                    plant.layout_angle_mdeg = Some(*a as i32)
+                }
+                Some(v) => c.at(p, format!("layout_angle_mdeg = {v} must be -90000..=90000")),
+            }
+            match overrides_of(
+                r,
+                &["seed", "glass_open", "added_mass_g", "layout_angle_mdeg"],
+            ) {
+                Ok(o) => plant.overrides = o,
+                Err(problems) => {
+                    for m in problems {
+                        c.at(p, format!("[plant] {m}"));
+                    }
                 }
             }
-            if let Some(a) = r.layout_angle_mdeg {
-                if (-90_000..=90_000).contains(&a) {
-                    plant.layout_angle_mdeg = Some(a as i32);
-                } else {
-                    c.at(p, format!("layout_angle_mdeg = {a} must be -90000..=90000"));
+        }
+        let mut variants: Vec<Variant> = Vec::new();
+        for (i, v) in raw.variants.iter().enumerate() {
+            let t = v.get_ref();
+            let name = match t.get("name") {
+                None => format!("v{}", i + 1),
+                Some(toml::Value::String(n)) if !n.trim().is_empty() => n.trim().to_string(),
+                Some(other) => {
+                    c.at(v, format!("[[variant]] name = {other} must be a non-empty string"));
+                    continue;
+                }
+            };
+            if variants.iter().any(|x| x.name == name) {
+                c.at(v, format!("variant name `{name}` used twice"));
+                continue;
+            }
+            match overrides_of(t, &["name"]) {
+                Ok(o) => variants.push(Variant { name, overrides: o }),
+                Err(problems) => {
+                    for m in problems {
+                        c.at(v, format!("[[variant]] `{name}`: {m}"));
+                    }
                 }
             }
         }
@@ -497,6 +595,7 @@ impl Campaign {
             controllers,
             limits,
             plant,
+            variants,
         })
     }
 
@@ -521,23 +620,40 @@ impl Campaign {
             }
         }
         let setup = self.plant.sim_setup();
+        let base = Variant {
+            name: String::new(),
+            overrides: PlantOverrides::default(),
+        };
+        let variants = if self.variants.is_empty() {
+            std::slice::from_ref(&base)
+        } else {
+            &self.variants[..]
+        };
         let mut plans = Vec::new();
         for (name, config) in &self.controllers {
             for &(seq, mode) in &work {
-                for rep in 1..=self.repetitions {
-                    // Validated in `parse`: slots in range and distinct.
-                    let Ok(mut p) = plan::plan_for(seq, mode, name, *config, rep) else {
-                        continue;
-                    };
-                    // Plant settings first, then what the sequence itself needs.
-                    let mut sim = setup.clone();
-                    sim.append(&mut p.sim_setup);
-                    p.requires_virtual |= !sim.is_empty();
-                    p.sim_setup = sim;
-                    p.plant_seed = self.plant.seed.map(|s| s.wrapping_add(u64::from(rep - 1)));
-                    p.limits = self.limits;
-                    p.run_name = format!("{}/{}", self.name, p.run_name);
-                    plans.push(p);
+                for variant in variants {
+                    for rep in 1..=self.repetitions {
+                        // Validated in `parse`: slots in range and distinct.
+                        let Ok(mut p) = plan::plan_for(seq, mode, name, *config, rep) else {
+                            continue;
+                        };
+                        // Plant settings first, then what the sequence itself needs.
+                        let mut sim = setup.clone();
+                        sim.append(&mut p.sim_setup);
+                        p.plant = self.plant.overrides.merged(&variant.overrides);
+                        p.requires_virtual |= !sim.is_empty() || !p.plant.is_empty();
+                        p.sim_setup = sim;
+                        p.plant_seed =
+                            self.plant.seed.map(|s| s.wrapping_add(u64::from(rep - 1)));
+                        p.limits = self.limits;
+                        p.run_name = if variant.name.is_empty() {
+                            format!("{}/{}", self.name, p.run_name)
+                        } else {
+                            format!("{}/{}/{}", self.name, variant.name, p.run_name)
+                        };
+                        plans.push(p);
+                    }
                 }
             }
         }
@@ -671,6 +787,52 @@ layout_angle_mdeg = 90000
             .any(|p| p.sequence == SequenceKind::SlotPair { from: 3, to: 2 }
                 && p.mode == ModeRequest::Fast));
         assert!(c.summary().contains("30 runs"), "{}", c.summary());
+    }
+
+    #[test]
+    fn plant_parameters_and_variants_expand_per_run() {
+        let text = format!(
+            "name = \"t\"\nrepetitions = 2\n{}[plant]\nseed = 5\nf_coulomb = 1.2\nsupply_v = 13\n\
+             [[variant]]\nname = \"light\"\nm_total = 0.7\n[[variant]]\nm_total = 1.3\nsupply = 1.0\n",
+            MINIMAL.replace("name = \"t\"", "")
+        );
+        let c = Campaign::parse(&text, "c.toml").unwrap_or_else(|e| panic!("{e}"));
+        let plans = c.plans();
+        assert_eq!(plans.len(), 2 * 2);
+        assert!(plans.iter().all(|p| p.requires_virtual));
+        assert_eq!(plans[0].plant.to_text(), "m_total=0.7,f_coulomb=1.2,supply_v=13");
+        assert!(plans[0].run_name.starts_with("t/light/fast-travel"));
+        assert_eq!(plans[2].plant.to_text(), "m_total=1.3,f_coulomb=1.2,supply=1");
+        assert!(plans[2].run_name.starts_with("t/v2/"), "{}", plans[2].run_name);
+        assert_eq!(
+            plans.iter().map(|p| p.plant_seed).collect::<Vec<_>>(),
+            [Some(5), Some(6), Some(5), Some(6)]
+        );
+        // The plan carries them through JSON (the MCAP run record).
+        let json = serde_json::to_string(&plans[0]).unwrap();
+        let back: RunPlan = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, plans[0]);
+        // A plan without variations serialises as before (no `plant` key).
+        let plain = Campaign::parse(MINIMAL, "c.toml").unwrap().plans();
+        assert!(!serde_json::to_string(&plain[0]).unwrap().contains("\"plant\""));
+    }
+
+    #[test]
+    fn bad_plant_parameters_are_reported_with_their_table() {
+        let msg = problems(&format!("{MINIMAL}[plant]\nmass = 0.7\n"));
+        assert!(msg.contains("c.toml:6: [plant] unknown plant parameter `mass`"), "{msg}");
+        let msg = problems(&format!("{MINIMAL}[plant]\nm_total = \"x\"\n"));
+        assert!(msg.contains("must be a number"), "{msg}");
+        let msg = problems(&format!("{MINIMAL}[plant]\nm_total_kg = -1\n"));
+        assert!(msg.contains("m_total_kg"), "{msg}");
+        let msg = problems(&format!("{MINIMAL}[plant]\nseed = -1\n"));
+        assert!(msg.contains("seed"), "{msg}");
+        let msg = problems(&format!(
+            "{MINIMAL}[[variant]]\nname = \"a\"\n[[variant]]\nname = \"a\"\n"
+        ));
+        assert!(msg.contains("variant name `a` used twice"), "{msg}");
+        let msg = problems(&format!("{MINIMAL}[[variant]]\nlayout_angle = 1\n"));
+        assert!(msg.contains("give `layout_angle_deg`"), "{msg}");
     }
 
     #[test]

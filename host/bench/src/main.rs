@@ -216,7 +216,9 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                 repeat,
             )?;
             let spec = port.spec()?;
-            if !no_daemon {
+            // Plant variations need a built-in device per run, not the daemon's port.
+            let own_plant = plans.iter().any(|p| !p.plant.is_empty());
+            if !no_daemon && !own_plant {
                 if let Some((runs, paths)) = daemon::client::try_run(&plans, spec.as_ref()).await? {
                     let runs: Vec<_> = runs.into_iter().map(|(r, d)| (r, Some(d))).collect();
                     return finish_results(&runs, json, junit.as_deref(), &paths, Some(&out));
@@ -303,7 +305,9 @@ fn check(path: &Path) -> Result<i32> {
 }
 
 /// Opens the port (or starts the built-in virtual device), runs every plan,
-/// records each one.
+/// records each one. The built-in device is started again (from power-up)
+/// whenever a run's plant differs from the previous run's: its own seed
+/// (`[plant] seed`, per repetition) and its own parameter variations.
 async fn run_local(
     plans: Vec<RunPlan>,
     spec: Option<PortSpec>,
@@ -315,37 +319,24 @@ async fn run_local(
 ) -> Result<Vec<RunOutput>> {
     let cancel = Arc::new(AtomicBool::new(false));
     spawn_signal_watch(cancel.clone());
-    // Keeps the virtual device alive for the whole session.
-    let mut _virtual = None;
-    let (spec, virtual_seed) = match spec {
-        Some(s) => (s, None),
-        None => {
-            let mut args = sledge_virtual::VirtualArgs {
-                seed,
-                speed: speed.parse().map_err(|e: String| anyhow::anyhow!(e))?,
-                ..Default::default()
-            };
-            args.baud = baud;
-            let mut config = args.config()?;
-            let dir = std::env::temp_dir().join(format!("sledge-bench-{}", std::process::id()));
-            std::fs::create_dir_all(&dir)?;
-            let link_path = dir.join("virtual-tty");
-            config.link = Some(link_path.clone());
-            let handle = sledge_virtual::spawn_pty(config)?;
-            _virtual = Some(handle);
-            (PortSpec::Path(link_path.display().to_string()), Some(seed))
-        }
-    };
-    let settings = RunSettings {
+    if let (Some(s), Some(p)) = (&spec, plans.iter().find(|p| !p.plant.is_empty())) {
+        bail!(
+            "run {} sets plant parameters ({}): those need the built-in virtual device, not {s}",
+            p.run_name,
+            p.plant
+        );
+    }
+    let speed: sledge_virtual::Speed = speed.parse().map_err(|e: String| anyhow::anyhow!(e))?;
+    let mut settings = RunSettings {
         out_dir: out.to_path_buf(),
-        port: spec.to_string(),
+        port: spec.as_ref().map(|s| s.to_string()).unwrap_or_default(),
         baud,
-        virtual_seed,
+        virtual_seed: None,
         campaign,
     };
-    let mut link = Link::connect(serial_connector(spec.clone(), baud), LinkConfig::default())
-        .await
-        .with_context(|| format!("connecting to {spec}"))?;
+    // Keeps the built-in virtual device alive while its link is used.
+    let mut device: Option<(VirtualKey, sledge_virtual::VirtualHandle)> = None;
+    let mut link: Option<Link> = None;
     let mut outputs = Vec::new();
     // Progress on stderr: stdout carries the report (or the JSON).
     let mut progress = report::Progress::lines(plans.len(), Box::new(std::io::stderr()));
@@ -353,17 +344,78 @@ async fn run_local(
         if cancel.load(Ordering::Relaxed) {
             break;
         }
-        if plan.plant_seed.is_none() {
-            plan.plant_seed = virtual_seed;
+        let port = match &spec {
+            Some(s) => s.clone(),
+            None => {
+                let key = VirtualKey {
+                    seed: plan.plant_seed.unwrap_or(seed),
+                    plant: plan.plant.clone(),
+                };
+                if device.as_ref().map(|(k, _)| k) != Some(&key) {
+                    // Close the old link before its device goes away.
+                    link = None;
+                    if let Some((_, old)) = device.take() {
+                        tokio::task::spawn_blocking(move || old.stop()).await??;
+                    }
+                    let handle = start_virtual(&key, speed, baud)?;
+                    device = Some((key.clone(), handle));
+                }
+                plan.plant_seed = Some(key.seed);
+                settings.virtual_seed = Some(key.seed);
+                PortSpec::Path(virtual_link_path()?.display().to_string())
+            }
+        };
+        settings.port = port.to_string();
+        if link.is_none() {
+            link = Some(
+                Link::connect(serial_connector(port.clone(), baud), LinkConfig::default())
+                    .await
+                    .with_context(|| format!("connecting to {port}"))?,
+            );
         }
+        let Some(l) = link.as_mut() else { continue };
         progress.start_run(&plan);
-        let out = run_plan(&mut link, &plan, &settings, cancel.clone()).await?;
+        let out = run_plan(l, &plan, &settings, cancel.clone()).await?;
         progress.finish_run(&out.result);
         eprintln!("    {}", out.counters.summary());
         outputs.push(out);
     }
     progress.finish();
+    drop(link);
+    if let Some((_, d)) = device {
+        tokio::task::spawn_blocking(move || d.stop()).await??;
+    }
     Ok(outputs)
+}
+
+/// What a built-in virtual device is started with.
+#[derive(Debug, Clone, PartialEq)]
+struct VirtualKey {
+    seed: u64,
+    plant: sledge_plant::PlantOverrides,
+}
+
+fn virtual_link_path() -> Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("sledge-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir.join("virtual-tty"))
+}
+
+fn start_virtual(
+    key: &VirtualKey,
+    speed: sledge_virtual::Speed,
+    baud: u32,
+) -> Result<sledge_virtual::VirtualHandle> {
+    let args = sledge_virtual::VirtualArgs {
+        seed: key.seed,
+        speed,
+        baud,
+        plant: vec![key.plant.clone()],
+        ..Default::default()
+    };
+    let mut config = args.config()?;
+    config.link = Some(virtual_link_path()?);
+    Ok(sledge_virtual::spawn_pty(config)?)
 }
 
 fn spawn_signal_watch(cancel: Arc<AtomicBool>) {

@@ -15,6 +15,7 @@
 use serde::{Deserialize, Serialize};
 use sledge_core::model::{self, demands};
 use sledge_core::presets;
+use sledge_plant::PlantOverrides;
 use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand};
 
 use crate::eval::Limits;
@@ -119,6 +120,10 @@ pub struct RunPlan {
     pub repetition: u32,
     /// Seed for the virtual plant's noise, if the device is virtual.
     pub plant_seed: Option<u64>,
+    /// Plant variations this run is made on (virtual device only: the
+    /// built-in device is started with them; empty = the base plant).
+    #[serde(default, skip_serializing_if = "PlantOverrides::is_empty")]
+    pub plant: PlantOverrides,
     /// The sequence needs `SimCommand`s mid-run; a board cannot run it.
     pub requires_virtual: bool,
     /// The limits this run is judged against (replay may override them).
@@ -394,6 +399,7 @@ pub fn plan_for(
         steps,
         repetition,
         plant_seed: None,
+        plant: PlantOverrides::default(),
         limits: Limits::default(),
     })
 }
