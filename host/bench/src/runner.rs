@@ -70,6 +70,21 @@ impl Collector {
     pub fn last_tick(&self) -> Option<u32> {
         self.last_tick
     }
+
+    /// Latest tick of any telemetry or event.
+    pub fn last_device_tick(&self) -> Option<u32> {
+        self.last_device_tick
+    }
+
+    /// Flags of the latest telemetry.
+    pub fn last_flags(&self) -> Flags {
+        self.last_flags
+    }
+
+    /// State in the latest telemetry.
+    pub fn state(&self) -> Option<SledgeState> {
+        self.last_state
+    }
 }
 
 /// Shared between the tap and the runner.

@@ -1,0 +1,3 @@
+//! Robustness sweeps: many plant variations, in process, on every core.
+
+pub mod lockstep;
