@@ -22,6 +22,8 @@ fn run_json(r: &RunResult) -> Value {
         "controller": r.plan.controller_name,
         "controller_config": r.plan.controller,
         "repetition": r.plan.repetition,
+        "plant_seed": r.plan.plant_seed,
+        "plant": r.plan.plant,
         "verdict": r.verdict.as_str(),
         "errors": r.errors,
         "notes": r.notes,

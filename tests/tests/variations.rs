@@ -1,0 +1,117 @@
+//! Plant variations as data, through the real binary: campaign `[plant]`
+//! parameters and `[[variant]]`s, per-run seeds, and the refusals.
+
+use sledge_bench::record::Recording;
+use sledge_e2e::{recordings, runs, sledge, VirtualDevice};
+
+const CAMPAIGN: &str = r#"
+name = "var"
+repetitions = 2
+sequences = ["fast-travel"]
+
+[[controller]]
+preset = "pi-anti-windup"
+
+[plant]
+seed = 40
+f_coulomb = 1.1
+
+[[variant]]
+name = "nominal"
+
+[[variant]]
+# 9 V cannot hold 0.8 m/s: fast travel takes too long.
+name = "weak-supply"
+supply_v = 9
+"#;
+
+#[test]
+fn campaign_variants_and_per_run_seeds_reach_the_built_in_device() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("var.toml");
+    std::fs::write(&file, CAMPAIGN).unwrap();
+    let check = sledge(&["check", file.to_str().unwrap()]);
+    assert_eq!(check.code, 0, "{}", check.stderr);
+    assert!(check.stdout.contains("4 runs"), "{}", check.stdout);
+    let rec = dir.path().join("rec");
+    let out = sledge(&[
+        "run",
+        "--campaign",
+        file.to_str().unwrap(),
+        "--json",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert_eq!(out.code, 1, "weak supply fails: {}", out.stderr);
+    let r = runs(&out.json());
+    let verdicts: Vec<(String, String)> = r
+        .iter()
+        .map(|x| {
+            (
+                x["run_name"].as_str().unwrap().to_string(),
+                x["verdict"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    assert_eq!(verdicts.len(), 4, "{verdicts:?}");
+    for (name, v) in &verdicts {
+        let want = if name.contains("/nominal/") { "pass" } else { "fail" };
+        assert_eq!(v, want, "{name}: {verdicts:?}\n{}", out.stderr);
+    }
+    // The plan in the report carries the variation; each run its own seed.
+    assert_eq!(r[2]["plant"]["supply_v"], 9.0);
+    assert_eq!(r[2]["plant"]["f_coulomb"], 1.1);
+    assert_eq!(r[2]["plant_seed"], 40);
+    let files = recordings(&rec);
+    assert_eq!(files.len(), 4);
+    let mut seeds: Vec<String> = files
+        .iter()
+        .map(|f| Recording::open(f).unwrap().metadata["run"]["virtual_seed"].clone())
+        .collect();
+    seeds.sort();
+    assert_eq!(seeds, ["40", "40", "41", "41"]);
+    // Different seeds, different plants: the two nominal runs differ.
+    let t: Vec<f64> = r[..2]
+        .iter()
+        .map(|x| {
+            x["measurements"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|m| m["name"] == "travel_time[1->6]")
+                .unwrap()["value"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    let osc: Vec<String> = r[..2]
+        .iter()
+        .map(|x| x["measurements"].to_string())
+        .collect();
+    assert!(osc[0] != osc[1], "seeds 40 and 41 gave identical runs ({t:?})");
+}
+
+#[test]
+fn plant_variations_are_refused_where_they_cannot_apply() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("var.toml");
+    std::fs::write(&file, CAMPAIGN).unwrap();
+    let dev = VirtualDevice::start("max", &[]);
+    let out = sledge(&["run", "--campaign", file.to_str().unwrap(), "--port", &dev.port()]);
+    assert_eq!(out.code, 2);
+    assert!(
+        out.stderr.contains("need the built-in virtual device"),
+        "{}",
+        out.stderr
+    );
+    let bad = sledge(&["virtual", "--plant", "mass=0.7"]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("unknown plant parameter `mass`"), "{}", bad.stderr);
+    let bad = sledge(&["virtual", "--plant", "m_total_kg=0"]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("m_total_kg"), "{}", bad.stderr);
+    std::fs::write(&file, CAMPAIGN.replace("f_coulomb = 1.1", "f_coulomb = -1")).unwrap();
+    let bad = sledge(&["check", file.to_str().unwrap()]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("f_coulomb"), "{}", bad.stderr);
+}
