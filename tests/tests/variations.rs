@@ -55,7 +55,11 @@ fn campaign_variants_and_per_run_seeds_reach_the_built_in_device() {
         .collect();
     assert_eq!(verdicts.len(), 4, "{verdicts:?}");
     for (name, v) in &verdicts {
-        let want = if name.contains("/nominal/") { "pass" } else { "fail" };
+        let want = if name.contains("/nominal/") {
+            "pass"
+        } else {
+            "fail"
+        };
         assert_eq!(v, want, "{name}: {verdicts:?}\n{}", out.stderr);
     }
     // The plan in the report carries the variation; each run its own seed.
@@ -88,7 +92,10 @@ fn campaign_variants_and_per_run_seeds_reach_the_built_in_device() {
         .iter()
         .map(|x| x["measurements"].to_string())
         .collect();
-    assert!(osc[0] != osc[1], "seeds 40 and 41 gave identical runs ({t:?})");
+    assert!(
+        osc[0] != osc[1],
+        "seeds 40 and 41 gave identical runs ({t:?})"
+    );
 }
 
 #[test]
@@ -97,7 +104,13 @@ fn plant_variations_are_refused_where_they_cannot_apply() {
     let file = dir.path().join("var.toml");
     std::fs::write(&file, CAMPAIGN).unwrap();
     let dev = VirtualDevice::start("max", &[]);
-    let out = sledge(&["run", "--campaign", file.to_str().unwrap(), "--port", &dev.port()]);
+    let out = sledge(&[
+        "run",
+        "--campaign",
+        file.to_str().unwrap(),
+        "--port",
+        &dev.port(),
+    ]);
     assert_eq!(out.code, 2);
     assert!(
         out.stderr.contains("need the built-in virtual device"),
@@ -106,7 +119,11 @@ fn plant_variations_are_refused_where_they_cannot_apply() {
     );
     let bad = sledge(&["virtual", "--plant", "mass=0.7"]);
     assert_eq!(bad.code, 2);
-    assert!(bad.stderr.contains("unknown plant parameter `mass`"), "{}", bad.stderr);
+    assert!(
+        bad.stderr.contains("unknown plant parameter `mass`"),
+        "{}",
+        bad.stderr
+    );
     let bad = sledge(&["virtual", "--plant", "m_total_kg=0"]);
     assert_eq!(bad.code, 2);
     assert!(bad.stderr.contains("m_total_kg"), "{}", bad.stderr);

@@ -134,10 +134,7 @@ fn override_pairs(table: &toml::Table, skip: &[&str]) -> (Vec<(String, f64)>, Ve
         match v {
             toml::Value::Float(f) => pairs.push((k.clone(), *f)),
             toml::Value::Integer(i) => pairs.push((k.clone(), *i as f64)),
-            other => problems.push(format!(
-                "`{k}` must be a number, not {}",
-                other.type_str()
-            )),
+            other => problems.push(format!("`{k}` must be a number, not {}", other.type_str())),
         }
     }
     (pairs, problems)
@@ -532,7 +529,9 @@ impl Campaign {
                 }
                 Some(v) => c.at(
                     p,
-                    format!("added_mass_g = {v} must be 0..=65535 (or set `added_mass_kg`, `m_total`)"),
+                    format!(
+                        "added_mass_g = {v} must be 0..=65535 (or set `added_mass_kg`, `m_total`)"
+                    ),
                 ),
             }
             match r.get("layout_angle_mdeg") {
@@ -561,7 +560,10 @@ impl Campaign {
                 None => format!("v{}", i + 1),
                 Some(toml::Value::String(n)) if !n.trim().is_empty() => n.trim().to_string(),
                 Some(other) => {
-                    c.at(v, format!("[[variant]] name = {other} must be a non-empty string"));
+                    c.at(
+                        v,
+                        format!("[[variant]] name = {other} must be a non-empty string"),
+                    );
                     continue;
                 }
             };
@@ -644,8 +646,7 @@ impl Campaign {
                         p.plant = self.plant.overrides.merged(&variant.overrides);
                         p.requires_virtual |= !sim.is_empty() || !p.plant.is_empty();
                         p.sim_setup = sim;
-                        p.plant_seed =
-                            self.plant.seed.map(|s| s.wrapping_add(u64::from(rep - 1)));
+                        p.plant_seed = self.plant.seed.map(|s| s.wrapping_add(u64::from(rep - 1)));
                         p.limits = self.limits;
                         p.run_name = if variant.name.is_empty() {
                             format!("{}/{}", self.name, p.run_name)
@@ -800,10 +801,20 @@ layout_angle_mdeg = 90000
         let plans = c.plans();
         assert_eq!(plans.len(), 2 * 2);
         assert!(plans.iter().all(|p| p.requires_virtual));
-        assert_eq!(plans[0].plant.to_text(), "m_total=0.7,f_coulomb=1.2,supply_v=13");
+        assert_eq!(
+            plans[0].plant.to_text(),
+            "m_total=0.7,f_coulomb=1.2,supply_v=13"
+        );
         assert!(plans[0].run_name.starts_with("t/light/fast-travel"));
-        assert_eq!(plans[2].plant.to_text(), "m_total=1.3,f_coulomb=1.2,supply=1");
-        assert!(plans[2].run_name.starts_with("t/v2/"), "{}", plans[2].run_name);
+        assert_eq!(
+            plans[2].plant.to_text(),
+            "m_total=1.3,f_coulomb=1.2,supply=1"
+        );
+        assert!(
+            plans[2].run_name.starts_with("t/v2/"),
+            "{}",
+            plans[2].run_name
+        );
         assert_eq!(
             plans.iter().map(|p| p.plant_seed).collect::<Vec<_>>(),
             [Some(5), Some(6), Some(5), Some(6)]
@@ -814,13 +825,18 @@ layout_angle_mdeg = 90000
         assert_eq!(back, plans[0]);
         // A plan without variations serialises as before (no `plant` key).
         let plain = Campaign::parse(MINIMAL, "c.toml").unwrap().plans();
-        assert!(!serde_json::to_string(&plain[0]).unwrap().contains("\"plant\""));
+        assert!(!serde_json::to_string(&plain[0])
+            .unwrap()
+            .contains("\"plant\""));
     }
 
     #[test]
     fn bad_plant_parameters_are_reported_with_their_table() {
         let msg = problems(&format!("{MINIMAL}[plant]\nmass = 0.7\n"));
-        assert!(msg.contains("c.toml:6: [plant] unknown plant parameter `mass`"), "{msg}");
+        assert!(
+            msg.contains("c.toml:6: [plant] unknown plant parameter `mass`"),
+            "{msg}"
+        );
         let msg = problems(&format!("{MINIMAL}[plant]\nm_total = \"x\"\n"));
         assert!(msg.contains("must be a number"), "{msg}");
         let msg = problems(&format!("{MINIMAL}[plant]\nm_total_kg = -1\n"));

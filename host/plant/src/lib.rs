@@ -61,7 +61,11 @@ impl Drive {
     }
 
     /// The same with `period_counts` compare counts meaning full supply.
-    pub fn from_outputs_scaled(outputs: &ActuatorOutputs, supply_v: f64, period_counts: u32) -> Self {
+    pub fn from_outputs_scaled(
+        outputs: &ActuatorOutputs,
+        supply_v: f64,
+        period_counts: u32,
+    ) -> Self {
         if outputs.brake {
             Drive::Brake
         } else if outputs.pwm_counts == 0 {

@@ -139,12 +139,33 @@ impl Param {
             KT => spec("k_t", "nm_per_a", 1e-4, 10.0, false, "torque constant"),
             KE => spec("k_e", "v_s_per_rad", 1e-4, 10.0, false, "EMF constant"),
             RM => spec("r_m", "m", 1e-4, 0.1, false, "capstan radius"),
-            MTotal => spec("m_total", "kg", 0.01, 100.0, false, "equivalent moving mass"),
+            MTotal => spec(
+                "m_total",
+                "kg",
+                0.01,
+                100.0,
+                false,
+                "equivalent moving mass",
+            ),
             MSledge => spec("m_sledge", "kg", 0.0, 100.0, false, "mass gravity pulls"),
-            AddedMass => spec("added_mass", "kg", 0.0, 100.0, false, "extra mass on the sledge"),
+            AddedMass => spec(
+                "added_mass",
+                "kg",
+                0.0,
+                100.0,
+                false,
+                "extra mass on the sledge",
+            ),
             FStatic => spec("f_static", "n", 0.0, 1e3, false, "static friction"),
             FCoulomb => spec("f_coulomb", "n", 0.0, 1e3, false, "Coulomb friction"),
-            KViscous => spec("k_viscous", "n_per_m_s", 1e-6, 1e3, false, "viscous friction"),
+            KViscous => spec(
+                "k_viscous",
+                "n_per_m_s",
+                1e-6,
+                1e3,
+                false,
+                "viscous friction",
+            ),
             Supply => spec("supply", "v", 0.0, 100.0, false, "H-bridge supply"),
             DiodeDrop => spec("diode_drop", "v", 0.0, 5.0, false, "bridge diode drop"),
             Gravity => spec("g", "m_s2", 0.0, 100.0, false, "gravity"),
@@ -173,16 +194,72 @@ impl Param {
                 true,
                 "bridge full scale in PWM counts (core: 400)",
             ),
-            SlotPitch => spec("slot_pitch", "m", 1e-3, 1.0, false, "slot pitch, plant and core"),
-            InitialPosition => spec("initial_position", "m", -1.0, 10.0, false, "rest position at power-up"),
-            EndStopOvertravel => spec("end_stop_overtravel", "m", 0.0, 0.1, false, "end stop beyond the end slots"),
-            CurrentNoise => spec("current_noise", "ma", 0.0, 1e4, false, "current sensor noise σ"),
-            CurrentFullScale => spec("current_full_scale", "ma", 1.0, 32_767.0, false, "current sensor full scale"),
-            IrregularityCount => spec("irregularity_count", "bumps", 0.0, 10_000.0, true, "friction bumps along the track"),
-            IrregularityMax => spec("irregularity_max", "n", 0.0, 1e3, false, "largest friction bump"),
+            SlotPitch => spec(
+                "slot_pitch",
+                "m",
+                1e-3,
+                1.0,
+                false,
+                "slot pitch, plant and core",
+            ),
+            InitialPosition => spec(
+                "initial_position",
+                "m",
+                -1.0,
+                10.0,
+                false,
+                "rest position at power-up",
+            ),
+            EndStopOvertravel => spec(
+                "end_stop_overtravel",
+                "m",
+                0.0,
+                0.1,
+                false,
+                "end stop beyond the end slots",
+            ),
+            CurrentNoise => spec(
+                "current_noise",
+                "ma",
+                0.0,
+                1e4,
+                false,
+                "current sensor noise σ",
+            ),
+            CurrentFullScale => spec(
+                "current_full_scale",
+                "ma",
+                1.0,
+                32_767.0,
+                false,
+                "current sensor full scale",
+            ),
+            IrregularityCount => spec(
+                "irregularity_count",
+                "bumps",
+                0.0,
+                10_000.0,
+                true,
+                "friction bumps along the track",
+            ),
+            IrregularityMax => spec(
+                "irregularity_max",
+                "n",
+                0.0,
+                1e3,
+                false,
+                "largest friction bump",
+            ),
             ClampHold => spec("clamp_hold", "n", 0.0, 1e4, false, "clamp holding friction"),
             Step => spec("step", "us", 1.0, 4_000.0, true, "integration sub-step"),
-            ComputeDelay => spec("compute_delay", "us", 0.0, 3_999.0, true, "board compute delay"),
+            ComputeDelay => spec(
+                "compute_delay",
+                "us",
+                0.0,
+                3_999.0,
+                true,
+                "board compute delay",
+            ),
         }
     }
 
@@ -515,7 +592,10 @@ fn check_range(key: &str, given: f64, v: f64, spec: &Spec) -> Result<(), Overrid
         )));
     }
     if spec.integer && (v - v.round()).abs() > 1e-9 {
-        return Err(bad(format!("{} is a whole number (this gives {v})", spec.what)));
+        return Err(bad(format!(
+            "{} is a whole number (this gives {v})",
+            spec.what
+        )));
     }
     Ok(())
 }
@@ -597,7 +677,8 @@ mod tests {
         for p in Param::ALL {
             let base = p.get(&PlantParams::default(), 200);
             let mut o = PlantOverrides::new();
-            o.set(p, Setting::Absolute(base)).unwrap_or_else(|e| panic!("{e}"));
+            o.set(p, Setting::Absolute(base))
+                .unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(Param::from_key(&p.absolute_key()), Some((p, true)));
             assert_eq!(Param::from_key(p.scale_key()), Some((p, false)));
             let mut params = PlantParams::default();
@@ -620,8 +701,9 @@ mod tests {
         assert!(err("encoder_counts_per_rev=1.5").contains("whole number"));
         assert!(err("m_total").contains("KEY=VALUE"));
         assert!(err("m_total=1,m_total_kg=0.5").contains("twice"));
-        assert!(err("encoder_counts_per_rev=500,plant_encoder_counts_per_rev=500")
-            .contains("exclude"));
+        assert!(
+            err("encoder_counts_per_rev=500,plant_encoder_counts_per_rev=500").contains("exclude")
+        );
         assert!(err("compute_delay_us=4000").contains("..=3999"));
         assert!("".parse::<PlantOverrides>().unwrap().is_empty());
     }

@@ -17,8 +17,8 @@
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use sledge_core::io::{ActuatorOutputs, SensorInputs, CONTROL_PERIOD_US};
-use sledge_core::{Device, DeviceConfig, Identity};
 use sledge_core::model;
+use sledge_core::{Device, DeviceConfig, Identity};
 use sledge_plant::{OverrideError, Param, Plant, PlantOverrides, PlantParams};
 use sledge_protocol::{
     encode, Accumulator, DeviceKind, DeviceMessage, FirmwareVersion, Frame, FrameError,

@@ -236,7 +236,10 @@ fn encoder_resolution_study_moves_core_and_plant_together_mismatch_does_not() {
     let x = move_to_slot_6(study);
     // Quantisation is 4 core counts (0.23 mm); the core still finds the
     // slot (3.5 mm short with this coarse an encoder).
-    assert!((x - base).abs() < 5e-3, "study ended at {x}, base at {base}");
+    assert!(
+        (x - base).abs() < 5e-3,
+        "study ended at {x}, base at {base}"
+    );
     // Mismatch: the same plant encoder read as if it had 1,000 counts; the
     // core believes it travelled a quarter of the way: it runs into the
     // end stop beyond slot 6 (0.503 m).

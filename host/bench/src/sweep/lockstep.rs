@@ -65,7 +65,7 @@ impl Lockstep {
 
     fn period(&mut self) {
         self.sim.step_period();
-        if self.sim.periods() % PING_EVERY_PERIODS == 0 {
+        if self.sim.periods().is_multiple_of(PING_EVERY_PERIODS) {
             let nonce = self.col.last_tick().unwrap_or(0);
             self.send(HostMessage::Command(Command::Ping { nonce }));
         }
@@ -247,14 +247,16 @@ impl Lockstep {
                 out.reply = self.command(HostMessage::Command(Command::Clamp));
                 if out.reply == Reply::Ack {
                     let ok = self.pump(timeout_ms, |c| {
-                        c.data.events[seen.min(c.data.events.len())..].iter().any(|e| {
-                            matches!(
-                                e.kind,
-                                EventKind::ClampEngaged { .. }
-                                    | EventKind::ClampRefused { .. }
-                                    | EventKind::Fault { .. }
-                            )
-                        })
+                        c.data.events[seen.min(c.data.events.len())..]
+                            .iter()
+                            .any(|e| {
+                                matches!(
+                                    e.kind,
+                                    EventKind::ClampEngaged { .. }
+                                        | EventKind::ClampRefused { .. }
+                                        | EventKind::Fault { .. }
+                                )
+                            })
                     });
                     out.timed_out = !ok;
                 }
@@ -370,7 +372,9 @@ mod tests {
         )
         .unwrap();
         plan.sim_setup
-            .push(sledge_protocol::SimCommand::InjectFault(sledge_protocol::SimFault::Jam));
+            .push(sledge_protocol::SimCommand::InjectFault(
+                sledge_protocol::SimFault::Jam,
+            ));
         let (data, _) = Lockstep::new(SimConfig::default(), false).run(&plan);
         let r = evaluate(&plan, &data, &plan.limits);
         assert_ne!(r.verdict, Verdict::Pass, "{:#?}", r.measurements);
