@@ -226,14 +226,15 @@ fn firmware_ci() -> Result<()> {
 
 type StepFn = fn() -> Result<()>;
 
-/// CI steps in order; names are what `--skip` takes.
+/// CI steps in order; names are what `--skip` takes. The firmware step
+/// comes before the tests: the emulator's tests run the images it builds.
 const STEPS: &[(&str, StepFn)] = &[
     ("setup", setup),
     ("fmt", fmt),
     ("clippy", clippy),
-    ("test", test),
     ("protocol-msp430", protocol_msp430),
     ("firmware", firmware_ci),
+    ("test", test),
 ];
 
 fn secs(d: Duration) -> String {
@@ -267,6 +268,11 @@ fn parse_skips(args: &[String]) -> Result<Vec<&'static str>> {
 /// `cargo xtask ci [--skip STEP]...`
 pub fn run(args: &[String]) -> Result<()> {
     let skip = parse_skips(args)?;
+    if !skip.contains(&"firmware") {
+        // The firmware step builds the MSP430 images; the tests that run
+        // them fail instead of skipping when they are missing.
+        std::env::set_var("SLEDGE_REQUIRE_FIRMWARE", "1");
+    }
 
     let start = Instant::now();
     let mut done: Vec<(&str, String)> = Vec::new();
@@ -335,9 +341,9 @@ mod tests {
                 "setup",
                 "fmt",
                 "clippy",
-                "test",
                 "protocol-msp430",
-                "firmware"
+                "firmware",
+                "test"
             ]
         );
     }

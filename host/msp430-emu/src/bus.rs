@@ -1,0 +1,65 @@
+//! What the CPU sees of the chip: memory and peripherals behind one trait,
+//! so the same CPU runs on the F149 model and on the plain-RAM bus the
+//! differential test against mspdebug uses.
+
+use thiserror::Error;
+
+/// A pending interrupt request: its vector (0 = 0xFFE0 … 15 = 0xFFFE) and
+/// whether GIE masks it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Irq {
+    pub vector: u8,
+    /// NMI, oscillator fault and flash access violation (vector 14) are
+    /// not masked by GIE; reset (15) never is.
+    pub non_maskable: bool,
+}
+
+/// Vector of the reset (PUC/POR).
+pub const RESET_VECTOR: u8 = 15;
+
+/// Why a memory access failed. Every access the model does not implement
+/// is one of these, with its address: never a silent zero.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum BusError {
+    #[error("{} of unmapped address 0x{addr:04x}", if *.write { "write" } else { "read" })]
+    Unmapped { addr: u16, write: bool },
+    #[error("{} of peripheral register 0x{addr:04x}, which the model does not implement", if *.write { "write" } else { "read" })]
+    Unimplemented { addr: u16, write: bool },
+    #[error("{width}-bit {} of 0x{addr:04x}: {why}", if *.write { "write" } else { "read" })]
+    Width {
+        addr: u16,
+        width: u8,
+        write: bool,
+        why: &'static str,
+    },
+    #[error("write to flash at 0x{addr:04x} without the flash controller")]
+    FlashWrite { addr: u16 },
+    #[error("executing from 0x{addr:04x}, which is not flash or RAM")]
+    Execute { addr: u16 },
+    #[error("peripheral 0x{addr:04x}: {why}")]
+    Peripheral { addr: u16, why: String },
+}
+
+/// Memory and peripherals as the CPU addresses them. `now` is the MCLK
+/// cycle of the access (the start of the instruction).
+pub trait Bus {
+    fn read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError>;
+    /// `addr` is even (the CPU clears bit 0 of word addresses).
+    fn read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError>;
+    fn write8(&mut self, addr: u16, value: u8, now: u64) -> Result<(), BusError>;
+    /// `addr` is even.
+    fn write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError>;
+    /// An instruction or extension word; `addr` is even.
+    fn fetch(&mut self, addr: u16) -> Result<u16, BusError>;
+    /// The highest-priority pending interrupt request, masked or not.
+    fn pending(&self) -> Option<Irq>;
+    /// The CPU accepted `vector` at cycle `now` (clears single-source flags).
+    fn acknowledge(&mut self, vector: u8, now: u64);
+    /// Brings the peripherals up to cycle `now`; returns the next cycle at
+    /// which one of them changes state by itself (`u64::MAX`: never). The
+    /// CPU calls this again after any access below 0x0200.
+    fn advance(&mut self, now: u64) -> u64 {
+        let _ = now;
+        u64::MAX
+    }
+}

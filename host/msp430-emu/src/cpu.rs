@@ -1,0 +1,783 @@
+//! The MSP430 CPU (the original 16-bit core of the x1xx family, not the
+//! CPUX): 27 instructions in three formats, seven addressing modes, the
+//! constant generators R2/R3, the status flags, interrupts with their
+//! acceptance and `reti` timing, the low-power modes, and the cycle count of
+//! every instruction from SLAU049 ("MSP430x1xx Family User's Guide")
+//! section 3.4.4, tables 3-14 to 3-16.
+
+use thiserror::Error;
+
+use crate::bus::{Bus, BusError, RESET_VECTOR};
+
+pub const PC: usize = 0;
+pub const SP: usize = 1;
+pub const SR: usize = 2;
+
+/// Status register bits (SLAU049 figure 3-6).
+pub mod flag {
+    pub const C: u16 = 0x0001;
+    pub const Z: u16 = 0x0002;
+    pub const N: u16 = 0x0004;
+    pub const GIE: u16 = 0x0008;
+    pub const CPUOFF: u16 = 0x0010;
+    pub const OSCOFF: u16 = 0x0020;
+    pub const SCG0: u16 = 0x0040;
+    pub const SCG1: u16 = 0x0080;
+    pub const V: u16 = 0x0100;
+}
+use flag::*;
+
+const ARITH: u16 = C | Z | N | V;
+
+/// Whose cycle table and interrupt rules to follow.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Timing {
+    /// SLAU049: the chip. An interrupt is accepted only after the
+    /// instruction following `eint` (and still right after `dint`), and
+    /// acceptance clears the whole SR.
+    Slau049,
+    /// mspdebug 0.22's simulator, for the differential test: a constant
+    /// generator costs what its encoded addressing mode would (`#1` is
+    /// "indexed", 3 cycles into a register; `#2`, `#4`, `#8`, `#-1` are
+    /// "indirect", 2) where table 3-16 counts it as a register (1); GIE
+    /// takes effect at once, and acceptance clears only GIE and CPUOFF.
+    Mspdebug,
+}
+
+/// An emulation stop: what went wrong and where.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum EmuError {
+    #[error("at pc 0x{pc:04x}: {source}")]
+    Bus {
+        pc: u16,
+        #[source]
+        source: BusError,
+    },
+    #[error("invalid opcode 0x{word:04x} at pc 0x{pc:04x}")]
+    InvalidOpcode { pc: u16, word: u16 },
+}
+
+/// What one [`Cpu::step`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Event {
+    /// Executed the instruction at `pc`.
+    Executed { pc: u16 },
+    /// Accepted the interrupt with this vector (entry sequence, 6 cycles).
+    Interrupt { vector: u8 },
+    /// Low-power mode: MCLK is off, time advanced to the next event.
+    Idle,
+    /// A reset (PUC) request: registers cleared, PC from 0xFFFE.
+    Reset,
+}
+
+/// Timing of one interrupt vector over a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct IsrStats {
+    pub count: u64,
+    /// Most cycles from acceptance to the end of `reti`, nested interrupts
+    /// included.
+    pub max_cycles: u64,
+    /// Most cycles without the nested interrupts' time.
+    pub max_own_cycles: u64,
+}
+
+/// Budget figures the CPU measures while it runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Stats {
+    pub instructions: u64,
+    /// Lowest SP seen after an instruction (the stack's high-water mark).
+    pub sp_min: u16,
+    /// Longest time with GIE clear after interrupts were first enabled,
+    /// cycles, and the PC of the instruction that opened that window.
+    pub gie_off_max: u64,
+    pub gie_off_max_pc: u16,
+    pub isr: [IsrStats; 16],
+}
+
+impl Default for Stats {
+    fn default() -> Self {
+        Self {
+            instructions: 0,
+            sp_min: u16::MAX,
+            gie_off_max: 0,
+            gie_off_max_pc: 0,
+            isr: [IsrStats::default(); 16],
+        }
+    }
+}
+
+/// An interrupt being serviced (for the entry-to-`reti` timing).
+#[derive(Debug, Clone, Copy)]
+struct Frame {
+    vector: u8,
+    entry: u64,
+    nested: u64,
+}
+
+/// Where an operand lives.
+#[derive(Debug, Clone, Copy)]
+enum Loc {
+    Reg(usize),
+    Mem(u16),
+    /// A constant generator or immediate: writes go nowhere.
+    None,
+}
+
+/// Addressing-mode class of a source operand, for the cycle tables.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SrcClass {
+    /// Rn, or a constant generator (R2 modes 2-3, R3 any mode).
+    Reg,
+    /// @Rn
+    Ind,
+    /// @Rn+
+    IndInc,
+    /// #N (@PC+)
+    Imm,
+    /// X(Rn), EDE (symbolic), &EDE (absolute)
+    Idx,
+}
+
+/// The CPU's registers, cycle counter and measurements.
+#[derive(Debug, Clone)]
+pub struct Cpu {
+    pub regs: [u16; 16],
+    /// MCLK cycles since power-up (also counted in low-power modes, where
+    /// they are the time the CPU would have used).
+    pub cycles: u64,
+    pub timing: Timing,
+    pub stats: Stats,
+    /// GIE before the last instruction (the one-instruction EINT latency).
+    prev_gie: bool,
+    next_event: u64,
+    frames: Vec<Frame>,
+    gie_armed: bool,
+    gie_off_since: Option<(u64, u16)>,
+}
+
+impl Cpu {
+    pub fn new(timing: Timing) -> Self {
+        Self {
+            regs: [0; 16],
+            cycles: 0,
+            timing,
+            stats: Stats::default(),
+            prev_gie: false,
+            next_event: 0,
+            frames: Vec::new(),
+            gie_armed: false,
+            gie_off_since: None,
+        }
+    }
+
+    /// Power-up or PUC: registers cleared, PC from the reset vector.
+    pub fn reset<B: Bus>(&mut self, bus: &mut B) -> Result<(), EmuError> {
+        self.regs = [0; 16];
+        self.prev_gie = false;
+        self.frames.clear();
+        self.gie_off_since = None;
+        self.gie_armed = false;
+        self.next_event = 0;
+        self.regs[PC] = bus
+            .fetch(0xFFFE)
+            .map_err(|source| EmuError::Bus { pc: 0xFFFE, source })?;
+        Ok(())
+    }
+
+    pub fn pc(&self) -> u16 {
+        self.regs[PC]
+    }
+
+    /// Forces the next [`Cpu::step`] to call [`Bus::advance`] (after the
+    /// caller changed a peripheral from outside).
+    pub fn poke_events(&mut self) {
+        self.next_event = 0;
+    }
+
+    /// Runs until `cycles >= limit`; returns the last event.
+    pub fn run_until<B: Bus>(&mut self, bus: &mut B, limit: u64) -> Result<(), EmuError> {
+        while self.cycles < limit {
+            self.step_bounded(bus, limit)?;
+        }
+        Ok(())
+    }
+
+    /// One instruction, interrupt acceptance or idle period.
+    pub fn step<B: Bus>(&mut self, bus: &mut B) -> Result<Event, EmuError> {
+        self.step_bounded(bus, u64::MAX)
+    }
+
+    /// As [`Cpu::step`]; an idle CPU does not advance past `limit`.
+    #[inline]
+    pub fn step_bounded<B: Bus>(&mut self, bus: &mut B, limit: u64) -> Result<Event, EmuError> {
+        if self.cycles >= self.next_event {
+            self.next_event = bus.advance(self.cycles);
+        }
+        if let Some(irq) = bus.pending() {
+            if irq.vector == RESET_VECTOR {
+                bus.acknowledge(RESET_VECTOR, self.cycles);
+                self.reset(bus)?;
+                return Ok(Event::Reset);
+            }
+            let gie = match self.timing {
+                Timing::Slau049 => self.prev_gie && self.regs[SR] & GIE != 0,
+                Timing::Mspdebug => self.regs[SR] & GIE != 0,
+            };
+            if irq.non_maskable || gie {
+                self.enter_interrupt(bus, irq.vector)?;
+                return Ok(Event::Interrupt { vector: irq.vector });
+            }
+        }
+        if self.regs[SR] & CPUOFF != 0 {
+            let target = self.next_event.min(limit).max(self.cycles + 1);
+            self.cycles = target;
+            self.prev_gie = self.regs[SR] & GIE != 0;
+            return Ok(Event::Idle);
+        }
+        let pc = self.regs[PC];
+        self.prev_gie = self.regs[SR] & GIE != 0;
+        self.execute(bus).map_err(|e| match e {
+            Fault::Bus(source) => EmuError::Bus { pc, source },
+            Fault::Opcode(word) => EmuError::InvalidOpcode { pc, word },
+        })?;
+        self.stats.instructions += 1;
+        self.after_instruction(pc);
+        Ok(Event::Executed { pc })
+    }
+
+    #[inline]
+    fn after_instruction(&mut self, pc: u16) {
+        if self.regs[SP] < self.stats.sp_min {
+            self.stats.sp_min = self.regs[SP];
+        }
+        self.track_gie(pc);
+    }
+
+    #[inline]
+    fn track_gie(&mut self, pc: u16) {
+        let gie = self.regs[SR] & GIE != 0;
+        if gie {
+            self.gie_armed = true;
+            if let Some((since, at)) = self.gie_off_since.take() {
+                let len = self.cycles - since;
+                if len > self.stats.gie_off_max {
+                    self.stats.gie_off_max = len;
+                    self.stats.gie_off_max_pc = at;
+                }
+            }
+        } else if self.gie_armed && self.gie_off_since.is_none() {
+            self.gie_off_since = Some((self.cycles, pc));
+        }
+    }
+
+    fn enter_interrupt<B: Bus>(&mut self, bus: &mut B, vector: u8) -> Result<(), EmuError> {
+        let pc = self.regs[PC];
+        let err = |source| EmuError::Bus { pc, source };
+        let now = self.cycles;
+        let sp = self.regs[SP].wrapping_sub(2);
+        bus.write16(sp & !1, pc, now).map_err(err)?;
+        let sp = sp.wrapping_sub(2);
+        bus.write16(sp & !1, self.regs[SR], now).map_err(err)?;
+        self.regs[SP] = sp;
+        self.regs[SR] = match self.timing {
+            Timing::Slau049 => 0,
+            Timing::Mspdebug => self.regs[SR] & !(GIE | CPUOFF),
+        };
+        self.regs[PC] = bus.fetch(0xFFE0 + 2 * u16::from(vector)).map_err(err)?;
+        bus.acknowledge(vector, now);
+        self.next_event = 0;
+        self.frames.push(Frame {
+            vector,
+            entry: now,
+            nested: 0,
+        });
+        self.cycles += 6;
+        self.prev_gie = false;
+        self.after_instruction(pc);
+        Ok(())
+    }
+
+    fn leave_interrupt(&mut self) {
+        let Some(f) = self.frames.pop() else {
+            return;
+        };
+        let total = self.cycles - f.entry;
+        let own = total - f.nested;
+        let s = &mut self.stats.isr[f.vector as usize & 15];
+        s.count += 1;
+        s.max_cycles = s.max_cycles.max(total);
+        s.max_own_cycles = s.max_own_cycles.max(own);
+        if let Some(parent) = self.frames.last_mut() {
+            parent.nested += total;
+        }
+    }
+
+    // ------------------------------------------------------------ memory
+
+    #[inline]
+    fn read<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
+        if addr < 0x0200 {
+            self.next_event = 0;
+        }
+        Ok(if byte {
+            u16::from(bus.read8(addr, self.cycles)?)
+        } else {
+            bus.read16(addr & !1, self.cycles)?
+        })
+    }
+
+    #[inline]
+    fn write<B: Bus>(&mut self, bus: &mut B, addr: u16, v: u16, byte: bool) -> Result<(), Fault> {
+        if addr < 0x0200 {
+            self.next_event = 0;
+        }
+        if byte {
+            bus.write8(addr, v as u8, self.cycles)?;
+        } else {
+            bus.write16(addr & !1, v, self.cycles)?;
+        }
+        Ok(())
+    }
+
+    #[inline]
+    fn fetch_pc<B: Bus>(&mut self, bus: &mut B) -> Result<u16, Fault> {
+        let w = bus.fetch(self.regs[PC])?;
+        self.regs[PC] = self.regs[PC].wrapping_add(2);
+        Ok(w)
+    }
+
+    #[inline]
+    fn set_reg(&mut self, r: usize, v: u16) {
+        match r {
+            PC | SP => self.regs[r] = v & !1,
+            3 => {}
+            _ => self.regs[r] = v,
+        }
+    }
+
+    // ---------------------------------------------------------- operands
+
+    fn src_class(a_s: u16, reg: usize) -> SrcClass {
+        if reg == 3 || (reg == SR && a_s >= 2) {
+            return SrcClass::Reg;
+        }
+        match a_s {
+            0 => SrcClass::Reg,
+            1 => SrcClass::Idx,
+            2 => SrcClass::Ind,
+            _ if reg == PC => SrcClass::Imm,
+            _ => SrcClass::IndInc,
+        }
+    }
+
+    /// Decodes a source (or format-II) operand: where it is and its value.
+    #[inline]
+    fn operand<B: Bus>(
+        &mut self,
+        bus: &mut B,
+        a_s: u16,
+        reg: usize,
+        byte: bool,
+        want_value: bool,
+    ) -> Result<(Loc, u16), Fault> {
+        let mask = if byte { 0xFF } else { 0xFFFF };
+        // Constant generators (SLAU049 table 3-2).
+        if reg == 3 {
+            let v = [0, 1, 2, 0xFFFF][a_s as usize] & mask;
+            return Ok((Loc::None, v));
+        }
+        if reg == SR && a_s >= 2 {
+            return Ok((Loc::None, if a_s == 2 { 4 } else { 8 }));
+        }
+        let addr = match a_s {
+            0 => return Ok((Loc::Reg(reg), self.regs[reg] & mask)),
+            1 => {
+                let base = if reg == SR { 0 } else { self.regs[reg] };
+                let x = self.fetch_pc(bus)?;
+                x.wrapping_add(base)
+            }
+            2 => self.regs[reg],
+            _ => {
+                let a = self.regs[reg];
+                let inc = if byte && reg != SP && reg != PC { 1 } else { 2 };
+                self.regs[reg] = a.wrapping_add(inc);
+                a
+            }
+        };
+        let v = if want_value {
+            self.read(bus, addr, byte)?
+        } else {
+            0
+        };
+        Ok((Loc::Mem(addr), v))
+    }
+
+    #[inline]
+    fn store<B: Bus>(&mut self, bus: &mut B, loc: Loc, v: u16, byte: bool) -> Result<(), Fault> {
+        match loc {
+            Loc::Reg(r) => {
+                self.set_reg(r, if byte { v & 0xFF } else { v });
+                Ok(())
+            }
+            Loc::Mem(a) => self.write(bus, a, v, byte),
+            Loc::None => Ok(()),
+        }
+    }
+
+    // --------------------------------------------------------- execution
+
+    #[inline]
+    fn execute<B: Bus>(&mut self, bus: &mut B) -> Result<(), Fault> {
+        let ins = self.fetch_pc(bus)?;
+        match ins >> 12 {
+            0x1 => self.format2(bus, ins),
+            0x2 | 0x3 => {
+                self.jump(ins);
+                Ok(())
+            }
+            0x4..=0xF => self.format1(bus, ins),
+            _ => Err(Fault::Opcode(ins)),
+        }
+    }
+
+    fn jump(&mut self, ins: u16) {
+        let sr = self.regs[SR];
+        let n = sr & N != 0;
+        let v = sr & V != 0;
+        let take = match (ins >> 10) & 7 {
+            0 => sr & Z == 0,
+            1 => sr & Z != 0,
+            2 => sr & C == 0,
+            3 => sr & C != 0,
+            4 => n,
+            5 => n == v,
+            6 => n != v,
+            _ => true,
+        };
+        if take {
+            let off = (((ins & 0x03FF) << 6) as i16 >> 5) as u16;
+            self.regs[PC] = self.regs[PC].wrapping_add(off);
+        }
+        self.cycles += 2;
+    }
+
+    fn format2<B: Bus>(&mut self, bus: &mut B, ins: u16) -> Result<(), Fault> {
+        let op = (ins >> 7) & 7;
+        let byte = ins & 0x0040 != 0;
+        let a_s = (ins >> 4) & 3;
+        let reg = (ins & 15) as usize;
+        if op == 7 || ins & 0xFC00 != 0x1000 {
+            return Err(Fault::Opcode(ins));
+        }
+        let class = Self::src_class(a_s, reg);
+        if op == 6 {
+            // RETI
+            if ins != 0x1300 {
+                return Err(Fault::Opcode(ins));
+            }
+            let sp = self.regs[SP];
+            let sr = self.read(bus, sp, false)?;
+            let pc = self.read(bus, sp.wrapping_add(2), false)?;
+            self.regs[SR] = sr;
+            self.regs[PC] = pc & !1;
+            self.regs[SP] = sp.wrapping_add(4);
+            self.cycles += 5;
+            self.prev_gie = sr & GIE != 0;
+            self.leave_interrupt();
+            return Ok(());
+        }
+        let md = self.timing == Timing::Mspdebug;
+        let cycles = match op {
+            4 if md => match a_s {
+                0 => 3,
+                2 => 4,
+                3 if reg == PC => 4,
+                _ => 5,
+            },
+            4 => match class {
+                SrcClass::Reg => 3,
+                SrcClass::Ind | SrcClass::Imm => 4,
+                SrcClass::IndInc | SrcClass::Idx => 5,
+            },
+            5 if md => match a_s {
+                0 | 2 => 4,
+                _ => 5,
+            },
+            5 => match class {
+                SrcClass::Reg | SrcClass::Ind => 4,
+                _ => 5,
+            },
+            _ if md => match a_s {
+                0 => 1,
+                1 => 4,
+                _ => 3,
+            },
+            _ => match class {
+                SrcClass::Reg => 1,
+                SrcClass::Idx => 4,
+                _ => 3,
+            },
+        };
+        // SWPB, SXT and CALL are word-only; their byte forms are invalid.
+        if byte && matches!(op, 1 | 3 | 5) {
+            return Err(Fault::Opcode(ins));
+        }
+        let (loc, val) = self.operand(bus, a_s, reg, byte, true)?;
+        let msb = if byte { 0x80 } else { 0x8000 };
+        let sr = self.regs[SR];
+        match op {
+            0 | 2 => {
+                // RRC, RRA
+                let top = if op == 0 {
+                    if sr & C != 0 {
+                        msb
+                    } else {
+                        0
+                    }
+                } else {
+                    val & msb
+                };
+                let r = (val >> 1) & !msb | top;
+                let mut f = sr & !ARITH;
+                if val & 1 != 0 {
+                    f |= C;
+                }
+                f |= nz(r, byte);
+                self.regs[SR] = f;
+                self.store(bus, loc, r, byte)?;
+            }
+            1 => {
+                let r = val.rotate_left(8);
+                self.store(bus, loc, r, false)?;
+            }
+            3 => {
+                let r = val as u8 as i8 as i16 as u16;
+                let mut f = sr & !ARITH;
+                f |= nz(r, false);
+                if r != 0 {
+                    f |= C;
+                }
+                self.regs[SR] = f;
+                self.store(bus, loc, r, false)?;
+            }
+            4 => {
+                let sp = self.regs[SP].wrapping_sub(2);
+                self.regs[SP] = sp;
+                self.write(bus, sp, val, byte)?;
+            }
+            _ => {
+                // CALL
+                let sp = self.regs[SP].wrapping_sub(2);
+                self.regs[SP] = sp;
+                let ret = self.regs[PC];
+                self.write(bus, sp, ret, false)?;
+                self.regs[PC] = val & !1;
+            }
+        }
+        self.cycles += cycles;
+        Ok(())
+    }
+
+    fn format1<B: Bus>(&mut self, bus: &mut B, ins: u16) -> Result<(), Fault> {
+        let op = ins >> 12;
+        let sreg = ((ins >> 8) & 15) as usize;
+        let ad = (ins >> 7) & 1;
+        let byte = ins & 0x0040 != 0;
+        let a_s = (ins >> 4) & 3;
+        let dreg = (ins & 15) as usize;
+        let class = Self::src_class(a_s, sreg);
+        let dst_pc = ad == 0 && dreg == PC;
+        let cycles = if self.timing == Timing::Mspdebug {
+            if dst_pc {
+                if a_s == 0 || a_s == 2 {
+                    2
+                } else {
+                    3
+                }
+            } else {
+                let s = match a_s {
+                    0 => 1,
+                    1 => 3,
+                    _ => 2,
+                };
+                s + 3 * ad as u64
+            }
+        } else {
+            let col = if ad == 1 {
+                2
+            } else if dst_pc {
+                1
+            } else {
+                0
+            };
+            let row: [u64; 3] = match class {
+                SrcClass::Reg => [1, 2, 4],
+                SrcClass::Ind => [2, 2, 5],
+                SrcClass::IndInc | SrcClass::Imm => [2, 3, 5],
+                SrcClass::Idx => [3, 3, 6],
+            };
+            row[col]
+        };
+        let (_, src) = self.operand(bus, a_s, sreg, byte, true)?;
+        let (dloc, dst) = if ad == 0 {
+            let mask = if byte { 0xFF } else { 0xFFFF };
+            let v = if dreg == 3 { 0 } else { self.regs[dreg] & mask };
+            (Loc::Reg(dreg), v)
+        } else {
+            let base = if dreg == SR || dreg == 3 {
+                0
+            } else {
+                self.regs[dreg]
+            };
+            let x = self.fetch_pc(bus)?;
+            let addr = x.wrapping_add(base);
+            let v = if op == 0x4 {
+                0
+            } else {
+                self.read(bus, addr, byte)?
+            };
+            (Loc::Mem(addr), v)
+        };
+        let mask: u32 = if byte { 0xFF } else { 0xFFFF };
+        let msb: u32 = if byte { 0x80 } else { 0x8000 };
+        let sr = self.regs[SR];
+        let carry = u32::from(sr & C != 0);
+        let (s, d) = (u32::from(src), u32::from(dst));
+        let arith = |s: u32, cin: u32| -> (u16, u16) {
+            let r = s + d + cin;
+            let mut f = sr & !ARITH;
+            if r & mask == 0 {
+                f |= Z;
+            }
+            if r & msb != 0 {
+                f |= N;
+            }
+            if r > mask {
+                f |= C;
+            }
+            if (s ^ r) & (d ^ r) & msb != 0 {
+                f |= V;
+            }
+            ((r & mask) as u16, f)
+        };
+        let logic = |r: u32, v: bool| -> u16 {
+            let mut f = sr & !ARITH;
+            if r & mask == 0 {
+                f |= Z;
+            } else {
+                f |= C;
+            }
+            if r & msb != 0 {
+                f |= N;
+            }
+            if v {
+                f |= V;
+            }
+            f
+        };
+        let (result, flags, write) = match op {
+            0x4 => (src, sr, true),
+            0x5 => {
+                let (r, f) = arith(s, 0);
+                (r, f, true)
+            }
+            0x6 => {
+                let (r, f) = arith(s, carry);
+                (r, f, true)
+            }
+            0x7 => {
+                let (r, f) = arith(!s & mask, carry);
+                (r, f, true)
+            }
+            0x8 => {
+                let (r, f) = arith(!s & mask, 1);
+                (r, f, true)
+            }
+            0x9 => {
+                let (r, f) = arith(!s & mask, 1);
+                (r, f, false)
+            }
+            0xA => {
+                let (r, f) = dadd(s, d, carry, byte, sr);
+                (r, f, true)
+            }
+            0xB => {
+                let r = s & d;
+                (r as u16, logic(r, false), false)
+            }
+            0xC => ((d & !s) as u16, sr, true),
+            0xD => ((d | s) as u16, sr, true),
+            0xE => {
+                let r = s ^ d;
+                (r as u16, logic(r, s & d & msb != 0), true)
+            }
+            _ => {
+                let r = s & d;
+                (r as u16, logic(r, false), true)
+            }
+        };
+        self.regs[SR] = flags;
+        if write {
+            self.store(bus, dloc, result, byte)?;
+        }
+        self.cycles += cycles;
+        Ok(())
+    }
+}
+
+/// Internal fault, given its PC by [`Cpu::step`].
+enum Fault {
+    Bus(BusError),
+    Opcode(u16),
+}
+
+impl From<BusError> for Fault {
+    fn from(e: BusError) -> Self {
+        Fault::Bus(e)
+    }
+}
+
+#[inline]
+fn nz(r: u16, byte: bool) -> u16 {
+    let (mask, msb) = if byte { (0xFF, 0x80) } else { (0xFFFF, 0x8000) };
+    let mut f = 0;
+    if r & mask == 0 {
+        f |= Z;
+    }
+    if r & msb != 0 {
+        f |= N;
+    }
+    f
+}
+
+/// DADD: decimal add with carry. Digits above 9 are corrected the way
+/// mspdebug's simulator does (SLAU049 leaves invalid BCD undefined, and V).
+fn dadd(s: u32, d: u32, cin: u32, byte: bool, sr: u16) -> (u16, u16) {
+    let (mask, msb, digits) = if byte {
+        (0xFFu32, 0x80u32, 2)
+    } else {
+        (0xFFFF, 0x8000, 4)
+    };
+    let mut r = cin;
+    let mut nib = 0x000Fu32;
+    for i in 0..digits {
+        r += (s & nib) + (d & nib);
+        if (r & (0x1F << (i * 4))) > (9 << (i * 4)) {
+            r += 6 << (i * 4);
+            r |= 0x10 << (i * 4);
+            r &= !(0x20 << (i * 4));
+        }
+        nib <<= 4;
+    }
+    let mut f = sr & !ARITH;
+    if r & mask == 0 {
+        f |= Z;
+    }
+    if r & msb != 0 {
+        f |= N;
+    }
+    if r & (msb << 1) != 0 {
+        f |= C;
+    }
+    ((r & mask) as u16, f)
+}
