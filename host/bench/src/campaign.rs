@@ -56,6 +56,7 @@ use crate::plan::{
     self, controller_preset, gains_in_range, mode_name, parse_mode, parse_sequence, RunPlan,
     SequenceKind,
 };
+use crate::sweep::spec::SweepSpec;
 
 /// Most repetitions a campaign may ask for (a typo guard, ~1 day of runs).
 pub const MAX_REPETITIONS: u32 = 10_000;
@@ -82,6 +83,8 @@ struct RawCampaign {
     plant: Option<Spanned<toml::Table>>,
     #[serde(default, rename = "variant")]
     variants: Vec<Spanned<toml::Table>>,
+    #[serde(default)]
+    sweep: Option<Spanned<toml::Table>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -183,6 +186,8 @@ pub struct Campaign {
     pub plant: PlantSettings,
     /// `[[variant]]` tables, in file order (empty: one run on `[plant]`).
     pub variants: Vec<Variant>,
+    /// `[sweep]`: plant points instead of `[[variant]]`s (`sweep::spec`).
+    pub sweep: Option<SweepSpec>,
 }
 
 /// One problem in a campaign file, with its line when known.
@@ -581,6 +586,21 @@ impl Campaign {
             }
         }
 
+        let mut sweep = None;
+        if let Some(t) = &raw.sweep {
+            if !raw.variants.is_empty() {
+                c.at(t, "give either [sweep] or [[variant]] tables, not both");
+            }
+            match SweepSpec::parse(t.get_ref(), plant.seed.unwrap_or(0)) {
+                Ok(s) => sweep = Some(s),
+                Err(problems) => {
+                    for m in problems {
+                        c.at(t, m);
+                    }
+                }
+            }
+        }
+
         if !c.problems.is_empty() {
             return Err(CampaignError::Invalid {
                 path: origin.to_string(),
@@ -598,6 +618,7 @@ impl Campaign {
             limits,
             plant,
             variants,
+            sweep,
         })
     }
 
@@ -626,7 +647,17 @@ impl Campaign {
             name: String::new(),
             overrides: PlantOverrides::default(),
         };
-        let variants = if self.variants.is_empty() {
+        let swept: Vec<Variant>;
+        let variants = if let Some(s) = &self.sweep {
+            let width = s.points().saturating_sub(1).to_string().len();
+            swept = (0..s.points())
+                .map(|k| Variant {
+                    name: format!("p{k:0width$}"),
+                    overrides: s.point(k),
+                })
+                .collect();
+            &swept[..]
+        } else if self.variants.is_empty() {
             std::slice::from_ref(&base)
         } else {
             &self.variants[..]
@@ -634,7 +665,7 @@ impl Campaign {
         let mut plans = Vec::new();
         for (name, config) in &self.controllers {
             for &(seq, mode) in &work {
-                for variant in variants {
+                for (k, variant) in variants.iter().enumerate() {
                     for rep in 1..=self.repetitions {
                         // Validated in `parse`: slots in range and distinct.
                         let Ok(mut p) = plan::plan_for(seq, mode, name, *config, rep) else {
@@ -646,7 +677,10 @@ impl Campaign {
                         p.plant = self.plant.overrides.merged(&variant.overrides);
                         p.requires_virtual |= !sim.is_empty() || !p.plant.is_empty();
                         p.sim_setup = sim;
-                        p.plant_seed = self.plant.seed.map(|s| s.wrapping_add(u64::from(rep - 1)));
+                        p.plant_seed = match &self.sweep {
+                            Some(s) => Some(s.run_seed(k as u64, rep)),
+                            None => self.plant.seed.map(|s| s.wrapping_add(u64::from(rep - 1))),
+                        };
                         p.limits = self.limits;
                         p.run_name = if variant.name.is_empty() {
                             format!("{}/{}", self.name, p.run_name)

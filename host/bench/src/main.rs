@@ -85,6 +85,34 @@ enum Cmd {
         /// Run the sequence this many times (repetitions 1..=N).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
         repeat: u32,
+        /// Only the campaign run of this name (as a sweep's reproduce command gives it).
+        #[arg(long, requires = "campaign")]
+        only: Option<String>,
+        /// Plant variation KEY=VALUE[,…] for every run, on top of the
+        /// campaign's (built-in virtual device only; see `virtual --help`).
+        #[arg(long = "plant", value_name = "KEY=VALUE,…")]
+        plant: Vec<sledge_plant::PlantOverrides>,
+    },
+    /// Run a campaign's runs over plant variations ([sweep] or [[variant]]s)
+    /// in process on every core: table, JSON, per-run CSV, heat map, spread
+    /// plot, worst-run MCAPs, a reproduce command per run.
+    Sweep {
+        file: PathBuf,
+        /// Output folder (default sledge-sweeps/NAME).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the whole result as JSON on stdout instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// Worker threads (default: every core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Run only shard I of N (runs with index % N == I), e.g. 0/4.
+        #[arg(long, value_parser = parse_shard)]
+        shard: Option<(usize, usize)>,
+        /// MCAP recordings of the worst N runs (default: the file's `worst`).
+        #[arg(long)]
+        worst: Option<u32>,
     },
     /// List serial ports with their USB identities.
     Ports {
@@ -166,6 +194,14 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             Ok(0)
         }
         Cmd::Check { file } => check(&file),
+        Cmd::Sweep {
+            file,
+            out,
+            json,
+            threads,
+            shard,
+            worst,
+        } => sweep_cmd(&file, out, json, threads, shard, worst).await,
         Cmd::Recover { file, out } => {
             let out = out.unwrap_or_else(|| recovered_name(&file));
             let r = record::recover(&file, &out)?;
@@ -208,13 +244,27 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             seed,
             no_daemon,
             repeat,
+            only,
+            plant,
         } => {
-            let (plans, campaign_file) = build_plans(
+            let (mut plans, campaign_file) = build_plans(
                 sequence.as_deref(),
                 campaign.as_deref(),
                 &controller,
                 repeat,
             )?;
+            if let Some(name) = &only {
+                plans.retain(|p| p.run_name == *name);
+                if plans.is_empty() {
+                    bail!("no run named `{name}` in the campaign (`sledge-bench check` lists its size)");
+                }
+            }
+            for o in &plant {
+                for p in &mut plans {
+                    p.plant = p.plant.merged(o);
+                    p.requires_virtual = true;
+                }
+            }
             let spec = port.spec()?;
             // Plant variations need a built-in device per run, not the daemon's port.
             let own_plant = plans.iter().any(|p| !p.plant.is_empty());
@@ -296,6 +346,119 @@ fn canonical_controller(name: &str) -> &str {
 
 fn campaign_plans(path: &Path) -> Result<Vec<RunPlan>> {
     Ok(sledge_bench::campaign::Campaign::load(path)?.plans())
+}
+
+fn parse_shard(s: &str) -> std::result::Result<(usize, usize), String> {
+    let bad = || format!("shard must be I/N with 0 <= I < N, not `{s}`");
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (i.parse().map_err(|_| bad())?, n.parse().map_err(|_| bad())?);
+    if n == 0 || i >= n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+async fn sweep_cmd(
+    file: &Path,
+    out: Option<PathBuf>,
+    json: bool,
+    threads: usize,
+    shard: Option<(usize, usize)>,
+    worst: Option<u32>,
+) -> Result<i32> {
+    use sledge_bench::sweep::{self, report as sr, Outcome};
+    use std::io::IsTerminal;
+    let campaign = sledge_bench::campaign::Campaign::load(file)?;
+    let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
+    let out = out.unwrap_or_else(|| PathBuf::from("sledge-sweeps").join(&campaign.name));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let opts = sweep::SweepOptions {
+        file: file.display().to_string(),
+        threads,
+        shard,
+    };
+    let total = campaign.plans().len();
+    eprintln!("sweep `{}`: {total} runs", campaign.name);
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::new(total as u64);
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} runs, eta {eta}",
+        ) {
+            bar.set_style(style);
+        }
+        bar
+    });
+    let mut next_line = 0.1;
+    let result = tokio::task::block_in_place(|| {
+        sweep::run_sweep(&campaign, &opts, |done, total| match &bar {
+            Some(b) => b.set_position(done as u64),
+            None => {
+                let f = done as f64 / total.max(1) as f64;
+                if f >= next_line || done == total {
+                    eprintln!("  {done}/{total} runs");
+                    next_line = (f * 10.0).floor() / 10.0 + 0.1;
+                }
+            }
+        })
+    })?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    let write = |name: &str, text: &str| -> Result<PathBuf> {
+        let p = out.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        Ok(p)
+    };
+    let mut written = vec![
+        write("runs.csv", &sr::to_csv(&result))?,
+        write(
+            "sweep.json",
+            &serde_json::to_string_pretty(&sr::to_json(&result))?,
+        )?,
+        write("spread.svg", &sr::spread_svg(&result))?,
+    ];
+    if let Some((x, y)) = &result.heatmap {
+        if let Some(svg) = sr::heatmap_svg(&result, x, y) {
+            written.push(write("heatmap.svg", &svg)?);
+        }
+    }
+    let n_worst = worst.unwrap_or(result.worst) as usize;
+    if n_worst > 0 {
+        let plans = campaign.plans();
+        let name = file
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "sweep.toml".into());
+        for run in sweep::record::worst_runs(&result.runs, n_worst) {
+            let plan = &plans[run.index];
+            let p = tokio::task::block_in_place(|| {
+                sweep::record::record_run(
+                    &out.join("worst"),
+                    plan,
+                    Some((name.clone(), bytes.clone())),
+                )
+            })?;
+            written.push(p);
+        }
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&sr::to_json(&result))?);
+    } else {
+        print!("{}", sr::table(&result));
+    }
+    for p in written {
+        eprintln!("wrote {}", p.display());
+    }
+    eprintln!("{}", result.throughput.summary());
+    // Infeasible runs are the physics, not a failure of the controller.
+    let has = |o: Outcome| result.runs.iter().any(|r| r.outcome == o);
+    Ok(if has(Outcome::Error) {
+        2
+    } else if has(Outcome::Fail) {
+        1
+    } else {
+        0
+    })
 }
 
 fn check(path: &Path) -> Result<i32> {

@@ -501,7 +501,7 @@ pub fn host_version() -> (String, String) {
     )
 }
 
-fn run_record(
+pub(crate) fn run_record(
     plan: &RunPlan,
     hello: Option<&Hello>,
     settings: &RunSettings,

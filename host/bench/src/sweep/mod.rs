@@ -1,3 +1,506 @@
-//! Robustness sweeps: many plant variations, in process, on every core.
+//! Robustness sweeps: a campaign's runs over many plant variations, in
+//! process ([`lockstep`]), on every core (rayon), each run judged by the
+//! evaluator and classified against what the physics allows
+//! ([`feasibility`]): `pass`, `fail` (the controller), `infeasible` (no
+//! controller could: the bound says why) or `error` (the bench).
+//!
+//! `sledge-bench sweep FILE` runs a campaign with a `[sweep]` table
+//! ([`spec`]) or with `[[variant]]`s; the outputs are in [`report`].
 
+pub mod feasibility;
 pub mod lockstep;
+pub mod record;
+pub mod report;
+pub mod spec;
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+use sledge_plant::PlantOverrides;
+
+use crate::campaign::Campaign;
+use crate::eval::{evaluate, Measurement, RunData, RunResult, Verdict};
+use crate::plan::{mode_name, RunPlan};
+use feasibility::{Bound, Physics};
+use lockstep::Lockstep;
+
+/// A sweep run's classification.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Outcome {
+    Pass,
+    /// Missed a demand the physics allows: the controller's fault.
+    Fail,
+    /// Missed only demands the physics of this plant rules out.
+    Infeasible,
+    /// The bench could not judge.
+    Error,
+}
+
+impl Outcome {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Pass => "pass",
+            Outcome::Fail => "fail",
+            Outcome::Infeasible => "infeasible",
+            Outcome::Error => "error",
+        }
+    }
+}
+
+/// One run of a sweep, as every output reports it.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepRun {
+    /// Index in the campaign's run list (stable across shards).
+    pub index: usize,
+    pub run_name: String,
+    pub controller: String,
+    pub sequence: String,
+    pub mode: &'static str,
+    pub repetition: u32,
+    pub seed: u64,
+    /// The run's plant variations (campaign `[plant]` + its point).
+    pub plant: PlantOverrides,
+    /// Values of the swept keys, in the form they are swept in.
+    pub swept: Vec<(String, f64)>,
+    pub outcome: Outcome,
+    /// The evaluator's verdict (`fail` for an infeasible run).
+    pub verdict: Verdict,
+    /// Physical bounds behind an `infeasible` (and any that also hold for a fail).
+    pub bounds: Vec<Bound>,
+    pub measurements: Vec<Measurement>,
+    pub errors: Vec<String>,
+    /// Simulated time of the run, s.
+    pub sim_s: f64,
+    /// The one command that reproduces it on the virtual device over the PTY.
+    pub reproduce: String,
+}
+
+impl SweepRun {
+    /// Largest value among measurements named `prefix[...]`.
+    pub fn worst(&self, prefix: &str) -> Option<f64> {
+        self.measurements
+            .iter()
+            .filter(|m| m.name.split('[').next() == Some(prefix) && m.value.is_finite())
+            .map(|m| m.value)
+            .reduce(f64::max)
+    }
+}
+
+/// What the sweep needs besides the campaign.
+#[derive(Debug, Clone)]
+pub struct SweepOptions {
+    /// The campaign file as given on the command line (for reproduce commands).
+    pub file: String,
+    /// Worker threads (0 = every core).
+    pub threads: usize,
+    /// Run only indices `i` with `i % n == shard` (`(shard, n)`).
+    pub shard: Option<(usize, usize)>,
+}
+
+/// Throughput of one sweep.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Throughput {
+    pub runs: usize,
+    pub threads: usize,
+    pub simulated_s: f64,
+    pub wall_s: f64,
+    pub cpu_s: f64,
+}
+
+impl Throughput {
+    pub fn per_wall_s(&self) -> f64 {
+        self.simulated_s / self.wall_s.max(1e-9)
+    }
+    pub fn per_cpu_s(&self) -> f64 {
+        self.simulated_s / self.cpu_s.max(1e-9)
+    }
+    pub fn summary(&self) -> String {
+        format!(
+            "{} runs, {:.0} simulated s in {:.2} s wall on {} threads: {:.0}× real time (wall), {:.0}× per CPU s ({:.2} CPU s)",
+            self.runs,
+            self.simulated_s,
+            self.wall_s,
+            self.threads,
+            self.per_wall_s(),
+            self.per_cpu_s(),
+            self.cpu_s
+        )
+    }
+}
+
+/// Every run of a sweep, in index order, and the figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepResult {
+    pub name: String,
+    pub runs: Vec<SweepRun>,
+    pub throughput: Throughput,
+    /// Swept keys, in file order.
+    pub axes: Vec<String>,
+    pub heatmap: Option<(String, String)>,
+    pub worst: u32,
+}
+
+/// CPU time of this process (user + system), s.
+pub fn process_cpu_s() -> f64 {
+    use nix::sys::resource::{getrusage, UsageWho};
+    getrusage(UsageWho::RUSAGE_SELF)
+        .map(|u| {
+            let t = |tv: nix::sys::time::TimeVal| tv.tv_sec() as f64 + tv.tv_usec() as f64 * 1e-6;
+            t(u.user_time()) + t(u.system_time())
+        })
+        .unwrap_or(f64::NAN)
+}
+
+/// The virtual device a plan runs on: the same construction as
+/// `sledge-bench run` uses for its built-in device (`VirtualArgs`).
+pub fn sim_config(plan: &RunPlan) -> Result<sledge_virtual::SimConfig, String> {
+    let args = sledge_virtual::VirtualArgs {
+        seed: plan.plant_seed.unwrap_or(0),
+        plant: vec![plan.plant.clone()],
+        ..Default::default()
+    };
+    args.config().map(|c| c.sim).map_err(|e| e.to_string())
+}
+
+/// Runs `plan` in lock step and judges it; `keep_bytes` keeps the wire
+/// bytes for an MCAP.
+pub fn run_one(plan: &RunPlan, keep_bytes: bool) -> (RunResult, RunData, Option<Lockstep>, f64) {
+    match sim_config(plan) {
+        Ok(config) => {
+            let (data, ls) = Lockstep::new(config, keep_bytes).run(plan);
+            let r = evaluate(plan, &data, &plan.limits);
+            let s = ls.sim_seconds();
+            (r, data, Some(ls), s)
+        }
+        Err(e) => {
+            let data = RunData {
+                bench_error: Some(format!("plant: {e}")),
+                ..RunData::default()
+            };
+            (evaluate(plan, &data, &plan.limits), data, None, 0.0)
+        }
+    }
+}
+
+/// Judges `r` against the physics of its plant.
+pub fn classify(plan: &RunPlan, r: &RunResult) -> (Outcome, Vec<Bound>) {
+    let phys = match sim_config(plan) {
+        Ok(c) => Physics::of(&c.plant, &plan.sim_setup),
+        Err(_) => return (Outcome::Error, Vec::new()),
+    };
+    let (bounds, stuck) = feasibility::explain(plan, r, &phys);
+    let outcome = match r.verdict {
+        Verdict::Pass => Outcome::Pass,
+        Verdict::Error if stuck => Outcome::Infeasible,
+        Verdict::Error => Outcome::Error,
+        Verdict::Fail => {
+            let all_explained = r
+                .failed_measurements()
+                .all(|m| bounds.iter().any(|b| b.measurement == m.name));
+            if all_explained {
+                Outcome::Infeasible
+            } else {
+                Outcome::Fail
+            }
+        }
+    };
+    let bounds = if stuck && bounds.is_empty() {
+        vec![Bound {
+            measurement: "break-away".into(),
+            why: feasibility::stuck_why(&phys),
+        }]
+    } else {
+        bounds
+    };
+    (outcome, bounds)
+}
+
+fn shell_quote(s: &str) -> String {
+    if s.chars()
+        .all(|c| c.is_ascii_alphanumeric() || "-_./=:,+".contains(c))
+    {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', "'\\''"))
+    }
+}
+
+/// The command that reruns `plan` of `file` over the PTY.
+pub fn reproduce_command(file: &str, plan: &RunPlan) -> String {
+    format!(
+        "sledge-bench run --campaign {} --only {}",
+        shell_quote(file),
+        shell_quote(&plan.run_name)
+    )
+}
+
+/// Runs every plan of `campaign` (or of the shard) on the thread pool.
+pub fn run_sweep(
+    campaign: &Campaign,
+    opts: &SweepOptions,
+    mut on_progress: impl FnMut(usize, usize) + Send,
+) -> Result<SweepResult, rayon::ThreadPoolBuildError> {
+    let plans: Vec<(usize, RunPlan)> = campaign
+        .plans()
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| opts.shard.is_none_or(|(k, n)| i % n == k))
+        .collect();
+    let axes: Vec<String> = match &campaign.sweep {
+        Some(s) => s.axes().iter().map(|a| a.key()).collect(),
+        None => {
+            let mut keys: Vec<String> = Vec::new();
+            for v in &campaign.variants {
+                for (p, s) in v.overrides.iter() {
+                    let k = match s {
+                        sledge_plant::Setting::Absolute(_) => p.absolute_key(),
+                        sledge_plant::Setting::Scale(_) => p.scale_key().to_string(),
+                    };
+                    if !keys.contains(&k) {
+                        keys.push(k);
+                    }
+                }
+            }
+            keys
+        }
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads)
+        .build()?;
+    let threads = pool.current_num_threads();
+    let total = plans.len();
+    let done = AtomicUsize::new(0);
+    let (tx, rx) = std::sync::mpsc::channel::<usize>();
+    let started = Instant::now();
+    let cpu0 = process_cpu_s();
+    let runs: Vec<SweepRun> = std::thread::scope(|scope| {
+        scope.spawn(move || {
+            for n in rx {
+                on_progress(n, total);
+            }
+        });
+        let runs = pool.install(|| {
+            plans
+                .par_iter()
+                .map_with(tx, |tx, (index, plan)| {
+                    let run = sweep_run(*index, plan, &opts.file, &axes);
+                    let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+                    let _ = tx.send(n);
+                    run
+                })
+                .collect()
+        });
+        runs
+    });
+    let throughput = Throughput {
+        runs: runs.len(),
+        threads,
+        simulated_s: runs.iter().map(|r| r.sim_s).sum(),
+        wall_s: started.elapsed().as_secs_f64(),
+        cpu_s: process_cpu_s() - cpu0,
+    };
+    Ok(SweepResult {
+        name: campaign.name.clone(),
+        runs,
+        throughput,
+        heatmap: campaign
+            .sweep
+            .as_ref()
+            .and_then(|s| s.heatmap.clone())
+            .or_else(|| match &axes[..] {
+                [x, y, ..] => Some((x.clone(), y.clone())),
+                _ => None,
+            }),
+        worst: campaign.sweep.as_ref().map_or(0, |s| s.worst),
+        axes,
+    })
+}
+
+/// Value of swept key `key` in `o` (the setting as given).
+fn swept_value(o: &PlantOverrides, key: &str) -> Option<f64> {
+    let (p, _) = sledge_plant::Param::from_key(key)?;
+    match o.get(p)? {
+        sledge_plant::Setting::Absolute(v) | sledge_plant::Setting::Scale(v) => Some(v),
+    }
+}
+
+fn sweep_run(index: usize, plan: &RunPlan, file: &str, axes: &[String]) -> SweepRun {
+    let (result, _data, _ls, sim_s) = run_one(plan, false);
+    let (outcome, bounds) = classify(plan, &result);
+    SweepRun {
+        index,
+        run_name: plan.run_name.clone(),
+        controller: plan.controller_name.clone(),
+        sequence: plan.sequence.name(),
+        mode: mode_name(plan.mode),
+        repetition: plan.repetition,
+        seed: plan.plant_seed.unwrap_or(0),
+        plant: plan.plant.clone(),
+        swept: axes
+            .iter()
+            .filter_map(|k| swept_value(&plan.plant, k).map(|v| (k.clone(), v)))
+            .collect(),
+        outcome,
+        verdict: result.verdict,
+        bounds,
+        measurements: result.measurements,
+        errors: result.errors,
+        sim_s,
+        reproduce: reproduce_command(file, plan),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CAMPAIGN: &str = r#"
+name = "feas"
+sequences = ["fast-travel"]
+
+[[controller]]
+preset = "pi-anti-windup"
+
+[[variant]]
+name = "nominal"
+
+[[variant]]
+# 9 V: top speed 0.45 m/s, no controller travels 0.5 m in 0.8 s.
+name = "weak"
+supply_v = 9
+
+[[variant]]
+# 20 N of stiction against 8.2 N of stall force: it cannot move at all.
+name = "stuck"
+f_static_n = 20
+
+[[variant]]
+# Physically fine (14 V, nominal mass), but the sledge drags 2× Coulomb.
+name = "sticky"
+f_coulomb = 2
+"#;
+
+    fn sweep(text: &str) -> SweepResult {
+        let c = Campaign::parse(text, "feas.toml").unwrap_or_else(|e| panic!("{e}"));
+        let opts = SweepOptions {
+            file: "feas.toml".into(),
+            threads: 2,
+            shard: None,
+        };
+        run_sweep(&c, &opts, |_, _| {}).unwrap()
+    }
+
+    #[test]
+    fn infeasible_is_told_apart_from_fail_in_every_output() {
+        let r = sweep(CAMPAIGN);
+        let by = |name: &str| {
+            r.runs
+                .iter()
+                .find(|x| x.run_name.contains(&format!("/{name}/")))
+                .unwrap_or_else(|| panic!("{name}"))
+        };
+        assert_eq!(by("nominal").outcome, Outcome::Pass);
+        let weak = by("weak");
+        assert_eq!(
+            weak.outcome,
+            Outcome::Infeasible,
+            "{:#?}",
+            weak.measurements
+        );
+        assert_eq!(weak.verdict, Verdict::Fail, "the evaluator says fail");
+        assert!(
+            weak.bounds
+                .iter()
+                .any(|b| b.why.contains("minimum travel time")),
+            "{:?}",
+            weak.bounds
+        );
+        let stuck = by("stuck");
+        assert_eq!(stuck.outcome, Outcome::Infeasible, "{:?}", stuck.errors);
+        assert!(stuck.bounds[0].why.contains("cannot break the sledge away"));
+        let sticky = by("sticky");
+        // Still within the physics: whatever it measures is the controller's.
+        assert_ne!(sticky.outcome, Outcome::Infeasible, "{:?}", sticky.bounds);
+
+        let csv = report::to_csv(&r);
+        let rows: Vec<&str> = csv.lines().collect();
+        assert_eq!(rows.len(), 1 + 4);
+        let outcome_col = rows[0].split(',').position(|h| h == "outcome").unwrap();
+        let weak_row = rows.iter().find(|l| l.contains("/weak/")).unwrap();
+        assert_eq!(weak_row.split(',').nth(outcome_col), Some("infeasible"));
+        let json = report::to_json(&r);
+        assert_eq!(json["groups"][0]["infeasible"], 2);
+        assert_eq!(
+            json["groups"][0]["pass"].as_u64().unwrap()
+                + json["groups"][0]["fail"].as_u64().unwrap()
+                + json["groups"][0]["error"].as_u64().unwrap(),
+            2
+        );
+        let weak_json = json["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["run_name"].as_str().unwrap().contains("/weak/"))
+            .unwrap();
+        assert_eq!(weak_json["outcome"], "infeasible");
+        assert_eq!(weak_json["verdict"], "fail");
+        let table = report::table(&r);
+        assert!(table.contains("infeasible"), "{table}");
+        // Pass rate is over the feasible runs: 2 feasible runs here.
+        let c = report::counts(r.runs.iter());
+        assert_eq!(c.infeasible, 2);
+        assert_eq!(c.pass_rate().unwrap(), c.pass as f64 / 2.0, "{c:?}");
+        // Homing from power-up, then 1 -> 6 -> 1 with the clamps.
+        assert!(by("nominal").sim_s > 3.0, "{}", by("nominal").sim_s);
+        assert!(r.throughput.simulated_s >= r.runs.iter().map(|x| x.sim_s).sum::<f64>() - 1e-9);
+    }
+
+    #[test]
+    fn heat_map_marks_infeasible_cells_and_sweeps_are_reproducible() {
+        let text = r#"
+name = "hm"
+sequences = ["fast-travel"]
+[[controller]]
+preset = "pi-anti-windup"
+[sweep]
+seed = 4
+[sweep.grid]
+supply_v = [9, 14]
+m_total = [0.9, 1.1]
+"#;
+        let a = sweep(text);
+        let svg = report::heatmap_svg(&a, "m_total", "supply_v").unwrap();
+        assert!(svg.contains("class=\"cell infeasible\""), "{svg}");
+        assert!(svg.contains("class=\"cell pass\""), "{svg}");
+        assert!(report::spread_svg(&a).contains("class=\"run pass\""));
+        // Same file, same runs: seeds, plants, measurements, outcomes.
+        let b = sweep(text);
+        let key = |r: &SweepResult| {
+            r.runs
+                .iter()
+                .map(|x| {
+                    (
+                        x.seed,
+                        x.plant.to_text(),
+                        format!("{:?}", x.measurements),
+                        x.outcome,
+                    )
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(key(&a), key(&b));
+        // A shard gives exactly its share of the whole.
+        let c = Campaign::parse(text, "hm.toml").unwrap();
+        let opts = SweepOptions {
+            file: "hm.toml".into(),
+            threads: 1,
+            shard: Some((1, 2)),
+        };
+        let shard = run_sweep(&c, &opts, |_, _| {}).unwrap();
+        let whole: Vec<_> = key(&a).into_iter().skip(1).step_by(2).collect();
+        assert_eq!(key(&shard), whole);
+    }
+}

@@ -1,0 +1,370 @@
+//! What the physics allows a given plant, whatever the controller.
+//!
+//! From the model alone (eq. 1, 3, 6, 8, 16 with L_a neglected: its 0.9 ms
+//! time constant is 1 % of the mechanical one, and neglecting it only makes
+//! the bounds more generous), for a move in direction `d` (+1 towards the
+//! last slot) with the full supply U:
+//!
+//! ```text
+//! M·ds/dt = ±K·U − F_c + d·F_g − B·s,    K = K_t/(R_a·r_M),  B = K_f + K_t·K_e/(R_a·r_M²)
+//! F_g = −m_s·g·sin Φ  (gravity along the track, positive towards the last slot)
+//! ```
+//!
+//! * **break-away**: the motor at standstill gives at most `K·U`; the sledge
+//!   leaves rest in direction `d` only if `K·U + d·F_g > F_s`;
+//! * **top speed** `s_top = (K·U − F_c + d·F_g)/B`: a cruise reference the
+//!   sledge cannot reach within the oscillation band is missed by every
+//!   controller;
+//! * **minimum travel time** over a distance D from rest, arriving at most at
+//!   the arrival-speed limit: full forward, then full reverse (bang-bang, the
+//!   time-optimal control of this first-order system with a bounded input),
+//!   switched where full braking just reaches the arrival speed at D.
+//!
+//! These are lower bounds on what any controller achieves (the firmware's
+//! own reference profile and its 4 ms sampling only make things slower), so
+//! a run that misses a demand beyond them is `infeasible`, not `fail`.
+
+use sledge_plant::PlantParams;
+use sledge_protocol::SimCommand;
+
+use sledge_core::model::demands;
+use sledge_protocol::ModeRequest;
+
+use crate::eval::RunResult;
+use crate::plan::RunPlan;
+
+/// The plant one run is made on, as the physics sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Physics {
+    /// Total moving mass, kg.
+    pub mass_kg: f64,
+    /// Gravity along the track, N, positive towards the last slot.
+    pub gravity_n: f64,
+    /// Motor force per volt at standstill, N/V.
+    pub force_per_volt_n: f64,
+    /// Viscous + back-EMF drag, N/(m/s).
+    pub drag_n_per_m_s: f64,
+    pub supply_v: f64,
+    pub f_static_n: f64,
+    pub f_coulomb_n: f64,
+    pub slot_pitch_m: f64,
+}
+
+impl Physics {
+    /// From the plant parameters and the run's setup commands (added mass,
+    /// layout angle) as the device would apply them.
+    pub fn of(p: &PlantParams, setup: &[SimCommand]) -> Physics {
+        let (mut added, mut angle) = (p.added_mass_kg, p.layout_angle_deg);
+        for c in setup {
+            match *c {
+                SimCommand::SetAddedMass { mass_g } => added = f64::from(mass_g) * 1e-3,
+                SimCommand::SetLayoutAngle { angle_mdeg } => angle = f64::from(angle_mdeg) * 1e-3,
+                _ => {}
+            }
+        }
+        let k = p.k_t_nm_per_a / (p.r_a_ohm * p.r_m_m);
+        Physics {
+            mass_kg: p.m_total_kg + added,
+            gravity_n: -(p.m_sledge_kg + added) * p.g_m_s2 * angle.to_radians().sin(),
+            force_per_volt_n: k,
+            drag_n_per_m_s: p.k_viscous_n_per_m_s
+                + p.k_t_nm_per_a * p.k_e_v_s_per_rad / (p.r_a_ohm * p.r_m_m * p.r_m_m),
+            supply_v: p.supply_v,
+            f_static_n: p.f_static_n,
+            f_coulomb_n: p.f_coulomb_n,
+            slot_pitch_m: p.slot_pitch_m,
+        }
+    }
+
+    fn along(&self, d: f64) -> f64 {
+        d * self.gravity_n
+    }
+
+    /// Whether the motor can move the sledge from rest in direction `d`.
+    pub fn breaks_away(&self, d: f64) -> bool {
+        self.force_per_volt_n * self.supply_v + self.along(d) > self.f_static_n
+    }
+
+    /// Highest steady speed in direction `d`, m/s (0 if it cannot move).
+    pub fn top_speed_m_s(&self, d: f64) -> f64 {
+        let f = self.force_per_volt_n * self.supply_v - self.f_coulomb_n + self.along(d);
+        (f / self.drag_n_per_m_s).max(0.0)
+    }
+
+    /// Shortest time to travel `distance_m` in direction `d` from rest,
+    /// arriving no faster than `arrival_m_s`; `None` if impossible.
+    pub fn min_travel_s(&self, distance_m: f64, d: f64, arrival_m_s: f64) -> Option<f64> {
+        if distance_m <= 0.0 {
+            return Some(0.0);
+        }
+        if !self.breaks_away(d) || self.top_speed_m_s(d) <= 0.0 {
+            return None;
+        }
+        let (m, b) = (self.mass_kg, self.drag_n_per_m_s);
+        let ku = self.force_per_volt_n * self.supply_v;
+        let push = ku - self.f_coulomb_n + self.along(d);
+        // Full reverse: M·ds/dt = −A − B·s.
+        let a_brake = ku + self.f_coulomb_n - self.along(d);
+        if a_brake + b * arrival_m_s <= 0.0 {
+            // Gravity downhill beats full braking: it cannot arrive slowly.
+            return None;
+        }
+        // Braking from s to the arrival speed: time and distance (exact).
+        let brake = |s: f64| -> (f64, f64) {
+            if s <= arrival_m_s {
+                return (0.0, 0.0);
+            }
+            let r = ((a_brake + b * s) / (a_brake + b * arrival_m_s)).ln();
+            let t = m / b * r;
+            let x = m / b * ((s - arrival_m_s) - a_brake / b * r);
+            (t, x)
+        };
+        // Accelerating (exact exponential steps of the linear ODE).
+        let s_inf = push / b;
+        let tau = m / b;
+        let dt = 1e-4;
+        let e = (-dt / tau).exp();
+        let (mut t, mut x, mut s) = (0.0f64, 0.0f64, 0.0f64);
+        while t < 1_000.0 {
+            let (tb, xb) = brake(s);
+            if x + xb >= distance_m {
+                // Overshot the switch by < one step: a bound within 0.1 ms.
+                return Some(t + tb);
+            }
+            if s <= arrival_m_s && x >= distance_m {
+                return Some(t);
+            }
+            let s1 = s_inf + (s - s_inf) * e;
+            x += s_inf * dt + (s - s_inf) * tau * (1.0 - e);
+            s = s1;
+            t += dt;
+        }
+        None
+    }
+}
+
+/// One physical bound that makes a measured demand impossible.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Bound {
+    /// The measurement it explains.
+    pub measurement: String,
+    /// Human-readable: the bound and the limit.
+    pub why: String,
+}
+
+/// `a->b` inside `name[a->b]`.
+fn move_of(name: &str) -> Option<(u8, u8)> {
+    let inner = name.split_once('[')?.1.strip_suffix(']')?;
+    let (a, b) = inner.split_once("->")?;
+    Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
+}
+
+/// Why a move `a->b` is beyond the physics, if it is: the minimum travel
+/// time against the travel limit, the top speed against the cruise band.
+fn impossible_move(
+    plan: &RunPlan,
+    r: &RunResult,
+    phys: &Physics,
+    (a, b): (u8, u8),
+) -> (Option<String>, Option<String>) {
+    let d = if b > a { 1.0 } else { -1.0 };
+    let arrival = r.limits.arrival_speed_max_m_s;
+    let label = format!("{a}->{b}");
+    let measured = |kind: &str| {
+        r.measurements
+            .iter()
+            .find(|m| m.name == format!("{kind}[{label}]"))
+    };
+    let fast = plan.mode == ModeRequest::Fast;
+    let travel_limit = measured("travel_time")
+        .and_then(|m| m.high)
+        .unwrap_or(if fast {
+            r.limits.fast_travel_max_s
+        } else {
+            r.limits.slow_travel_max_s
+        });
+    let dist = f64::from(a.abs_diff(b)) * phys.slot_pitch_m;
+    let travel = match phys.min_travel_s(dist, d, arrival) {
+        None => Some(format!(
+            "{label} is impossible: the motor cannot drive the sledge that way, or not arrive below {arrival} m/s"
+        )),
+        Some(t) if t > travel_limit => Some(format!(
+            "{label}: minimum travel time {t:.3} s (full supply both ways) > limit {travel_limit} s"
+        )),
+        _ => None,
+    };
+    let reference = r
+        .moves
+        .iter()
+        .filter(|x| x.from_slot == a && x.to_slot == b)
+        .flat_map(|x| x.cruise.iter().map(|c| c.reference_m_s.abs()))
+        .fold(0.0, f64::max);
+    let reference = if reference > 0.0 {
+        reference
+    } else if fast {
+        demands::FAST_SPEED_M_S
+    } else {
+        demands::SLOW_SPEED_M_S
+    };
+    let band = measured("oscillation")
+        .and_then(|m| m.high)
+        .unwrap_or(r.limits.oscillation_max_percent);
+    let top = phys.top_speed_m_s(d);
+    let floor = reference * (1.0 - band / 100.0);
+    let speed = (top < floor).then(|| {
+        format!(
+            "{label}: top speed {top:.3} m/s at {} V < {floor:.3} m/s (cruise {reference} m/s − {band} %)",
+            phys.supply_v
+        )
+    });
+    (travel, speed)
+}
+
+/// For every failed measurement of `r` that the physics of `phys` rules
+/// out, the bound; plus whether the sledge can leave rest at all (if not,
+/// nothing can be judged and everything is explained).
+///
+/// A move whose travel time is beyond the physics explains its travel time,
+/// its not completing (`move_completed`, e.g. the core's stall rule tripping
+/// on a supply that cannot move it fast enough) and a device fault during
+/// it; a top speed below the cruise band explains its oscillation. Other
+/// failures (overshoot, arrival speed, clamping) stay the controller's.
+pub fn explain(plan: &RunPlan, r: &RunResult, phys: &Physics) -> (Vec<Bound>, bool) {
+    let stuck = !phys.breaks_away(1.0) || !phys.breaks_away(-1.0);
+    let mut bounds = Vec::new();
+    let mut faulted_impossible_move = None;
+    for m in r.failed_measurements() {
+        let kind = m.name.split('[').next().unwrap_or("");
+        let why = match move_of(&m.name) {
+            _ if stuck => Some(stuck_why(phys)),
+            Some(mv) => {
+                let (travel, speed) = impossible_move(plan, r, phys, mv);
+                match kind {
+                    "travel_time" => travel,
+                    "move_completed" => {
+                        if travel.is_some() {
+                            faulted_impossible_move = travel.clone();
+                        }
+                        travel
+                    }
+                    "oscillation" => speed,
+                    _ => None,
+                }
+            }
+            None => None,
+        };
+        if let Some(why) = why {
+            bounds.push(Bound {
+                measurement: m.name.clone(),
+                why,
+            });
+        }
+    }
+    if let Some(why) = faulted_impossible_move {
+        for m in r
+            .failed_measurements()
+            .filter(|m| m.name == "device_faults")
+        {
+            bounds.push(Bound {
+                measurement: m.name.clone(),
+                why: format!("a fault during an impossible move ({why})"),
+            });
+        }
+    }
+    (bounds, stuck)
+}
+
+/// Why a sledge that cannot leave rest is stuck.
+pub fn stuck_why(phys: &Physics) -> String {
+    format!(
+        "the motor cannot break the sledge away: stall force {:.2} N at {} V vs static friction {} N, gravity {:.2} N",
+        phys.force_per_volt_n * phys.supply_v,
+        phys.supply_v,
+        phys.f_static_n,
+        phys.gravity_n
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_nominal_plant_can_meet_fast_travel_a_weak_supply_cannot() {
+        let p = PlantParams::default();
+        let phys = Physics::of(&p, &[]);
+        assert!(phys.breaks_away(1.0) && phys.breaks_away(-1.0));
+        // 12 V ≈ 0.8 m/s (the model's r_M derivation): 14 V reaches more.
+        let top = phys.top_speed_m_s(1.0);
+        assert!((0.95..1.1).contains(&top), "{top}");
+        let t = phys.min_travel_s(0.5, 1.0, 0.3).unwrap();
+        assert!(t < demands::FAST_TRAVEL_MAX_S, "{t}");
+        // PI measures ~0.71-0.75 s: the bound is below what a controller gets.
+        assert!(t > 0.4, "{t}");
+        let weak = Physics::of(
+            &PlantParams {
+                supply_v: 9.0,
+                ..PlantParams::default()
+            },
+            &[],
+        );
+        assert!(weak.top_speed_m_s(1.0) < 0.72);
+        assert!(weak.min_travel_s(0.5, 1.0, 0.3).unwrap() > demands::FAST_TRAVEL_MAX_S);
+    }
+
+    #[test]
+    fn vertical_fast_travel_upwards_cannot_reach_cruise() {
+        let up = Physics::of(
+            &PlantParams::default(),
+            &[SimCommand::SetLayoutAngle { angle_mdeg: 90_000 }],
+        );
+        // The model's stated fact (model::M_SLEDGE_KG): no 0.8 m/s upwards.
+        assert!(up.top_speed_m_s(1.0) < 0.8 * 0.9);
+        assert!(up.top_speed_m_s(-1.0) > 0.8);
+    }
+
+    #[test]
+    fn a_sledge_the_motor_cannot_move() {
+        let p = PlantParams {
+            f_static_n: 20.0,
+            ..PlantParams::default()
+        };
+        let phys = Physics::of(&p, &[]);
+        assert!(!phys.breaks_away(1.0));
+        assert_eq!(phys.min_travel_s(0.5, 1.0, 0.3), None);
+    }
+
+    #[test]
+    fn the_bound_is_the_exact_time_of_bang_bang() {
+        // Constant force, no drag limit reached: compare with a fine Euler run.
+        let phys = Physics::of(&PlantParams::default(), &[]);
+        let t = phys.min_travel_s(0.1, 1.0, 0.0).unwrap();
+        let (m, b, ku, fc) = (
+            phys.mass_kg,
+            phys.drag_n_per_m_s,
+            phys.force_per_volt_n * phys.supply_v,
+            phys.f_coulomb_n,
+        );
+        let (mut best, dt) = (f64::INFINITY, 1e-6);
+        // Search the switch time: accelerate to it, brake until stopped.
+        for k in 1..400 {
+            let ts = k as f64 * 1e-3;
+            let (mut x, mut s, mut tt) = (0.0, 0.0, 0.0);
+            while tt < ts {
+                s += (ku - fc - b * s) / m * dt;
+                x += s * dt;
+                tt += dt;
+            }
+            while s > 0.0 {
+                s += (-ku - fc - b * s) / m * dt;
+                x += s.max(0.0) * dt;
+                tt += dt;
+            }
+            if x >= 0.1 {
+                best = tt;
+                break;
+            }
+        }
+        assert!((best - t).abs() < 2e-3, "bang-bang {best} vs bound {t}");
+    }
+}
