@@ -107,10 +107,7 @@ pub type Span = Option<(f64, f64)>;
 
 /// Per swept key: the range of values that passed and that failed (over
 /// the feasible runs), as the boundary of the passing region.
-pub fn boundaries(
-    r: &SweepResult,
-    runs: &[&SweepRun],
-) -> Vec<(String, Span, Span)> {
+pub fn boundaries(r: &SweepResult, runs: &[&SweepRun]) -> Vec<(String, Span, Span)> {
     let span = |it: &mut dyn Iterator<Item = f64>| {
         it.fold(None, |acc: Option<(f64, f64)>, v| {
             Some(acc.map_or((v, v), |(lo, hi)| (lo.min(v), hi.max(v))))
@@ -292,6 +289,7 @@ pub fn to_json(r: &SweepResult) -> Value {
             "measurements": x.measurements.iter().map(|m| json!({
                 "name": m.name, "value": number(m.value), "unit": m.unit,
                 "low": m.low, "high": m.high, "verdict": m.verdict.as_str(),
+                "note": m.note,
             })).collect::<Vec<_>>(),
             "simulated_s": x.sim_s,
             "reproduce": x.reproduce,
