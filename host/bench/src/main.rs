@@ -5,17 +5,16 @@
 //! could not judge (link, handshake, timeout, bad input).
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use sledge_bench::eval::{RunData, RunResult, Verdict};
-use sledge_bench::link::{serial_connector, Link, LinkConfig, DEFAULT_BAUD};
+use sledge_bench::link::{serial_connector, LinkConfig, LinkHandle, DEFAULT_BAUD};
 use sledge_bench::plan::{self, RunPlan};
 use sledge_bench::ports::{self, PortSpec};
 use sledge_bench::runner::{run_plan, RunOutput, RunSettings};
 use sledge_bench::{daemon, record, replay, report};
+use tokio_util::sync::CancellationToken;
 
 #[derive(Parser)]
 #[command(name = "sledge-bench", version, about)]
@@ -313,7 +312,7 @@ async fn run_local(
     seed: u64,
     campaign: CampaignFile,
 ) -> Result<Vec<RunOutput>> {
-    let cancel = Arc::new(AtomicBool::new(false));
+    let cancel = CancellationToken::new();
     spawn_signal_watch(cancel.clone());
     // Keeps the virtual device alive for the whole session.
     let mut _virtual = None;
@@ -343,21 +342,23 @@ async fn run_local(
         virtual_seed,
         campaign,
     };
-    let mut link = Link::connect(serial_connector(spec.clone(), baud), LinkConfig::default())
-        .await
-        .with_context(|| format!("connecting to {spec}"))?;
+    let connect = LinkHandle::connect(serial_connector(spec.clone(), baud), LinkConfig::default());
+    let link = tokio::select! {
+        l = connect => l.with_context(|| format!("connecting to {spec}"))?,
+        _ = cancel.cancelled() => bail!("cancelled while connecting to {spec}"),
+    };
     let mut outputs = Vec::new();
     // Progress on stderr: stdout carries the report (or the JSON).
     let mut progress = report::Progress::lines(plans.len(), Box::new(std::io::stderr()));
     for mut plan in plans {
-        if cancel.load(Ordering::Relaxed) {
+        if cancel.is_cancelled() {
             break;
         }
         if plan.plant_seed.is_none() {
             plan.plant_seed = virtual_seed;
         }
         progress.start_run(&plan);
-        let out = run_plan(&mut link, &plan, &settings, cancel.clone()).await?;
+        let out = run_plan(&link, &plan, &settings, &cancel).await?;
         progress.finish_run(&out.result);
         eprintln!("    {}", out.counters.summary());
         outputs.push(out);
@@ -366,22 +367,39 @@ async fn run_local(
     Ok(outputs)
 }
 
-fn spawn_signal_watch(cancel: Arc<AtomicBool>) {
+/// First Ctrl-C (or SIGTERM): cancel (motor off, recording finished).
+/// A second one: leave at once.
+fn spawn_signal_watch(cancel: CancellationToken) {
     tokio::spawn(async move {
-        let term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate());
-        match term {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {}
-                    _ = term.recv() => {}
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+        let mut signals = 0;
+        loop {
+            let term_recv = async {
+                match term.as_mut() {
+                    Some(t) => t.recv().await,
+                    None => std::future::pending().await,
                 }
+            };
+            tokio::select! {
+                r = tokio::signal::ctrl_c() => {
+                    if r.is_err() {
+                        return;
+                    }
+                }
+                _ = term_recv => {}
             }
-            Err(_) => {
-                tokio::signal::ctrl_c().await.ok();
+            signals += 1;
+            if signals == 1 {
+                eprintln!(
+                    "stopping: motor off, finishing the recording (Ctrl-C again to quit now)"
+                );
+                cancel.cancel();
+            } else {
+                eprintln!("stopped: quitting without waiting");
+                std::process::exit(130);
             }
         }
-        eprintln!("stopping: motor off, finishing the recording");
-        cancel.store(true, Ordering::Relaxed);
     });
 }
 

@@ -1,21 +1,23 @@
 //! Executes a [`RunPlan`] over the link and collects [`RunData`].
 //!
-//! The [`Collector`] is fed from the link's tap, the same stream the
-//! recorder writes to `/raw/rx`; replay feeds the recorded bytes through the
-//! same [`Collector`], so live and replayed `RunData` agree by construction.
+//! The [`Collector`] is fed from the link's ordered frame stream, attached
+//! in the same step as the recorder's tap, so it sees exactly what the
+//! recorder writes to `/raw/rx`; replay feeds the recorded bytes through
+//! the same [`Collector`], so live and replayed `RunData` agree by
+//! construction.
 //! Time inside a run is device time (ticks): the virtual device may run far
 //! faster than real time. Wall-clock bounds only catch a device that hangs.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use tokio_util::sync::CancellationToken;
 
 use sledge_protocol::{
     Command, DeviceKind, DeviceMessage, EventKind, Flags, Hello, HostMessage, SledgeState,
 };
 
 use crate::eval::{DuringOutcome, Reply, RunData, StepOutcome};
-use crate::link::{Answer, Link, LinkError, Tap, TapFn};
+use crate::link::{Answer, Frames, LinkError, LinkHandle, LinkItem, TapFn};
 use crate::plan::{DuringAction, RunPlan, Step};
 use crate::record::RecorderTap;
 
@@ -72,58 +74,48 @@ impl Collector {
     }
 }
 
-/// Shared between the tap and the runner.
-pub type SharedCollector = Arc<Mutex<Collector>>;
-
-/// A tap that feeds the collector and, if recording, the recorder.
-pub fn collecting_tap(col: SharedCollector, rec: Option<RecorderTap>) -> TapFn {
-    Box::new(move |t: Tap| {
-        if let Tap::Rx { frame: Some(f), .. } = &t {
-            if let Ok(mut c) = col.lock() {
-                c.push(&f.message);
-            }
-        }
-        if let Some(r) = &rec {
-            r.tap(t);
-        }
-    })
-}
-
 /// What ended a run early.
 #[derive(Debug, thiserror::Error)]
 enum Abort {
     #[error("{0}")]
     Link(#[from] LinkError),
-    #[error("cancelled (Ctrl-C)")]
+    #[error("cancelled (Ctrl-C or client gone)")]
     Cancelled,
     #[error("{0}")]
     Bench(String),
 }
 
-pub struct Runner<'a> {
-    link: &'a mut Link,
-    /// Board resets seen before the run; more during it abort the run.
-    resets_at_start: u64,
-    col: SharedCollector,
+/// Drives one plan over a [`LinkHandle`]. It owns the link's ordered frame
+/// stream for the run and feeds its own [`Collector`]; the recorder saw
+/// every frame first (the link's tap).
+pub struct Runner {
+    link: LinkHandle,
+    frames: Frames,
+    col: Collector,
     rec: Option<RecorderTap>,
-    cancel: Arc<AtomicBool>,
+    cancel: CancellationToken,
     period_us: u32,
 }
 
-impl<'a> Runner<'a> {
-    /// Installs the collecting tap on `link` for the duration of the run.
-    pub fn new(link: &'a mut Link, rec: Option<RecorderTap>, cancel: Arc<AtomicBool>) -> Self {
-        let col = Arc::new(Mutex::new(Collector::new(link.hello().copied())));
-        link.set_tap(Some(collecting_tap(col.clone(), rec.clone())));
-        let period_us = link
-            .hello()
+impl Runner {
+    /// Attaches the recorder tap and this runner's frame stream to `link`
+    /// for the duration of the run.
+    pub async fn new(
+        link: &LinkHandle,
+        rec: Option<RecorderTap>,
+        cancel: CancellationToken,
+    ) -> Self {
+        let tap: Option<TapFn> = rec.clone().map(|r| Box::new(move |t| r.tap(t)) as TapFn);
+        let frames = link.attach(tap).await;
+        let hello = link.hello();
+        let period_us = hello
             .map(|h| h.control_period_us)
             .filter(|p| *p > 0)
             .unwrap_or(4_000);
         Runner {
-            resets_at_start: link.counters().device_resets,
-            link,
-            col,
+            link: link.clone(),
+            frames,
+            col: Collector::new(hello),
             rec,
             cancel,
             period_us,
@@ -135,19 +127,34 @@ impl<'a> Runner<'a> {
     }
 
     fn last_tick(&self) -> Option<u32> {
-        self.col.lock().ok().and_then(|c| c.last_tick)
+        self.col.last_tick
     }
 
-    fn cancelled(&self) -> bool {
-        self.cancel.load(Ordering::Relaxed)
+    /// One item from the link into the collector.
+    fn take(&mut self, item: Option<LinkItem>) -> Result<(), Abort> {
+        match item {
+            Some(LinkItem::Frame(f)) => {
+                self.col.push(&f.message);
+                Ok(())
+            }
+            Some(LinkItem::Lost(why)) => Err(LinkError::Lost(why).into()),
+            Some(LinkItem::Up(_)) => Ok(()),
+            // A board that rebooted mid-run lost its state: the run cannot be judged.
+            Some(LinkItem::DeviceReset(why)) => {
+                Err(Abort::Bench(format!("device reset during the run ({why})")))
+            }
+            None if self.frames.overflowed() => Err(Abort::Bench(
+                "the runner fell behind the link (frames dropped; the recording has them)".into(),
+            )),
+            None => Err(LinkError::Lost("link closed".into()).into()),
+        }
     }
 
-    /// A board that rebooted mid-run lost its state: the run cannot be judged.
-    fn check_reset(&self) -> Result<(), Abort> {
-        if self.link.counters().device_resets > self.resets_at_start {
-            return Err(Abort::Bench(
-                "device reset during the run (unexpected Hello or device tick went back)".into(),
-            ));
+    /// Everything already received, into the collector (before a command,
+    /// so what the command causes is told apart from what came before).
+    fn drain(&mut self) -> Result<(), Abort> {
+        while let Some(item) = self.frames.try_recv() {
+            self.take(Some(item))?;
         }
         Ok(())
     }
@@ -159,46 +166,42 @@ impl<'a> Runner<'a> {
         device_ms: u32,
         mut done: impl FnMut(&Collector) -> bool,
     ) -> Result<bool, Abort> {
+        self.drain()?;
         let start_tick = self.last_tick();
         let limit = self.ticks(device_ms);
         // A device far slower than real time is broken; 3× plus slack.
         let wall = Duration::from_millis(u64::from(device_ms) * 3 + 3_000);
-        let started = Instant::now();
+        let deadline = tokio::time::Instant::now() + wall;
         loop {
-            {
-                let c = self
-                    .col
-                    .lock()
-                    .map_err(|_| Abort::Bench("poisoned".into()))?;
-                if done(&c) {
-                    return Ok(true);
-                }
-                if let (Some(s), Some(now)) = (start_tick.or(c.last_tick), c.last_tick) {
-                    if now.wrapping_sub(s) >= limit {
-                        return Ok(false);
-                    }
+            if done(&self.col) {
+                return Ok(true);
+            }
+            if let (Some(s), Some(now)) = (start_tick.or(self.col.last_tick), self.col.last_tick) {
+                if now.wrapping_sub(s) >= limit {
+                    return Ok(false);
                 }
             }
-            if self.cancelled() {
-                return Err(Abort::Cancelled);
-            }
-            self.check_reset()?;
-            if started.elapsed() >= wall {
-                return Ok(false);
-            }
-            match self.link.recv(Duration::from_millis(100)).await {
-                Ok(_) | Err(LinkError::Timeout(..)) => {}
-                Err(e) => return Err(e.into()),
-            }
+            let item = tokio::select! {
+                biased;
+                _ = self.cancel.cancelled() => return Err(Abort::Cancelled),
+                item = self.frames.recv() => item,
+                _ = tokio::time::sleep_until(deadline) => return Ok(false),
+            };
+            self.take(item)?;
         }
     }
 
     async fn command(&mut self, msg: HostMessage) -> Result<Reply, Abort> {
-        if self.cancelled() {
+        if self.cancel.is_cancelled() {
             return Err(Abort::Cancelled);
         }
-        self.check_reset()?;
-        match self.link.command(msg).await {
+        self.drain()?;
+        let answer = tokio::select! {
+            biased;
+            _ = self.cancel.cancelled() => return Err(Abort::Cancelled),
+            a = self.link.command(msg) => a,
+        };
+        match answer {
             Ok(Answer::Ack) => Ok(Reply::Ack),
             Ok(Answer::Nack(r)) => Ok(Reply::Nack(r)),
             Err(LinkError::NoAnswer { .. }) => Ok(Reply::NoReply),
@@ -207,7 +210,7 @@ impl<'a> Runner<'a> {
     }
 
     fn events_len(&self) -> usize {
-        self.col.lock().map(|c| c.data.events.len()).unwrap_or(0)
+        self.col.data.events.len()
     }
 
     /// Brings the device to a known state: full telemetry, no fault, homed.
@@ -220,10 +223,7 @@ impl<'a> Runner<'a> {
         // Wait for one telemetry frame to learn the state.
         self.pump(1_000, |c| c.last_tick.is_some()).await?;
         let (faulted, homed) = {
-            let c = self
-                .col
-                .lock()
-                .map_err(|_| Abort::Bench("poisoned".into()))?;
+            let c = &self.col;
             (
                 c.last_flags.contains(Flags::FAULT) || c.last_state == Some(SledgeState::Fault),
                 c.last_flags.contains(Flags::HOMED),
@@ -263,17 +263,21 @@ impl<'a> Runner<'a> {
                 if let Some(r) = &self.rec {
                     r.log(crate::record::schemas::LOG_ERROR, "runner", &why);
                 }
-                if matches!(abort, Abort::Link(ref e) if e.is_lost()) {
-                    // Stop the motor as soon as the device is back.
-                    match self.link.reconnect().await {
-                        Ok(_) => {
-                            self.link.emergency_stop(&why).await;
+                if !self.link.is_connected() {
+                    // Stop the motor as soon as the device is back (the
+                    // link task reconnects); Ctrl-C ends the wait.
+                    let wait = self.link.config().reconnect_deadline;
+                    let back = tokio::select! {
+                        r = self.link.wait_up(wait) => r.map(|_| ()),
+                        _ = self.cancel.cancelled(), if !matches!(abort, Abort::Cancelled) => {
+                            Err(LinkError::Lost("cancelled while reconnecting".into()))
                         }
-                        Err(e) => tracing::error!(%e, "device not back after link loss"),
+                    };
+                    if let Err(e) = back {
+                        tracing::error!(%e, "device not back after link loss");
                     }
-                } else {
-                    self.link.emergency_stop(&why).await;
                 }
+                self.link.emergency_stop(&why).await;
                 Some(why)
             }
         };
@@ -290,8 +294,15 @@ impl<'a> Runner<'a> {
             self.record_step(&o);
             outcomes.push(o);
         }
-        self.link.set_tap(None);
-        let mut data = self.col.lock().map(|c| c.data.clone()).unwrap_or_default();
+        // Detach, then take what is still queued: the collector ends with
+        // exactly the frames the recorder got, as replay will see them.
+        self.link.detach().await;
+        while let Some(item) = self.frames.recv().await {
+            if let LinkItem::Frame(f) = item {
+                self.col.push(&f.message);
+            }
+        }
+        let mut data = std::mem::take(&mut self.col.data);
         data.step_outcomes = outcomes;
         data.bench_error = bench_error;
         data
@@ -448,7 +459,7 @@ impl<'a> Runner<'a> {
             }
         }
         // The event that ended the step may be newer than the last telemetry.
-        out.end_tick = self.col.lock().ok().and_then(|c| c.last_device_tick);
+        out.end_tick = self.col.last_device_tick;
         Ok(out)
     }
 }
@@ -550,10 +561,10 @@ fn run_record(
 /// Records, runs and judges one plan. Only recording I/O errors escape;
 /// everything the bench hits on the way is in the result as `error`.
 pub async fn run_plan(
-    link: &mut Link,
+    link: &LinkHandle,
     plan: &RunPlan,
     settings: &RunSettings,
-    cancel: Arc<AtomicBool>,
+    cancel: &CancellationToken,
 ) -> Result<RunOutput, crate::record::RecordError> {
     use crate::record::{meta, run_file_name, Recorder};
     use crate::replay::keys;
@@ -568,20 +579,33 @@ pub async fn run_plan(
     let reconnect_error = if link.is_connected() {
         None
     } else {
-        link.reconnect().await.err().map(|e| e.to_string())
+        // The link task is reconnecting; wait for it, Ctrl-C ends the wait.
+        tokio::select! {
+            r = link.wait_up(link.config().reconnect_deadline) => r.err().map(|e| e.to_string()),
+            _ = cancel.cancelled() => Some("cancelled while reconnecting".to_string()),
+        }
     };
-    if let Some(h) = link.hello() {
+    let hello = link.hello();
+    if let Some(h) = hello {
         rec.set_period_us(h.control_period_us);
     }
-    rec.metadata(meta::RUN, run_record(plan, link.hello(), settings, &run_id));
+    rec.metadata(
+        meta::RUN,
+        run_record(plan, hello.as_ref(), settings, &run_id),
+    );
     if let Some((name, bytes)) = &settings.campaign {
         rec.attach(name, "application/toml", bytes.clone());
     }
     let data = match reconnect_error {
-        None => Runner::new(link, Some(rec.tap()), cancel).run(plan).await,
+        None => {
+            Runner::new(link, Some(rec.tap()), cancel.clone())
+                .await
+                .run(plan)
+                .await
+        }
         Some(e) => {
             let mut d = RunData {
-                hello: link.hello().copied(),
+                hello,
                 bench_error: Some(format!("device not connected: {e}")),
                 ..RunData::default()
             };
@@ -669,7 +693,7 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn live_run_data_equals_what_replay_rebuilds_from_the_recording() {
-        let mut link = Link::connect(duplex_connector(), LinkConfig::default())
+        let link = LinkHandle::connect(duplex_connector(), LinkConfig::default())
             .await
             .unwrap();
         let dir = tempfile::tempdir().unwrap();
@@ -681,8 +705,8 @@ mod tests {
             campaign: None,
         };
         let plan = fast_travel();
-        let cancel = Arc::new(AtomicBool::new(false));
-        let out = run_plan(&mut link, &plan, &settings, cancel).await.unwrap();
+        let cancel = CancellationToken::new();
+        let out = run_plan(&link, &plan, &settings, &cancel).await.unwrap();
         let d = &out.data;
         assert_eq!(d.bench_error, None);
         assert_eq!(d.step_outcomes.len(), plan.steps.len());
@@ -715,16 +739,17 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn cancel_stops_the_motor_and_is_a_bench_error() {
-        let mut link = Link::connect(duplex_connector(), LinkConfig::default())
+        let link = LinkHandle::connect(duplex_connector(), LinkConfig::default())
             .await
             .unwrap();
-        let cancel = Arc::new(AtomicBool::new(false));
+        let cancel = CancellationToken::new();
         let flag = cancel.clone();
         tokio::spawn(async move {
             tokio::time::sleep(std::time::Duration::from_millis(150)).await;
-            flag.store(true, Ordering::Relaxed);
+            flag.cancel();
         });
-        let data = Runner::new(&mut link, None, cancel)
+        let data = Runner::new(&link, None, cancel)
+            .await
             .run(&fast_travel())
             .await;
         assert!(
@@ -736,9 +761,11 @@ mod tests {
         );
         assert!(data.step_outcomes.iter().any(|o| o.reply == Reply::NotSent));
         // The EmergencyStop put the device into its fault state.
+        let mut frames = link.attach(None).await;
         let mut stopped = false;
         for _ in 0..100 {
-            if let Ok(f) = link.recv(std::time::Duration::from_secs(1)).await {
+            let next = tokio::time::timeout(std::time::Duration::from_secs(1), frames.recv());
+            if let Ok(Some(LinkItem::Frame(f))) = next.await {
                 if let DeviceMessage::Telemetry(t) = f.message {
                     stopped |= t.state == SledgeState::Fault;
                 }

@@ -7,16 +7,18 @@ pub mod client;
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{mpsc, oneshot};
+use tokio::task::JoinSet;
+use tokio_util::sync::CancellationToken;
 
 use crate::eval::RunResult;
-use crate::link::{serial_connector, Link, LinkConfig, LinkCounters, DEFAULT_BAUD};
+use crate::link::{serial_connector, LinkConfig, LinkCounters, LinkHandle, DEFAULT_BAUD};
 use crate::plan::RunPlan;
 use crate::ports::PortSpec;
 use crate::record::{run_file_name, Recorder};
@@ -123,15 +125,43 @@ pub enum DaemonError {
     Port(#[from] crate::ports::PortError),
 }
 
-enum BoardCmd {
-    Run(Vec<RunPlan>, oneshot::Sender<Answer>),
-    Status(oneshot::Sender<BoardStatus>),
+/// A run request handed to a board's task.
+struct RunJob {
+    plans: Vec<RunPlan>,
+    /// Cancelled when the client goes away or the daemon stops.
+    cancel: CancellationToken,
+    reply: oneshot::Sender<Answer>,
+}
+
+/// What `status` reads without asking the board's task (it may be busy).
+#[derive(Default)]
+struct BoardShared {
+    busy: AtomicBool,
+    recording: Mutex<Option<PathBuf>>,
 }
 
 struct Board {
     label: String,
-    tx: mpsc::Sender<BoardCmd>,
+    link: LinkHandle,
+    shared: Arc<BoardShared>,
+    jobs: mpsc::Sender<RunJob>,
 }
+
+impl Board {
+    fn status(&self) -> BoardStatus {
+        let s = self.link.status();
+        BoardStatus {
+            port: self.label.clone(),
+            connected: s.is_up(),
+            busy: self.shared.busy.load(Ordering::Relaxed),
+            recording: self.shared.recording.lock().ok().and_then(|r| r.clone()),
+            counters: s.counters,
+        }
+    }
+}
+
+/// Pause after a failed `accept` (out of file descriptors): no busy loop.
+const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 
 /// Runs until `stop` arrives or SIGINT/SIGTERM.
 pub async fn run(args: DaemonArgs) -> Result<(), anyhow::Error> {
@@ -150,43 +180,65 @@ pub async fn run(args: DaemonArgs) -> Result<(), anyhow::Error> {
     let listener =
         UnixListener::bind(&socket).map_err(|e| DaemonError::Socket(socket.clone(), e))?;
     eprintln!("daemon listening on {}", socket.display());
-    let stop = Arc::new(AtomicBool::new(false));
+    let shutdown = CancellationToken::new();
+    let cfg = LinkConfig {
+        reconnect_deadline: Duration::from_secs(5),
+        ..LinkConfig::default()
+    };
     let mut boards = Vec::new();
-    let mut tasks = Vec::new();
+    let mut board_tasks = JoinSet::new();
     for spec in specs {
-        let (tx, rx) = mpsc::channel(4);
+        let (jobs, rx) = mpsc::channel(4);
         let label = spec.to_string();
-        tasks.push(tokio::spawn(board_task(
-            spec,
+        let link = LinkHandle::spawn(serial_connector(spec, args.baud), cfg.clone());
+        let shared = Arc::new(BoardShared::default());
+        board_tasks.spawn(board_task(
+            label.clone(),
+            link.clone(),
             args.clone(),
             rx,
-            stop.clone(),
-        )));
-        boards.push(Board { label, tx });
+            shared.clone(),
+            shutdown.clone(),
+        ));
+        boards.push(Board {
+            label,
+            link,
+            shared,
+            jobs,
+        });
     }
     let boards = Arc::new(boards);
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
-    let (stop_tx, mut stop_rx) = mpsc::channel::<()>(1);
+    let mut clients = JoinSet::new();
     loop {
         tokio::select! {
             _ = tokio::signal::ctrl_c() => break,
             _ = term.recv() => break,
-            _ = stop_rx.recv() => break,
-            conn = listener.accept() => {
-                let Ok((stream, _)) = conn else { continue };
-                let boards = boards.clone();
-                let stop_tx = stop_tx.clone();
-                tokio::spawn(async move {
-                    if let Err(e) = serve_client(stream, &boards, stop_tx).await {
-                        tracing::warn!(%e, "daemon client");
-                    }
-                });
-            }
+            _ = shutdown.cancelled() => break,
+            Some(_) = clients.join_next() => {}
+            conn = listener.accept() => match conn {
+                Ok((stream, _)) => {
+                    let boards = boards.clone();
+                    let shutdown = shutdown.clone();
+                    clients.spawn(async move {
+                        if let Err(e) = serve_client(stream, &boards, shutdown).await {
+                            tracing::warn!(%e, "daemon client");
+                        }
+                    });
+                }
+                Err(e) => {
+                    tracing::warn!(%e, "daemon: accept failed; backing off");
+                    tokio::time::sleep(ACCEPT_BACKOFF).await;
+                }
+            },
         }
     }
-    stop.store(true, Ordering::Relaxed);
-    for t in tasks {
-        t.await.ok();
+    // Runs in progress are cancelled (emergency stop) and recordings finished.
+    shutdown.cancel();
+    while board_tasks.join_next().await.is_some() {}
+    clients.abort_all();
+    for b in boards.iter() {
+        b.link.shutdown();
     }
     let _ = std::fs::remove_file(&socket);
     Ok(())
@@ -195,7 +247,7 @@ pub async fn run(args: DaemonArgs) -> Result<(), anyhow::Error> {
 async fn serve_client(
     stream: UnixStream,
     boards: &[Board],
-    stop: mpsc::Sender<()>,
+    shutdown: CancellationToken,
 ) -> std::io::Result<()> {
     let (r, mut w) = stream.into_split();
     let mut lines = BufReader::new(r).lines();
@@ -207,21 +259,12 @@ async fn serve_client(
             message: format!("malformed request: {e}"),
         },
         Ok(Request::Stop) => {
-            stop.send(()).await.ok();
+            shutdown.cancel();
             Answer::Stopping
         }
-        Ok(Request::Status) => {
-            let mut out = Vec::new();
-            for b in boards {
-                let (tx, rx) = oneshot::channel();
-                if b.tx.send(BoardCmd::Status(tx)).await.is_ok() {
-                    if let Ok(s) = rx.await {
-                        out.push(s);
-                    }
-                }
-            }
-            Answer::Status { boards: out }
-        }
+        Ok(Request::Status) => Answer::Status {
+            boards: boards.iter().map(Board::status).collect(),
+        },
         Ok(Request::Run { plans, port }) => {
             let board = match &port {
                 None => boards.first(),
@@ -232,14 +275,35 @@ async fn serve_client(
                     message: format!("no such board {port:?}"),
                 },
                 Some(b) => {
-                    let (tx, rx) = oneshot::channel();
-                    match b.tx.send(BoardCmd::Run(plans, tx)).await {
+                    let cancel = shutdown.child_token();
+                    let (reply, rx) = oneshot::channel();
+                    let job = RunJob {
+                        plans,
+                        cancel: cancel.clone(),
+                        reply,
+                    };
+                    match b.jobs.send(job).await {
                         Err(_) => Answer::Error {
                             message: "board task gone".into(),
                         },
-                        Ok(()) => rx.await.unwrap_or(Answer::Error {
-                            message: "board task gone".into(),
-                        }),
+                        Ok(()) => {
+                            // The client going away (Ctrl-C) cancels its run.
+                            let gone = async { while let Ok(Some(_)) = lines.next_line().await {} };
+                            tokio::pin!(rx);
+                            tokio::select! {
+                                a = &mut rx => a.unwrap_or(Answer::Error {
+                                    message: "board task gone".into(),
+                                }),
+                                _ = gone => {
+                                    tracing::info!("daemon: client gone; cancelling its run");
+                                    cancel.cancel();
+                                    // The board stops the motor and finishes
+                                    // the recording; nobody reads the answer.
+                                    rx.await.ok();
+                                    return Ok(());
+                                }
+                            }
+                        }
                     }
                 }
             }
@@ -253,19 +317,16 @@ async fn serve_client(
     w.flush().await
 }
 
-/// One board: keep the link up, record between runs, run on request.
+/// One board: record continuously between runs (files rotated by time),
+/// run on request. The link task keeps the connection up on its own.
 async fn board_task(
-    spec: PortSpec,
+    label: String,
+    link: LinkHandle,
     args: DaemonArgs,
-    mut rx: mpsc::Receiver<BoardCmd>,
-    stop: Arc<AtomicBool>,
+    mut jobs: mpsc::Receiver<RunJob>,
+    shared: Arc<BoardShared>,
+    shutdown: CancellationToken,
 ) {
-    let label = spec.to_string();
-    let cfg = LinkConfig {
-        reconnect_deadline: Duration::from_secs(5),
-        ..LinkConfig::default()
-    };
-    let mut link: Option<Link> = None;
     let mut recorder: Option<(Recorder, Instant)> = None;
     let settings = RunSettings {
         out_dir: args.out.clone(),
@@ -275,30 +336,14 @@ async fn board_task(
         campaign: None,
     };
     let rotate = Duration::from_secs(args.rotate_s.max(1));
-    while !stop.load(Ordering::Relaxed) {
-        // (Re)connect.
-        let l = match link.as_mut() {
-            Some(l) if l.is_connected() => l,
-            _ => {
-                recorder = None;
-                match Link::connect(serial_connector(spec.clone(), args.baud), cfg.clone()).await {
-                    Ok(l) => link.insert(l),
-                    Err(e) => {
-                        tracing::warn!(%e, port = %label, "daemon: board not reachable");
-                        if let Ok(cmd) =
-                            tokio::time::timeout(Duration::from_secs(1), rx.recv()).await
-                        {
-                            answer_unavailable(cmd, &label, &e.to_string());
-                        }
-                        continue;
-                    }
-                }
-            }
-        };
-        // Continuous recording, rotated by time.
-        if recorder.as_ref().is_none_or(|(_, t)| t.elapsed() >= rotate) {
+    let mut status = link.watch_status();
+    loop {
+        // Continuous recording while the board is there, rotated by time.
+        let up = link.is_connected();
+        let due = recorder.as_ref().is_none_or(|(_, t)| t.elapsed() >= rotate);
+        if up && due {
             if let Some((r, _)) = recorder.take() {
-                l.set_tap(None);
+                link.set_tap(None).await;
                 if let Err(e) = r.finish() {
                     tracing::warn!(%e, "daemon: continuous recording");
                 }
@@ -308,90 +353,79 @@ async fn board_task(
             match Recorder::create(&path) {
                 Ok(r) => {
                     let tap = r.tap();
-                    l.set_tap(Some(Box::new(move |t| tap.tap(t))));
+                    link.set_tap(Some(Box::new(move |t| tap.tap(t)))).await;
+                    set_recording(&shared, Some(path));
                     recorder = Some((r, Instant::now()));
                 }
                 Err(e) => tracing::warn!(%e, "daemon: cannot record"),
             }
         }
+        let next_rotation = recorder
+            .as_ref()
+            .map(|(_, t)| rotate.saturating_sub(t.elapsed()))
+            .unwrap_or(Duration::from_secs(3600));
         tokio::select! {
-            cmd = rx.recv() => match cmd {
-                None => break,
-                Some(BoardCmd::Status(tx)) => {
-                    tx.send(BoardStatus {
-                        port: label.clone(),
-                        connected: l.is_connected(),
-                        busy: false,
-                        recording: recorder.as_ref().map(|(r, _)| r.path().to_path_buf()),
-                        counters: l.counters(),
-                    }).ok();
+            _ = shutdown.cancelled() => break,
+            // Up or down: start or keep the continuous recording.
+            r = async { status.wait_for(|s| s.is_up() != up).await.map(|_| ()) } => {
+                if r.is_err() {
+                    break; // the link task ended
                 }
-                Some(BoardCmd::Run(plans, tx)) => {
-                    // The run records into its own file.
-                    l.set_tap(None);
-                    if let Some((r, _)) = recorder.take() {
-                        r.finish().ok();
-                    }
-                    // Daemon shutdown (SIGINT/SIGTERM, `stop`) cancels the run.
-                    let cancel = stop.clone();
-                    let mut results = Vec::new();
-                    let mut data = Vec::new();
-                    let mut recordings = Vec::new();
-                    let mut failure = None;
-                    for p in &plans {
-                        match run_plan(l, p, &settings, cancel.clone()).await {
-                            Ok(o) => {
-                                results.push(o.result);
-                                data.push(o.data);
-                                recordings.extend(o.recording);
-                            }
-                            Err(e) => { failure = Some(e.to_string()); break; }
-                        }
-                    }
-                    let answer = match failure {
-                        Some(message) => Answer::Error { message },
-                        None => Answer::Results { results, data, recordings },
-                    };
-                    tx.send(answer).ok();
+            }
+            _ = tokio::time::sleep(next_rotation) => {}
+            job = jobs.recv() => {
+                let Some(job) = job else { break };
+                shared.busy.store(true, Ordering::Relaxed);
+                // The run records into its own file.
+                if let Some((r, _)) = recorder.take() {
+                    link.set_tap(None).await;
+                    r.finish().ok();
                 }
-            },
-            r = l.recv(Duration::from_millis(200)) => {
-                if let Err(e) = r {
-                    if e.is_lost() {
-                        tracing::warn!(%e, port = %label, "daemon: link lost, reconnecting");
-                        if let Err(e) = l.reconnect().await {
-                            tracing::warn!(%e, "daemon: reconnect failed");
-                            link = None;
-                        }
-                    }
-                }
+                set_recording(&shared, None);
+                let answer = run_jobs(&link, &job, &settings).await;
+                job.reply.send(answer).ok();
+                shared.busy.store(false, Ordering::Relaxed);
             }
         }
     }
     if let Some((r, _)) = recorder.take() {
+        link.set_tap(None).await;
         r.finish().ok();
+    }
+    set_recording(&shared, None);
+}
+
+fn set_recording(shared: &BoardShared, path: Option<PathBuf>) {
+    if let Ok(mut r) = shared.recording.lock() {
+        *r = path;
     }
 }
 
-fn answer_unavailable(cmd: Option<BoardCmd>, label: &str, why: &str) {
-    match cmd {
-        Some(BoardCmd::Run(_, tx)) => {
-            tx.send(Answer::Error {
-                message: format!("board {label} not reachable: {why}"),
-            })
-            .ok();
+async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> Answer {
+    let mut results = Vec::new();
+    let mut data = Vec::new();
+    let mut recordings = Vec::new();
+    for p in &job.plans {
+        if job.cancel.is_cancelled() {
+            break;
         }
-        Some(BoardCmd::Status(tx)) => {
-            tx.send(BoardStatus {
-                port: label.to_string(),
-                connected: false,
-                busy: false,
-                recording: None,
-                counters: LinkCounters::default(),
-            })
-            .ok();
+        match run_plan(link, p, settings, &job.cancel).await {
+            Ok(o) => {
+                results.push(o.result);
+                data.push(o.data);
+                recordings.extend(o.recording);
+            }
+            Err(e) => {
+                return Answer::Error {
+                    message: e.to_string(),
+                }
+            }
         }
-        None => {}
+    }
+    Answer::Results {
+        results,
+        data,
+        recordings,
     }
 }
 
@@ -401,9 +435,10 @@ mod tests {
 
     async fn ask(line: &str) -> (Answer, bool) {
         let (client, server) = UnixStream::pair().unwrap();
-        let (stop_tx, mut stop_rx) = mpsc::channel(1);
+        let shutdown = CancellationToken::new();
         let boards: Vec<Board> = Vec::new();
-        let serve = tokio::spawn(async move { serve_client(server, &boards, stop_tx).await });
+        let token = shutdown.clone();
+        let serve = tokio::spawn(async move { serve_client(server, &boards, token).await });
         let (r, mut w) = client.into_split();
         w.write_all(line.as_bytes()).await.unwrap();
         w.write_all(b"\n").await.unwrap();
@@ -414,7 +449,7 @@ mod tests {
             .unwrap()
             .unwrap();
         serve.await.unwrap().unwrap();
-        let stopped = stop_rx.try_recv().is_ok();
+        let stopped = shutdown.is_cancelled();
         (serde_json::from_str(&answer).unwrap(), stopped)
     }
 

@@ -71,6 +71,9 @@ pub struct SeqTracker {
 impl SeqTracker {
     pub fn observe(&mut self, seq: u16) -> SeqStep {
         let step = match self.last {
+            // The device numbers from 0 after boot and after the `Reset`
+            // Ack (which is frame 0): a new count, not a gap.
+            _ if seq == 0 => SeqStep::First,
             None => SeqStep::First,
             Some(last) => {
                 let delta = seq.wrapping_sub(last);
@@ -309,13 +312,29 @@ mod tests {
     }
 
     #[test]
+    fn a_device_restarting_its_numbering_at_zero_is_not_a_gap() {
+        // The `Reset` Ack is device frame 0 (issue 9, defect 6: 43,485 → 0
+        // was counted as ~22,000 lost frames).
+        let mut split = Splitter::new();
+        for seq in [43_483u16, 43_484, 43_485, 0, 1, 2] {
+            split.extend(&wire(seq, &telemetry(u32::from(seq))));
+        }
+        let mut acc = RxAccounting::default();
+        assert_eq!(drain(&mut split, &mut acc).len(), 6);
+        assert_eq!(acc.counters.lost_frames, 0);
+        let mut t = SeqTracker::default();
+        t.observe(43_485);
+        assert_eq!(t.observe(0), SeqStep::First);
+        assert_eq!(t.observe(1), SeqStep::InOrder);
+    }
+
+    #[test]
     fn sequence_tracker_handles_wrap_and_restart() {
         let mut t = SeqTracker::default();
         assert_eq!(t.observe(65534), SeqStep::First);
         assert_eq!(t.observe(65535), SeqStep::InOrder);
         assert_eq!(t.observe(1), SeqStep::Gap { lost: 1 });
         assert_eq!(t.observe(1), SeqStep::Backwards);
-        assert_eq!(t.observe(0), SeqStep::Backwards);
         t.restart();
         assert_eq!(t.observe(500), SeqStep::First);
     }

@@ -1,25 +1,34 @@
 //! The host end of the wire: handshake, heartbeat, commands with Ack/Nack,
 //! supervision (loss, reconnect, board reset) and the counters.
 //!
-//! One task owns a [`Link`]; everything received passes through
-//! [`Link::recv`] or is queued while a command waits for its answer, and
-//! every byte in or out is handed to the tap (the recorder) first.
+//! One task owns the connection (`task.rs`): a `select!` over shutdown,
+//! requests from [`LinkHandle`]s, the transport and the timers (answer
+//! timeouts, heartbeat, silence). Every frame goes first to the tap (the
+//! recorder), so every byte is recorded before anything else sees it; then
+//! Acks/Nacks to the command waiting for that sequence number, and the rest
+//! in order to the one subscriber ([`Frames`], the runner). Observers (live
+//! view) get the same taps on a broadcast channel. The status (state,
+//! Hello, counters) is a `watch` that never blocks.
 
 pub mod frames;
+mod task;
 
-use std::collections::VecDeque;
 use std::future::Future;
 use std::io;
 use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use bytes::Bytes;
 use serde::Serialize;
 use sledge_protocol::{
-    encode, Command, DeviceMessage, Frame, FrameError, Hello, HostMessage, NackReason,
-    MAX_FRAME_LEN, PROTOCOL_VERSION, SCHEMA_FINGERPRINT,
+    Command, DeviceMessage, Frame, FrameError, Hello, HostMessage, NackReason, PROTOCOL_VERSION,
+    SCHEMA_FINGERPRINT,
 };
-use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::io::{AsyncRead, AsyncWrite};
+use tokio::sync::{broadcast, mpsc, oneshot, watch, Notify};
+use tokio_util::sync::CancellationToken;
 
 pub use frames::{decode_rx, LinkCounters, RxAccounting, SeqStep, SeqTracker, Splitter};
 
@@ -211,418 +220,297 @@ impl HostClock {
     }
 }
 
-pub struct Link {
-    io: Option<BoxTransport>,
-    connector: Connector,
-    cfg: LinkConfig,
-    split: Splitter,
-    acc: RxAccounting,
-    pending: VecDeque<RxFrame>,
-    next_seq: u16,
-    hello: Option<Hello>,
-    /// A `Hello` is expected (after GetInfo / Reset), not a sign of a reset.
-    expect_hello: bool,
-    /// Between GetInfo and its Hello (a boot Hello may come first).
-    in_handshake: bool,
-    last_tick: Option<u32>,
-    last_ping_tick: Option<u32>,
-    last_ping_at: Instant,
-    last_rx_at: Instant,
-    tap: Option<TapFn>,
-    clock: HostClock,
-    /// A write failed; the read side drains and then reports the loss.
-    write_broken: bool,
+/// Where the link is; published on a `watch` that never blocks the reader.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkState {
+    /// First open and handshake.
+    Connecting,
+    /// Handshake done; commands go out.
+    Up,
+    /// The transport was lost; the task reopens it with backoff.
+    Reconnecting,
+    /// The task has ended (shutdown, or the first connect failed).
+    Closed,
 }
 
-impl Link {
-    /// Opens the transport and performs the handshake.
-    pub async fn connect(mut connector: Connector, cfg: LinkConfig) -> Result<Link, LinkError> {
-        let io = connector().await.map_err(LinkError::Open)?;
-        let mut link = Link::with_transport(io, connector, cfg);
-        link.handshake().await?;
-        Ok(link)
-    }
+/// A snapshot of the link, always current, cheap to read.
+#[derive(Debug, Clone, Serialize)]
+pub struct LinkStatus {
+    pub state: LinkState,
+    /// The device's last `Hello`.
+    pub hello: Option<Hello>,
+    pub counters: LinkCounters,
+    /// Why the link last went down, or why the last attempt failed.
+    pub last_error: Option<String>,
+    /// Attempts in the current reconnect.
+    pub reconnect_attempts: u32,
+}
 
-    /// A link over an open transport, before the handshake.
-    pub fn with_transport(io: BoxTransport, connector: Connector, cfg: LinkConfig) -> Link {
-        let now = Instant::now();
-        Link {
-            io: Some(io),
-            connector,
-            cfg,
-            split: Splitter::new(),
-            acc: RxAccounting::default(),
-            pending: VecDeque::new(),
-            next_seq: 1,
-            hello: None,
-            expect_hello: false,
-            in_handshake: false,
-            last_tick: None,
-            last_ping_tick: None,
-            last_ping_at: now,
-            last_rx_at: now,
-            tap: None,
-            clock: HostClock::default(),
-            write_broken: false,
+impl LinkStatus {
+    pub fn is_up(&self) -> bool {
+        self.state == LinkState::Up
+    }
+}
+
+/// What the subscriber of a link receives, in wire order. Acks and Nacks
+/// go to the command that waits for them, not here.
+#[derive(Debug, Clone)]
+pub enum LinkItem {
+    Frame(RxFrame),
+    /// The transport is gone; everything received before is above.
+    Lost(String),
+    /// Reconnected and handshaken again.
+    Up(Hello),
+    /// The board rebooted (unexpected `Hello`, device tick went back); in
+    /// order, before the frame that showed it.
+    DeviceReset(String),
+}
+
+/// Frames in the order they arrived, for the one task that owns them (the
+/// runner). The channel is bounded; a subscriber that falls this far
+/// behind is cut off (the recorder still has every byte) and sees the end.
+pub struct Frames {
+    rx: mpsc::Receiver<LinkItem>,
+    pace: Arc<Pace>,
+}
+
+/// Shared between a subscriber and the link task: the heartbeat follows
+/// the device ticks the subscriber has *read*, not only received, so a
+/// device that runs as fast as the host keeps up (the virtual one at
+/// `--speed max`, paced by the tick in each Ping) never runs far ahead of
+/// what the runner has judged.
+#[derive(Debug, Default)]
+struct Pace {
+    /// Last telemetry tick the subscriber took; `u64::MAX` for none yet.
+    read_tick: AtomicU64,
+    /// Tick in the last Ping sent.
+    ping_tick: AtomicU64,
+    every_ticks: u32,
+    /// Woken when `read_tick` is `every_ticks` past `ping_tick`.
+    wake: Notify,
+    /// Set by the link task when it cut this subscriber off.
+    overflowed: AtomicBool,
+}
+
+impl Pace {
+    fn new(every_ticks: u32) -> Self {
+        Pace {
+            read_tick: AtomicU64::new(u64::MAX),
+            ping_tick: AtomicU64::new(u64::MAX),
+            every_ticks,
+            ..Pace::default()
         }
     }
 
-    /// Everything in and out goes to `tap` from now on.
-    pub fn set_tap(&mut self, tap: Option<TapFn>) {
-        self.tap = tap;
+    fn read_tick(&self) -> Option<u32> {
+        let t = self.read_tick.load(Ordering::Relaxed);
+        (t != u64::MAX).then_some(t as u32)
+    }
+
+    fn took(&self, item: &LinkItem) {
+        if let LinkItem::Frame(RxFrame {
+            message: DeviceMessage::Telemetry(t),
+            ..
+        }) = item
+        {
+            self.read_tick.store(u64::from(t.tick), Ordering::Relaxed);
+            let ping = self.ping_tick.load(Ordering::Relaxed);
+            if ping == u64::MAX || t.tick.wrapping_sub(ping as u32) >= self.every_ticks {
+                self.wake.notify_one();
+            }
+        }
+    }
+}
+
+/// Frames a subscriber may have queued before it is cut off (~65 s at 250 Hz).
+pub const SUBSCRIBER_QUEUE: usize = 16_384;
+
+impl Frames {
+    /// Next item; `None` when the link detached this subscriber or ended.
+    pub async fn recv(&mut self) -> Option<LinkItem> {
+        let item = self.rx.recv().await;
+        if let Some(i) = &item {
+            self.pace.took(i);
+        }
+        item
+    }
+
+    /// Next item if one is queued now.
+    pub fn try_recv(&mut self) -> Option<LinkItem> {
+        let item = self.rx.try_recv().ok();
+        if let Some(i) = &item {
+            self.pace.took(i);
+        }
+        item
+    }
+
+    /// Whether the link cut this subscriber off because it fell behind.
+    pub fn overflowed(&self) -> bool {
+        self.pace.overflowed.load(Ordering::Relaxed)
+    }
+}
+
+/// A request to the link task.
+enum Request {
+    Command {
+        msg: HostMessage,
+        retries: u32,
+        reply: oneshot::Sender<Result<Answer, LinkError>>,
+    },
+    /// Replace the recorder tap and the frame subscriber (atomically, so
+    /// both see the stream from the same frame on).
+    Attach {
+        tap: Option<TapFn>,
+        frames: Option<(mpsc::Sender<LinkItem>, Arc<Pace>)>,
+        done: oneshot::Sender<()>,
+    },
+    /// Replace the recorder tap only.
+    SetTap {
+        tap: Option<TapFn>,
+        done: oneshot::Sender<()>,
+    },
+    Event(LinkEvent),
+}
+
+/// A cheap, cloneable handle to the task that owns one device link.
+/// Commands are matched to their Ack/Nack by sequence number; the status is
+/// a `watch`, so reading it never waits for the link.
+#[derive(Clone)]
+pub struct LinkHandle {
+    requests: mpsc::UnboundedSender<Request>,
+    status: watch::Receiver<LinkStatus>,
+    shutdown: CancellationToken,
+    taps: broadcast::Sender<Tap>,
+    clock: HostClock,
+    cfg: LinkConfig,
+}
+
+/// Taps an observer (live view) may lag behind before it misses some.
+pub const OBSERVER_QUEUE: usize = 4_096;
+
+impl LinkHandle {
+    /// Opens the transport and performs the handshake; fails if either
+    /// fails. After that the task reconnects on its own whenever the link
+    /// is lost.
+    pub async fn connect(connector: Connector, cfg: LinkConfig) -> Result<LinkHandle, LinkError> {
+        let (ready_tx, ready_rx) = oneshot::channel();
+        let handle = Self::start(connector, cfg, Some(ready_tx));
+        match ready_rx.await {
+            Ok(Ok(_)) => Ok(handle),
+            Ok(Err(e)) => Err(e),
+            Err(_) => Err(LinkError::Lost("link task ended".into())),
+        }
+    }
+
+    /// Starts the task and returns at once; it keeps trying to connect
+    /// (the daemon: a board may be plugged in later).
+    pub fn spawn(connector: Connector, cfg: LinkConfig) -> LinkHandle {
+        Self::start(connector, cfg, None)
+    }
+
+    fn start(
+        connector: Connector,
+        cfg: LinkConfig,
+        ready: Option<oneshot::Sender<Result<Hello, LinkError>>>,
+    ) -> LinkHandle {
+        let (req_tx, req_rx) = mpsc::unbounded_channel();
+        let (status_tx, status_rx) = watch::channel(LinkStatus {
+            state: LinkState::Connecting,
+            hello: None,
+            counters: LinkCounters::default(),
+            last_error: None,
+            reconnect_attempts: 0,
+        });
+        let shutdown = CancellationToken::new();
+        let (taps, _) = broadcast::channel(OBSERVER_QUEUE);
+        let clock = HostClock::default();
+        let task = task::LinkTask::new(
+            connector,
+            cfg.clone(),
+            clock,
+            status_tx,
+            taps.clone(),
+            shutdown.clone(),
+        );
+        tokio::spawn(task.run(req_rx, ready));
+        LinkHandle {
+            requests: req_tx,
+            status: status_rx,
+            shutdown,
+            taps,
+            clock,
+            cfg,
+        }
+    }
+
+    pub fn config(&self) -> &LinkConfig {
+        &self.cfg
     }
 
     pub fn clock(&self) -> HostClock {
         self.clock
     }
 
+    /// The current status (a copy; never waits).
+    pub fn status(&self) -> LinkStatus {
+        self.status.borrow().clone()
+    }
+
+    /// A receiver of every status change.
+    pub fn watch_status(&self) -> watch::Receiver<LinkStatus> {
+        self.status.clone()
+    }
+
     pub fn counters(&self) -> LinkCounters {
-        self.acc.counters
+        self.status.borrow().counters
     }
 
     /// The device's last `Hello`.
-    pub fn hello(&self) -> Option<&Hello> {
-        self.hello.as_ref()
+    pub fn hello(&self) -> Option<Hello> {
+        self.status.borrow().hello
     }
 
     pub fn is_connected(&self) -> bool {
-        self.io.is_some() && !self.write_broken
+        self.status.borrow().is_up()
     }
 
-    /// GetInfo → Ack → Hello, and the protocol check.
-    pub async fn handshake(&mut self) -> Result<Hello, LinkError> {
-        self.in_handshake = true;
-        let r = self.handshake_inner().await;
-        self.in_handshake = false;
-        r
+    /// Every tap (bytes both ways, link events) after the recorder has had
+    /// it, for observers such as a live view. A slow observer misses taps
+    /// (`RecvError::Lagged`); the recorder never does.
+    pub fn taps(&self) -> broadcast::Receiver<Tap> {
+        self.taps.subscribe()
     }
 
-    async fn handshake_inner(&mut self) -> Result<Hello, LinkError> {
-        self.command(HostMessage::Command(Command::GetInfo)).await?;
-        // The answer's Hello follows its Ack; an earlier (boot) one is stale.
-        self.hello = None;
-        let deadline = Instant::now() + self.cfg.hello_timeout;
-        loop {
-            if let Some(h) = self.hello {
-                check_hello(&h)?;
-                return Ok(h);
-            }
-            let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() {
-                return Err(LinkError::Timeout(self.cfg.hello_timeout, "Hello"));
-            }
-            let f = self.read_frame(left).await?;
-            if !matches!(f.message, DeviceMessage::Hello(_)) {
-                self.pending.push_back(f);
-            }
-        }
+    /// Sends a command and waits for its Ack/Nack (retransmitted with the
+    /// same seq after each `ack_timeout`, `retries` times).
+    pub async fn command(&self, msg: HostMessage) -> Result<Answer, LinkError> {
+        self.command_with_retries(msg, self.cfg.retries).await
     }
 
-    fn emit(&mut self, event: LinkEvent) {
-        match &event {
-            LinkEvent::BadFrame { .. } => tracing::debug!(?event, "link"),
-            _ => tracing::info!(?event, "link"),
-        }
-        let counters = self.acc.counters;
-        let host_time_ns = self.clock.now_ns();
-        if let Some(tap) = self.tap.as_mut() {
-            tap(Tap::Event {
-                host_time_ns,
-                event,
-                counters,
-            });
-        }
+    pub async fn command_with_retries(
+        &self,
+        msg: HostMessage,
+        retries: u32,
+    ) -> Result<Answer, LinkError> {
+        let (reply, rx) = oneshot::channel();
+        self.send(Request::Command {
+            msg,
+            retries,
+            reply,
+        })?;
+        rx.await
+            .unwrap_or_else(|_| Err(LinkError::Lost("link task ended".into())))
     }
 
-    fn mark_lost(&mut self, reason: String) -> LinkError {
-        self.write_broken = false;
-        if self.io.take().is_some() {
-            self.emit(LinkEvent::Lost {
-                reason: reason.clone(),
-            });
-        }
-        LinkError::Lost(reason)
-    }
-
-    async fn write_msg(&mut self, seq: u16, msg: HostMessage) -> Result<(), LinkError> {
-        let mut buf = [0u8; MAX_FRAME_LEN];
-        let n = encode(seq, &msg, &mut buf).map_err(LinkError::Encode)?;
-        let raw = Bytes::copy_from_slice(&buf[..n]);
-        if self.write_broken {
-            return Err(LinkError::Lost("write side broken".into()));
-        }
-        let Some(io) = self.io.as_mut() else {
-            return Err(LinkError::Lost("not connected".into()));
-        };
-        let res = async {
-            io.write_all(&raw).await?;
-            io.flush().await
-        }
-        .await;
-        if let Err(e) = res {
-            // Keep reading what the device sent before the loss; the read
-            // side reports end of stream when it is drained.
-            self.write_broken = true;
-            return Err(LinkError::Lost(format!("write: {e}")));
-        }
-        self.acc.counters.tx_frames += 1;
-        self.acc.counters.tx_bytes += n as u64;
-        let host_time_ns = self.clock.now_ns();
-        if let Some(tap) = self.tap.as_mut() {
-            tap(Tap::Tx {
-                host_time_ns,
-                raw,
-                seq,
-                message: msg,
-            });
-        }
-        Ok(())
-    }
-
-    fn take_seq(&mut self) -> u16 {
-        let s = self.next_seq;
-        self.next_seq = self.next_seq.wrapping_add(1).max(1);
-        s
-    }
-
-    /// Sends without waiting for the answer (heartbeat).
-    pub async fn send(&mut self, msg: HostMessage) -> Result<u16, LinkError> {
-        let seq = self.take_seq();
-        self.write_msg(seq, msg).await?;
-        Ok(seq)
-    }
-
-    async fn ping(&mut self) -> Result<(), LinkError> {
-        let nonce = self.last_tick.unwrap_or(0);
-        self.send(HostMessage::Command(Command::Ping { nonce }))
-            .await?;
-        self.acc.counters.pings += 1;
-        self.last_ping_at = Instant::now();
-        self.last_ping_tick = self.last_tick;
-        Ok(())
-    }
-
-    async fn heartbeat_due(&mut self) -> Result<(), LinkError> {
-        let by_ticks = match (self.last_tick, self.last_ping_tick) {
-            (Some(now), Some(then)) => now.wrapping_sub(then) >= self.cfg.ping_every_ticks,
-            (Some(_), None) => true,
-            _ => false,
-        };
-        if by_ticks || self.last_ping_at.elapsed() >= self.cfg.ping_wall_floor {
-            self.ping().await?;
-        }
-        Ok(())
-    }
-
-    /// Reads until one good frame arrives (bad ones are counted and tapped).
-    async fn read_frame(&mut self, timeout: Duration) -> Result<RxFrame, LinkError> {
-        let deadline = Instant::now() + timeout;
-        loop {
-            while let Some(item) = self.split.next_frame() {
-                let host_time_ns = self.clock.now_ns();
-                match self.acc.account(item) {
-                    Ok((raw, frame)) => {
-                        self.last_rx_at = Instant::now();
-                        if let Some(tap) = self.tap.as_mut() {
-                            tap(Tap::Rx {
-                                host_time_ns,
-                                raw: raw.clone(),
-                                frame: Some(frame),
-                            });
-                        }
-                        self.observe(&frame);
-                        let rx = RxFrame {
-                            host_time_ns,
-                            raw,
-                            seq: frame.header.seq,
-                            message: frame.message,
-                        };
-                        if matches!(rx.message, DeviceMessage::Telemetry(_)) && self.io.is_some() {
-                            // A failed ping marks the link lost; this frame
-                            // still counts, the next read reports the loss.
-                            if let Err(e) = self.heartbeat_due().await {
-                                tracing::debug!(%e, "heartbeat");
-                            }
-                        }
-                        return Ok(rx);
-                    }
-                    Err((raw, error)) => {
-                        let len = raw.as_ref().map(|r| r.len()).unwrap_or(0);
-                        if let Some(raw) = raw {
-                            if let Some(tap) = self.tap.as_mut() {
-                                tap(Tap::Rx {
-                                    host_time_ns,
-                                    raw,
-                                    frame: None,
-                                });
-                            }
-                        }
-                        if let FrameError::Version { got } = error {
-                            if self.in_handshake {
-                                return Err(LinkError::Mismatch {
-                                    device_version: got,
-                                    device_fingerprint: 0,
-                                    host_version: PROTOCOL_VERSION,
-                                    host_fingerprint: SCHEMA_FINGERPRINT,
-                                });
-                            }
-                        }
-                        self.emit(LinkEvent::BadFrame {
-                            error: error.to_string(),
-                            len,
-                        });
-                    }
-                }
-            }
-            if self.io.is_none() {
-                // Everything received before the loss has been handed out.
-                if let Some(err) = self.split.finish() {
-                    self.acc.account(Err(err)).ok();
-                }
-                return Err(LinkError::Lost("not connected".into()));
-            }
-            let now = Instant::now();
-            if now >= deadline {
-                return Err(LinkError::Timeout(timeout, "a frame"));
-            }
-            if self.last_rx_at.elapsed() >= self.cfg.silence_timeout {
-                let e = LinkError::Silent(self.cfg.silence_timeout);
-                self.mark_lost(e.to_string());
-                return Err(e);
-            }
-            if self.last_ping_at.elapsed() >= self.cfg.ping_wall_floor {
-                self.ping().await?;
-            }
-            let slice = deadline
-                .min(self.last_ping_at + self.cfg.ping_wall_floor)
-                .min(self.last_rx_at + self.cfg.silence_timeout)
-                .saturating_duration_since(now)
-                .max(Duration::from_millis(1));
-            let Some(io) = self.io.as_mut() else {
-                return Err(LinkError::Lost("not connected".into()));
-            };
-            // Small reads: a device that runs ahead of the host (the virtual
-            // one at `--speed max`) is then paced frame by frame, so the
-            // heartbeat reaches it evenly in device time.
-            let mut chunk = [0u8; READ_CHUNK];
-            let read = tokio::time::timeout(slice, io.read(&mut chunk)).await;
-            if let Ok(Ok(n)) = read {
-                self.split.extend(&chunk[..n.min(READ_CHUNK)]);
-            }
-            match read {
-                Err(_) => continue,
-                Ok(Ok(0)) => return Err(self.mark_lost("end of stream".into())),
-                Ok(Ok(_)) => continue,
-                Ok(Err(e)) if e.kind() == io::ErrorKind::Interrupted => continue,
-                Ok(Err(e)) if e.kind() == io::ErrorKind::WouldBlock => continue,
-                Ok(Err(e)) => return Err(self.mark_lost(format!("read: {e}"))),
-            }
-        }
-    }
-
-    /// Reset detection and heartbeat bookkeeping for a good frame.
-    fn observe(&mut self, frame: &Frame<DeviceMessage>) {
-        match &frame.message {
-            DeviceMessage::Hello(h) => {
-                if !self.expect_hello && !self.in_handshake {
-                    self.acc.counters.device_resets += 1;
-                    self.emit(LinkEvent::DeviceReset {
-                        reason: "unexpected Hello".into(),
-                    });
-                }
-                self.hello = Some(*h);
-                self.expect_hello = false;
-                self.last_tick = None;
-                self.last_ping_tick = None;
-            }
-            DeviceMessage::Telemetry(t) => {
-                if let Some(last) = self.last_tick {
-                    if t.tick < last && !self.expect_hello && !self.in_handshake {
-                        self.acc.counters.device_resets += 1;
-                        self.emit(LinkEvent::DeviceReset {
-                            reason: format!("device tick went back from {last} to {}", t.tick),
-                        });
-                        self.last_ping_tick = None;
-                    }
-                }
-                self.last_tick = Some(t.tick);
-            }
-            _ => {}
-        }
-    }
-
-    /// Next device frame (queued ones first).
-    pub async fn recv(&mut self, timeout: Duration) -> Result<RxFrame, LinkError> {
-        if let Some(f) = self.pending.pop_front() {
-            return Ok(f);
-        }
-        self.read_frame(timeout).await
-    }
-
-    /// Sends a command and waits for its Ack/Nack; retransmits with the same
-    /// seq (the device drops the duplicate and answers again).
-    pub async fn command(&mut self, msg: HostMessage) -> Result<Answer, LinkError> {
-        let seq = self.take_seq();
-        let attempts = self.cfg.retries + 1;
-        if matches!(msg, HostMessage::Command(Command::Reset)) {
-            // The device restarts its counters and greets again.
-            self.expect_hello = true;
-        }
-        for attempt in 0..attempts {
-            if attempt > 0 {
-                self.acc.counters.retries += 1;
-                self.emit(LinkEvent::Retry { seq, attempt });
-            }
-            self.write_msg(seq, msg).await?;
-            let deadline = Instant::now() + self.cfg.ack_timeout;
-            loop {
-                let left = deadline.saturating_duration_since(Instant::now());
-                if left.is_zero() {
-                    break;
-                }
-                let f = match self.read_frame(left).await {
-                    Ok(f) => f,
-                    Err(LinkError::Timeout(..)) => break,
-                    Err(e) => return Err(e),
-                };
-                let answer = match f.message {
-                    DeviceMessage::Ack(a) if a.seq == seq => Some(Answer::Ack),
-                    DeviceMessage::Nack(n) if n.seq == seq => Some(Answer::Nack(n.reason)),
-                    DeviceMessage::Ack(_) | DeviceMessage::Nack(_) => None,
-                    _ => {
-                        self.pending.push_back(f.clone());
-                        None
-                    }
-                };
-                if let Some(a) = answer {
-                    if matches!(msg, HostMessage::Command(Command::Reset)) {
-                        self.acc.seq.restart();
-                        self.last_tick = None;
-                    }
-                    return Ok(a);
-                }
-            }
-        }
-        Err(LinkError::NoAnswer {
-            what: format!("{msg:?}"),
-            seq,
-            attempts,
-        })
-    }
-
-    /// Motor off now; best effort (the link may be what failed).
-    pub async fn emergency_stop(&mut self, reason: &str) -> bool {
-        let answered = if self.is_connected() {
-            let saved = self.cfg.retries;
-            self.cfg.retries = 1;
-            let r = self
-                .command(HostMessage::Command(Command::EmergencyStop))
-                .await;
-            self.cfg.retries = saved;
-            r.is_ok()
-        } else {
-            false
-        };
+    /// Motor off now; best effort (the link may be what failed). Recorded
+    /// as a link event with whether the device answered.
+    pub async fn emergency_stop(&self, reason: &str) -> bool {
+        let answered = self.is_connected()
+            && self
+                .command_with_retries(HostMessage::Command(Command::EmergencyStop), 1)
+                .await
+                .is_ok();
         self.emit(LinkEvent::EmergencyStop {
             reason: reason.into(),
             answered,
@@ -630,48 +518,92 @@ impl Link {
         answered
     }
 
-    /// Reopens the transport with exponential backoff and redoes the
-    /// handshake; queued frames from the old connection are dropped.
-    pub async fn reconnect(&mut self) -> Result<Hello, LinkError> {
-        self.io = None;
-        self.write_broken = false;
-        self.pending.clear();
-        self.split = Splitter::new();
-        self.acc.seq.restart();
-        self.last_tick = None;
-        self.last_ping_tick = None;
-        let start = Instant::now();
-        let mut backoff = self.cfg.reconnect_backoff_start;
-        let mut attempts = 0u32;
-        loop {
-            attempts += 1;
-            let err = match (self.connector)().await {
-                Ok(io) => {
-                    self.io = Some(io);
-                    self.write_broken = false;
-                    self.last_rx_at = Instant::now();
-                    match self.handshake().await {
-                        Ok(h) => {
-                            self.acc.counters.reconnects += 1;
-                            self.emit(LinkEvent::Reconnected { attempts });
-                            return Ok(h);
-                        }
-                        Err(e @ LinkError::Mismatch { .. }) => return Err(e),
-                        Err(e) => {
-                            self.io = None;
-                            e.to_string()
-                        }
-                    }
-                }
-                Err(e) => e.to_string(),
-            };
-            if start.elapsed() >= self.cfg.reconnect_deadline {
-                return Err(LinkError::ReconnectFailed(start.elapsed(), err));
-            }
-            tracing::debug!(attempts, %err, "reconnect attempt failed");
-            tokio::time::sleep(backoff).await;
-            backoff = (backoff * 2).min(self.cfg.reconnect_backoff_max);
+    /// Records a link event in order with the traffic.
+    pub fn emit(&self, event: LinkEvent) {
+        self.send(Request::Event(event)).ok();
+    }
+
+    /// Installs `tap` (the recorder) and a fresh frame subscriber in one
+    /// step, replacing the previous ones; returns once the task has.
+    pub async fn attach(&self, tap: Option<TapFn>) -> Frames {
+        let (tx, rx) = mpsc::channel(SUBSCRIBER_QUEUE);
+        let pace = Arc::new(Pace::new(self.cfg.ping_every_ticks));
+        let (done, wait) = oneshot::channel();
+        let sent = self.send(Request::Attach {
+            tap,
+            frames: Some((tx, pace.clone())),
+            done,
+        });
+        if sent.is_ok() {
+            wait.await.ok();
         }
+        Frames { rx, pace }
+    }
+
+    /// Removes the tap and the subscriber; returns once the task has, so
+    /// the old tap gets nothing more (its recording can be finished).
+    pub async fn detach(&self) {
+        let (done, wait) = oneshot::channel();
+        if self
+            .send(Request::Attach {
+                tap: None,
+                frames: None,
+                done,
+            })
+            .is_ok()
+        {
+            wait.await.ok();
+        }
+    }
+
+    /// Replaces the recorder tap only (the subscriber stays).
+    pub async fn set_tap(&self, tap: Option<TapFn>) {
+        let (done, wait) = oneshot::channel();
+        if self.send(Request::SetTap { tap, done }).is_ok() {
+            wait.await.ok();
+        }
+    }
+
+    /// Waits until the link is up (handshake done), at most `timeout`.
+    pub async fn wait_up(&self, timeout: Duration) -> Result<Hello, LinkError> {
+        let mut status = self.status.clone();
+        let wait = async {
+            status
+                .wait_for(|s| s.is_up() || s.state == LinkState::Closed)
+                .await
+                .map(|s| s.clone())
+        };
+        match tokio::time::timeout(timeout, wait).await {
+            Ok(Ok(s)) if s.is_up() => s
+                .hello
+                .ok_or_else(|| LinkError::Lost("up without a Hello".into())),
+            Ok(_) => Err(LinkError::Lost("link task ended".into())),
+            Err(_) => Err(LinkError::ReconnectFailed(
+                timeout,
+                self.status
+                    .borrow()
+                    .last_error
+                    .clone()
+                    .unwrap_or_else(|| "not connected".into()),
+            )),
+        }
+    }
+
+    /// Ends the task (closes the transport); every handle sees `Closed`.
+    pub fn shutdown(&self) {
+        self.shutdown.cancel();
+    }
+
+    /// Waits until the task has ended.
+    pub async fn closed(&self) {
+        let mut status = self.status.clone();
+        status.wait_for(|s| s.state == LinkState::Closed).await.ok();
+    }
+
+    fn send(&self, r: Request) -> Result<(), LinkError> {
+        self.requests
+            .send(r)
+            .map_err(|_| LinkError::Lost("link task ended".into()))
     }
 }
 

@@ -5,8 +5,10 @@ use sledge_protocol::{
     decode, Ack, ControllerConfig, DeviceKind, FirmwareVersion, Flags, Mode, ModeRequest,
     SledgeState, Telemetry,
 };
+use sledge_protocol::{encode, MAX_FRAME_LEN};
 use std::sync::{Arc, Mutex};
-use tokio::io::DuplexStream;
+use std::time::Instant;
+use tokio::io::{AsyncReadExt, AsyncWriteExt, DuplexStream};
 
 fn hello(fingerprint: u32) -> DeviceMessage {
     DeviceMessage::Hello(Hello {
@@ -142,26 +144,31 @@ fn fast_cfg() -> LinkConfig {
     }
 }
 
-#[tokio::test]
-async fn handshake_checks_the_schema_fingerprint() {
-    let seen = Arc::new(Mutex::new(Seen::default()));
-    let opens = Arc::new(Mutex::new(0));
-    let good = Script {
+fn good_script() -> Script {
+    Script {
         fingerprint: SCHEMA_FINGERPRINT,
         drop_first: 0,
         telemetry_then_hangup: None,
         hangup: false,
-    };
-    let link = Link::connect(connector(good, seen.clone(), opens.clone()), fast_cfg())
+    }
+}
+
+#[tokio::test]
+async fn handshake_checks_the_schema_fingerprint() {
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let opens = Arc::new(Mutex::new(0));
+    let good = good_script();
+    let link = LinkHandle::connect(connector(good, seen.clone(), opens.clone()), fast_cfg())
         .await
         .unwrap();
     assert_eq!(link.hello().unwrap().build_id, 0xabcd);
+    assert!(link.is_connected());
 
     let bad = Script {
         fingerprint: SCHEMA_FINGERPRINT ^ 1,
         ..good
     };
-    let err = Link::connect(connector(bad, seen, opens), fast_cfg())
+    let err = LinkHandle::connect(connector(bad, seen, opens), fast_cfg())
         .await
         .err()
         .unwrap();
@@ -182,12 +189,10 @@ async fn retries_reuse_the_sequence_number() {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let opens = Arc::new(Mutex::new(0));
     let script = Script {
-        fingerprint: SCHEMA_FINGERPRINT,
         drop_first: 2,
-        telemetry_then_hangup: None,
-        hangup: false,
+        ..good_script()
     };
-    let link = Link::connect(connector(script, seen.clone(), opens), fast_cfg())
+    let link = LinkHandle::connect(connector(script, seen.clone(), opens), fast_cfg())
         .await
         .unwrap();
     assert_eq!(link.counters().retries, 2);
@@ -201,16 +206,14 @@ async fn no_answer_is_a_bounded_error() {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let opens = Arc::new(Mutex::new(0));
     let script = Script {
-        fingerprint: SCHEMA_FINGERPRINT,
         drop_first: usize::MAX,
-        telemetry_then_hangup: None,
-        hangup: false,
+        ..good_script()
     };
     let cfg = LinkConfig {
         retries: 2,
         ..fast_cfg()
     };
-    match Link::connect(connector(script, seen.clone(), opens), cfg).await {
+    match LinkHandle::connect(connector(script, seen.clone(), opens), cfg).await {
         Err(LinkError::NoAnswer { attempts, .. }) => assert_eq!(attempts, 3),
         Err(other) => panic!("{other}"),
         Ok(_) => panic!("connected to a mute device"),
@@ -218,42 +221,52 @@ async fn no_answer_is_a_bounded_error() {
 }
 
 #[tokio::test]
-async fn eof_is_link_lost_and_reconnect_restores_it() {
+async fn eof_is_link_lost_and_the_task_reconnects_on_its_own() {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let opens = Arc::new(Mutex::new(0));
     let script = Script {
-        fingerprint: SCHEMA_FINGERPRINT,
-        drop_first: 0,
         telemetry_then_hangup: Some(60),
         hangup: true,
+        ..good_script()
     };
     let events = Arc::new(Mutex::new(Vec::new()));
-    let mut link = Link::connect(connector(script, seen.clone(), opens.clone()), fast_cfg())
+    let link = LinkHandle::connect(connector(script, seen.clone(), opens.clone()), fast_cfg())
         .await
         .unwrap();
     let ev = events.clone();
-    link.set_tap(Some(Box::new(move |t| {
-        if let Tap::Event { event, .. } = t {
-            ev.lock().unwrap().push(event);
-        }
-    })));
+    let mut frames = link
+        .attach(Some(Box::new(move |t| {
+            if let Tap::Event { event, .. } = t {
+                ev.lock().unwrap().push(event);
+            }
+        })))
+        .await;
+    // The first connection's frames may all come before `attach`; from
+    // the first reconnect on, every frame before the loss comes first.
     let mut telemetry = 0;
-    let err = loop {
-        match link.recv(Duration::from_secs(1)).await {
-            Ok(f) => {
-                if matches!(f.message, DeviceMessage::Telemetry(_)) {
+    let mut order: Vec<String> = vec![];
+    loop {
+        match tokio::time::timeout(Duration::from_secs(2), frames.recv()).await {
+            Ok(Some(LinkItem::Frame(f))) => {
+                if matches!(f.message, DeviceMessage::Telemetry(_))
+                    && order.last().is_some_and(|o| o == "up")
+                {
                     telemetry += 1
                 }
             }
-            Err(e) => break e,
+            Ok(Some(LinkItem::Lost(why))) => {
+                if order.last().is_some_and(|o| o == "up") {
+                    break;
+                }
+                order.push(format!("lost: {why}"));
+            }
+            Ok(Some(LinkItem::Up(_))) => order.push("up".into()),
+            other => panic!("{other:?} after {order:?}"),
         }
-    };
-    assert!(err.is_lost(), "{err}");
+    }
     assert_eq!(telemetry, 60);
-    assert!(!link.is_connected());
-    link.reconnect().await.unwrap();
-    assert_eq!(link.counters().reconnects, 1);
-    assert_eq!(*opens.lock().unwrap(), 2);
+    assert!(link.counters().reconnects >= 1);
+    assert!(*opens.lock().unwrap() >= 2);
     let events = events.lock().unwrap();
     assert!(events.iter().any(|e| matches!(e, LinkEvent::Lost { .. })));
     assert!(events
@@ -262,20 +275,74 @@ async fn eof_is_link_lost_and_reconnect_restores_it() {
 }
 
 #[tokio::test]
-async fn reconnect_gives_up_when_the_port_stays_away() {
-    let mut fails: Connector =
-        Box::new(|| Box::pin(async { Err(io::Error::new(io::ErrorKind::NotFound, "unplugged")) }));
-    assert!(fails().await.is_err());
-    let (host, _dev) = tokio::io::duplex(64);
-    let cfg = LinkConfig {
-        reconnect_deadline: Duration::from_millis(100),
-        ..fast_cfg()
+async fn a_port_that_stays_away_is_an_open_error_or_a_bounded_wait() {
+    let fails = || -> Connector {
+        Box::new(|| Box::pin(async { Err(io::Error::new(io::ErrorKind::NotFound, "unplugged")) }))
     };
-    let mut link = Link::with_transport(Box::new(host), fails, cfg);
-    match link.reconnect().await {
-        Err(LinkError::ReconnectFailed(_, why)) => assert!(why.contains("unplugged")),
+    match LinkHandle::connect(fails(), fast_cfg()).await {
+        Err(LinkError::Open(e)) => assert!(e.to_string().contains("unplugged")),
+        Err(other) => panic!("{other}"),
+        Ok(_) => panic!("connected to nothing"),
+    }
+    // The daemon's form keeps trying; waiting for it is bounded.
+    let link = LinkHandle::spawn(fails(), fast_cfg());
+    match link.wait_up(Duration::from_millis(100)).await {
+        Err(LinkError::ReconnectFailed(_, why)) => assert!(why.contains("unplugged"), "{why}"),
         other => panic!("{other:?}"),
     }
+    assert!(link.status().reconnect_attempts >= 2);
+    // Shutdown ends the task at once, even between attempts.
+    link.shutdown();
+    tokio::time::timeout(Duration::from_secs(1), link.closed())
+        .await
+        .expect("the link task did not end on shutdown");
+    assert_eq!(link.status().state, LinkState::Closed);
+}
+
+#[tokio::test]
+async fn status_never_waits_for_a_command_and_answers_match_their_seq() {
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let opens = Arc::new(Mutex::new(0));
+    let link = LinkHandle::connect(connector(good_script(), seen.clone(), opens), fast_cfg())
+        .await
+        .unwrap();
+    // Two handles, commands in flight together: each gets its own answer.
+    let other = link.clone();
+    let (a, b) = tokio::join!(
+        link.command(HostMessage::Command(Command::Release)),
+        other.command(HostMessage::Command(Command::Clamp)),
+    );
+    assert_eq!(a.unwrap(), Answer::Ack);
+    assert_eq!(b.unwrap(), Answer::Ack);
+
+    // A device that stops answering: the command waits its retries, the
+    // status is readable all along.
+    let seen2 = Arc::new(Mutex::new(Seen::default()));
+    let script = Script {
+        drop_first: 4, // GetInfo is answered after 3 drops; then one more
+        ..good_script()
+    };
+    let cfg = LinkConfig {
+        retries: 5,
+        ack_timeout: Duration::from_millis(100),
+        ..fast_cfg()
+    };
+    let link = LinkHandle::connect(connector(script, seen2, Arc::new(Mutex::new(0))), cfg)
+        .await
+        .unwrap();
+    let waiting = link.clone();
+    let cmd = tokio::spawn(async move {
+        waiting
+            .command(HostMessage::Command(Command::Release))
+            .await
+    });
+    tokio::time::sleep(Duration::from_millis(30)).await;
+    let started = Instant::now();
+    for _ in 0..1000 {
+        assert!(link.status().is_up());
+    }
+    assert!(started.elapsed() < Duration::from_millis(50));
+    assert_eq!(cmd.await.unwrap().unwrap(), Answer::Ack);
 }
 
 #[tokio::test]
@@ -283,29 +350,27 @@ async fn heartbeat_follows_device_ticks() {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let opens = Arc::new(Mutex::new(0));
     let script = Script {
-        fingerprint: SCHEMA_FINGERPRINT,
-        drop_first: 0,
         telemetry_then_hangup: Some(100),
-        hangup: false,
+        ..good_script()
     };
     let cfg = LinkConfig {
         // Far away: only device ticks can trigger pings here.
         ping_wall_floor: Duration::from_secs(60),
         ..fast_cfg()
     };
-    let mut link = Link::connect(connector(script, seen.clone(), opens), cfg)
+    let link = LinkHandle::connect(connector(script, seen.clone(), opens), cfg)
         .await
         .unwrap();
-    let mut n = 0;
-    while n < 100 {
-        if let DeviceMessage::Telemetry(_) =
-            link.recv(Duration::from_secs(1)).await.unwrap().message
-        {
-            n += 1;
-        }
-    }
+    let mut status = link.watch_status();
     // Ticks 1, 26, 51, 76: one ping per 25 device ticks.
+    tokio::time::timeout(
+        Duration::from_secs(2),
+        status.wait_for(|s| s.counters.pings >= 4),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    tokio::time::sleep(Duration::from_millis(50)).await;
     assert_eq!(link.counters().pings, 4);
-    tokio::time::sleep(Duration::from_millis(20)).await;
     assert_eq!(seen.lock().unwrap().pings, 4);
 }
