@@ -82,10 +82,15 @@ fn garbage_and_an_unplug_mid_campaign_are_survived_and_reported() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Garbage early in the first run, a 400 ms unplug a little later.
+    // Garbage early in the first run, a 400 ms unplug early in the second
+    // (its recording exists once it has started).
     std::thread::sleep(Duration::from_millis(400));
     dev.hook("garbage 300");
-    std::thread::sleep(Duration::from_millis(800));
+    let waiting = Instant::now();
+    while count_mcap(&rec_dir) < 2 && waiting.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(300));
     dev.hook("unplug 400");
     let started = Instant::now();
     let out = child.wait_with_output().unwrap();
@@ -142,6 +147,16 @@ fn garbage_and_an_unplug_mid_campaign_are_survived_and_reported() {
         })
     });
     assert!(tx_stop, "an EmergencyStop must follow the link loss");
+}
+
+fn count_mcap(dir: &std::path::Path) -> usize {
+    std::fs::read_dir(dir)
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .filter(|e| e.path().extension().is_some_and(|x| x == "mcap"))
+                .count()
+        })
+        .unwrap_or(0)
 }
 
 fn sledge_protocol_decode(raw: &[u8]) -> Option<String> {
