@@ -34,7 +34,11 @@ mod overrides;
 mod params;
 
 pub use overrides::{OverrideError, Param, PlantOverrides, Setting};
-pub use params::PlantParams;
+pub use params::{Integrator, PlantParams};
+
+/// Longest segment of the [`Integrator::Exact`] scheme, µs: at 0.8 m/s the
+/// sledge moves 0.8 mm, a fraction of the friction bumps' 1-5 mm width.
+pub const EXACT_SEGMENT_US: u32 = 1_000;
 
 use disc::{Coeffs, Disc};
 use rand::SeedableRng;
@@ -211,6 +215,8 @@ pub struct Plant {
     step: Disc,
     /// Discretisations for sub-steps shorter than `step_us`, by length in µs.
     short: Vec<Option<Disc>>,
+    /// Discretisations of the exact scheme's segments, by length in µs.
+    exact: Vec<Option<Disc>>,
     friction: FrictionMap,
     patches: Vec<Patch>,
     jam: bool,
@@ -284,6 +290,7 @@ impl Plant {
             coeffs: Coeffs::new(&params, params.m_total_kg),
             step: Coeffs::new(&params, params.m_total_kg).disc(1e-6),
             short: Vec::new(),
+            exact: Vec::new(),
             friction,
             patches: Vec::new(),
             jam: false,
@@ -331,6 +338,7 @@ impl Plant {
         self.coeffs = Coeffs::new(&self.p, m);
         self.step = self.coeffs.disc(f64::from(self.p.step_us) * 1e-6);
         self.short = vec![None; self.p.step_us as usize];
+        self.exact = Vec::new();
         // eq. (6): positive Φ lifts the last slot, so gravity pulls towards slot 1.
         self.gravity_n = -(self.p.m_sledge_kg + self.added_mass_kg)
             * self.p.g_m_s2
@@ -347,6 +355,15 @@ impl Plant {
     /// Hold an explicit bridge state for `duration_us` (identification runs
     /// and tests that need voltages finer than one PWM count).
     pub fn advance_drive(&mut self, drive: Drive, duration_us: u32) {
+        if self.p.integrator == Integrator::Exact {
+            self.advance_exact(drive, duration_us);
+        } else {
+            self.advance_fixed(drive, duration_us);
+        }
+    }
+
+    /// [`Integrator::FixedStep`]: sub-steps of `step_us`.
+    fn advance_fixed(&mut self, drive: Drive, duration_us: u32) {
         let step = self.p.step_us;
         let mut left = duration_us;
         let d = self.step;
@@ -378,6 +395,108 @@ impl Plant {
             };
             self.substep(drive, &d, left);
         }
+    }
+
+    /// [`Integrator::Exact`]: whole segments of up to `EXACT_SEGMENT_US`,
+    /// each one step of the exact discretisation when nothing happens in
+    /// it; a segment with an event (the sledge stopping or breaking away,
+    /// the freewheel current ending, an end stop) is integrated by the
+    /// fixed-step scheme instead, which locates the event within 50 µs.
+    fn advance_exact(&mut self, drive: Drive, duration_us: u32) {
+        let mut left = duration_us;
+        while left > 0 {
+            let h = left.min(EXACT_SEGMENT_US);
+            let k = h as usize;
+            if self.exact.len() <= k {
+                self.exact.resize(k + 1, None);
+            }
+            let d = match self.exact[k] {
+                Some(d) => d,
+                None => {
+                    let d = self.coeffs.disc(f64::from(h) * 1e-6);
+                    self.exact[k] = Some(d);
+                    d
+                }
+            };
+            if !self.exact_segment(drive, &d, h) {
+                self.advance_fixed(drive, h);
+            }
+            left -= h;
+        }
+    }
+
+    /// One event-free segment of the exact scheme; false (nothing changed)
+    /// if the segment holds an event.
+    fn exact_segment(&mut self, drive: Drive, d: &Disc, h_us: u32) -> bool {
+        let elec = self.elec(drive);
+        let h = d.h_s;
+        let x = self.x_m;
+        if self.stuck {
+            // The current moves monotonically towards u/R_a, so the drive
+            // force is extreme at the ends: no break-away at either end
+            // means none inside.
+            let i_end = match elec {
+                Elec::Driven(u) => d.e_el * self.i_a + (1.0 - d.e_el) * u * self.coeffs.inv_r,
+                Elec::Freewheel(_) => return false,
+                Elec::Open => self.i_a,
+            };
+            let fs = self.p.f_static_n + self.extra_friction_n(x);
+            let end_stop = self.end_stop();
+            let breaks = |i: f64| {
+                let f_net = self.p.k_t_nm_per_a / self.p.r_m_m * i + self.gravity_n;
+                match end_stop {
+                    Some(EndStop::Lower) => f_net > fs,
+                    Some(EndStop::Upper) => f_net < -fs,
+                    None => f_net.abs() > fs,
+                }
+            };
+            if breaks(self.i_a) || breaks(i_end) {
+                return false;
+            }
+            let t0 = self.time_us as f64;
+            self.segment(drive, d, t0, 0);
+            self.time_us += u64::from(h_us);
+            return true;
+        }
+        let dir = if self.v_m_s > 0.0 {
+            1.0
+        } else if self.v_m_s < 0.0 {
+            -1.0
+        } else {
+            return false;
+        };
+        // Position-dependent friction where the segment is predicted to be
+        // halfway (second order in the travel).
+        let xm = (x + 0.5 * self.v_m_s * h).clamp(self.lower_stop_m, self.upper_stop_m);
+        let fc = self.p.f_coulomb_n + self.extra_friction_n(xm);
+        let force = self.gravity_n - dir * fc;
+        let (i1, v1, x1, u) = match elec {
+            Elec::Open => {
+                let (v1, x1) = self.open_mechanical(force, h, d.e_m);
+                (0.0, v1, x1, self.p.k_e_v_s_per_rad * self.v_m_s / self.p.r_m_m)
+            }
+            Elec::Driven(u) | Elec::Freewheel(u) => {
+                let st = [self.i_a, self.v_m_s, x, u, force];
+                let row = |r: &[f64; 5]| {
+                    r[0] * st[0] + r[1] * st[1] + r[2] * st[2] + r[3] * st[3] + r[4] * st[4]
+                };
+                (row(&d.full[0]), row(&d.full[1]), row(&d.full[2]), u)
+            }
+        };
+        if v1 * dir <= 0.0 || x1 <= self.lower_stop_m || x1 >= self.upper_stop_m {
+            return false;
+        }
+        if matches!(elec, Elec::Freewheel(_)) && i1 * self.i_a.signum() <= 0.0 {
+            return false;
+        }
+        self.u_v = u;
+        let t0 = self.time_us as f64;
+        self.edges_at(x, x1, t0, t0 + h * 1e6, Some((self.v_m_s, v1)));
+        self.i_a = i1;
+        self.v_m_s = v1;
+        self.x_m = x1;
+        self.time_us += u64::from(h_us);
+        true
     }
 
     /// The common case, moving under a driven bridge with no event in the
@@ -655,6 +774,15 @@ impl Plant {
     /// Encoder edges between `x0` and `x1`, timestamped as the 1 MHz capture
     /// timer would (whole µs, truncated), position linear in time.
     fn edges(&mut self, x0: f64, x1: f64, t0: f64, t1: f64) {
+        self.edges_at(x0, x1, t0, t1, None);
+    }
+
+    /// As [`Plant::edges`]; with the speeds at both ends (the exact
+    /// scheme's long segments) an edge is timed on the cubic Hermite curve
+    /// through `(x0, v0)` and `(x1, v1)` (error O(h⁴), a fraction of a µs
+    /// over 1 ms), where linear interpolation would be off by up to
+    /// a·h²/(8v): hundreds of µs for a sledge accelerating from rest.
+    fn edges_at(&mut self, x0: f64, x1: f64, t0: f64, t1: f64, speeds: Option<(f64, f64)>) {
         if x1 >= self.cell_lo_m && x1 < self.cell_hi_m {
             return;
         }
@@ -668,8 +796,28 @@ impl Plant {
         let boundary = |k: i64| offset + k as f64 * mpc;
         // Boundary index of the j-th edge from the end (0 = last).
         let edge_k = |j: i64| if c1 > c0 { c1 - j } else { c1 + 1 + j };
+        let hermite = speeds.map(|(v0, v1)| ((t1 - t0) * 1e-6 * v0, (t1 - t0) * 1e-6 * v1));
         let time_of = |k: i64| {
-            let f = ((boundary(k) - x0) / (x1 - x0)).clamp(0.0, 1.0);
+            let b = boundary(k);
+            let mut f = ((b - x0) / (x1 - x0)).clamp(0.0, 1.0);
+            if let Some((m0, m1)) = hermite {
+                // Newton on p(f) = b from the linear guess; p is monotone
+                // (no speed reversal inside an exact segment).
+                for _ in 0..4 {
+                    let (f2, f3) = (f * f, f * f * f);
+                    let p = (2.0 * f3 - 3.0 * f2 + 1.0) * x0
+                        + (f3 - 2.0 * f2 + f) * m0
+                        + (-2.0 * f3 + 3.0 * f2) * x1
+                        + (f3 - f2) * m1;
+                    let dp = (6.0 * f2 - 6.0 * f) * (x0 - x1)
+                        + (3.0 * f2 - 4.0 * f + 1.0) * m0
+                        + (3.0 * f2 - 2.0 * f) * m1;
+                    if dp == 0.0 {
+                        break;
+                    }
+                    f = (f - (p - b) / dp).clamp(0.0, 1.0);
+                }
+            }
             // Truncation is the capture timer's floor (time is positive).
             (t0 + f * (t1 - t0)) as u64
         };

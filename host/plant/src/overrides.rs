@@ -64,6 +64,8 @@ pub enum Param {
     IrregularityMax,
     ClampHold,
     Step,
+    /// 0 = `Integrator::FixedStep`, 1 = `Integrator::Exact`.
+    Integrator,
     /// Board: time from the sample to the new outputs (lives in the virtual
     /// device's `SimConfig`, not in `PlantParams`).
     ComputeDelay,
@@ -100,7 +102,7 @@ const fn spec(
 
 impl Param {
     /// Every parameter, in a fixed order (the order of CSV columns).
-    pub const ALL: [Param; 28] = [
+    pub const ALL: [Param; 29] = [
         Param::RA,
         Param::LA,
         Param::KT,
@@ -128,6 +130,7 @@ impl Param {
         Param::IrregularityMax,
         Param::ClampHold,
         Param::Step,
+        Param::Integrator,
         Param::ComputeDelay,
     ];
 
@@ -252,6 +255,14 @@ impl Param {
             ),
             ClampHold => spec("clamp_hold", "n", 0.0, 1e4, false, "clamp holding friction"),
             Step => spec("step", "us", 1.0, 4_000.0, true, "integration sub-step"),
+            Integrator => spec(
+                "integrator",
+                "kind",
+                0.0,
+                1.0,
+                true,
+                "integration scheme: 0 fixed 50 µs steps, 1 exact between events",
+            ),
             ComputeDelay => spec(
                 "compute_delay",
                 "us",
@@ -323,6 +334,10 @@ impl Param {
             IrregularityMax => p.irregularity_max_n,
             ClampHold => p.clamp_hold_n,
             Step => f64::from(p.step_us),
+            Integrator => match p.integrator {
+                crate::Integrator::FixedStep => 0.0,
+                crate::Integrator::Exact => 1.0,
+            },
             ComputeDelay => f64::from(compute_delay_us),
         }
     }
@@ -358,6 +373,13 @@ impl Param {
             IrregularityMax => p.irregularity_max_n = v,
             ClampHold => p.clamp_hold_n = v,
             Step => p.step_us = n,
+            Integrator => {
+                p.integrator = if n == 1 {
+                    crate::Integrator::Exact
+                } else {
+                    crate::Integrator::FixedStep
+                }
+            }
             ComputeDelay => *compute_delay_us = n,
         }
     }

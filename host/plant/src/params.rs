@@ -5,6 +5,26 @@
 
 use sledge_core::model;
 
+/// How the plant integrates between control updates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Integrator {
+    /// Fixed sub-steps of `step_us` (50 µs), each discretised exactly with
+    /// the friction of its start; encoder edges timed by linear
+    /// interpolation inside the sub-step. The reference: what every
+    /// recording and paper-result test was made with.
+    #[default]
+    FixedStep,
+    /// The same exact discretisation over whole segments between events
+    /// (at most [`crate::EXACT_SEGMENT_US`]: the voltage is held over the
+    /// 200 µs and 3,800 µs parts of a period), the position-dependent
+    /// friction taken at the segment's predicted midpoint, stick/slip and
+    /// the freewheel current located inside the segment as before, and the
+    /// last encoder edges timed from the segment's end state (x(t) is
+    /// locally linear there). ~15× fewer steps; agreement with
+    /// `FixedStep` is tested in `tests/integrators.rs`.
+    Exact,
+}
+
 /// Parameters of the simulated bench. All fields carry their unit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantParams {
@@ -77,6 +97,8 @@ pub struct PlantParams {
     /// Integration sub-step, µs. Small against L_a/R_a ≈ 0.87 ms; the
     /// linear part is discretised exactly (see `Plant`), so 50 µs is accurate.
     pub step_us: u32,
+    /// Which integration scheme (`Exact` for sweeps; see [`Integrator`]).
+    pub integrator: Integrator,
 
     /// Extra mass on the sledge at start, kg (`SimCommand::SetAddedMass`).
     pub added_mass_kg: f64,
@@ -117,6 +139,7 @@ impl Default for PlantParams {
             clamp_hold_n: 50.0,
             jam_n: 1_000.0,
             step_us: 50,
+            integrator: Integrator::FixedStep,
             added_mass_kg: 0.0,
             layout_angle_deg: 0.0,
             glass_open: false,
