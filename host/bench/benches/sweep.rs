@@ -1,0 +1,82 @@
+//! Throughput of `sledge-bench sweep`: fast-travel runs from power-up
+//! (homing, 1 → 6 → 1 with the clamps), each its own plant (mass and
+//! Coulomb friction ±30 %, Monte Carlo), in process on every core, once
+//! with the fixed-step integrator and once with the exact one, in the same
+//! process.
+//!
+//! `cargo bench -p sledge-bench --bench sweep` prints, per integrator:
+//! simulated seconds per wall second (all cores) and per CPU second, runs
+//! per second, the wall time a 10,000-run sweep would take at that rate,
+//! and how many verdicts the two integrators agree on.
+//! `SWEEP_BENCH_RUNS=N` sets the runs per integrator (default 1,000).
+
+use sledge_bench::campaign::Campaign;
+use sledge_bench::sweep::{run_sweep, SweepOptions, SweepResult};
+
+fn campaign(runs: usize, integrator: u8) -> Campaign {
+    let text = format!(
+        r#"
+name = "bench"
+sequences = ["fast-travel"]
+[[controller]]
+preset = "pi-anti-windup"
+[plant]
+integrator_kind = {integrator}
+[sweep]
+seed = 11
+samples = {runs}
+[sweep.random]
+m_total = {{ uniform = [0.7, 1.3] }}
+f_coulomb = {{ uniform = [0.7, 1.3] }}
+"#
+    );
+    Campaign::parse(&text, "bench.toml").expect("bench campaign")
+}
+
+fn run(runs: usize, integrator: u8) -> SweepResult {
+    let c = campaign(runs, integrator);
+    let opts = SweepOptions {
+        file: "bench.toml".into(),
+        threads: 0,
+        shard: None,
+    };
+    run_sweep(&c, &opts, |_, _| {}).expect("thread pool")
+}
+
+fn main() {
+    let runs: usize = std::env::var("SWEEP_BENCH_RUNS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1_000);
+    let mut results = Vec::new();
+    for (name, kind) in [("fixed-step (50 µs)", 0u8), ("exact (events, ≤ 1 ms)", 1)] {
+        let r = run(runs, kind);
+        let t = r.throughput;
+        let per_run_wall = t.wall_s / t.runs.max(1) as f64;
+        println!("sweep, {name}:");
+        println!("  {}", t.summary());
+        println!(
+            "  {:.0}× real time per core (simulated s per CPU s), {:.0} runs/s, {:.1} s simulated per run",
+            t.per_cpu_s(),
+            t.runs as f64 / t.wall_s,
+            t.simulated_s / t.runs.max(1) as f64
+        );
+        println!(
+            "  10,000 runs would take {:.1} s of wall time on these {} threads",
+            per_run_wall * 10_000.0,
+            t.threads
+        );
+        results.push(r);
+    }
+    let (a, b) = (&results[0], &results[1]);
+    let same = a
+        .runs
+        .iter()
+        .zip(&b.runs)
+        .filter(|(x, y)| x.outcome == y.outcome)
+        .count();
+    println!(
+        "outcomes agree on {same} of {} runs (pass/fail/infeasible/error)",
+        a.runs.len()
+    );
+}
