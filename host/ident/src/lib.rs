@@ -1,0 +1,10 @@
+//! Host-side model work for the sledge (f64, never on the MCU): the
+//! parameter file, the sampled linear loop, controller design by pole
+//! placement (Sec. 6.2), and the fits of the identification experiments
+//! (Sec. 4).
+
+pub mod design;
+pub mod linear;
+pub mod params;
+
+pub use params::{Estimate, ParamFile, Plant};
