@@ -7,6 +7,7 @@ pub mod campaign;
 pub mod daemon;
 pub mod eval;
 pub mod link;
+pub mod model_cmd;
 pub mod plan;
 pub mod ports;
 pub mod record;

@@ -126,6 +126,13 @@ enum Cmd {
     Status,
     /// Ask a running daemon to stop (recordings are finished).
     Stop,
+    /// Design PI and state-feedback gains from a parameter file (pole
+    /// placement on the sampled, delayed loop); prints poles and margins,
+    /// writes a campaign with `--campaign`.
+    Design(sledge_bench::model_cmd::DesignArgs),
+    /// Print the paper's parameter file (TOML, `sledge_core::model`), the
+    /// starting point for `design --params` and `virtual --params`.
+    Params,
 }
 
 fn main() {
@@ -196,6 +203,11 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
         Cmd::Daemon(args) => daemon::run(args).await.map(|_| 0),
         Cmd::Status => ask_daemon(daemon::Request::Status).await,
         Cmd::Stop => ask_daemon(daemon::Request::Stop).await,
+        Cmd::Design(args) => sledge_bench::model_cmd::design_cmd(args),
+        Cmd::Params => {
+            print!("{}", sledge_ident::ParamFile::nominal().to_toml());
+            Ok(0)
+        }
         Cmd::Run {
             sequence,
             campaign,

@@ -33,7 +33,8 @@
 //! Margins are those of the loop broken at the plant input (the bridge),
 //! from its frequency response up to Nyquist.
 
-use nalgebra::{Complex, DMatrix, DVector};
+pub use nalgebra::Complex;
+use nalgebra::{DMatrix, DVector};
 use sledge_core::controller::Controller;
 use sledge_protocol::ControllerConfig;
 
