@@ -5,17 +5,16 @@
 //! could not judge (link, handshake, timeout, bad input).
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use sledge_bench::eval::{RunData, RunResult, Verdict};
-use sledge_bench::link::{serial_connector, Link, LinkConfig, DEFAULT_BAUD};
+use sledge_bench::link::{serial_connector, LinkConfig, LinkHandle, DEFAULT_BAUD};
 use sledge_bench::plan::{self, RunPlan};
 use sledge_bench::ports::{self, PortSpec};
 use sledge_bench::runner::{run_plan, RunOutput, RunSettings};
 use sledge_bench::{daemon, record, replay, report};
+use tokio_util::sync::CancellationToken;
 
 #[derive(Parser)]
 #[command(name = "sledge-bench", version, about)]
@@ -329,7 +328,7 @@ async fn run_local(
     seed: u64,
     campaign: CampaignFile,
 ) -> Result<Vec<RunOutput>> {
-    let cancel = Arc::new(AtomicBool::new(false));
+    let cancel = CancellationToken::new();
     spawn_signal_watch(cancel.clone());
     if let (Some(s), Some(p)) = (&spec, plans.iter().find(|p| !p.plant.is_empty())) {
         bail!(
@@ -348,12 +347,12 @@ async fn run_local(
     };
     // Keeps the built-in virtual device alive while its link is used.
     let mut device: Option<(VirtualKey, sledge_virtual::VirtualHandle)> = None;
-    let mut link: Option<Link> = None;
+    let mut link: Option<LinkHandle> = None;
     let mut outputs = Vec::new();
     // Progress on stderr: stdout carries the report (or the JSON).
     let mut progress = report::Progress::lines(plans.len(), Box::new(std::io::stderr()));
     for mut plan in plans {
-        if cancel.load(Ordering::Relaxed) {
+        if cancel.is_cancelled() {
             break;
         }
         let port = match &spec {
@@ -365,7 +364,10 @@ async fn run_local(
                 };
                 if device.as_ref().map(|(k, _)| k) != Some(&key) {
                     // Close the old link before its device goes away.
-                    link = None;
+                    if let Some(old) = link.take() {
+                        old.shutdown();
+                        old.closed().await;
+                    }
                     if let Some((_, old)) = device.take() {
                         tokio::task::spawn_blocking(move || old.stop()).await??;
                     }
@@ -379,15 +381,16 @@ async fn run_local(
         };
         settings.port = port.to_string();
         if link.is_none() {
-            link = Some(
-                Link::connect(serial_connector(port.clone(), baud), LinkConfig::default())
-                    .await
-                    .with_context(|| format!("connecting to {port}"))?,
-            );
+            let connect =
+                LinkHandle::connect(serial_connector(port.clone(), baud), LinkConfig::default());
+            link = Some(tokio::select! {
+                l = connect => l.with_context(|| format!("connecting to {port}"))?,
+                _ = cancel.cancelled() => bail!("cancelled while connecting to {port}"),
+            });
         }
-        let Some(l) = link.as_mut() else { continue };
+        let Some(l) = link.as_ref() else { continue };
         progress.start_run(&plan);
-        let out = run_plan(l, &plan, &settings, cancel.clone()).await?;
+        let out = run_plan(l, &plan, &settings, &cancel).await?;
         progress.finish_run(&out.result);
         eprintln!("    {}", out.counters.summary());
         outputs.push(out);
@@ -430,22 +433,39 @@ fn start_virtual(
     Ok(sledge_virtual::spawn_pty(config)?)
 }
 
-fn spawn_signal_watch(cancel: Arc<AtomicBool>) {
+/// First Ctrl-C (or SIGTERM): cancel (motor off, recording finished).
+/// A second one: leave at once.
+fn spawn_signal_watch(cancel: CancellationToken) {
     tokio::spawn(async move {
-        let term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate());
-        match term {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {}
-                    _ = term.recv() => {}
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+        let mut signals = 0;
+        loop {
+            let term_recv = async {
+                match term.as_mut() {
+                    Some(t) => t.recv().await,
+                    None => std::future::pending().await,
                 }
+            };
+            tokio::select! {
+                r = tokio::signal::ctrl_c() => {
+                    if r.is_err() {
+                        return;
+                    }
+                }
+                _ = term_recv => {}
             }
-            Err(_) => {
-                tokio::signal::ctrl_c().await.ok();
+            signals += 1;
+            if signals == 1 {
+                eprintln!(
+                    "stopping: motor off, finishing the recording (Ctrl-C again to quit now)"
+                );
+                cancel.cancel();
+            } else {
+                eprintln!("stopped: quitting without waiting");
+                std::process::exit(130);
             }
         }
-        eprintln!("stopping: motor off, finishing the recording");
-        cancel.store(true, Ordering::Relaxed);
     });
 }
 
