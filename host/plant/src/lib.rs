@@ -473,7 +473,12 @@ impl Plant {
         let (i1, v1, x1, u) = match elec {
             Elec::Open => {
                 let (v1, x1) = self.open_mechanical(force, h, d.e_m);
-                (0.0, v1, x1, self.p.k_e_v_s_per_rad * self.v_m_s / self.p.r_m_m)
+                (
+                    0.0,
+                    v1,
+                    x1,
+                    self.p.k_e_v_s_per_rad * self.v_m_s / self.p.r_m_m,
+                )
             }
             Elec::Driven(u) | Elec::Freewheel(u) => {
                 let st = [self.i_a, self.v_m_s, x, u, force];

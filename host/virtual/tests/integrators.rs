@@ -34,7 +34,10 @@ fn closed_loop(integrator: Integrator, seed: u64) -> (Vec<PlantState>, Vec<Actua
     let mut states = Vec::new();
     let mut outputs = Vec::new();
     let script: [(u32, HostMessage); 4] = [
-        (10, HostMessage::Command(Command::SetMode(ModeRequest::Fast))),
+        (
+            10,
+            HostMessage::Command(Command::SetMode(ModeRequest::Fast)),
+        ),
         (1_200, HostMessage::Command(Command::MoveTo { slot: 1 })),
         (1_500, HostMessage::Command(Command::MoveTo { slot: 6 })),
         (1_900, HostMessage::Command(Command::MoveTo { slot: 1 })),
@@ -75,7 +78,9 @@ fn max_diff(a: &[PlantState], b: &[PlantState]) -> Diff {
         d.x_m = d.x_m.max((p.position_m - q.position_m).abs());
         d.v_m_s = d.v_m_s.max((p.speed_m_s - q.speed_m_s).abs());
         d.i_a = d.i_a.max((p.current_a - q.current_a).abs());
-        d.count = d.count.max((i64::from(p.encoder_count) - i64::from(q.encoder_count)).abs());
+        d.count = d
+            .count
+            .max((i64::from(p.encoder_count) - i64::from(q.encoder_count)).abs());
     }
     d
 }
@@ -112,7 +117,10 @@ fn open_loop_the_same_drive_gives_the_same_trajectory() {
         "open loop: |dx| {:.2e} m, |dv| {:.2e} m/s, |di| {:.2e} A, counts {}, edge time {} us",
         d.x_m, d.v_m_s, d.i_a, d.count, max_edge_us
     );
-    assert!(d.x_m < 1e-4 && d.v_m_s < 2e-3 && d.i_a < 5e-3 && d.count <= 2, "too far");
+    assert!(
+        d.x_m < 1e-4 && d.v_m_s < 2e-3 && d.i_a < 5e-3 && d.count <= 2,
+        "too far"
+    );
     assert!(max_edge_us <= 5, "edge times differ by {max_edge_us} us");
 }
 
