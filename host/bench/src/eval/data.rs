@@ -1,0 +1,53 @@
+//! What a run recorded: the runner fills it live, replay rebuilds it.
+
+use serde::{Deserialize, Serialize};
+use sledge_protocol::{Event, Hello, NackReason, Telemetry};
+
+/// How the device answered one command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Reply {
+    Ack,
+    Nack(NackReason),
+    /// No answer before the step's timeout.
+    NoReply,
+    /// The runner never sent it (aborted earlier).
+    NotSent,
+}
+
+/// What the runner saw for the command sent during a move.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DuringOutcome {
+    pub reply: Reply,
+    /// Last device tick seen when the command was sent.
+    pub tick: Option<u32>,
+}
+
+/// The runner's record of one step, index for index with `RunPlan::steps`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StepOutcome {
+    /// Index into `RunPlan::steps`.
+    pub step: u32,
+    pub reply: Reply,
+    /// Last device tick seen before the command was sent: every event the
+    /// step causes is stamped at or after it. `None` = no telemetry yet.
+    pub start_tick: Option<u32>,
+    /// Last device tick seen when the step ended (after `MoveFinished`, the
+    /// clamp event, or the timeout).
+    pub end_tick: Option<u32>,
+    /// A move or clamp step's completion did not arrive within its timeout.
+    pub timed_out: bool,
+    pub during: Option<DuringOutcome>,
+}
+
+/// Everything recorded during a run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunData {
+    /// In arrival order (ticks ascending; unsorted input is tolerated).
+    pub telemetry: Vec<Telemetry>,
+    pub events: Vec<Event>,
+    pub step_outcomes: Vec<StepOutcome>,
+    /// The bench failed (link lost, handshake, …): the run is an error.
+    pub bench_error: Option<String>,
+    /// Handshake; gives the control period (default `model::TS_S`).
+    pub hello: Option<Hello>,
+}
