@@ -110,6 +110,13 @@ const STALL_TICKS: u16 = 75;
 const HOMING_SPEED_Q4: i16 = const_i16(0.08 * 16_000.0);
 const HOMING_VOLTAGE_MV: i16 = 9_000;
 const HOMING_STILL_TICKS: u16 = 25;
+/// Within this of a slot the sledge is at it (the slot window; also
+/// [`Device::slot_at_position`]'s): 1 mm.
+const SLOT_WINDOW_COUNTS: i32 = const_i32(1e-3 / model::metres_per_count());
+/// Slower than this (20 mm/s, about one count per 3 ticks) a coasting
+/// sledge has stopped: the speed estimate decays towards 0 after the last
+/// edge and would take long to reach it.
+const COAST_STOPPED_Q4: i16 = const_i16(0.02 * 16_000.0);
 /// Position of the slot-1 end stop before slot 1, counts.
 const HOME_STOP_COUNTS: i32 = const_i32(model::END_STOP_OVERTRAVEL_M / model::metres_per_count());
 /// The track may be left by this much before OutOfTrack, counts (20 mm).
@@ -806,6 +813,20 @@ impl Device {
             return (0, true);
         }
         if !m.stopping && self.profile.phase() == Phase::Arrived {
+            // The profile has braked (motor shorted) for the sledge to coast
+            // onto the slot. It has arrived once it is within the slot
+            // window (or past the slot): not before, so `MoveFinished` and
+            // the clamps' permission say where it is. Stopped short of the
+            // window, it approaches again (a sledge that cannot is a stall).
+            if remaining > SLOT_WINDOW_COUNTS {
+                if self.speed_q4.unsigned_abs() <= COAST_STOPPED_Q4 as u16 {
+                    self.profile.resume_approach();
+                    self.controller.reset();
+                }
+                self.state = SledgeState::Approaching;
+                self.reference_q4 = 0;
+                return (0, true);
+            }
             self.mv = None;
             self.state = SledgeState::Arrived;
             self.slot_held = m.to_slot;
@@ -838,9 +859,9 @@ impl Device {
         (out.voltage_mv, false)
     }
 
-    /// Nearest slot if within 1 mm, else 0.
+    /// Nearest slot if within the slot window, else 0.
     fn slot_at_position(&self) -> u8 {
-        let tol = const_i32(1e-3 / model::metres_per_count());
+        let tol = SLOT_WINDOW_COUNTS;
         for (i, &c) in self.slot_counts.iter().enumerate() {
             if (self.position_counts - c).abs() <= tol {
                 return i as u8 + 1;

@@ -190,6 +190,12 @@ impl Profile {
         self.v_q4
     }
 
+    /// After coasting to a stop short of the slot: approach it again.
+    pub fn resume_approach(&mut self) {
+        self.phase = Phase::Approaching;
+        self.v_q4 = 0;
+    }
+
     /// `Stop`: the reference falls by one braking step per tick to zero.
     pub fn brake(&mut self, p: &ProfileParams) -> i16 {
         self.phase = Phase::Decelerating;

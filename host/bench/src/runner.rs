@@ -22,6 +22,9 @@ use crate::record::RecorderTap;
 /// Telemetry rate every run asks for: the full control rate.
 pub const TELEMETRY_RATE_HZ: u16 = 250;
 
+/// Device-time allowance for the sledge to come to rest before a move, ms.
+const SETTLE_TIMEOUT_MS: u32 = 2_000;
+
 /// Device-time allowance for homing after a reset, ms.
 const HOMING_TIMEOUT_MS: u32 = 20_000;
 
@@ -34,6 +37,9 @@ pub struct Collector {
     last_device_tick: Option<u32>,
     last_flags: Flags,
     last_state: Option<SledgeState>,
+    /// Telemetry position and the tick since which it has held (within one
+    /// encoder count): the sledge is at rest once that lasts.
+    still: Option<(i32, u32)>,
 }
 
 impl Collector {
@@ -54,6 +60,11 @@ impl Collector {
                 self.last_device_tick = Some(t.tick);
                 self.last_flags = t.flags;
                 self.last_state = Some(t.state);
+                let count_um = (sledge_core::model::metres_per_count() * 1.01e6) as i32;
+                self.still = match self.still {
+                    Some((p, since)) if (t.position_um - p).abs() <= count_um => Some((p, since)),
+                    _ => Some((t.position_um, t.tick)),
+                };
                 self.data.telemetry.push(*t);
             }
             DeviceMessage::Event(e) => {
@@ -69,6 +80,23 @@ impl Collector {
 
     pub fn last_tick(&self) -> Option<u32> {
         self.last_tick
+    }
+
+    /// The sledge is not moving and its position has held for `ticks`.
+    pub fn at_rest_for(&self, ticks: u32) -> bool {
+        let idle = matches!(
+            self.last_state,
+            Some(
+                SledgeState::Idle
+                    | SledgeState::Arrived
+                    | SledgeState::Clamped
+                    | SledgeState::Fault
+            )
+        );
+        match (self.still, self.last_tick) {
+            (Some((_, since)), Some(now)) => idle && now.wrapping_sub(since) >= ticks,
+            _ => false,
+        }
     }
 }
 
@@ -324,6 +352,9 @@ impl<'a> Runner<'a> {
             }
         }
         for (i, step) in plan.steps.iter().enumerate() {
+            if matches!(step, Step::MoveTo { .. }) {
+                self.settle(&plan.limits).await?;
+            }
             let o = self.step(i as u32, step).await?;
             self.record_step(&o);
             let (timed_out, reply) = (o.timed_out, o.reply);
@@ -337,6 +368,20 @@ impl<'a> Runner<'a> {
                 return Ok(());
             }
         }
+        // The last move's rest belongs to the run too.
+        self.settle(&plan.limits).await?;
+        Ok(())
+    }
+
+    /// Waits, in device time, until the sledge is at rest as the evaluator
+    /// defines it (`rest_still_s` without an encoder count), so a move starts
+    /// from rest and every move's rest is in the data. A sledge that does not
+    /// settle within `SETTLE_TIMEOUT_MS` is left to the evaluator to report.
+    async fn settle(&mut self, limits: &crate::eval::Limits) -> Result<(), Abort> {
+        let period_s = f64::from(self.period_us) * 1e-6;
+        let ticks = (limits.rest_still_s / period_s).round() as u32 + 1;
+        self.pump(SETTLE_TIMEOUT_MS, |c| c.at_rest_for(ticks))
+            .await?;
         Ok(())
     }
 

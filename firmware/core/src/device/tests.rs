@@ -376,6 +376,90 @@ fn full_move_reports_started_and_finished_with_travel_time() {
     assert!(r.dev.position_um().abs() < 3_000, "{}", r.dev.position_um());
 }
 
+/// Steps until `MoveFinished`; returns the position (µm) and state then.
+fn run_to_finish(r: &mut Rig, max_ticks: u32) -> Option<i32> {
+    for _ in 0..max_ticks {
+        r.step(1);
+        if r.events()
+            .iter()
+            .any(|e| matches!(e, EventKind::MoveFinished { .. }))
+        {
+            return Some(r.dev.position_um());
+        }
+    }
+    None
+}
+
+#[test]
+fn move_finishes_only_once_the_sledge_is_in_the_slot_window() {
+    let mut r = Rig::new(DeviceKind::Board);
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.cmd(Command::MoveTo { slot: 2 });
+    r.control();
+    let slot_um = SLOT_PITCH_UM as i32;
+    let mut coasting_seen = false;
+    let mut at = None;
+    for _ in 0..500 {
+        r.step(1);
+        // Braked to coast (reference 0) but not yet at the slot: still moving.
+        if r.dev.state() == SledgeState::Approaching && r.dev.reference_um_s() == 0 {
+            coasting_seen = true;
+            assert!(
+                r.dev.position_um() < slot_um - 1_000 + 60,
+                "{}",
+                r.dev.position_um()
+            );
+        }
+        if r.events()
+            .iter()
+            .any(|e| matches!(e, EventKind::MoveFinished { .. }))
+        {
+            at = Some(r.dev.position_um());
+            break;
+        }
+    }
+    let at = at.expect("no MoveFinished");
+    assert!(coasting_seen, "the profile coasts onto the slot");
+    assert!(at >= slot_um - 1_000, "finished {} µm short", slot_um - at);
+    assert_eq!(r.dev.state(), SledgeState::Arrived);
+}
+
+#[test]
+fn a_coast_that_stops_short_of_the_slot_approaches_again() {
+    let mut r = Rig::new(DeviceKind::Board);
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.cmd(Command::MoveTo { slot: 2 });
+    r.control();
+    // Wait for the coast.
+    for _ in 0..500 {
+        r.step(1);
+        if r.dev.state() == SledgeState::Approaching && r.dev.reference_um_s() == 0 {
+            break;
+        }
+    }
+    assert_eq!(r.dev.reference_um_s(), 0, "never coasted");
+    // As if friction had stopped it 3 mm short.
+    r.plant.x_m -= 3e-3;
+    r.plant.v_m_s = 0.0;
+    r.plant.count = (r.plant.x_m / model::metres_per_count()).floor() as i32;
+    r.plant.jammed = true;
+    r.step(20);
+    r.plant.jammed = false;
+    let short_um = SLOT_PITCH_UM as i32 - r.dev.position_um();
+    assert!(short_um > 1_000, "stopped {short_um} µm short");
+    assert!(
+        matches!(
+            r.dev.state(),
+            SledgeState::Accelerating | SledgeState::Decelerating | SledgeState::Approaching
+        ),
+        "still on the move: {:?}",
+        r.dev.state()
+    );
+    let at = run_to_finish(&mut r, 500).expect("never arrived after stopping short");
+    assert!(at >= SLOT_PITCH_UM as i32 - 1_000, "finished at {at}");
+    assert_eq!(r.dev.slot_held(), 2);
+}
+
 #[test]
 fn clamp_refused_at_speed_and_while_moving() {
     let mut r = Rig::new(DeviceKind::Board);

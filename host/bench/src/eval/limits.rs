@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use sledge_core::model::demands;
+use sledge_core::model::{self, demands};
 
 /// Every limit the evaluator applies. Fields missing from a file keep their
 /// default; unknown fields are an error.
@@ -23,11 +23,51 @@ pub struct Limits {
     /// the cruise speed (the paper's design criterion, Sec. 6.2).
     pub overshoot_max_percent: f64,
     /// Time after the start of a cruise phase excluded from the oscillation
-    /// measurement (not from the overshoot), s. Bench choice: about three
-    /// mechanical time constants (τ ≈ 35 ms, eq. 12).
+    /// measurement (not from the overshoot), s. One mechanical time constant
+    /// of the model, τ = M_t/(K_t·K_e/(R_a·r_M²) + K_f) ≈ 113 ms
+    /// (`model::linear::mechanical_time_constant_s`; eq. 12 as printed gives
+    /// 35 ms and is dimensionally wrong): the reference enters cruise along
+    /// the model's own rise, so what is left after one τ is the loop's
+    /// ripple, and the transition itself is judged by `overshoot`.
     pub oscillation_settle_s: f64,
-    /// Speed when the destination slot is reached, m/s.
+    /// Speed when the sledge enters the slot band (see `slot_tolerance_mm`), m/s.
     pub arrival_speed_max_m_s: f64,
+    /// Half-width of the band around a slot that counts as "at the slot", mm.
+    /// Travel time ends, and the arrival speed is taken, when the measured
+    /// position first enters it. The firmware's own slot window: it holds a
+    /// slot only within 1 mm of it (`Device::slot_at_position`).
+    pub slot_tolerance_mm: f64,
+    /// Largest distance from the slot centre where the sledge may come to
+    /// rest, mm. Bench choice, pending a figure from B&O (the paper gives
+    /// none): the end stops sit 3 mm beyond slots 1 and 6
+    /// (`model::END_STOP_OVERTRAVEL_M`), so a rest further out than that
+    /// beside an outer slot is on the stop; the same error is accepted at
+    /// every slot. A rest outside the firmware's 1 mm window (and inside
+    /// this) passes but is reported as a finding.
+    pub rest_error_max_mm: f64,
+    /// Furthest the sledge may run past the slot centre, mm (then come
+    /// back or not). Bench choice: as `rest_error_max_mm` (further past
+    /// slot 1 or 6 is the end stop).
+    pub slot_overshoot_max_mm: f64,
+    /// The position must not change by more than one encoder count for this
+    /// long to count as rest, s. Bench choice: one count (57 µm) per 0.1 s is
+    /// 0.6 mm/s, far below anything the controllers command.
+    pub rest_still_s: f64,
+    /// While braking and approaching, how far the speed may exceed the
+    /// reference, percent of the mode's cruise speed. The reference a loop
+    /// is held to is the highest of the last three periods (`moves::
+    /// BRAKING_LAG_TICKS`: estimate, output and current each lag about a
+    /// period); the band is the cruise oscillation band.
+    pub braking_excess_max_percent: f64,
+    /// Largest difference between the firmware's `MoveFinished` travel time
+    /// and the measured one before it is a finding, s. The firmware declares
+    /// arrival when it brakes to coast the last millimetres; the shorted
+    /// motor stops the sledge from the approach speed in well under 50 ms.
+    pub claim_time_margin_s: f64,
+    /// Largest difference between the firmware's arrival speed and the
+    /// measured one before it is a finding, m/s (bench choice: a third of
+    /// the clamp limit).
+    pub claim_speed_margin_m_s: f64,
     /// Clamps may engage only below this speed, m/s; above it a request
     /// must be refused.
     pub clamp_speed_max_m_s: f64,
@@ -47,13 +87,25 @@ impl Default for Limits {
             fast_travel_max_s: demands::FAST_TRAVEL_MAX_S,
             oscillation_max_percent: demands::OSCILLATION_MAX_FRACTION * 100.0,
             overshoot_max_percent: demands::OSCILLATION_MAX_FRACTION * 100.0,
-            oscillation_settle_s: 0.1,
+            oscillation_settle_s: settle_s(),
             arrival_speed_max_m_s: demands::CLAMP_SPEED_MAX_M_S,
+            slot_tolerance_mm: 1.0,
+            rest_error_max_mm: model::END_STOP_OVERTRAVEL_M * 1e3,
+            slot_overshoot_max_mm: model::END_STOP_OVERTRAVEL_M * 1e3,
+            rest_still_s: 0.1,
+            braking_excess_max_percent: demands::OSCILLATION_MAX_FRACTION * 100.0,
+            claim_time_margin_s: 0.05,
+            claim_speed_margin_m_s: 0.1,
             clamp_speed_max_m_s: demands::CLAMP_SPEED_MAX_M_S,
             glass_slowdown_max_s: demands::FAST_TRAVEL_MAX_S / 4.0,
             telemetry_gap_max_s: 0.1,
         }
     }
+}
+
+/// [`Limits::oscillation_settle_s`]: one consistent time constant, rounded to 1 ms.
+fn settle_s() -> f64 {
+    (model::linear::mechanical_time_constant_s() * 1e3).round() / 1e3
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -98,7 +150,7 @@ impl Limits {
 
     /// Rejects limits that would make every verdict meaningless.
     pub fn validate(&self, origin: &str) -> Result<(), LimitsError> {
-        let positive: [(&'static str, f64); 8] = [
+        let positive: [(&'static str, f64); 15] = [
             ("slow_travel_max_s", self.slow_travel_max_s),
             ("fast_travel_max_s", self.fast_travel_max_s),
             ("oscillation_max_percent", self.oscillation_max_percent),
@@ -107,6 +159,16 @@ impl Limits {
             ("clamp_speed_max_m_s", self.clamp_speed_max_m_s),
             ("glass_slowdown_max_s", self.glass_slowdown_max_s),
             ("telemetry_gap_max_s", self.telemetry_gap_max_s),
+            ("slot_tolerance_mm", self.slot_tolerance_mm),
+            ("rest_error_max_mm", self.rest_error_max_mm),
+            ("slot_overshoot_max_mm", self.slot_overshoot_max_mm),
+            ("rest_still_s", self.rest_still_s),
+            (
+                "braking_excess_max_percent",
+                self.braking_excess_max_percent,
+            ),
+            ("claim_time_margin_s", self.claim_time_margin_s),
+            ("claim_speed_margin_m_s", self.claim_speed_margin_m_s),
         ];
         let invalid = |field, value| LimitsError::Invalid {
             path: origin.to_string(),
@@ -137,6 +199,12 @@ mod tests {
         assert_eq!(l.fast_travel_max_s, 0.8);
         assert!((l.oscillation_max_percent - 10.0).abs() < 1e-9);
         assert_eq!(l.arrival_speed_max_m_s, 0.3);
+        // The consistent τ, not eq. (12) as printed (35 ms).
+        assert!(
+            (0.105..0.120).contains(&l.oscillation_settle_s),
+            "{}",
+            l.oscillation_settle_s
+        );
     }
 
     #[test]

@@ -53,6 +53,7 @@ mod data;
 mod limits;
 mod moves;
 mod timeline;
+pub mod track;
 
 pub use data::{DuringOutcome, Reply, RunData, StepOutcome};
 pub use limits::{Limits, LimitsError};
@@ -154,8 +155,16 @@ pub struct MoveAnalysis {
     pub from_slot: u8,
     pub to_slot: u8,
     pub started_tick: Option<u32>,
+    /// The firmware's claim: its `MoveFinished` tick and arrival speed.
     pub finished_tick: Option<u32>,
     pub arrival_speed_m_s: Option<f64>,
+    /// What the telemetry shows the sledge did (slot band entry, rest, end
+    /// stop, reversals).
+    #[serde(default)]
+    pub track: Option<track::TrackMeasure>,
+    /// The shortest travel time the 14 V supply allows for this move, s.
+    #[serde(default)]
+    pub travel_time_bound_s: Option<f64>,
     pub cruise: Vec<CruiseWindow>,
     /// Samples outside the oscillation band (capped at [`MAX_VIOLATIONS`]).
     pub violation_ticks: Vec<u32>,
@@ -173,6 +182,10 @@ pub struct RunResult {
     /// Why the bench could not judge (non-empty iff `verdict == Error`).
     pub errors: Vec<String>,
     pub notes: Vec<String>,
+    /// The device's claims that the measurements contradict (not verdicts:
+    /// the measurements are; these say the firmware's own account is off).
+    #[serde(default)]
+    pub findings: Vec<String>,
     pub moves: Vec<MoveAnalysis>,
     /// Seconds per device tick.
     pub tick_s: f64,
@@ -201,6 +214,10 @@ struct Judge<'a> {
     errors: Vec<String>,
     notes: Vec<String>,
     moves: Vec<MoveAnalysis>,
+    /// The device's slot pitch (`Hello`), µm.
+    slot_pitch_um: Option<u32>,
+    /// Disagreements between what the device claims and what was measured.
+    findings: Vec<String>,
     /// Where the sledge is believed to be (for naming moves).
     slot: Option<u8>,
     faulted: bool,
@@ -223,6 +240,8 @@ pub fn evaluate(plan: &RunPlan, data: &RunData, limits: &Limits) -> RunResult {
         errors: Vec::new(),
         notes: Vec::new(),
         moves: Vec::new(),
+        slot_pitch_um: data.hello.map(|h| h.slot_pitch_um),
+        findings: Vec::new(),
         slot: None,
         faulted: false,
     };
@@ -252,6 +271,7 @@ pub fn evaluate(plan: &RunPlan, data: &RunData, limits: &Limits) -> RunResult {
         verdict,
         errors: judge.errors,
         notes: judge.notes,
+        findings: judge.findings,
         moves: judge.moves,
         tick_s,
     }

@@ -3,13 +3,346 @@
 use sledge_core::model::demands;
 use sledge_protocol::{Event, EventKind, Mode, SimCommand, SledgeState, Telemetry};
 
+use super::track::{self, Geometry, Point, Rules};
 use super::{
     bench_caused, m_s, CruiseWindow, Judge, Measurement, MoveAnalysis, StepOutcome, Verdict,
     MAX_VIOLATIONS,
 };
 use crate::plan::{DuringAction, Step};
 
+/// How late a speed loop may follow the braking reference, periods: the
+/// speed estimate lags about one period, the output acts one period after
+/// the sample, and the motor current needs about one more (L_a/R_a plus
+/// the mechanical response to a step of −14 V).
+pub(super) const BRAKING_LAG_TICKS: usize = 3;
+
+/// The firmware's own account of a move (`MoveFinished`).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Claim {
+    tick: u32,
+    travel_s: f64,
+    arrival_m_s: f64,
+}
+
+/// Encoder counts along the track, m (telemetry positions are whole counts).
+fn count_m() -> f64 {
+    sledge_core::model::metres_per_count()
+}
+
+/// How telemetry positions are read: quantised to one encoder count.
+pub(super) fn telemetry_rules(limits: &super::Limits, tick_s: f64) -> Rules {
+    Rules {
+        slot_tolerance_m: limits.slot_tolerance_mm * 1e-3,
+        // One count of flicker is not motion.
+        still_m: count_m() * 1.01,
+        still_ticks: (limits.rest_still_s / tick_s).round() as u32,
+        // Within two counts of the stop: against it (the homing reference is
+        // itself rounded to a count).
+        stop_margin_m: 2.0 * count_m(),
+        reversal_m: 2.0 * count_m(),
+    }
+}
+
+pub(super) fn telemetry_points(samples: &[&Telemetry]) -> Vec<Point> {
+    samples
+        .iter()
+        .map(|t| Point {
+            tick: t.tick,
+            position_m: f64::from(t.position_um) * 1e-6,
+            speed_m_s: m_s(t.speed_um_s),
+        })
+        .collect()
+}
+
 impl Judge<'_> {
+    /// Added mass (kg) and layout angle (rad) in effect at step `index`,
+    /// from the plan's setup and earlier simulation steps.
+    fn plant_setting(&self, index: u32) -> (f64, f64) {
+        let mut mass_kg = 0.0;
+        let mut angle_rad = 0.0;
+        let sims = self.plan.sim_setup.iter().chain(
+            self.plan
+                .steps
+                .iter()
+                .take(index as usize)
+                .filter_map(|s| match s {
+                    Step::Sim(c) => Some(c),
+                    _ => None,
+                }),
+        );
+        for c in sims {
+            match *c {
+                SimCommand::SetAddedMass { mass_g } => mass_kg = f64::from(mass_g) * 1e-3,
+                SimCommand::SetLayoutAngle { angle_mdeg } => {
+                    angle_rad = (f64::from(angle_mdeg) * 1e-3).to_radians()
+                }
+                _ => {}
+            }
+        }
+        (mass_kg, angle_rad)
+    }
+
+    /// Where the move's measurements end: the next move's start (the runner
+    /// starts it only once the sledge is at rest) or the end of the data.
+    fn move_window_end(&self, start_tick: u32) -> u32 {
+        self.timeline
+            .events
+            .iter()
+            .find(|e| e.tick > start_tick && matches!(e.kind, EventKind::MoveStarted { .. }))
+            .map_or(u32::MAX, |e| e.tick.saturating_sub(1))
+    }
+
+    /// Travel, arrival, rest, end stops, reversals, from the telemetry; the
+    /// firmware's claim beside them.
+    #[allow(clippy::too_many_arguments)]
+    fn measured(
+        &mut self,
+        index: u32,
+        label: &str,
+        to_slot: u8,
+        start_tick: u32,
+        slow: bool,
+        claim: Claim,
+        analysis: &mut MoveAnalysis,
+    ) {
+        let geometry = Geometry::with_pitch_um(self.slot_pitch_um);
+        let rules = telemetry_rules(self.limits, self.tick_s);
+        let target_m = geometry.slot_m(to_slot);
+        let end = self.move_window_end(start_tick);
+        let points = telemetry_points(self.timeline.telemetry_in(start_tick, end));
+        let m = track::measure(&points, target_m, &geometry, &rules);
+        let tol_mm = self.limits.slot_tolerance_mm;
+
+        // Travel time and arrival speed at the slot band.
+        let limit = if slow {
+            self.limits.slow_travel_max_s
+        } else {
+            self.limits.fast_travel_max_s
+        };
+        let mode_note = if slow {
+            "slow-mode limit"
+        } else {
+            "fast-mode limit"
+        };
+        let travel_s = m
+            .slot_reached
+            .map(|c| (c.tick - f64::from(start_tick)) * self.tick_s);
+        let name = format!("travel_time[{label}]");
+        self.measurements.push(match travel_s {
+            Some(t) => Measurement::check(name, t, "s", None, Some(limit)).with_note(format!(
+                "MoveStarted to within {tol_mm} mm of the slot (measured position, interpolated); {mode_note}"
+            )),
+            None => Measurement::check(name, f64::NAN, "s", None, Some(limit))
+                .with_note(format!("never within {tol_mm} mm of the slot")),
+        });
+        let name = format!("arrival_speed[{label}]");
+        let high = Some(self.limits.arrival_speed_max_m_s);
+        self.measurements.push(match m.slot_reached {
+            Some(c) => Measurement::check(name, c.speed_m_s, "m/s", None, high).with_note(format!(
+                "measured speed on entering the {tol_mm} mm slot band"
+            )),
+            None => Measurement::check(name, f64::NAN, "m/s", None, high)
+                .with_note("the slot was never reached"),
+        });
+
+        // What physics allows.
+        let (mass_kg, angle_rad) = self.plant_setting(index);
+        let distance = target_m - points.first().map_or(target_m, |p| p.position_m);
+        let dir = distance.signum();
+        let gravity_n = -(sledge_core::model::M_SLEDGE_KG + mass_kg)
+            * sledge_core::model::G_M_S2
+            * angle_rad.sin()
+            * dir;
+        let bound = track::travel_time_bound_s(
+            (distance.abs() - tol_mm * 1e-3).max(0.0),
+            gravity_n,
+            mass_kg,
+        );
+        analysis.travel_time_bound_s = Some(bound);
+        self.measurements.push(
+            Measurement::check(
+                format!("travel_time_bound[{label}]"),
+                bound,
+                "s",
+                None,
+                None,
+            )
+            .with_note(
+                "shortest time the 14 V supply allows for this distance (model, eq. 10 + 16)",
+            ),
+        );
+        if let Some(t) = travel_s {
+            if t + self.tick_s < bound {
+                self.errors.push(format!(
+                    "move {label}: measured travel time {t:.3} s is below the physical bound {bound:.3} s: the bench's data or geometry is wrong"
+                ));
+            }
+        }
+
+        // The firmware's claim, beside the measurement.
+        self.measurements.push(
+            Measurement::check(
+                format!("claimed_travel_time[{label}]"),
+                claim.travel_s,
+                "s",
+                None,
+                None,
+            )
+            .with_note("the firmware's MoveFinished (raised when it brakes to coast onto the slot); not judged"),
+        );
+        self.measurements.push(
+            Measurement::check(
+                format!("claimed_arrival_speed[{label}]"),
+                claim.arrival_m_s,
+                "m/s",
+                None,
+                None,
+            )
+            .with_note("the firmware's MoveFinished speed estimate; not judged"),
+        );
+        if let (Some(t), Some(c)) = (travel_s, m.slot_reached) {
+            let dt = t - claim.travel_s;
+            let dv = c.speed_m_s - claim.arrival_m_s;
+            if dt.abs() > self.limits.claim_time_margin_s
+                || dv.abs() > self.limits.claim_speed_margin_m_s
+            {
+                self.findings.push(format!(
+                    "move {label}: the firmware claims {:.3} s at {:.3} m/s (tick {}), the telemetry shows {t:.3} s at {:.3} m/s (margins {} s, {} m/s)",
+                    claim.travel_s, claim.arrival_m_s, claim.tick, c.speed_m_s,
+                    self.limits.claim_time_margin_s, self.limits.claim_speed_margin_m_s
+                ));
+            }
+        }
+
+        // Rest.
+        match m.rest {
+            Some(rest) if !m.rest_too_short => {
+                let err_mm = (rest.position_m - target_m) * 1e3;
+                self.measurements.push(
+                    Measurement::check(
+                        format!("rest_error[{label}]"),
+                        err_mm.abs(),
+                        "mm",
+                        None,
+                        Some(self.limits.rest_error_max_mm),
+                    )
+                    .with_note(format!(
+                        "at rest {:+.2} mm from the slot (+ = past it)",
+                        err_mm * dir
+                    )),
+                );
+                let window_mm = self.limits.slot_tolerance_mm;
+                if err_mm.abs() > window_mm {
+                    self.findings.push(format!(
+                        "move {label}: at rest {:+.2} mm from the slot, outside the firmware's {window_mm} mm slot window (+ = past it)",
+                        err_mm * dir
+                    ));
+                }
+                self.measurements.push(
+                    Measurement::check(
+                        format!("time_to_rest[{label}]"),
+                        f64::from(rest.tick.wrapping_sub(start_tick)) * self.tick_s,
+                        "s",
+                        None,
+                        None,
+                    )
+                    .with_note(format!(
+                        "MoveStarted to the position holding within one encoder count for {} s",
+                        self.limits.rest_still_s
+                    )),
+                );
+            }
+            _ => self.errors.push(format!(
+                "move {label}: the sledge was not seen at rest before the next move or the end of the data"
+            )),
+        }
+        self.measurements.push(Measurement::check(
+            format!("slot_overshoot[{label}]"),
+            m.overshoot_m * 1e3,
+            "mm",
+            None,
+            Some(self.limits.slot_overshoot_max_mm),
+        ));
+        let contact = Measurement::check(
+            format!("end_stop_contact[{label}]"),
+            f64::from(u8::from(m.end_stop.is_some())),
+            "count",
+            None,
+            Some(0.0),
+        );
+        self.measurements.push(match m.end_stop {
+            Some(c) => contact.with_note(format!(
+                "against the end stop at {:.2} mm, tick {}, impact speed {:.3} m/s",
+                c.position_m * 1e3,
+                c.tick,
+                c.impact_speed_m_s
+            )),
+            None => contact,
+        });
+        let reversals = Measurement::check(
+            format!("reversals[{label}]"),
+            m.reversal_ticks.len() as f64,
+            "count",
+            None,
+            Some(0.0),
+        );
+        self.measurements.push(if m.reversal_ticks.is_empty() {
+            reversals
+        } else {
+            reversals.with_note(format!(
+                "backed off more than two encoder counts before the slot at ticks {:?}",
+                m.reversal_ticks
+            ))
+        });
+        analysis.track = Some(m);
+    }
+
+    /// Braking and approach: the speed must stay under the reference
+    /// (plus the band) as it comes down to the slot.
+    fn braking(&mut self, label: &str, samples: &[&Telemetry], analysis: &mut MoveAnalysis) {
+        let mut worst: Option<(f64, u32)> = None;
+        for (i, t) in samples.iter().enumerate() {
+            // Reference 0 while approaching: the motor is shorted and the
+            // sledge coasts onto the slot; nothing to follow.
+            if !matches!(
+                t.state,
+                SledgeState::Decelerating | SledgeState::Approaching
+            ) || t.speed_setpoint_um_s == 0
+            {
+                continue;
+            }
+            let cruise = match t.mode {
+                Mode::Slow => demands::SLOW_SPEED_M_S,
+                Mode::Fast => demands::FAST_SPEED_M_S,
+            };
+            // The envelope: the highest reference of the last
+            // `BRAKING_LAG_TICKS` periods (the loop follows it that late).
+            let envelope = samples[i.saturating_sub(BRAKING_LAG_TICKS)..=i]
+                .iter()
+                .map(|s| m_s(s.speed_setpoint_um_s).abs())
+                .fold(0.0, f64::max);
+            let excess = (m_s(t.speed_um_s).abs() - envelope) / cruise;
+            if worst.is_none_or(|(w, _)| excess > w) {
+                worst = Some((excess, t.tick));
+            }
+        }
+        let _ = analysis;
+        if let Some((w, tick)) = worst {
+            self.measurements.push(
+                Measurement::check(
+                    format!("braking_excess[{label}]"),
+                    (w * 100.0).max(0.0),
+                    "%",
+                    None,
+                    Some(self.limits.braking_excess_max_percent),
+                )
+                .with_note(format!(
+                    "largest speed above the braking reference of the last {BRAKING_LAG_TICKS} periods, % of cruise (tick {tick})"
+                )),
+            );
+        }
+    }
+
     pub(super) fn move_label(from: Option<u8>, to: u8) -> String {
         match from {
             Some(from) => format!("{from}->{to}"),
@@ -55,8 +388,8 @@ impl Judge<'_> {
             EventKind::MoveFinished {
                 slot,
                 arrival_speed_um_s,
-                ..
-            } if slot == to_slot => Some((e.tick, arrival_speed_um_s)),
+                travel_time_ms,
+            } if slot == to_slot => Some((e.tick, arrival_speed_um_s, travel_time_ms)),
             _ => None,
         });
         let mut analysis = MoveAnalysis {
@@ -66,10 +399,12 @@ impl Judge<'_> {
             started_tick: Some(start_event.tick),
             finished_tick: finish.map(|f| f.0),
             arrival_speed_m_s: finish.map(|f| m_s(f.1).abs()),
+            track: None,
+            travel_time_bound_s: None,
             cruise: Vec::new(),
             violation_ticks: Vec::new(),
         };
-        let Some((finish_tick, arrival_um_s)) = finish else {
+        let Some((finish_tick, arrival_um_s, claimed_ms)) = finish else {
             let bench_fault = after_start.iter().find_map(|e| match e.kind {
                 EventKind::Fault { kind } if bench_caused(kind) => Some(kind),
                 _ => None,
@@ -103,44 +438,31 @@ impl Judge<'_> {
         };
         let window_events = timeline.events_in(start_event.tick, finish_tick);
 
-        // Travel time against the slowest mode in effect.
+        // The slowest mode in effect sets the travel limit.
         let slow = start_mode == Mode::Slow
             || window_events
                 .iter()
                 .any(|e| e.kind == EventKind::ModeChanged { mode: Mode::Slow });
-        let travel_s = f64::from(finish_tick.wrapping_sub(start_event.tick)) * self.tick_s;
-        let limit = if slow {
-            self.limits.slow_travel_max_s
-        } else {
-            self.limits.fast_travel_max_s
+        let claim = Claim {
+            tick: finish_tick,
+            travel_s: f64::from(claimed_ms) * 1e-3,
+            arrival_m_s: m_s(arrival_um_s).abs(),
         };
-        self.measurements.push(
-            Measurement::check(
-                format!("travel_time[{label}]"),
-                travel_s,
-                "s",
-                None,
-                Some(limit),
-            )
-            .with_note(if slow {
-                "slow-mode limit"
-            } else {
-                "fast-mode limit"
-            }),
-        );
-        self.measurements.push(Measurement::check(
-            format!("arrival_speed[{label}]"),
-            m_s(arrival_um_s).abs(),
-            "m/s",
-            None,
-            Some(self.limits.arrival_speed_max_m_s),
-        ));
-
         let samples = timeline.telemetry_in(start_event.tick, finish_tick);
         if !self.telemetry_complete(&label, samples, start_event.tick, finish_tick) {
             self.moves.push(analysis);
             return;
         }
+        self.measured(
+            index,
+            &label,
+            to_slot,
+            start_event.tick,
+            slow,
+            claim,
+            &mut analysis,
+        );
+        self.braking(&label, samples, &mut analysis);
         self.cruise(&label, from_slot, to_slot, samples, &mut analysis);
 
         // Glass opened during this move?

@@ -34,6 +34,13 @@ pub struct SynthConfig {
     pub stall_first_move: bool,
     /// Keep every n-th telemetry sample (1 = 250 Hz).
     pub telemetry_every: u32,
+    /// After arriving, the sledge coasts this far past the slot (m, at the
+    /// approach speed) and rests there; the end stops stop it.
+    pub coast_past_m: f64,
+    /// 4 mm before the slot the sledge backs off this far (m) and then goes on.
+    pub back_off_m: f64,
+    /// `MoveFinished` claims a travel time this much shorter than the move took, ms.
+    pub claim_early_ms: u32,
 }
 
 impl Default for SynthConfig {
@@ -47,9 +54,19 @@ impl Default for SynthConfig {
             clamp_always: false,
             stall_first_move: false,
             telemetry_every: 1,
+            coast_past_m: 0.0,
+            back_off_m: 0.0,
+            claim_early_ms: 0,
         }
     }
 }
+
+/// Still time before every move and at the end, as the runner waits for
+/// rest, ms.
+const REST_MS: u32 = 120;
+
+/// Distance covered at the approach speed before the slot, m.
+const APPROACH_M: f64 = 2e-3;
 
 /// Acceleration of the synthetic profile per mode, m/s².
 fn accel_m_s2(mode: Mode) -> f64 {
@@ -57,6 +74,14 @@ fn accel_m_s2(mode: Mode) -> f64 {
         Mode::Slow => 2.0,
         Mode::Fast => 16.0,
     }
+}
+
+/// What 14 V gives at `speed_m_s` (model, eq. 10 + 16): an ideal device
+/// is fast, not faster than physics (`travel_time_bound`).
+fn full_drive_accel_m_s2(speed_m_s: f64) -> f64 {
+    use model::linear::{drag_n_per_m_s, force_per_volt_n};
+    (force_per_volt_n() * model::SUPPLY_V - model::F_COULOMB_N - drag_n_per_m_s() * speed_m_s)
+        / model::M_TOTAL_KG
 }
 
 fn cruise_m_s(mode: Mode) -> f64 {
@@ -84,6 +109,8 @@ struct Device {
     telemetry: Vec<Telemetry>,
     events: Vec<Event>,
     judged_moves: u32,
+    /// Rest position relative to the slot held, m.
+    offset_m: f64,
 }
 
 impl Device {
@@ -143,7 +170,7 @@ impl Device {
                 SledgeState::Idle
             };
             self.sample(
-                slot_position_m(self.slot),
+                slot_position_m(self.slot) + self.offset_m,
                 0.0,
                 0.0,
                 state,
@@ -241,7 +268,9 @@ impl Device {
             let a = accel_m_s2(mode);
             let remaining = (goal - pos) * dir;
             let brake_m = (speed * speed - approach * approach).max(0.0) / (2.0 * a);
-            let (state, next) = if remaining <= brake_m {
+            // Like the firmware's profile: at the approach speed for the
+            // last `APPROACH_M`.
+            let (state, next) = if remaining <= brake_m + APPROACH_M {
                 let v = (speed - a * tick_s).max(approach);
                 let st = if v <= approach + 1e-9 {
                     SledgeState::Approaching
@@ -250,7 +279,11 @@ impl Device {
                 };
                 (st, v)
             } else if speed < cruise - 1e-9 {
-                (SledgeState::Accelerating, (speed + a * tick_s).min(cruise))
+                let rise = a.min(0.9 * full_drive_accel_m_s2(speed));
+                (
+                    SledgeState::Accelerating,
+                    (speed + rise * tick_s).min(cruise),
+                )
             } else if speed > cruise + 1e-9 {
                 // Dropping to a slower mode brakes at the fast rate.
                 let brake = accel_m_s2(Mode::Fast);
@@ -274,8 +307,25 @@ impl Device {
                 cruise_started = None;
                 speed
             };
+            let before = (goal - pos) * dir;
             pos += dir * speed * tick_s;
             self.tick += 1;
+            if self.cfg.back_off_m > 0.0 && before > 4e-3 && (goal - pos) * dir <= 4e-3 {
+                // Stop, back off, come back (the stop-and-reverse of a loop
+                // that brakes too hard).
+                let back = self.cfg.back_off_m;
+                for k in [0.5, 1.0, 0.5, 0.0] {
+                    self.sample(
+                        pos - dir * back * k,
+                        -dir * 0.02,
+                        dir * approach,
+                        state,
+                        target,
+                        false,
+                    );
+                    self.tick += 1;
+                }
+            }
             if (goal - pos) * dir <= 0.0 {
                 self.sample(
                     goal,
@@ -292,12 +342,28 @@ impl Device {
                 break;
             }
         }
+        // Coasting past the slot, at most to the end stop.
+        let stop_m = (slot_position_m(model::SLOT_COUNT) + model::END_STOP_OVERTRAVEL_M)
+            .min(slot_position_m(target) + self.cfg.coast_past_m * dir)
+            .max(-model::END_STOP_OVERTRAVEL_M);
+        let finish_tick = self.tick;
+        let mut x = goal;
+        while (stop_m - x) * dir > 1e-9 {
+            x += dir * (approach * tick_s).min((stop_m - x).abs());
+            self.sample(x, dir * approach, 0.0, SledgeState::Arrived, target, false);
+            self.tick += 1;
+        }
+        self.offset_m = stop_m - slot_position_m(target);
         self.slot = target;
         if !self.cfg.drop_move_finished {
-            self.event(EventKind::MoveFinished {
-                slot: target,
-                travel_time_ms: (self.tick - start_tick) * 4,
-                arrival_speed_um_s: um(dir * approach),
+            self.events.push(Event {
+                tick: finish_tick,
+                kind: EventKind::MoveFinished {
+                    slot: target,
+                    travel_time_ms: ((finish_tick - start_tick) * 4)
+                        .saturating_sub(self.cfg.claim_early_ms),
+                    arrival_speed_um_s: um(dir * approach),
+                },
             });
         }
         outcome
@@ -317,6 +383,7 @@ pub fn run_data_from(plan: &RunPlan, cfg: SynthConfig, start_tick: u32) -> RunDa
         telemetry: Vec::new(),
         events: Vec::new(),
         judged_moves: 0,
+        offset_m: 0.0,
     };
     for cmd in &plan.sim_setup {
         if let SimCommand::SetGlass { open } = cmd {
@@ -326,6 +393,10 @@ pub fn run_data_from(plan: &RunPlan, cfg: SynthConfig, start_tick: u32) -> RunDa
     let mut outcomes = Vec::with_capacity(plan.steps.len());
     let mut clamped = false;
     for (index, step) in plan.steps.iter().enumerate() {
+        if matches!(step, Step::MoveTo { .. }) {
+            // The runner starts a move only from rest.
+            dev.idle(REST_MS, clamped);
+        }
         dev.idle(8, clamped);
         let start = dev.tick - 1;
         let mut during = None;
@@ -360,6 +431,7 @@ pub fn run_data_from(plan: &RunPlan, cfg: SynthConfig, start_tick: u32) -> RunDa
             during,
         });
     }
+    dev.idle(REST_MS, clamped);
     RunData {
         telemetry: dev.telemetry,
         events: dev.events,

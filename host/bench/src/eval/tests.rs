@@ -50,7 +50,7 @@ fn ideal_trapezoid_passes_every_sequence() {
 #[test]
 fn travel_moves_measure_both_directions_with_the_mode_limit() {
     let r = judge("fast-travel", SynthConfig::default());
-    let travel = measurement(&r, "travel_time");
+    let travel = measurement(&r, "travel_time[");
     let names: Vec<&str> = travel.iter().map(|m| m.name.as_str()).collect();
     assert_eq!(names, ["travel_time[1->6]", "travel_time[6->1]"]);
     for m in travel {
@@ -132,8 +132,14 @@ fn arrival_speed_limit_is_0_3_m_s() {
     );
     for m in measurement(&fast_arrival, "arrival_speed") {
         assert_eq!(m.verdict, Verdict::Fail);
-        assert!((m.value - 0.35).abs() < 1e-6);
+        // Measured on entering the 1 mm band: at or above the 0.35 m/s
+        // approach the synthetic device brakes to.
+        assert!((0.35 - 1e-6..0.45).contains(&m.value), "{}", m.value);
         assert_eq!(m.high, Some(0.3));
+    }
+    for m in measurement(&fast_arrival, "claimed_arrival_speed") {
+        assert_eq!(m.verdict, Verdict::Pass, "a claim is not judged");
+        assert!((m.value - 0.35).abs() < 1e-6);
     }
 }
 
@@ -606,4 +612,214 @@ fn a_dip_after_the_glass_drop_is_reported_and_a_slow_recovery_fails() {
     let r = evaluate(&p, &data, &Limits::default());
     assert_eq!(r.verdict, Verdict::Fail, "{}", summary(&r));
     assert_eq!(measurement(&r, "oscillation")[0].verdict, Verdict::Fail);
+}
+
+#[test]
+fn travel_ends_at_the_slot_band_and_the_claim_is_reported_beside_it() {
+    let r = judge("fast-travel", SynthConfig::default());
+    for label in ["1->6", "6->1"] {
+        let travel = measurement(&r, &format!("travel_time[{label}]"))[0];
+        let claim = measurement(&r, &format!("claimed_travel_time[{label}]"))[0];
+        let bound = measurement(&r, &format!("travel_time_bound[{label}]"))[0];
+        // The band is entered 1 mm before the tick the synthetic device
+        // reports arrival at: a few ms earlier than its claim.
+        assert!(travel.value < claim.value, "{}", summary(&r));
+        assert!(claim.value - travel.value < 0.02, "{}", summary(&r));
+        assert!(
+            bound.value < travel.value && bound.value > 0.5,
+            "{}",
+            summary(&r)
+        );
+        assert_eq!(claim.high, None, "claims are not judged");
+        let rest = measurement(&r, &format!("rest_error[{label}]"))[0];
+        assert!(rest.value < 1e-6, "{}", summary(&r));
+        assert_eq!(rest.unit, "mm");
+    }
+    assert!(r.findings.is_empty(), "{:?}", r.findings);
+    assert!(r.moves.iter().all(|m| m
+        .track
+        .as_ref()
+        .is_some_and(|t| t.slot_reached.is_some() && t.rest.is_some())));
+}
+
+#[test]
+fn hitting_the_end_stop_fails_and_names_the_impact_speed() {
+    let r = judge(
+        "fast-travel",
+        SynthConfig {
+            arrival_speed_m_s: 0.14,
+            coast_past_m: 10e-3,
+            ..SynthConfig::default()
+        },
+    );
+    assert_eq!(r.verdict, Verdict::Fail, "{}", summary(&r));
+    for label in ["1->6", "6->1"] {
+        let contact = measurement(&r, &format!("end_stop_contact[{label}]"))[0];
+        assert_eq!(contact.verdict, Verdict::Fail, "{}", summary(&r));
+        let note = contact.note.as_deref().unwrap_or("");
+        assert!(note.contains("impact speed 0.140 m/s"), "{note}");
+        // 3 mm past the slot: on the stop, and just at the rest limit.
+        let rest = measurement(&r, &format!("rest_error[{label}]"))[0];
+        assert!((rest.value - 3.0).abs() < 0.01, "{}", rest.value);
+        let over = measurement(&r, &format!("slot_overshoot[{label}]"))[0];
+        assert!((over.value - 3.0).abs() < 0.01, "{}", over.value);
+    }
+}
+
+#[test]
+fn resting_past_the_rest_limit_fails_and_outside_the_slot_window_is_a_finding() {
+    let p = plan("slow-travel");
+    let mut cfg = SynthConfig {
+        arrival_speed_m_s: 0.05,
+        coast_past_m: 1.5e-3,
+        ..SynthConfig::default()
+    };
+    let r = evaluate(&p, &run_data(&p, cfg), &Limits::default());
+    assert_eq!(r.verdict, Verdict::Pass, "{}", summary(&r));
+    assert_eq!(r.findings.len(), 2, "{:?}", r.findings);
+    assert!(r.findings[0].contains("+1.50 mm"), "{:?}", r.findings);
+    cfg.coast_past_m = 2.5e-3;
+    let tight = Limits {
+        rest_error_max_mm: 2.0,
+        ..Limits::default()
+    };
+    let r = evaluate(&p, &run_data(&p, cfg), &tight);
+    assert_eq!(r.verdict, Verdict::Fail, "{}", summary(&r));
+    assert!(measurement(&r, "rest_error")
+        .iter()
+        .all(|m| m.verdict == Verdict::Fail));
+}
+
+#[test]
+fn backing_off_before_the_slot_fails_as_a_reversal() {
+    let r = judge(
+        "slow-travel",
+        SynthConfig {
+            back_off_m: 0.5e-3,
+            ..SynthConfig::default()
+        },
+    );
+    assert_eq!(r.verdict, Verdict::Fail, "{}", summary(&r));
+    for m in measurement(&r, "reversals") {
+        assert_eq!(m.verdict, Verdict::Fail, "{}", summary(&r));
+        assert_eq!(m.value, 1.0);
+    }
+    // Nothing else is wrong with the move.
+    for m in measurement(&r, "travel_time[") {
+        assert_eq!(m.verdict, Verdict::Pass, "{}", summary(&r));
+    }
+}
+
+#[test]
+fn a_claim_far_from_the_measurement_is_a_finding_not_a_failure() {
+    let r = judge(
+        "fast-travel",
+        SynthConfig {
+            claim_early_ms: 80,
+            ..SynthConfig::default()
+        },
+    );
+    assert_eq!(r.verdict, Verdict::Pass, "{}", summary(&r));
+    assert_eq!(r.findings.len(), 2, "{:?}", r.findings);
+    assert!(
+        r.findings[0].contains("firmware claims"),
+        "{:?}",
+        r.findings
+    );
+}
+
+#[test]
+fn a_move_never_reaching_the_slot_fails_travel_and_arrival() {
+    let p = plan("fast-travel");
+    let mut data = run_data(&p, SynthConfig::default());
+    // The sledge stops 2 mm short of slot 6 and stays there.
+    let goal = 500_000;
+    let first_arrival = data
+        .telemetry
+        .iter()
+        .position(|t| t.target_slot == 6 && t.position_um >= goal - 2_000)
+        .unwrap();
+    let stop_tick = data.telemetry[first_arrival].tick;
+    for t in data.telemetry.iter_mut().skip(first_arrival) {
+        if t.position_um > goal - 2_000 && t.tick < stop_tick + 400 {
+            t.position_um = goal - 2_000;
+            t.speed_um_s = 0;
+        }
+    }
+    let r = evaluate(&p, &data, &Limits::default());
+    assert_eq!(r.verdict, Verdict::Fail, "{}", summary(&r));
+    let travel = measurement(&r, "travel_time[1->6]")[0];
+    assert_eq!(travel.verdict, Verdict::Fail);
+    assert!(travel.value.is_nan());
+    assert!(travel
+        .note
+        .as_deref()
+        .unwrap_or("")
+        .contains("never within 1 mm"));
+    assert_eq!(
+        measurement(&r, "arrival_speed[1->6]")[0].verdict,
+        Verdict::Fail
+    );
+}
+
+#[test]
+fn a_sledge_still_moving_when_the_data_ends_cannot_be_judged() {
+    let p = plan("slow-travel");
+    let mut data = run_data(&p, SynthConfig::default());
+    // Cut the data right after the last arrival.
+    let last = data
+        .events
+        .iter()
+        .rev()
+        .find(|e| matches!(e.kind, EventKind::MoveFinished { .. }))
+        .unwrap()
+        .tick;
+    data.telemetry.retain(|t| t.tick <= last + 3);
+    let r = evaluate(&p, &data, &Limits::default());
+    assert_eq!(r.verdict, Verdict::Error, "{}", summary(&r));
+    assert!(
+        r.errors.iter().any(|e| e.contains("not seen at rest")),
+        "{:?}",
+        r.errors
+    );
+}
+
+#[test]
+fn a_travel_time_below_the_physical_bound_is_a_bench_error() {
+    let p = plan("fast-travel");
+    let mut data = run_data(&p, SynthConfig::default());
+    // Compress time: every tick after the first move's start counts half.
+    let start = data
+        .events
+        .iter()
+        .find(|e| matches!(e.kind, EventKind::MoveStarted { to_slot: 6, .. }))
+        .unwrap()
+        .tick;
+    let squeeze = |t: u32| {
+        if t > start {
+            start + (t - start) / 2
+        } else {
+            t
+        }
+    };
+    for t in &mut data.telemetry {
+        t.tick = squeeze(t.tick);
+    }
+    data.telemetry.dedup_by_key(|t| t.tick);
+    for e in &mut data.events {
+        e.tick = squeeze(e.tick);
+    }
+    for o in &mut data.step_outcomes {
+        o.start_tick = o.start_tick.map(squeeze);
+        o.end_tick = o.end_tick.map(squeeze);
+    }
+    let r = evaluate(&p, &data, &Limits::default());
+    assert_eq!(r.verdict, Verdict::Error, "{}", summary(&r));
+    assert!(
+        r.errors
+            .iter()
+            .any(|e| e.contains("below the physical bound")),
+        "{:?}",
+        r.errors
+    );
 }

@@ -62,8 +62,14 @@ pub fn to_junit(results: &[RunResult], suite_name: &str) -> Result<String, JUnit
                 ),
             ));
         }
-        if !r.notes.is_empty() {
-            case.set_system_out(r.notes.join("\n"));
+        let out: Vec<String> = r
+            .findings
+            .iter()
+            .map(|f| format!("finding: {f}"))
+            .chain(r.notes.iter().cloned())
+            .collect();
+        if !out.is_empty() {
+            case.set_system_out(out.join("\n"));
         }
         suite.add_test_case(case);
     }

@@ -120,6 +120,9 @@ pub fn measurements_table(result: &RunResult, color: bool) -> String {
     for e in &result.errors {
         out += &format!("error: {e}\n");
     }
+    for f in &result.findings {
+        out += &format!("finding: {f}\n");
+    }
     for n in &result.notes {
         out += &format!("note: {n}\n");
     }
