@@ -6,28 +6,19 @@
 //!
 //! # What is measured (per judged move, `a->b`)
 //!
-//! * `travel_time[a->b]`, s: device ticks from `MoveStarted` to
-//!   `MoveFinished`. Limit: the slow or fast demand for slot 1 ↔ 6 (Sec. 6.1),
-//!   applied as the same absolute limit to shorter moves. If the effective mode
-//!   was slow at any time during the move (start mode or a `ModeChanged`), the
-//!   slow limit applies.
-//! * `arrival_speed[a->b]`, m/s: `MoveFinished.arrival_speed_um_s`; < 0.3 m/s.
-//! * `oscillation[a->b]`, %: the paper asks for oscillation "around 10 %"
-//!   while moving at constant speed. Measured as the peak deviation
-//!   `max |v − v_ref| / |v_ref|` over every cruise window, where a cruise
-//!   window is a run of telemetry samples in state `Cruising` with a constant
-//!   reference (within 1 %), minus its first `oscillation_settle_s`.
-//!   Peak (not RMS, not peak-to-peak/2) so that one excursion is enough to
-//!   fail, as a clamp or a listener would notice it.
-//! * `overshoot[a->b]`, %: the paper's design criterion (Sec. 6.2, "overshoot
-//!   limitation < 10 % over the step response"): the largest excursion above
-//!   the cruise reference over a cruise window reached by accelerating,
-//!   including the settling time.
-//! * `drop_undershoot[a->b]`, %, informative (no limit): how far below the new
-//!   cruise speed the sledge dips after a drop to a slower cruise (glass
-//!   opened mid-move). Such a window is judged by `oscillation` after
-//!   settling, like any other; the dip itself is the price of braking at once
-//!   and the paper sets no limit for it.
+//! The sledge, from its telemetry ([`track`]: position and speed only, what
+//! a bench has on a real board): `travel_time` to the slot window
+//! (interpolated), `arrival_speed` there, `rest_error` and `time_to_rest`,
+//! `slot_overshoot`, `end_stop_contact` (with the impact speed),
+//! `reversals` before the slot, `braking_excess` over the braking
+//! reference, and per cruise window `oscillation` and `overshoot` (the
+//! paper's step-response criterion, Sec. 6.2). `travel_time_bound` is the
+//! 14 V model's shortest time for the distance; a measured time below it is
+//! a bench error. The firmware's `MoveFinished` (`claimed_travel_time`,
+//! `claimed_arrival_speed`) is reported beside the measurements, never
+//! judged; a disagreement beyond the stated margins is a
+//! [`RunResult::findings`] entry. Definitions and the reasons for every
+//! default limit: `campaigns/README.md` and [`Limits`].
 //!
 //! Per clamp: `clamp_engage_speed[slot n]`, m/s (< 0.3) for requests at rest;
 //! `clamp_refused[a->b]` (1 = refused) for the request sent mid-move at full
