@@ -25,7 +25,14 @@ use crate::record::RecorderTap;
 pub const TELEMETRY_RATE_HZ: u16 = 250;
 
 /// Device-time allowance for the sledge to come to rest before a move, ms.
-const SETTLE_TIMEOUT_MS: u32 = 2_000;
+pub(crate) const SETTLE_TIMEOUT_MS: u32 = 2_000;
+
+/// Periods the position must hold to be at rest (`Limits::rest_still_s`,
+/// one period more so the evaluator sees the whole stretch).
+pub(crate) fn rest_ticks(limits: &crate::eval::Limits, period_us: u32) -> u32 {
+    let period_s = f64::from(period_us.max(1)) * 1e-6;
+    (limits.rest_still_s / period_s).round() as u32 + 1
+}
 
 /// Device-time allowance for homing after a reset, ms.
 const HOMING_TIMEOUT_MS: u32 = 20_000;
@@ -404,8 +411,7 @@ impl Runner {
     /// from rest and every move's rest is in the data. A sledge that does not
     /// settle within `SETTLE_TIMEOUT_MS` is left to the evaluator to report.
     async fn settle(&mut self, limits: &crate::eval::Limits) -> Result<(), Abort> {
-        let period_s = f64::from(self.period_us) * 1e-6;
-        let ticks = (limits.rest_still_s / period_s).round() as u32 + 1;
+        let ticks = rest_ticks(limits, self.period_us);
         self.pump(SETTLE_TIMEOUT_MS, |c| c.at_rest_for(ticks))
             .await?;
         Ok(())

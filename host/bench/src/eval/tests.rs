@@ -823,3 +823,84 @@ fn a_travel_time_below_the_physical_bound_is_a_bench_error() {
         r.errors
     );
 }
+
+/// Closed loop, in process (the sweeps' lock step): the real core on the
+/// simulated plant, judged by the evaluator.
+fn closed_loop(controller: &str, setup: &[sledge_protocol::SimCommand], seed: u64) -> RunResult {
+    use crate::plan::{plan_for, SequenceKind};
+    let mut plan = plan_for(
+        SequenceKind::FastTravel,
+        sledge_protocol::ModeRequest::Fast,
+        controller,
+        controller_preset(controller).unwrap(),
+        1,
+    )
+    .unwrap();
+    plan.sim_setup.extend_from_slice(setup);
+    let sim = sledge_virtual::SimConfig {
+        seed,
+        ..sledge_virtual::SimConfig::default()
+    };
+    let (data, _) = crate::sweep::lockstep::Lockstep::new(sim, false).run(&plan);
+    evaluate(&plan, &data, &plan.limits)
+}
+
+/// Vertical (either way up) and 30 % heavier: the fast moves downwards
+/// used to coast into the end stop after `MoveFinished` (raised while still
+/// short of the slot, clamps engaged wherever the sledge then was). Since the
+/// core declares arrival only inside the slot window, they stop at the
+/// slot: no contact, rest within the limit (a contact fails:
+/// `hitting_the_end_stop_fails_and_names_the_impact_speed`). Upwards, 14 V
+/// cannot hold 0.8 m/s against gravity: travel time and oscillation fail.
+#[test]
+fn vertical_and_heavier_fast_moves_stay_off_the_end_stops() {
+    use sledge_protocol::SimCommand;
+    let cases: [(&str, Vec<SimCommand>, Option<&str>); 3] = [
+        (
+            "vertical, slot 6 up",
+            vec![SimCommand::SetLayoutAngle { angle_mdeg: 90_000 }],
+            Some("1->6"),
+        ),
+        (
+            "vertical, slot 1 up",
+            vec![SimCommand::SetLayoutAngle {
+                angle_mdeg: -90_000,
+            }],
+            Some("6->1"),
+        ),
+        // +30 % of the total moving mass (0.57 kg).
+        (
+            "heavier",
+            vec![SimCommand::SetAddedMass { mass_g: 171 }],
+            None,
+        ),
+    ];
+    for (what, setup, uphill) in cases {
+        for controller in ["pi-anti-windup", "state-feedback"] {
+            for seed in 0..2 {
+                let r = closed_loop(controller, &setup, seed);
+                let ctx = format!("{what}, {controller}, seed {seed}: {}", summary(&r));
+                assert!(r.errors.is_empty(), "{ctx}");
+                let contacts = measurement(&r, "end_stop_contact");
+                assert_eq!(contacts.len(), 2, "{ctx}");
+                for m in contacts.iter().chain(&measurement(&r, "rest_error")) {
+                    assert_eq!(m.verdict, Verdict::Pass, "{ctx}");
+                }
+                let failed: Vec<&str> = r.failed_measurements().map(|m| m.name.as_str()).collect();
+                match uphill {
+                    Some(label) => {
+                        assert!(
+                            failed.contains(&format!("travel_time[{label}]").as_str()),
+                            "{ctx}"
+                        );
+                        assert!(
+                            failed.iter().all(|n| n.ends_with(&format!("[{label}]"))),
+                            "{ctx}"
+                        );
+                    }
+                    None => assert_eq!(r.verdict, Verdict::Pass, "{ctx}"),
+                }
+            }
+        }
+    }
+}

@@ -207,6 +207,9 @@ impl Lockstep {
             }
         }
         for (i, step) in plan.steps.iter().enumerate() {
+            if matches!(step, Step::MoveTo { .. }) {
+                self.settle(plan);
+            }
             let o = self.step(i as u32, step);
             let (timed_out, reply) = (o.timed_out, o.reply);
             outcomes.push(o);
@@ -218,7 +221,15 @@ impl Lockstep {
                 return Ok(());
             }
         }
+        self.settle(plan);
         Ok(())
+    }
+
+    /// As the runner: a move starts from rest, and the last one's rest is
+    /// in the data.
+    fn settle(&mut self, plan: &RunPlan) {
+        let ticks = crate::runner::rest_ticks(&plan.limits, self.period_us);
+        self.pump(crate::runner::SETTLE_TIMEOUT_MS, |c| c.at_rest_for(ticks));
     }
 
     fn step(&mut self, index: u32, step: &Step) -> StepOutcome {
