@@ -21,7 +21,7 @@ pub use server::{
     MAX_MODE_HIGH_WATER, MAX_MODE_LEAD,
 };
 pub use sim::{
-    build_id, firmware_version, EncoderView, SimConfig, Simulation, DEFAULT_BAUD,
+    build_id, firmware_version, EncoderView, SimConfig, Simulation, Truth, DEFAULT_BAUD,
     DEFAULT_COMPUTE_DELAY_US,
 };
 

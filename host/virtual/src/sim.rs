@@ -162,6 +162,18 @@ struct UartTx {
     pending: std::collections::VecDeque<u8>,
 }
 
+/// What the plant really did when the board sampled it for one tick
+/// (sim-only ground truth; a real board has nothing like it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// The core tick whose telemetry was sampled at the same instant.
+    pub tick: u32,
+    pub position_m: f64,
+    pub speed_m_s: f64,
+    pub current_a: f64,
+    pub end_stop: bool,
+}
+
 /// The core and the plant on one simulated clock.
 pub struct Simulation {
     config: SimConfig,
@@ -177,6 +189,8 @@ pub struct Simulation {
     host_seq: u16,
     decoder: Accumulator,
     encoder_view: Option<EncoderView>,
+    /// Ground truth per period, when asked for ([`Simulation::record_truth`]).
+    truth: Option<Vec<Truth>>,
 }
 
 impl Simulation {
@@ -204,6 +218,7 @@ impl Simulation {
             garbage_rng: Pcg64::seed_from_u64(config.seed ^ 0x6a7b_a6e0),
             host_seq: 0,
             decoder: Accumulator::new(),
+            truth: None,
             encoder_view: config
                 .encoder_study
                 .then(|| EncoderView::new(config.plant.encoder_counts_per_rev))
@@ -222,6 +237,17 @@ impl Simulation {
         if let Some(v) = &self.encoder_view {
             self.inputs = v.translate(self.inputs);
         }
+        if let Some(log) = &mut self.truth {
+            let st = self.plant.state();
+            log.push(Truth {
+                // `tick` below advances the core's counter by one.
+                tick: self.device.tick_count().wrapping_add(1),
+                position_m: st.position_m,
+                speed_m_s: st.speed_m_s,
+                current_a: st.current_a,
+                end_stop: st.end_stop.is_some(),
+            });
+        }
         let new = self.device.tick(&self.inputs);
         let delay = self.config.compute_delay_us;
         self.plant.advance(&self.outputs, delay);
@@ -230,6 +256,16 @@ impl Simulation {
         self.apply_sim_commands();
         self.periods += 1;
         self.transmit();
+    }
+
+    /// Starts (or stops) keeping the plant's ground truth of every period.
+    pub fn record_truth(&mut self, on: bool) {
+        self.truth = on.then(Vec::new);
+    }
+
+    /// Ground truth recorded since the last call.
+    pub fn take_truth(&mut self) -> Vec<Truth> {
+        self.truth.as_mut().map(std::mem::take).unwrap_or_default()
     }
 
     /// Runs `n` control periods.

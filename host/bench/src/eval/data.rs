@@ -50,4 +50,22 @@ pub struct RunData {
     pub bench_error: Option<String>,
     /// Handshake; gives the control period (default `model::TS_S`).
     pub hello: Option<Hello>,
+    /// The simulated plant's ground truth, one sample per control period
+    /// (virtual device only: a real board has none). Empty = not known.
+    #[serde(default)]
+    pub truth: Vec<TruthSample>,
+}
+
+/// What the simulated plant really did in one control period, sampled when
+/// the board samples its sensors (the same instant as that tick's
+/// telemetry). Sim-only: a real board never sends it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TruthSample {
+    /// The core's tick of the telemetry sampled at the same instant.
+    pub tick: u32,
+    pub position_m: f64,
+    pub speed_m_s: f64,
+    pub current_a: f64,
+    /// Against an end stop.
+    pub end_stop: bool,
 }

@@ -45,8 +45,9 @@ mod limits;
 mod moves;
 mod timeline;
 pub mod track;
+mod truth;
 
-pub use data::{DuringOutcome, Reply, RunData, StepOutcome};
+pub use data::{DuringOutcome, Reply, RunData, StepOutcome, TruthSample};
 pub use limits::{Limits, LimitsError};
 use timeline::Timeline;
 
@@ -156,6 +157,9 @@ pub struct MoveAnalysis {
     /// The shortest travel time the 14 V supply allows for this move, s.
     #[serde(default)]
     pub travel_time_bound_s: Option<f64>,
+    /// The same measurement on the simulated plant's ground truth.
+    #[serde(default)]
+    pub truth: Option<track::TrackMeasure>,
     pub cruise: Vec<CruiseWindow>,
     /// Samples outside the oscillation band (capped at [`MAX_VIOLATIONS`]).
     pub violation_ticks: Vec<u32>,

@@ -25,7 +25,7 @@ pub(super) struct Claim {
 }
 
 /// Encoder counts along the track, m (telemetry positions are whole counts).
-fn count_m() -> f64 {
+pub(super) fn count_m() -> f64 {
     sledge_core::model::metres_per_count()
 }
 
@@ -294,6 +294,7 @@ impl Judge<'_> {
                 m.reversal_ticks
             ))
         });
+        self.truth_check(label, start_tick, end, target_m, limit, &m, analysis);
         analysis.track = Some(m);
     }
 
@@ -401,6 +402,7 @@ impl Judge<'_> {
             arrival_speed_m_s: finish.map(|f| m_s(f.1).abs()),
             track: None,
             travel_time_bound_s: None,
+            truth: None,
             cruise: Vec::new(),
             violation_ticks: Vec::new(),
         };

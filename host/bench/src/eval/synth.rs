@@ -438,6 +438,7 @@ pub fn run_data_from(plan: &RunPlan, cfg: SynthConfig, start_tick: u32) -> RunDa
         step_outcomes: outcomes,
         bench_error: None,
         hello: None,
+        truth: Vec::new(),
     }
 }
 

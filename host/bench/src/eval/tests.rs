@@ -825,8 +825,13 @@ fn a_travel_time_below_the_physical_bound_is_a_bench_error() {
 }
 
 /// Closed loop, in process (the sweeps' lock step): the real core on the
-/// simulated plant, judged by the evaluator.
-fn closed_loop(controller: &str, setup: &[sledge_protocol::SimCommand], seed: u64) -> RunResult {
+/// simulated plant, judged by the evaluator (`truth`: with plant truth).
+fn closed_loop_with(
+    controller: &str,
+    setup: &[sledge_protocol::SimCommand],
+    seed: u64,
+    truth: bool,
+) -> RunResult {
     use crate::plan::{plan_for, SequenceKind};
     let mut plan = plan_for(
         SequenceKind::FastTravel,
@@ -841,7 +846,9 @@ fn closed_loop(controller: &str, setup: &[sledge_protocol::SimCommand], seed: u6
         seed,
         ..sledge_virtual::SimConfig::default()
     };
-    let (data, _) = crate::sweep::lockstep::Lockstep::new(sim, false).run(&plan);
+    let ls = crate::sweep::lockstep::Lockstep::new(sim, false);
+    let ls = if truth { ls.with_truth() } else { ls };
+    let (data, _) = ls.run(&plan);
     evaluate(&plan, &data, &plan.limits)
 }
 
@@ -878,8 +885,12 @@ fn vertical_and_heavier_fast_moves_stay_off_the_end_stops() {
     for (what, setup, uphill) in cases {
         for controller in ["pi-anti-windup", "state-feedback"] {
             for seed in 0..2 {
-                let r = closed_loop(controller, &setup, seed);
+                let r = closed_loop_with(controller, &setup, seed, true);
                 let ctx = format!("{what}, {controller}, seed {seed}: {}", summary(&r));
+                // The plant itself never touched a stop either.
+                let truth = measurement(&r, "truth.end_stop_contact");
+                assert_eq!(truth.len(), 2, "{ctx}");
+                assert!(truth.iter().all(|m| m.verdict == Verdict::Pass), "{ctx}");
                 assert!(r.errors.is_empty(), "{ctx}");
                 let contacts = measurement(&r, "end_stop_contact");
                 assert_eq!(contacts.len(), 2, "{ctx}");
@@ -903,4 +914,71 @@ fn vertical_and_heavier_fast_moves_stay_off_the_end_stops() {
             }
         }
     }
+}
+
+#[test]
+fn with_plant_truth_the_moves_are_judged_twice_and_estimates_are_scored() {
+    let r = closed_loop_with("state-feedback", &[], 1, true);
+    assert_eq!(r.verdict, Verdict::Pass, "{}", summary(&r));
+    for label in ["1->6", "6->1"] {
+        for name in [
+            "travel_time",
+            "arrival_speed",
+            "rest_error",
+            "end_stop_contact",
+        ] {
+            let truth = measurement(&r, &format!("truth.{name}[{label}]"));
+            assert_eq!(truth.len(), 1, "{name}: {}", summary(&r));
+            assert_eq!(truth[0].verdict, Verdict::Pass, "{}", summary(&r));
+        }
+        // Telemetry and truth agree on the travel time within a period.
+        let tel = measurement(&r, &format!("travel_time[{label}]"))[0].value;
+        let truth = measurement(&r, &format!("truth.travel_time[{label}]"))[0].value;
+        assert!((tel - truth).abs() <= 0.004 + 1e-9, "{tel} vs {truth}");
+        // The encoder is within a count and a bit; the speed estimate lags.
+        let pos = measurement(&r, &format!("encoder_position_error[{label}]"))[0].value;
+        assert!(pos < 0.2, "{pos} mm");
+        let speed = measurement(&r, &format!("speed_estimate_error[{label}]"))[0].value;
+        assert!(speed > 0.0 && speed < 0.3, "{speed} m/s");
+    }
+    assert!(r.moves.iter().all(|m| m.truth.is_some()));
+}
+
+#[test]
+fn telemetry_that_contradicts_the_truth_is_a_finding() {
+    let p = plan("slow-travel");
+    let mut data = run_data(&p, SynthConfig::default());
+    // Truth: the sledge really stopped 0.5 mm further on than the encoder said.
+    let last_start = data
+        .events
+        .iter()
+        .rev()
+        .find(|e| matches!(e.kind, EventKind::MoveStarted { .. }))
+        .unwrap()
+        .tick;
+    data.truth = data
+        .telemetry
+        .iter()
+        .map(|t| TruthSample {
+            tick: t.tick,
+            position_m: f64::from(t.position_um) * 1e-6
+                - if t.tick > last_start && t.speed_um_s == 0 {
+                    0.5e-3
+                } else {
+                    0.0
+                },
+            speed_m_s: f64::from(t.speed_um_s) * 1e-6,
+            current_a: 0.0,
+            end_stop: false,
+        })
+        .collect();
+    let r = evaluate(&p, &data, &Limits::default());
+    assert_eq!(r.findings.len(), 1, "{:?}", r.findings);
+    assert!(r.findings[0].contains("move 6->1"), "{:?}", r.findings);
+    assert!(
+        r.findings[0].contains("plant truth differ"),
+        "{:?}",
+        r.findings
+    );
+    assert_eq!(r.verdict, Verdict::Pass, "{}", summary(&r));
 }

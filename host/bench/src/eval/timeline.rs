@@ -2,12 +2,13 @@
 
 use sledge_protocol::{Event, Telemetry};
 
-use super::RunData;
+use super::{RunData, TruthSample};
 
 /// Events and telemetry by tick, built once per evaluation.
 pub(super) struct Timeline<'a> {
     pub(super) telemetry: Vec<&'a Telemetry>,
     pub(super) events: Vec<&'a Event>,
+    pub(super) truth: Vec<&'a TruthSample>,
 }
 
 impl<'a> Timeline<'a> {
@@ -20,13 +21,27 @@ impl<'a> Timeline<'a> {
         if !events.is_sorted_by_key(|e| e.tick) {
             events.sort_by_key(|e| e.tick);
         }
-        Timeline { telemetry, events }
+        let mut truth: Vec<&TruthSample> = data.truth.iter().collect();
+        if !truth.is_sorted_by_key(|t| t.tick) {
+            truth.sort_by_key(|t| t.tick);
+        }
+        Timeline {
+            telemetry,
+            events,
+            truth,
+        }
     }
 
     pub(super) fn telemetry_in(&self, from: u32, to: u32) -> &[&'a Telemetry] {
         let a = self.telemetry.partition_point(|t| t.tick < from);
         let b = self.telemetry.partition_point(|t| t.tick <= to);
         &self.telemetry[a..b.max(a)]
+    }
+
+    pub(super) fn truth_in(&self, from: u32, to: u32) -> &[&'a TruthSample] {
+        let a = self.truth.partition_point(|t| t.tick < from);
+        let b = self.truth.partition_point(|t| t.tick <= to);
+        &self.truth[a..b.max(a)]
     }
 
     pub(super) fn events_in(&self, from: u32, to: u32) -> &[&'a Event] {

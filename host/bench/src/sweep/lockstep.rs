@@ -54,6 +54,15 @@ impl Lockstep {
         }
     }
 
+    /// Also collect the plant's ground truth into `RunData::truth`, which
+    /// the evaluator then judges too. Off by default: a recording (the
+    /// sweeps' worst runs) has no `/plant/truth` yet, and its replay must
+    /// judge the same rows as the sweep did.
+    pub fn with_truth(mut self) -> Self {
+        self.sim.record_truth(true);
+        self
+    }
+
     pub fn simulation(&self) -> &Simulation {
         &self.sim
     }
@@ -65,6 +74,15 @@ impl Lockstep {
 
     fn period(&mut self) {
         self.sim.step_period();
+        for t in self.sim.take_truth() {
+            self.col.data.truth.push(crate::eval::TruthSample {
+                tick: t.tick,
+                position_m: t.position_m,
+                speed_m_s: t.speed_m_s,
+                current_a: t.current_a,
+                end_stop: t.end_stop,
+            });
+        }
         if self.sim.periods().is_multiple_of(PING_EVERY_PERIODS) {
             let nonce = self.col.last_tick().unwrap_or(0);
             self.send(HostMessage::Command(Command::Ping { nonce }));
