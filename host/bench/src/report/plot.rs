@@ -253,20 +253,44 @@ pub fn speed_plot_svg(result: &RunResult, data: &RunData) -> String {
                 axes.y(speed_at(tick))
             );
         }
-        if let (Some(tick), Some(v)) = (m.finished_tick, m.arrival_speed_m_s) {
+        let sign = if m.to_slot < m.from_slot { -1.0 } else { 1.0 };
+        // Measured: where the sledge entered the slot window, and its rest.
+        if let Some(c) = m.track.as_ref().and_then(|t| t.slot_reached) {
+            let v = c.speed_m_s;
             let bad = v > arrival;
-            let signed = if m.to_slot < m.from_slot { -v } else { v };
+            let tick = c.tick.round().clamp(0.0, f64::from(u32::MAX)) as u32;
             let _ = writeln!(
                 svg,
-                r##"<circle class="{}" cx="{:.1}" cy="{:.1}" r="4" fill="none" stroke="{}" stroke-width="2"><title>arrival at slot {}: {v:.3} m/s</title></circle>"##,
+                r##"<circle class="{}" cx="{:.1}" cy="{:.1}" r="4" fill="none" stroke="{}" stroke-width="2"><title>slot {} reached (measured): {v:.3} m/s</title></circle>"##,
                 if bad {
-                    "violation arrival-point"
+                    "violation arrival-point slot-crossing"
                 } else {
-                    "arrival-point"
+                    "arrival-point slot-crossing"
                 },
                 axes.x(tick),
-                axes.y(signed),
+                axes.y(sign * v),
                 if bad { "#cf222e" } else { "#1a7f37" },
+                m.to_slot
+            );
+        }
+        if let Some(rest) = m.track.as_ref().and_then(|t| t.rest) {
+            let slot_m = f64::from(m.to_slot.saturating_sub(1)) * sledge_core::model::SLOT_PITCH_M;
+            let _ = writeln!(
+                svg,
+                r##"<rect class="rest-point" x="{:.1}" y="{:.1}" width="7" height="7" fill="#0969da"><title>at rest, {:+.2} mm from slot {}</title></rect>"##,
+                axes.x(rest.tick) - 3.5,
+                axes.y(0.0) - 3.5,
+                (rest.position_m - slot_m) * 1e3 * sign,
+                m.to_slot
+            );
+        }
+        // The firmware's claim, for comparison (not a measurement).
+        if let (Some(tick), Some(v)) = (m.finished_tick, m.arrival_speed_m_s) {
+            let _ = writeln!(
+                svg,
+                r##"<circle class="claimed-arrival" cx="{:.1}" cy="{:.1}" r="3" fill="none" stroke="#8c959f" stroke-width="1"><title>firmware's MoveFinished at slot {}: {v:.3} m/s</title></circle>"##,
+                axes.x(tick),
+                axes.y(sign * v),
                 m.to_slot
             );
         }
@@ -404,7 +428,13 @@ mod tests {
         // One judged band per cruise window (two moves).
         assert_eq!(svg.matches(r#"class="band""#).count(), 2);
         assert_eq!(svg.matches(r#"class="arrival""#).count(), 2);
-        assert_eq!(svg.matches(r#"class="arrival-point""#).count(), 2);
+        assert_eq!(
+            svg.matches(r#"class="arrival-point slot-crossing""#)
+                .count(),
+            2
+        );
+        assert_eq!(svg.matches(r#"class="rest-point""#).count(), 2);
+        assert_eq!(svg.matches(r#"class="claimed-arrival""#).count(), 2);
         assert!(!svg.contains(r#"class="violation"#));
         let classes = xml_classes(&svg);
         for class in [
@@ -413,9 +443,17 @@ mod tests {
             "band",
             "arrival",
             "arrival-point",
+            "slot-crossing",
+            "rest-point",
+            "claimed-arrival",
             "legend",
         ] {
-            assert!(classes.iter().any(|c| c == class), "{class}: {classes:?}");
+            assert!(
+                classes
+                    .iter()
+                    .any(|c| c.split_whitespace().any(|w| w == class)),
+                "{class}: {classes:?}"
+            );
         }
     }
 
