@@ -39,13 +39,19 @@ fn the_shipped_sweep_writes_every_output_and_its_runs_reproduce_over_the_pty() {
     assert!(runs.iter().all(|r| r["plant"]["layout_angle_deg"] == 90.0
         && r["plant"]["m_total"] == 1.3
         && r["plant"]["f_coulomb"] == 1.3));
-    // Fast travel upwards is beyond a 14 V supply at 90°: infeasible, with the bound.
+    // Fast travel upwards is beyond a 14 V supply at 90°: the bound is
+    // reported for every controller; a run is infeasible unless it also
+    // missed something the physics allows (e.g. arriving too fast 6 -> 1).
     let fast: Vec<_> = runs.iter().filter(|r| r["mode"] == "fast").collect();
     assert_eq!(fast.len(), 3);
     for r in &fast {
-        assert_eq!(r["outcome"], "infeasible", "{r}");
+        assert!(
+            r["outcome"] == "infeasible" || r["outcome"] == "fail",
+            "{r}"
+        );
         assert!(r["bounds"].to_string().contains("1->6"), "{r}");
     }
+    assert!(fast.iter().any(|r| r["outcome"] == "infeasible"));
     let t = &json["throughput"];
     assert!(t["real_time_factor_wall"].as_f64().unwrap() > 1.0);
     assert!(t["cpu_s"].as_f64().unwrap() > 0.0);

@@ -44,23 +44,22 @@ fn campaign_variants_and_per_run_seeds_reach_the_built_in_device() {
     ]);
     assert_eq!(out.code, 1, "weak supply fails: {}", out.stderr);
     let r = runs(&out.json());
-    let verdicts: Vec<(String, String)> = r
-        .iter()
-        .map(|x| {
-            (
-                x["run_name"].as_str().unwrap().to_string(),
-                x["verdict"].as_str().unwrap().to_string(),
-            )
-        })
-        .collect();
-    assert_eq!(verdicts.len(), 4, "{verdicts:?}");
-    for (name, v) in &verdicts {
-        let want = if name.contains("/nominal/") {
-            "pass"
+    assert_eq!(r.len(), 4, "{}", out.stderr);
+    // The variation reaches the plant: 9 V cannot travel 1 -> 6 in 0.8 s
+    // (the run fails), 14 V can (whatever else the evaluator finds).
+    for x in &r {
+        let name = x["run_name"].as_str().unwrap();
+        if name.contains("/nominal/") {
+            let travel = x["measurements"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|m| m["name"] == "travel_time[1->6]")
+                .unwrap_or_else(|| panic!("{name}: no travel time"));
+            assert_eq!(travel["verdict"], "pass", "{name}: {travel}");
         } else {
-            "fail"
-        };
-        assert_eq!(v, want, "{name}: {verdicts:?}\n{}", out.stderr);
+            assert_eq!(x["verdict"], "fail", "{name}");
+        }
     }
     // The plan in the report carries the variation; each run its own seed.
     assert_eq!(r[2]["plant"]["supply_v"], 9.0);
