@@ -237,7 +237,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
 
 async fn ask_daemon(req: daemon::Request) -> Result<i32> {
     let socket = daemon::default_socket();
-    let answer = daemon::client::request(&socket, &req).await?;
+    let answer = daemon::client::request(&socket, req).await?;
     println!("{}", serde_json::to_string_pretty(&answer)?);
     Ok(match answer {
         daemon::Answer::Error { .. } => 2,

@@ -1,11 +1,14 @@
-//! The CLI side: use a running daemon when there is one.
+//! The CLI side: use a running daemon when there is one, and only one
+//! that belongs to this user (see `socket.rs`).
 
+use std::hash::{BuildHasher, Hasher};
 use std::path::{Path, PathBuf};
 
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::UnixStream;
 
-use super::{default_socket, Answer, Request};
+use super::socket::{self, SocketError};
+use super::{default_socket, Answer, AnswerLine, Request, RequestLine};
 use crate::eval::{RunData, RunResult};
 use crate::plan::RunPlan;
 use crate::ports::PortSpec;
@@ -18,27 +21,91 @@ pub enum ClientError {
     Protocol(String),
     #[error("daemon: {0}")]
     Daemon(String),
+    #[error(transparent)]
+    Unsafe(#[from] SocketError),
 }
 
 /// Each run's result with its data, and the recordings written.
 pub type RunsAndRecordings = (Vec<(RunResult, RunData)>, Vec<PathBuf>);
 
-/// Sends one request and reads one answer.
-pub async fn request(socket: &Path, req: &Request) -> Result<Answer, ClientError> {
+/// A request id no other client is likely to use.
+fn request_id() -> u64 {
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u32(std::process::id());
+    h.finish()
+}
+
+/// Connects to the daemon at `socket` if one is there and it is ours.
+/// `Ok(None)`: no daemon (no socket file, or nobody listening).
+async fn connect(socket: &Path) -> Result<Option<UnixStream>, ClientError> {
+    if !socket::check_socket_file(socket)? {
+        return Ok(None);
+    }
+    let stream = match UnixStream::connect(socket).await {
+        Ok(s) => s,
+        Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => return Ok(None),
+        Err(e) => return Err(ClientError::Io(socket.to_path_buf(), e)),
+    };
+    socket::check_peer(&stream, socket)?;
+    Ok(Some(stream))
+}
+
+/// Sends one request and reads its answer. A first Ctrl-C closes our side,
+/// which cancels the request in the daemon (a run stops its motor); the
+/// answer still comes. A second Ctrl-C leaves at once.
+async fn exchange(
+    stream: UnixStream,
+    socket: &Path,
+    request: Request,
+) -> Result<Answer, ClientError> {
     let io = |e| ClientError::Io(socket.to_path_buf(), e);
-    let stream = UnixStream::connect(socket).await.map_err(io)?;
     let (r, mut w) = stream.into_split();
-    let mut line = serde_json::to_string(req).map_err(|e| ClientError::Protocol(e.to_string()))?;
+    let id = request_id();
+    let mut line = serde_json::to_string(&RequestLine { id, request })
+        .map_err(|e| ClientError::Protocol(e.to_string()))?;
     line.push('\n');
     w.write_all(line.as_bytes()).await.map_err(io)?;
     w.flush().await.map_err(io)?;
     let mut lines = BufReader::new(r).lines();
-    let answer = lines
-        .next_line()
-        .await
-        .map_err(io)?
-        .ok_or_else(|| ClientError::Protocol("connection closed without an answer".into()))?;
-    serde_json::from_str(&answer).map_err(|e| ClientError::Protocol(e.to_string()))
+    let read = lines.next_line();
+    tokio::pin!(read);
+    let mut interrupted = false;
+    let answer = loop {
+        tokio::select! {
+            a = &mut read => break a.map_err(io)?,
+            r = tokio::signal::ctrl_c() => {
+                r.map_err(io)?;
+                if interrupted {
+                    eprintln!("stopped: quitting without waiting for the daemon");
+                    std::process::exit(130);
+                }
+                interrupted = true;
+                eprintln!("stopping: the daemon stops the motor and finishes the recording (Ctrl-C again to quit now)");
+                w.shutdown().await.ok();
+            }
+        }
+    }
+    .ok_or_else(|| ClientError::Protocol("connection closed without an answer".into()))?;
+    let answer: AnswerLine =
+        serde_json::from_str(&answer).map_err(|e| ClientError::Protocol(e.to_string()))?;
+    if answer.id != id {
+        return Err(ClientError::Protocol(format!(
+            "answer for request {} (ours is {id}); refusing it",
+            answer.id
+        )));
+    }
+    Ok(answer.answer)
+}
+
+/// Sends one request to the daemon at `socket` and reads one answer.
+pub async fn request(socket: &Path, req: Request) -> Result<Answer, ClientError> {
+    let stream = connect(socket).await?.ok_or_else(|| {
+        ClientError::Io(
+            socket.to_path_buf(),
+            std::io::Error::new(std::io::ErrorKind::NotFound, "no daemon listens here"),
+        )
+    })?;
+    exchange(stream, socket, req).await
 }
 
 /// Runs `plans` through a running daemon; `Ok(None)` when none listens.
@@ -47,14 +114,14 @@ pub async fn try_run(
     port: Option<&PortSpec>,
 ) -> Result<Option<RunsAndRecordings>, ClientError> {
     let socket = default_socket();
-    if UnixStream::connect(&socket).await.is_err() {
+    let Some(stream) = connect(&socket).await? else {
         return Ok(None);
-    }
+    };
     let req = Request::Run {
         plans: plans.to_vec(),
         port: port.map(|p| p.to_string()),
     };
-    match request(&socket, &req).await? {
+    match exchange(stream, &socket, req).await? {
         Answer::Results {
             results,
             data,

@@ -4,6 +4,7 @@
 //! line, one JSON answer line).
 
 pub mod client;
+pub mod socket;
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -11,7 +12,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinSet;
@@ -24,32 +25,17 @@ use crate::ports::PortSpec;
 use crate::record::{run_file_name, Recorder};
 use crate::runner::{run_plan, RunSettings};
 
-/// Default socket: `$XDG_RUNTIME_DIR/sledge-bench.sock`, else `/tmp/sledge-bench-<uid>.sock`.
-pub fn default_socket() -> PathBuf {
-    if let Ok(p) = std::env::var("SLEDGE_BENCH_SOCKET") {
-        return PathBuf::from(p);
-    }
-    match std::env::var_os("XDG_RUNTIME_DIR") {
-        Some(d) => PathBuf::from(d).join("sledge-bench.sock"),
-        None => {
-            let uid = nix_uid();
-            std::env::temp_dir().join(format!("sledge-bench-{uid}.sock"))
-        }
-    }
-}
+pub use socket::{default_socket, SOCKET_ENV};
 
-fn nix_uid() -> u32 {
-    // SAFETY-free: read from /proc to avoid a libc dependency.
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("Uid:"))
-                .and_then(|l| l.split_whitespace().nth(1).map(str::to_string))
-        })
-        .and_then(|u| u.parse().ok())
-        .unwrap_or(0)
-}
+/// Longest request line the daemon reads, bytes (a 10,000-run campaign's
+/// plans are a few MB).
+pub const MAX_REQUEST_BYTES: u64 = 64 << 20;
+
+/// A client must send its request line within this time.
+pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Clients served at once; more are answered "busy" and closed.
+pub const MAX_CLIENTS: usize = 64;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct DaemonArgs {
@@ -72,7 +58,23 @@ pub struct DaemonArgs {
     pub socket: Option<PathBuf>,
 }
 
-/// A request line from the CLI.
+/// One request line: the request and an id its answer repeats.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct RequestLine {
+    pub id: u64,
+    #[serde(flatten)]
+    pub request: Request,
+}
+
+/// One answer line, for the request with the same id.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct AnswerLine {
+    pub id: u64,
+    #[serde(flatten)]
+    pub answer: Answer,
+}
+
+/// A request from the CLI.
 #[derive(Debug, Serialize, Deserialize)]
 #[serde(tag = "op", rename_all = "snake_case")]
 pub enum Request {
@@ -121,6 +123,8 @@ pub enum DaemonError {
     Socket(PathBuf, std::io::Error),
     #[error("a daemon already listens on {0}")]
     AlreadyRunning(PathBuf),
+    #[error(transparent)]
+    Unsafe(#[from] socket::SocketError),
     #[error(transparent)]
     Port(#[from] crate::ports::PortError),
 }
@@ -173,12 +177,16 @@ pub async fn run(args: DaemonArgs) -> Result<(), anyhow::Error> {
         return Err(DaemonError::NoBoard.into());
     }
     let socket = args.socket.clone().unwrap_or_else(default_socket);
-    if UnixStream::connect(&socket).await.is_ok() {
+    if socket::prepare_bind(&socket)
+        .await
+        .map_err(DaemonError::from)?
+    {
         return Err(DaemonError::AlreadyRunning(socket).into());
     }
-    let _ = std::fs::remove_file(&socket);
     let listener =
         UnixListener::bind(&socket).map_err(|e| DaemonError::Socket(socket.clone(), e))?;
+    socket::restrict(&socket).map_err(DaemonError::from)?;
+    let me = socket::my_uid();
     eprintln!("daemon listening on {}", socket.display());
     let shutdown = CancellationToken::new();
     let cfg = LinkConfig {
@@ -218,6 +226,20 @@ pub async fn run(args: DaemonArgs) -> Result<(), anyhow::Error> {
             Some(_) = clients.join_next() => {}
             conn = listener.accept() => match conn {
                 Ok((stream, _)) => {
+                    match stream.peer_cred() {
+                        Ok(c) if socket::same_user(c.uid(), me) => {}
+                        other => {
+                            tracing::warn!(?other, "daemon: refused a client of another user");
+                            continue;
+                        }
+                    }
+                    if clients.len() >= MAX_CLIENTS {
+                        tracing::warn!("daemon: {MAX_CLIENTS} clients already; refusing one");
+                        tokio::spawn(answer_and_close(stream, Answer::Error {
+                            message: format!("daemon busy: {MAX_CLIENTS} clients connected"),
+                        }));
+                        continue;
+                    }
                     let boards = boards.clone();
                     let shutdown = shutdown.clone();
                     clients.spawn(async move {
@@ -244,20 +266,62 @@ pub async fn run(args: DaemonArgs) -> Result<(), anyhow::Error> {
     Ok(())
 }
 
+async fn answer_and_close(mut stream: UnixStream, answer: Answer) {
+    let line = encode_answer(0, answer);
+    tokio::time::timeout(REQUEST_TIMEOUT, stream.write_all(line.as_bytes()))
+        .await
+        .ok();
+}
+
+fn encode_answer(id: u64, answer: Answer) -> String {
+    let mut text = serde_json::to_string(&AnswerLine { id, answer }).unwrap_or_else(|e| {
+        format!("{{\"id\":{id},\"answer\":\"error\",\"message\":\"cannot encode answer: {e}\"}}")
+    });
+    text.push('\n');
+    text
+}
+
+/// Reads one request line: at most [`MAX_REQUEST_BYTES`], within
+/// [`REQUEST_TIMEOUT`].
+async fn read_request<R: tokio::io::AsyncBufRead + Unpin>(
+    reader: &mut R,
+) -> Result<Option<RequestLine>, String> {
+    let mut buf = Vec::new();
+    let mut limited = (&mut *reader).take(MAX_REQUEST_BYTES + 1);
+    let read = limited.read_until(b'\n', &mut buf);
+    match tokio::time::timeout(REQUEST_TIMEOUT, read).await {
+        Err(_) => return Err(format!("no request within {REQUEST_TIMEOUT:?}")),
+        Ok(Err(e)) => return Err(format!("reading the request: {e}")),
+        Ok(Ok(0)) => return Ok(None),
+        Ok(Ok(_)) => {}
+    }
+    if buf.len() as u64 > MAX_REQUEST_BYTES {
+        return Err(format!(
+            "request longer than {MAX_REQUEST_BYTES} bytes; refused"
+        ));
+    }
+    parse_request(&buf).map(Some)
+}
+
+/// The daemon's request parser (also a fuzz target).
+pub fn parse_request(line: &[u8]) -> Result<RequestLine, String> {
+    serde_json::from_slice::<RequestLine>(line).map_err(|e| format!("malformed request: {e}"))
+}
+
 async fn serve_client(
     stream: UnixStream,
     boards: &[Board],
     shutdown: CancellationToken,
 ) -> std::io::Result<()> {
     let (r, mut w) = stream.into_split();
-    let mut lines = BufReader::new(r).lines();
-    let Some(line) = lines.next_line().await? else {
-        return Ok(());
+    let mut reader = BufReader::new(r);
+    let (id, request) = match read_request(&mut reader).await {
+        Ok(None) => return Ok(()),
+        Ok(Some(RequestLine { id, request })) => (id, Ok(request)),
+        Err(message) => (0, Err(message)),
     };
-    let answer = match serde_json::from_str::<Request>(&line) {
-        Err(e) => Answer::Error {
-            message: format!("malformed request: {e}"),
-        },
+    let answer = match request {
+        Err(message) => Answer::Error { message },
         Ok(Request::Stop) => {
             shutdown.cancel();
             Answer::Stopping
@@ -287,33 +351,40 @@ async fn serve_client(
                             message: "board task gone".into(),
                         },
                         Ok(()) => {
-                            // The client going away (Ctrl-C) cancels its run.
-                            let gone = async { while let Ok(Some(_)) = lines.next_line().await {} };
-                            tokio::pin!(rx);
-                            tokio::select! {
-                                a = &mut rx => a.unwrap_or(Answer::Error {
-                                    message: "board task gone".into(),
-                                }),
-                                _ = gone => {
-                                    tracing::info!("daemon: client gone; cancelling its run");
-                                    cancel.cancel();
-                                    // The board stops the motor and finishes
-                                    // the recording; nobody reads the answer.
-                                    rx.await.ok();
-                                    return Ok(());
+                            // The client closing its side (Ctrl-C, or gone)
+                            // cancels its run: motor off, recording finished;
+                            // the answer still goes out if it listens.
+                            let gone = async {
+                                let mut sink = [0u8; 256];
+                                while let Ok(n) = reader.read(&mut sink).await {
+                                    if n == 0 {
+                                        break;
+                                    }
                                 }
-                            }
+                            };
+                            tokio::pin!(rx);
+                            let early = tokio::select! {
+                                a = &mut rx => Some(a),
+                                _ = gone => None,
+                            };
+                            let a = match early {
+                                Some(a) => a,
+                                None => {
+                                    tracing::info!("daemon: client closed; cancelling its run");
+                                    cancel.cancel();
+                                    rx.await
+                                }
+                            };
+                            a.unwrap_or(Answer::Error {
+                                message: "board task gone".into(),
+                            })
                         }
                     }
                 }
             }
         }
     };
-    let mut text = serde_json::to_string(&answer).unwrap_or_else(|e| {
-        format!("{{\"answer\":\"error\",\"message\":\"cannot encode answer: {e}\"}}")
-    });
-    text.push('\n');
-    w.write_all(text.as_bytes()).await?;
+    w.write_all(encode_answer(id, answer).as_bytes()).await?;
     w.flush().await
 }
 
@@ -450,7 +521,8 @@ mod tests {
             .unwrap();
         serve.await.unwrap().unwrap();
         let stopped = shutdown.is_cancelled();
-        (serde_json::from_str(&answer).unwrap(), stopped)
+        let line: AnswerLine = serde_json::from_str(&answer).unwrap();
+        (line.answer, stopped)
     }
 
     #[tokio::test]
@@ -468,21 +540,93 @@ mod tests {
     }
 
     #[tokio::test]
+    async fn an_oversize_request_is_refused_without_reading_it_all() {
+        // Longer than the limit, no newline: refused once the limit is hit.
+        let (client, server) = UnixStream::pair().unwrap();
+        let boards: Vec<Board> = Vec::new();
+        let serve =
+            tokio::spawn(
+                async move { serve_client(server, &boards, CancellationToken::new()).await },
+            );
+        let (r, mut w) = client.into_split();
+        let writer = tokio::spawn(async move {
+            let chunk = vec![b'x'; 1 << 20];
+            let mut sent = 0u64;
+            while sent <= MAX_REQUEST_BYTES + (8 << 20) {
+                if w.write_all(&chunk).await.is_err() {
+                    break;
+                }
+                sent += chunk.len() as u64;
+            }
+            sent
+        });
+        let answer = BufReader::new(r)
+            .lines()
+            .next_line()
+            .await
+            .unwrap()
+            .unwrap();
+        let line: AnswerLine = serde_json::from_str(&answer).unwrap();
+        match line.answer {
+            Answer::Error { message } => assert!(message.contains("longer than"), "{message}"),
+            other => panic!("{other:?}"),
+        }
+        serve.await.unwrap().unwrap();
+        writer.abort();
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn an_idle_client_is_dropped() {
+        let (client, server) = UnixStream::pair().unwrap();
+        let boards: Vec<Board> = Vec::new();
+        let serve =
+            tokio::spawn(
+                async move { serve_client(server, &boards, CancellationToken::new()).await },
+            );
+        let (r, _w) = client.into_split();
+        let answer = BufReader::new(r)
+            .lines()
+            .next_line()
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(answer.contains("no request within"), "{answer}");
+        serve.await.unwrap().unwrap();
+    }
+
+    #[test]
+    fn answers_carry_the_request_id() {
+        let line = parse_request(br#"{"id":42,"op":"status"}"#).unwrap();
+        assert_eq!(line.id, 42);
+        assert!(matches!(line.request, Request::Status));
+        let text = encode_answer(42, Answer::Stopping);
+        let back: AnswerLine = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.id, 42);
+        assert!(
+            parse_request(br#"{"op":"status"}"#).is_err(),
+            "an id is required"
+        );
+    }
+
+    #[tokio::test]
     async fn run_on_an_unknown_board_is_refused_and_stop_stops() {
-        let req = serde_json::to_string(&Request::Run {
-            plans: vec![],
-            port: Some("/dev/nope".into()),
+        let req = serde_json::to_string(&RequestLine {
+            id: 7,
+            request: Request::Run {
+                plans: vec![],
+                port: Some("/dev/nope".into()),
+            },
         })
         .unwrap();
         match ask(&req).await {
             (Answer::Error { message }, false) => assert!(message.contains("no such board")),
             other => panic!("{other:?}"),
         }
-        match ask("{\"op\":\"stop\"}").await {
+        match ask("{\"id\":1,\"op\":\"stop\"}").await {
             (Answer::Stopping, true) => {}
             other => panic!("{other:?}"),
         }
-        match ask("{\"op\":\"status\"}").await {
+        match ask("{\"id\":2,\"op\":\"status\"}").await {
             (Answer::Status { boards }, false) => assert!(boards.is_empty()),
             other => panic!("{other:?}"),
         }

@@ -1,0 +1,274 @@
+//! The daemon against a hostile neighbour and an impatient user, through
+//! the real binary: where its socket lives, who it talks to, what it
+//! refuses to delete, Ctrl-C through it, `status` while a board is busy.
+
+use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use sledge_bench::record::Recording;
+use sledge_e2e::{bin, recordings, runs, VirtualDevice};
+
+fn wait_for(path: &Path, what: &str) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !path.exists() {
+        assert!(Instant::now() < deadline, "{what} never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A daemon on `port` listening on `socket`.
+fn daemon(port: &str, socket: &Path, out: &Path) -> Child {
+    let child = Command::new(bin())
+        .args(["daemon", "--port", port, "--socket"])
+        .arg(socket)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(socket, "daemon socket");
+    child
+}
+
+fn stop(mut d: Child, socket: &Path) {
+    Command::new(bin())
+        .arg("stop")
+        .env("SLEDGE_BENCH_SOCKET", socket)
+        .output()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while d.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            d.kill().ok();
+            panic!("daemon did not stop");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The default socket without XDG_RUNTIME_DIR is in a private 0700
+/// directory the daemon creates, never in the world-writable TMPDIR.
+#[test]
+fn without_xdg_runtime_dir_the_socket_is_in_a_private_directory() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A world-writable TMPDIR, like /tmp.
+    std::fs::set_permissions(tmp.path(), std::fs::Permissions::from_mode(0o1777)).unwrap();
+    let out = tmp.path().join("rec");
+    let uid = nix::unistd::geteuid().as_raw();
+    let private = tmp.path().join(format!("sledge-bench-{uid}"));
+    let socket = private.join("sledge-bench.sock");
+    let mut d = Command::new(bin())
+        .args(["daemon", "--port", "/dev/nonexistent-board", "--out"])
+        .arg(&out)
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("SLEDGE_BENCH_SOCKET")
+        .env("TMPDIR", tmp.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(&socket, "default socket");
+    let m = std::fs::symlink_metadata(&private).unwrap();
+    assert!(m.is_dir());
+    assert_eq!(m.mode() & 0o777, 0o700, "private directory mode");
+    assert_eq!(m.uid(), uid);
+    let s = std::fs::metadata(&socket).unwrap();
+    assert_eq!(s.mode() & 0o077, 0, "socket mode {:o}", s.mode());
+    // The client finds it by the same rule.
+    let status = Command::new(bin())
+        .arg("status")
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("SLEDGE_BENCH_SOCKET")
+        .env("TMPDIR", tmp.path())
+        .output()
+        .unwrap();
+    assert_eq!(status.status.code(), Some(0), "{status:?}");
+    let answer: serde_json::Value = serde_json::from_slice(&status.stdout).unwrap();
+    assert_eq!(answer["answer"], "status");
+    assert_eq!(answer["boards"][0]["connected"], false);
+    d.kill().ok();
+    d.wait().ok();
+
+    // Asked for a socket directly in the world-writable directory: refused.
+    let open = tmp.path().join("open.sock");
+    let r = Command::new(bin())
+        .args(["daemon", "--port", "/dev/nonexistent-board", "--socket"])
+        .arg(&open)
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("lets other users replace"), "{err}");
+    assert!(!open.exists());
+
+    // A private directory someone made world-writable (or a symlink in
+    // its place) is refused too, by the daemon and by the client.
+    std::fs::remove_dir_all(&private).unwrap();
+    std::os::unix::fs::symlink(tmp.path(), &private).unwrap();
+    for args in [
+        &["daemon", "--port", "/dev/nonexistent-board"][..],
+        &["status"][..],
+    ] {
+        let r = Command::new(bin())
+            .args(args)
+            .env_remove("XDG_RUNTIME_DIR")
+            .env_remove("SLEDGE_BENCH_SOCKET")
+            .env("TMPDIR", tmp.path())
+            .output()
+            .unwrap();
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {r:?}");
+    }
+}
+
+/// `daemon --socket PATH` deletes only a stale socket of its own user.
+#[test]
+fn the_daemon_never_deletes_a_file_in_the_way() {
+    let dir = tempfile::tempdir().unwrap();
+    let precious = dir.path().join("thesis.tex");
+    std::fs::write(&precious, "years of work").unwrap();
+    let r = Command::new(bin())
+        .args(["daemon", "--port", "/dev/nonexistent-board", "--socket"])
+        .arg(&precious)
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("not a socket"), "{err}");
+    assert_eq!(std::fs::read_to_string(&precious).unwrap(), "years of work");
+}
+
+/// Copies the binary where another user can run it.
+fn shared_binary(dir: &Path) -> PathBuf {
+    let b = dir.join("sledge-bench");
+    std::fs::copy(bin(), &b).unwrap();
+    std::fs::set_permissions(&b, std::fs::Permissions::from_mode(0o755)).unwrap();
+    b
+}
+
+/// Another local user binds the socket path first: the client refuses it
+/// (no forged PASS, no plans sent), whether the socket file or only the
+/// serving process belongs to that user. Needs root to be another user.
+#[test]
+fn a_daemon_of_another_user_is_refused() {
+    if !nix::unistd::geteuid().is_root() {
+        eprintln!("SKIPPED: impersonating another user needs root (the unit tests in daemon/socket.rs cover the checks)");
+        return;
+    }
+    let base = tempfile::tempdir().unwrap();
+    std::fs::set_permissions(base.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let evil = base.path().join("evil");
+    std::fs::create_dir(&evil).unwrap();
+    std::fs::set_permissions(&evil, std::fs::Permissions::from_mode(0o700)).unwrap();
+    nix::unistd::chown(&evil, Some(65534.into()), Some(65534.into())).unwrap();
+    let socket = evil.join("sledge-bench.sock");
+    let b = shared_binary(base.path());
+    let mut impostor = Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(&b)
+        .args(["daemon", "--port", "/dev/nonexistent-board", "--socket"])
+        .arg(&socket)
+        .arg("--out")
+        .arg(evil.join("rec"))
+        .env_remove("XDG_RUNTIME_DIR")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for(&socket, "impostor socket");
+    let run = || {
+        Command::new(bin())
+            .args([
+                "run",
+                "fast-travel",
+                "--port",
+                "/dev/ttyUSB-nonexistent",
+                "--json",
+            ])
+            .env("SLEDGE_BENCH_SOCKET", &socket)
+            .output()
+            .unwrap()
+    };
+    let r = run();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(err.contains("owned by uid 65534"), "{err}");
+    assert!(!String::from_utf8_lossy(&r.stdout).contains("pass"));
+
+    // The file made ours, the process still not: SO_PEERCRED catches it.
+    nix::unistd::chown(&socket, Some(0.into()), Some(0.into())).unwrap();
+    let r = run();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(2), "{err}");
+    assert!(err.contains("served by uid 65534"), "{err}");
+    impostor.kill().ok();
+    impostor.wait().ok();
+}
+
+/// Ctrl-C on a run that goes through the daemon: the daemon stops the
+/// motor, finishes the recording and the client reports an error; `status`
+/// answers at once meanwhile and says the board is busy.
+#[test]
+fn ctrl_c_through_the_daemon_stops_the_run_and_status_stays_responsive() {
+    let dev = VirtualDevice::start("1", &[]);
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("d.sock");
+    let out = dir.path().join("rec");
+    let d = daemon(&dev.port(), &socket, &out);
+    let client = Command::new(bin())
+        .args(["run", "slow-travel", "--repeat", "3", "--json", "--out"])
+        .arg(&out)
+        .env("SLEDGE_BENCH_SOCKET", &socket)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Into the first move (homing takes about 3.6 s at 1x).
+    std::thread::sleep(Duration::from_millis(4_500));
+    let asked = Instant::now();
+    let status = Command::new(bin())
+        .arg("status")
+        .env("SLEDGE_BENCH_SOCKET", &socket)
+        .output()
+        .unwrap();
+    let took = asked.elapsed();
+    let s: serde_json::Value = serde_json::from_slice(&status.stdout).unwrap();
+    assert_eq!(s["boards"][0]["busy"], true, "{s}");
+    assert_eq!(s["boards"][0]["connected"], true, "{s}");
+    assert!(took < Duration::from_secs(2), "status took {took:?}");
+
+    let interrupted = Instant::now();
+    let st = Command::new("kill")
+        .args(["-INT", &client.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let done = client.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&done.stdout);
+    let stderr = String::from_utf8_lossy(&done.stderr);
+    assert!(interrupted.elapsed() < Duration::from_secs(10), "{stderr}");
+    assert_eq!(done.status.code(), Some(2), "{stdout}\n{stderr}");
+    let report: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let r = runs(&report);
+    assert_eq!(r.len(), 1, "the later repetitions are not run: {stdout}");
+    assert_eq!(r[0]["verdict"], "error");
+    let files: Vec<_> = recordings(&out)
+        .into_iter()
+        .filter(|f| !f.to_string_lossy().contains("continuous"))
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let rec = Recording::open(&files[0]).unwrap();
+    assert!(rec.metadata["result"]["bench_error"].contains("cancelled"));
+    let stopped = rec.tx.iter().any(|m| {
+        sledge_protocol::decode::<sledge_protocol::HostMessage>(&m.data).is_ok_and(|f| {
+            matches!(
+                f.message,
+                sledge_protocol::HostMessage::Command(sledge_protocol::Command::EmergencyStop)
+            )
+        })
+    });
+    assert!(stopped, "EmergencyStop sent when the client went away");
+    stop(d, &socket);
+}
