@@ -134,6 +134,22 @@ fn garbage_and_an_unplug_mid_campaign_are_survived_and_reported() {
         let c: serde_json::Value = serde_json::from_str(&res["link_counters_json"]).unwrap();
         crc_or_framing += c["crc_errors"].as_u64().unwrap() + c["framing_errors"].as_u64().unwrap();
         reconnects += c["reconnects"].as_u64().unwrap();
+        if c["reconnects"] == 0 {
+            // Every received byte is in /raw/rx, over-long garbage too:
+            // replay recomputes the live counters from it.
+            let replayed = sledge_bench::replay::load(f).unwrap().counters;
+            let again = serde_json::to_value(replayed).unwrap();
+            for k in [
+                "rx_frames",
+                "rx_bytes",
+                "crc_errors",
+                "framing_errors",
+                "lost_frames",
+                "resyncs",
+            ] {
+                assert_eq!(again[k], c[k], "{k}: replay {again} vs live {c}");
+            }
+        }
     }
     assert!(crc_or_framing > 0, "garbage must show up in the counters");
     assert!(reconnects >= 1, "the unplug must show up as a reconnect");

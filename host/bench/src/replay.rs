@@ -5,11 +5,10 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use bytes::Bytes;
 use sledge_protocol::Hello;
 
 use crate::eval::{Reply, RunData, StepOutcome};
-use crate::link::{LinkCounters, RxAccounting};
+use crate::link::{LinkCounters, RxAccounting, Splitter};
 use crate::plan::RunPlan;
 use crate::record::{meta, RecordError, Recording};
 use crate::runner::Collector;
@@ -82,10 +81,16 @@ pub fn rebuild(recording: &Recording) -> Result<(RunPlan, RunData, LinkCounters)
         })?;
     let hello: Option<Hello> = field(recording, run, keys::HELLO)?;
     let mut col = Collector::new(hello);
+    // The recorded bytes are split again, as the live link split them
+    // (good frames, damaged frames and the pieces of over-long runs).
     let mut acc = RxAccounting::default();
+    let mut split = Splitter::new();
     for raw in &recording.rx {
-        if let Ok((_, frame)) = acc.account(Ok(Bytes::copy_from_slice(&raw.data))) {
-            col.push(&frame.message);
+        split.extend(&raw.data);
+        while let Some(item) = split.next_frame() {
+            if let Ok((_, frame)) = acc.account(item) {
+                col.push(&frame.message);
+            }
         }
     }
     let mut data = col.data;

@@ -17,7 +17,7 @@ use sledge_protocol::{
 };
 
 use crate::eval::{DuringOutcome, Reply, RunData, StepOutcome};
-use crate::link::{Answer, Frames, LinkError, LinkHandle, LinkItem, TapFn};
+use crate::link::{Answer, Frames, LinkCounters, LinkError, LinkHandle, LinkItem, TapFn};
 use crate::plan::{DuringAction, RunPlan, Step};
 use crate::record::RecorderTap;
 
@@ -267,7 +267,13 @@ impl Runner {
 
     /// Executes `plan` and returns everything seen. Never fails: bench
     /// problems end up in `RunData::bench_error` (an `error` verdict).
-    pub async fn run(mut self, plan: &RunPlan) -> RunData {
+    pub async fn run(self, plan: &RunPlan) -> RunData {
+        self.run_counted(plan).await.0
+    }
+
+    /// [`Runner::run`], with the link counters over exactly the traffic
+    /// the recorder's tap saw.
+    pub async fn run_counted(mut self, plan: &RunPlan) -> (RunData, LinkCounters) {
         let mut outcomes: Vec<StepOutcome> = Vec::with_capacity(plan.steps.len());
         let result = self.run_steps(plan, &mut outcomes).await;
         let bench_error = match result {
@@ -311,7 +317,11 @@ impl Runner {
         }
         // Detach, then take what is still queued: the collector ends with
         // exactly the frames the recorder got, as replay will see them.
-        self.link.detach().await;
+        let counters = self
+            .link
+            .detach()
+            .await
+            .since(&self.frames.counters_at_start);
         while let Some(item) = self.frames.recv().await {
             if let LinkItem::Frame(f) = item {
                 self.col.push(&f.message);
@@ -320,7 +330,7 @@ impl Runner {
         let mut data = std::mem::take(&mut self.col.data);
         data.step_outcomes = outcomes;
         data.bench_error = bench_error;
-        data
+        (data, counters)
     }
 
     fn record_step(&self, o: &StepOutcome) {
@@ -590,7 +600,6 @@ pub async fn run_plan(
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     let rec = Recorder::create(&path)?;
-    let before = link.counters();
     let reconnect_error = if link.is_connected() {
         None
     } else {
@@ -611,11 +620,11 @@ pub async fn run_plan(
     if let Some((name, bytes)) = &settings.campaign {
         rec.attach(name, "application/toml", bytes.clone());
     }
-    let data = match reconnect_error {
+    let (data, counters) = match reconnect_error {
         None => {
             Runner::new(link, Some(rec.tap()), cancel.clone())
                 .await
-                .run(plan)
+                .run_counted(plan)
                 .await
         }
         Some(e) => {
@@ -634,11 +643,10 @@ pub async fn run_plan(
                     during: None,
                 })
                 .collect();
-            d
+            (d, LinkCounters::default())
         }
     };
     let result = crate::eval::evaluate(plan, &data, &plan.limits);
-    let counters = link.counters().since(&before);
     let mut m = std::collections::BTreeMap::new();
     m.insert(
         keys::VERDICT.to_string(),

@@ -5,7 +5,7 @@
 use bytes::{Bytes, BytesMut};
 use serde::{Deserialize, Serialize};
 use sledge_protocol::codec::RawFrameCodec;
-use sledge_protocol::{decode, DeviceMessage, Frame, FrameError};
+use sledge_protocol::{decode, DeviceMessage, Frame, FrameError, MAX_FRAME_LEN};
 use tokio_util::codec::Decoder;
 
 /// Splits received bytes at each `0x00` into the exact wire bytes of one
@@ -13,10 +13,17 @@ use tokio_util::codec::Decoder;
 /// wire. The splitting is the protocol crate's [`RawFrameCodec`], the same
 /// path as the firmware's accumulator; an over-long run without a
 /// delimiter is dropped and reported once the next delimiter resyncs.
+///
+/// The bytes of an over-long run are kept for [`Splitter::take_garbage`], so
+/// the recorder writes every received byte: replay splits the recorded
+/// bytes again and recomputes the same counters.
 #[derive(Debug, Default)]
 pub struct Splitter {
     buf: BytesMut,
     codec: RawFrameCodec,
+    /// The codec is dropping an over-long run (its bytes go to `garbage`).
+    discarding: bool,
+    garbage: BytesMut,
 }
 
 impl Splitter {
@@ -31,8 +38,32 @@ impl Splitter {
     /// Next complete frame, or `None` until more bytes arrive. Idle
     /// delimiters (`0x00 0x00`) are skipped.
     pub fn next_frame(&mut self) -> Option<Result<Bytes, FrameError>> {
+        // Only an over-long run is dropped by the codec; keep a copy then.
+        let snapshot =
+            (self.discarding || self.buf.len() >= MAX_FRAME_LEN).then(|| self.buf.clone());
         // The codec's io::Error is for its trait only; it never fails.
-        self.codec.decode(&mut self.buf).ok().flatten()
+        let item = self.codec.decode(&mut self.buf).ok().flatten();
+        if let Some(before) = snapshot {
+            let consumed = before.len() - self.buf.len();
+            match &item {
+                Some(Err(FrameError::Oversize { .. })) => {
+                    self.garbage.extend_from_slice(&before[..consumed]);
+                    self.discarding = false;
+                }
+                None if consumed > 0 => {
+                    self.garbage.extend_from_slice(&before[..consumed]);
+                    self.discarding = true;
+                }
+                _ => {}
+            }
+        }
+        item
+    }
+
+    /// Bytes of over-long runs dropped since the last call (for the
+    /// recorder); a run may come in several pieces.
+    pub fn take_garbage(&mut self) -> Option<Bytes> {
+        (!self.garbage.is_empty()).then(|| self.garbage.split().freeze())
     }
 
     /// Bytes left when the stream ends (a frame cut by EOF), as an error.
@@ -326,6 +357,45 @@ mod tests {
         t.observe(43_485);
         assert_eq!(t.observe(0), SeqStep::First);
         assert_eq!(t.observe(1), SeqStep::InOrder);
+    }
+
+    #[test]
+    fn every_byte_of_an_over_long_run_is_kept_and_resplitting_it_counts_the_same() {
+        // Live: noise without a delimiter (in pieces), then a good frame.
+        let mut stream = wire(1, &telemetry(1));
+        stream.extend(vec![0xAAu8; MAX_FRAME_LEN * 5]);
+        stream.push(0);
+        stream.extend(wire(2, &telemetry(2)));
+        stream.extend(vec![0x55u8; MAX_FRAME_LEN + 3]);
+        stream.push(0);
+        stream.extend(wire(3, &telemetry(3)));
+        let mut split = Splitter::new();
+        let mut live = RxAccounting::default();
+        let mut recorded: Vec<u8> = vec![];
+        for chunk in stream.chunks(37) {
+            split.extend(chunk);
+            while let Some(item) = split.next_frame() {
+                if let Some(g) = split.take_garbage() {
+                    recorded.extend_from_slice(&g);
+                }
+                match live.account(item) {
+                    Ok((raw, _)) => recorded.extend_from_slice(&raw),
+                    Err((Some(raw), _)) => recorded.extend_from_slice(&raw),
+                    Err((None, _)) => {}
+                }
+            }
+            if let Some(g) = split.take_garbage() {
+                recorded.extend_from_slice(&g);
+            }
+        }
+        assert_eq!(recorded, stream, "every byte is recorded, in order");
+        assert_eq!(live.counters.framing_errors, 2);
+        // Replay: the recorded bytes split again give the same counters.
+        let mut again = Splitter::new();
+        again.extend(&recorded);
+        let mut replay = RxAccounting::default();
+        assert_eq!(drain(&mut again, &mut replay), vec![1, 2, 3]);
+        assert_eq!(replay.counters, live.counters);
     }
 
     #[test]

@@ -273,6 +273,8 @@ pub enum LinkItem {
 pub struct Frames {
     rx: mpsc::Receiver<LinkItem>,
     pace: Arc<Pace>,
+    /// Link counters when this stream (and its tap) started.
+    pub counters_at_start: LinkCounters,
 }
 
 /// Shared between a subscriber and the link task: the heartbeat follows
@@ -363,7 +365,8 @@ enum Request {
     Attach {
         tap: Option<TapFn>,
         frames: Option<(mpsc::Sender<LinkItem>, Arc<Pace>)>,
-        done: oneshot::Sender<()>,
+        /// The counters at the switch: what the new tap sees starts here.
+        done: oneshot::Sender<LinkCounters>,
     },
     /// Replace the recorder tap only.
     SetTap {
@@ -534,25 +537,31 @@ impl LinkHandle {
             frames: Some((tx, pace.clone())),
             done,
         });
-        if sent.is_ok() {
-            wait.await.ok();
+        let counters_at_start = match sent {
+            Ok(()) => wait.await.unwrap_or_default(),
+            Err(_) => self.counters(),
+        };
+        Frames {
+            rx,
+            pace,
+            counters_at_start,
         }
-        Frames { rx, pace }
     }
 
     /// Removes the tap and the subscriber; returns once the task has, so
-    /// the old tap gets nothing more (its recording can be finished).
-    pub async fn detach(&self) {
+    /// the old tap gets nothing more (its recording can be finished), with
+    /// the counters at that moment: `since(counters_at_start)` counts
+    /// exactly the bytes the tap saw.
+    pub async fn detach(&self) -> LinkCounters {
         let (done, wait) = oneshot::channel();
-        if self
-            .send(Request::Attach {
-                tap: None,
-                frames: None,
-                done,
-            })
-            .is_ok()
-        {
-            wait.await.ok();
+        let sent = self.send(Request::Attach {
+            tap: None,
+            frames: None,
+            done,
+        });
+        match sent {
+            Ok(()) => wait.await.unwrap_or_else(|_| self.counters()),
+            Err(_) => self.counters(),
         }
     }
 

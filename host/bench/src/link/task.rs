@@ -311,7 +311,7 @@ impl LinkTask {
             Request::Attach { tap, frames, done } => {
                 self.tap = tap;
                 self.sub = frames;
-                done.send(()).ok();
+                done.send(self.acc.counters).ok();
             }
             Request::SetTap { tap, done } => {
                 self.tap = tap;
@@ -402,8 +402,18 @@ impl LinkTask {
 
     /// Handles every complete frame in the splitter (no I/O).
     fn process(&mut self) {
-        while let Some(item) = self.split.next_frame() {
+        loop {
+            let item = self.split.next_frame();
             let host_time_ns = self.clock.now_ns();
+            // Bytes of an over-long run: recorded like everything else.
+            if let Some(raw) = self.split.take_garbage() {
+                self.tap(Tap::Rx {
+                    host_time_ns,
+                    raw,
+                    frame: None,
+                });
+            }
+            let Some(item) = item else { break };
             match self.acc.account(item) {
                 Ok((raw, frame)) => {
                     self.last_rx_at = Instant::now();
