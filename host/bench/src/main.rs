@@ -158,18 +158,18 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
         Cmd::Ports { json } => {
             let list = ports::list()?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&list)?);
+                out(&format!("{}\n", serde_json::to_string_pretty(&list)?))?;
             } else {
-                print!("{}", ports::render_table(&list));
+                out(&ports::render_table(&list))?;
             }
             Ok(0)
         }
         Cmd::Check { file } => check(&file),
-        Cmd::Recover { file, out } => {
-            let out = out.unwrap_or_else(|| recovered_name(&file));
-            let r = record::recover(&file, &out)?;
-            println!(
-                "recovered {} messages from {} into {}{}",
+        Cmd::Recover { file, out: dest } => {
+            let dest = dest.unwrap_or_else(|| recovered_name(&file));
+            let r = record::recover(&file, &dest)?;
+            out(&format!(
+                "recovered {} messages from {} into {}{}\n",
                 r.messages,
                 file.display(),
                 r.output.display(),
@@ -177,7 +177,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                     .as_deref()
                     .map(|c| format!(" (source ended: {c})"))
                     .unwrap_or_default()
-            );
+            ))?;
             Ok(0)
         }
         Cmd::Replay {
@@ -218,19 +218,21 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             // Plant variations need a built-in device per run, not the daemon's port.
             let own_plant = plans.iter().any(|p| !p.plant.is_empty());
             if !no_daemon && !own_plant {
-                if let Some((runs, paths)) = daemon::client::try_run(&plans, spec.as_ref()).await? {
-                    let runs: Vec<_> = runs.into_iter().map(|(r, d)| (r, Some(d))).collect();
-                    return finish_results(&runs, json, junit.as_deref(), &paths, Some(&out));
+                if let Some((runs, stopped)) =
+                    daemon::client::try_run(&plans, spec.as_ref()).await?
+                {
+                    let runs: Vec<Ran> =
+                        runs.into_iter().map(|(r, d, p)| (r, Some(d), p)).collect();
+                    return finish_results(&runs, json, junit.as_deref(), stopped.as_deref());
                 }
             }
-            let outputs =
+            let (outputs, stopped) =
                 run_local(plans, spec, port.baud, &out, &speed, seed, campaign_file).await?;
-            let paths: Vec<PathBuf> = outputs.iter().filter_map(|o| o.recording.clone()).collect();
-            let runs: Vec<_> = outputs
+            let runs: Vec<Ran> = outputs
                 .into_iter()
-                .map(|o| (o.result, Some(o.data)))
+                .map(|o| (o.result, Some(o.data), o.recording))
                 .collect();
-            finish_results(&runs, json, junit.as_deref(), &paths, Some(&out))
+            finish_results(&runs, json, junit.as_deref(), stopped.as_deref())
         }
     }
 }
@@ -238,7 +240,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
 async fn ask_daemon(req: daemon::Request) -> Result<i32> {
     let socket = daemon::default_socket();
     let answer = daemon::client::request(&socket, req).await?;
-    println!("{}", serde_json::to_string_pretty(&answer)?);
+    out(&format!("{}\n", serde_json::to_string_pretty(&answer)?))?;
     Ok(match answer {
         daemon::Answer::Error { .. } => 2,
         _ => 0,
@@ -299,7 +301,7 @@ fn campaign_plans(path: &Path) -> Result<Vec<RunPlan>> {
 
 fn check(path: &Path) -> Result<i32> {
     let campaign = sledge_bench::campaign::Campaign::load(path)?;
-    print!("{}: ok, {}", path.display(), campaign.summary());
+    out(&format!("{}: ok, {}", path.display(), campaign.summary()))?;
     Ok(0)
 }
 
@@ -315,7 +317,7 @@ async fn run_local(
     speed: &str,
     seed: u64,
     campaign: CampaignFile,
-) -> Result<Vec<RunOutput>> {
+) -> Result<(Vec<RunOutput>, Option<String>)> {
     let cancel = CancellationToken::new();
     spawn_signal_watch(cancel.clone());
     if let (Some(s), Some(p)) = (&spec, plans.iter().find(|p| !p.plant.is_empty())) {
@@ -336,7 +338,10 @@ async fn run_local(
     // Keeps the built-in virtual device alive while its link is used.
     let mut device: Option<(VirtualKey, sledge_virtual::VirtualHandle)> = None;
     let mut link: Option<LinkHandle> = None;
+    // The built-in device's PTY link lives here; removed on the way out.
+    let mut virtual_dir: Option<tempfile::TempDir> = None;
     let mut outputs = Vec::new();
+    let mut stopped = None;
     // Progress on stderr: stdout carries the report (or the JSON).
     let mut progress = report::Progress::lines(plans.len(), Box::new(std::io::stderr()));
     for mut plan in plans {
@@ -359,12 +364,12 @@ async fn run_local(
                     if let Some((_, old)) = device.take() {
                         tokio::task::spawn_blocking(move || old.stop()).await??;
                     }
-                    let handle = start_virtual(&key, speed, baud)?;
+                    let handle = start_virtual(&key, speed, baud, &mut virtual_dir)?;
                     device = Some((key.clone(), handle));
                 }
                 plan.plant_seed = Some(key.seed);
                 settings.virtual_seed = Some(key.seed);
-                PortSpec::Path(virtual_link_path()?.display().to_string())
+                PortSpec::Path(virtual_link_path(&mut virtual_dir)?.display().to_string())
             }
         };
         settings.port = port.to_string();
@@ -378,17 +383,30 @@ async fn run_local(
         }
         let Some(l) = link.as_ref() else { continue };
         progress.start_run(&plan);
-        let out = run_plan(l, &plan, &settings, &cancel).await?;
+        let out = match run_plan(l, &plan, &settings, &cancel).await {
+            Ok(o) => o,
+            Err(e) => {
+                // Nothing to record into: stop, report what was judged.
+                stopped = Some(format!("cannot record: {e}; later runs not started"));
+                break;
+            }
+        };
         progress.finish_run(&out.result);
         eprintln!("    {}", out.counters.summary());
+        let failed = out.record_error.clone();
         outputs.push(out);
+        if let Some(e) = failed {
+            stopped = Some(format!("recording failed: {e}; later runs not started"));
+            break;
+        }
     }
     progress.finish();
     drop(link);
     if let Some((_, d)) = device {
         tokio::task::spawn_blocking(move || d.stop()).await??;
     }
-    Ok(outputs)
+    drop(virtual_dir);
+    Ok((outputs, stopped))
 }
 
 /// What a built-in virtual device is started with.
@@ -398,16 +416,28 @@ struct VirtualKey {
     plant: sledge_plant::PlantOverrides,
 }
 
-fn virtual_link_path() -> Result<PathBuf> {
-    let dir = std::env::temp_dir().join(format!("sledge-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    Ok(dir.join("virtual-tty"))
+/// The PTY link path of the built-in device, in a private directory made
+/// on first use (removed when `dir` is dropped).
+fn virtual_link_path(dir: &mut Option<tempfile::TempDir>) -> Result<PathBuf> {
+    if dir.is_none() {
+        *dir = Some(
+            tempfile::Builder::new()
+                .prefix("sledge-bench-virtual-")
+                .tempdir()?,
+        );
+    }
+    let d = dir
+        .as_ref()
+        .map(|d| d.path().to_path_buf())
+        .unwrap_or_default();
+    Ok(d.join("virtual-tty"))
 }
 
 fn start_virtual(
     key: &VirtualKey,
     speed: sledge_virtual::Speed,
     baud: u32,
+    dir: &mut Option<tempfile::TempDir>,
 ) -> Result<sledge_virtual::VirtualHandle> {
     let args = sledge_virtual::VirtualArgs {
         seed: key.seed,
@@ -417,7 +447,7 @@ fn start_virtual(
         ..Default::default()
     };
     let mut config = args.config()?;
-    config.link = Some(virtual_link_path()?);
+    config.link = Some(virtual_link_path(dir)?);
     Ok(sledge_virtual::spawn_pty(config)?)
 }
 
@@ -457,15 +487,43 @@ fn spawn_signal_watch(cancel: CancellationToken) {
     });
 }
 
+/// One judged run: result, data (for the plot), recording.
+type Ran = (RunResult, Option<RunData>, Option<PathBuf>);
+
+/// Reports the runs; `stopped` says why later runs did not start (a bench
+/// error: exit 2 whatever the verdicts).
 fn finish_results(
-    runs: &[(RunResult, Option<RunData>)],
+    runs: &[Ran],
     json: bool,
     junit: Option<&Path>,
-    recordings: &[PathBuf],
-    plot_dir: Option<&Path>,
+    stopped: Option<&str>,
 ) -> Result<i32> {
-    emit_report(runs, json, junit, recordings, plot_dir)?;
-    Ok(Verdict::worst(runs.iter().map(|(r, _)| r.verdict)).exit_code())
+    emit_report(runs, json, junit)?;
+    let code = Verdict::worst(runs.iter().map(|(r, _, _)| r.verdict)).exit_code();
+    if let Some(why) = stopped {
+        eprintln!("error: {why}");
+        return Ok(code.max(2));
+    }
+    Ok(code)
+}
+
+/// Writes to stdout; a reader that went away (`| head`, `| true`) ends
+/// the output quietly instead of a panic. Returns whether it was written.
+fn out(text: &str) -> Result<bool> {
+    use std::io::Write;
+    static GONE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    if GONE.load(std::sync::atomic::Ordering::Relaxed) {
+        return Ok(false);
+    }
+    let mut o = std::io::stdout().lock();
+    match o.write_all(text.as_bytes()).and_then(|_| o.flush()) {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+            GONE.store(true, std::sync::atomic::Ordering::Relaxed);
+            Ok(false)
+        }
+        Err(e) => Err(anyhow::anyhow!("writing to stdout: {e}")),
+    }
 }
 
 async fn replay_cmd(
@@ -520,36 +578,21 @@ async fn replay_cmd(
         None => r.plan.limits,
     };
     let result = sledge_bench::eval::evaluate(&r.plan, &r.data, &limits);
-    finish_results(&[(result, Some(r.data))], json, None, &[], None)
+    finish_results(&[(result, Some(r.data), None)], json, None, None)
 }
 
-/// The evaluator's report: tables (or JSON) on stdout, JUnit, SVG plots.
-fn emit_report(
-    runs: &[(RunResult, Option<RunData>)],
-    json: bool,
-    junit: Option<&Path>,
-    recordings: &[PathBuf],
-    plot_dir: Option<&Path>,
-) -> Result<()> {
+/// The evaluator's report: SVG plots beside their recordings and JUnit
+/// first (they must exist even if nobody reads stdout), then tables (or
+/// JSON) on stdout.
+fn emit_report(runs: &[Ran], json: bool, junit: Option<&Path>) -> Result<()> {
     use std::io::IsTerminal;
-    let results: Vec<RunResult> = runs.iter().map(|(r, _)| r.clone()).collect();
-    if json {
-        println!("{}", report::to_json_string(&results));
-    } else {
-        let color = std::io::stdout().is_terminal();
-        for r in &results {
-            println!("{}", report::measurements_table(r, color));
-        }
-        println!("{}", report::summary_table(&results, color));
-    }
+    let results: Vec<RunResult> = runs.iter().map(|(r, _, _)| r.clone()).collect();
     let mut plots = Vec::new();
-    if let Some(dir) = plot_dir {
-        for (r, d) in runs {
-            if let Some(d) = d {
-                match report::write_plot(dir, r, d) {
-                    Ok(p) => plots.push(p),
-                    Err(e) => eprintln!("warning: plot for {}: {e}", r.plan.run_name),
-                }
+    for (r, d, recording) in runs {
+        if let (Some(d), Some(rec)) = (d, recording) {
+            match write_plot_beside(rec, r, d) {
+                Ok(p) => plots.push(p),
+                Err(e) => eprintln!("warning: plot for {}: {e}", r.plan.run_name),
             }
         }
     }
@@ -557,12 +600,35 @@ fn emit_report(
         let xml = report::to_junit(&results, "sledge-bench")?;
         std::fs::write(path, xml).with_context(|| format!("writing {}", path.display()))?;
     }
+    if json {
+        out(&format!("{}\n", report::to_json_string(&results)))?;
+    } else {
+        let color = std::io::stdout().is_terminal();
+        for r in &results {
+            out(&format!("{}\n", report::measurements_table(r, color)))?;
+        }
+        out(&format!("{}\n", report::summary_table(&results, color)))?;
+    }
     // Paths on stderr so stdout stays a clean report (or clean JSON).
-    for p in recordings {
-        eprintln!("recording: {}", p.display());
+    for (_, _, p) in runs {
+        if let Some(p) = p {
+            eprintln!("recording: {}", p.display());
+        }
     }
     for p in plots {
         eprintln!("plot: {}", p.display());
     }
     Ok(())
+}
+
+/// `RECORDING.svg`, created exclusively (a recording's name is unique).
+fn write_plot_beside(recording: &Path, r: &RunResult, d: &RunData) -> std::io::Result<PathBuf> {
+    use std::io::Write;
+    let path = recording.with_extension("svg");
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&path)?;
+    f.write_all(report::speed_plot_svg(r, d).as_bytes())?;
+    Ok(path)
 }

@@ -96,8 +96,18 @@ enum Abort {
     Link(#[from] LinkError),
     #[error("cancelled (Ctrl-C or client gone)")]
     Cancelled,
+    #[error("recording failed: {0}; run stopped")]
+    Recording(String),
     #[error("{0}")]
     Bench(String),
+}
+
+/// Resolves when the recording has failed (never without one).
+async fn recording_failed(rec: Option<&RecorderTap>) -> String {
+    match rec {
+        Some(r) => r.failed().await,
+        None => std::future::pending().await,
+    }
 }
 
 /// Drives one plan over a [`LinkHandle`]. It owns the link's ordered frame
@@ -199,6 +209,7 @@ impl Runner {
             let item = tokio::select! {
                 biased;
                 _ = self.cancel.cancelled() => return Err(Abort::Cancelled),
+                why = recording_failed(self.rec.as_ref()) => return Err(Abort::Recording(why)),
                 item = self.frames.recv() => item,
                 _ = tokio::time::sleep_until(deadline) => return Ok(false),
             };
@@ -214,6 +225,7 @@ impl Runner {
         let answer = tokio::select! {
             biased;
             _ = self.cancel.cancelled() => return Err(Abort::Cancelled),
+            why = recording_failed(self.rec.as_ref()) => return Err(Abort::Recording(why)),
             a = self.link.command(msg) => a,
         };
         match answer {
@@ -510,6 +522,9 @@ pub struct RunOutput {
     pub recording: Option<std::path::PathBuf>,
     /// Link counters for this run alone.
     pub counters: crate::link::LinkCounters,
+    /// Writing the recording failed (disk full...): the run stopped at
+    /// once; what it judged is in `result`. Later runs should not start.
+    pub record_error: Option<String>,
 }
 
 /// Host version and git revision, for the run record.
@@ -591,15 +606,15 @@ pub async fn run_plan(
     settings: &RunSettings,
     cancel: &CancellationToken,
 ) -> Result<RunOutput, crate::record::RecordError> {
-    use crate::record::{meta, run_file_name, Recorder};
+    use crate::record::{meta, Recorder};
     use crate::replay::keys;
     let now_ns = crate::link::HostClock::default().now_ns();
-    let path = run_file_name(&settings.out_dir, &plan.run_name, now_ns);
+    let rec = Recorder::create_unique(&settings.out_dir, &plan.run_name, now_ns)?;
+    let path = rec.path().to_path_buf();
     let run_id = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let rec = Recorder::create(&path)?;
     let reconnect_error = if link.is_connected() {
         None
     } else {
@@ -673,12 +688,23 @@ pub async fn run_plan(
         serde_json::to_string(&result).unwrap_or_default(),
     );
     rec.metadata(meta::RESULT, m);
-    let recording = rec.finish()?;
+    let (recording, record_error) = match rec.finish() {
+        Ok(p) => (Some(p), None),
+        Err(e) => (None, Some(e.to_string())),
+    };
+    let mut result = result;
+    if let Some(e) = &record_error {
+        result.notes.push(format!(
+            "recording {} failed: {e} (`sledge-bench recover` keeps what reached the disk)",
+            path.display()
+        ));
+    }
     Ok(RunOutput {
         result,
         data,
-        recording: Some(recording),
+        recording,
         counters,
+        record_error,
     })
 }
 

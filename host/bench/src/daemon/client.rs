@@ -25,8 +25,8 @@ pub enum ClientError {
     Unsafe(#[from] SocketError),
 }
 
-/// Each run's result with its data, and the recordings written.
-pub type RunsAndRecordings = (Vec<(RunResult, RunData)>, Vec<PathBuf>);
+/// Each run's result, data and recording, and why the runs stopped early.
+pub type RunsAndRecordings = (Vec<(RunResult, RunData, Option<PathBuf>)>, Option<String>);
 
 /// A request id no other client is likely to use.
 fn request_id() -> u64 {
@@ -126,7 +126,16 @@ pub async fn try_run(
             results,
             data,
             recordings,
-        } => Ok(Some((results.into_iter().zip(data).collect(), recordings))),
+            error,
+        } => Ok(Some((
+            results
+                .into_iter()
+                .zip(data)
+                .zip(recordings.into_iter().chain(std::iter::repeat(None)))
+                .map(|((r, d), p)| (r, d, p))
+                .collect(),
+            error,
+        ))),
         Answer::Error { message } => Err(ClientError::Daemon(message)),
         other => Err(ClientError::Protocol(format!("{other:?}"))),
     }

@@ -22,7 +22,7 @@ use crate::eval::RunResult;
 use crate::link::{serial_connector, LinkConfig, LinkCounters, LinkHandle, DEFAULT_BAUD};
 use crate::plan::RunPlan;
 use crate::ports::PortSpec;
-use crate::record::{run_file_name, Recorder};
+use crate::record::Recorder;
 use crate::runner::{run_plan, RunSettings};
 
 pub use socket::{default_socket, SOCKET_ENV};
@@ -107,7 +107,11 @@ pub enum Answer {
         results: Vec<RunResult>,
         /// Index for index with `results`, for plots.
         data: Vec<crate::eval::RunData>,
-        recordings: Vec<PathBuf>,
+        /// Index for index with `results` (`None`: the recording failed).
+        recordings: Vec<Option<PathBuf>>,
+        /// Why the runs stopped early (a recording could not be written).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        error: Option<String>,
     },
     Stopping,
     Error {
@@ -420,12 +424,11 @@ async fn board_task(
                 }
             }
             let now = crate::link::HostClock::default().now_ns();
-            let path = run_file_name(&args.out, "continuous", now);
-            match Recorder::create(&path) {
+            match Recorder::create_unique(&args.out, "continuous", now) {
                 Ok(r) => {
                     let tap = r.tap();
                     link.set_tap(Some(Box::new(move |t| tap.tap(t)))).await;
-                    set_recording(&shared, Some(path));
+                    set_recording(&shared, Some(r.path().to_path_buf()));
                     recorder = Some((r, Instant::now()));
                 }
                 Err(e) => tracing::warn!(%e, "daemon: cannot record"),
@@ -476,6 +479,7 @@ async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> An
     let mut results = Vec::new();
     let mut data = Vec::new();
     let mut recordings = Vec::new();
+    let mut error = None;
     for p in &job.plans {
         if job.cancel.is_cancelled() {
             break;
@@ -484,12 +488,15 @@ async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> An
             Ok(o) => {
                 results.push(o.result);
                 data.push(o.data);
-                recordings.extend(o.recording);
+                recordings.push(o.recording);
+                if let Some(e) = o.record_error {
+                    error = Some(format!("recording failed: {e}; later runs not started"));
+                    break;
+                }
             }
             Err(e) => {
-                return Answer::Error {
-                    message: e.to_string(),
-                }
+                error = Some(format!("cannot record: {e}; later runs not started"));
+                break;
             }
         }
     }
@@ -497,6 +504,7 @@ async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> An
         results,
         data,
         recordings,
+        error,
     }
 }
 

@@ -2,13 +2,11 @@
 //! complete indexed file.
 
 use std::collections::{BTreeMap, HashMap};
-use std::io::BufWriter;
+use std::io::{BufWriter, Read};
 use std::path::{Path, PathBuf};
 
-use enumset::enum_set;
-use mcap::read::{LinearReader, Options};
 use mcap::records::{MessageHeader, Metadata, Record};
-use mcap::{Attachment, MessageStream};
+use mcap::Attachment;
 
 use super::{meta, topics, RecordError};
 
@@ -42,74 +40,250 @@ pub struct Recording {
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
-fn load(path: &Path) -> Result<Vec<u8>, RecordError> {
-    let buf = std::fs::read(path).map_err(|e| RecordError::io(path, e))?;
-    if !buf.starts_with(MAGIC) {
+/// Largest top-level record read into memory (a chunk is about a second).
+const MAX_RECORD: u64 = 256 << 20;
+
+/// Opens a recording for streaming: a regular file (a FIFO or a device
+/// such as /dev/zero is refused before it is opened) with the MCAP magic.
+fn open_regular(path: &Path) -> Result<(std::fs::File, u64), RecordError> {
+    let m = std::fs::metadata(path).map_err(|e| RecordError::io(path, e))?;
+    if !m.is_file() {
+        return Err(RecordError::NotMcap {
+            path: path.to_path_buf(),
+            why: "not a regular file (a FIFO, device or directory)".into(),
+        });
+    }
+    let mut f = std::fs::File::open(path).map_err(|e| RecordError::io(path, e))?;
+    let mut magic = [0u8; 8];
+    if f.read_exact(&mut magic).is_err() || magic != MAGIC {
         return Err(RecordError::NotMcap {
             path: path.to_path_buf(),
             why: "missing MCAP magic".into(),
         });
     }
-    Ok(buf)
+    Ok((f, m.len()))
 }
 
-fn is_complete(buf: &[u8]) -> bool {
-    buf.len() >= 2 * MAGIC.len() && buf.ends_with(MAGIC) && mcap::read::footer(buf).is_ok()
+/// What a walk over a file found.
+#[derive(Debug, Default)]
+struct Walked {
+    /// Summary, footer and end magic read, nothing damaged.
+    complete: bool,
+    /// Damaged or cut records, in file order.
+    damage: Vec<String>,
 }
 
-type Extras = (
-    BTreeMap<String, BTreeMap<String, String>>,
-    Vec<(String, String, Vec<u8>)>,
-    Option<String>,
-);
+fn known_opcode(op: u8) -> bool {
+    (mcap::records::op::HEADER..=mcap::records::op::DATA_END).contains(&op)
+}
 
-/// Metadata and attachments by a linear scan (chunks are skipped whole).
-fn extras(buf: &[u8]) -> Extras {
-    let mut metadata = BTreeMap::new();
-    let mut attachments = Vec::new();
-    let mut stopped = None;
-    let reader = match LinearReader::new_with_options(buf, enum_set!(Options::IgnoreEndMagic)) {
-        Ok(r) => r,
-        Err(e) => return (metadata, attachments, Some(e.to_string())),
-    };
-    for rec in reader {
-        match rec {
-            Ok(Record::Metadata(Metadata { name, metadata: m })) => {
-                metadata.insert(name, m);
+/// Streams the top-level records of `f` (after the magic) and hands every
+/// record inside them (chunks decompressed, their CRC checked first) to
+/// `visit`. A damaged record is reported and skipped; if its length field
+/// is what was damaged, the walk resyncs at the next record that reads
+/// back intact. Memory: one top-level record at a time.
+fn walk(
+    f: &mut std::fs::File,
+    size: u64,
+    mut visit: impl FnMut(u8, &[u8]),
+) -> Result<Walked, RecordError> {
+    use mcap::records::op;
+    let mut out = Walked::default();
+    let mut offset = MAGIC.len() as u64;
+    let mut data_end = false;
+    let mut footer = false;
+    let mut resyncing = false;
+    while offset < size {
+        let left = size - offset;
+        let mut head = [0u8; 9];
+        if left < 9 || read_at(f, offset, &mut head).is_err() {
+            if footer && left == MAGIC.len() as u64 {
+                let mut m = [0u8; 8];
+                if read_at(f, offset, &mut m).is_ok() && m == MAGIC {
+                    out.complete = data_end && out.damage.is_empty();
+                    return Ok(out);
+                }
             }
-            Ok(Record::Attachment { header, data, .. }) => {
-                attachments.push((header.name, header.media_type, data.into_owned()))
+            out.damage
+                .push(format!("file ends inside a record at byte {offset}"));
+            break;
+        }
+        let opcode = head[0];
+        let len = u64::from_le_bytes(head[1..9].try_into().unwrap_or([0; 8]));
+        if !resyncing && known_opcode(opcode) && len <= MAX_RECORD && len > left - 9 {
+            out.damage
+                .push(format!("file ends inside a record at byte {offset}"));
+            break;
+        }
+        // While resyncing only a chunk (its CRC checked) is trusted.
+        let plausible = known_opcode(opcode)
+            && (!resyncing || opcode == op::CHUNK)
+            && len <= left - 9
+            && len <= MAX_RECORD;
+        let ok = plausible && {
+            let mut rec = vec![0u8; 9 + len as usize];
+            read_at(f, offset, &mut rec).is_ok() && {
+                match inner_records(&rec) {
+                    Ok(records) => {
+                        if !data_end {
+                            for (o, d) in &records {
+                                visit(*o, d);
+                            }
+                        }
+                        true
+                    }
+                    Err(e) => {
+                        if !resyncing {
+                            out.damage.push(format!("record at byte {offset}: {e}"));
+                        }
+                        // The length was plausible: skip just this record.
+                        !resyncing
+                    }
+                }
             }
-            Ok(Record::DataEnd(_)) => break,
-            Ok(_) => {}
-            Err(e) => {
-                stopped = Some(e.to_string());
-                break;
+        };
+        if ok {
+            if resyncing {
+                out.damage.push(format!("resynced at byte {offset}"));
+                resyncing = false;
             }
+            match opcode {
+                op::DATA_END => data_end = true,
+                op::FOOTER => footer = true,
+                _ => {}
+            }
+            offset += 9 + len;
+        } else {
+            if !resyncing {
+                out.damage
+                    .push(format!("damaged record header at byte {offset}"));
+                resyncing = true;
+            }
+            offset += 1;
         }
     }
-    (metadata, attachments, stopped)
+    Ok(out)
+}
+
+fn read_at(f: &mut std::fs::File, offset: u64, buf: &mut [u8]) -> std::io::Result<()> {
+    use std::io::{Seek, SeekFrom};
+    f.seek(SeekFrom::Start(offset))?;
+    f.read_exact(buf)
+}
+
+/// The records in one top-level record (the inner ones of a chunk).
+fn inner_records(rec: &[u8]) -> Result<Vec<(u8, Vec<u8>)>, String> {
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(rec.len().max(1 << 20) * 64),
+    );
+    let mut rest = rec;
+    let mut out = Vec::new();
+    while let Some(event) = reader.next_event() {
+        match event.map_err(|e| e.to_string())? {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = need.min(rest.len());
+                if n == 0 {
+                    break;
+                }
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
+            }
+            LinearReadEvent::Record { data, opcode } => out.push((opcode, data.to_vec())),
+        }
+    }
+    if !rest.is_empty() {
+        return Err("record not fully read".into());
+    }
+    Ok(out)
+}
+
+/// Which recorded channel a message belongs to, for replay.
+#[derive(Clone, Copy)]
+enum Wanted {
+    Rx,
+    Tx,
+    Steps,
 }
 
 impl Recording {
-    /// Reads the raw channels and the metadata. A file without its summary
-    /// is read linearly up to the last intact record.
+    /// Reads the raw channels and the metadata, streaming the file. A
+    /// file without its summary is read up to its end; damaged chunks are
+    /// skipped (reported in `truncated`).
     pub fn open(path: &Path) -> Result<Recording, RecordError> {
-        let buf = load(path)?;
-        let complete = is_complete(&buf);
+        use mcap::records::op;
+        let (mut f, size) = open_regular(path)?;
         let mut rec = Recording {
             path: path.to_path_buf(),
-            complete,
             ..Recording::default()
         };
-        if let Err(e) = scan_raw(&buf, &mut rec) {
-            rec.truncated = Some(e);
-        }
-        let (metadata, attachments, stopped) = extras(&buf);
-        rec.metadata = metadata;
-        rec.attachments = attachments;
-        if !complete && rec.truncated.is_none() {
-            rec.truncated = Some(stopped.unwrap_or_else(|| "no summary (file cut short)".into()));
+        let mut wanted: HashMap<u16, Wanted> = HashMap::new();
+        let walked = walk(&mut f, size, |opcode, data| match opcode {
+            op::CHANNEL => {
+                if let Ok(Record::Channel(c)) = mcap::parse_record(opcode, data) {
+                    let w = match c.topic.as_str() {
+                        topics::RAW_RX => Some(Wanted::Rx),
+                        topics::RAW_TX => Some(Wanted::Tx),
+                        topics::STEPS => Some(Wanted::Steps),
+                        _ => None,
+                    };
+                    if let Some(w) = w {
+                        wanted.insert(c.id, w);
+                    }
+                }
+            }
+            op::MESSAGE => {
+                // channel_id: u16 LE is the first field; look before parsing.
+                let Some(id) = data.get(..2).map(|b| u16::from_le_bytes([b[0], b[1]])) else {
+                    return;
+                };
+                let Some(w) = wanted.get(&id).copied() else {
+                    return;
+                };
+                if let Ok(Record::Message { header, data }) = mcap::parse_record(opcode, data) {
+                    let raw = RawMsg {
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        sequence: header.sequence,
+                        data: data.into_owned(),
+                    };
+                    match w {
+                        Wanted::Rx => rec.rx.push(raw),
+                        Wanted::Tx => rec.tx.push(raw),
+                        Wanted::Steps => rec.steps.push(raw.data),
+                    }
+                }
+            }
+            op::METADATA => {
+                if let Ok(Record::Metadata(Metadata { name, metadata })) =
+                    mcap::parse_record(opcode, data)
+                {
+                    rec.metadata.insert(name, metadata);
+                }
+            }
+            op::ATTACHMENT => {
+                if let Ok(Record::Attachment { header, data, .. }) =
+                    mcap::parse_record(opcode, data)
+                {
+                    rec.attachments
+                        .push((header.name, header.media_type, data.into_owned()));
+                }
+            }
+            _ => {}
+        })?;
+        rec.complete = walked.complete;
+        if !walked.complete {
+            rec.truncated = Some(if walked.damage.is_empty() {
+                "no summary (file cut short)".into()
+            } else {
+                walked.damage.join("; ")
+            });
         }
         Ok(rec)
     }
@@ -122,84 +296,6 @@ impl Recording {
                 path: self.path.clone(),
             })
     }
-}
-
-/// Which recorded channel a message belongs to, for replay.
-#[derive(Clone, Copy)]
-enum Wanted {
-    Rx,
-    Tx,
-    Steps,
-}
-
-/// One pass over the file with the sans-io reader: chunks are decompressed
-/// but only `/raw/*` and `/steps` messages are copied out (the JSON
-/// channels, 15× larger, are skipped in place). Stops at the first damaged
-/// record of a file cut short, returning why.
-fn scan_raw(buf: &[u8], rec: &mut Recording) -> Result<(), String> {
-    use mcap::records::op;
-    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
-    let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default()
-            .with_skip_end_magic(true)
-            .with_record_length_limit(buf.len()),
-    );
-    let mut rest = buf;
-    let mut wanted: HashMap<u16, Wanted> = HashMap::new();
-    while let Some(event) = reader.next_event() {
-        match event.map_err(|e| e.to_string())? {
-            LinearReadEvent::ReadRequest(need) => {
-                let n = need.min(rest.len());
-                if n == 0 {
-                    // Nothing left but the reader wants more: the file ends mid-record.
-                    return Err("file ends inside a record".into());
-                }
-                reader.insert(n).copy_from_slice(&rest[..n]);
-                reader.notify_read(n);
-                rest = &rest[n..];
-            }
-            LinearReadEvent::Record { data, opcode } => match opcode {
-                op::CHANNEL => {
-                    if let Ok(Record::Channel(c)) = mcap::parse_record(opcode, data) {
-                        let w = match c.topic.as_str() {
-                            topics::RAW_RX => Some(Wanted::Rx),
-                            topics::RAW_TX => Some(Wanted::Tx),
-                            topics::STEPS => Some(Wanted::Steps),
-                            _ => None,
-                        };
-                        if let Some(w) = w {
-                            wanted.insert(c.id, w);
-                        }
-                    }
-                }
-                op::MESSAGE => {
-                    // channel_id: u16 LE is the first field; look before parsing.
-                    let Some(id) = data.get(..2).map(|b| u16::from_le_bytes([b[0], b[1]])) else {
-                        continue;
-                    };
-                    let Some(w) = wanted.get(&id).copied() else {
-                        continue;
-                    };
-                    if let Ok(Record::Message { header, data }) = mcap::parse_record(opcode, data) {
-                        let raw = RawMsg {
-                            log_time: header.log_time,
-                            publish_time: header.publish_time,
-                            sequence: header.sequence,
-                            data: data.into_owned(),
-                        };
-                        match w {
-                            Wanted::Rx => rec.rx.push(raw),
-                            Wanted::Tx => rec.tx.push(raw),
-                            Wanted::Steps => rec.steps.push(raw.data),
-                        }
-                    }
-                }
-                op::DATA_END => return Ok(()),
-                _ => {}
-            },
-        }
-    }
-    Ok(())
 }
 
 /// What `recover` did.
@@ -215,100 +311,160 @@ pub struct RecoverReport {
     pub cut: Option<String>,
 }
 
-/// Rewrites what is readable in `src` as a complete indexed MCAP at `out`.
+/// Rewrites what is readable in `src` as a complete indexed MCAP at `out`
+/// (streaming; damaged chunks are skipped). Fails if nothing is readable.
 pub fn recover(src: &Path, out: &Path) -> Result<RecoverReport, RecordError> {
-    let buf = load(src)?;
-    let complete = is_complete(&buf);
-    let opts = if complete {
-        enum_set!()
-    } else {
-        enum_set!(Options::IgnoreEndMagic)
-    };
+    let (mut f, size) = open_regular(src)?;
     let tmp = out.with_extension("mcap.part");
-    let file = std::fs::File::create(&tmp).map_err(|e| RecordError::io(&tmp, e))?;
-    let mut w = super::write_options().create(BufWriter::new(file))?;
-    let (metadata, attachments, stopped) = extras(&buf);
-    let mut cut = None;
-    let mut channel_map: HashMap<u16, u16> = HashMap::new();
-    let mut schema_map: HashMap<u16, u16> = HashMap::new();
-    let mut messages = 0u64;
-    for item in MessageStream::new_with_options(&buf, opts)? {
-        let msg = match item {
-            Ok(m) => m,
-            Err(e) => {
-                cut = Some(e.to_string());
-                break;
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .map_err(|e| RecordError::io(&tmp, e))?;
+    let result = (|| {
+        let mut w = super::write_options().create(BufWriter::new(file))?;
+        let mut schemas: HashMap<u16, (String, String, Vec<u8>)> = HashMap::new();
+        let mut channels: HashMap<u16, mcap::records::Channel> = HashMap::new();
+        let mut channel_map: HashMap<u16, u16> = HashMap::new();
+        let mut schema_map: HashMap<u16, u16> = HashMap::new();
+        let mut metadata: BTreeMap<String, BTreeMap<String, String>> = BTreeMap::new();
+        let mut attachments: Vec<(String, String, Vec<u8>)> = Vec::new();
+        let mut messages = 0u64;
+        let mut write_error: Option<RecordError> = None;
+        let walked = walk(&mut f, size, |opcode, data| {
+            if write_error.is_some() {
+                return;
             }
-        };
-        let ch = &msg.channel;
-        let new_id = match channel_map.get(&ch.id) {
-            Some(id) => *id,
-            None => {
-                let schema_id = match &ch.schema {
-                    None => 0,
-                    Some(s) => match schema_map.get(&s.id) {
-                        Some(id) => *id,
-                        None => {
-                            let id = w.add_schema(&s.name, &s.encoding, &s.data)?;
-                            schema_map.insert(s.id, id);
-                            id
-                        }
-                    },
-                };
-                let id = w.add_channel(schema_id, &ch.topic, &ch.message_encoding, &ch.metadata)?;
-                channel_map.insert(ch.id, id);
-                id
+            let r = (|| -> Result<(), RecordError> {
+                match mcap::parse_record(opcode, data) {
+                    Ok(Record::Schema { header, data }) => {
+                        schemas
+                            .insert(header.id, (header.name, header.encoding, data.into_owned()));
+                    }
+                    Ok(Record::Channel(c)) => {
+                        channels.insert(c.id, c);
+                    }
+                    Ok(Record::Message { header, data }) => {
+                        let Some(ch) = channels.get(&header.channel_id) else {
+                            return Ok(()); // its channel was in a damaged chunk
+                        };
+                        let new_id = match channel_map.get(&ch.id) {
+                            Some(id) => *id,
+                            None => {
+                                let schema_id = match schemas.get(&ch.schema_id) {
+                                    None => 0,
+                                    Some((name, enc, d)) => match schema_map.get(&ch.schema_id) {
+                                        Some(id) => *id,
+                                        None => {
+                                            let id = w.add_schema(name, enc, d)?;
+                                            schema_map.insert(ch.schema_id, id);
+                                            id
+                                        }
+                                    },
+                                };
+                                let id = w.add_channel(
+                                    schema_id,
+                                    &ch.topic,
+                                    &ch.message_encoding,
+                                    &ch.metadata,
+                                )?;
+                                channel_map.insert(ch.id, id);
+                                id
+                            }
+                        };
+                        w.write_to_known_channel(
+                            &MessageHeader {
+                                channel_id: new_id,
+                                sequence: header.sequence,
+                                log_time: header.log_time,
+                                publish_time: header.publish_time,
+                            },
+                            &data,
+                        )?;
+                        messages += 1;
+                    }
+                    Ok(Record::Metadata(Metadata { name, metadata: m })) => {
+                        metadata.insert(name, m);
+                    }
+                    Ok(Record::Attachment { header, data, .. }) => {
+                        attachments.push((header.name, header.media_type, data.into_owned()));
+                    }
+                    _ => {}
+                }
+                Ok(())
+            })();
+            if let Err(e) = r {
+                write_error = Some(e);
             }
-        };
-        w.write_to_known_channel(
-            &MessageHeader {
-                channel_id: new_id,
-                sequence: msg.sequence,
-                log_time: msg.log_time,
-                publish_time: msg.publish_time,
-            },
-            &msg.data,
-        )?;
-        messages += 1;
-    }
-    if !complete && cut.is_none() {
-        cut = stopped.or_else(|| Some("no summary (file cut short)".into()));
-    }
-    for (name, m) in &metadata {
+        })?;
+        if let Some(e) = write_error {
+            return Err(e);
+        }
+        if messages == 0 && metadata.is_empty() && attachments.is_empty() {
+            return Err(RecordError::NotMcap {
+                path: src.to_path_buf(),
+                why: format!(
+                    "nothing to recover (no intact message{})",
+                    if walked.damage.is_empty() {
+                        String::new()
+                    } else {
+                        format!("; {}", walked.damage.join("; "))
+                    }
+                ),
+            });
+        }
+        let cut = (!walked.complete).then(|| {
+            if walked.damage.is_empty() {
+                "no summary (file cut short)".to_string()
+            } else {
+                walked.damage.join("; ")
+            }
+        });
+        for (name, m) in &metadata {
+            w.write_metadata(&Metadata {
+                name: name.clone(),
+                metadata: m.clone(),
+            })?;
+        }
+        let mut note = BTreeMap::new();
+        note.insert("source".into(), src.display().to_string());
+        note.insert("messages".into(), messages.to_string());
+        note.insert("source_complete".into(), walked.complete.to_string());
+        note.insert("cut".into(), cut.clone().unwrap_or_default());
         w.write_metadata(&Metadata {
-            name: name.clone(),
-            metadata: m.clone(),
+            name: "recovered".into(),
+            metadata: note,
         })?;
+        for (name, media_type, data) in &attachments {
+            w.attach(&Attachment {
+                log_time: 0,
+                create_time: 0,
+                name: name.clone(),
+                media_type: media_type.clone(),
+                data: std::borrow::Cow::Borrowed(data),
+            })?;
+        }
+        w.finish()?;
+        let mut inner = w.into_inner();
+        std::io::Write::flush(&mut inner).map_err(|e| RecordError::io(&tmp, e))?;
+        Ok(RecoverReport {
+            source: src.to_path_buf(),
+            output: out.to_path_buf(),
+            messages,
+            metadata: metadata.len(),
+            attachments: attachments.len(),
+            source_was_complete: walked.complete,
+            cut,
+        })
+    })();
+    match result {
+        Ok(r) => {
+            std::fs::rename(&tmp, out).map_err(|e| RecordError::io(out, e))?;
+            Ok(r)
+        }
+        Err(e) => {
+            std::fs::remove_file(&tmp).ok();
+            Err(e)
+        }
     }
-    let mut note = BTreeMap::new();
-    note.insert("source".into(), src.display().to_string());
-    note.insert("messages".into(), messages.to_string());
-    note.insert("source_complete".into(), complete.to_string());
-    note.insert("cut".into(), cut.clone().unwrap_or_default());
-    w.write_metadata(&Metadata {
-        name: "recovered".into(),
-        metadata: note,
-    })?;
-    for (name, media_type, data) in &attachments {
-        w.attach(&Attachment {
-            log_time: 0,
-            create_time: 0,
-            name: name.clone(),
-            media_type: media_type.clone(),
-            data: std::borrow::Cow::Borrowed(data),
-        })?;
-    }
-    w.finish()?;
-    let mut inner = w.into_inner();
-    std::io::Write::flush(&mut inner).map_err(|e| RecordError::io(&tmp, e))?;
-    std::fs::rename(&tmp, out).map_err(|e| RecordError::io(out, e))?;
-    Ok(RecoverReport {
-        source: src.to_path_buf(),
-        output: out.to_path_buf(),
-        messages,
-        metadata: metadata.len(),
-        attachments: attachments.len(),
-        source_was_complete: complete,
-        cut,
-    })
 }

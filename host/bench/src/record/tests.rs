@@ -138,3 +138,121 @@ fn file_names_are_sortable_and_safe() {
         std::path::Path::new("out/20251214T000000.123Z-fast_travel_pi.mcap")
     );
 }
+
+/// A file of small chunks, like a long run's (one chunk per second).
+fn write_chunked(path: &std::path::Path, frames: u32) -> Vec<Bytes> {
+    let file = std::fs::File::create(path).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .chunk_size(Some(4096))
+        .create(std::io::BufWriter::new(file))
+        .unwrap();
+    let ch = w
+        .add_channel(0, topics::RAW_RX, "sledge-wire", &BTreeMap::new())
+        .unwrap();
+    let mut run = BTreeMap::new();
+    run.insert("run_id".to_string(), "chunked".to_string());
+    w.write_metadata(&mcap::records::Metadata {
+        name: meta::RUN.into(),
+        metadata: run,
+    })
+    .unwrap();
+    let mut sent = vec![];
+    for i in 0..frames {
+        let (raw, _) = frame(i as u16, i);
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: i,
+                log_time: u64::from(i),
+                publish_time: u64::from(i),
+            },
+            &raw,
+        )
+        .unwrap();
+        sent.push(raw);
+    }
+    w.finish().unwrap();
+    sent
+}
+
+/// Offsets of the top-level chunk records.
+fn chunk_offsets(buf: &[u8]) -> Vec<usize> {
+    let mut at = 8;
+    let mut out = vec![];
+    while at + 9 <= buf.len() {
+        let len = u64::from_le_bytes(buf[at + 1..at + 9].try_into().unwrap()) as usize;
+        if buf[at] == mcap::records::op::CHUNK {
+            out.push(at);
+        }
+        if buf[at] == mcap::records::op::FOOTER {
+            break;
+        }
+        at += 9 + len;
+    }
+    out
+}
+
+#[test]
+fn a_damaged_chunk_is_skipped_and_the_later_ones_are_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("chunked.mcap");
+    let sent = write_chunked(&path, 4000);
+    let full = std::fs::read(&path).unwrap();
+    let chunks = chunk_offsets(&full);
+    assert!(chunks.len() >= 7, "{} chunks", chunks.len());
+    let per_chunk = sent.len() / chunks.len();
+    for (what, at) in [
+        ("payload", chunks[3] + 200),
+        // The length field: the walk must resync at the next chunk.
+        ("length", chunks[3] + 2),
+    ] {
+        let mut bad = full.clone();
+        for b in &mut bad[at..at + 64] {
+            *b ^= 0x5A;
+        }
+        let damaged = dir.path().join(format!("damaged-{what}.mcap"));
+        std::fs::write(&damaged, &bad).unwrap();
+        let rec = Recording::open(&damaged).unwrap();
+        assert!(!rec.complete, "{what}");
+        assert!(
+            rec.truncated.as_deref().unwrap_or("").contains("byte"),
+            "{what}"
+        );
+        // Only the damaged chunk is lost (it may spill into the next one
+        // for a damaged length).
+        let lost = sent.len() - rec.rx.len();
+        assert!(
+            lost > 0 && lost <= 2 * per_chunk + 1,
+            "{what}: lost {lost} of {}",
+            sent.len()
+        );
+        // The last frame survives, and what is kept is what was sent.
+        assert_eq!(&rec.rx.last().unwrap().data[..], &sent.last().unwrap()[..]);
+        for m in &rec.rx {
+            assert_eq!(&m.data[..], &sent[m.sequence as usize][..], "{what}");
+        }
+        let out = dir.path().join(format!("damaged-{what}.recovered.mcap"));
+        let report = recover(&damaged, &out).unwrap();
+        assert_eq!(report.messages as usize, rec.rx.len());
+        let again = Recording::open(&out).unwrap();
+        assert!(again.complete);
+        assert_eq!(again.rx.len(), rec.rx.len());
+    }
+}
+
+#[test]
+fn recover_refuses_a_file_with_nothing_in_it_and_non_regular_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("magic-only.mcap");
+    std::fs::write(&empty, b"\x89MCAP0\r\n").unwrap();
+    let out = dir.path().join("out.mcap");
+    let err = recover(&empty, &out).unwrap_err();
+    assert!(err.to_string().contains("nothing to recover"), "{err}");
+    assert!(!out.exists());
+    assert!(!dir.path().join("out.mcap.part").exists());
+    for special in ["/dev/zero", "/dev/null"] {
+        let err = Recording::open(std::path::Path::new(special)).unwrap_err();
+        assert!(err.to_string().contains("not a regular file"), "{err}");
+    }
+}

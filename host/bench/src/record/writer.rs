@@ -7,7 +7,7 @@ use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, RecvTimeoutError};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -16,6 +16,7 @@ use mcap::{Attachment, Writer};
 use serde_json::{json, Value};
 use sledge_core::model::demands;
 use sledge_protocol::{DeviceMessage, Mode, Telemetry, PROTOCOL_VERSION, SCHEMA_FINGERPRINT};
+use tokio_util::sync::CancellationToken;
 
 use super::schemas::{self as sch, RAW_ENCODING};
 use super::{topics, RecordError};
@@ -74,13 +75,40 @@ pub struct Recorder {
     tx: mpsc::Sender<Item>,
     join: Option<JoinHandle<()>>,
     path: PathBuf,
+    failure: Arc<Failure>,
+}
+
+/// The writer's first I/O error, for whoever must stop at once (the runner).
+#[derive(Debug, Default)]
+struct Failure {
+    token: CancellationToken,
+    message: OnceLock<String>,
+}
+
+impl Failure {
+    fn set(&self, e: &RecordError) {
+        if self.message.set(e.to_string()).is_ok() {
+            self.token.cancel();
+        }
+    }
 }
 
 /// Cheap sender for the link's tap.
 #[derive(Clone)]
-pub struct RecorderTap(mpsc::Sender<Item>);
+pub struct RecorderTap(mpsc::Sender<Item>, Arc<Failure>);
 
 impl RecorderTap {
+    /// Resolves with the error once writing the recording has failed.
+    pub async fn failed(&self) -> String {
+        self.1.token.cancelled().await;
+        self.1.message.get().cloned().unwrap_or_default()
+    }
+
+    /// The writer's first error, if any.
+    pub fn failure(&self) -> Option<String> {
+        self.1.message.get().cloned()
+    }
+
     pub fn tap(&self, t: Tap) {
         // A dead writer thread has already reported its error on finish.
         self.0.send(Item::Tap(t)).ok();
@@ -102,19 +130,63 @@ impl RecorderTap {
 }
 
 impl Recorder {
-    /// Creates `path` and starts the writer thread.
+    /// Creates `path` (which must not exist: never truncates another
+    /// recording) and starts the writer thread.
     pub fn create(path: &Path) -> Result<Recorder, RecordError> {
         if let Some(dir) = path.parent() {
             if !dir.as_os_str().is_empty() {
                 std::fs::create_dir_all(dir).map_err(|e| RecordError::io(dir, e))?;
             }
         }
-        let file = Arc::new(File::create(path).map_err(|e| RecordError::io(path, e))?);
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(|e| RecordError::io(path, e))?;
+        Self::start(file, path)
+    }
+
+    /// A new recording in `dir` named after `run_name` and the time; the
+    /// name gets `-2`, `-3`... if another run took it first (concurrent
+    /// runs never share a file).
+    pub fn create_unique(
+        dir: &Path,
+        run_name: &str,
+        unix_ns: u64,
+    ) -> Result<Recorder, RecordError> {
+        std::fs::create_dir_all(dir).map_err(|e| RecordError::io(dir, e))?;
+        let base = super::run_file_name(dir, run_name, unix_ns);
+        for n in 1u32.. {
+            let path = if n == 1 {
+                base.clone()
+            } else {
+                base.with_file_name(format!(
+                    "{}-{n}.mcap",
+                    base.file_stem()
+                        .map(|s| s.to_string_lossy())
+                        .unwrap_or_default()
+                ))
+            };
+            match Self::create(&path) {
+                Err(RecordError::Io { source, .. })
+                    if source.kind() == std::io::ErrorKind::AlreadyExists && n < 10_000 =>
+                {
+                    continue
+                }
+                other => return other,
+            }
+        }
+        unreachable!("the loop returns")
+    }
+
+    fn start(file: File, path: &Path) -> Result<Recorder, RecordError> {
+        let file = Arc::new(file);
         let writer = super::write_options().create(BufWriter::with_capacity(
             256 * 1024,
             SharedFile(file.clone()),
         ))?;
-        let mut state = WriterState::new(writer, file, path.to_path_buf())?;
+        let failure = Arc::new(Failure::default());
+        let mut state = WriterState::new(writer, file, path.to_path_buf(), failure.clone())?;
         let (tx, rx) = mpsc::channel::<Item>();
         let join = std::thread::Builder::new()
             .name("mcap-writer".into())
@@ -124,6 +196,7 @@ impl Recorder {
             tx,
             join: Some(join),
             path: path.to_path_buf(),
+            failure,
         })
     }
 
@@ -132,7 +205,7 @@ impl Recorder {
     }
 
     pub fn tap(&self) -> RecorderTap {
-        RecorderTap(self.tx.clone())
+        RecorderTap(self.tx.clone(), self.failure.clone())
     }
 
     pub fn metadata(&self, name: &str, map: BTreeMap<String, String>) {
@@ -214,6 +287,7 @@ struct WriterState {
     error: Option<RecordError>,
     last_counters: LinkCounters,
     telemetry_seen: u32,
+    failure: Arc<Failure>,
 }
 
 impl WriterState {
@@ -221,6 +295,7 @@ impl WriterState {
         mut w: Writer<BufWriter<SharedFile>>,
         file: Arc<File>,
         path: PathBuf,
+        failure: Arc<Failure>,
     ) -> Result<Self, RecordError> {
         let json_schema = |w: &mut Writer<_>, v: Value| -> Result<u16, RecordError> {
             let name = v["title"].as_str().unwrap_or("object").to_string();
@@ -304,6 +379,7 @@ impl WriterState {
             error: None,
             last_counters: LinkCounters::default(),
             telemetry_seen: 0,
+            failure,
         })
     }
 
@@ -315,10 +391,12 @@ impl WriterState {
                     reply.send(self.finish()).ok();
                     return;
                 }
+                // After the first failure nothing more is written (the
+                // MCAP writer refuses anyway); the runner stops at once.
+                Ok(_) if self.error.is_some() => {}
                 Ok(item) => {
                     if let Err(e) = self.handle(item) {
-                        tracing::error!(%e, "recording write failed");
-                        self.error.get_or_insert(e);
+                        self.fail(e);
                     }
                 }
                 Err(RecvTimeoutError::Timeout) => {}
@@ -330,12 +408,18 @@ impl WriterState {
                     return;
                 }
             }
-            if self.last_flush.elapsed() >= FLUSH_INTERVAL {
+            if self.error.is_none() && self.last_flush.elapsed() >= FLUSH_INTERVAL {
                 if let Err(e) = self.flush() {
-                    self.error.get_or_insert(e);
+                    self.fail(e);
                 }
             }
         }
+    }
+
+    fn fail(&mut self, e: RecordError) {
+        tracing::error!(%e, path = %self.path.display(), "recording write failed; stopping");
+        self.failure.set(&e);
+        self.error.get_or_insert(e);
     }
 
     fn flush(&mut self) -> Result<(), RecordError> {
