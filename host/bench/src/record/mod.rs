@@ -64,7 +64,7 @@ pub enum RecordError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("mcap: {0}")]
+    #[error("mcap: {}", mcap_text(.0))]
     Mcap(#[from] mcap::McapError),
     #[error("json: {0}")]
     Json(String),
@@ -74,6 +74,14 @@ pub enum RecordError {
     NotMcap { path: PathBuf, why: String },
     #[error("{path}: no run record (metadata `run` with the plan) found")]
     NoRunRecord { path: PathBuf },
+}
+
+/// The MCAP error with its I/O cause ("No space left on device").
+fn mcap_text(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Io(io) => format!("{e}: {io}"),
+        other => other.to_string(),
+    }
 }
 
 impl RecordError {
