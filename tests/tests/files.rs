@@ -306,3 +306,43 @@ fn a_damaged_recording_keeps_what_follows_the_damage() {
     assert!(matches!(rp.status.code(), Some(0..=2)), "{rp:?}");
     assert!(String::from_utf8_lossy(&rp.stderr).contains("cut short"));
 }
+
+/// Small inputs that expand to huge work are refused before any memory
+/// is spent: a campaign's total runs, `--repeat`.
+#[test]
+fn inputs_that_expand_to_too_many_runs_are_refused_at_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut text = String::from(
+        "name = \"big\"\nrepetitions = 10000\nsequences = [\"fast-travel\", \"slow-travel\"]\nslot_pairs = [",
+    );
+    for a in 1..=6 {
+        for b in 1..=6 {
+            if a != b {
+                text += &format!("[{a}, {b}], ");
+            }
+        }
+    }
+    text += "]\nmodes = [\"slow\", \"fast\"]\n";
+    for i in 0..4 {
+        text += &format!("\n[[controller]]\nname = \"c{i}\"\npreset = \"state-feedback\"\n");
+    }
+    let big = tmp.path().join("big.toml");
+    std::fs::write(&big, text).unwrap();
+    for args in [
+        vec!["check", big.to_str().unwrap()],
+        vec!["run", "--campaign", big.to_str().unwrap()],
+        vec!["run", "fast-travel", "--repeat", "4294967295"],
+        vec!["run", "fast-travel", "--repeat", "10001"],
+    ] {
+        let mut c = bench(tmp.path()); // builds the binary once, untimed
+        let started = Instant::now();
+        let o = c.args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains("expands to") || err.contains("10000"),
+            "{args:?}: {err}"
+        );
+        assert!(started.elapsed() < Duration::from_secs(10), "{args:?}");
+    }
+}

@@ -333,3 +333,54 @@ fn a_board_reset_mid_run_is_detected_recorded_and_an_error() {
         serde_json::from_str(&rec.metadata["result"]["link_counters_json"]).unwrap();
     assert!(c["device_resets"].as_u64().unwrap() >= 1, "{c}");
 }
+
+/// Ctrl-C while the link is down and reconnecting: the bench leaves at
+/// once (it used to finish the 15 s reconnect first); a second Ctrl-C
+/// is not swallowed.
+#[test]
+fn ctrl_c_during_a_reconnect_ends_the_run_at_once() {
+    let mut dev = VirtualDevice::start("2", &[]);
+    let out_dir = tempfile::tempdir().unwrap();
+    let child = Command::new(bin())
+        .args([
+            "run",
+            "slow-travel",
+            "--repeat",
+            "3",
+            "--port",
+            &dev.port(),
+            "--out",
+        ])
+        .arg(out_dir.path())
+        .env("SLEDGE_BENCH_SOCKET", "/nonexistent/e2e.sock")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2_500));
+    // Unplugged for longer than the whole test.
+    dev.hook("unplug 60000");
+    // The bench notices the silence (1.5 s) and starts reconnecting.
+    std::thread::sleep(Duration::from_millis(3_000));
+    let pid = child.id().to_string();
+    let interrupted = Instant::now();
+    assert!(Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let out = child.wait_with_output().unwrap();
+    let took = interrupted.elapsed();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        took < Duration::from_secs(3),
+        "exit {took:?} after Ctrl-C: {stderr}"
+    );
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("stopping"), "{stderr}");
+    // The run is recorded and says why it stopped.
+    let files = recordings(out_dir.path());
+    assert_eq!(files.len(), 1, "later repetitions not started: {files:?}");
+    let rec = Recording::open(&files[0]).unwrap();
+    assert!(rec.complete);
+}

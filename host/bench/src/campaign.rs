@@ -56,9 +56,14 @@ use crate::plan::{
     self, controller_preset, gains_in_range, mode_name, parse_mode, parse_sequence, RunPlan,
     SequenceKind,
 };
+use crate::sweep::spec::SweepSpec;
 
 /// Most repetitions a campaign may ask for (a typo guard, ~1 day of runs).
 pub const MAX_REPETITIONS: u32 = 10_000;
+
+/// Most runs a campaign may expand to, all factors multiplied (a sweep's
+/// plant points included): each run is a plan in memory before it runs.
+pub const MAX_RUNS: u64 = 1_000_000;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -82,6 +87,8 @@ struct RawCampaign {
     plant: Option<Spanned<toml::Table>>,
     #[serde(default, rename = "variant")]
     variants: Vec<Spanned<toml::Table>>,
+    #[serde(default)]
+    sweep: Option<Spanned<toml::Table>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -183,6 +190,8 @@ pub struct Campaign {
     pub plant: PlantSettings,
     /// `[[variant]]` tables, in file order (empty: one run on `[plant]`).
     pub variants: Vec<Variant>,
+    /// `[sweep]`: plant points instead of `[[variant]]`s (`sweep::spec`).
+    pub sweep: Option<SweepSpec>,
 }
 
 /// One problem in a campaign file, with its line when known.
@@ -581,6 +590,44 @@ impl Campaign {
             }
         }
 
+        let mut sweep = None;
+        if let Some(t) = &raw.sweep {
+            if !raw.variants.is_empty() {
+                c.at(t, "give either [sweep] or [[variant]] tables, not both");
+            }
+            match SweepSpec::parse(t.get_ref(), plant.seed.unwrap_or(0)) {
+                Ok(s) => sweep = Some(s),
+                Err(problems) => {
+                    for m in problems {
+                        c.at(t, m);
+                    }
+                }
+            }
+        }
+
+        // The expansion is a product: bound it before anything expands it.
+        let plants = match &sweep {
+            Some(s) => s.points(),
+            None => variants.len().max(1) as u64,
+        };
+        let total = [
+            controllers.len() as u64,
+            sequences.len() as u64 + slot_pairs.len() as u64 * modes.len() as u64,
+            plants,
+            u64::from(repetitions),
+        ]
+        .iter()
+        .try_fold(1u64, |acc, n| acc.checked_mul(*n))
+        .unwrap_or(u64::MAX);
+        if total > MAX_RUNS {
+            c.problems.push(Problem {
+                line: None,
+                message: format!(
+                    "the campaign expands to {total} runs (controllers × (sequences + slot pairs × modes) × plants × repetitions), more than {MAX_RUNS}: split it"
+                ),
+            });
+        }
+
         if !c.problems.is_empty() {
             return Err(CampaignError::Invalid {
                 path: origin.to_string(),
@@ -598,6 +645,7 @@ impl Campaign {
             limits,
             plant,
             variants,
+            sweep,
         })
     }
 
@@ -626,7 +674,17 @@ impl Campaign {
             name: String::new(),
             overrides: PlantOverrides::default(),
         };
-        let variants = if self.variants.is_empty() {
+        let swept: Vec<Variant>;
+        let variants = if let Some(s) = &self.sweep {
+            let width = s.points().saturating_sub(1).to_string().len();
+            swept = (0..s.points())
+                .map(|k| Variant {
+                    name: format!("p{k:0width$}"),
+                    overrides: s.point(k),
+                })
+                .collect();
+            &swept[..]
+        } else if self.variants.is_empty() {
             std::slice::from_ref(&base)
         } else {
             &self.variants[..]
@@ -634,7 +692,7 @@ impl Campaign {
         let mut plans = Vec::new();
         for (name, config) in &self.controllers {
             for &(seq, mode) in &work {
-                for variant in variants {
+                for (k, variant) in variants.iter().enumerate() {
                     for rep in 1..=self.repetitions {
                         // Validated in `parse`: slots in range and distinct.
                         let Ok(mut p) = plan::plan_for(seq, mode, name, *config, rep) else {
@@ -646,7 +704,10 @@ impl Campaign {
                         p.plant = self.plant.overrides.merged(&variant.overrides);
                         p.requires_virtual |= !sim.is_empty() || !p.plant.is_empty();
                         p.sim_setup = sim;
-                        p.plant_seed = self.plant.seed.map(|s| s.wrapping_add(u64::from(rep - 1)));
+                        p.plant_seed = match &self.sweep {
+                            Some(s) => Some(s.run_seed(k as u64, rep)),
+                            None => self.plant.seed.map(|s| s.wrapping_add(u64::from(rep - 1))),
+                        };
                         p.limits = self.limits;
                         p.run_name = if variant.name.is_empty() {
                             format!("{}/{}", self.name, p.run_name)
@@ -700,6 +761,26 @@ sequences = ["fast-travel"]
 [[controller]]
 preset = "pi-anti-windup"
 "#;
+
+    #[test]
+    fn the_total_number_of_runs_is_bounded_before_expanding() {
+        // Each factor is within its own limit; the product is not.
+        let mut text = String::from("name = \"big\"\nrepetitions = 10000\nsequences = [\"fast-travel\", \"slow-travel\"]\nslot_pairs = [");
+        for a in 1..=6 {
+            for b in 1..=6 {
+                if a != b {
+                    text += &format!("[{a}, {b}], ");
+                }
+            }
+        }
+        text += "]\nmodes = [\"slow\", \"fast\"]\n";
+        for i in 0..4 {
+            text += &format!("\n[[controller]]\nname = \"c{i}\"\npreset = \"state-feedback\"\n");
+        }
+        let msg = problems(&text);
+        assert!(msg.contains("expands to"), "{msg}");
+        assert!(msg.contains(&MAX_RUNS.to_string()), "{msg}");
+    }
 
     fn problems(text: &str) -> String {
         match Campaign::parse(text, "c.toml") {
