@@ -24,6 +24,16 @@ use crate::record::RecorderTap;
 /// Telemetry rate every run asks for: the full control rate.
 pub const TELEMETRY_RATE_HZ: u16 = 250;
 
+/// Device-time allowance for the sledge to come to rest before a move, ms.
+pub(crate) const SETTLE_TIMEOUT_MS: u32 = 2_000;
+
+/// Periods the position must hold to be at rest (`Limits::rest_still_s`,
+/// one period more so the evaluator sees the whole stretch).
+pub(crate) fn rest_ticks(limits: &crate::eval::Limits, period_us: u32) -> u32 {
+    let period_s = f64::from(period_us.max(1)) * 1e-6;
+    (limits.rest_still_s / period_s).round() as u32 + 1
+}
+
 /// Device-time allowance for homing after a reset, ms.
 const HOMING_TIMEOUT_MS: u32 = 20_000;
 
@@ -36,6 +46,9 @@ pub struct Collector {
     last_device_tick: Option<u32>,
     last_flags: Flags,
     last_state: Option<SledgeState>,
+    /// Telemetry position and the tick since which it has held (within one
+    /// encoder count): the sledge is at rest once that lasts.
+    still: Option<(i32, u32)>,
 }
 
 impl Collector {
@@ -56,6 +69,11 @@ impl Collector {
                 self.last_device_tick = Some(t.tick);
                 self.last_flags = t.flags;
                 self.last_state = Some(t.state);
+                let count_um = (sledge_core::model::metres_per_count() * 1.01e6) as i32;
+                self.still = match self.still {
+                    Some((p, since)) if (t.position_um - p).abs() <= count_um => Some((p, since)),
+                    _ => Some((t.position_um, t.tick)),
+                };
                 self.data.telemetry.push(*t);
             }
             DeviceMessage::Event(e) => {
@@ -71,6 +89,23 @@ impl Collector {
 
     pub fn last_tick(&self) -> Option<u32> {
         self.last_tick
+    }
+
+    /// The sledge is not moving and its position has held for `ticks`.
+    pub fn at_rest_for(&self, ticks: u32) -> bool {
+        let idle = matches!(
+            self.last_state,
+            Some(
+                SledgeState::Idle
+                    | SledgeState::Arrived
+                    | SledgeState::Clamped
+                    | SledgeState::Fault
+            )
+        );
+        match (self.still, self.last_tick) {
+            (Some((_, since)), Some(now)) => idle && now.wrapping_sub(since) >= ticks,
+            _ => false,
+        }
     }
 
     /// Latest tick of any telemetry or event.
@@ -372,6 +407,9 @@ impl Runner {
             }
         }
         for (i, step) in plan.steps.iter().enumerate() {
+            if matches!(step, Step::MoveTo { .. }) {
+                self.settle(&plan.limits).await?;
+            }
             let o = self.step(i as u32, step).await?;
             self.record_step(&o);
             let (timed_out, reply) = (o.timed_out, o.reply);
@@ -385,6 +423,19 @@ impl Runner {
                 return Ok(());
             }
         }
+        // The last move's rest belongs to the run too.
+        self.settle(&plan.limits).await?;
+        Ok(())
+    }
+
+    /// Waits, in device time, until the sledge is at rest as the evaluator
+    /// defines it (`rest_still_s` without an encoder count), so a move starts
+    /// from rest and every move's rest is in the data. A sledge that does not
+    /// settle within `SETTLE_TIMEOUT_MS` is left to the evaluator to report.
+    async fn settle(&mut self, limits: &crate::eval::Limits) -> Result<(), Abort> {
+        let ticks = rest_ticks(limits, self.period_us);
+        self.pump(SETTLE_TIMEOUT_MS, |c| c.at_rest_for(ticks))
+            .await?;
         Ok(())
     }
 
