@@ -72,6 +72,11 @@ impl VirtualDevice {
         }
     }
 
+    /// The device process, for SIGSTOP/SIGCONT fault injection.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     pub fn port(&self) -> String {
         self.link.display().to_string()
     }

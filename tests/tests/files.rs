@@ -147,11 +147,11 @@ fn a_write_error_mid_run_stops_the_run_at_once() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("rec");
     let mut cmd = bench(tmp.path());
-    // ~10 s of device time at 4x; the first second's chunk does not fit.
-    cmd.args(["run", "slow-travel", "--speed", "4", "--json", "--out"])
+    // ~10 s of device time at 2x (5 s); the first chunks do not fit.
+    cmd.args(["run", "slow-travel", "--speed", "2", "--json", "--out"])
         .arg(&out);
     let started = Instant::now();
-    let o = limit_file_size(cmd, 24 * 1024).output().unwrap();
+    let o = limit_file_size(cmd, 16 * 1024).output().unwrap();
     let took = started.elapsed();
     let stdout = String::from_utf8_lossy(&o.stdout);
     let stderr = String::from_utf8_lossy(&o.stderr);
@@ -165,7 +165,7 @@ fn a_write_error_mid_run_stops_the_run_at_once() {
         r[0]
     );
     assert!(
-        took < Duration::from_secs(8),
+        took < Duration::from_secs(5),
         "stopped at once, not after the run: {took:?}"
     );
     assert!(stderr.lines().count() < 30, "{stderr}");
