@@ -6,6 +6,7 @@
 pub mod campaign;
 pub mod daemon;
 pub mod eval;
+pub mod ident_cmd;
 pub mod link;
 pub mod model_cmd;
 pub mod plan;

@@ -157,6 +157,37 @@ enum Cmd {
     /// placement on the sampled, delayed loop); prints poles and margins,
     /// writes a campaign with `--campaign`.
     Design(sledge_bench::model_cmd::DesignArgs),
+    /// Identify the plant (Sec. 4): open-loop steps, braking, an added mass
+    /// and a break-away ramp through the ordinary protocol; writes the
+    /// parameter file, a fit report and the recordings.
+    Identify {
+        #[command(flatten)]
+        port: PortArgs,
+        /// Parameter file to write.
+        #[arg(long, default_value = "identified.toml")]
+        params_out: PathBuf,
+        /// What telemetry cannot measure (r_M, L_a, supply, sledge mass)
+        /// comes from this file; default: the paper's values.
+        #[arg(long)]
+        base: Option<PathBuf>,
+        /// The known mass for eq. (14), g.
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u16).range(20..=2000))]
+        added_mass_g: u16,
+        /// A board: do not wait for the operator to put the mass on (it is
+        /// already prepared, e.g. by a fixture).
+        #[arg(long)]
+        yes: bool,
+        /// Recordings folder.
+        #[arg(long, default_value = "sledge-recordings")]
+        out: PathBuf,
+        /// Built-in virtual device: plant variations (`KEY=VALUE,…`, as `virtual --plant`).
+        #[arg(long = "plant", value_name = "KEY=VALUE,…")]
+        plant: Vec<sledge_plant::PlantOverrides>,
+        #[arg(long, default_value = "max")]
+        speed: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Print the paper's parameter file (TOML, `sledge_core::model`), the
     /// starting point for `design --params` and `virtual --params`.
     Params,
@@ -239,6 +270,30 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
         Cmd::Status => ask_daemon(daemon::Request::Status).await,
         Cmd::Stop => ask_daemon(daemon::Request::Stop).await,
         Cmd::Design(args) => sledge_bench::model_cmd::design_cmd(args),
+        Cmd::Identify {
+            port,
+            params_out,
+            base,
+            added_mass_g,
+            yes,
+            out,
+            plant,
+            speed,
+            seed,
+        } => {
+            identify_cmd(
+                port,
+                &params_out,
+                base.as_deref(),
+                added_mass_g,
+                yes,
+                &out,
+                &plant,
+                &speed,
+                seed,
+            )
+            .await
+        }
         Cmd::Params => {
             print!("{}", sledge_ident::ParamFile::nominal().to_toml());
             Ok(0)
@@ -564,6 +619,90 @@ async fn run_local(
         tokio::task::spawn_blocking(move || d.stop()).await??;
     }
     Ok(outputs)
+}
+
+/// Waits for the operator (a board has no simulation command for the mass).
+fn operator(prompt: &str, yes: bool) -> Result<()> {
+    if yes {
+        eprintln!("{prompt} (--yes: not waiting)");
+        return Ok(());
+    }
+    eprintln!("{prompt}, then press Enter");
+    let mut line = String::new();
+    if std::io::stdin().read_line(&mut line)? == 0 {
+        bail!("no operator on stdin to confirm `{prompt}` (pass --yes for unattended runs)");
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn identify_cmd(
+    port: PortArgs,
+    params_out: &Path,
+    base: Option<&Path>,
+    added_mass_g: u16,
+    yes: bool,
+    out: &Path,
+    plant: &[sledge_plant::PlantOverrides],
+    speed: &str,
+    seed: u64,
+) -> Result<i32> {
+    use sledge_bench::ident_cmd;
+    let base = match base {
+        Some(p) => sledge_ident::ParamFile::load(p)?,
+        None => sledge_ident::ParamFile::nominal(),
+    };
+    let spec = port.spec()?;
+    let board = spec.is_some();
+    let overrides = plant
+        .iter()
+        .fold(sledge_plant::PlantOverrides::default(), |a, b| a.merged(b));
+    let mut segments = Vec::new();
+    let mut recordings = Vec::new();
+    for (mut plan, tags) in ident_cmd::plans(added_mass_g, !board) {
+        plan.plant = overrides.clone();
+        let mass_run = plan.run_name == "identify-added-mass";
+        if board && mass_run {
+            operator(&format!("put the {added_mass_g} g mass on the sledge"), yes)?;
+        }
+        let name = plan.run_name.clone();
+        let outs = run_local(vec![plan], spec.clone(), port.baud, out, speed, seed, None).await?;
+        for o in outs {
+            if let Some(e) = &o.data.bench_error {
+                bail!("{name}: {e}");
+            }
+            segments.extend(ident_cmd::segments(&name, &o.data, &tags));
+            recordings.extend(o.recording);
+        }
+        if board && mass_run {
+            operator(
+                &format!("take the {added_mass_g} g mass off the sledge"),
+                yes,
+            )?;
+        }
+    }
+    let (file, report) =
+        sledge_ident::identify::identify(&segments, &base, sledge_core::model::TS_S)?;
+    let text = format!(
+        "{}\n{}",
+        report.render(),
+        recordings
+            .iter()
+            .map(|r| format!("recording: {}\n", r.display()))
+            .collect::<String>()
+    );
+    std::fs::write(params_out, file.to_toml())
+        .with_context(|| format!("writing {}", params_out.display()))?;
+    let report_path = params_out.with_extension("report.txt");
+    std::fs::write(&report_path, &text)
+        .with_context(|| format!("writing {}", report_path.display()))?;
+    print!("{text}");
+    println!(
+        "parameters: {}\nreport: {}",
+        params_out.display(),
+        report_path.display()
+    );
+    Ok(0)
 }
 
 /// What a built-in virtual device is started with.

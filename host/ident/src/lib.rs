@@ -4,6 +4,8 @@
 //! (Sec. 4).
 
 pub mod design;
+pub mod fit;
+pub mod identify;
 pub mod linear;
 pub mod params;
 

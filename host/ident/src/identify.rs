@@ -1,0 +1,460 @@
+//! From the identification runs' telemetry to a parameter file (Sec. 4):
+//! which samples of which experiment feed which fit of [`crate::fit`].
+//!
+//! Experiments (each a segment of 250 Hz telemetry):
+//! * **open-loop step** at a constant voltage from rest, in either direction
+//!   (without and with a known added mass): the rise gives the time
+//!   constant (eq. 12-14), the constant-speed tail `(u, i, ω)` for the
+//!   armature equation (R_a, K_e) and eq. (15);
+//! * **brake**: after arrival the firmware shorts the motor (the bridge
+//!   has no coast command): the deceleration with the measured braking
+//!   current is the §4.3.1 coast-down with the motor's share known;
+//! * **break-away**: a slow voltage ramp from rest until the encoder moves
+//!   (static friction, instead of the Newton meter).
+//!
+//! What telemetry cannot give is kept from the base file and said so: the
+//! shaft radius r_M (geometry: K_e is measured per rad through it), the
+//! supply, the sledge's own mass for gravity, and L_a (its 0.9 ms time
+//! constant is far below the 4 ms telemetry period; it needs a burst
+//! capture). K_t = K_e: the same constant in SI units (Sec. 4.1); the force
+//! balance's own K_t is reported beside it as a check.
+
+use crate::fit::{self, Fit, FitError};
+use crate::params::{Estimate, ParamFile};
+
+/// One telemetry sample in SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub tick: u32,
+    /// Measured (M/T) speed, m/s, positive towards the last slot.
+    pub speed_m_s: f64,
+    pub current_a: f64,
+    /// Commanded armature voltage, V.
+    pub voltage_v: f64,
+    /// The core's state is a moving one (not Idle/Arrived/Fault).
+    pub moving: bool,
+    pub position_m: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Experiment {
+    /// Constant voltage from rest (the move's telemetry).
+    Step { added_mass_kg: f64 },
+    /// Terminals shorted after arrival (the following wait's telemetry).
+    Brake { added_mass_kg: f64 },
+    /// A slow ramp from rest until the encoder moves.
+    BreakAway,
+}
+
+/// The samples of one experiment and where they were recorded.
+#[derive(Debug, Clone)]
+pub struct Segment {
+    pub experiment: Experiment,
+    pub run: String,
+    pub samples: Vec<Sample>,
+}
+
+/// Speeds below this are not used for slopes: the M/T estimate needs
+/// edges (one count per period is ≈ 14 mm/s).
+pub const MIN_SPEED_M_S: f64 = 0.04;
+/// A sample is at constant speed within this fraction of the fitted v_∞.
+const STEADY_BAND: f64 = 0.02;
+/// Periods after the start of a rise before the armature equation is used.
+const ELECTRICAL_SETTLE_PERIODS: usize = 3;
+
+/// One fit's figures for the report.
+#[derive(Debug, Clone)]
+pub struct FitLine {
+    pub name: String,
+    pub samples: usize,
+    pub rms: f64,
+    pub rms_unit: &'static str,
+    pub result: String,
+}
+
+/// What `identify` found, beside the file.
+#[derive(Debug, Clone, Default)]
+pub struct Report {
+    pub fits: Vec<FitLine>,
+    pub notes: Vec<String>,
+}
+
+impl Report {
+    pub fn render(&self) -> String {
+        let mut s = String::from(
+            "fit                                         samples   residual rms      result\n",
+        );
+        for f in &self.fits {
+            s += &format!(
+                "{:<44}{:>7}   {:>10.4} {:<6} {}\n",
+                f.name, f.samples, f.rms, f.rms_unit, f.result
+            );
+        }
+        for n in &self.notes {
+            s += &format!("note: {n}\n");
+        }
+        s
+    }
+}
+
+fn est(f: Fit, unit: &str, source: String, runs: &[String]) -> Estimate {
+    let mut e = Estimate::new(f.value, f.sigma, unit, source);
+    e.runs = runs.to_vec();
+    e
+}
+
+fn runs_of<'a>(segs: impl Iterator<Item = &'a Segment>) -> Vec<String> {
+    let mut v: Vec<String> = segs.map(|s| s.run.clone()).collect();
+    v.sort();
+    v.dedup();
+    v
+}
+
+/// The rising part of a step: from the first sample at speed to the last
+/// sample of the move, speeds along the direction of travel.
+fn rise(seg: &Segment) -> Vec<Sample> {
+    let s = &seg.samples;
+    let Some(u) = s.iter().find(|x| x.moving).map(|x| x.voltage_v) else {
+        return Vec::new();
+    };
+    let dir = u.signum();
+    let start = s
+        .iter()
+        .position(|x| x.moving && x.speed_m_s * dir >= MIN_SPEED_M_S);
+    let Some(start) = start else {
+        return Vec::new();
+    };
+    s[start..]
+        .iter()
+        .take_while(|x| x.moving && x.voltage_v == u)
+        .copied()
+        .collect()
+}
+
+/// Force-balance rows `(v, a, i)` of one segment: central differences on
+/// runs of samples with the same drive, i at the window's centre (the M/T
+/// mean is ≈ half a period old).
+fn force_rows(samples: &[Sample], ts_s: f64) -> Vec<(f64, f64, f64)> {
+    let mut out = Vec::new();
+    let mut k = 1;
+    while k + 1 < samples.len() {
+        let (p, c, n) = (samples[k - 1], samples[k], samples[k + 1]);
+        let same = p.voltage_v == c.voltage_v
+            && c.voltage_v == n.voltage_v
+            && p.moving == c.moving
+            && c.moving == n.moving;
+        let consecutive = c.tick.wrapping_sub(p.tick) == 1 && n.tick.wrapping_sub(c.tick) == 1;
+        let fast = [p, c, n].iter().all(|x| {
+            x.speed_m_s.abs() >= MIN_SPEED_M_S && x.speed_m_s.signum() == c.speed_m_s.signum()
+        });
+        if same && consecutive && fast {
+            let a = (n.speed_m_s - p.speed_m_s) / (2.0 * ts_s);
+            out.push((c.speed_m_s, a, 0.5 * (p.current_a + c.current_a)));
+        }
+        k += 1;
+    }
+    out
+}
+
+/// The fits, in the order of Sec. 4.
+pub fn identify(
+    segments: &[Segment],
+    base: &ParamFile,
+    ts_s: f64,
+) -> Result<(ParamFile, Report), FitError> {
+    let mut rep = Report::default();
+    let r_m = base.r_m.value;
+    let steps: Vec<&Segment> = segments
+        .iter()
+        .filter(|s| matches!(s.experiment, Experiment::Step { .. }))
+        .collect();
+
+    // 1. Time constants and the constant-speed tails.
+    let mut taus: Vec<(f64, Fit)> = Vec::new(); // (added mass, τ)
+    let mut motor_rows = Vec::new();
+    let mut eq15_rows = Vec::new();
+    for seg in &steps {
+        let Experiment::Step { added_mass_kg } = seg.experiment else {
+            continue;
+        };
+        let r = rise(seg);
+        let dir = r.first().map_or(1.0, |x| x.voltage_v.signum());
+        let v: Vec<f64> = r.iter().map(|x| x.speed_m_s * dir).collect();
+        let (tau, v_inf, l) = match fit::first_order_step(&v, ts_s) {
+            Ok(f) => f,
+            Err(e) => {
+                rep.notes.push(format!("{}: step skipped: {e}", seg.run));
+                continue;
+            }
+        };
+        rep.fits.push(FitLine {
+            name: format!(
+                "τ at {:+.2} V, +{:.0} g",
+                r[0].voltage_v,
+                added_mass_kg * 1e3
+            ),
+            samples: l.n,
+            rms: l.rms * 1e3,
+            rms_unit: "mm/s",
+            result: format!(
+                "τ = {:.2} ± {:.2} ms, v∞ = {:.4} m/s",
+                tau.value * 1e3,
+                tau.sigma * 1e3,
+                v_inf.value
+            ),
+        });
+        taus.push((added_mass_kg, tau));
+        if added_mass_kg == 0.0 {
+            // The armature equation holds on the whole rise once the
+            // electrical transient is over (L_a·di/dt is ≈ 0.1 % of u at the
+            // mechanical rate); the current at the M/T window's centre.
+            for w in r.windows(2).skip(ELECTRICAL_SETTLE_PERIODS) {
+                let i_mid = 0.5 * (w[0].current_a + w[1].current_a);
+                motor_rows.push((w[1].voltage_v, i_mid, w[1].speed_m_s / r_m));
+                if (w[1].speed_m_s * dir - v_inf.value).abs() <= STEADY_BAND * v_inf.value {
+                    eq15_rows.push((w[1].speed_m_s, i_mid));
+                }
+            }
+        }
+    }
+
+    // 2. Armature equation at constant speed: R_a, K_e.
+    let (r_a, k_e, l) = fit::motor(&motor_rows)?;
+    rep.fits.push(FitLine {
+        name: "armature u = R_a·i + K_e·ω (constant speed)".into(),
+        samples: l.n,
+        rms: l.rms * 1e3,
+        rms_unit: "mV",
+        result: format!(
+            "R_a = {:.3} ± {:.3} Ω, K_e = {:.5} ± {:.5} V·s/rad",
+            r_a.value, r_a.sigma, k_e.value, k_e.sigma
+        ),
+    });
+    let k_t = k_e;
+
+    // 3. M_t by eq. (14): the mean τ without and with the added mass.
+    let plain: Vec<Fit> = taus.iter().filter(|t| t.0 == 0.0).map(|t| t.1).collect();
+    let loaded: Vec<(f64, Fit)> = taus.iter().filter(|t| t.0 > 0.0).copied().collect();
+    if plain.is_empty() || loaded.is_empty() {
+        return Err(FitError::TooFew {
+            what: "eq. 14 (steps without and with the added mass)",
+            n: plain.len().min(loaded.len()),
+            need: 1,
+        });
+    }
+    let m_ex = loaded[0].0;
+    if loaded.iter().any(|t| (t.0 - m_ex).abs() > 1e-9) {
+        return Err(FitError::Implausible {
+            what: "eq. 14",
+            message: "steps with different added masses".into(),
+        });
+    }
+    // Spread between runs counts: the standard error of the mean.
+    let mean = |f: &[Fit]| {
+        let n = f.len() as f64;
+        let m = f.iter().map(|x| x.value).sum::<f64>() / n;
+        let spread = if f.len() > 1 {
+            (f.iter().map(|x| (x.value - m).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt()
+        } else {
+            0.0
+        };
+        let stat = (f.iter().map(|x| x.sigma.powi(2)).sum::<f64>()).sqrt() / n;
+        Fit::new(m, spread.max(stat))
+    };
+    let tau = mean(&plain);
+    let tau_ex = mean(&loaded.iter().map(|t| t.1).collect::<Vec<_>>());
+    let m_eq14 = fit::mass_from_time_constants(tau, tau_ex, m_ex)?;
+    rep.fits.push(FitLine {
+        name: format!("eq. 14, +{:.0} g", m_ex * 1e3),
+        samples: plain.len() + loaded.len(),
+        rms: 0.0,
+        rms_unit: "",
+        result: format!(
+            "τ = {:.2} ms, τ_ex = {:.2} ms → M_t = {:.4} ± {:.4} kg",
+            tau.value * 1e3,
+            tau_ex.value * 1e3,
+            m_eq14.value,
+            m_eq14.sigma
+        ),
+    });
+
+    // 4. Force balance over the rises (no added mass): K_f, F_c. The
+    // braking after arrival and eq. (15) are fitted too and reported as
+    // checks: the braking fit is poor on the virtual plant (see the notes
+    // in the report), eq. (15) ignores the residual acceleration within
+    // the constant-speed band.
+    let rows_of = |kind: u8| -> Vec<(f64, f64, f64)> {
+        segments
+            .iter()
+            .filter(|s| match (s.experiment, kind) {
+                (Experiment::Step { added_mass_kg: m }, 0)
+                | (Experiment::Brake { added_mass_kg: m }, 1) => m == 0.0,
+                _ => false,
+            })
+            .flat_map(|s| force_rows(&s.samples, ts_s))
+            .collect()
+    };
+    let rows = rows_of(0);
+    if let Ok(f) = fit::force_balance(&rows_of(1), m_eq14, r_m, false) {
+        rep.fits.push(FitLine {
+            name: "  check: braking after arrival (§4.3.1)".into(),
+            samples: f.fit.n,
+            rms: f.fit.rms,
+            rms_unit: "N",
+            result: format!(
+                "K_f = {:.3} ± {:.3}, F_c = {:.3} ± {:.3}, K_t = {:.5} (not used)",
+                f.k_viscous.value,
+                f.k_viscous.sigma,
+                f.f_coulomb.value,
+                f.f_coulomb.sigma,
+                f.k_t.value
+            ),
+        });
+    }
+    let fb = fit::force_balance(&rows, m_eq14, r_m, false)?;
+    rep.fits.push(FitLine {
+        name: "force balance M a = K_t i/r − K_f v − F_c (rises)".into(),
+        samples: fb.fit.n,
+        rms: fb.fit.rms,
+        rms_unit: "N",
+        result: format!(
+            "K_f = {:.3} ± {:.3} N·s/m, F_c = {:.3} ± {:.3} N, K_t = {:.5} ± {:.5} (check against K_e)",
+            fb.k_viscous.value, fb.k_viscous.sigma, fb.f_coulomb.value, fb.f_coulomb.sigma, fb.k_t.value, fb.k_t.sigma
+        ),
+    });
+    // Eq. (15) at constant speed with K_t = K_e: a second K_f, F_c.
+    let (k_viscous, f_coulomb) = (fb.k_viscous, fb.f_coulomb);
+    match fit::constant_speed_friction(&eq15_rows, k_t.value, r_m) {
+        Ok((kf15, fc15, l15)) => {
+            rep.fits.push(FitLine {
+                name: "  check: eq. 15 F_M = K_f v + F_c (±2 % of v∞)".into(),
+                samples: l15.n,
+                rms: l15.rms,
+                rms_unit: "N",
+                result: format!(
+                    "K_f = {:.3} ± {:.3} N·s/m, F_c = {:.3} ± {:.3} N (not used)",
+                    kf15.value, kf15.sigma, fc15.value, fc15.sigma
+                ),
+            });
+        }
+        Err(e) => rep.notes.push(format!(
+            "eq. 15 skipped (too few constant-speed samples): {e}"
+        )),
+    }
+    if (fb.k_t.value - k_t.value).abs()
+        > 3.0 * (fb.k_t.sigma.powi(2) + k_t.sigma.powi(2)).sqrt() + 0.02 * k_t.value
+    {
+        rep.notes.push(format!(
+            "the force balance's K_t = {:.5} differs from K_e = {:.5}: mass or friction model off",
+            fb.k_t.value, k_t.value
+        ));
+    }
+
+    // 5. Break-away.
+    let mut fs = Vec::new();
+    for seg in segments
+        .iter()
+        .filter(|s| s.experiment == Experiment::BreakAway)
+    {
+        let ramp: Vec<(f64, f64, bool)> = seg
+            .samples
+            .iter()
+            .skip_while(|x| !x.moving)
+            .map(|x| (x.voltage_v, x.current_a, x.speed_m_s.abs() > 0.0))
+            .collect();
+        match fit::static_friction(&ramp, k_t.value, r_m) {
+            Ok(f) => fs.push(f),
+            Err(e) => rep
+                .notes
+                .push(format!("{}: break-away skipped: {e}", seg.run)),
+        }
+    }
+    let f_static = if fs.is_empty() {
+        rep.notes
+            .push("no break-away ramp: static friction kept from the base file".into());
+        None
+    } else {
+        let m = mean(&fs);
+        rep.fits.push(FitLine {
+            name: "break-away (last sample at rest)".into(),
+            samples: fs.len(),
+            rms: 0.0,
+            rms_unit: "",
+            result: format!("F_static = {:.3} ± {:.3} N", m.value, m.sigma),
+        });
+        Some(m)
+    };
+
+    let step_runs = runs_of(
+        segments
+            .iter()
+            .filter(|s| matches!(s.experiment, Experiment::Step { .. })),
+    );
+    let all_runs = runs_of(segments.iter());
+    let mut out = base.clone();
+    out.description = "identified by sledge-bench identify".into();
+    out.r_a = est(
+        r_a,
+        "ohm",
+        "fit u = R_a i + K_e ω at constant speed (eq. 1)".into(),
+        &step_runs,
+    );
+    out.k_e = est(
+        k_e,
+        "V*s/rad",
+        "fit u = R_a i + K_e ω at constant speed (eq. 1)".into(),
+        &step_runs,
+    );
+    out.k_t = est(
+        k_t,
+        "N*m/A",
+        format!(
+            "K_t = K_e (SI, Sec. 4.1); force balance gave {:.5} ± {:.5}",
+            fb.k_t.value, fb.k_t.sigma
+        ),
+        &step_runs,
+    );
+    out.m_total = est(
+        m_eq14,
+        "kg",
+        format!("eq. 14 with +{:.0} g", m_ex * 1e3),
+        &step_runs,
+    );
+    out.k_viscous = est(
+        k_viscous,
+        "N*s/m",
+        "force balance M a = K_t i/r − K_f v − F_c over the open-loop rises (eq. 8, 16)".into(),
+        &all_runs,
+    );
+    out.f_coulomb = est(
+        f_coulomb,
+        "N",
+        "force balance over the open-loop rises (eq. 8, 16)".into(),
+        &all_runs,
+    );
+    if let Some(f) = f_static {
+        let runs = runs_of(
+            segments
+                .iter()
+                .filter(|s| s.experiment == Experiment::BreakAway),
+        );
+        out.f_static = est(
+            f,
+            "N",
+            "voltage ramp from rest until the encoder moves".into(),
+            &runs,
+        );
+    }
+    for (what, e) in [
+        ("r_m", &mut out.r_m),
+        ("l_a", &mut out.l_a),
+        ("supply", &mut out.supply),
+        ("m_sledge", &mut out.m_sledge),
+    ] {
+        e.source = format!("kept from the base file ({}): {}", what, e.source);
+    }
+    rep.notes.push(
+        "L_a kept from the base file: its 0.9 ms time constant needs current samples faster than the 250 Hz telemetry".into(),
+    );
+    Ok((out, rep))
+}
