@@ -90,3 +90,110 @@ fn bad_parameter_files_and_targets_are_clear_errors() {
         assert!(out.stderr.contains(want), "{a:?}: {}", out.stderr);
     }
 }
+
+/// The perturbed plant of the acceptance test: mass, friction,
+/// R_a and K_t (= K_e) off by 10-30 %.
+const PERTURBED: &str =
+    "m_total=1.25,f_coulomb=0.8,f_static=0.85,k_viscous=1.3,r_a=1.15,k_t=1.1,k_e=1.1";
+
+fn value(text: &str, table: &str) -> f64 {
+    let v: toml::Value = toml::from_str(text).unwrap();
+    v[table]["value"]
+        .as_float()
+        .unwrap_or_else(|| panic!("{table}"))
+}
+
+/// identify → design → run, on a perturbed virtual plant, through the real
+/// binary: every identified parameter within 5 % of the truth, and the
+/// gains designed from the identified file pass fast and slow travel on
+/// that plant.
+#[test]
+fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("board.toml");
+    let rec = dir.path().join("rec");
+    let out = sledge(&[
+        "identify",
+        "--plant",
+        PERTURBED,
+        "--params-out",
+        params.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert_eq!(out.code, 0, "{}\n{}", out.stdout, out.stderr);
+    assert!(
+        out.stdout.contains("eq. 14") && out.stdout.contains("break-away"),
+        "{}",
+        out.stdout
+    );
+    let text = std::fs::read_to_string(&params).unwrap();
+    let n = sledge_core::model::M_TOTAL_KG;
+    let truth = [
+        ("m_total", n * 1.25),
+        ("f_coulomb", sledge_core::model::F_COULOMB_N * 0.8),
+        ("f_static", sledge_core::model::F_STATIC_N * 0.85),
+        ("k_viscous", sledge_core::model::K_VISCOUS_N_PER_M_S * 1.3),
+        ("r_a", sledge_core::model::R_A_OHM * 1.15),
+        ("k_t", sledge_core::model::K_T_NM_PER_A * 1.1),
+        ("k_e", sledge_core::model::K_E_V_S_PER_RAD * 1.1),
+    ];
+    for (name, want) in truth {
+        let got = value(&text, name);
+        assert!(
+            ((got - want) / want).abs() < 0.05,
+            "{name}: {got} vs {want}\n{}",
+            out.stdout
+        );
+    }
+    let recordings = sledge_e2e::recordings(&rec);
+    assert_eq!(recordings.len(), 3, "{recordings:?}");
+    assert!(dir.path().join("board.report.txt").exists());
+
+    let campaign = dir.path().join("designed.toml");
+    let d = sledge(&[
+        "design",
+        "--params",
+        params.to_str().unwrap(),
+        "--campaign",
+        campaign.to_str().unwrap(),
+    ]);
+    assert_eq!(d.code, 0, "{}", d.stderr);
+    let run = sledge(&[
+        "run",
+        "--campaign",
+        campaign.to_str().unwrap(),
+        "--plant",
+        PERTURBED,
+        "--out",
+        rec.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(run.code, 0, "{}\n{}", run.stdout, run.stderr);
+    let runs = sledge_e2e::runs(&run.json());
+    assert_eq!(runs.len(), 4);
+    assert!(
+        runs.iter().all(|r| r["verdict"] == "pass"),
+        "{}",
+        run.stdout
+    );
+
+    // The identified file is the plant of `run --params` too.
+    let twin = sledge(&[
+        "run",
+        "fast-travel",
+        "--params",
+        params.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(twin.code, 0, "{}", twin.stderr);
+    let runs = sledge_e2e::runs(&twin.json());
+    assert!(
+        runs[0]["plant"].to_string().contains("m_total_kg"),
+        "{}",
+        twin.stdout
+    );
+    assert_eq!(runs[0]["verdict"], "pass");
+}

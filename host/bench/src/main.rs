@@ -91,6 +91,10 @@ enum Cmd {
         /// campaign's (built-in virtual device only; see `virtual --help`).
         #[arg(long = "plant", value_name = "KEY=VALUE,…")]
         plant: Vec<sledge_plant::PlantOverrides>,
+        /// Built-in virtual device: the plant of this parameter file (as
+        /// `identify` writes it), under the campaign's and `--plant` variations.
+        #[arg(long)]
+        params: Option<PathBuf>,
     },
     /// Run a campaign's runs over plant variations ([sweep] or [[variant]]s)
     /// in process on every core: table, JSON, per-run CSV, heat map, spread
@@ -146,7 +150,14 @@ enum Cmd {
     },
     /// Serve the virtual device on a pseudo-terminal (stdin hooks:
     /// `unplug MS`, `garbage N`, `reset`).
-    Virtual(#[command(flatten)] sledge_virtual::VirtualArgs),
+    Virtual {
+        #[command(flatten)]
+        args: sledge_virtual::VirtualArgs,
+        /// The plant of this parameter file (as `identify` writes it),
+        /// under `--plant` variations: the virtual twin of a board.
+        #[arg(long)]
+        params: Option<PathBuf>,
+    },
     /// Stay attached to a board, record continuously, take run requests.
     Daemon(daemon::DaemonArgs),
     /// Ask a running daemon for its boards, links and recordings (JSON).
@@ -262,7 +273,11 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             baud,
             events,
         } => replay_cmd(&file, limits.as_deref(), json, to, baud, events).await,
-        Cmd::Virtual(args) => {
+        Cmd::Virtual { mut args, params } => {
+            if let Some(file) = &params {
+                args.plant
+                    .insert(0, sledge_bench::model_cmd::params_overrides(file)?);
+            }
             sledge_virtual::serve(args).await?;
             Ok(0)
         }
@@ -312,6 +327,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             repeat,
             only,
             plant,
+            params,
         } => {
             let (mut plans, campaign_file) = build_plans(
                 sequence.as_deref(),
@@ -323,6 +339,13 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                 plans.retain(|p| p.run_name == *name);
                 if plans.is_empty() {
                     bail!("no run named `{name}` in the campaign (`sledge-bench check` lists its size)");
+                }
+            }
+            if let Some(file) = &params {
+                let base = sledge_bench::model_cmd::params_overrides(file)?;
+                for p in &mut plans {
+                    p.plant = base.merged(&p.plant);
+                    p.requires_virtual = true;
                 }
             }
             for o in &plant {

@@ -271,6 +271,37 @@ fn json(d: &Designs) -> serde_json::Value {
     })
 }
 
+/// A parameter file as plant settings (absolute values) for the virtual
+/// device, through the one plant-variation mechanism
+/// (`sledge_plant::PlantOverrides`).
+pub fn params_overrides(path: &std::path::Path) -> Result<sledge_plant::PlantOverrides> {
+    Ok(file_overrides(&ParamFile::load(path)?)?)
+}
+
+pub fn file_overrides(
+    f: &ParamFile,
+) -> Result<sledge_plant::PlantOverrides, sledge_plant::OverrideError> {
+    let pairs = [
+        ("r_a_ohm", f.r_a.value),
+        ("l_a_h", f.l_a.value),
+        ("k_t_nm_per_a", f.k_t.value),
+        ("k_e_v_s_per_rad", f.k_e.value),
+        ("r_m_m", f.r_m.value),
+        ("m_total_kg", f.m_total.value),
+        ("m_sledge_kg", f.m_sledge.value),
+        ("f_static_n", f.f_static.value),
+        ("f_coulomb_n", f.f_coulomb.value),
+        ("k_viscous_n_per_m_s", f.k_viscous.value),
+        ("supply_v", f.supply.value),
+    ];
+    let text = pairs
+        .iter()
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect::<Vec<_>>()
+        .join(",");
+    text.parse()
+}
+
 pub fn design_cmd(args: DesignArgs) -> Result<i32> {
     let (file, origin) = match &args.params {
         Some(p) => (ParamFile::load(p)?, p.display().to_string()),
@@ -308,6 +339,31 @@ mod tests {
         assert_eq!(c.controllers[0].1, d.pi.config);
         assert_eq!(c.controllers[1].1, d.state_feedback.config);
         assert_eq!(c.plans().len(), 4);
+    }
+
+    #[test]
+    fn a_parameter_file_becomes_the_virtual_plant() {
+        let mut f = ParamFile::nominal();
+        f.m_total.value = 0.7;
+        f.r_a.value = 12.5;
+        let o = file_overrides(&f).unwrap();
+        let mut p = sledge_plant::PlantParams::default();
+        let mut delay = 200;
+        o.apply(&mut p, &mut delay).unwrap();
+        assert_eq!(p.m_total_kg, 0.7);
+        assert_eq!(p.r_a_ohm, 12.5);
+        assert_eq!(
+            p.k_viscous_n_per_m_s,
+            sledge_core::model::K_VISCOUS_N_PER_M_S
+        );
+        assert_eq!(delay, 200);
+        // The nominal file is the default plant.
+        let mut q = sledge_plant::PlantParams::default();
+        file_overrides(&ParamFile::nominal())
+            .unwrap()
+            .apply(&mut q, &mut delay)
+            .unwrap();
+        assert_eq!(q, sledge_plant::PlantParams::default());
     }
 
     #[test]
