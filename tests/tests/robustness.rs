@@ -134,6 +134,22 @@ fn garbage_and_an_unplug_mid_campaign_are_survived_and_reported() {
         let c: serde_json::Value = serde_json::from_str(&res["link_counters_json"]).unwrap();
         crc_or_framing += c["crc_errors"].as_u64().unwrap() + c["framing_errors"].as_u64().unwrap();
         reconnects += c["reconnects"].as_u64().unwrap();
+        if c["reconnects"] == 0 {
+            // Every received byte is in /raw/rx, over-long garbage too:
+            // replay recomputes the live counters from it.
+            let replayed = sledge_bench::replay::load(f).unwrap().counters;
+            let again = serde_json::to_value(replayed).unwrap();
+            for k in [
+                "rx_frames",
+                "rx_bytes",
+                "crc_errors",
+                "framing_errors",
+                "lost_frames",
+                "resyncs",
+            ] {
+                assert_eq!(again[k], c[k], "{k}: replay {again} vs live {c}");
+            }
+        }
     }
     assert!(crc_or_framing > 0, "garbage must show up in the counters");
     assert!(reconnects >= 1, "the unplug must show up as a reconnect");
@@ -316,4 +332,58 @@ fn a_board_reset_mid_run_is_detected_recorded_and_an_error() {
     let c: serde_json::Value =
         serde_json::from_str(&rec.metadata["result"]["link_counters_json"]).unwrap();
     assert!(c["device_resets"].as_u64().unwrap() >= 1, "{c}");
+}
+
+/// Ctrl-C while the link is down and reconnecting: the bench leaves at
+/// once (it used to finish the 15 s reconnect first); a second Ctrl-C
+/// is not swallowed.
+#[test]
+fn ctrl_c_during_a_reconnect_ends_the_run_at_once() {
+    let mut dev = VirtualDevice::start("2", &[]);
+    let out_dir = tempfile::tempdir().unwrap();
+    let child = Command::new(bin())
+        .args([
+            "run",
+            "slow-travel",
+            "--repeat",
+            "3",
+            "--port",
+            &dev.port(),
+            "--out",
+        ])
+        .arg(out_dir.path())
+        .env("SLEDGE_BENCH_SOCKET", "/nonexistent/e2e.sock")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(2_500));
+    // Unplugged for longer than the whole test.
+    dev.hook("unplug 60000");
+    // The bench notices the silence (1.5 s) and starts reconnecting.
+    std::thread::sleep(Duration::from_millis(3_000));
+    let pid = child.id().to_string();
+    let interrupted = Instant::now();
+    assert!(Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let out = child.wait_with_output().unwrap();
+    let took = interrupted.elapsed();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        took < Duration::from_secs(3),
+        "exit {took:?} after Ctrl-C: {stderr}"
+    );
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("stopping"), "{stderr}");
+    // The run is recorded and says why it stopped.
+    let files = recordings(out_dir.path());
+    assert!(
+        !files.is_empty() && files.len() < 3,
+        "later repetitions not started: {files:?}"
+    );
+    let rec = Recording::open(files.last().unwrap()).unwrap();
+    assert!(rec.complete);
 }

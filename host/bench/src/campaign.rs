@@ -61,6 +61,10 @@ use crate::sweep::spec::SweepSpec;
 /// Most repetitions a campaign may ask for (a typo guard, ~1 day of runs).
 pub const MAX_REPETITIONS: u32 = 10_000;
 
+/// Most runs a campaign may expand to, all factors multiplied (a sweep's
+/// plant points included): each run is a plan in memory before it runs.
+pub const MAX_RUNS: u64 = 1_000_000;
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawCampaign {
@@ -601,6 +605,29 @@ impl Campaign {
             }
         }
 
+        // The expansion is a product: bound it before anything expands it.
+        let plants = match &sweep {
+            Some(s) => s.points(),
+            None => variants.len().max(1) as u64,
+        };
+        let total = [
+            controllers.len() as u64,
+            sequences.len() as u64 + slot_pairs.len() as u64 * modes.len() as u64,
+            plants,
+            u64::from(repetitions),
+        ]
+        .iter()
+        .try_fold(1u64, |acc, n| acc.checked_mul(*n))
+        .unwrap_or(u64::MAX);
+        if total > MAX_RUNS {
+            c.problems.push(Problem {
+                line: None,
+                message: format!(
+                    "the campaign expands to {total} runs (controllers × (sequences + slot pairs × modes) × plants × repetitions), more than {MAX_RUNS}: split it"
+                ),
+            });
+        }
+
         if !c.problems.is_empty() {
             return Err(CampaignError::Invalid {
                 path: origin.to_string(),
@@ -734,6 +761,26 @@ sequences = ["fast-travel"]
 [[controller]]
 preset = "pi-anti-windup"
 "#;
+
+    #[test]
+    fn the_total_number_of_runs_is_bounded_before_expanding() {
+        // Each factor is within its own limit; the product is not.
+        let mut text = String::from("name = \"big\"\nrepetitions = 10000\nsequences = [\"fast-travel\", \"slow-travel\"]\nslot_pairs = [");
+        for a in 1..=6 {
+            for b in 1..=6 {
+                if a != b {
+                    text += &format!("[{a}, {b}], ");
+                }
+            }
+        }
+        text += "]\nmodes = [\"slow\", \"fast\"]\n";
+        for i in 0..4 {
+            text += &format!("\n[[controller]]\nname = \"c{i}\"\npreset = \"state-feedback\"\n");
+        }
+        let msg = problems(&text);
+        assert!(msg.contains("expands to"), "{msg}");
+        assert!(msg.contains(&MAX_RUNS.to_string()), "{msg}");
+    }
 
     fn problems(text: &str) -> String {
         match Campaign::parse(text, "c.toml") {

@@ -81,8 +81,9 @@ enum Cmd {
         /// Open the port directly even if a daemon is running.
         #[arg(long)]
         no_daemon: bool,
-        /// Run the sequence this many times (repetitions 1..=N).
-        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+        /// Run the sequence this many times (repetitions 1..=N, at most
+        /// 10000; a campaign expands to at most 1000000 runs in all).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=i64::from(sledge_bench::campaign::MAX_REPETITIONS)))]
         repeat: u32,
         /// Only the campaign run of this name (as a sweep's reproduce command gives it).
         #[arg(long, requires = "campaign")]
@@ -91,6 +92,10 @@ enum Cmd {
         /// campaign's (built-in virtual device only; see `virtual --help`).
         #[arg(long = "plant", value_name = "KEY=VALUE,…")]
         plant: Vec<sledge_plant::PlantOverrides>,
+        /// Built-in virtual device: the plant of this parameter file (as
+        /// `identify` writes it), under the campaign's and `--plant` variations.
+        #[arg(long)]
+        params: Option<PathBuf>,
     },
     /// Run a campaign's runs over plant variations ([sweep] or [[variant]]s)
     /// in process on every core: table, JSON, per-run CSV, heat map, spread
@@ -146,8 +151,22 @@ enum Cmd {
     },
     /// Serve the virtual device on a pseudo-terminal (stdin hooks:
     /// `unplug MS`, `garbage N`, `reset`).
-    Virtual(#[command(flatten)] sledge_virtual::VirtualArgs),
+    Virtual {
+        #[command(flatten)]
+        args: sledge_virtual::VirtualArgs,
+        /// The plant of this parameter file (as `identify` writes it),
+        /// under `--plant` variations: the virtual twin of a board.
+        #[arg(long)]
+        params: Option<PathBuf>,
+    },
     /// Stay attached to a board, record continuously, take run requests.
+    ///
+    /// The socket is `$SLEDGE_BENCH_SOCKET`, else
+    /// `$XDG_RUNTIME_DIR/sledge-bench.sock`, else
+    /// `$TMPDIR/sledge-bench-UID/sledge-bench.sock` in a directory of mode
+    /// 0700; only the daemon's own user may connect. A request is one JSON
+    /// line of at most 64 MiB, sent within 10 s of connecting; at most 64
+    /// clients are served at once.
     Daemon(daemon::DaemonArgs),
     /// Ask a running daemon for its boards, links and recordings (JSON).
     Status,
@@ -157,6 +176,37 @@ enum Cmd {
     /// placement on the sampled, delayed loop); prints poles and margins,
     /// writes a campaign with `--campaign`.
     Design(sledge_bench::model_cmd::DesignArgs),
+    /// Identify the plant (Sec. 4): open-loop steps, braking, an added mass
+    /// and a break-away ramp through the ordinary protocol; writes the
+    /// parameter file, a fit report and the recordings.
+    Identify {
+        #[command(flatten)]
+        port: PortArgs,
+        /// Parameter file to write.
+        #[arg(long, default_value = "identified.toml")]
+        params_out: PathBuf,
+        /// What telemetry cannot measure (r_M, L_a, supply, sledge mass)
+        /// comes from this file; default: the paper's values.
+        #[arg(long)]
+        base: Option<PathBuf>,
+        /// The known mass for eq. (14), g.
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u16).range(20..=2000))]
+        added_mass_g: u16,
+        /// A board: do not wait for the operator to put the mass on (it is
+        /// already prepared, e.g. by a fixture).
+        #[arg(long)]
+        yes: bool,
+        /// Recordings folder.
+        #[arg(long, default_value = "sledge-recordings")]
+        out: PathBuf,
+        /// Built-in virtual device: plant variations (`KEY=VALUE,…`, as `virtual --plant`).
+        #[arg(long = "plant", value_name = "KEY=VALUE,…")]
+        plant: Vec<sledge_plant::PlantOverrides>,
+        #[arg(long, default_value = "max")]
+        speed: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Print the paper's parameter file (TOML, `sledge_core::model`), the
     /// starting point for `design --params` and `virtual --params`.
     Params,
@@ -193,9 +243,9 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
         Cmd::Ports { json } => {
             let list = ports::list()?;
             if json {
-                println!("{}", serde_json::to_string_pretty(&list)?);
+                out(&format!("{}\n", serde_json::to_string_pretty(&list)?))?;
             } else {
-                print!("{}", ports::render_table(&list));
+                out(&ports::render_table(&list))?;
             }
             Ok(0)
         }
@@ -208,11 +258,11 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             shard,
             worst,
         } => sweep_cmd(&file, out, json, threads, shard, worst).await,
-        Cmd::Recover { file, out } => {
-            let out = out.unwrap_or_else(|| recovered_name(&file));
-            let r = record::recover(&file, &out)?;
-            println!(
-                "recovered {} messages from {} into {}{}",
+        Cmd::Recover { file, out: dest } => {
+            let dest = dest.unwrap_or_else(|| recovered_name(&file));
+            let r = record::recover(&file, &dest)?;
+            out(&format!(
+                "recovered {} messages from {} into {}{}\n",
                 r.messages,
                 file.display(),
                 r.output.display(),
@@ -220,7 +270,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                     .as_deref()
                     .map(|c| format!(" (source ended: {c})"))
                     .unwrap_or_default()
-            );
+            ))?;
             Ok(0)
         }
         Cmd::Replay {
@@ -231,7 +281,11 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             baud,
             events,
         } => replay_cmd(&file, limits.as_deref(), json, to, baud, events).await,
-        Cmd::Virtual(args) => {
+        Cmd::Virtual { mut args, params } => {
+            if let Some(file) = &params {
+                args.plant
+                    .insert(0, sledge_bench::model_cmd::params_overrides(file)?);
+            }
             sledge_virtual::serve(args).await?;
             Ok(0)
         }
@@ -239,6 +293,30 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
         Cmd::Status => ask_daemon(daemon::Request::Status).await,
         Cmd::Stop => ask_daemon(daemon::Request::Stop).await,
         Cmd::Design(args) => sledge_bench::model_cmd::design_cmd(args),
+        Cmd::Identify {
+            port,
+            params_out,
+            base,
+            added_mass_g,
+            yes,
+            out,
+            plant,
+            speed,
+            seed,
+        } => {
+            identify_cmd(
+                port,
+                &params_out,
+                base.as_deref(),
+                added_mass_g,
+                yes,
+                &out,
+                &plant,
+                &speed,
+                seed,
+            )
+            .await
+        }
         Cmd::Params => {
             print!("{}", sledge_ident::ParamFile::nominal().to_toml());
             Ok(0)
@@ -257,6 +335,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             repeat,
             only,
             plant,
+            params,
         } => {
             let (mut plans, campaign_file) = build_plans(
                 sequence.as_deref(),
@@ -270,6 +349,13 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                     bail!("no run named `{name}` in the campaign (`sledge-bench check` lists its size)");
                 }
             }
+            if let Some(file) = &params {
+                let base = sledge_bench::model_cmd::params_overrides(file)?;
+                for p in &mut plans {
+                    p.plant = base.merged(&p.plant);
+                    p.requires_virtual = true;
+                }
+            }
             for o in &plant {
                 for p in &mut plans {
                     p.plant = p.plant.merged(o);
@@ -280,27 +366,29 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             // Plant variations need a built-in device per run, not the daemon's port.
             let own_plant = plans.iter().any(|p| !p.plant.is_empty());
             if !no_daemon && !own_plant {
-                if let Some((runs, paths)) = daemon::client::try_run(&plans, spec.as_ref()).await? {
-                    let runs: Vec<_> = runs.into_iter().map(|(r, d)| (r, Some(d))).collect();
-                    return finish_results(&runs, json, junit.as_deref(), &paths, Some(&out));
+                if let Some((runs, stopped)) =
+                    daemon::client::try_run(&plans, spec.as_ref()).await?
+                {
+                    let runs: Vec<Ran> =
+                        runs.into_iter().map(|(r, d, p)| (r, Some(d), p)).collect();
+                    return finish_results(&runs, json, junit.as_deref(), stopped.as_deref());
                 }
             }
-            let outputs =
+            let (outputs, stopped) =
                 run_local(plans, spec, port.baud, &out, &speed, seed, campaign_file).await?;
-            let paths: Vec<PathBuf> = outputs.iter().filter_map(|o| o.recording.clone()).collect();
-            let runs: Vec<_> = outputs
+            let runs: Vec<Ran> = outputs
                 .into_iter()
-                .map(|o| (o.result, Some(o.data)))
+                .map(|o| (o.result, Some(o.data), o.recording))
                 .collect();
-            finish_results(&runs, json, junit.as_deref(), &paths, Some(&out))
+            finish_results(&runs, json, junit.as_deref(), stopped.as_deref())
         }
     }
 }
 
 async fn ask_daemon(req: daemon::Request) -> Result<i32> {
     let socket = daemon::default_socket();
-    let answer = daemon::client::request(&socket, &req).await?;
-    println!("{}", serde_json::to_string_pretty(&answer)?);
+    let answer = daemon::client::request(&socket, req).await?;
+    out(&format!("{}\n", serde_json::to_string_pretty(&answer)?))?;
     Ok(match answer {
         daemon::Answer::Error { .. } => 2,
         _ => 0,
@@ -474,7 +562,7 @@ async fn sweep_cmd(
 
 fn check(path: &Path) -> Result<i32> {
     let campaign = sledge_bench::campaign::Campaign::load(path)?;
-    print!("{}: ok, {}", path.display(), campaign.summary());
+    out(&format!("{}: ok, {}", path.display(), campaign.summary()))?;
     Ok(0)
 }
 
@@ -490,7 +578,7 @@ async fn run_local(
     speed: &str,
     seed: u64,
     campaign: CampaignFile,
-) -> Result<Vec<RunOutput>> {
+) -> Result<(Vec<RunOutput>, Option<String>)> {
     let cancel = CancellationToken::new();
     spawn_signal_watch(cancel.clone());
     if let (Some(s), Some(p)) = (&spec, plans.iter().find(|p| !p.plant.is_empty())) {
@@ -511,7 +599,10 @@ async fn run_local(
     // Keeps the built-in virtual device alive while its link is used.
     let mut device: Option<(VirtualKey, sledge_virtual::VirtualHandle)> = None;
     let mut link: Option<LinkHandle> = None;
+    // The built-in device's PTY link lives here; removed on the way out.
+    let mut virtual_dir: Option<tempfile::TempDir> = None;
     let mut outputs = Vec::new();
+    let mut stopped = None;
     // Progress on stderr: stdout carries the report (or the JSON).
     let mut progress = report::Progress::lines(plans.len(), Box::new(std::io::stderr()));
     for mut plan in plans {
@@ -534,12 +625,12 @@ async fn run_local(
                     if let Some((_, old)) = device.take() {
                         tokio::task::spawn_blocking(move || old.stop()).await??;
                     }
-                    let handle = start_virtual(&key, speed, baud)?;
+                    let handle = start_virtual(&key, speed, baud, &mut virtual_dir)?;
                     device = Some((key.clone(), handle));
                 }
                 plan.plant_seed = Some(key.seed);
                 settings.virtual_seed = Some(key.seed);
-                PortSpec::Path(virtual_link_path()?.display().to_string())
+                PortSpec::Path(virtual_link_path(&mut virtual_dir)?.display().to_string())
             }
         };
         settings.port = port.to_string();
@@ -553,17 +644,118 @@ async fn run_local(
         }
         let Some(l) = link.as_ref() else { continue };
         progress.start_run(&plan);
-        let out = run_plan(l, &plan, &settings, &cancel).await?;
+        let out = match run_plan(l, &plan, &settings, &cancel).await {
+            Ok(o) => o,
+            Err(e) => {
+                // Nothing to record into: stop, report what was judged.
+                stopped = Some(format!("cannot record: {e}; later runs not started"));
+                break;
+            }
+        };
         progress.finish_run(&out.result);
         eprintln!("    {}", out.counters.summary());
+        let failed = out.record_error.clone();
         outputs.push(out);
+        if let Some(e) = failed {
+            stopped = Some(format!("recording failed: {e}; later runs not started"));
+            break;
+        }
     }
     progress.finish();
     drop(link);
     if let Some((_, d)) = device {
         tokio::task::spawn_blocking(move || d.stop()).await??;
     }
-    Ok(outputs)
+    drop(virtual_dir);
+    Ok((outputs, stopped))
+}
+
+/// Waits for the operator (a board has no simulation command for the mass).
+fn operator(prompt: &str, yes: bool) -> Result<()> {
+    if yes {
+        eprintln!("{prompt} (--yes: not waiting)");
+        return Ok(());
+    }
+    eprintln!("{prompt}, then press Enter");
+    let mut line = String::new();
+    if std::io::stdin().read_line(&mut line)? == 0 {
+        bail!("no operator on stdin to confirm `{prompt}` (pass --yes for unattended runs)");
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn identify_cmd(
+    port: PortArgs,
+    params_out: &Path,
+    base: Option<&Path>,
+    added_mass_g: u16,
+    yes: bool,
+    out: &Path,
+    plant: &[sledge_plant::PlantOverrides],
+    speed: &str,
+    seed: u64,
+) -> Result<i32> {
+    use sledge_bench::ident_cmd;
+    let base = match base {
+        Some(p) => sledge_ident::ParamFile::load(p)?,
+        None => sledge_ident::ParamFile::nominal(),
+    };
+    let spec = port.spec()?;
+    let board = spec.is_some();
+    let overrides = plant
+        .iter()
+        .fold(sledge_plant::PlantOverrides::default(), |a, b| a.merged(b));
+    let mut segments = Vec::new();
+    let mut recordings = Vec::new();
+    for (mut plan, tags) in ident_cmd::plans(added_mass_g, !board) {
+        plan.plant = overrides.clone();
+        let mass_run = plan.run_name == "identify-added-mass";
+        if board && mass_run {
+            operator(&format!("put the {added_mass_g} g mass on the sledge"), yes)?;
+        }
+        let name = plan.run_name.clone();
+        let (outs, stopped) =
+            run_local(vec![plan], spec.clone(), port.baud, out, speed, seed, None).await?;
+        if let Some(why) = stopped {
+            bail!("{name}: {why}");
+        }
+        for o in outs {
+            if let Some(e) = &o.data.bench_error {
+                bail!("{name}: {e}");
+            }
+            segments.extend(ident_cmd::segments(&name, &o.data, &tags));
+            recordings.extend(o.recording);
+        }
+        if board && mass_run {
+            operator(
+                &format!("take the {added_mass_g} g mass off the sledge"),
+                yes,
+            )?;
+        }
+    }
+    let (file, report) =
+        sledge_ident::identify::identify(&segments, &base, sledge_core::model::TS_S)?;
+    let text = format!(
+        "{}\n{}",
+        report.render(),
+        recordings
+            .iter()
+            .map(|r| format!("recording: {}\n", r.display()))
+            .collect::<String>()
+    );
+    std::fs::write(params_out, file.to_toml())
+        .with_context(|| format!("writing {}", params_out.display()))?;
+    let report_path = params_out.with_extension("report.txt");
+    std::fs::write(&report_path, &text)
+        .with_context(|| format!("writing {}", report_path.display()))?;
+    print!("{text}");
+    println!(
+        "parameters: {}\nreport: {}",
+        params_out.display(),
+        report_path.display()
+    );
+    Ok(0)
 }
 
 /// What a built-in virtual device is started with.
@@ -573,16 +765,28 @@ struct VirtualKey {
     plant: sledge_plant::PlantOverrides,
 }
 
-fn virtual_link_path() -> Result<PathBuf> {
-    let dir = std::env::temp_dir().join(format!("sledge-bench-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    Ok(dir.join("virtual-tty"))
+/// The PTY link path of the built-in device, in a private directory made
+/// on first use (removed when `dir` is dropped).
+fn virtual_link_path(dir: &mut Option<tempfile::TempDir>) -> Result<PathBuf> {
+    if dir.is_none() {
+        *dir = Some(
+            tempfile::Builder::new()
+                .prefix("sledge-bench-virtual-")
+                .tempdir()?,
+        );
+    }
+    let d = dir
+        .as_ref()
+        .map(|d| d.path().to_path_buf())
+        .unwrap_or_default();
+    Ok(d.join("virtual-tty"))
 }
 
 fn start_virtual(
     key: &VirtualKey,
     speed: sledge_virtual::Speed,
     baud: u32,
+    dir: &mut Option<tempfile::TempDir>,
 ) -> Result<sledge_virtual::VirtualHandle> {
     let args = sledge_virtual::VirtualArgs {
         seed: key.seed,
@@ -592,7 +796,7 @@ fn start_virtual(
         ..Default::default()
     };
     let mut config = args.config()?;
-    config.link = Some(virtual_link_path()?);
+    config.link = Some(virtual_link_path(dir)?);
     Ok(sledge_virtual::spawn_pty(config)?)
 }
 
@@ -632,15 +836,43 @@ fn spawn_signal_watch(cancel: CancellationToken) {
     });
 }
 
+/// One judged run: result, data (for the plot), recording.
+type Ran = (RunResult, Option<RunData>, Option<PathBuf>);
+
+/// Reports the runs; `stopped` says why later runs did not start (a bench
+/// error: exit 2 whatever the verdicts).
 fn finish_results(
-    runs: &[(RunResult, Option<RunData>)],
+    runs: &[Ran],
     json: bool,
     junit: Option<&Path>,
-    recordings: &[PathBuf],
-    plot_dir: Option<&Path>,
+    stopped: Option<&str>,
 ) -> Result<i32> {
-    emit_report(runs, json, junit, recordings, plot_dir)?;
-    Ok(Verdict::worst(runs.iter().map(|(r, _)| r.verdict)).exit_code())
+    emit_report(runs, json, junit)?;
+    let code = Verdict::worst(runs.iter().map(|(r, _, _)| r.verdict)).exit_code();
+    if let Some(why) = stopped {
+        eprintln!("error: {why}");
+        return Ok(code.max(2));
+    }
+    Ok(code)
+}
+
+/// Writes to stdout; a reader that went away (`| head`, `| true`) ends
+/// the output quietly instead of a panic. Returns whether it was written.
+fn out(text: &str) -> Result<bool> {
+    use std::io::Write;
+    static GONE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    if GONE.load(std::sync::atomic::Ordering::Relaxed) {
+        return Ok(false);
+    }
+    let mut o = std::io::stdout().lock();
+    match o.write_all(text.as_bytes()).and_then(|_| o.flush()) {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+            GONE.store(true, std::sync::atomic::Ordering::Relaxed);
+            Ok(false)
+        }
+        Err(e) => Err(anyhow::anyhow!("writing to stdout: {e}")),
+    }
 }
 
 async fn replay_cmd(
@@ -695,36 +927,21 @@ async fn replay_cmd(
         None => r.plan.limits,
     };
     let result = sledge_bench::eval::evaluate(&r.plan, &r.data, &limits);
-    finish_results(&[(result, Some(r.data))], json, None, &[], None)
+    finish_results(&[(result, Some(r.data), None)], json, None, None)
 }
 
-/// The evaluator's report: tables (or JSON) on stdout, JUnit, SVG plots.
-fn emit_report(
-    runs: &[(RunResult, Option<RunData>)],
-    json: bool,
-    junit: Option<&Path>,
-    recordings: &[PathBuf],
-    plot_dir: Option<&Path>,
-) -> Result<()> {
+/// The evaluator's report: SVG plots beside their recordings and JUnit
+/// first (they must exist even if nobody reads stdout), then tables (or
+/// JSON) on stdout.
+fn emit_report(runs: &[Ran], json: bool, junit: Option<&Path>) -> Result<()> {
     use std::io::IsTerminal;
-    let results: Vec<RunResult> = runs.iter().map(|(r, _)| r.clone()).collect();
-    if json {
-        println!("{}", report::to_json_string(&results));
-    } else {
-        let color = std::io::stdout().is_terminal();
-        for r in &results {
-            println!("{}", report::measurements_table(r, color));
-        }
-        println!("{}", report::summary_table(&results, color));
-    }
+    let results: Vec<RunResult> = runs.iter().map(|(r, _, _)| r.clone()).collect();
     let mut plots = Vec::new();
-    if let Some(dir) = plot_dir {
-        for (r, d) in runs {
-            if let Some(d) = d {
-                match report::write_plot(dir, r, d) {
-                    Ok(p) => plots.push(p),
-                    Err(e) => eprintln!("warning: plot for {}: {e}", r.plan.run_name),
-                }
+    for (r, d, recording) in runs {
+        if let (Some(d), Some(rec)) = (d, recording) {
+            match write_plot_beside(rec, r, d) {
+                Ok(p) => plots.push(p),
+                Err(e) => eprintln!("warning: plot for {}: {e}", r.plan.run_name),
             }
         }
     }
@@ -732,12 +949,35 @@ fn emit_report(
         let xml = report::to_junit(&results, "sledge-bench")?;
         std::fs::write(path, xml).with_context(|| format!("writing {}", path.display()))?;
     }
+    if json {
+        out(&format!("{}\n", report::to_json_string(&results)))?;
+    } else {
+        let color = std::io::stdout().is_terminal();
+        for r in &results {
+            out(&format!("{}\n", report::measurements_table(r, color)))?;
+        }
+        out(&format!("{}\n", report::summary_table(&results, color)))?;
+    }
     // Paths on stderr so stdout stays a clean report (or clean JSON).
-    for p in recordings {
-        eprintln!("recording: {}", p.display());
+    for (_, _, p) in runs {
+        if let Some(p) = p {
+            eprintln!("recording: {}", p.display());
+        }
     }
     for p in plots {
         eprintln!("plot: {}", p.display());
     }
     Ok(())
+}
+
+/// `RECORDING.svg`, created exclusively (a recording's name is unique).
+fn write_plot_beside(recording: &Path, r: &RunResult, d: &RunData) -> std::io::Result<PathBuf> {
+    use std::io::Write;
+    let path = recording.with_extension("svg");
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&path)?;
+    f.write_all(report::speed_plot_svg(r, d).as_bytes())?;
+    Ok(path)
 }

@@ -17,7 +17,7 @@ use sledge_protocol::{
 };
 
 use crate::eval::{DuringOutcome, Reply, RunData, StepOutcome};
-use crate::link::{Answer, Frames, LinkError, LinkHandle, LinkItem, TapFn};
+use crate::link::{Answer, Frames, LinkCounters, LinkError, LinkHandle, LinkItem, TapFn};
 use crate::plan::{DuringAction, RunPlan, Step};
 use crate::record::RecorderTap;
 
@@ -131,8 +131,18 @@ enum Abort {
     Link(#[from] LinkError),
     #[error("cancelled (Ctrl-C or client gone)")]
     Cancelled,
+    #[error("recording failed: {0}; run stopped")]
+    Recording(String),
     #[error("{0}")]
     Bench(String),
+}
+
+/// Resolves when the recording has failed (never without one).
+async fn recording_failed(rec: Option<&RecorderTap>) -> String {
+    match rec {
+        Some(r) => r.failed().await,
+        None => std::future::pending().await,
+    }
 }
 
 /// Drives one plan over a [`LinkHandle`]. It owns the link's ordered frame
@@ -234,6 +244,7 @@ impl Runner {
             let item = tokio::select! {
                 biased;
                 _ = self.cancel.cancelled() => return Err(Abort::Cancelled),
+                why = recording_failed(self.rec.as_ref()) => return Err(Abort::Recording(why)),
                 item = self.frames.recv() => item,
                 _ = tokio::time::sleep_until(deadline) => return Ok(false),
             };
@@ -249,6 +260,7 @@ impl Runner {
         let answer = tokio::select! {
             biased;
             _ = self.cancel.cancelled() => return Err(Abort::Cancelled),
+            why = recording_failed(self.rec.as_ref()) => return Err(Abort::Recording(why)),
             a = self.link.command(msg) => a,
         };
         match answer {
@@ -302,7 +314,13 @@ impl Runner {
 
     /// Executes `plan` and returns everything seen. Never fails: bench
     /// problems end up in `RunData::bench_error` (an `error` verdict).
-    pub async fn run(mut self, plan: &RunPlan) -> RunData {
+    pub async fn run(self, plan: &RunPlan) -> RunData {
+        self.run_counted(plan).await.0
+    }
+
+    /// [`Runner::run`], with the link counters over exactly the traffic
+    /// the recorder's tap saw.
+    pub async fn run_counted(mut self, plan: &RunPlan) -> (RunData, LinkCounters) {
         let mut outcomes: Vec<StepOutcome> = Vec::with_capacity(plan.steps.len());
         let result = self.run_steps(plan, &mut outcomes).await;
         let bench_error = match result {
@@ -346,7 +364,11 @@ impl Runner {
         }
         // Detach, then take what is still queued: the collector ends with
         // exactly the frames the recorder got, as replay will see them.
-        self.link.detach().await;
+        let counters = self
+            .link
+            .detach()
+            .await
+            .since(&self.frames.counters_at_start);
         while let Some(item) = self.frames.recv().await {
             if let LinkItem::Frame(f) = item {
                 self.col.push(&f.message);
@@ -355,7 +377,7 @@ impl Runner {
         let mut data = std::mem::take(&mut self.col.data);
         data.step_outcomes = outcomes;
         data.bench_error = bench_error;
-        data
+        (data, counters)
     }
 
     fn record_step(&self, o: &StepOutcome) {
@@ -551,6 +573,9 @@ pub struct RunOutput {
     pub recording: Option<std::path::PathBuf>,
     /// Link counters for this run alone.
     pub counters: crate::link::LinkCounters,
+    /// Writing the recording failed (disk full...): the run stopped at
+    /// once; what it judged is in `result`. Later runs should not start.
+    pub record_error: Option<String>,
 }
 
 /// Host version and git revision, for the run record.
@@ -632,16 +657,15 @@ pub async fn run_plan(
     settings: &RunSettings,
     cancel: &CancellationToken,
 ) -> Result<RunOutput, crate::record::RecordError> {
-    use crate::record::{meta, run_file_name, Recorder};
+    use crate::record::{meta, Recorder};
     use crate::replay::keys;
     let now_ns = crate::link::HostClock::default().now_ns();
-    let path = run_file_name(&settings.out_dir, &plan.run_name, now_ns);
+    let rec = Recorder::create_unique(&settings.out_dir, &plan.run_name, now_ns)?;
+    let path = rec.path().to_path_buf();
     let run_id = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let rec = Recorder::create(&path)?;
-    let before = link.counters();
     let reconnect_error = if link.is_connected() {
         None
     } else {
@@ -662,11 +686,11 @@ pub async fn run_plan(
     if let Some((name, bytes)) = &settings.campaign {
         rec.attach(name, "application/toml", bytes.clone());
     }
-    let data = match reconnect_error {
+    let (data, counters) = match reconnect_error {
         None => {
             Runner::new(link, Some(rec.tap()), cancel.clone())
                 .await
-                .run(plan)
+                .run_counted(plan)
                 .await
         }
         Some(e) => {
@@ -685,11 +709,10 @@ pub async fn run_plan(
                     during: None,
                 })
                 .collect();
-            d
+            (d, LinkCounters::default())
         }
     };
     let result = crate::eval::evaluate(plan, &data, &plan.limits);
-    let counters = link.counters().since(&before);
     let mut m = std::collections::BTreeMap::new();
     m.insert(
         keys::VERDICT.to_string(),
@@ -716,12 +739,23 @@ pub async fn run_plan(
         serde_json::to_string(&result).unwrap_or_default(),
     );
     rec.metadata(meta::RESULT, m);
-    let recording = rec.finish()?;
+    let (recording, record_error) = match rec.finish() {
+        Ok(p) => (Some(p), None),
+        Err(e) => (None, Some(e.to_string())),
+    };
+    let mut result = result;
+    if let Some(e) = &record_error {
+        result.notes.push(format!(
+            "recording {} failed: {e} (`sledge-bench recover` keeps what reached the disk)",
+            path.display()
+        ));
+    }
     Ok(RunOutput {
         result,
         data,
-        recording: Some(recording),
+        recording,
         counters,
+        record_error,
     })
 }
 
