@@ -79,8 +79,14 @@ pub fn record_run(
     let tap = rec.tap();
     if let Some(mut ls) = ls {
         let mut events: Vec<(u64, Tap)> = Vec::new();
+        // The UART model cuts frames across periods: carry the unfinished
+        // tail into the next chunk, a frame is stamped when it completes.
+        let mut carry: Vec<u8> = Vec::new();
         for (t_us, bytes) in ls.rx_log.take().unwrap_or_default() {
-            for raw in bytes.split_inclusive(|b| *b == 0) {
+            carry.extend_from_slice(&bytes);
+            let done = carry.iter().rposition(|b| *b == 0).map_or(0, |i| i + 1);
+            let complete: Vec<u8> = carry.drain(..done).collect();
+            for raw in complete.split_inclusive(|b| *b == 0) {
                 if raw.len() <= 1 || raw.len() > MAX_FRAME_LEN {
                     continue;
                 }
