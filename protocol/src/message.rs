@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 
 /// Effective speed mode of the sledge (B&O: slow with the glass open, fast closed).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[repr(u8)]
 pub enum Mode {
     /// ~0.16 m/s cruise, glass cover open.
@@ -20,6 +21,7 @@ pub enum Mode {
 
 /// What the host asked for; `Auto` follows the glass touch sensor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[repr(u8)]
 pub enum ModeRequest {
     Slow = 0,
@@ -29,6 +31,7 @@ pub enum ModeRequest {
 
 /// Which control law drives the motor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[repr(u8)]
 pub enum ControllerKind {
     OpenLoop = 0,
@@ -40,6 +43,7 @@ pub enum ControllerKind {
 /// A controller with its gains. Gains are integers in the unit their name
 /// gives; `uv_per_mm_s` is microvolt per (mm/s) = 1e-3 V/(m/s).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub enum ControllerConfig {
     /// Fixed armature voltage, for identification runs. Range ±14,000 mV.
     OpenLoop { voltage_mv: i16 },
@@ -91,6 +95,7 @@ impl ControllerConfig {
 /// States of the sledge state machine. The four moving phases are reported
 /// separately so a plot can colour them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[repr(u8)]
 pub enum SledgeState {
     /// Seeking the end stop at slot 1 after power-up.
@@ -108,6 +113,7 @@ pub enum SledgeState {
 
 /// Why the motor was stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[repr(u8)]
 pub enum FaultKind {
     /// Commanded voltage but no encoder movement for the stall time.
@@ -130,6 +136,7 @@ pub enum FaultKind {
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize, MaxSize, Schema,
 )]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct Flags(pub u8);
 
 impl Flags {
@@ -157,6 +164,7 @@ impl Flags {
 
 /// Firmware semantic version.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct FirmwareVersion {
     pub major: u8,
     pub minor: u8,
@@ -165,6 +173,7 @@ pub struct FirmwareVersion {
 
 /// What answers on the other end of the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 #[repr(u8)]
 pub enum DeviceKind {
     /// MSP430F149 board.
@@ -175,6 +184,7 @@ pub enum DeviceKind {
 
 /// Sent at boot and on `GetInfo`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct Hello {
     pub protocol_version: u8,
     /// Hash of the message schema; host and device must agree.
@@ -198,6 +208,7 @@ pub struct Hello {
 
 /// One control period's snapshot, streamed at up to 250 Hz.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct Telemetry {
     /// Control periods since boot (4 ms each); wraps after ~198 days.
     pub tick: u32,
@@ -223,12 +234,14 @@ pub struct Telemetry {
 
 /// Something that happened, stamped with the device tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct Event {
     pub tick: u32,
     pub kind: EventKind,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub enum EventKind {
     /// Homing against the end stop completed; position is now referenced.
     Homed,
@@ -267,18 +280,21 @@ pub enum EventKind {
 
 /// Positive answer to the command with header sequence `seq`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct Ack {
     pub seq: u16,
 }
 
 /// Refusal of the command with header sequence `seq`; state is unchanged.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct Nack {
     pub seq: u16,
     pub reason: NackReason,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub enum NackReason {
     /// Frame decoded but the payload did not deserialize.
     Malformed,
@@ -306,6 +322,7 @@ pub enum NackReason {
 
 /// Commands from the host. Every one is answered by `Ack` or `Nack`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub enum Command {
     /// Heartbeat; also feeds the move watchdog.
     Ping {
@@ -337,6 +354,7 @@ pub enum Command {
 
 /// Controls of the simulated bench; real firmware answers `Nack(NotSupported)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub enum SimCommand {
     SetGlass {
         open: bool,
@@ -354,6 +372,7 @@ pub enum SimCommand {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub enum SimFault {
     /// Jam the sledge (huge friction): the firmware must detect a stall.
     Jam,

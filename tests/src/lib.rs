@@ -149,3 +149,98 @@ pub fn recordings(dir: &Path) -> Vec<PathBuf> {
     v.sort();
     v
 }
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .expect("tests/ has a parent")
+}
+
+/// Runs a reader script (node or python3) over `files`; one JSON object per
+/// file, as the script prints them. Panics with the script's output when
+/// it cannot run (readers not installed: `cargo xtask setup`).
+fn reader(program: &str, script: &Path, files: &[PathBuf]) -> (bool, Vec<serde_json::Value>) {
+    reader_with(program, script, files.iter().cloned(), files.len())
+}
+
+/// Foxglove's TypeScript reader (`McapIndexedReader` + `readMessages`, in
+/// `tests/js/read-mcap.mjs`): every message, checked against its schema.
+pub fn foxglove_read(files: &[PathBuf]) -> Vec<serde_json::Value> {
+    let (ok, lines) = reader("node", &repo_root().join("tests/js/read-mcap.mjs"), files);
+    for l in &lines {
+        assert_eq!(
+            l["problems"],
+            serde_json::json!([]),
+            "Foxglove's reader: {l}"
+        );
+    }
+    assert!(ok, "read-mcap.mjs failed: {lines:?}");
+    lines
+}
+
+/// Python's `mcap` reader (`tests/py/read_mcap.py`).
+pub fn python_read(files: &[PathBuf]) -> Vec<serde_json::Value> {
+    let (ok, lines) = reader("python3", &repo_root().join("tests/py/read_mcap.py"), files);
+    for l in &lines {
+        assert_eq!(l["problems"], serde_json::json!([]), "Python's reader: {l}");
+    }
+    assert!(ok, "read_mcap.py failed: {lines:?}");
+    lines
+}
+
+/// `xmllint --schema tests/xsd/junit-10.xsd FILE`: Jenkins' JUnit schema.
+/// Returns xmllint's verdict and its output.
+pub fn junit_xsd_check(file: &Path) -> (bool, String) {
+    let out = Command::new("xmllint")
+        .arg("--noout")
+        .arg("--schema")
+        .arg(repo_root().join("tests/xsd/junit-10.xsd"))
+        .arg(file)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run xmllint (run `cargo xtask setup`): {e}"));
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Validates JSON files against the JSON Schema at `schema` (Ajv, node).
+pub fn json_schema_check(schema: &Path, files: &[PathBuf]) -> Vec<serde_json::Value> {
+    let (_, lines) = reader_with(
+        "node",
+        &repo_root().join("tests/js/validate-json.mjs"),
+        std::iter::once(schema.to_path_buf()).chain(files.iter().cloned()),
+        files.len(),
+    );
+    lines
+}
+
+fn reader_with(
+    program: &str,
+    script: &Path,
+    args: impl Iterator<Item = PathBuf>,
+    expect: usize,
+) -> (bool, Vec<serde_json::Value>) {
+    let out = Command::new(program)
+        .arg(script)
+        .args(args)
+        .current_dir(script.parent().expect("script dir"))
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {program} (run `cargo xtask setup`): {e}"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<serde_json::Value> = stdout
+        .lines()
+        .filter(|l| l.starts_with('{'))
+        .map(|l| serde_json::from_str(l).expect("script output is JSON"))
+        .collect();
+    assert_eq!(
+        lines.len(),
+        expect,
+        "{program} {}: {stdout}\n{}\n(run `cargo xtask setup` to install the readers)",
+        script.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.success(), lines)
+}

@@ -82,7 +82,9 @@ fn a_full_disk_stops_at_once_and_keeps_the_judged_runs() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("rec");
     let campaign = tmp.path().join("c.toml");
-    // With state feedback fast-travel records ~92 KB, slow-travel ~127 KB.
+    // The limit lies between the fast-travel and the slow-travel file of
+    // this campaign (zstd 3 with message indexes; tried: 200 KB lets all
+    // three runs through, 160 KB stops the second).
     std::fs::write(
         &campaign,
         "name = \"full\"\nsequences = [\"fast-travel\", \"slow-travel\", \"clamp-speed-check\"]\n\n[[controller]]\npreset = \"state-feedback\"\n",
@@ -94,7 +96,7 @@ fn a_full_disk_stops_at_once_and_keeps_the_judged_runs() {
         .arg(&campaign)
         .args(["--speed", "4", "--json", "--out"])
         .arg(&out);
-    let o = limit_file_size(cmd, 110 * 1024).output().unwrap();
+    let o = limit_file_size(cmd, 160 * 1024).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stdout}\n{stderr}");
@@ -273,7 +275,17 @@ fn a_damaged_recording_keeps_what_follows_the_damage() {
     let file = recordings(&out).remove(0);
     let good = sledge_bench::record::Recording::open(&file).unwrap();
     let mut bytes = std::fs::read(&file).unwrap();
-    let mid = bytes.len() / 2;
+    // The middle of the middle chunk (message indexes and the summary sit
+    // between and after the chunks).
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let mut chunks: Vec<(u64, u64)> = summary
+        .chunk_indexes
+        .iter()
+        .map(|c| (c.chunk_start_offset, c.chunk_length))
+        .collect();
+    chunks.sort();
+    let (start, len) = chunks[chunks.len() / 2];
+    let mid = (start + len / 2) as usize;
     for b in &mut bytes[mid..mid + 64] {
         *b ^= 0xA5;
     }

@@ -53,8 +53,24 @@ fn a_run_killed_with_sigkill_is_replayable_and_recoverable() {
     assert!(again.complete);
     assert_eq!(again.rx.len(), cut.rx.len());
     let replay2 = sledge(&["replay", fixed.to_str().unwrap(), "--json"]);
+    // The judgement, not the per-invocation fields (start time, file path).
+    let judged = |out: &sledge_e2e::Output| -> Vec<serde_json::Value> {
+        runs(&out.json())
+            .iter()
+            .map(|r| {
+                serde_json::json!([
+                    r["verdict"],
+                    r["errors"],
+                    r["measurements"],
+                    r["moves"],
+                    r["findings"]
+                ])
+            })
+            .collect()
+    };
     assert_eq!(
-        replay2.stdout, replay.stdout,
+        judged(&replay2),
+        judged(&replay),
         "same verdicts before and after recover"
     );
 }

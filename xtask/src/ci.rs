@@ -18,6 +18,8 @@ pub const DEBIAN_PACKAGES: &[&str] = &[
     "mspdebug",
     "libudev-dev",
     "pkg-config",
+    // xmllint: the JUnit report is validated against Jenkins' junit-10.xsd.
+    "libxml2-utils",
 ];
 
 /// Debian's toolchain, called by absolute path: the rustup one earlier on
@@ -79,9 +81,45 @@ fn missing_packages() -> Result<Vec<&'static str>> {
     Ok(missing)
 }
 
-/// Installs whatever of [`DEBIAN_PACKAGES`] is missing; a no-op when all are
-/// present, so it is safe to run on every CI start.
+/// Installs whatever of [`DEBIAN_PACKAGES`] is missing (a no-op when all are
+/// present, so it is safe to run on every CI start), then the readers the
+/// format tests use.
 pub fn setup() -> Result<()> {
+    debian_packages()?;
+    test_readers()
+}
+
+/// The tools users open recordings with, which the tests read them with:
+/// Foxglove's TypeScript MCAP reader (pinned in `tests/js/package-lock.json`,
+/// installed with the machine's Node.js) and Python's `mcap` package.
+fn test_readers() -> Result<()> {
+    let js = workspace_root().join("tests").join("js");
+    run_cmd(
+        Command::new("npm")
+            .args(["ci", "--no-audit", "--no-fund", "--loglevel=error"])
+            .current_dir(&js),
+    )
+    .context("setup: npm (Node.js 20) is needed for the Foxglove reader tests")?;
+    let req = workspace_root()
+        .join("tests")
+        .join("py")
+        .join("requirements.txt");
+    run_cmd(
+        Command::new("python3")
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "-q",
+                "--disable-pip-version-check",
+                "-r",
+            ])
+            .arg(&req),
+    )
+    .context("setup: python3 with pip is needed for the Python reader tests")
+}
+
+fn debian_packages() -> Result<()> {
     let missing = missing_packages()?;
     if missing.is_empty() {
         println!(

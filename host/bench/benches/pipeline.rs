@@ -1,8 +1,12 @@
 //! Throughput of the recording and replay paths on an hour of 250 Hz
 //! telemetry (900,000 frames): decode + MCAP write, then replay + re-judge.
 //!
-//! `cargo bench -p sledge-bench --bench pipeline` prints the figures
-//! (target: the hour re-judged from its recording in under a second).
+//! `cargo bench -p sledge-bench --bench pipeline` prints the figures and the
+//! record pipeline's frames/s next to a baseline measured in the same run:
+//! the `mcap` crate alone writing the same raw frames, one message each,
+//! same options (zstd level, chunking, indexes). Targets: the pipeline at
+//! 0.35 of the baseline or more; the hour re-judged from its recording in under
+//! a second.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -60,11 +64,55 @@ fn wire(data: &RunData) -> Vec<u8> {
     out
 }
 
+/// The baseline: the raw frames of `stream` written by the `mcap` crate
+/// alone, one message each, with the recorder's write options. Frames/s.
+fn baseline(stream: &[u8], path: &std::path::Path) -> f64 {
+    let t0 = Instant::now();
+    let file = std::fs::File::create(path).expect("baseline file");
+    let mut w = sledge_bench::record::write_options()
+        .create(std::io::BufWriter::with_capacity(256 * 1024, file))
+        .expect("baseline writer");
+    let ch = w
+        .add_channel(0, "/raw/rx", "sledge-frame", &BTreeMap::new())
+        .expect("channel");
+    let mut split = Splitter::new();
+    let mut n = 0u64;
+    let mut t_ns = 1_700_000_000_000_000_000u64;
+    for chunk in stream.chunks(4096) {
+        split.extend(chunk);
+        while let Some(Ok(raw)) = split.next_frame() {
+            t_ns += 4_000_000;
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: n as u32,
+                    log_time: t_ns,
+                    publish_time: t_ns,
+                },
+                &raw,
+            )
+            .expect("write");
+            n += 1;
+        }
+    }
+    w.finish().expect("finish");
+    drop(w);
+    let s = t0.elapsed().as_secs_f64();
+    let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    println!(
+        "baseline: mcap crate alone, {n} raw frames one message each in {s:.2} s: {:.0} frames/s, file {:.1} MB",
+        n as f64 / s,
+        size as f64 / 1e6
+    );
+    n as f64 / s
+}
+
 fn main() {
     let (plan, data) = hour();
     let stream = wire(&data);
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("hour.mcap");
+    let base_fps = baseline(&stream, &dir.path().join("baseline.mcap"));
 
     // Decode + record: split, check and decode every frame, hand it to the
     // recorder thread, which writes raw + JSON channels; `finish` waits for all.
@@ -94,7 +142,7 @@ fn main() {
         }
     }
     for o in &data.step_outcomes {
-        tap.step(serde_json::to_value(o).expect("step json"));
+        tap.step(o);
     }
     let mut result = BTreeMap::new();
     result.insert("verdict".to_string(), "pass".to_string());
@@ -111,6 +159,11 @@ fn main() {
         frames as f64 / write_s,
         size as f64 / 1e6,
         size as f64 / frames as f64
+    );
+    let fps = frames as f64 / write_s;
+    println!(
+        "record pipeline / baseline: {:.3} (target >= 0.35)",
+        fps / base_fps
     );
 
     // Replay + re-judge: read the file, re-decode /raw/rx, rebuild RunData,

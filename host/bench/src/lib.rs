@@ -8,6 +8,7 @@ pub mod daemon;
 pub mod eval;
 pub mod ident_cmd;
 pub mod link;
+pub mod live;
 pub mod model_cmd;
 pub mod plan;
 pub mod ports;

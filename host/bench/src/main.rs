@@ -8,16 +8,25 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
-use sledge_bench::eval::{RunData, RunResult, Verdict};
-use sledge_bench::link::{serial_connector, LinkConfig, LinkHandle, DEFAULT_BAUD};
+use sledge_bench::eval::{Reply, RunData, RunResult, StepOutcome, Verdict};
+use sledge_bench::link::{serial_connector, HostClock, LinkConfig, LinkHandle, DEFAULT_BAUD};
 use sledge_bench::plan::{self, RunPlan};
 use sledge_bench::ports::{self, PortSpec};
+use sledge_bench::report::{ReportRun, RunContext, Session};
 use sledge_bench::runner::{run_plan, RunOutput, RunSettings};
 use sledge_bench::{daemon, record, replay, report};
 use tokio_util::sync::CancellationToken;
 
+/// `--version`: the crate version and the git revision it was built from.
+const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (git ",
+    env!("SLEDGE_GIT_REV"),
+    ")"
+);
+
 #[derive(Parser)]
-#[command(name = "sledge-bench", version, about)]
+#[command(name = "sledge-bench", version = VERSION, about)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -78,6 +87,10 @@ enum Cmd {
         /// Built-in virtual device: plant noise seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Serve the run live over the Foxglove WebSocket protocol (Foxglove:
+        /// Open connection) on ADDR (default 127.0.0.1:8765); runs locally.
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = sledge_bench::live::DEFAULT_ADDR)]
+        live: Option<std::net::SocketAddr>,
         /// Open the port directly even if a daemon is running.
         #[arg(long)]
         no_daemon: bool,
@@ -336,13 +349,23 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             only,
             plant,
             params,
+            live,
         } => {
-            let (mut plans, campaign_file) = build_plans(
+            let started = HostClock::default().now_ns();
+            let suite = suite_name(sequence.as_deref(), campaign.as_deref());
+            let (mut plans, campaign_file) = match build_plans(
                 sequence.as_deref(),
                 campaign.as_deref(),
                 &controller,
                 repeat,
-            )?;
+            ) {
+                Ok(p) => p,
+                Err(e) => {
+                    // No plan to name: the report holds the error alone.
+                    write_junit_error(junit.as_deref(), &suite, started, &format!("{e:#}"));
+                    return Err(e);
+                }
+            };
             if let Some(name) = &only {
                 plans.retain(|p| p.run_name == *name);
                 if plans.is_empty() {
@@ -362,25 +385,42 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                     p.requires_virtual = true;
                 }
             }
-            let spec = port.spec()?;
-            // Plant variations need a built-in device per run, not the daemon's port.
-            let own_plant = plans.iter().any(|p| !p.plant.is_empty());
-            if !no_daemon && !own_plant {
-                if let Some((runs, stopped)) =
-                    daemon::client::try_run(&plans, spec.as_ref()).await?
-                {
-                    let runs: Vec<Ran> =
-                        runs.into_iter().map(|(r, d, p)| (r, Some(d), p)).collect();
-                    return finish_results(&runs, json, junit.as_deref(), stopped.as_deref());
+            let reports = Reports {
+                json,
+                junit: junit.clone(),
+                suite,
+                started,
+                plots: true,
+            };
+            let live = match live {
+                Some(addr) => {
+                    let view = sledge_bench::live::LiveView::start(addr).await?;
+                    eprintln!("live: ws://{} (Foxglove: Open connection)", view.addr());
+                    Some(view)
+                }
+                None => None,
+            };
+            let ran = run_plans(
+                &plans,
+                &port,
+                no_daemon,
+                &out,
+                &speed,
+                seed,
+                campaign_file,
+                live,
+            )
+            .await;
+            match ran {
+                Ok((runs, stopped)) => finish_results(runs, &reports, stopped.as_deref()),
+                Err(e) => {
+                    // The bench failed before judging: still a report, one
+                    // error per planned run, so CI shows what did not run.
+                    let why = format!("{e:#}");
+                    let runs = plans.iter().map(|p| error_run(p, &why)).collect();
+                    finish_results(runs, &reports, Some(&why))
                 }
             }
-            let (outputs, stopped) =
-                run_local(plans, spec, port.baud, &out, &speed, seed, campaign_file).await?;
-            let runs: Vec<Ran> = outputs
-                .into_iter()
-                .map(|o| (o.result, Some(o.data), o.recording))
-                .collect();
-            finish_results(&runs, json, junit.as_deref(), stopped.as_deref())
         }
     }
 }
@@ -570,6 +610,7 @@ fn check(path: &Path) -> Result<i32> {
 /// records each one. The built-in device is started again (from power-up)
 /// whenever a run's plant differs from the previous run's: its own seed
 /// (`[plant] seed`, per repetition) and its own parameter variations.
+#[allow(clippy::too_many_arguments)]
 async fn run_local(
     plans: Vec<RunPlan>,
     spec: Option<PortSpec>,
@@ -578,6 +619,7 @@ async fn run_local(
     speed: &str,
     seed: u64,
     campaign: CampaignFile,
+    live: Option<std::sync::Arc<sledge_bench::live::LiveView>>,
 ) -> Result<(Vec<RunOutput>, Option<String>)> {
     let cancel = CancellationToken::new();
     spawn_signal_watch(cancel.clone());
@@ -595,6 +637,7 @@ async fn run_local(
         baud,
         virtual_seed: None,
         campaign,
+        live,
     };
     // Keeps the built-in virtual device alive while its link is used.
     let mut device: Option<(VirtualKey, sledge_virtual::VirtualHandle)> = None;
@@ -715,8 +758,17 @@ async fn identify_cmd(
             operator(&format!("put the {added_mass_g} g mass on the sledge"), yes)?;
         }
         let name = plan.run_name.clone();
-        let (outs, stopped) =
-            run_local(vec![plan], spec.clone(), port.baud, out, speed, seed, None).await?;
+        let (outs, stopped) = run_local(
+            vec![plan],
+            spec.clone(),
+            port.baud,
+            out,
+            speed,
+            seed,
+            None,
+            None,
+        )
+        .await?;
         if let Some(why) = stopped {
             bail!("{name}: {why}");
         }
@@ -839,21 +891,160 @@ fn spawn_signal_watch(cancel: CancellationToken) {
 /// One judged run: result, data (for the plot), recording.
 type Ran = (RunResult, Option<RunData>, Option<PathBuf>);
 
+/// What the reports of a command say about the whole session.
+struct Reports {
+    json: bool,
+    junit: Option<PathBuf>,
+    /// Campaign name, or the sequence.
+    suite: String,
+    started: u64,
+    /// New recordings: plot each beside its file and name both (not replay).
+    plots: bool,
+}
+
 /// Reports the runs; `stopped` says why later runs did not start (a bench
 /// error: exit 2 whatever the verdicts).
-fn finish_results(
-    runs: &[Ran],
-    json: bool,
-    junit: Option<&Path>,
-    stopped: Option<&str>,
-) -> Result<i32> {
-    emit_report(runs, json, junit)?;
-    let code = Verdict::worst(runs.iter().map(|(r, _, _)| r.verdict)).exit_code();
+fn finish_results(runs: Vec<Judged>, reports: &Reports, stopped: Option<&str>) -> Result<i32> {
+    let code = Verdict::worst(runs.iter().map(|(r, _)| r.result.verdict)).exit_code();
+    emit_report(runs, reports)?;
     if let Some(why) = stopped {
         eprintln!("error: {why}");
         return Ok(code.max(2));
     }
     Ok(code)
+}
+
+/// A judged run with its context, and the data for its plot.
+type Judged = (ReportRun, Option<RunData>);
+
+/// `Ran` with what the reports say about it.
+fn judged(
+    (result, data, recording): Ran,
+    started_unix_ns: Option<u64>,
+    wall_s: Option<f64>,
+) -> Judged {
+    let ctx = RunContext {
+        run_id: recording.as_deref().and_then(run_id),
+        device_s: data
+            .as_ref()
+            .and_then(|d| RunContext::device_time_s(&result, d)),
+        recording,
+        plot: None,
+        started_unix_ns,
+        wall_s,
+    };
+    (ReportRun { result, ctx }, data)
+}
+
+/// Runs the plans on the daemon when one answers (and no live view is
+/// asked for), else locally; the reason later runs did not start, if any.
+#[allow(clippy::too_many_arguments)]
+async fn run_plans(
+    plans: &[RunPlan],
+    port: &PortArgs,
+    no_daemon: bool,
+    out: &Path,
+    speed: &str,
+    seed: u64,
+    campaign_file: CampaignFile,
+    live: Option<std::sync::Arc<sledge_bench::live::LiveView>>,
+) -> Result<(Vec<Judged>, Option<String>)> {
+    let spec = port.spec()?;
+    // Plant variations need a built-in device per run, not the daemon's port.
+    let own_plant = plans.iter().any(|p| !p.plant.is_empty());
+    if !no_daemon && !own_plant && live.is_none() {
+        if let Some((runs, stopped)) = daemon::client::try_run(plans, spec.as_ref()).await? {
+            let runs = runs
+                .into_iter()
+                .map(|(r, d, p)| judged((r, Some(d), p), None, None))
+                .collect();
+            return Ok((runs, stopped));
+        }
+    }
+    let (outputs, stopped) = run_local(
+        plans.to_vec(),
+        spec,
+        port.baud,
+        out,
+        speed,
+        seed,
+        campaign_file,
+        live,
+    )
+    .await?;
+    let runs = outputs
+        .into_iter()
+        .map(|o| {
+            let (started, wall) = (o.started_unix_ns, o.wall_s);
+            judged(
+                (o.result, Some(o.data), o.recording),
+                Some(started),
+                Some(wall),
+            )
+        })
+        .collect();
+    Ok((runs, stopped))
+}
+
+fn run_id(recording: &Path) -> Option<String> {
+    recording
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+}
+
+/// The suite the reports name: the campaign's name (its file stem when it
+/// cannot be read), or the sequence.
+fn suite_name(sequence: Option<&str>, campaign: Option<&Path>) -> String {
+    match (campaign, sequence) {
+        (Some(path), _) => sledge_bench::campaign::Campaign::load(path)
+            .map(|c| c.name)
+            .unwrap_or_else(|_| {
+                path.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "campaign".into())
+            }),
+        (None, Some(seq)) => seq.to_string(),
+        (None, None) => "sledge-bench".into(),
+    }
+}
+
+/// The judged result of a plan that never ran: `error`, every step unsent.
+fn error_run(plan: &RunPlan, why: &str) -> Judged {
+    let data = RunData {
+        bench_error: Some(why.to_string()),
+        step_outcomes: (0..plan.steps.len() as u32)
+            .map(|step| StepOutcome {
+                step,
+                reply: Reply::NotSent,
+                start_tick: None,
+                end_tick: None,
+                timed_out: false,
+                during: None,
+            })
+            .collect(),
+        ..RunData::default()
+    };
+    let mut result = sledge_bench::eval::evaluate(plan, &data, &plan.limits);
+    // Nothing ran, so nothing was measured (no "0 faults: pass" row).
+    result.measurements.clear();
+    (
+        ReportRun {
+            result,
+            ctx: RunContext::default(),
+        },
+        None,
+    )
+}
+
+/// A JUnit report with one error case when not even the plans could be made.
+fn write_junit_error(path: Option<&Path>, suite: &str, started: u64, why: &str) {
+    let Some(path) = path else { return };
+    let xml = report::junit_bench_error(suite, why, &Session::ending_now(suite, started));
+    if let Err(e) = xml.map_err(anyhow::Error::from).and_then(|x| {
+        std::fs::write(path, x).with_context(|| format!("writing {}", path.display()))
+    }) {
+        eprintln!("error: JUnit report: {e:#}");
+    }
 }
 
 /// Writes to stdout; a reader that went away (`| head`, `| true`) ends
@@ -926,46 +1117,63 @@ async fn replay_cmd(
         Some(p) => sledge_bench::eval::Limits::load(p)?,
         None => r.plan.limits,
     };
+    let started = HostClock::default().now_ns();
     let result = sledge_bench::eval::evaluate(&r.plan, &r.data, &limits);
-    finish_results(&[(result, Some(r.data), None)], json, None, None)
+    let reports = Reports {
+        json,
+        junit: None,
+        suite: r.plan.sequence.name(),
+        started,
+        plots: false,
+    };
+    // Judged again here: no new recording, no plot.
+    let (mut run, data) = judged((result, Some(r.data), None), None, None);
+    run.ctx.recording = Some(file.to_path_buf());
+    run.ctx.run_id = run_id(file);
+    finish_results(vec![(run, data)], &reports, None)
 }
 
 /// The evaluator's report: SVG plots beside their recordings and JUnit
 /// first (they must exist even if nobody reads stdout), then tables (or
 /// JSON) on stdout.
-fn emit_report(runs: &[Ran], json: bool, junit: Option<&Path>) -> Result<()> {
+fn emit_report(runs: Vec<Judged>, reports: &Reports) -> Result<()> {
     use std::io::IsTerminal;
-    let results: Vec<RunResult> = runs.iter().map(|(r, _, _)| r.clone()).collect();
-    let mut plots = Vec::new();
-    for (r, d, recording) in runs {
-        if let (Some(d), Some(rec)) = (d, recording) {
-            match write_plot_beside(rec, r, d) {
-                Ok(p) => plots.push(p),
-                Err(e) => eprintln!("warning: plot for {}: {e}", r.plan.run_name),
+    let session = Session::ending_now(&reports.suite, reports.started);
+    let mut runs_out = Vec::with_capacity(runs.len());
+    for (mut run, data) in runs {
+        if let (true, Some(d), Some(rec)) = (reports.plots, &data, &run.ctx.recording) {
+            match write_plot_beside(rec, &run.result, d) {
+                Ok(p) => run.ctx.plot = Some(p),
+                Err(e) => eprintln!("warning: plot for {}: {e}", run.result.plan.run_name),
             }
         }
+        runs_out.push(run);
     }
-    if let Some(path) = junit {
-        let xml = report::to_junit(&results, "sledge-bench")?;
+    let runs = runs_out;
+    if let Some(path) = &reports.junit {
+        let xml = report::to_junit(&runs, &session)?;
         std::fs::write(path, xml).with_context(|| format!("writing {}", path.display()))?;
     }
-    if json {
-        out(&format!("{}\n", report::to_json_string(&results)))?;
+    if reports.json {
+        out(&format!("{}\n", report::to_json_string(&runs, &session)))?;
     } else {
         let color = std::io::stdout().is_terminal();
+        let results: Vec<RunResult> = runs.iter().map(|r| r.result.clone()).collect();
         for r in &results {
             out(&format!("{}\n", report::measurements_table(r, color)))?;
         }
         out(&format!("{}\n", report::summary_table(&results, color)))?;
     }
     // Paths on stderr so stdout stays a clean report (or clean JSON).
-    for (_, _, p) in runs {
-        if let Some(p) = p {
+    for run in runs.iter().filter(|_| reports.plots) {
+        if let Some(p) = &run.ctx.recording {
             eprintln!("recording: {}", p.display());
         }
     }
-    for p in plots {
-        eprintln!("plot: {}", p.display());
+    for run in &runs {
+        if let Some(p) = &run.ctx.plot {
+            eprintln!("plot: {}", p.display());
+        }
     }
     Ok(())
 }

@@ -95,7 +95,7 @@ pub fn rebuild(recording: &Recording) -> Result<(RunPlan, RunData, LinkCounters)
     }
     let mut data = col.data;
     for s in &recording.steps {
-        match serde_json::from_slice::<StepOutcome>(s) {
+        match crate::record::schemas::parse_step(s) {
             Ok(o) => data.step_outcomes.push(o),
             Err(e) => {
                 return Err(ReplayError::BadRunRecord {

@@ -381,8 +381,8 @@ impl Runner {
     }
 
     fn record_step(&self, o: &StepOutcome) {
-        if let (Some(r), Ok(v)) = (&self.rec, serde_json::to_value(o)) {
-            r.step(v);
+        if let Some(r) = &self.rec {
+            r.step(o);
         }
     }
 
@@ -453,7 +453,7 @@ impl Runner {
             r.log(
                 crate::record::schemas::LOG_INFO,
                 "runner",
-                &format!("step {index}: {step:?}"),
+                &format!("step {index}: {}", crate::record::schemas::json_text(step)),
             );
         }
         match *step {
@@ -563,6 +563,8 @@ pub struct RunSettings {
     pub virtual_seed: Option<u64>,
     /// Campaign file (name, bytes), attached to every recording.
     pub campaign: Option<(String, Vec<u8>)>,
+    /// Live view fed by each run's recorder.
+    pub live: Option<std::sync::Arc<crate::live::LiveView>>,
 }
 
 /// One finished run.
@@ -573,6 +575,10 @@ pub struct RunOutput {
     pub recording: Option<std::path::PathBuf>,
     /// Link counters for this run alone.
     pub counters: crate::link::LinkCounters,
+    /// Host wall clock at the start of the run, ns since the Unix epoch.
+    pub started_unix_ns: u64,
+    /// Wall-clock duration of the run, s.
+    pub wall_s: f64,
     /// Writing the recording failed (disk full...): the run stopped at
     /// once; what it judged is in `result`. Later runs should not start.
     pub record_error: Option<String>,
@@ -582,9 +588,7 @@ pub struct RunOutput {
 pub fn host_version() -> (String, String) {
     (
         env!("CARGO_PKG_VERSION").to_string(),
-        option_env!("SLEDGE_GIT_REV")
-            .unwrap_or("unknown")
-            .to_string(),
+        env!("SLEDGE_GIT_REV").to_string(),
     )
 }
 
@@ -605,7 +609,14 @@ pub(crate) fn run_record(
     put("mode", crate::plan::mode_name(plan.mode).to_string());
     put("repetition", plan.repetition.to_string());
     put("controller", plan.controller_name.clone());
-    put("controller_gains", format!("{:?}", plan.controller));
+    put(
+        "controller_gains",
+        serde_json::to_string(&plan.controller).unwrap_or_default(),
+    );
+    put(
+        crate::record::meta::TIME_BASE_KEY,
+        crate::record::meta::TIME_BASE.to_string(),
+    );
     put(
         "limits_json",
         serde_json::to_string(&plan.limits).unwrap_or_default(),
@@ -622,7 +633,10 @@ pub(crate) fn run_record(
         );
         put("firmware_build_id", format!("{:08x}", h.build_id));
         put("device_id", format!("{:08x}", h.device_id));
-        put("device_kind", format!("{:?}", h.device_kind));
+        put(
+            "device_kind",
+            serde_json::to_string(&h.device_kind).unwrap_or_default(),
+        );
         put(keys::HELLO, serde_json::to_string(h).unwrap_or_default());
     }
     put("port", settings.port.clone());
@@ -661,6 +675,9 @@ pub async fn run_plan(
     use crate::replay::keys;
     let now_ns = crate::link::HostClock::default().now_ns();
     let rec = Recorder::create_unique(&settings.out_dir, &plan.run_name, now_ns)?;
+    if let Some(view) = &settings.live {
+        rec.set_live(view.clone());
+    }
     let path = rec.path().to_path_buf();
     let run_id = path
         .file_stem()
@@ -683,6 +700,7 @@ pub async fn run_plan(
         meta::RUN,
         run_record(plan, hello.as_ref(), settings, &run_id),
     );
+    rec.metadata(meta::FOXGLOVE, meta::foxglove(hello.as_ref(), &run_id));
     if let Some((name, bytes)) = &settings.campaign {
         rec.attach(name, "application/toml", bytes.clone());
     }
@@ -755,6 +773,11 @@ pub async fn run_plan(
         data,
         recording,
         counters,
+        started_unix_ns: now_ns,
+        wall_s: crate::link::HostClock::default()
+            .now_ns()
+            .saturating_sub(now_ns) as f64
+            / 1e9,
         record_error,
     })
 }
@@ -803,6 +826,7 @@ mod tests {
             baud: 0,
             virtual_seed: Some(0),
             campaign: None,
+            live: None,
         };
         let plan = fast_travel();
         let cancel = CancellationToken::new();

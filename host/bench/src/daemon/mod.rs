@@ -56,6 +56,13 @@ pub struct DaemonArgs {
     /// Unix socket for requests (default: see `default_socket`).
     #[arg(long)]
     pub socket: Option<PathBuf>,
+    /// Serve the recorded channels live over the Foxglove WebSocket
+    /// protocol (Foxglove: Open connection), on ADDR (default 127.0.0.1:8765).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::live::DEFAULT_ADDR)]
+    pub live: Option<std::net::SocketAddr>,
+    /// The running live view (started by `run` from `live`).
+    #[arg(skip)]
+    pub live_view: Option<Arc<crate::live::LiveView>>,
 }
 
 /// One request line: the request and an id its answer repeats.
@@ -172,7 +179,12 @@ impl Board {
 const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 
 /// Runs until `stop` arrives or SIGINT/SIGTERM.
-pub async fn run(args: DaemonArgs) -> Result<(), anyhow::Error> {
+pub async fn run(mut args: DaemonArgs) -> Result<(), anyhow::Error> {
+    if let Some(addr) = args.live {
+        let view = crate::live::LiveView::start(addr).await?;
+        eprintln!("live: ws://{} (Foxglove: Open connection)", view.addr());
+        args.live_view = Some(view);
+    }
     let mut specs: Vec<PortSpec> = args.ports.iter().cloned().map(PortSpec::Path).collect();
     for d in &args.devices {
         specs.push(PortSpec::Usb(d.parse()?));
@@ -409,6 +421,7 @@ async fn board_task(
         baud: args.baud,
         virtual_seed: None,
         campaign: None,
+        live: args.live_view.clone(),
     };
     let rotate = Duration::from_secs(args.rotate_s.max(1));
     let mut status = link.watch_status();
@@ -426,6 +439,9 @@ async fn board_task(
             let now = crate::link::HostClock::default().now_ns();
             match Recorder::create_unique(&args.out, "continuous", now) {
                 Ok(r) => {
+                    if let Some(view) = &args.live_view {
+                        r.set_live(view.clone());
+                    }
                     let tap = r.tap();
                     link.set_tap(Some(Box::new(move |t| tap.tap(t)))).await;
                     set_recording(&shared, Some(r.path().to_path_buf()));

@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 use sledge_protocol::{Event, Hello, NackReason, Telemetry};
 
 /// How the device answered one command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub enum Reply {
     Ack,
     Nack(NackReason),
@@ -15,7 +15,7 @@ pub enum Reply {
 }
 
 /// What the runner saw for the command sent during a move.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct DuringOutcome {
     pub reply: Reply,
     /// Last device tick seen when the command was sent.
@@ -23,7 +23,7 @@ pub struct DuringOutcome {
 }
 
 /// The runner's record of one step, index for index with `RunPlan::steps`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct StepOutcome {
     /// Index into `RunPlan::steps`.
     pub step: u32,

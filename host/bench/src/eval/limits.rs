@@ -8,7 +8,7 @@ use sledge_core::model::{self, demands};
 
 /// Every limit the evaluator applies. Fields missing from a file keep their
 /// default; unknown fields are an error.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct Limits {
     /// Travel time limit in slow mode, s. Applies to slot 1 ↔ 6 and, as the

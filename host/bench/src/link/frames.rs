@@ -128,7 +128,9 @@ impl SeqTracker {
 }
 
 /// Link health, recorded at the end of each run and shown in reports.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema,
+)]
 pub struct LinkCounters {
     pub rx_frames: u64,
     pub rx_bytes: u64,

@@ -161,7 +161,7 @@ fn debug_string<T: std::fmt::Debug, S: serde::Serializer>(v: &T, s: S) -> Result
 }
 
 /// Link-level happenings, recorded as diagnostics and log lines.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum LinkEvent {
     Lost { reason: String },

@@ -562,16 +562,20 @@ impl LinkTask {
         self.backoff = self.cfg.reconnect_backoff_start;
         self.last_error = None;
         self.last_ping_at = Instant::now();
-        if self.ever_up {
+        let reconnected = self.ever_up;
+        if reconnected {
             self.acc.counters.reconnects += 1;
             let attempts = self.attempts;
             self.emit(LinkEvent::Reconnected { attempts });
-            self.forward(LinkItem::Up(h));
         }
         self.ever_up = true;
         self.attempts = 0;
-        // Published before `connect` returns, so its caller sees the Hello.
+        // Published before `connect` returns (and before `Up` is heard),
+        // so its receiver sees the Hello and the state.
         self.publish();
+        if reconnected {
+            self.forward(LinkItem::Up(h));
+        }
         if let Some(r) = self.ready.take() {
             r.send(Ok(h)).ok();
         }
@@ -617,9 +621,7 @@ impl LinkTask {
         self.emit(LinkEvent::Lost {
             reason: reason.clone(),
         });
-        self.fail_pending(&reason);
-        self.forward(LinkItem::Lost(reason.clone()));
-        self.last_error = Some(reason);
+        self.last_error = Some(reason.clone());
         self.split = Splitter::new();
         self.acc.seq.restart();
         self.last_tick = None;
@@ -630,6 +632,12 @@ impl LinkTask {
         self.phase = Phase::Down {
             next: Instant::now(),
         };
+        // The status says "down" before anyone hears of the loss, so a
+        // runner that sees `Lost` and then asks `is_connected` waits for
+        // the reconnect instead of sending its EmergencyStop into nothing.
+        self.publish();
+        self.fail_pending(&reason);
+        self.forward(LinkItem::Lost(reason));
     }
 
     fn fail_pending(&mut self, reason: &str) {

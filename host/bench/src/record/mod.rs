@@ -3,6 +3,7 @@
 //! diagnostics, the speed reference and the requirement envelope, run and
 //! result metadata. Reading tolerates files cut short by a killed daemon.
 
+pub mod json;
 mod reader;
 pub mod schemas;
 mod writer;
@@ -10,7 +11,7 @@ mod writer;
 use std::path::{Path, PathBuf};
 
 pub use reader::{recover, Recording, RecoverReport};
-pub use writer::{Recorder, RecorderTap, FLUSH_INTERVAL};
+pub use writer::{json_channel_specs, ChannelSpec, Recorder, RecorderTap, FLUSH_INTERVAL};
 
 /// Topic names; the raw ones are what replay reads.
 pub mod topics {
@@ -21,19 +22,19 @@ pub mod topics {
     pub const EVENTS: &str = "/events";
     pub const LINK: &str = "/link";
     pub const COMMANDS: &str = "/commands";
-    pub const REFERENCE: &str = "/reference/speed";
     pub const ENVELOPE: &str = "/limits/envelope";
     /// The runner's outcome of each plan step, as JSON.
     pub const STEPS: &str = "/steps";
 }
 
 /// Default zstd level of the chunks; `SLEDGE_MCAP_ZSTD_LEVEL` overrides it
-/// (the reference recordings use 19).
-pub const ZSTD_LEVEL: u32 = 9;
+/// (the reference recordings use 19). Level 9 cost ~7× the CPU of 3 for
+/// ~9 % smaller files.
+pub const ZSTD_LEVEL: u32 = 3;
 
-/// Options shared by the recorder and `recover`. No per-message indexes:
-/// with chunks of about a second the chunk index is enough to seek, and the
-/// message indexes were 40 % of a 250 Hz recording.
+/// Options shared by the recorder and `recover`. Message indexes on:
+/// Foxglove's indexed reader (`McapIndexedReader.readMessages`) refuses a
+/// chunk index without them.
 pub fn write_options() -> mcap::WriteOptions {
     let level = std::env::var("SLEDGE_MCAP_ZSTD_LEVEL")
         .ok()
@@ -43,7 +44,7 @@ pub fn write_options() -> mcap::WriteOptions {
     mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .compression_level(level)
-        .emit_message_indexes(false)
+        .emit_message_indexes(true)
         .profile("sledge-bench")
 }
 
@@ -55,6 +56,37 @@ pub mod meta {
     pub const RESULT: &str = "result";
     /// Key in `run` holding the whole `RunPlan` as JSON.
     pub const PLAN_KEY: &str = "plan_json";
+    /// Key in `run` naming the time base of `log_time`.
+    pub const TIME_BASE_KEY: &str = "time_base";
+    /// What [`TIME_BASE_KEY`] says.
+    pub const TIME_BASE: &str = "device: log_time = device tick x control period, anchored at the \
+        run's wall-clock start (re-anchored after a device reset or reconnect); host-originated messages carry the \
+        device time of the last frame received before them; host wall-clock times are in \
+        receipt_time / sent_time / host_time fields and in publish_time of /raw/rx and /raw/tx";
+    /// The record Foxglove's data platform reads on import (device, key).
+    pub const FOXGLOVE: &str = "foxglove";
+
+    /// The `foxglove` record: `deviceName` (created on import if new, letters,
+    /// digits, `-` only) and `key` (the run id, so a re-upload is not
+    /// imported twice).
+    pub fn foxglove(
+        hello: Option<&sledge_protocol::Hello>,
+        run_id: &str,
+    ) -> std::collections::BTreeMap<String, String> {
+        let mut m = std::collections::BTreeMap::new();
+        if let Some(h) = hello {
+            let kind = match h.device_kind {
+                sledge_protocol::DeviceKind::Virtual => "virtual",
+                sledge_protocol::DeviceKind::Board => "board",
+            };
+            m.insert(
+                "deviceName".into(),
+                format!("sledge-{kind}-{:08x}", h.device_id),
+            );
+        }
+        m.insert("key".into(), run_id.into());
+        m
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -111,6 +143,13 @@ pub fn run_file_name(dir: &Path, run_name: &str, unix_ns: u64) -> PathBuf {
     dir.join(format!(
         "{y:04}{mo:02}{d:02}T{h:02}{mi:02}{s:02}.{ms:03}Z-{safe}.mcap"
     ))
+}
+
+/// ISO 8601 UTC with milliseconds: `2026-12-17T08:57:52.872Z`.
+pub fn iso8601_utc(unix_ns: u64) -> String {
+    let (y, mo, d, h, mi, s) = civil(unix_ns / 1_000_000_000);
+    let ms = (unix_ns / 1_000_000) % 1000;
+    format!("{y:04}-{mo:02}-{d:02}T{h:02}:{mi:02}:{s:02}.{ms:03}Z")
 }
 
 /// Unix seconds to UTC calendar fields (Howard Hinnant's days-from-civil inverse).

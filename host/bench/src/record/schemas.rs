@@ -1,128 +1,234 @@
-//! JSON schemas and JSON rendering for the decoded channels, so Foxglove
-//! plots them with no plugin. The raw frame channels stay the source of truth.
+//! The decoded channels' message types. Their JSON Schemas are generated from
+//! these types (see [`super::json`]), so schema and data cannot drift; the raw
+//! frame channels stay the source of truth.
+//!
+//! Adding a channel: a `#[derive(Serialize, JsonSchema)]` struct here with a
+//! `timestamp: Time` (device time) first, a topic in `super::topics`, and one
+//! [`super::json::JsonType`] line in the writer's channel table.
 
-use serde_json::{json, Value};
-use sledge_protocol::{Event, EventKind, Telemetry};
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use sledge_core::model::demands;
+use sledge_protocol::{
+    Command, ControllerKind, Event, EventKind, Flags, Mode, SimCommand, SledgeState, Telemetry,
+};
+
+use crate::eval::StepOutcome;
+use crate::link::{LinkCounters, LinkEvent};
 
 pub const RAW_ENCODING: &str = "sledge-frame";
 
-pub fn telemetry_schema() -> Value {
-    let int = |d: &str| json!({"type": "integer", "description": d});
-    let num = |d: &str| json!({"type": "number", "description": d});
-    let s = |d: &str| json!({"type": "string", "description": d});
-    json!({
-        "title": "sledge.Telemetry",
-        "type": "object",
-        "properties": {
-            "tick": int("control periods since boot"),
-            "time_s": num("device time, tick x control period"),
-            "position_um": int("position from slot 1, um"),
-            "speed_um_s": int("measured speed, um/s"),
-            "speed_setpoint_um_s": int("profile speed reference, um/s"),
-            "current_ma": int("armature current, mA"),
-            "voltage_mv": int("armature voltage applied, mV"),
-            "duty_permille": int("PWM duty, signed per mille"),
-            "position_m": num("position, m"),
-            "speed_m_s": num("measured speed, m/s"),
-            "speed_setpoint_m_s": num("speed reference, m/s"),
-            "current_a": num("armature current, A"),
-            "voltage_v": num("armature voltage, V"),
-            "mode": s("slow | fast"),
-            "controller": s("active control law"),
-            "state": s("sledge state"),
-            "target_slot": int("destination slot"),
-            "flags": int("status bits (glass open, clamps, saturated, fault, homed, auto)"),
-            "saturated": {"type": "boolean"},
-            "glass_open": {"type": "boolean"},
-            "clamps_engaged": {"type": "boolean"}
+/// A point in time as Foxglove (and ROS) write it: `time {sec, nsec}`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, JsonSchema)]
+#[schemars(title = "time")]
+pub struct Time {
+    pub sec: u32,
+    #[schemars(range(max = 999_999_999))]
+    pub nsec: u32,
+}
+
+impl Time {
+    pub fn from_ns(ns: u64) -> Time {
+        Time {
+            sec: (ns / 1_000_000_000).min(u64::from(u32::MAX)) as u32,
+            nsec: (ns % 1_000_000_000) as u32,
         }
-    })
+    }
 }
 
-pub fn telemetry_json(t: &Telemetry, period_us: u32) -> Value {
-    use sledge_protocol::Flags;
-    json!({
-        "tick": t.tick,
-        "time_s": f64::from(t.tick) * f64::from(period_us) / 1e6,
-        "position_um": t.position_um,
-        "speed_um_s": t.speed_um_s,
-        "speed_setpoint_um_s": t.speed_setpoint_um_s,
-        "current_ma": t.current_ma,
-        "voltage_mv": t.voltage_mv,
-        "duty_permille": t.duty_permille,
-        "position_m": f64::from(t.position_um) / 1e6,
-        "speed_m_s": f64::from(t.speed_um_s) / 1e6,
-        "speed_setpoint_m_s": f64::from(t.speed_setpoint_um_s) / 1e6,
-        "current_a": f64::from(t.current_ma) / 1e3,
-        "voltage_v": f64::from(t.voltage_mv) / 1e3,
-        "mode": format!("{:?}", t.mode),
-        "controller": format!("{:?}", t.controller),
-        "state": format!("{:?}", t.state),
-        "target_slot": t.target_slot,
-        "flags": t.flags.0,
-        "saturated": t.flags.contains(Flags::SATURATED),
-        "glass_open": t.flags.contains(Flags::GLASS_OPEN),
-        "clamps_engaged": t.flags.contains(Flags::CLAMPS_ENGAGED),
-    })
+/// `/telemetry`: one device telemetry frame in SI units (the wire's integer
+/// units are in `/raw/rx`).
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct TelemetryMsg {
+    /// Device time of the sample (the message's log time).
+    pub timestamp: Time,
+    /// Host wall clock when the frame arrived.
+    pub receipt_time: Time,
+    /// Control periods since the device booted.
+    pub tick: u32,
+    /// Position from slot 1, m.
+    pub position_m: f64,
+    /// Measured speed, m/s.
+    pub speed_m_s: f64,
+    /// The profile's speed reference, m/s.
+    pub speed_setpoint_m_s: f64,
+    /// Armature current, A.
+    pub current_a: f64,
+    /// Armature voltage applied, V.
+    pub voltage_v: f64,
+    /// PWM duty, signed, per mille.
+    pub duty_permille: i16,
+    pub mode: Mode,
+    pub controller: ControllerKind,
+    pub state: SledgeState,
+    /// Destination slot (1-6).
+    pub target_slot: u8,
+    pub glass_open: bool,
+    pub clamps_engaged: bool,
+    /// The controller asked for more than the supply gives.
+    pub saturated: bool,
+    pub fault: bool,
+    /// Position is referenced to a completed homing move.
+    pub homed: bool,
+    /// Mode follows the glass sensor.
+    pub mode_auto: bool,
 }
 
-pub fn state_schema() -> Value {
-    json!({
-        "title": "sledge.State",
-        "type": "object",
-        "properties": {
-            "state": {"type": "string"},
-            "state_index": {"type": "integer", "description": "SledgeState as a number, for plotting"},
-            "mode": {"type": "string"},
-            "controller": {"type": "string"},
-            "target_slot": {"type": "integer"}
+impl TelemetryMsg {
+    pub fn new(t: &Telemetry, timestamp: Time, receipt_time: Time) -> Self {
+        TelemetryMsg {
+            timestamp,
+            receipt_time,
+            tick: t.tick,
+            position_m: f64::from(t.position_um) / 1e6,
+            speed_m_s: f64::from(t.speed_um_s) / 1e6,
+            speed_setpoint_m_s: f64::from(t.speed_setpoint_um_s) / 1e6,
+            current_a: f64::from(t.current_ma) / 1e3,
+            voltage_v: f64::from(t.voltage_mv) / 1e3,
+            duty_permille: t.duty_permille,
+            mode: t.mode,
+            controller: t.controller,
+            state: t.state,
+            target_slot: t.target_slot,
+            glass_open: t.flags.contains(Flags::GLASS_OPEN),
+            clamps_engaged: t.flags.contains(Flags::CLAMPS_ENGAGED),
+            saturated: t.flags.contains(Flags::SATURATED),
+            fault: t.flags.contains(Flags::FAULT),
+            homed: t.flags.contains(Flags::HOMED),
+            mode_auto: t.flags.contains(Flags::MODE_AUTO),
         }
-    })
+    }
 }
 
-pub fn state_json(t: &Telemetry) -> Value {
-    json!({
-        "state": format!("{:?}", t.state),
-        "state_index": t.state as u8,
-        "mode": format!("{:?}", t.mode),
-        "controller": format!("{:?}", t.controller),
-        "target_slot": t.target_slot,
-    })
+/// `/state`: the sledge state, written when it (or mode, controller,
+/// destination) changes; for Foxglove's State Transitions panel.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct StateMsg {
+    pub timestamp: Time,
+    pub state: SledgeState,
+    pub mode: Mode,
+    pub controller: ControllerKind,
+    pub target_slot: u8,
 }
 
-/// foxglove.Log, as the Foxglove schema registry defines it.
-pub fn log_schema() -> Value {
-    json!({
-        "title": "foxglove.Log",
-        "type": "object",
-        "properties": {
-            "timestamp": {
-                "type": "object",
-                "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}}
-            },
-            "level": {"type": "integer", "description": "0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal"},
-            "message": {"type": "string"},
-            "name": {"type": "string"},
-            "file": {"type": "string"},
-            "line": {"type": "integer", "minimum": 0}
+/// `/limits/envelope`: the requirement lines to plot against the speed:
+/// cruise ± the oscillation demand in the direction of travel, and the
+/// clamp speed limit.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct EnvelopeMsg {
+    pub timestamp: Time,
+    /// Cruise speed of the mode, m/s (signed with the direction).
+    pub cruise_m_s: f64,
+    /// Cruise + the allowed oscillation, m/s.
+    pub upper_m_s: f64,
+    /// Cruise − the allowed oscillation, m/s.
+    pub lower_m_s: f64,
+    /// Highest speed at which the clamps may engage, m/s.
+    pub clamp_max_m_s: f64,
+}
+
+impl EnvelopeMsg {
+    pub fn new(t: &Telemetry, timestamp: Time) -> Self {
+        let cruise = match t.mode {
+            Mode::Fast => demands::FAST_SPEED_M_S,
+            Mode::Slow => demands::SLOW_SPEED_M_S,
+        };
+        let sign = if t.speed_setpoint_um_s < 0 { -1.0 } else { 1.0 };
+        EnvelopeMsg {
+            timestamp,
+            cruise_m_s: sign * cruise,
+            upper_m_s: sign * cruise * (1.0 + demands::OSCILLATION_MAX_FRACTION),
+            lower_m_s: sign * cruise * (1.0 - demands::OSCILLATION_MAX_FRACTION),
+            clamp_max_m_s: sign * demands::CLAMP_SPEED_MAX_M_S,
         }
-    })
+    }
+}
+
+/// A host → device message, structured.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, JsonSchema)]
+pub enum HostMessageJson {
+    Command(Command),
+    Sim(SimCommand),
+}
+
+impl From<sledge_protocol::HostMessage> for HostMessageJson {
+    fn from(m: sledge_protocol::HostMessage) -> Self {
+        match m {
+            sledge_protocol::HostMessage::Command(c) => HostMessageJson::Command(c),
+            sledge_protocol::HostMessage::Sim(s) => HostMessageJson::Sim(s),
+        }
+    }
+}
+
+/// `/commands`: every host → device frame, decoded.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct CommandMsg {
+    /// Device time of the last frame received before it was sent.
+    pub timestamp: Time,
+    /// Host wall clock when it was written to the port.
+    pub sent_time: Time,
+    /// Host → device sequence number (retransmissions repeat it).
+    pub seq: u16,
+    pub message: HostMessageJson,
+}
+
+/// `/link`: a link event with the counters at that moment.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct LinkMsg {
+    /// Device time of the last frame received.
+    pub timestamp: Time,
+    /// Host wall clock of the event.
+    pub host_time: Time,
+    pub event: LinkEvent,
+    pub counters: LinkCounters,
+}
+
+/// `/steps`: the runner's outcome of one plan step.
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+pub struct StepMsg {
+    /// Device time of the last frame received when the step ended.
+    pub timestamp: Time,
+    /// Host wall clock when the step ended.
+    pub host_time: Time,
+    #[serde(flatten)]
+    pub outcome: StepOutcome,
+}
+
+/// `/events`: `foxglove.Log`, with the fields of Foxglove's own schema.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+#[schemars(description = "A log message")]
+pub struct LogMsg {
+    /// Timestamp of log message (device time).
+    pub timestamp: Time,
+    /// Log level: 0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal.
+    #[schemars(range(max = 5))]
+    pub level: u8,
+    /// Log message.
+    pub message: String,
+    /// Process or node name: `device`, `link`, `runner`.
+    pub name: String,
+    /// Filename (empty: not from a source file).
+    pub file: String,
+    /// Line number in the file.
+    pub line: u32,
+}
+
+impl LogMsg {
+    pub fn new(timestamp: Time, level: u8, name: &str, message: String) -> Self {
+        LogMsg {
+            timestamp,
+            level,
+            message,
+            name: name.into(),
+            file: String::new(),
+            line: 0,
+        }
+    }
 }
 
 pub const LOG_INFO: u8 = 2;
 pub const LOG_WARNING: u8 = 3;
 pub const LOG_ERROR: u8 = 4;
-
-pub fn log_json(time_ns: u64, level: u8, name: &str, message: &str) -> Value {
-    json!({
-        "timestamp": {"sec": time_ns / 1_000_000_000, "nsec": time_ns % 1_000_000_000},
-        "level": level,
-        "message": message,
-        "name": name,
-        "file": "",
-        "line": 0,
-    })
-}
 
 /// Level of a device event in the log: faults are errors, refusals warnings.
 pub fn event_level(e: &Event) -> u8 {
@@ -133,10 +239,15 @@ pub fn event_level(e: &Event) -> u8 {
     }
 }
 
-pub fn object_schema(title: &str, fields: &[(&str, &str)]) -> Value {
-    let props: serde_json::Map<String, Value> = fields
-        .iter()
-        .map(|(k, t)| (k.to_string(), json!({"type": t})))
-        .collect();
-    json!({"title": title, "type": "object", "properties": props})
+/// A `/steps` message back as the runner's [`StepOutcome`] (replay).
+pub fn parse_step(data: &[u8]) -> Result<StepOutcome, serde_json::Error> {
+    static TYPE: std::sync::LazyLock<super::json::JsonType<StepMsg>> =
+        std::sync::LazyLock::new(|| super::json::JsonType::new("sledge.StepOutcome"));
+    let v: serde_json::Value = serde_json::from_slice(data)?;
+    serde_json::from_value(TYPE.unshape(v))
+}
+
+/// Compact structured text of a value for a log line (serde's JSON, not `Debug`).
+pub fn json_text<T: Serialize>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_default()
 }

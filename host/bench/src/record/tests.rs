@@ -69,8 +69,9 @@ fn recording_round_trips_raw_frames_and_metadata() {
         assert_eq!(&a.data[..], &b[..]);
     }
     assert_eq!(rec.rx[3].sequence, 3);
-    assert_eq!(rec.rx[3].log_time, 1_012_000_000);
-    // Device tick mapped onto the host clock from the first frame.
+    // log_time is device time (tick 3 = 12 ms after tick 0), publish_time
+    // the host receipt time.
+    assert_eq!(rec.rx[3].log_time - rec.rx[0].log_time, 12_000_000);
     assert_eq!(rec.rx[3].publish_time, 1_012_000_000);
     assert_eq!(rec.run_record().unwrap()["run_id"], "test-1");
     assert_eq!(rec.metadata[meta::RESULT]["verdict"], "pass");
@@ -137,6 +138,53 @@ fn file_names_are_sortable_and_safe() {
         p,
         std::path::Path::new("out/20251214T000000.123Z-fast_travel_pi.mcap")
     );
+}
+
+/// Every message path of the shipped Foxglove layout names a topic of the
+/// file and a field of that topic's schema (as Foxglove resolves it).
+#[test]
+fn foxglove_layout_paths_exist_in_the_schemas() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    write_run(&path, 20);
+    let buf = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&buf).unwrap().unwrap();
+    let schemas: BTreeMap<String, serde_json::Value> = summary
+        .channels
+        .values()
+        .filter_map(|c| {
+            let s = c.schema.as_ref()?;
+            Some((c.topic.clone(), serde_json::from_slice(&s.data).unwrap()))
+        })
+        .collect();
+    let layout: serde_json::Value =
+        serde_json::from_str(include_str!("../../../../docs/foxglove-layout.json")).unwrap();
+    let mut paths = Vec::new();
+    for (id, cfg) in layout["configById"].as_object().unwrap() {
+        for p in cfg["paths"].as_array().into_iter().flatten() {
+            paths.push((id.clone(), p["value"].as_str().unwrap().to_string()));
+        }
+        if let Some(t) = cfg["topicToRender"].as_str() {
+            assert!(schemas.contains_key(t), "{id}: no topic {t}");
+            assert_eq!(schemas[t]["title"], "foxglove.Log");
+        }
+    }
+    assert!(paths.len() >= 8, "{paths:?}");
+    for (id, p) in paths {
+        // `/limits/envelope.upper_m_s`: the topic, then fields.
+        let (topic, fields) = p.split_once('.').unwrap();
+        let mut s = schemas
+            .get(topic)
+            .unwrap_or_else(|| panic!("{id}: no topic {topic}"));
+        for f in fields.split('.') {
+            s = &s["properties"][f];
+            assert!(!s.is_null(), "{id}: {p}: no field {f}");
+        }
+        assert!(
+            ["number", "integer", "string"].contains(&s["type"].as_str().unwrap_or("")),
+            "{id}: {p} is not a plottable value: {s}"
+        );
+    }
 }
 
 /// A file of small chunks, like a long run's (one chunk per second).

@@ -13,14 +13,15 @@ use std::time::{Duration, Instant};
 
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, Writer};
-use serde_json::{json, Value};
-use sledge_core::model::demands;
-use sledge_protocol::{DeviceMessage, Mode, Telemetry, PROTOCOL_VERSION, SCHEMA_FINGERPRINT};
+use sledge_protocol::{DeviceMessage, Telemetry, PROTOCOL_VERSION, SCHEMA_FINGERPRINT};
 use tokio_util::sync::CancellationToken;
 
-use super::schemas::{self as sch, RAW_ENCODING};
+use super::json::JsonType;
+use super::schemas::{self as sch, Time, RAW_ENCODING};
 use super::{topics, RecordError};
-use crate::link::{LinkCounters, Tap};
+use crate::eval::StepOutcome;
+use crate::link::{HostClock, LinkEvent, Tap};
+use crate::live::{LiveFeed, LiveView};
 
 /// How often chunks are closed and synced to disk.
 pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
@@ -64,8 +65,13 @@ enum Item {
         message: String,
     },
     SetPeriod(u32),
-    /// The runner's record of one step (JSON), so a cut file keeps them.
-    Step(Value),
+    /// Feed the live view from now on.
+    Live(Arc<LiveView>),
+    /// The runner's record of one step, so a cut file keeps them.
+    Step {
+        host_time_ns: u64,
+        outcome: StepOutcome,
+    },
     Finish(mpsc::Sender<Result<PathBuf, RecordError>>),
 }
 
@@ -73,6 +79,7 @@ enum Item {
 /// link's tap; [`Recorder::finish`] writes the summary and index.
 pub struct Recorder {
     tx: mpsc::Sender<Item>,
+    clock: HostClock,
     join: Option<JoinHandle<()>>,
     path: PathBuf,
     failure: Arc<Failure>,
@@ -95,29 +102,38 @@ impl Failure {
 
 /// Cheap sender for the link's tap.
 #[derive(Clone)]
-pub struct RecorderTap(mpsc::Sender<Item>, Arc<Failure>);
+pub struct RecorderTap(mpsc::Sender<Item>, HostClock, Arc<Failure>);
 
 impl RecorderTap {
     /// Resolves with the error once writing the recording has failed.
     pub async fn failed(&self) -> String {
-        self.1.token.cancelled().await;
-        self.1.message.get().cloned().unwrap_or_default()
+        self.2.token.cancelled().await;
+        self.2.message.get().cloned().unwrap_or_default()
     }
 
     /// The writer's first error, if any.
     pub fn failure(&self) -> Option<String> {
-        self.1.message.get().cloned()
+        self.2.message.get().cloned()
     }
 
     pub fn tap(&self, t: Tap) {
         // A dead writer thread has already reported its error on finish.
         self.0.send(Item::Tap(t)).ok();
     }
-    /// Records the outcome of one plan step on `/steps`.
-    pub fn step(&self, outcome: Value) {
-        self.0.send(Item::Step(outcome)).ok();
+    /// Records the outcome of one plan step on `/steps`, stamped now.
+    // `clone`, not a copy: the outcome need not stay `Copy`.
+    #[allow(clippy::clone_on_copy)]
+    pub fn step(&self, outcome: &StepOutcome) {
+        self.0
+            .send(Item::Step {
+                host_time_ns: self.1.now_ns(),
+                outcome: outcome.clone(),
+            })
+            .ok();
     }
 
+    /// A line on `/events`, stamped with the device time of the last frame
+    /// received before this call (items reach the writer in call order).
     pub fn log(&self, level: u8, name: &str, message: &str) {
         self.0
             .send(Item::Log {
@@ -185,8 +201,15 @@ impl Recorder {
             256 * 1024,
             SharedFile(file.clone()),
         ))?;
+        let clock = HostClock::default();
         let failure = Arc::new(Failure::default());
-        let mut state = WriterState::new(writer, file, path.to_path_buf(), failure.clone())?;
+        let mut state = WriterState::new(
+            writer,
+            file,
+            path.to_path_buf(),
+            clock.now_ns(),
+            failure.clone(),
+        )?;
         let (tx, rx) = mpsc::channel::<Item>();
         let join = std::thread::Builder::new()
             .name("mcap-writer".into())
@@ -194,6 +217,7 @@ impl Recorder {
             .map_err(|e| RecordError::io(path, e))?;
         Ok(Recorder {
             tx,
+            clock,
             join: Some(join),
             path: path.to_path_buf(),
             failure,
@@ -205,7 +229,7 @@ impl Recorder {
     }
 
     pub fn tap(&self) -> RecorderTap {
-        RecorderTap(self.tx.clone(), self.failure.clone())
+        RecorderTap(self.tx.clone(), self.clock, self.failure.clone())
     }
 
     pub fn metadata(&self, name: &str, map: BTreeMap<String, String>) {
@@ -229,6 +253,11 @@ impl Recorder {
 
     pub fn log(&self, level: u8, name: &str, message: &str) {
         self.tap().log(level, name, message)
+    }
+
+    /// Serves everything written from now on on `view` too.
+    pub fn set_live(&self, view: Arc<LiveView>) {
+        self.tx.send(Item::Live(view)).ok();
     }
 
     /// Writes the summary; the file is complete and indexed afterwards.
@@ -261,46 +290,73 @@ impl Drop for Recorder {
     }
 }
 
+/// One typed JSON channel of the file.
+struct Typed<T> {
+    id: u16,
+    ty: JsonType<T>,
+}
+
+/// A JSON channel as advertised (file or live view).
+#[derive(Debug, Clone)]
+pub struct ChannelSpec {
+    /// Channel id in the file.
+    pub id: u16,
+    pub topic: String,
+    pub schema_name: String,
+    /// The JSON Schema, serialised.
+    pub schema: Vec<u8>,
+}
+
+impl<T: serde::Serialize + schemars::JsonSchema> Typed<T> {
+    fn add<W: Write + Seek>(
+        w: &mut Writer<W>,
+        specs: &mut Vec<ChannelSpec>,
+        topic: &str,
+        schema_name: &str,
+    ) -> Result<Self, RecordError> {
+        let ty = JsonType::<T>::new(schema_name);
+        let schema =
+            serde_json::to_vec(&ty.schema).map_err(|e| RecordError::Json(e.to_string()))?;
+        let s = w.add_schema(&ty.name, "jsonschema", &schema)?;
+        let id = w.add_channel(s, topic, "json", &BTreeMap::new())?;
+        specs.push(ChannelSpec {
+            id,
+            topic: topic.into(),
+            schema_name: ty.name.clone(),
+            schema,
+        });
+        Ok(Typed { id, ty })
+    }
+}
+
+/// The decoded (JSON) channels every recording has, with their schemas.
+pub fn json_channel_specs() -> Result<Vec<ChannelSpec>, RecordError> {
+    let mut w = Writer::new(std::io::Cursor::new(Vec::new()))?;
+    let mut specs = Vec::new();
+    Channels::new(&mut w, &mut specs)?;
+    Ok(specs)
+}
+
+/// The decoded channels. Adding one: a field here, a `Typed::add` line in
+/// [`Channels::new`], a message type in `schemas`; the live view serves it
+/// too.
 struct Channels {
     raw_rx: u16,
     raw_tx: u16,
-    telemetry: u16,
-    state: u16,
-    events: u16,
-    link: u16,
-    commands: u16,
-    reference: u16,
-    envelope: u16,
-    steps: u16,
+    telemetry: Typed<sch::TelemetryMsg>,
+    state: Typed<sch::StateMsg>,
+    events: Typed<sch::LogMsg>,
+    link: Typed<sch::LinkMsg>,
+    commands: Typed<sch::CommandMsg>,
+    envelope: Typed<sch::EnvelopeMsg>,
+    steps: Typed<sch::StepMsg>,
 }
 
-struct WriterState {
-    writer: Option<Writer<BufWriter<SharedFile>>>,
-    file: Arc<File>,
-    path: PathBuf,
-    ch: Channels,
-    period_us: u32,
-    /// host_ns − device_ns, set by the first telemetry after (re)connect.
-    offset_ns: Option<i128>,
-    last_state: Option<(u8, u8, u8, u8)>,
-    last_flush: Instant,
-    error: Option<RecordError>,
-    last_counters: LinkCounters,
-    telemetry_seen: u32,
-    failure: Arc<Failure>,
-}
-
-impl WriterState {
-    fn new(
-        mut w: Writer<BufWriter<SharedFile>>,
-        file: Arc<File>,
-        path: PathBuf,
-        failure: Arc<Failure>,
+impl Channels {
+    fn new<W: Write + Seek>(
+        w: &mut Writer<W>,
+        specs: &mut Vec<ChannelSpec>,
     ) -> Result<Self, RecordError> {
-        let json_schema = |w: &mut Writer<_>, v: Value| -> Result<u16, RecordError> {
-            let name = v["title"].as_str().unwrap_or("object").to_string();
-            Ok(w.add_schema(&name, "jsonschema", v.to_string().as_bytes())?)
-        };
         let mut meta = BTreeMap::new();
         meta.insert("protocol_version".into(), PROTOCOL_VERSION.to_string());
         meta.insert(
@@ -311,73 +367,181 @@ impl WriterState {
             "format".into(),
             "exact wire bytes of one frame: COBS(header|postcard|crc16) 0x00".into(),
         );
-        let raw_rx = w.add_channel(0, topics::RAW_RX, RAW_ENCODING, &meta)?;
-        let raw_tx = w.add_channel(0, topics::RAW_TX, RAW_ENCODING, &meta)?;
-        let none = BTreeMap::new();
-        let s = json_schema(&mut w, sch::telemetry_schema())?;
-        let telemetry = w.add_channel(s, topics::TELEMETRY, "json", &none)?;
-        let s = json_schema(&mut w, sch::state_schema())?;
-        let state = w.add_channel(s, topics::STATE, "json", &none)?;
-        let log = json_schema(&mut w, sch::log_schema())?;
-        let events = w.add_channel(log, topics::EVENTS, "json", &none)?;
-        let s = json_schema(&mut w, link_schema())?;
-        let link = w.add_channel(s, topics::LINK, "json", &none)?;
-        let s = json_schema(
-            &mut w,
-            sch::object_schema(
-                "sledge.Command",
-                &[("seq", "integer"), ("command", "string")],
-            ),
-        )?;
-        let commands = w.add_channel(s, topics::COMMANDS, "json", &none)?;
-        let s = json_schema(
-            &mut w,
-            sch::object_schema("sledge.SpeedReference", &[("speed_m_s", "number")]),
-        )?;
-        let reference = w.add_channel(s, topics::REFERENCE, "json", &none)?;
-        let s = json_schema(
-            &mut w,
-            sch::object_schema(
-                "sledge.Envelope",
-                &[
-                    ("cruise_m_s", "number"),
-                    ("upper_m_s", "number"),
-                    ("lower_m_s", "number"),
-                    ("clamp_max_m_s", "number"),
-                ],
-            ),
-        )?;
-        let envelope = w.add_channel(s, topics::ENVELOPE, "json", &none)?;
-        let s = json_schema(
-            &mut w,
-            sch::object_schema(
-                "sledge.StepOutcome",
-                &[("step", "integer"), ("reply", "string")],
-            ),
-        )?;
-        let steps = w.add_channel(s, topics::STEPS, "json", &none)?;
-        Ok(WriterState {
-            writer: Some(w),
-            file,
-            path,
-            ch: Channels {
-                raw_rx,
-                raw_tx,
-                telemetry,
-                state,
-                events,
-                link,
-                commands,
-                reference,
-                envelope,
-                steps,
-            },
+        meta.insert(
+            "publish_time".into(),
+            "host wall clock when the frame was received (rx) or sent (tx)".into(),
+        );
+        Ok(Channels {
+            raw_rx: w.add_channel(0, topics::RAW_RX, RAW_ENCODING, &meta)?,
+            raw_tx: w.add_channel(0, topics::RAW_TX, RAW_ENCODING, &meta)?,
+            telemetry: Typed::add(w, specs, topics::TELEMETRY, "sledge.Telemetry")?,
+            state: Typed::add(w, specs, topics::STATE, "sledge.State")?,
+            events: Typed::add(w, specs, topics::EVENTS, "foxglove.Log")?,
+            link: Typed::add(w, specs, topics::LINK, "sledge.LinkEvent")?,
+            commands: Typed::add(w, specs, topics::COMMANDS, "sledge.Command")?,
+            envelope: Typed::add(w, specs, topics::ENVELOPE, "sledge.Envelope")?,
+            steps: Typed::add(w, specs, topics::STEPS, "sledge.StepOutcome")?,
+        })
+    }
+}
+
+/// The file's one time base: device time (tick × control period) anchored
+/// at the recording's wall-clock start. Host-originated
+/// messages take the device time of the last frame received before them
+/// (the writer sees items in the order they happened).
+struct DeviceClock {
+    period_us: u32,
+    /// log time − device time, ns; set by the first ticked frame after a
+    /// (re)connect or a `Hello`.
+    offset_ns: Option<i128>,
+    /// Log time of the last frame; before any, the recording's start.
+    last_ns: u64,
+    /// A frame has set the anchor once.
+    anchored: bool,
+}
+
+impl DeviceClock {
+    fn new(start_ns: u64) -> Self {
+        DeviceClock {
             period_us: DEFAULT_PERIOD_US,
             offset_ns: None,
+            last_ns: start_ns,
+            anchored: false,
+        }
+    }
+
+    /// Device time of `tick` received at `host_ns`. A new anchor never
+    /// lands before the last time written (a board reset or reconnect
+    /// continues the timeline, it does not go back).
+    fn tick(&mut self, tick: u32, host_ns: u64) -> u64 {
+        let device_ns = i128::from(tick) * i128::from(self.period_us) * 1000;
+        let last = self.last_ns;
+        let first = !self.anchored;
+        self.anchored = true;
+        // The first frame lands on the recording's wall-clock start (so the
+        // file spans exactly the device time of the run); later anchors on
+        // the host clock of their frame, never before what was written.
+        let offset = *self.offset_ns.get_or_insert_with(|| {
+            let at = if first { last } else { host_ns.max(last) };
+            i128::from(at) - device_ns
+        });
+        let t = (device_ns + offset).clamp(0, i128::from(u64::MAX)) as u64;
+        self.last_ns = self.last_ns.max(t);
+        t
+    }
+
+    fn reanchor(&mut self) {
+        self.offset_ns = None;
+    }
+
+    /// For a message without a tick of its own.
+    fn now(&self) -> u64 {
+        self.last_ns
+    }
+}
+
+/// The MCAP writer with the per-channel bookkeeping.
+struct Out {
+    writer: Option<Writer<BufWriter<SharedFile>>>,
+    /// The live view, fed every message as it is written.
+    live: Option<LiveFeed>,
+    /// Last log time per channel id: log times never go back on a channel.
+    last_log: Vec<u64>,
+    buf: Vec<u8>,
+}
+
+impl Out {
+    fn write(
+        &mut self,
+        channel_id: u16,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        data: &[u8],
+    ) -> Result<(), RecordError> {
+        let Some(w) = self.writer.as_mut() else {
+            return Err(RecordError::WriterGone);
+        };
+        let i = usize::from(channel_id);
+        if self.last_log.len() <= i {
+            self.last_log.resize(i + 1, 0);
+        }
+        let log_time = log_time.max(self.last_log[i]);
+        self.last_log[i] = log_time;
+        if let Some(live) = self.live.as_mut() {
+            live.log(channel_id, log_time, data);
+        }
+        w.write_to_known_channel(
+            &MessageHeader {
+                channel_id,
+                sequence,
+                log_time,
+                publish_time,
+            },
+            data,
+        )?;
+        Ok(())
+    }
+
+    fn json<T: serde::Serialize + schemars::JsonSchema>(
+        &mut self,
+        ch: &Typed<T>,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        msg: &T,
+    ) -> Result<(), RecordError> {
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        let r = ch
+            .ty
+            .encode(msg, &mut buf)
+            .map_err(|e| RecordError::Json(e.to_string()))
+            .and_then(|()| self.write(ch.id, sequence, log_time, publish_time, &buf));
+        self.buf = buf;
+        r
+    }
+}
+
+struct WriterState {
+    out: Out,
+    file: Arc<File>,
+    path: PathBuf,
+    ch: Channels,
+    specs: Vec<ChannelSpec>,
+    clock: DeviceClock,
+    last_state: Option<(u8, u8, u8, u8)>,
+    last_flush: Instant,
+    error: Option<RecordError>,
+    telemetry_seen: u32,
+    failure: Arc<Failure>,
+}
+
+impl WriterState {
+    fn new(
+        mut w: Writer<BufWriter<SharedFile>>,
+        file: Arc<File>,
+        path: PathBuf,
+        start_ns: u64,
+        failure: Arc<Failure>,
+    ) -> Result<Self, RecordError> {
+        let mut specs = Vec::new();
+        let ch = Channels::new(&mut w, &mut specs)?;
+        Ok(WriterState {
+            specs,
+            out: Out {
+                live: None,
+                writer: Some(w),
+                last_log: Vec::new(),
+                buf: Vec::with_capacity(1024),
+            },
+            file,
+            path,
+            ch,
+            clock: DeviceClock::new(start_ns),
             last_state: None,
             last_flush: Instant::now(),
             error: None,
-            last_counters: LinkCounters::default(),
             telemetry_seen: 0,
             failure,
         })
@@ -424,7 +588,7 @@ impl WriterState {
 
     fn flush(&mut self) -> Result<(), RecordError> {
         self.last_flush = Instant::now();
-        if let Some(w) = self.writer.as_mut() {
+        if let Some(w) = self.out.writer.as_mut() {
             w.flush()?;
             self.file
                 .sync_data()
@@ -437,7 +601,7 @@ impl WriterState {
         if let Some(e) = self.error.take() {
             return Err(e);
         }
-        if let Some(mut w) = self.writer.take() {
+        if let Some(mut w) = self.out.writer.take() {
             w.finish()?;
             let mut inner = w.into_inner();
             inner.flush().map_err(|e| RecordError::io(&self.path, e))?;
@@ -448,48 +612,15 @@ impl WriterState {
         Ok(self.path.clone())
     }
 
-    fn write(
+    fn log(
         &mut self,
-        channel_id: u16,
-        sequence: u32,
         log_time: u64,
-        publish_time: u64,
-        data: &[u8],
+        level: u8,
+        name: &str,
+        message: String,
     ) -> Result<(), RecordError> {
-        let Some(w) = self.writer.as_mut() else {
-            return Err(RecordError::WriterGone);
-        };
-        w.write_to_known_channel(
-            &MessageHeader {
-                channel_id,
-                sequence,
-                log_time,
-                publish_time,
-            },
-            data,
-        )?;
-        Ok(())
-    }
-
-    fn write_json(
-        &mut self,
-        channel_id: u16,
-        sequence: u32,
-        log_time: u64,
-        publish_time: u64,
-        v: &Value,
-    ) -> Result<(), RecordError> {
-        let data = serde_json::to_vec(v).map_err(|e| RecordError::Json(e.to_string()))?;
-        self.write(channel_id, sequence, log_time, publish_time, &data)
-    }
-
-    /// Device tick on the host clock.
-    fn device_time(&mut self, tick: u32, host_ns: u64) -> u64 {
-        let device_ns = i128::from(tick) * i128::from(self.period_us) * 1000;
-        let offset = *self
-            .offset_ns
-            .get_or_insert(i128::from(host_ns) - device_ns);
-        (device_ns + offset).max(0) as u64
+        let m = sch::LogMsg::new(Time::from_ns(log_time), level, name, message);
+        self.out.json(&self.ch.events, 0, log_time, log_time, &m)
     }
 
     fn handle(&mut self, item: Item) -> Result<(), RecordError> {
@@ -500,36 +631,35 @@ impl WriterState {
                 frame,
             }) => {
                 let seq = frame.map(|f| u32::from(f.header.seq)).unwrap_or(0);
-                let publish = match frame.map(|f| f.message) {
-                    Some(DeviceMessage::Telemetry(t)) => self.device_time(t.tick, host_time_ns),
-                    Some(DeviceMessage::Event(e)) => self.device_time(e.tick, host_time_ns),
-                    _ => host_time_ns,
+                let message = frame.map(|f| f.message);
+                let t = match message {
+                    Some(DeviceMessage::Telemetry(t)) => self.clock.tick(t.tick, host_time_ns),
+                    Some(DeviceMessage::Event(e)) => self.clock.tick(e.tick, host_time_ns),
+                    _ => self.clock.now(),
                 };
-                self.write(self.ch.raw_rx, seq, host_time_ns, publish, &raw)?;
-                match frame.map(|f| f.message) {
-                    Some(DeviceMessage::Telemetry(t)) => {
-                        self.telemetry(seq, host_time_ns, publish, &t)?
+                self.out.write(self.ch.raw_rx, seq, t, host_time_ns, &raw)?;
+                match message {
+                    Some(DeviceMessage::Telemetry(tm)) => {
+                        self.telemetry(seq, t, host_time_ns, &tm)?
                     }
                     Some(DeviceMessage::Event(e)) => {
-                        let msg = format!("{:?}", e.kind);
-                        let v = sch::log_json(publish, sch::event_level(&e), "device", &msg);
-                        self.write_json(self.ch.events, seq, host_time_ns, publish, &v)?;
+                        let m = sch::LogMsg::new(
+                            Time::from_ns(t),
+                            sch::event_level(&e),
+                            "device",
+                            sch::json_text(&e.kind),
+                        );
+                        self.out.json(&self.ch.events, seq, t, host_time_ns, &m)?;
                     }
                     Some(DeviceMessage::Hello(h)) => {
-                        self.period_us = h.control_period_us.max(1);
-                        self.offset_ns = None;
-                        let v =
-                            sch::log_json(host_time_ns, sch::LOG_INFO, "device", &format!("{h:?}"));
-                        self.write_json(self.ch.events, seq, host_time_ns, host_time_ns, &v)?;
+                        self.clock.period_us = h.control_period_us.max(1);
+                        self.clock.reanchor();
+                        let text = format!("Hello {}", sch::json_text(&h));
+                        self.log(t, sch::LOG_INFO, "device", text)?;
                     }
                     Some(DeviceMessage::Nack(n)) => {
-                        let v = sch::log_json(
-                            host_time_ns,
-                            sch::LOG_WARNING,
-                            "device",
-                            &format!("Nack seq {}: {:?}", n.seq, n.reason),
-                        );
-                        self.write_json(self.ch.events, seq, host_time_ns, host_time_ns, &v)?;
+                        let text = format!("Nack of seq {}: {}", n.seq, sch::json_text(&n.reason));
+                        self.log(t, sch::LOG_WARNING, "device", text)?;
                     }
                     Some(DeviceMessage::Ack(_)) | None => {}
                 }
@@ -540,36 +670,44 @@ impl WriterState {
                 seq,
                 message,
             }) => {
-                self.write(self.ch.raw_tx, seq.into(), host_time_ns, host_time_ns, &raw)?;
-                let v = json!({"seq": seq, "command": format!("{message:?}")});
-                self.write_json(self.ch.commands, seq.into(), host_time_ns, host_time_ns, &v)?;
+                let t = self.clock.now();
+                self.out
+                    .write(self.ch.raw_tx, seq.into(), t, host_time_ns, &raw)?;
+                let m = sch::CommandMsg {
+                    timestamp: Time::from_ns(t),
+                    sent_time: Time::from_ns(host_time_ns),
+                    seq,
+                    message: message.into(),
+                };
+                self.out
+                    .json(&self.ch.commands, seq.into(), t, host_time_ns, &m)?;
             }
             Item::Tap(Tap::Event {
                 host_time_ns,
                 event,
                 counters,
             }) => {
-                self.last_counters = counters;
-                if matches!(event, crate::link::LinkEvent::Reconnected { .. }) {
-                    self.offset_ns = None;
+                if matches!(event, LinkEvent::Reconnected { .. }) {
+                    self.clock.reanchor();
                 }
-                let mut v =
-                    serde_json::to_value(&event).map_err(|e| RecordError::Json(e.to_string()))?;
-                v["counters"] =
-                    serde_json::to_value(counters).map_err(|e| RecordError::Json(e.to_string()))?;
-                self.write_json(self.ch.link, 0, host_time_ns, host_time_ns, &v)?;
+                let t = self.clock.now();
                 let level = match event {
-                    crate::link::LinkEvent::BadFrame { .. } => sch::LOG_WARNING,
-                    crate::link::LinkEvent::Retry { .. } => sch::LOG_WARNING,
-                    crate::link::LinkEvent::Reconnected { .. } => sch::LOG_INFO,
+                    LinkEvent::BadFrame { .. } | LinkEvent::Retry { .. } => sch::LOG_WARNING,
+                    LinkEvent::Reconnected { .. } => sch::LOG_INFO,
                     _ => sch::LOG_ERROR,
                 };
-                let text = v["event"].as_str().unwrap_or("link").to_string();
-                let log = sch::log_json(host_time_ns, level, "link", &format!("{text}: {v}"));
-                self.write_json(self.ch.events, 0, host_time_ns, host_time_ns, &log)?;
+                let text = sch::json_text(&event);
+                let m = sch::LinkMsg {
+                    timestamp: Time::from_ns(t),
+                    host_time: Time::from_ns(host_time_ns),
+                    event,
+                    counters,
+                };
+                self.out.json(&self.ch.link, 0, t, host_time_ns, &m)?;
+                self.log(t, level, "link", text)?;
             }
             Item::Metadata(name, metadata) => {
-                if let Some(w) = self.writer.as_mut() {
+                if let Some(w) = self.out.writer.as_mut() {
                     w.write_metadata(&Metadata { name, metadata })?;
                 }
             }
@@ -578,11 +716,11 @@ impl WriterState {
                 media_type,
                 data,
             } => {
-                let now = crate::link::HostClock::default().now_ns();
-                if let Some(w) = self.writer.as_mut() {
+                let t = self.clock.now();
+                if let Some(w) = self.out.writer.as_mut() {
                     w.attach(&Attachment {
-                        log_time: now,
-                        create_time: now,
+                        log_time: t,
+                        create_time: HostClock::default().now_ns(),
                         name,
                         media_type,
                         data: std::borrow::Cow::Owned(data),
@@ -594,15 +732,23 @@ impl WriterState {
                 name,
                 message,
             } => {
-                let now = crate::link::HostClock::default().now_ns();
-                let v = sch::log_json(now, level, &name, &message);
-                self.write_json(self.ch.events, 0, now, now, &v)?;
+                let t = self.clock.now();
+                self.log(t, level, &name, message)?;
             }
-            Item::SetPeriod(p) => self.period_us = p.max(1),
-            Item::Step(v) => {
-                let now = crate::link::HostClock::default().now_ns();
-                let seq = v["step"].as_u64().unwrap_or(0) as u32;
-                self.write_json(self.ch.steps, seq, now, now, &v)?;
+            Item::SetPeriod(p) => self.clock.period_us = p.max(1),
+            Item::Live(view) => self.out.live = Some(view.feed(&self.specs)),
+            Item::Step {
+                host_time_ns,
+                outcome,
+            } => {
+                let t = self.clock.now();
+                let seq = outcome.step;
+                let m = sch::StepMsg {
+                    timestamp: Time::from_ns(t),
+                    host_time: Time::from_ns(host_time_ns),
+                    outcome,
+                };
+                self.out.json(&self.ch.steps, seq, t, host_time_ns, &m)?;
             }
             // Handled in `run`.
             Item::Finish(_) => {}
@@ -613,63 +759,36 @@ impl WriterState {
     fn telemetry(
         &mut self,
         seq: u32,
-        log_time: u64,
-        publish: u64,
-        t: &Telemetry,
+        t: u64,
+        host_time_ns: u64,
+        tm: &Telemetry,
     ) -> Result<(), RecordError> {
-        let v = sch::telemetry_json(t, self.period_us);
-        self.write_json(self.ch.telemetry, seq, log_time, publish, &v)?;
+        let ts = Time::from_ns(t);
+        let m = sch::TelemetryMsg::new(tm, ts, Time::from_ns(host_time_ns));
+        self.out
+            .json(&self.ch.telemetry, seq, t, host_time_ns, &m)?;
         let key = (
-            t.state as u8,
-            t.mode as u8,
-            t.controller as u8,
-            t.target_slot,
+            tm.state as u8,
+            tm.mode as u8,
+            tm.controller as u8,
+            tm.target_slot,
         );
         if self.last_state != Some(key) {
             self.last_state = Some(key);
-            let v = sch::state_json(t);
-            self.write_json(self.ch.state, seq, log_time, publish, &v)?;
+            let m = sch::StateMsg {
+                timestamp: ts,
+                state: tm.state,
+                mode: tm.mode,
+                controller: tm.controller,
+                target_slot: tm.target_slot,
+            };
+            self.out.json(&self.ch.state, seq, t, host_time_ns, &m)?;
         }
-        let r = json!({"speed_m_s": f64::from(t.speed_setpoint_um_s) / 1e6});
-        self.write_json(self.ch.reference, seq, log_time, publish, &r)?;
         if self.telemetry_seen.is_multiple_of(ENVELOPE_EVERY) {
-            let e = envelope_json(t);
-            self.write_json(self.ch.envelope, seq, log_time, publish, &e)?;
+            let m = sch::EnvelopeMsg::new(tm, ts);
+            self.out.json(&self.ch.envelope, seq, t, host_time_ns, &m)?;
         }
         self.telemetry_seen = self.telemetry_seen.wrapping_add(1);
         Ok(())
     }
-}
-
-/// Requirement lines for a plot: cruise ± the oscillation demand in the
-/// direction of travel, and the clamp speed limit.
-fn envelope_json(t: &Telemetry) -> Value {
-    let cruise = match t.mode {
-        Mode::Fast => demands::FAST_SPEED_M_S,
-        Mode::Slow => demands::SLOW_SPEED_M_S,
-    };
-    let sign = if t.speed_setpoint_um_s < 0 { -1.0 } else { 1.0 };
-    json!({
-        "cruise_m_s": sign * cruise,
-        "upper_m_s": sign * cruise * (1.0 + demands::OSCILLATION_MAX_FRACTION),
-        "lower_m_s": sign * cruise * (1.0 - demands::OSCILLATION_MAX_FRACTION),
-        "clamp_max_m_s": sign * demands::CLAMP_SPEED_MAX_M_S,
-    })
-}
-
-fn link_schema() -> Value {
-    let mut props = serde_json::Map::new();
-    props.insert("event".into(), json!({"type": "string"}));
-    let counters: serde_json::Map<String, Value> = serde_json::to_value(LinkCounters::default())
-        .ok()
-        .and_then(|v| v.as_object().cloned())
-        .unwrap_or_default()
-        .into_iter()
-        .map(|(k, _)| (k, json!({"type": "integer"})))
-        .collect();
-    props.insert(
-        "counters".into(),
-        json!({"type": "object", "properties": counters}),
-    );
-    json!({"title": "sledge.LinkEvent", "type": "object", "properties": props})
 }

@@ -1,106 +1,244 @@
-//! JUnit XML for CI: a test case per run, measurements as properties.
+//! JUnit XML for CI, valid against the Jenkins xUnit plugin's `junit-10.xsd`
+//! (shipped in `tests/xsd/`): one suite named after the campaign, one test
+//! case per run (`classname` = sequence.controller), `time` on every suite
+//! and case, the failure reason and the measurement table in the element
+//! body and in `system-out` (GitLab and Jenkins show the body, not the
+//! `message` attribute).
 
-use quick_junit::{NonSuccessKind, Property, Report, TestCase, TestCaseStatus, TestSuite};
+use std::io;
 
-use super::problems;
-use crate::eval::{RunResult, Verdict};
+use quick_xml::events::{BytesDecl, BytesText, Event};
+use quick_xml::Writer;
+
+use super::{iso8601, problems, table, ReportRun, Session};
+use crate::eval::Verdict;
 
 #[derive(Debug, thiserror::Error)]
 #[error("cannot write JUnit XML: {0}")]
-pub struct JUnitError(#[from] quick_junit::SerializeError);
+pub struct JUnitError(#[from] io::Error);
 
-/// Six decimals at most, trailing zeros dropped: no float noise in CI logs.
-fn number(v: f64) -> String {
-    let s = format!("{v:.6}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
-    if s == "-0" {
-        "0".to_string()
-    } else {
-        s.to_string()
-    }
+/// Seconds with millisecond precision, as the XSD's `SUREFIRE_TIME` allows.
+fn seconds(s: f64) -> String {
+    format!("{:.3}", if s.is_finite() && s > 0.0 { s } else { 0.0 })
 }
 
-fn limits_text(low: Option<f64>, high: Option<f64>) -> String {
-    match (low, high) {
-        (Some(l), Some(h)) => format!("[{}, {}]", number(l), number(h)),
-        (Some(l), None) => format!(">= {}", number(l)),
-        (None, Some(h)) => format!("<= {}", number(h)),
-        (None, None) => "no limit".to_string(),
-    }
+/// A run's time: wall clock when known, else the device time it covered.
+fn run_time(run: &ReportRun) -> f64 {
+    run.ctx.wall_s.or(run.ctx.device_s).unwrap_or(0.0)
 }
 
-/// One suite `suite_name`; fail → `<failure>`, error → `<error>`.
-pub fn to_junit(results: &[RunResult], suite_name: &str) -> Result<String, JUnitError> {
-    let mut suite = TestSuite::new(suite_name);
-    for r in results {
-        let status = match r.verdict {
-            Verdict::Pass => TestCaseStatus::success(),
-            Verdict::Fail | Verdict::Error => {
-                let kind = if r.verdict == Verdict::Fail {
-                    NonSuccessKind::Failure
-                } else {
-                    NonSuccessKind::Error
-                };
-                let mut status = TestCaseStatus::non_success(kind);
-                status.set_message(problems(r));
-                status.set_type(r.verdict.as_str());
-                status
+/// What a CI page shows for one run: verdict, problems, the table, paths.
+fn run_text(run: &ReportRun) -> String {
+    let r = &run.result;
+    let mut text = format!("{}: {}\n", r.plan.run_name, r.verdict.as_str());
+    let p = problems(r);
+    if !p.is_empty() {
+        text.push_str(&p);
+        text.push('\n');
+    }
+    text.push('\n');
+    text.push_str(&table::measurements_table(r, false));
+    text.push('\n');
+    for f in &r.findings {
+        text.push_str("finding: ");
+        text.push_str(f);
+        text.push('\n');
+    }
+    for n in &r.notes {
+        text.push_str("note: ");
+        text.push_str(n);
+        text.push('\n');
+    }
+    if let Some(p) = &run.ctx.recording {
+        text.push_str(&format!("recording: {}\n", p.display()));
+    }
+    if let Some(p) = &run.ctx.plot {
+        text.push_str(&format!("plot: {}\n", p.display()));
+    }
+    text
+}
+
+/// The report; `session.suite` names the suite (campaign or sequence).
+pub fn to_junit(runs: &[ReportRun], session: &Session) -> Result<String, JUnitError> {
+    let count = |v: Verdict| runs.iter().filter(|r| r.result.verdict == v).count();
+    let (tests, failures, errors) = (runs.len(), count(Verdict::Fail), count(Verdict::Error));
+    let total: f64 = runs.iter().map(run_time).sum();
+    let time = seconds(session.duration_s.max(total));
+    let mut w = Writer::new_with_indent(Vec::new(), b' ', 2);
+    w.write_event(Event::Decl(BytesDecl::new("1.0", Some("UTF-8"), None)))?;
+    let (tests, failures, errors) = (tests.to_string(), failures.to_string(), errors.to_string());
+    w.create_element("testsuites")
+        .with_attributes([
+            ("name", "sledge-bench"),
+            ("tests", tests.as_str()),
+            ("failures", failures.as_str()),
+            ("errors", errors.as_str()),
+            ("time", time.as_str()),
+        ])
+        .write_inner_content(|w| {
+            let timestamp = iso8601(session.started_unix_ns);
+            w.create_element("testsuite")
+                .with_attributes([
+                    ("name", session.suite.as_str()),
+                    ("tests", tests.as_str()),
+                    ("failures", failures.as_str()),
+                    ("errors", errors.as_str()),
+                    ("skipped", "0"),
+                    ("time", time.as_str()),
+                    ("timestamp", timestamp.as_str()),
+                    ("hostname", session.hostname.as_str()),
+                ])
+                .write_inner_content(|w| {
+                    w.create_element("properties").write_inner_content(|w| {
+                        for (k, v) in [
+                            ("tool", session.tool.name.as_str()),
+                            ("tool_version", session.tool.version.as_str()),
+                            ("git_revision", session.tool.git_revision.as_str()),
+                        ] {
+                            w.create_element("property")
+                                .with_attributes([("name", k), ("value", v)])
+                                .write_empty()?;
+                        }
+                        Ok(())
+                    })?;
+                    for run in runs {
+                        case(w, run)?;
+                    }
+                    Ok(())
+                })?;
+            Ok(())
+        })?;
+    let mut xml = String::from_utf8(w.into_inner()).map_err(io::Error::other)?;
+    xml.push('\n');
+    Ok(xml)
+}
+
+/// A report with one `<error>` case when the bench failed before it had
+/// any plan (bad campaign file): CI still gets a report saying why.
+pub fn junit_bench_error(suite: &str, why: &str, session: &Session) -> Result<String, JUnitError> {
+    let mut w = Writer::new_with_indent(Vec::new(), b' ', 2);
+    w.write_event(Event::Decl(BytesDecl::new("1.0", Some("UTF-8"), None)))?;
+    let time = seconds(session.duration_s);
+    let timestamp = iso8601(session.started_unix_ns);
+    w.create_element("testsuites")
+        .with_attributes([
+            ("name", "sledge-bench"),
+            ("tests", "1"),
+            ("failures", "0"),
+            ("errors", "1"),
+            ("time", time.as_str()),
+        ])
+        .write_inner_content(|w| {
+            w.create_element("testsuite")
+                .with_attributes([
+                    ("name", suite),
+                    ("tests", "1"),
+                    ("failures", "0"),
+                    ("errors", "1"),
+                    ("skipped", "0"),
+                    ("time", time.as_str()),
+                    ("timestamp", timestamp.as_str()),
+                    ("hostname", session.hostname.as_str()),
+                ])
+                .write_inner_content(|w| {
+                    w.create_element("testcase")
+                        .with_attributes([
+                            ("name", suite),
+                            ("classname", "sledge-bench"),
+                            ("time", time.as_str()),
+                        ])
+                        .write_inner_content(|w| {
+                            w.create_element("error")
+                                .with_attributes([("message", why), ("type", "error")])
+                                .write_text_content(BytesText::new(why))?;
+                            Ok(())
+                        })?;
+                    Ok(())
+                })?;
+            Ok(())
+        })?;
+    let mut xml = String::from_utf8(w.into_inner()).map_err(io::Error::other)?;
+    xml.push('\n');
+    Ok(xml)
+}
+
+fn case(w: &mut Writer<Vec<u8>>, run: &ReportRun) -> io::Result<()> {
+    let r = &run.result;
+    let classname = format!("{}.{}", r.plan.sequence.name(), r.plan.controller_name);
+    let time = seconds(run_time(run));
+    let text = run_text(run);
+    w.create_element("testcase")
+        .with_attributes([
+            ("name", r.plan.run_name.as_str()),
+            ("classname", classname.as_str()),
+            ("time", time.as_str()),
+        ])
+        .write_inner_content(|w| {
+            let element = match r.verdict {
+                Verdict::Pass => None,
+                Verdict::Fail => Some("failure"),
+                Verdict::Error => Some("error"),
+            };
+            if let Some(element) = element {
+                let message = problems(r);
+                w.create_element(element)
+                    .with_attributes([("message", message.as_str()), ("type", r.verdict.as_str())])
+                    .write_text_content(BytesText::new(&text))?;
             }
-        };
-        let mut case = TestCase::new(r.plan.run_name.as_str(), status);
-        case.set_classname(format!("sledge.{}", r.plan.sequence.name()));
-        case.add_property(Property::new("controller", r.plan.controller_name.as_str()));
-        for m in &r.measurements {
-            case.add_property(Property::new(
-                m.name.as_str(),
-                format!(
-                    "{} {} {} {}",
-                    number(m.value),
-                    m.unit,
-                    limits_text(m.low, m.high),
-                    m.verdict.as_str()
-                ),
-            ));
-        }
-        let out: Vec<String> = r
-            .findings
-            .iter()
-            .map(|f| format!("finding: {f}"))
-            .chain(r.notes.iter().cloned())
-            .collect();
-        if !out.is_empty() {
-            case.set_system_out(out.join("\n"));
-        }
-        suite.add_test_case(case);
-    }
-    let mut report = Report::new("sledge-bench");
-    report.add_test_suite(suite);
-    Ok(report.to_string()?)
+            w.create_element("system-out")
+                .write_text_content(BytesText::new(&text))?;
+            Ok(())
+        })?;
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::fixtures::three_runs;
+    use crate::report::fixtures::{session, three_runs};
 
     #[test]
-    fn one_case_per_run_with_failure_and_error() {
-        let runs: Vec<RunResult> = three_runs().into_iter().map(|r| r.0).collect();
-        let xml = to_junit(&runs, "campaign quick").unwrap();
+    fn one_case_per_run_with_failure_and_error_bodies() {
+        let runs = three_runs();
+        let xml = to_junit(&runs, &session()).unwrap();
         assert!(xml.starts_with("<?xml"), "{xml}");
         assert_eq!(xml.matches("<testcase ").count(), 3, "{xml}");
-        assert!(xml.contains(r#"tests="3""#), "{xml}");
-        assert!(xml.contains(r#"failures="1""#), "{xml}");
-        assert!(xml.contains(r#"errors="1""#), "{xml}");
+        assert!(
+            xml.contains(
+                r#"<testsuite name="campaign quick" tests="3" failures="1" errors="1" skipped="0""#
+            ),
+            "{xml}"
+        );
+        assert!(
+            !xml.contains(
+                "<testsuites name=\"sledge-bench\" tests=\"3\" failures=\"1\" errors=\"1\" skipped"
+            ),
+            "{xml}"
+        );
         assert_eq!(xml.matches("<failure").count(), 1);
         assert_eq!(xml.matches("<error").count(), 1);
-        // Properties carry value, unit, limit and verdict; text is escaped.
-        assert!(xml.contains(r#"name="travel_time[1-&gt;6]""#), "{xml}");
-        assert!(xml.contains("&lt;after&gt;"), "{xml}");
-        assert!(xml.contains("s &lt;= 0.8 pass"), "{xml}");
-        assert_eq!(number(2.1014999999999997), "2.1015");
-        assert_eq!(number(0.0), "0");
-        assert_eq!(number(-0.0000001), "0");
-        assert_eq!(number(10.0), "10");
+        assert!(
+            xml.contains(r#"timestamp="2026-12-17T08:00:00.000Z""#),
+            "{xml}"
+        );
+        assert!(xml.contains(r#"hostname="bench-host""#), "{xml}");
+        // The reason and the table are in the body; text is escaped.
+        let failure = &xml[xml.find("<failure").unwrap()..xml.find("</failure>").unwrap()];
+        assert!(failure.contains("oscillation[1-&gt;6]"), "{failure}");
+        assert!(failure.contains("travel_time[1-&gt;6]"), "{failure}");
+        let error = &xml[xml.find("<error").unwrap()..xml.find("</error>").unwrap()];
+        assert!(
+            error.contains("link lost &lt;after&gt; 3 retries"),
+            "{error}"
+        );
+        assert!(xml.contains("recording: rec/pass.mcap"), "{xml}");
+        // `time` on every suite and case.
+        assert_eq!(xml.matches(" time=\"").count(), 2 + 3, "{xml}");
+        assert!(
+            !xml.contains("<properties>\n      <property name=\"travel"),
+            "{xml}"
+        );
+        assert_eq!(seconds(6.12345), "6.123");
+        assert_eq!(seconds(f64::NAN), "0.000");
     }
 }

@@ -7,13 +7,108 @@ mod plot;
 mod progress;
 mod table;
 
-pub use json::{to_json, to_json_string};
-pub use junit::{to_junit, JUnitError};
+pub use json::{report_schema, to_json, to_json_string, Report, SCHEMA_PATH, SCHEMA_VERSION};
+pub use junit::{junit_bench_error, to_junit, JUnitError};
 pub use plot::{plot_file_name, speed_plot_svg, write_plot};
 pub use progress::Progress;
 pub use table::{measurements_table, summary_table};
 
-use crate::eval::{RunResult, Verdict};
+use std::path::PathBuf;
+
+use crate::eval::{RunData, RunResult, Verdict};
+
+/// The program that wrote a report.
+#[derive(
+    Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
+pub struct Tool {
+    pub name: String,
+    pub version: String,
+    /// Git revision the binary was built from (`unknown` outside a checkout).
+    pub git_revision: String,
+}
+
+impl Tool {
+    pub fn this() -> Tool {
+        let (version, git_revision) = crate::runner::host_version();
+        Tool {
+            name: "sledge-bench".into(),
+            version,
+            git_revision,
+        }
+    }
+}
+
+/// One bench session (a `run` or `replay` command): what the reports say
+/// about all runs together.
+#[derive(Debug, Clone)]
+pub struct Session {
+    /// Campaign name, or the sequence of a single run.
+    pub suite: String,
+    pub started_unix_ns: u64,
+    pub duration_s: f64,
+    pub hostname: String,
+    pub tool: Tool,
+}
+
+impl Session {
+    /// A session named `suite` that started at `started_unix_ns` and ends now.
+    pub fn ending_now(suite: &str, started_unix_ns: u64) -> Session {
+        let now = crate::link::HostClock::default().now_ns();
+        Session {
+            suite: suite.into(),
+            started_unix_ns,
+            duration_s: now.saturating_sub(started_unix_ns) as f64 / 1e9,
+            hostname: hostname(),
+            tool: Tool::this(),
+        }
+    }
+}
+
+/// This machine's name (kernel hostname), `localhost` if unreadable.
+pub fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .unwrap_or_else(|| "localhost".into())
+}
+
+/// Where a run's evidence is and how long it took.
+#[derive(Debug, Clone, Default)]
+pub struct RunContext {
+    /// The recording's file stem.
+    pub run_id: Option<String>,
+    pub recording: Option<PathBuf>,
+    pub plot: Option<PathBuf>,
+    pub started_unix_ns: Option<u64>,
+    /// Wall-clock duration, s.
+    pub wall_s: Option<f64>,
+    /// Device time covered by the telemetry, s.
+    pub device_s: Option<f64>,
+}
+
+impl RunContext {
+    /// The device time the run's telemetry covers.
+    pub fn device_time_s(result: &RunResult, data: &RunData) -> Option<f64> {
+        let first = data.telemetry.first()?.tick;
+        let last = data.telemetry.last()?.tick;
+        Some(f64::from(last.wrapping_sub(first)) * result.tick_s)
+    }
+}
+
+/// A judged run with its context: what the reports are made of.
+#[derive(Debug, Clone)]
+pub struct ReportRun {
+    pub result: RunResult,
+    pub ctx: RunContext,
+}
+
+/// `2026-12-17T08:57:52.872Z`.
+pub fn iso8601(unix_ns: u64) -> String {
+    crate::record::iso8601_utc(unix_ns)
+}
 
 /// The worst verdict over all runs (`Pass` for none).
 pub fn overall(results: &[RunResult]) -> Verdict {
@@ -43,8 +138,39 @@ pub(crate) mod fixtures {
     use crate::eval::{evaluate, Limits, RunData, RunResult};
     use crate::plan::{builtin, controller_preset};
 
+    /// The three runs of [`three_results`] with a context.
+    pub fn three_runs() -> Vec<super::ReportRun> {
+        let names = ["pass", "fail", "error"];
+        three_results()
+            .into_iter()
+            .zip(names)
+            .map(|((result, data), name)| super::ReportRun {
+                ctx: super::RunContext {
+                    run_id: Some(name.into()),
+                    recording: Some(format!("rec/{name}.mcap").into()),
+                    plot: Some(format!("rec/{name}.svg").into()),
+                    started_unix_ns: Some(1_797_494_400_000_000_000),
+                    wall_s: Some(1.5),
+                    device_s: super::RunContext::device_time_s(&result, &data),
+                },
+                result,
+            })
+            .collect()
+    }
+
+    pub fn session() -> super::Session {
+        super::Session {
+            suite: "campaign quick".into(),
+            // 2026-12-17T08:00:00Z
+            started_unix_ns: 1_797_494_400_000_000_000,
+            duration_s: 4.5,
+            hostname: "bench-host".into(),
+            tool: super::Tool::this(),
+        }
+    }
+
     /// A passing, a failing (25 % oscillation) and an erroring run.
-    pub fn three_runs() -> Vec<(RunResult, RunData)> {
+    pub fn three_results() -> Vec<(RunResult, RunData)> {
         let c = controller_preset("pi-anti-windup").unwrap();
         let pass = builtin("fast-travel", "pi-anti-windup", c)
             .unwrap()
@@ -83,7 +209,7 @@ mod tests {
 
     #[test]
     fn exit_codes_follow_the_worst_run() {
-        let runs: Vec<RunResult> = fixtures::three_runs().into_iter().map(|r| r.0).collect();
+        let runs: Vec<RunResult> = fixtures::three_results().into_iter().map(|r| r.0).collect();
         assert_eq!(
             runs.iter().map(|r| r.verdict).collect::<Vec<_>>(),
             [Verdict::Pass, Verdict::Fail, Verdict::Error]

@@ -373,7 +373,7 @@ pub fn write_plot(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::fixtures::three_runs;
+    use crate::report::fixtures::three_results;
 
     fn attr_points(svg: &str, class: &str) -> usize {
         let start = svg
@@ -413,7 +413,7 @@ mod tests {
 
     #[test]
     fn plot_is_an_svg_with_the_series_and_the_envelope() {
-        let (pass, mut data) = three_runs().remove(0);
+        let (pass, mut data) = three_results().remove(0);
         // Idle time before the judged moves is not plotted.
         let mut idle = data.telemetry[0];
         idle.tick = 0;
@@ -459,7 +459,7 @@ mod tests {
 
     #[test]
     fn violations_are_marked_and_points_decimated() {
-        let (fail, data) = three_runs().remove(1);
+        let (fail, data) = three_results().remove(1);
         let svg = speed_plot_svg(&fail, &data);
         assert!(svg.matches(r#"class="violation""#).count() > 10);
         assert!(
@@ -494,7 +494,7 @@ mod tests {
 
     #[test]
     fn empty_data_still_gives_an_svg() {
-        let (r, _) = three_runs().remove(2);
+        let (r, _) = three_results().remove(2);
         let svg = speed_plot_svg(&r, &RunData::default());
         xml_classes(&svg);
         assert!(!svg.contains("NaN"));
@@ -502,7 +502,7 @@ mod tests {
 
     #[test]
     fn file_name_is_safe() {
-        let (mut r, data) = three_runs().remove(0);
+        let (mut r, data) = three_results().remove(0);
         r.plan.run_name = "a/b c".into();
         assert_eq!(plot_file_name(&r), "a_b_c.svg");
         let dir = std::env::temp_dir().join(format!("sledge-plot-{}", std::process::id()));

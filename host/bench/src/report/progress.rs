@@ -94,7 +94,7 @@ impl Progress {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::fixtures::three_runs;
+    use crate::report::fixtures::three_results;
     use std::sync::{Arc, Mutex};
 
     #[derive(Clone, Default)]
@@ -111,7 +111,7 @@ mod tests {
 
     #[test]
     fn plain_lines_count_runs_and_give_verdicts() {
-        let runs = three_runs();
+        let runs = three_results();
         let out = Shared::default();
         let mut p = Progress::lines(runs.len(), Box::new(out.clone()));
         for (r, _) in &runs {

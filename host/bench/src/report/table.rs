@@ -132,11 +132,11 @@ pub fn measurements_table(result: &RunResult, color: bool) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::fixtures::three_runs;
+    use crate::report::fixtures::three_results;
 
     #[test]
     fn summary_lists_every_run_with_its_verdict() {
-        let runs: Vec<RunResult> = three_runs().into_iter().map(|r| r.0).collect();
+        let runs: Vec<RunResult> = three_results().into_iter().map(|r| r.0).collect();
         let text = summary_table(&runs, false);
         for r in &runs {
             assert!(text.contains(&r.plan.run_name), "{text}");
@@ -149,7 +149,7 @@ mod tests {
 
     #[test]
     fn measurement_table_shows_limits() {
-        let run = three_runs().remove(1).0;
+        let run = three_results().remove(1).0;
         let text = measurements_table(&run, false);
         assert!(text.contains("oscillation[1->6]"), "{text}");
         assert!(text.contains("travel_time[6->1]"), "{text}");

@@ -65,6 +65,7 @@ pub fn record_run(
         baud: sledge_virtual::DEFAULT_BAUD,
         virtual_seed: plan.plant_seed,
         campaign: campaign.clone(),
+        live: None,
     };
     if let Some(h) = &data.hello {
         rec.set_period_us(h.control_period_us);
@@ -122,9 +123,7 @@ pub fn record_run(
         }
     }
     for o in &data.step_outcomes {
-        if let Ok(v) = serde_json::to_value(o) {
-            tap.step(v);
-        }
+        tap.step(o);
     }
     let mut m = std::collections::BTreeMap::new();
     m.insert(
