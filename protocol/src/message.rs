@@ -180,6 +180,18 @@ pub enum DeviceKind {
     Board = 0,
     /// Simulated plant behind the same control core (honours `SimCommand`s).
     Virtual = 1,
+    /// The MSP430F149 image running in the emulator (`msp430-emu`) with
+    /// the simulated plant wired to its pins (honours `SimCommand`s).
+    /// Added last: recordings made before it still decode.
+    EmulatedBoard = 2,
+}
+
+impl DeviceKind {
+    /// Whether simulation commands (glass, faults, mass, angle) act on a
+    /// plant: the virtual device and the emulated board.
+    pub fn is_simulated(self) -> bool {
+        matches!(self, DeviceKind::Virtual | DeviceKind::EmulatedBoard)
+    }
 }
 
 /// Sent at boot and on `GetInfo`.

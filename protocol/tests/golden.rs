@@ -130,7 +130,10 @@ fn kind_table_is_pinned() {
 /// version bump), never an accident.
 #[test]
 fn schema_fingerprint_is_pinned() {
-    assert_eq!(SCHEMA_FINGERPRINT, 0x8cb0_88f6);
+    // v1 plus `DeviceKind::EmulatedBoard`, added as the last variant so
+    // that frames and recordings made before it still decode (no version
+    // bump: nothing older changes meaning).
+    assert_eq!(SCHEMA_FINGERPRINT, 0xe8dc_d3f3);
     assert!(SCHEMA_DESCRIPTION.starts_with("sledge-protocol v1;"));
 }
 

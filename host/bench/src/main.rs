@@ -98,6 +98,11 @@ enum Cmd {
         /// 10000; a campaign expands to at most 1000000 runs in all).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=i64::from(sledge_bench::campaign::MAX_REPETITIONS)))]
         repeat: u32,
+        /// Built-in device: the emulated board, this MSP430 image (default:
+        /// the one `cargo xtask firmware` built) in the emulator with the
+        /// plant on its pins, instead of the host-compiled core.
+        #[arg(long, value_name = "ELF")]
+        board: Option<Option<PathBuf>>,
         /// Only the campaign run of this name (as a sweep's reproduce command gives it).
         #[arg(long, requires = "campaign")]
         only: Option<String>,
@@ -346,6 +351,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             seed,
             no_daemon,
             repeat,
+            board,
             only,
             plant,
             params,
@@ -400,13 +406,17 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                 }
                 None => None,
             };
+            let built_in = BuiltIn {
+                speed: &speed,
+                seed,
+                board,
+            };
             let ran = run_plans(
                 &plans,
                 &port,
                 no_daemon,
                 &out,
-                &speed,
-                seed,
+                built_in,
                 campaign_file,
                 live,
             )
@@ -616,11 +626,11 @@ async fn run_local(
     spec: Option<PortSpec>,
     baud: u32,
     out: &Path,
-    speed: &str,
-    seed: u64,
+    built_in: BuiltIn<'_>,
     campaign: CampaignFile,
     live: Option<std::sync::Arc<sledge_bench::live::LiveView>>,
 ) -> Result<(Vec<RunOutput>, Option<String>)> {
+    let BuiltIn { speed, seed, board } = built_in;
     let cancel = CancellationToken::new();
     spawn_signal_watch(cancel.clone());
     if let (Some(s), Some(p)) = (&spec, plans.iter().find(|p| !p.plant.is_empty())) {
@@ -668,7 +678,7 @@ async fn run_local(
                     if let Some((_, old)) = device.take() {
                         tokio::task::spawn_blocking(move || old.stop()).await??;
                     }
-                    let handle = start_virtual(&key, speed, baud, &mut virtual_dir)?;
+                    let handle = start_virtual(&key, speed, baud, board.clone(), &mut virtual_dir)?;
                     device = Some((key.clone(), handle));
                 }
                 plan.plant_seed = Some(key.seed);
@@ -711,6 +721,14 @@ async fn run_local(
     }
     drop(virtual_dir);
     Ok((outputs, stopped))
+}
+
+/// The built-in device's options of `run`: speed, plant seed, and the
+/// emulated board's image (`--board`).
+struct BuiltIn<'a> {
+    speed: &'a str,
+    seed: u64,
+    board: Option<Option<PathBuf>>,
 }
 
 /// Waits for the operator (a board has no simulation command for the mass).
@@ -758,13 +776,17 @@ async fn identify_cmd(
             operator(&format!("put the {added_mass_g} g mass on the sledge"), yes)?;
         }
         let name = plan.run_name.clone();
+        let built_in = BuiltIn {
+            speed,
+            seed,
+            board: None,
+        };
         let (outs, stopped) = run_local(
             vec![plan],
             spec.clone(),
             port.baud,
             out,
-            speed,
-            seed,
+            built_in,
             None,
             None,
         )
@@ -838,6 +860,7 @@ fn start_virtual(
     key: &VirtualKey,
     speed: sledge_virtual::Speed,
     baud: u32,
+    board: Option<Option<PathBuf>>,
     dir: &mut Option<tempfile::TempDir>,
 ) -> Result<sledge_virtual::VirtualHandle> {
     let args = sledge_virtual::VirtualArgs {
@@ -845,6 +868,7 @@ fn start_virtual(
         speed,
         baud,
         plant: vec![key.plant.clone()],
+        board,
         ..Default::default()
     };
     let mut config = args.config()?;
@@ -944,15 +968,17 @@ async fn run_plans(
     port: &PortArgs,
     no_daemon: bool,
     out: &Path,
-    speed: &str,
-    seed: u64,
+    built_in: BuiltIn<'_>,
     campaign_file: CampaignFile,
     live: Option<std::sync::Arc<sledge_bench::live::LiveView>>,
 ) -> Result<(Vec<Judged>, Option<String>)> {
     let spec = port.spec()?;
+    if spec.is_some() && built_in.board.is_some() {
+        bail!("--board starts the emulated board; it does not go with a port");
+    }
     // Plant variations need a built-in device per run, not the daemon's port.
     let own_plant = plans.iter().any(|p| !p.plant.is_empty());
-    if !no_daemon && !own_plant && live.is_none() {
+    if !no_daemon && !own_plant && live.is_none() && built_in.board.is_none() {
         if let Some((runs, stopped)) = daemon::client::try_run(plans, spec.as_ref()).await? {
             let runs = runs
                 .into_iter()
@@ -966,8 +992,7 @@ async fn run_plans(
         spec,
         port.baud,
         out,
-        speed,
-        seed,
+        built_in,
         campaign_file,
         live,
     )

@@ -392,7 +392,7 @@ impl Runner {
         outcomes: &mut Vec<StepOutcome>,
     ) -> Result<(), Abort> {
         let kind = self.link.hello().map(|h| h.device_kind);
-        if plan.requires_virtual && kind != Some(DeviceKind::Virtual) {
+        if plan.requires_virtual && !kind.is_some_and(DeviceKind::is_simulated) {
             return Err(Abort::Bench(format!(
                 "sequence {} needs the virtual device (simulation commands); this is a {:?}",
                 plan.sequence.name(),

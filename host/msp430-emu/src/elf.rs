@@ -109,6 +109,20 @@ impl Image {
         })
     }
 
+    /// The bytes the image programs at `addr..addr + len`, if it does.
+    pub fn bytes_at(&self, addr: u16, len: usize) -> Option<&[u8]> {
+        self.chunks.iter().find_map(|c| {
+            let off = usize::from(addr.checked_sub(c.addr)?);
+            c.bytes.get(off..off + len)
+        })
+    }
+
+    /// `SLEDGE_BUILD_ID`, the build id the sledge image reports in `Hello`.
+    pub fn build_id(&self) -> Option<u32> {
+        let b = self.bytes_at(self.symbol("SLEDGE_BUILD_ID")?, 4)?;
+        Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
     pub fn symbol(&self, name: &str) -> Option<u16> {
         self.symbols.get(name).copied()
     }

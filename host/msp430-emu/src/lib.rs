@@ -10,6 +10,7 @@
 pub mod bus;
 pub mod cpu;
 pub mod elf;
+pub mod f149;
 pub mod flat;
 pub mod hwmult;
 

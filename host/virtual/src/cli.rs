@@ -107,6 +107,11 @@ pub struct VirtualArgs {
     /// `plant_encoder_counts_per_rev` the plant alone (mismatch test).
     #[arg(long = "plant", value_name = "KEY=VALUE,…")]
     pub plant: Vec<PlantOverrides>,
+    /// Serve the emulated board: this MSP430 image (default: the one
+    /// `cargo xtask firmware` built) running in the emulator with the plant
+    /// on its pins, instead of the host-compiled core.
+    #[arg(long, value_name = "ELF")]
+    pub board: Option<Option<PathBuf>>,
 }
 
 impl Default for VirtualArgs {
@@ -126,6 +131,7 @@ impl Default for VirtualArgs {
             compute_delay_us: DEFAULT_COMPUTE_DELAY_US,
             ideal: false,
             plant: Vec::new(),
+            board: None,
         }
     }
 }
@@ -184,6 +190,10 @@ impl VirtualArgs {
                 .with_overrides(o)
                 .map_err(|e| VirtualError::Config(e.to_string()))?;
         }
+        sim.board_image = self
+            .board
+            .as_ref()
+            .map(|p| p.clone().unwrap_or_else(crate::board::default_image));
         Ok(VirtualConfig {
             sim,
             speed: self.speed,

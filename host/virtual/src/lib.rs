@@ -8,6 +8,7 @@
 //!
 //! See `README.md` in this crate for the test hooks and the CLI.
 
+pub mod board;
 mod cli;
 mod duplex;
 mod pty;
@@ -40,4 +41,6 @@ pub enum VirtualError {
     Thread(String),
     #[error("invalid setting: {0}")]
     Config(String),
+    #[error("emulated board: {0}")]
+    Board(String),
 }

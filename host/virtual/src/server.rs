@@ -32,8 +32,9 @@ use std::time::{Duration, Instant};
 use sledge_core::io::CONTROL_PERIOD_US;
 use sledge_protocol::{Accumulator, Command, HostMessage};
 
+use crate::board::Backend;
 use crate::pty::{point_link, remove_link, Pty, ReadOutcome, Readiness};
-use crate::{SimConfig, Simulation, Speed, VirtualError};
+use crate::{SimConfig, Speed, VirtualError};
 
 /// A virtual device behind a PTY.
 #[derive(Debug, Clone, Default)]
@@ -161,6 +162,8 @@ pub(crate) fn spawn_pty_with(
             )));
         }
     }
+    // Built here so a missing or broken image fails the start.
+    let backend = Backend::new(&config.sim)?;
     let shared = Arc::new(Shared::default());
     let pty = open_pty(&config, &shared, &on_open)?;
     let (ctl, rx) = mpsc::channel();
@@ -170,7 +173,8 @@ pub(crate) fn spawn_pty_with(
         .name("sledge-virtual".into())
         .spawn(move || {
             let link = config.link.clone();
-            let result = Server::new(config, thread_shared, rx, Box::new(on_open), pty).run();
+            let result =
+                Server::new(config, thread_shared, rx, Box::new(on_open), pty, backend).run();
             if let Some(l) = link {
                 remove_link(&l);
             }
@@ -234,7 +238,7 @@ struct Server {
     shared: Arc<Shared>,
     rx: mpsc::Receiver<Control>,
     on_open: Box<dyn Fn(&Path) + Send>,
-    sim: Simulation,
+    sim: Backend,
     pty: Option<Pty>,
     replug_at: Option<Instant>,
     tx: VecDeque<u8>,
@@ -261,8 +265,8 @@ impl Server {
         rx: mpsc::Receiver<Control>,
         on_open: Box<dyn Fn(&Path) + Send>,
         pty: Pty,
+        sim: Backend,
     ) -> Self {
-        let sim = Simulation::new(config.sim.clone());
         Self {
             config,
             shared,
@@ -307,7 +311,7 @@ impl Server {
 
             let due = self.periods_due();
             for _ in 0..due {
-                self.sim.step_period();
+                self.sim.step_period()?;
             }
             self.shared
                 .sim_time_us
@@ -367,7 +371,7 @@ impl Server {
             Control::Garbage(n) => self.sim.inject_garbage(n),
             Control::Reset => {
                 tracing::info!("device reset");
-                self.sim.reset_device();
+                self.sim.reset_device()?;
                 self.core_base_periods = self.sim.periods();
             }
         }

@@ -49,6 +49,10 @@ pub struct SimConfig {
     /// [`EncoderView`]). Off: the core reads the plant's counts as if they
     /// were its own 1,000 per revolution (a mismatch test).
     pub encoder_study: bool,
+    /// Serve the emulated board (this MSP430 image in `msp430-emu`, the
+    /// plant on its pins) instead of the host-compiled core. Only the PTY
+    /// server and [`crate::board::BoardSim`] read it.
+    pub board_image: Option<std::path::PathBuf>,
 }
 
 impl Default for SimConfig {
@@ -61,6 +65,7 @@ impl Default for SimConfig {
             device: DeviceConfig::default(),
             baud: Some(DEFAULT_BAUD),
             encoder_study: false,
+            board_image: None,
         }
     }
 }

@@ -83,7 +83,11 @@ pub fn fault_kind() -> impl Strategy<Value = FaultKind> {
 }
 
 pub fn device_kind() -> impl Strategy<Value = DeviceKind> {
-    prop_oneof![Just(DeviceKind::Board), Just(DeviceKind::Virtual)]
+    prop_oneof![
+        Just(DeviceKind::Board),
+        Just(DeviceKind::Virtual),
+        Just(DeviceKind::EmulatedBoard)
+    ]
 }
 
 pub fn hello() -> impl Strategy<Value = Hello> {
@@ -397,7 +401,7 @@ pub fn unit_strategies_cover_every_variant(
         | FaultKind::OutOfTrack => 4,
     };
     let d = match d {
-        DeviceKind::Board | DeviceKind::Virtual => 5,
+        DeviceKind::Board | DeviceKind::Virtual | DeviceKind::EmulatedBoard => 5,
     };
     m + r + k + s + f + d
 }

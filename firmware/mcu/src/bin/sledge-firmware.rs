@@ -12,6 +12,12 @@ use sledge_protocol::{DeviceKind, FaultKind, FirmwareVersion, MAX_FRAME_LEN};
 
 static DEVICE: TickShared<Device> = TickShared::new();
 
+/// The build id `Hello` carries, as a symbol: the bench reads it from the
+/// ELF to check that the board runs this image.
+#[no_mangle]
+#[used]
+pub static SLEDGE_BUILD_ID: u32 = sledge_firmware::BUILD_ID;
+
 /// Tick bookkeeping: re-entry guard, overruns, heartbeat divider.
 struct TickState {
     busy: bool,
@@ -42,10 +48,25 @@ fn device_id() -> u32 {
     }
 }
 
+/// Info flash segment A word after the device id: the programmer of the
+/// emulated board (`msp430-emu`) writes [`EMULATED_BOARD`] there; on a real
+/// board it stays erased.
+const BOARD_KIND_ADDR: u16 = 0x1084;
+const EMULATED_BOARD: u16 = 0xEB01;
+
+fn device_kind() -> DeviceKind {
+    // SAFETY: info memory is readable flash.
+    if unsafe { sledge_firmware::reg::r16(BOARD_KIND_ADDR) } == EMULATED_BOARD {
+        DeviceKind::EmulatedBoard
+    } else {
+        DeviceKind::Board
+    }
+}
+
 fn identity() -> Identity {
     Identity {
         device_id: device_id(),
-        device_kind: DeviceKind::Board,
+        device_kind: device_kind(),
         build_id: sledge_firmware::BUILD_ID,
         firmware_version: FirmwareVersion {
             major: sledge_firmware::VERSION.0,
@@ -90,6 +111,9 @@ fn serve() -> ! {
             skips_seen = skips;
             DEVICE.lock(|d| d.board_fault(FaultKind::Encoder));
         }
+        // The emulated board's plant follows the acknowledged simulation
+        // commands from the wire; the image only has to accept them.
+        DEVICE.lock(|d| while d.take_sim_command().is_some() {});
         let n = board::uart_read(&mut rx);
         // Frames are handled under the lock (tick masked), except the
         // building of a selected controller (64-bit divides, ~23,000

@@ -78,6 +78,7 @@ pub mod meta {
             let kind = match h.device_kind {
                 sledge_protocol::DeviceKind::Virtual => "virtual",
                 sledge_protocol::DeviceKind::Board => "board",
+                sledge_protocol::DeviceKind::EmulatedBoard => "emulated-board",
             };
             m.insert(
                 "deviceName".into(),

@@ -1,0 +1,443 @@
+//! Timer_A3 and Timer_B7 (SLAU049 chapters 11 and 12): the counter in
+//! stop, up, continuous and up/down-less modes, compare with interrupt
+//! flags, capture of input edges with the capture timestamp and overflow
+//! (COV), TAIV/TBIV, and Timer_B's double-buffered compare latches (CLLD)
+//! and output units. The counter is computed from time, not ticked: an
+//! event is the moment the counter next reaches a value somebody watches.
+
+use crate::bus::BusError;
+
+/// Timer control register bits shared by both timers.
+pub mod bits {
+    pub const TAIFG: u16 = 0x0001;
+    pub const TAIE: u16 = 0x0002;
+    pub const TACLR: u16 = 0x0004;
+    pub const CCIFG: u16 = 0x0001;
+    pub const COV: u16 = 0x0002;
+    pub const OUT: u16 = 0x0004;
+    pub const CCI: u16 = 0x0008;
+    pub const CCIE: u16 = 0x0010;
+    pub const CAP: u16 = 0x0100;
+    pub const SCS: u16 = 0x0800;
+}
+use bits::*;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    A,
+    B,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Channel {
+    cctl: u16,
+    ccr: u16,
+    /// Timer_B compare latch TBCLx (Timer_A compares CCRx directly).
+    cl: u16,
+    /// Timer_B: TBCCRx written, latch loads at the next TBR = 0.
+    load_pending: bool,
+    /// Level of the selected capture input.
+    input: bool,
+    /// Next time the counter reaches this channel's compare value, ps.
+    next_ps: Option<u64>,
+}
+
+/// What an event did, for the chip to route on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Fired {
+    /// Output units whose output rose (bit per channel).
+    pub rose: u8,
+}
+
+#[derive(Debug, Clone)]
+pub struct Timer {
+    pub kind: Kind,
+    ctl: u16,
+    ch: Vec<Channel>,
+    /// Counter value at `base_ps` and the tick length (`None`: not counting).
+    base_ps: u64,
+    base_count: u16,
+    tick_ps: Option<u64>,
+    /// Next time the counter wraps to 0 (TAIFG, and Timer_B's CLLD = 1).
+    wrap_ps: Option<u64>,
+    /// Sources' periods, ps, by TASSEL: (TACLK, ACLK, SMCLK, INCLK).
+    src_ps: [Option<u64>; 4],
+    /// When CCR0's flag was last set, and the longest wait from there to
+    /// the acceptance of its interrupt, ps (the tick's latency).
+    ccr0_set_at: Option<u64>,
+    pub ccr0_latency_max_ps: u64,
+}
+
+const MC_STOP: u16 = 0;
+const MC_UP: u16 = 1;
+
+impl Timer {
+    pub fn new(kind: Kind) -> Self {
+        let n = if kind == Kind::A { 3 } else { 7 };
+        Self {
+            kind,
+            ctl: 0,
+            ch: vec![Channel::default(); n],
+            base_ps: 0,
+            base_count: 0,
+            tick_ps: None,
+            wrap_ps: None,
+            src_ps: [None; 4],
+            ccr0_set_at: None,
+            ccr0_latency_max_ps: 0,
+        }
+    }
+
+    fn mode(&self) -> u16 {
+        (self.ctl >> 4) & 3
+    }
+
+    /// The counter's modulus in the current mode.
+    fn modulus(&self) -> u32 {
+        match self.mode() {
+            MC_UP => u32::from(self.compare_value(0)) + 1,
+            _ => 0x1_0000,
+        }
+    }
+
+    fn compare_value(&self, i: usize) -> u16 {
+        match self.kind {
+            Kind::A => self.ch[i].ccr,
+            Kind::B => self.ch[i].cl,
+        }
+    }
+
+    /// Counter value at `t`.
+    pub fn count_at(&self, t: u64) -> u16 {
+        match self.tick_ps {
+            Some(tick) if self.mode() != MC_STOP => {
+                let n = (t.saturating_sub(self.base_ps)) / tick;
+                let m = u64::from(self.modulus());
+                ((u64::from(self.base_count) + n) % m) as u16
+            }
+            _ => self.base_count,
+        }
+    }
+
+    /// Freezes the counter at `t` as the new base (before a change of
+    /// clock, mode or modulus), keeping the phase inside the current tick.
+    fn rebase(&mut self, t: u64) {
+        let c = self.count_at(t);
+        if let Some(tick) = self.tick_ps {
+            if self.mode() != MC_STOP && t > self.base_ps {
+                let n = (t - self.base_ps) / tick;
+                self.base_ps += n * tick;
+            } else {
+                self.base_ps = t;
+            }
+        } else {
+            self.base_ps = t;
+        }
+        self.base_count = c;
+    }
+
+    /// Clock source periods changed (SMCLK switched, or stopped).
+    pub fn set_sources(&mut self, t: u64, src_ps: [Option<u64>; 4]) {
+        if src_ps != self.src_ps {
+            self.rebase(t);
+            self.base_ps = t;
+            self.src_ps = src_ps;
+            self.retick();
+            self.reschedule(t);
+        }
+    }
+
+    fn retick(&mut self) {
+        let src = ((self.ctl >> 8) & 3) as usize;
+        let div = 1u64 << ((self.ctl >> 6) & 3);
+        self.tick_ps = self.src_ps[src].map(|p| p * div);
+    }
+
+    /// Next time the counter reaches `value` strictly after `t`.
+    fn next_reach(&self, t: u64, value: u16) -> Option<u64> {
+        let tick = self.tick_ps?;
+        if self.mode() == MC_STOP {
+            return None;
+        }
+        let m = u64::from(self.modulus());
+        if u64::from(value) >= m {
+            return None;
+        }
+        let e = t.saturating_sub(self.base_ps) / tick;
+        let now = (u64::from(self.base_count) + e) % m;
+        let mut d = (u64::from(value) + m - now) % m;
+        if d == 0 {
+            d = m;
+        }
+        Some(self.base_ps + (e + d) * tick)
+    }
+
+    fn reschedule(&mut self, t: u64) {
+        self.wrap_ps = self.next_reach(t, 0);
+        for i in 0..self.ch.len() {
+            let v = self.compare_value(i);
+            let cap = self.ch[i].cctl & CAP != 0;
+            self.ch[i].next_ps = if cap { None } else { self.next_reach(t, v) };
+        }
+    }
+
+    /// Earliest pending event.
+    pub fn next_event(&self) -> Option<u64> {
+        self.ch
+            .iter()
+            .filter_map(|c| c.next_ps)
+            .chain(self.wrap_ps)
+            .min()
+    }
+
+    /// Processes every event up to `t`.
+    pub fn advance(&mut self, t: u64) -> Fired {
+        let mut fired = Fired::default();
+        while let Some(at) = self.next_event().filter(|&at| at <= t) {
+            if self.wrap_ps == Some(at) {
+                self.ctl |= TAIFG;
+                if self.kind == Kind::B {
+                    let mut changed = false;
+                    for c in &mut self.ch {
+                        if c.load_pending {
+                            c.cl = c.ccr;
+                            c.load_pending = false;
+                            changed = true;
+                        }
+                    }
+                    if changed {
+                        // The latches moved: the modulus (up mode) and the
+                        // compare times with them.
+                        self.reschedule(at);
+                    }
+                }
+                self.wrap_ps = self.next_reach(at, 0);
+            }
+            for i in 0..self.ch.len() {
+                if self.ch[i].next_ps == Some(at) {
+                    if i == 0 && self.ch[0].cctl & CCIFG == 0 {
+                        self.ccr0_set_at = Some(at);
+                    }
+                    self.ch[i].cctl |= CCIFG;
+                    let v = self.compare_value(i);
+                    self.ch[i].next_ps = self.next_reach(at, v);
+                    if self.kind == Kind::B && self.output_event(i, at) {
+                        fired.rose |= 1 << i;
+                    }
+                }
+            }
+        }
+        fired
+    }
+
+    /// Output unit of Timer_B channel `i` at its compare (and, for the
+    /// others, channel 0's): returns whether an output rose.
+    fn output_event(&mut self, i: usize, _at: u64) -> bool {
+        let mut rose = false;
+        for (k, c) in self.ch.iter_mut().enumerate() {
+            let mode = (c.cctl >> 5) & 7;
+            let before = c.cctl & OUT != 0;
+            let after = if k == i {
+                match mode {
+                    1 | 3 => true,
+                    5 | 7 => false,
+                    2 | 4 | 6 => !before,
+                    _ => before,
+                }
+            } else if i == 0 && k != 0 {
+                match mode {
+                    2 | 3 => false,
+                    6 | 7 => true,
+                    _ => before,
+                }
+            } else {
+                before
+            };
+            if after != before {
+                c.cctl ^= OUT;
+                if after && (k == i || i == 0) {
+                    rose |= k == 1;
+                }
+            }
+        }
+        rose
+    }
+
+    /// Output level of channel `i`.
+    pub fn output(&self, i: usize) -> bool {
+        self.ch[i].cctl & OUT != 0
+    }
+
+    /// High time of output `i` per period, in counts, and the period: what
+    /// an averaging load (the H-bridge and motor) sees. `None` for output
+    /// modes that do not give a steady duty cycle in up mode.
+    pub fn duty(&self, i: usize) -> Option<(u32, u32)> {
+        let period = self.modulus();
+        let mode = (self.ch[i].cctl >> 5) & 7;
+        let cl = u32::from(self.ch[i].cl).min(period);
+        match mode {
+            0 => Some((if self.output(i) { period } else { 0 }, period)),
+            _ if self.mode() != MC_UP => None,
+            7 => Some((cl, period)),
+            3 => Some((period - cl, period)),
+            _ => None,
+        }
+    }
+
+    /// An edge on channel `i`'s capture input at `t`.
+    pub fn input(&mut self, i: usize, level: bool, t: u64) {
+        let Some(c) = self.ch.get(i) else { return };
+        if c.input == level {
+            return;
+        }
+        let count = self.count_at(t);
+        let c = &mut self.ch[i];
+        c.input = level;
+        if c.cctl & CAP == 0 {
+            return;
+        }
+        let cm = c.cctl >> 14;
+        let fires = match cm {
+            1 => level,
+            2 => !level,
+            3 => true,
+            _ => false,
+        };
+        if fires {
+            if c.cctl & CCIFG != 0 {
+                c.cctl |= COV;
+            }
+            c.ccr = count;
+            c.cctl |= CCIFG;
+        }
+    }
+
+    /// Interrupt requests: (CCR0 vector pending, other-sources pending).
+    pub fn irq(&self) -> (bool, bool) {
+        let c0 = self.ch[0].cctl & (CCIE | CCIFG) == CCIE | CCIFG;
+        let rest = self.ch[1..]
+            .iter()
+            .any(|c| c.cctl & (CCIE | CCIFG) == CCIE | CCIFG)
+            || self.ctl & (TAIE | TAIFG) == TAIE | TAIFG;
+        (c0, rest)
+    }
+
+    /// CCR0's flag is cleared when its interrupt is accepted.
+    pub fn ack_ccr0(&mut self, t: u64) {
+        self.ch[0].cctl &= !CCIFG;
+        if let Some(s) = self.ccr0_set_at.take() {
+            self.ccr0_latency_max_ps = self.ccr0_latency_max_ps.max(t.saturating_sub(s));
+        }
+    }
+
+    /// TAIV/TBIV: the highest-priority enabled flag; a read clears it.
+    pub fn iv(&mut self, clear: bool) -> u16 {
+        for i in 1..self.ch.len() {
+            let c = &mut self.ch[i];
+            if c.cctl & (CCIE | CCIFG) == CCIE | CCIFG {
+                if clear {
+                    c.cctl &= !CCIFG;
+                }
+                return 2 * i as u16;
+            }
+        }
+        if self.ctl & (TAIE | TAIFG) == TAIE | TAIFG {
+            if clear {
+                self.ctl &= !TAIFG;
+            }
+            return if self.kind == Kind::A { 0x0A } else { 0x0E };
+        }
+        0
+    }
+
+    /// Register offset from the control register (0x0160 / 0x0180).
+    pub fn read(&mut self, off: u16, t: u64) -> Result<u16, BusError> {
+        let n = self.ch.len() as u16;
+        Ok(match off {
+            0x00 => self.ctl,
+            0x02..=0x0E if (off - 2) / 2 < n => {
+                let c = &self.ch[usize::from((off - 2) / 2)];
+                (c.cctl & !CCI) | if c.input { CCI } else { 0 }
+            }
+            0x10 => self.count_at(t),
+            0x12..=0x1E if (off - 0x12) / 2 < n => self.ch[usize::from((off - 0x12) / 2)].ccr,
+            _ => return Err(self.unimpl(off, false)),
+        })
+    }
+
+    fn unimpl(&self, off: u16, write: bool) -> BusError {
+        let base = if self.kind == Kind::A { 0x0160 } else { 0x0180 };
+        BusError::Unimplemented {
+            addr: base + off,
+            write,
+        }
+    }
+
+    pub fn write(&mut self, off: u16, v: u16, t: u64) -> Result<(), BusError> {
+        let n = self.ch.len() as u16;
+        match off {
+            0x00 => {
+                if self.kind == Kind::B && v & 0x7800 != 0 {
+                    return Err(BusError::Peripheral {
+                        addr: 0x0180,
+                        why: "Timer_B counter lengths below 16 bits and compare-latch groups are not modelled"
+                            .into(),
+                    });
+                }
+                if (v >> 4) & 3 == 3 {
+                    return Err(BusError::Peripheral {
+                        addr: if self.kind == Kind::A { 0x0160 } else { 0x0180 },
+                        why: "up/down mode is not modelled".into(),
+                    });
+                }
+                self.rebase(t);
+                if v & TACLR != 0 {
+                    self.base_count = 0;
+                    self.base_ps = t;
+                }
+                self.ctl = v & !TACLR;
+                self.retick();
+                self.base_ps = t;
+            }
+            0x02..=0x0E if (off - 2) / 2 < n => {
+                let i = usize::from((off - 2) / 2);
+                let c = &mut self.ch[i];
+                // CCI and SCCI are read-only.
+                c.cctl = (v & !(CCI | 0x0400)) | (c.cctl & CCI);
+                if self.kind == Kind::B && (v & CCIE != 0) {
+                    return Err(BusError::Peripheral {
+                        addr: 0x0182 + 2 * i as u16,
+                        why: "Timer_B interrupts are not modelled".into(),
+                    });
+                }
+            }
+            0x10 => {
+                self.base_count = v;
+                self.base_ps = t;
+            }
+            0x12..=0x1E if (off - 0x12) / 2 < n => {
+                let i = usize::from((off - 0x12) / 2);
+                if i == 0 && self.mode() == MC_UP {
+                    self.rebase(t);
+                }
+                self.ch[i].ccr = v;
+                if self.kind == Kind::B {
+                    let clld = (self.ch[i].cctl >> 9) & 3;
+                    match clld {
+                        0 => self.ch[i].cl = v,
+                        1 => self.ch[i].load_pending = true,
+                        _ => {
+                            return Err(BusError::Peripheral {
+                                addr: 0x0192 + 2 * i as u16,
+                                why: "compare latch loads CLLD = 2, 3 are not modelled".into(),
+                            })
+                        }
+                    }
+                }
+            }
+            _ => return Err(self.unimpl(off, true)),
+        }
+        self.reschedule(t);
+        Ok(())
+    }
+}
