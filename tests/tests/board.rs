@@ -2,14 +2,7 @@
 //! --board` runs the MSP430 image `cargo xtask firmware` built in the
 //! emulator, with the plant on its pins, and judges what the plant did.
 //! The recording says it was the emulated board, with the image's build id.
-//!
-//! Known problem (open, see the issue notes): on the emulated board the
-//! image's position drifts from the plant's (fast-travel 6->1 can end
-//! against the end stop, 3 mm past slot 1), and fast cruise oscillates
-//! 5-14 % where the host-compiled core shows ~2 %. Until that is found,
-//! this test asserts what holds (the run completes without bench errors or
-//! device faults, the travel times pass, the recording names the emulated
-//! board and the image's build id) and prints every other verdict.
+//! Every measured verdict must pass, as on the host-compiled core.
 
 use std::path::PathBuf;
 
@@ -60,32 +53,38 @@ fn run_on_board(sequence: &str) {
         .as_array()
         .expect("measurements")
         .clone();
-    let mut judged = 0;
     for m in &ms {
-        let name = m["name"].as_str().unwrap_or("?");
-        if name.starts_with("travel_time") || name == "device_faults" {
-            assert_eq!(m["verdict"], "pass", "{sequence}: {m}");
-            judged += 1;
-        } else {
-            println!("{sequence}: {name} = {} ({})", m["value"], m["verdict"]);
-        }
+        println!(
+            "{sequence}: {} = {} ({})",
+            m["name"], m["value"], m["verdict"]
+        );
     }
-    assert!(judged >= 2, "{ms:?}");
+    for m in &ms {
+        assert_eq!(m["verdict"], "pass", "{sequence}: {m}");
+    }
+    // The measured track was judged, not just the device's claims.
+    for name in ["travel_time", "end_stop_contact", "device_faults"] {
+        assert!(
+            ms.iter()
+                .any(|m| m["name"].as_str().is_some_and(|n| n.starts_with(name))),
+            "{sequence}: no {name} in {ms:?}"
+        );
+    }
+    assert_eq!(r[0]["verdict"], "pass", "{}", out.stdout);
+    assert_eq!(out.code, 0, "{}", out.stderr);
     let files = recordings(out_dir.path());
     assert_eq!(files.len(), 1, "{files:?}");
     let rec = Recording::open(&files[0]).unwrap();
     let run = &rec.metadata["run"];
-    assert_eq!(run["device_kind"], "EmulatedBoard");
+    // The metadata value is the kind as JSON (a quoted string).
+    let kind: String = serde_json::from_str(&run["device_kind"]).unwrap();
+    assert_eq!(kind, "EmulatedBoard");
     let image = msp430_emu::Image::load(&elf).unwrap();
     let build_id = image.build_id().expect("SLEDGE_BUILD_ID in the image");
     assert_eq!(run["firmware_build_id"], format!("{build_id:08x}"));
 }
 
-/// Not run by default: the emulated board's position drift (module doc)
-/// makes the run's errors and verdicts vary with host timing. Run with
-/// `cargo test -p sledge-e2e --test board -- --ignored` while fixing it.
 #[test]
-#[ignore = "open: position drift on the emulated board (see the module doc)"]
 fn fast_travel_on_the_emulated_board() {
     run_on_board("fast-travel");
 }
@@ -93,7 +92,6 @@ fn fast_travel_on_the_emulated_board() {
 /// Simulation commands (the glass) reach the emulated plant once the image
 /// acknowledges them; the core drops to slow mode as on the virtual device.
 #[test]
-#[ignore = "open: position drift on the emulated board (see the module doc)"]
 fn glass_open_during_fast_on_the_emulated_board() {
     run_on_board("glass-open-during-fast");
 }

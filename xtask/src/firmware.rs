@@ -19,7 +19,11 @@ commands:
   helpers           run the __mspabi_* helper vectors on the simulated CPU
   pil               processor-in-the-loop: MSP430 core vs host core, bit for bit
   cycles            cycles of the control steps, telemetry encoding, tick ISR
-  ci                build + budgets + helpers + pil + cycles (fails on any miss)
+  budgets           the image on the emulated board for a scripted campaign:
+                    worst interrupt cycles, interrupts-off window, UART
+                    overruns, stack and RAM against their budgets
+  ci                build + budgets + helpers + pil + cycles + emulated
+                    budgets (fails on any miss)
   flash [DRIVER]    program the board with mspdebug (default driver: uif)
 ";
 
@@ -61,10 +65,15 @@ pub fn run(args: &[String]) -> Result<()> {
             let dir = build()?;
             fw_sim(&["cycles"], &dir)
         }
+        "budgets" => {
+            let dir = build()?;
+            emulated_budgets(&dir)
+        }
         "ci" => {
             let dir = build()?;
             check_budgets(&dir)?;
-            fw_sim(&["ci"], &dir)
+            fw_sim(&["ci"], &dir)?;
+            emulated_budgets(&dir)
         }
         "flash" => {
             let driver = args.get(1).map(String::as_str).unwrap_or("uif");
@@ -269,6 +278,30 @@ fn fw_sim(args: &[&str], elf_dir: &Path) -> Result<()> {
             .args(args)
             .arg(elf_dir)
             .env_remove("CARGO_TARGET_DIR"),
+    )
+}
+
+/// The production image in the emulator (`host/msp430-emu`) with the
+/// plant, for a scripted campaign: the budgets measured on the image
+/// itself (`host/virtual/examples/board_budgets.rs`). Debug profile: the
+/// emulator and the plant are optimised in it anyway, and the test step
+/// reuses the build.
+fn emulated_budgets(elf_dir: &Path) -> Result<()> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    println!("firmware: budgets measured by the emulator");
+    run_cmd(
+        Command::new(cargo)
+            .current_dir(workspace_root())
+            .args([
+                "run",
+                "--quiet",
+                "-p",
+                "sledge-virtual",
+                "--example",
+                "board_budgets",
+                "--",
+            ])
+            .arg(elf_dir.join("sledge-firmware")),
     )
 }
 

@@ -320,6 +320,14 @@ pub fn mul_u16_hi(a: u16, b: u16) -> u16 {
 // --------------------------------------------------- Timer_A and encoder
 
 /// Encoder bookkeeping updated by the capture ISR.
+///
+/// The core's M/T estimator takes the sample instants to be exactly one
+/// control period apart, so the sample is taken at the tick's nominal
+/// instant (its compare value), not when the ISR gets to read TAR: the
+/// main loop masks the tick for up to ~30 µs, and that jitter, taken as
+/// part of the window, was a speed error of up to ~6 mm/s at 0.8 m/s. Edges
+/// captured after the nominal instant while the tick waits belong to the
+/// next period; they are kept in `late_*` and folded in after the sample.
 #[derive(Clone, Copy)]
 struct Encoder {
     count: i32,
@@ -334,6 +342,25 @@ struct Encoder {
     age_ticks: u8,
     /// Both channels changed between two reads (a state was skipped).
     skipped: u16,
+    /// Count change, last capture and interval of the edges after the
+    /// pending tick's nominal instant (`late_delta == 0`: none).
+    late_delta: i16,
+    late_capture: u16,
+    late_interval_us: u16,
+}
+
+impl Encoder {
+    /// The late edges become this period's (after the sample, or when an
+    /// edge comes with no tick pending).
+    fn fold_late(&mut self) {
+        if self.late_delta != 0 {
+            self.count = self.count.wrapping_add(i32::from(self.late_delta));
+            self.last_capture = self.late_capture;
+            self.interval_us = self.late_interval_us;
+            self.age_ticks = 0;
+            self.late_delta = 0;
+        }
+    }
 }
 
 static ENCODER: IrqCell<Encoder> = IrqCell::new(Encoder {
@@ -344,6 +371,9 @@ static ENCODER: IrqCell<Encoder> = IrqCell::new(Encoder {
     interval_us: u16::MAX,
     age_ticks: u8::MAX,
     skipped: 0,
+    late_delta: 0,
+    late_capture: 0,
+    late_interval_us: u16::MAX,
 });
 
 /// Count change for (old levels << 2) | new levels; `SKIP` when both
@@ -403,9 +433,18 @@ pub fn tick_interrupt(enabled: bool) {
     }
 }
 
+/// Whether the tick is pending (its compare matched, its ISR has not run)
+/// and `capture_us` is after its nominal instant: the edge is next period's.
+fn after_pending_tick(capture_us: u16) -> bool {
+    // SAFETY: Timer_A registers. CCR0 still holds the nominal instant: the
+    // tick ISR advances it first thing.
+    unsafe { r16(TACCTL0) & CCIFG != 0 && (capture_us.wrapping_sub(r16(TACCR0)) as i16) > 0 }
+}
+
 /// One encoder edge captured at `capture_us` (Timer_A time).
 fn on_edge(capture_us: u16) {
     let levels = encoder_levels();
+    let late = after_pending_tick(capture_us);
     ENCODER.with(|e| {
         let step = QUADRATURE[((e.levels << 2) | levels) as usize & 0x0F];
         e.levels = levels;
@@ -420,6 +459,23 @@ fn on_edge(capture_us: u16) {
                 s
             }
         };
+        if late {
+            let prev = if e.late_delta != 0 {
+                e.late_capture
+            } else {
+                e.last_capture
+            };
+            e.late_interval_us = if e.late_delta != 0 || e.age_ticks < 16 {
+                capture_us.wrapping_sub(prev)
+            } else {
+                u16::MAX
+            };
+            e.late_capture = capture_us;
+            // Cannot wrap: the tick is at most a few edges late.
+            e.late_delta = e.late_delta.saturating_add(i16::from(delta));
+            return;
+        }
+        e.fold_late();
         e.count = e.count.wrapping_add(delta as i32);
         e.interval_us = if e.age_ticks < 16 {
             capture_us.wrapping_sub(e.last_capture)
@@ -444,11 +500,12 @@ pub fn on_timer_a1() {
     }
 }
 
-/// Samples everything the core needs at the start of a control period.
-/// Call with interrupts masked (the tick ISR's prologue).
+/// Samples everything the core needs at the start of a control period,
+/// as of the tick's nominal instant. Call with interrupts masked, after
+/// [`advance_tick`] (the tick ISR's prologue).
 pub fn sample() -> SensorInputs {
-    // SAFETY: Timer_A register.
-    let now_us = unsafe { r16(TAR) };
+    // SAFETY: Timer_A register; CCR0 was advanced by one period already.
+    let now_us = unsafe { r16(TACCR0) }.wrapping_sub(TICK_COUNTS);
     let (encoder_count, edge_interval_us, since_edge_us) = ENCODER.with(|e| {
         let since = if e.age_ticks < 16 {
             now_us.wrapping_sub(e.last_capture)
@@ -456,7 +513,9 @@ pub fn sample() -> SensorInputs {
             u16::MAX
         };
         e.age_ticks = e.age_ticks.saturating_add(1);
-        (e.count, e.interval_us, since)
+        let sampled = (e.count, e.interval_us, since);
+        e.fold_late();
+        sampled
     });
     SensorInputs {
         encoder_count,

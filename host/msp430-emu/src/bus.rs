@@ -57,9 +57,20 @@ pub trait Bus {
     fn acknowledge(&mut self, vector: u8, now: u64);
     /// Brings the peripherals up to cycle `now`; returns the next cycle at
     /// which one of them changes state by itself (`u64::MAX`: never). The
-    /// CPU calls this again after any access below 0x0200.
+    /// CPU calls this again after any access below 0x0200 that
+    /// [`Bus::timed`] says may change the schedule.
     fn advance(&mut self, now: u64) -> u64 {
         let _ = now;
         u64::MAX
+    }
+    /// Whether an access to peripheral address `addr` (below 0x0200) may
+    /// change an interrupt request or the time of the next event, so that
+    /// the CPU must call [`Bus::advance`] before its next instruction.
+    /// Accesses that return `false` must read state that is current
+    /// without an `advance` (nothing happens between two events by
+    /// itself) and change nothing the schedule depends on.
+    fn timed(&self, addr: u16, write: bool) -> bool {
+        let _ = (addr, write);
+        true
     }
 }

@@ -85,6 +85,8 @@ pub struct IsrStats {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Stats {
     pub instructions: u64,
+    /// MCLK cycles spent with CPUOFF set (low-power modes).
+    pub sleep_cycles: u64,
     /// Lowest SP seen after an instruction (the stack's high-water mark).
     pub sp_min: u16,
     /// Longest time with GIE clear after interrupts were first enabled,
@@ -98,6 +100,7 @@ impl Default for Stats {
     fn default() -> Self {
         Self {
             instructions: 0,
+            sleep_cycles: 0,
             sp_min: u16::MAX,
             gie_off_max: 0,
             gie_off_max_pc: 0,
@@ -229,7 +232,18 @@ impl Cpu {
             }
         }
         if self.regs[SR] & CPUOFF != 0 {
-            let target = self.next_event.min(limit).max(self.cycles + 1);
+            // An interrupt already requested (masked only by the EINT
+            // latency of the `bis #GIE|CPUOFF` that slept) wakes the CPU
+            // at once: no skipping ahead to the next peripheral event.
+            let wake_now = bus
+                .pending()
+                .is_some_and(|i| i.non_maskable || self.regs[SR] & GIE != 0);
+            let target = if wake_now {
+                self.cycles + 1
+            } else {
+                self.next_event.min(limit).max(self.cycles + 1)
+            };
+            self.stats.sleep_cycles += target - self.cycles;
             self.cycles = target;
             self.prev_gie = self.regs[SR] & GIE != 0;
             return Ok(Event::Idle);
@@ -316,7 +330,7 @@ impl Cpu {
 
     #[inline]
     fn read<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
-        if addr < 0x0200 {
+        if addr < 0x0200 && bus.timed(addr, false) {
             self.next_event = 0;
         }
         Ok(if byte {
@@ -328,7 +342,7 @@ impl Cpu {
 
     #[inline]
     fn write<B: Bus>(&mut self, bus: &mut B, addr: u16, v: u16, byte: bool) -> Result<(), Fault> {
-        if addr < 0x0200 {
+        if addr < 0x0200 && bus.timed(addr, true) {
             self.next_event = 0;
         }
         if byte {

@@ -410,6 +410,36 @@ fn low_power_mode_idles_until_an_interrupt() {
     assert_eq!(cpu.step(&mut bus).unwrap(), Event::Executed { pc: ORG + 4 });
 }
 
+/// The firmware's sleep: `dint`, check, `bis #GIE|CPUOFF, sr`. An
+/// interrupt requested while GIE was off is taken right after the `bis`
+/// (one instruction of EINT latency, then a cycle to wake), never slept
+/// through to the next event.
+#[test]
+fn sleeping_with_an_interrupt_pending_wakes_at_once() {
+    let (mut cpu, mut bus) = machine(&[f1(0xD, 0, 0, 0, 3, 2), 0x0018, 0x4303]);
+    bus.flat.mem[0xFFEC..0xFFEE].copy_from_slice(&0x4100u16.to_le_bytes());
+    bus.flat.mem[0x4100..0x4102].copy_from_slice(&0x1300u16.to_le_bytes());
+    bus.irq = Some(Irq {
+        vector: 6,
+        non_maskable: false,
+    });
+    step(&mut cpu, &mut bus);
+    assert_eq!(cpu.regs[SR] & (flag::GIE | flag::CPUOFF), 0x18);
+    let c0 = cpu.cycles;
+    assert_eq!(cpu.step_bounded(&mut bus, 10_000).unwrap(), Event::Idle);
+    assert_eq!(cpu.cycles - c0, 1, "one cycle asleep, not up to the limit");
+    assert_eq!(
+        cpu.step_bounded(&mut bus, 10_000).unwrap(),
+        Event::Interrupt { vector: 6 }
+    );
+    assert_eq!(cpu.stats.sleep_cycles, 1);
+    // Without the request the CPU sleeps to the limit.
+    let (mut cpu, mut bus) = machine(&[f1(0xD, 0, 0, 0, 3, 2), 0x0018, 0x4303]);
+    step(&mut cpu, &mut bus);
+    assert_eq!(cpu.step_bounded(&mut bus, 10_000).unwrap(), Event::Idle);
+    assert_eq!(cpu.cycles, 10_000);
+}
+
 #[test]
 fn hardware_multiplier_modes() {
     let mut bus = FlatBus::default();

@@ -1,15 +1,29 @@
 //! The emulated board's speed: the MSP430 image in `msp430-emu` with the
-//! plant in lock step (homing, then idle with the host's pings), single
-//! threaded. Prints emulated MCLK cycles per wall second and the real-time
-//! factor (target: ≥ 10× real time at 8 MHz with the plant).
+//! plant in lock step, single threaded: 10 s simulated of homing, idle with
+//! the host's pings, and fast moves 1 <-> 6. Prints emulated MCLK cycles
+//! per second and the real-time factor, per wall second and per second of
+//! this thread's CPU time (the machine is shared: wall time alone measures
+//! the neighbours too). Target: >= 10x real time at 8 MHz with the plant.
 //!
 //! `cargo bench -p sledge-virtual --bench board` (needs `cargo xtask firmware`)
 
 use std::time::Instant;
 
-use sledge_protocol::{encode, Command, HostMessage, MAX_FRAME_LEN};
+use sledge_protocol::{encode, Command, HostMessage, ModeRequest, MAX_FRAME_LEN};
 use sledge_virtual::board::{default_image, BoardSim};
 use sledge_virtual::SimConfig;
+
+/// CPU time of this thread, s (from the scheduler, ns resolution).
+fn thread_cpu_s() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| {
+            s.split_whitespace()
+                .next()
+                .and_then(|w| w.parse::<u64>().ok())
+        })
+        .map_or(f64::NAN, |ns| ns as f64 * 1e-9)
+}
 
 fn main() {
     let elf = std::env::var_os("SLEDGE_FIRMWARE_DIR")
@@ -21,26 +35,52 @@ fn main() {
     }
     let mut b = BoardSim::new(SimConfig::default(), &elf).expect("image");
     let periods = 2_500u32; // 10 s simulated
-    let t = Instant::now();
+    let mut seq = 0u16;
+    let mut send = |b: &mut BoardSim, m: HostMessage| {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let n = encode(seq, &m, &mut buf).expect("frame");
+        seq = seq.wrapping_add(1);
+        b.receive(&buf[..n]);
+    };
+    let (t, cpu0) = (Instant::now(), thread_cpu_s());
     for k in 0..periods {
         if k % 25 == 0 {
-            let mut buf = [0u8; MAX_FRAME_LEN];
-            let msg = HostMessage::Command(Command::Ping { nonce: k });
-            let n = encode(k as u16, &msg, &mut buf).expect("ping");
-            b.receive(&buf[..n]);
+            send(&mut b, HostMessage::Command(Command::Ping { nonce: k }));
+        }
+        // After homing (~1.5 s): fast moves to 6 and back, 1.5 s apart.
+        if k == 500 {
+            send(
+                &mut b,
+                HostMessage::Command(Command::SetMode(ModeRequest::Fast)),
+            );
+        }
+        if k >= 500 && k % 375 == 125 {
+            let slot = if (k / 375) % 2 == 0 { 6 } else { 1 };
+            send(&mut b, HostMessage::Command(Command::MoveTo { slot }));
         }
         b.step_period().expect("emulated board");
         b.take_output();
     }
     let wall = t.elapsed().as_secs_f64();
+    let cpu = thread_cpu_s() - cpu0;
     let sim = f64::from(periods) * 4e-3;
     let cycles = b.cpu().cycles as f64;
+    let r = b.report();
     println!(
-        "emulated board: {:.1} s simulated in {wall:.2} s wall: {:.1} M MCLK cycles/s, {:.1}x real time at {} MHz ({} instructions)",
-        sim,
-        cycles / wall / 1e6,
-        sim / wall,
+        "emulated board: {sim:.1} s simulated at {} MHz ({} instructions, {:.0} % of the cycles awake), plant at {:.3} m",
         b.chip().mclk_hz() / 1_000_000,
-        b.cpu().stats.instructions
+        r.cpu.instructions,
+        100.0 * (1.0 - r.cpu.sleep_cycles as f64 / cycles.max(1.0)),
+        b.plant().state().position_m,
+    );
+    println!(
+        "  per wall second: {:.1} M MCLK cycles/s = {:.1}x real time ({wall:.2} s)",
+        cycles / wall / 1e6,
+        sim / wall
+    );
+    println!(
+        "  per CPU second:  {:.1} M MCLK cycles/s = {:.1}x real time ({cpu:.2} s)",
+        cycles / cpu / 1e6,
+        sim / cpu
     );
 }

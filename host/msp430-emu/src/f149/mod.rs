@@ -339,8 +339,17 @@ impl Chip {
         .min()
     }
 
-    fn run_to(&mut self, t: u64) {
-        while let Some(at) = self.next_event_ps().filter(|&at| at <= t) {
+    /// Processes every event up to `t`; returns the next one after it.
+    fn run_to(&mut self, t: u64) -> Option<u64> {
+        loop {
+            let next = self.next_event_ps();
+            let Some(at) = next.filter(|&at| at <= t) else {
+                self.now_ps = self.now_ps.max(t);
+                if self.clocks.fault(t) {
+                    self.ifg1 |= OFIFG;
+                }
+                return next;
+            };
             self.now_ps = self.now_ps.max(at);
             if self.clocks.xt2_ready_at() == Some(at) {
                 self.clocks_changed(at);
@@ -380,10 +389,6 @@ impl Chip {
                     self.wdt.cleared_at = at;
                 }
             }
-        }
-        self.now_ps = self.now_ps.max(t);
-        if self.clocks.fault(t) {
-            self.ifg1 |= OFIFG;
         }
     }
 
@@ -725,6 +730,20 @@ impl Bus for Chip {
         self.irq
     }
 
+    /// The hardware multiplier has no timing and no interrupt; reads have
+    /// no side effect except those that clear a flag (TAIV, IFG1's
+    /// oscillator fault, RXBUF, ADC12IV and the ADC12MEMx results). Every
+    /// state a read returns is brought up to date at the events
+    /// themselves, and between two events nothing changes by itself (the
+    /// counters are computed from the access time).
+    #[inline]
+    fn timed(&self, addr: u16, write: bool) -> bool {
+        if HwMult::contains(addr) {
+            return false;
+        }
+        write || matches!(addr, IFG1 | 0x0076 | 0x012E | 0x0140..=0x015F | 0x01A8)
+    }
+
     fn acknowledge(&mut self, vector: u8, now: u64) {
         match vector {
             RESET_VECTOR => {
@@ -749,10 +768,9 @@ impl Bus for Chip {
 
     fn advance(&mut self, now: u64) -> u64 {
         let t = self.ps_at(now);
-        self.run_to(t);
+        let next = self.run_to(t);
         self.update_irq();
-        self.next_event_ps()
-            .map_or(u64::MAX, |e| self.cycle_at(e).max(now + 1))
+        next.map_or(u64::MAX, |e| self.cycle_at(e).max(now + 1))
     }
 }
 

@@ -66,6 +66,9 @@ pub struct Timer {
     /// the acceptance of its interrupt, ps (the tick's latency).
     ccr0_set_at: Option<u64>,
     pub ccr0_latency_max_ps: u64,
+    /// The earliest of the channels' `next_ps` and `wrap_ps`, kept up to
+    /// date wherever they change (the chip asks for it after every access).
+    next: Option<u64>,
 }
 
 const MC_STOP: u16 = 0;
@@ -85,6 +88,7 @@ impl Timer {
             src_ps: [None; 4],
             ccr0_set_at: None,
             ccr0_latency_max_ps: 0,
+            next: None,
         }
     }
 
@@ -179,15 +183,21 @@ impl Timer {
             let cap = self.ch[i].cctl & CAP != 0;
             self.ch[i].next_ps = if cap { None } else { self.next_reach(t, v) };
         }
+        self.next = self.compute_next();
     }
 
-    /// Earliest pending event.
-    pub fn next_event(&self) -> Option<u64> {
+    fn compute_next(&self) -> Option<u64> {
         self.ch
             .iter()
             .filter_map(|c| c.next_ps)
             .chain(self.wrap_ps)
             .min()
+    }
+
+    /// Earliest pending event.
+    #[inline]
+    pub fn next_event(&self) -> Option<u64> {
+        self.next
     }
 
     /// Processes every event up to `t`.
@@ -226,6 +236,7 @@ impl Timer {
                     }
                 }
             }
+            self.next = self.compute_next();
         }
         fired
     }

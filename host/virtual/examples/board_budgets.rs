@@ -1,0 +1,207 @@
+//! The image's budgets measured by the emulator on a whole scripted
+//! campaign (homing; every controller preset; fast and slow travel both
+//! ways; the glass opening during a fast move; clamp and release; host
+//! pings, bursts of frames and telemetry-rate changes): the worst cycles of
+//! each interrupt (entry to the end of `reti`, nested interrupts included),
+//! the longest interrupt-disabled window, UART overruns and framing errors,
+//! the stack high-water mark and the RAM in use. Exits 1 if a budget is
+//! exceeded (tick <= 3,200 cycles, interrupts masked <= one UART byte, no
+//! UART overrun, no reset, RAM <= 2 KB); the issue's tighter targets (tick
+//! <= 2,560 cycles, RAM <= 1,536 B) are printed as met or OVER. `cargo xtask firmware budgets` (and `firmware ci`) runs it.
+//!
+//! `cargo run -p sledge-virtual --example board_budgets [ELF]`
+
+use msp430_emu::f149::vector;
+use sledge_core::presets;
+use sledge_protocol::{encode, Command, HostMessage, ModeRequest, SimCommand, MAX_FRAME_LEN};
+use sledge_virtual::board::{default_image, BoardSim};
+use sledge_virtual::SimConfig;
+
+/// The 250 Hz interrupt's budget (10 % of the 32,000-cycle period), and
+/// the issue's target of 20 % below it.
+const TICK_BUDGET_CYCLES: u64 = 3_200;
+const TICK_TARGET_CYCLES: u64 = 2_560;
+/// One 10-bit UART frame at 115200 baud, 8 MHz MCLK: interrupts masked for
+/// longer can lose a received byte (RXBUF holds one, the shifter the next).
+const GIE_OFF_BUDGET_CYCLES: u64 = 694;
+/// The F149's RAM, and the issue's target for static RAM + stack.
+const RAM_BYTES: u64 = 2_048;
+const RAM_TARGET_BYTES: u64 = 1_536;
+const RAM_START: u16 = 0x0200;
+const RAM_END: u16 = 0x0A00;
+
+/// (period, message) of the script; pings every 100 ms come on top.
+fn script() -> Vec<(u32, HostMessage)> {
+    let c = HostMessage::Command;
+    let mut s = vec![
+        (500, c(Command::SelectController(presets::PI_ANTI_WINDUP))),
+        (501, c(Command::SetMode(ModeRequest::Fast))),
+        (502, c(Command::MoveTo { slot: 6 })),
+        (900, c(Command::MoveTo { slot: 1 })),
+        (1_300, c(Command::SelectController(presets::STATE_FEEDBACK))),
+        (1_301, c(Command::MoveTo { slot: 6 })),
+        (1_700, c(Command::MoveTo { slot: 1 })),
+        (
+            2_100,
+            c(Command::SelectController(presets::ZIEGLER_NICHOLS_PID)),
+        ),
+        (2_101, c(Command::SetMode(ModeRequest::Slow))),
+        (2_102, c(Command::MoveTo { slot: 6 })),
+        (3_400, c(Command::SelectController(presets::PI_ANTI_WINDUP))),
+        (3_401, c(Command::SetMode(ModeRequest::Fast))),
+        (3_402, c(Command::MoveTo { slot: 1 })),
+        (3_800, c(Command::MoveTo { slot: 6 })),
+        (3_850, HostMessage::Sim(SimCommand::SetGlass { open: true })),
+        (
+            4_500,
+            HostMessage::Sim(SimCommand::SetGlass { open: false }),
+        ),
+        (4_501, c(Command::Clamp)),
+        (4_600, c(Command::Release)),
+        (4_601, c(Command::SetTelemetryRate { rate_hz: 125 })),
+        (4_700, c(Command::SetTelemetryRate { rate_hz: 250 })),
+        (4_701, c(Command::GetInfo)),
+    ];
+    // Bursts: ten frames back to back, during a move and at rest.
+    for at in [950, 4_650] {
+        for k in 0..10 {
+            s.push((at, c(Command::Ping { nonce: 7_000 + k })));
+        }
+    }
+    s.sort_by_key(|(p, _)| *p);
+    s
+}
+
+const PERIODS: u32 = 4_800;
+
+fn main() {
+    let elf = std::env::args()
+        .nth(1)
+        .map(Into::into)
+        .unwrap_or_else(default_image);
+    let mut b = match BoardSim::new(SimConfig::default(), &elf) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("budgets: {e}");
+            std::process::exit(2);
+        }
+    };
+    let script = script();
+    let mut next = 0;
+    let mut seq = 0u16;
+    for p in 0..PERIODS {
+        let mut msgs = Vec::new();
+        if p % 25 == 0 {
+            msgs.push(HostMessage::Command(Command::Ping { nonce: p }));
+        }
+        while next < script.len() && script[next].0 == p {
+            msgs.push(script[next].1);
+            next += 1;
+        }
+        for m in msgs {
+            let mut buf = [0u8; MAX_FRAME_LEN];
+            let n = encode(seq, &m, &mut buf).expect("host frame");
+            seq = seq.wrapping_add(1);
+            b.receive(&buf[..n]);
+        }
+        if let Err(e) = b.step_period() {
+            eprintln!("budgets: {e}");
+            std::process::exit(2);
+        }
+        b.take_output();
+    }
+    let r = b.report();
+    let image = b.image();
+    let isr = |v: u8| r.cpu.isr[usize::from(v)];
+    println!(
+        "emulated board, {:.1} s scripted campaign (homing, PI/SF/ZN, fast and slow both ways, glass, clamps, bursts):",
+        f64::from(PERIODS) * 4e-3
+    );
+    for (name, v) in [
+        ("TIMERA0 (250 Hz tick)", vector::TIMERA0),
+        ("TIMERA1 (encoder)", vector::TIMERA1),
+        ("USART0RX", vector::USART0RX),
+        ("USART0TX", vector::USART0TX),
+        ("NMI", vector::NMI),
+    ] {
+        let s = isr(v);
+        println!(
+            "  {name:24} {:>6} times, worst {:>5} cycles entry to reti ({} without nested interrupts)",
+            s.count, s.max_cycles, s.max_own_cycles
+        );
+    }
+    let gie_fn = image.function_at(r.cpu.gie_off_max_pc).unwrap_or("?");
+    println!(
+        "  longest interrupt-disabled window: {} cycles, from 0x{:04x} ({gie_fn})",
+        r.cpu.gie_off_max, r.cpu.gie_off_max_pc
+    );
+    println!(
+        "  UART: {} overruns, {} framing errors; ADC12 trigger overflows {}; resets {}",
+        r.uart_overruns, r.uart_framing_errors, r.adc_trigger_overflows, r.resets
+    );
+    let static_ram = image
+        .symbol("_enoinit")
+        .map_or(0, |e| u64::from(e.saturating_sub(RAM_START)));
+    let stack = u64::from(RAM_END.saturating_sub(r.cpu.sp_min));
+    println!(
+        "  RAM: {static_ram} B static + {stack} B stack (deepest SP 0x{:04x}) = {} B of {RAM_BYTES}",
+        r.cpu.sp_min,
+        static_ram + stack
+    );
+    let mut failed = Vec::new();
+    // The tick's own cycles: the encoder and UART interrupts it lets in
+    // are their own (listed above).
+    let tick = isr(vector::TIMERA0).max_own_cycles;
+    let mut check = |ok: bool, what: String| {
+        println!("  {} {what}", if ok { "ok  " } else { "FAIL" });
+        if !ok {
+            failed.push(what);
+        }
+    };
+    check(
+        tick <= TICK_BUDGET_CYCLES,
+        format!("tick interrupt {tick} <= {TICK_BUDGET_CYCLES} cycles"),
+    );
+    check(
+        r.cpu.gie_off_max <= GIE_OFF_BUDGET_CYCLES,
+        format!(
+            "interrupts masked at most {} <= {GIE_OFF_BUDGET_CYCLES} cycles (one UART byte)",
+            r.cpu.gie_off_max
+        ),
+    );
+    check(
+        r.uart_overruns == 0 && r.uart_framing_errors == 0,
+        format!(
+            "UART overruns {} and framing errors {} are 0",
+            r.uart_overruns, r.uart_framing_errors
+        ),
+    );
+    check(r.resets == 0, format!("no reset ({})", r.resets));
+    check(
+        isr(vector::TIMERA0).count >= u64::from(PERIODS) - 60,
+        format!(
+            "the tick ran every period ({} of {PERIODS}, less the boot)",
+            isr(vector::TIMERA0).count
+        ),
+    );
+    check(
+        static_ram > 0 && static_ram + stack <= RAM_BYTES,
+        format!("static RAM + stack {} <= {RAM_BYTES} B", static_ram + stack),
+    );
+    // The issue's tighter targets are reported, not enforced: the image
+    // does not meet them yet (see the issue notes).
+    let over = |ok: bool| if ok { "ok  " } else { "OVER" };
+    println!(
+        "  {} tick interrupt {tick} <= {TICK_TARGET_CYCLES} cycles (target: 20 % below the budget, not enforced)",
+        over(tick <= TICK_TARGET_CYCLES)
+    );
+    println!(
+        "  {} static RAM + stack {} <= {RAM_TARGET_BYTES} B (target, not enforced)",
+        over(static_ram + stack <= RAM_TARGET_BYTES),
+        static_ram + stack
+    );
+    if !failed.is_empty() {
+        eprintln!("budgets exceeded: {}", failed.join("; "));
+        std::process::exit(1);
+    }
+}
