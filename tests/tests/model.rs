@@ -105,8 +105,8 @@ fn value(text: &str, table: &str) -> f64 {
 
 /// identify → design → run, on a perturbed virtual plant, through the real
 /// binary: every identified parameter within 5 % of the truth, and the
-/// gains designed from the identified file run and are judged on that
-/// plant.
+/// PI designed from the identified file passes fast and slow travel on
+/// that plant (the state feedback's runs are judged).
 #[test]
 fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     let dir = tempfile::tempdir().unwrap();
@@ -157,8 +157,26 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
         params.to_str().unwrap(),
         "--campaign",
         campaign.to_str().unwrap(),
+        "--json",
     ]);
-    assert_eq!(d.code, 0, "{}", d.stderr);
+    // Exit 1 = a law failed its closed-loop check (on this plant only the
+    // state feedback may: the firmware's stop rule is compiled for the
+    // nominal mass and friction, and it arrives at the approach speed).
+    assert!(d.code == 0 || d.code == 1, "{}", d.stderr);
+    let design = d.json();
+    assert_eq!(
+        design["pi_anti_windup"]["check"]["passed"], true,
+        "{design}"
+    );
+    if d.code == 1 {
+        assert!(
+            d.stderr
+                .contains("state feedback failed the closed-loop check"),
+            "{}",
+            d.stderr
+        );
+    }
+    assert!(campaign.exists());
     let run = sledge(&[
         "run",
         "--campaign",
@@ -169,18 +187,21 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
         rec.to_str().unwrap(),
         "--json",
     ]);
-    // Judged, not a bench error. Since the evaluator judges arrival on
-    // entering the slot band (measured), the designed gains arrive too fast
-    // at slot 6 on this plant (≈ 0.35 m/s): a known finding (notes of issue
-    // 13), so the verdict is not asserted here.
+    // Judged from the measured track (slot crossing in the 1 mm band,
+    // arrival speed there, rest, end-stop contact, oscillation), over the
+    // PTY, on the true plant: the designed PI passes fast and slow travel;
+    // the state feedback's runs are judged (its verdict is reported).
     assert_ne!(run.code, 2, "{}\n{}", run.stdout, run.stderr);
     let runs = sledge_e2e::runs(&run.json());
     assert_eq!(runs.len(), 4);
-    assert!(
-        runs.iter().all(|r| r["verdict"] != "error"),
-        "{}",
-        run.stdout
-    );
+    for r in &runs {
+        let name = r["run_name"].as_str().unwrap();
+        assert_ne!(r["verdict"], "error", "{name}: {r}");
+        if name.contains("designed-pi") {
+            assert_eq!(r["verdict"], "pass", "{name}: {r}\n{design}");
+        }
+        eprintln!("{name}: {}", r["verdict"]);
+    }
 
     // The identified file is the plant of `run --params` too.
     let twin = sledge(&[

@@ -1,6 +1,16 @@
 //! `sledge-bench design`: controller gains from a parameter file (pole
 //! placement on the sampled, delayed loop, `sledge_ident::design`), printed
 //! with their closed-loop poles and margins, and written as a campaign.
+//!
+//! The linear design alone does not know the profile's 15 m/s² braking, the
+//! saturation or the measured slot band: at the default targets (100 rad/s,
+//! ζ 0.9) the PI reached slot 6 of a 25 % heavier sledge at 0.35 m/s.
+//! So by default `design` places a small grid of targets, takes the P part
+//! along the root locus (Sec. 6.2), keeps those with margins, and chooses
+//! by a closed-loop check: fast travel on the file's plant (the virtual
+//! device in lock step, [`crate::sweep::run_one`]) judged by the bench's
+//! evaluator, the largest worst-case margin to B&O's limits winning.
+//! `--fixed` places the given targets only (still checked).
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -35,6 +45,16 @@ pub struct DesignArgs {
     /// Observer poles = state-feedback pair × this.
     #[arg(long, default_value_t = Targets::default().observer_speedup)]
     pub observer_speedup: f64,
+    /// PI: K_P after the placement × this, at a fixed T_I (root locus).
+    #[arg(long, default_value_t = 1.0)]
+    pub pi_kp_factor: f64,
+    /// State feedback: k_v after the placement × this (root locus).
+    #[arg(long, default_value_t = 1.0)]
+    pub sf_kv_factor: f64,
+    /// Place exactly these targets; no search over the grid of targets
+    /// (the closed-loop check still runs and is reported).
+    #[arg(long)]
+    pub fixed: bool,
     /// Time from the sample to the new output, µs (the virtual device's 200).
     #[arg(long, default_value_t = 200)]
     pub compute_delay_us: u32,
@@ -51,6 +71,8 @@ impl DesignArgs {
             sf_omega_n_rad_s: self.sf_wn,
             sf_zeta: self.sf_zeta,
             observer_speedup: self.observer_speedup,
+            pi_kp_factor: self.pi_kp_factor,
+            sf_kv_factor: self.sf_kv_factor,
             compute_delay_s: f64::from(self.compute_delay_us) * 1e-6,
             ..Targets::default()
         }
@@ -222,6 +244,13 @@ fn report(file: &ParamFile, origin: &str, t: &Targets, d: &Designs) -> String {
         for z in &des.placed {
             let _ = writeln!(s, "  placed:       {}", pole_text(z));
         }
+        if des.proportional_factor != 1.0 {
+            let _ = writeln!(
+                s,
+                "  root locus:   proportional gain × {:.2} after the placement (the placed poles moved with it)",
+                des.proportional_factor
+            );
+        }
         let _ = writeln!(s, "  closed loop ({} poles, wire gains):", des.poles.len());
         for z in des.poles.iter().filter(|z| z.im >= -1e-12) {
             let _ = writeln!(s, "    {}", pole_text(z));
@@ -302,6 +331,386 @@ pub fn file_overrides(
     text.parse()
 }
 
+/// Smallest linear margins a candidate must keep on the file's plant to be
+/// checked in closed loop (classical floors: 6 dB, 30°).
+const MIN_GAIN_MARGIN_DB: f64 = 6.0;
+const MIN_PHASE_MARGIN_DEG: f64 = 30.0;
+/// Largest pole radius of a candidate (a slower loop is not a design).
+const MAX_POLE_RADIUS: f64 = 0.95;
+
+/// The grid `design` searches: ω_n (rad/s) × ζ × root-locus factor on the
+/// proportional gain, both laws.
+const SEARCH_OMEGA_N: [f64; 5] = [80.0, 100.0, 120.0, 140.0, 160.0];
+const SEARCH_ZETA: [f64; 3] = [0.9, 0.7, 0.5];
+const SEARCH_FACTOR: [f64; 4] = [1.0, 1.5, 2.0, 3.0];
+
+/// Which of the two laws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Law {
+    Pi,
+    StateFeedback,
+}
+
+/// Plant noise seeds of the closed-loop check: the arrival speed and the
+/// rest depend on the tick the brake fires on, which noise (and, over the
+/// PTY, where in a period a command lands) moves; one seed ranks, the best
+/// few are checked at all and judged by their worst.
+const CHECK_SEEDS: [u64; 3] = [0, 1, 2];
+/// The host's answer to `MoveFinished` (the clamp request) is held back
+/// this long in the check, ms. In lock step the clamp would land in the
+/// next period and stop the still-coasting sledge at once, so the rest
+/// and end-stop contact the check judges would be better than the bench's:
+/// over the PTY the clamp came 19 and 43 periods after `MoveFinished` in a
+/// fast-travel recording. 60 ms: the shorted motor stops the sledge from
+/// the approach speed before it, so the move is judged as if there were no
+/// clamp, as on the bench.
+pub const CHECK_HOST_LATENCY_MS: u32 = 60;
+/// How many of the best candidates on the first seed are checked on all.
+const CHECK_FINALISTS: usize = 4;
+
+/// One run of the closed-loop check.
+#[derive(Debug, Clone)]
+pub struct CheckRun {
+    pub sequence: String,
+    pub seed: u64,
+    pub verdict: crate::eval::Verdict,
+    /// The worst relative margin to a limit over the run's measurements
+    /// other than travel time (0.1 = 10 % inside the limit; ≤ 0 = failed).
+    /// Travel time is left out of the ranking (it must pass): the profile
+    /// sets it, every candidate is within a few ms, and it would always be
+    /// the smallest margin; arrival speed, rest and overshoot are what the
+    /// gains change.
+    pub margin: f64,
+    /// Measured travel times and arrival speeds, `name = value unit`.
+    pub figures: Vec<String>,
+    /// What failed, if anything.
+    pub failed: Vec<String>,
+}
+
+/// The closed-loop check of one design on one plant.
+#[derive(Debug, Clone)]
+pub struct Check {
+    pub runs: Vec<CheckRun>,
+}
+
+impl Check {
+    pub fn passed(&self) -> bool {
+        !self.runs.is_empty()
+            && self
+                .runs
+                .iter()
+                .all(|r| r.verdict == crate::eval::Verdict::Pass)
+    }
+    pub fn margin(&self) -> f64 {
+        self.runs
+            .iter()
+            .map(|r| r.margin)
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// The relative distance of a measurement to its limits (only limits away
+/// from 0: a count that must be 0 has no scale, its verdict speaks).
+fn relative_margin(m: &crate::eval::Measurement) -> f64 {
+    let mut out = f64::INFINITY;
+    if m.name.starts_with("travel_time") {
+        return out;
+    }
+    if !m.value.is_finite() {
+        return f64::NEG_INFINITY;
+    }
+    if let Some(h) = m.high.filter(|h| *h != 0.0) {
+        out = out.min((h - m.value) / h.abs());
+    }
+    if let Some(l) = m.low.filter(|l| *l != 0.0) {
+        out = out.min((m.value - l) / l.abs());
+    }
+    out
+}
+
+/// Runs `config` through `sequences` on `plant` (the virtual device in lock
+/// step) and judges each run with the bench's evaluator: the measured slot
+/// crossing, arrival speed, rest, end-stop contact, oscillation.
+pub fn closed_loop_check(
+    plant: &sledge_plant::PlantOverrides,
+    config: ControllerConfig,
+    sequences: &[crate::plan::SequenceKind],
+    seeds: &[u64],
+) -> Check {
+    use crate::plan::{plan_for, sequence_mode};
+    let name = match config {
+        ControllerConfig::PiAntiWindup { .. } => "pi-anti-windup",
+        _ => "state-feedback",
+    };
+    let runs = sequences
+        .iter()
+        .flat_map(|&seq| seeds.iter().map(move |&seed| (seq, seed)))
+        .map(|(seq, seed)| {
+            let mode = sequence_mode(seq).unwrap_or(sledge_protocol::ModeRequest::Fast);
+            let Ok(mut plan) = plan_for(seq, mode, name, config, 1) else {
+                return CheckRun {
+                    sequence: seq.name(),
+                    seed,
+                    verdict: crate::eval::Verdict::Error,
+                    margin: f64::NEG_INFINITY,
+                    figures: Vec::new(),
+                    failed: vec!["no plan".into()],
+                };
+            };
+            plan.plant = plant.clone();
+            plan.plant_seed = Some(seed);
+            // The clamp request after each move, delayed as over a link.
+            let mut steps = Vec::with_capacity(plan.steps.len() + 4);
+            for s in plan.steps.drain(..) {
+                if matches!(s, crate::plan::Step::Clamp { .. }) {
+                    steps.push(crate::plan::Step::Wait {
+                        ms: CHECK_HOST_LATENCY_MS,
+                    });
+                }
+                steps.push(s);
+            }
+            plan.steps = steps;
+            let (r, _, _, _) = crate::sweep::run_one(&plan, false);
+            let margin = r
+                .measurements
+                .iter()
+                .map(relative_margin)
+                .fold(f64::INFINITY, f64::min);
+            let figures = r
+                .measurements
+                .iter()
+                .filter(|m| {
+                    m.name.starts_with("travel_time[") || m.name.starts_with("arrival_speed[")
+                })
+                .map(|m| format!("{} = {:.3} {}", m.name, m.value, m.unit))
+                .collect();
+            let mut failed: Vec<String> = r
+                .measurements
+                .iter()
+                .filter(|m| m.verdict != crate::eval::Verdict::Pass)
+                .map(|m| format!("{} = {:.3} {}", m.name, m.value, m.unit))
+                .collect();
+            failed.extend(r.errors.iter().cloned());
+            CheckRun {
+                sequence: seq.name(),
+                seed,
+                verdict: r.verdict,
+                margin: if r.verdict == crate::eval::Verdict::Pass {
+                    margin
+                } else {
+                    margin.min(0.0)
+                },
+                figures,
+                failed,
+            }
+        })
+        .collect();
+    Check { runs }
+}
+
+/// A design chosen by the closed-loop check, with what it was chosen over.
+#[derive(Debug, Clone)]
+pub struct Chosen {
+    pub design: Design,
+    pub targets: Targets,
+    /// Candidates placed / kept by the margins / checked in closed loop
+    /// and passing.
+    pub placed: usize,
+    pub kept: usize,
+    pub passed: usize,
+    pub check: Check,
+}
+
+fn law_targets(law: Law, t: &Targets) -> (f64, f64, f64) {
+    match law {
+        Law::Pi => (t.pi_omega_n_rad_s, t.pi_zeta, t.pi_kp_factor),
+        Law::StateFeedback => (t.sf_omega_n_rad_s, t.sf_zeta, t.sf_kv_factor),
+    }
+}
+
+fn with_law_targets(law: Law, base: &Targets, wn: f64, zeta: f64, f: f64) -> Targets {
+    let mut t = *base;
+    match law {
+        Law::Pi => {
+            t.pi_omega_n_rad_s = wn;
+            t.pi_zeta = zeta;
+            t.pi_kp_factor = f;
+        }
+        Law::StateFeedback => {
+            t.sf_omega_n_rad_s = wn;
+            t.sf_zeta = zeta;
+            t.sf_kv_factor = f;
+        }
+    }
+    t
+}
+
+/// Places every target of the grid (or only `base` if `fixed`), keeps the
+/// stable ones with margins, checks them in closed loop on `plant` (fast
+/// travel; slow travel too for the winner) and returns the one with the
+/// largest worst-case margin to the limits.
+fn choose(
+    law: Law,
+    plant: &Plant,
+    overrides: &sledge_plant::PlantOverrides,
+    base: &Targets,
+    fixed: bool,
+) -> Result<Chosen> {
+    use crate::plan::SequenceKind;
+    use rayon::prelude::*;
+    let mut grid: Vec<Targets> = vec![*base];
+    if !fixed {
+        for wn in SEARCH_OMEGA_N {
+            for zeta in SEARCH_ZETA {
+                for f in SEARCH_FACTOR {
+                    grid.push(with_law_targets(law, base, wn, zeta, f));
+                }
+            }
+        }
+    }
+    let pick = |d: &Designs| match law {
+        Law::Pi => d.pi.clone(),
+        Law::StateFeedback => d.state_feedback.clone(),
+    };
+    let placed: Vec<(Targets, Design)> = grid
+        .iter()
+        .filter_map(|t| design::design(plant, t).ok().map(|d| (*t, pick(&d))))
+        .collect();
+    if placed.is_empty() {
+        // The base targets' own error says why.
+        design::design(plant, base).context("design")?;
+    }
+    let n_placed = placed.len();
+    let kept: Vec<(Targets, Design)> = placed
+        .into_iter()
+        .filter(|(_, d)| {
+            fixed
+                || (design::spectral_radius(&d.poles) <= MAX_POLE_RADIUS
+                    && d.margins.gain_margin_db >= MIN_GAIN_MARGIN_DB
+                    && d.margins.phase_margin_deg >= MIN_PHASE_MARGIN_DEG)
+        })
+        .collect();
+    let n_kept = kept.len();
+    let rank = |a: &Check, b: &Check| {
+        (a.passed(), a.margin())
+            .partial_cmp(&(b.passed(), b.margin()))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    };
+    let mut checked: Vec<(Targets, Design, Check)> = kept
+        .into_par_iter()
+        .map(|(t, d)| {
+            let c = closed_loop_check(
+                overrides,
+                d.config,
+                &[SequenceKind::FastTravel],
+                &CHECK_SEEDS[..1],
+            );
+            (t, d, c)
+        })
+        .collect();
+    let n_passed = checked.iter().filter(|(_, _, c)| c.passed()).count();
+    checked.sort_by(|a, b| rank(&b.2, &a.2));
+    checked.truncate(CHECK_FINALISTS);
+    let finalists: Vec<(Targets, Design, Check)> = checked
+        .into_par_iter()
+        .map(|(t, d, mut c)| {
+            c.runs.extend(
+                closed_loop_check(
+                    overrides,
+                    d.config,
+                    &[SequenceKind::FastTravel],
+                    &CHECK_SEEDS[1..],
+                )
+                .runs,
+            );
+            (t, d, c)
+        })
+        .collect();
+    let best = finalists
+        .into_iter()
+        .max_by(|a, b| rank(&a.2, &b.2))
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "no design with gain margin ≥ {MIN_GAIN_MARGIN_DB} dB, phase margin ≥ {MIN_PHASE_MARGIN_DEG}° and poles within |z| ≤ {MAX_POLE_RADIUS} on this plant"
+            )
+        })?;
+    let (t, d, mut check) = best;
+    check.runs.extend(
+        closed_loop_check(
+            overrides,
+            d.config,
+            &[SequenceKind::SlowTravel],
+            &CHECK_SEEDS[..1],
+        )
+        .runs,
+    );
+    Ok(Chosen {
+        design: d,
+        targets: t,
+        placed: n_placed,
+        kept: n_kept,
+        passed: n_passed,
+        check,
+    })
+}
+
+fn chosen_text(title: &str, c: &Chosen, fixed: bool) -> String {
+    let mut s = String::new();
+    let (wn, zeta, f) = match c.design.config {
+        ControllerConfig::PiAntiWindup { .. } => law_targets(Law::Pi, &c.targets),
+        _ => law_targets(Law::StateFeedback, &c.targets),
+    };
+    let _ = writeln!(
+        s,
+        "{title}: {} ω_n {wn:.0} rad/s, ζ {zeta:.2}, proportional gain × {f:.2} along the root locus{}",
+        if fixed { "targets as given:" } else { "chosen by the closed-loop check:" },
+        if fixed {
+            String::new()
+        } else {
+            format!(
+                " ({} targets placed, {} with ≥ {MIN_GAIN_MARGIN_DB} dB / {MIN_PHASE_MARGIN_DEG}° and |z| ≤ {MAX_POLE_RADIUS}, {} passing fast travel)",
+                c.placed, c.kept, c.passed
+            )
+        }
+    );
+    for r in &c.check.runs {
+        let _ = writeln!(
+            s,
+            "  {} (seed {}) on the file's plant: {} (worst margin to a limit but travel time {:.0} %): {}{}",
+            r.sequence,
+            r.seed,
+            r.verdict.as_str(),
+            r.margin * 100.0,
+            r.figures.join(", "),
+            if r.failed.is_empty() {
+                String::new()
+            } else {
+                format!("; failed: {}", r.failed.join(", "))
+            }
+        );
+    }
+    s
+}
+
+fn check_json(c: &Chosen) -> serde_json::Value {
+    serde_json::json!({
+        "passed": c.check.passed(),
+        "margin": c.check.margin(),
+        "candidates_placed": c.placed,
+        "candidates_kept": c.kept,
+        "candidates_passed": c.passed,
+        "proportional_factor": c.design.proportional_factor,
+        "runs": c.check.runs.iter().map(|r| serde_json::json!({
+            "sequence": r.sequence,
+            "seed": r.seed,
+            "verdict": r.verdict.as_str(),
+            "margin": r.margin,
+            "figures": r.figures,
+            "failed": r.failed,
+        })).collect::<Vec<_>>(),
+    })
+}
+
 pub fn design_cmd(args: DesignArgs) -> Result<i32> {
     let (file, origin) = match &args.params {
         Some(p) => (ParamFile::load(p)?, p.display().to_string()),
@@ -309,11 +718,30 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
     };
     let t = args.targets();
     debug_assert_eq!(t.measurement, Measurement::MeanOverPeriod);
-    let d = design::design(&file.plant(), &t).context("design")?;
+    // The base targets must place: their error is the clearest message.
+    design::design(&file.plant(), &t).context("design")?;
+    let overrides = file_overrides(&file).context("the parameter file as a plant")?;
+    let plant = file.plant();
+    let pi = choose(Law::Pi, &plant, &overrides, &t, args.fixed)?;
+    let sf = choose(Law::StateFeedback, &plant, &overrides, &t, args.fixed)?;
+    let observer = design::design(&plant, &sf.targets).context("design")?;
+    let d = Designs {
+        pi: pi.design.clone(),
+        state_feedback: sf.design.clone(),
+        observer_poles: observer.observer_poles,
+    };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&json(&d))?);
+        let mut j = json(&d);
+        j["pi_anti_windup"]["check"] = check_json(&pi);
+        j["state_feedback"]["check"] = check_json(&sf);
+        println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
         print!("{}", report(&file, &origin, &t, &d));
+        println!(
+            "\nclosed-loop check (virtual device in lock step with the file's plant, judged by the bench's evaluator):"
+        );
+        print!("{}", chosen_text("PI with anti-windup", &pi, args.fixed));
+        print!("{}", chosen_text("state feedback", &sf, args.fixed));
     }
     if let Some(out) = &args.campaign {
         std::fs::write(out, campaign_toml(&d, &origin))
@@ -322,7 +750,20 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
             println!("\ncampaign written to {}", out.display());
         }
     }
-    Ok(0)
+    let failed: Vec<&str> = [("PI", &pi), ("state feedback", &sf)]
+        .into_iter()
+        .filter(|(_, c)| !c.check.passed())
+        .map(|(n, _)| n)
+        .collect();
+    if failed.is_empty() {
+        Ok(0)
+    } else {
+        eprintln!(
+            "design: {} failed the closed-loop check on the file's plant (see the report): the gains are written but not expected to pass",
+            failed.join(" and ")
+        );
+        Ok(1)
+    }
 }
 
 #[cfg(test)]
@@ -376,5 +817,84 @@ mod tests {
             assert_eq!(r.corners, 32);
             assert!(r.radius < 1.0 && r.gain_margin_db > 6.0, "{r:?}");
         }
+    }
+
+    /// The parameter file of a simulated plant (what a perfect
+    /// identification would write).
+    fn file_of(p: &sledge_plant::PlantParams) -> ParamFile {
+        let mut f = ParamFile::nominal();
+        for (e, v) in [
+            (&mut f.r_a, p.r_a_ohm),
+            (&mut f.k_t, p.k_t_nm_per_a),
+            (&mut f.k_e, p.k_e_v_s_per_rad),
+            (&mut f.m_total, p.m_total_kg),
+            (&mut f.f_static, p.f_static_n),
+            (&mut f.f_coulomb, p.f_coulomb_n),
+            (&mut f.k_viscous, p.k_viscous_n_per_m_s),
+        ] {
+            e.value = v;
+        }
+        f
+    }
+
+    /// The designed gains in closed loop (core + nonlinear plant in lock
+    /// step), judged by the bench's evaluator from the measured track: the
+    /// slot crossing in the 1 mm band, the arrival speed there, the rest,
+    /// end-stop contact, oscillation. On the paper's plant both laws pass
+    /// fast and slow travel; on the 25 % heavier, less frictional plant of
+    /// the e2e test the PI does (the state feedback's best there arrives at
+    /// 0.27-0.30 m/s and coasts into the end stop: the firmware's stop rule
+    /// is compiled with the nominal mass and friction; notes of issue 13).
+    #[test]
+    fn designed_gains_pass_the_measured_judgement() {
+        let t = Targets::default();
+        let nominal = sledge_plant::PlantParams::default();
+        let n = nominal.clone();
+        let perturbed = sledge_plant::PlantParams {
+            m_total_kg: n.m_total_kg * 1.25,
+            f_coulomb_n: n.f_coulomb_n * 0.8,
+            f_static_n: n.f_static_n * 0.85,
+            k_viscous_n_per_m_s: n.k_viscous_n_per_m_s * 1.3,
+            r_a_ohm: n.r_a_ohm * 1.15,
+            k_t_nm_per_a: n.k_t_nm_per_a * 1.1,
+            k_e_v_s_per_rad: n.k_e_v_s_per_rad * 1.1,
+            ..n
+        };
+        for (name, p, laws) in [
+            ("nominal", &nominal, &[Law::Pi, Law::StateFeedback][..]),
+            ("perturbed", &perturbed, &[Law::Pi][..]),
+        ] {
+            let f = file_of(p);
+            let o = file_overrides(&f).unwrap();
+            for &law in laws {
+                let c = choose(law, &f.plant(), &o, &t, false).unwrap();
+                let sequences: Vec<&str> =
+                    c.check.runs.iter().map(|r| r.sequence.as_str()).collect();
+                assert!(
+                    sequences.contains(&"fast-travel") && sequences.contains(&"slow-travel"),
+                    "{sequences:?}"
+                );
+                assert!(c.check.passed(), "{name} {law:?}: {:#?}", c.check.runs);
+                // Not just inside: clear of the limits (arrival, rest, overshoot).
+                assert!(
+                    c.check.margin() > 0.2,
+                    "{name} {law:?}: {:#?}",
+                    c.check.runs
+                );
+                // The same gains in the campaign file.
+                let d = design::design(&f.plant(), &c.targets).unwrap();
+                let again = match law {
+                    Law::Pi => d.pi.config,
+                    Law::StateFeedback => d.state_feedback.config,
+                };
+                assert_eq!(again, c.design.config);
+            }
+        }
+        // The old default (placement only) fails the judgement on the
+        // perturbed plant: the check tells them apart.
+        let f = file_of(&perturbed);
+        let o = file_overrides(&f).unwrap();
+        let old = choose(Law::Pi, &f.plant(), &o, &t, true).unwrap();
+        assert!(!old.check.passed(), "{:#?}", old.check.runs);
     }
 }

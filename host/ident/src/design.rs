@@ -28,7 +28,11 @@
 //! margin 2.8 dB, phase margin 19°), the state feedback (designed at
 //! 150 rad/s without the delays) a pole at z = −0.84 (3.6 dB, 20°); the
 //! nonlinear bench still passes with them. The defaults here (100 rad/s,
-//! ζ = 0.9 for both) keep ≥ 8 dB and ≥ 40° (`design` prints them).
+//! ζ = 0.9 for both) keep ≥ 8 dB and ≥ 40° (`design` prints them), but
+//! they are too soft for the profile's braking on a heavier sledge:
+//! `sledge-bench design` therefore searches targets and the root-locus
+//! factors ([`Targets::pi_kp_factor`], [`Targets::sf_kv_factor`]) and
+//! chooses by a closed-loop check with the bench's evaluator.
 //!
 //! Margins are those of the loop broken at the plant input (the bridge),
 //! from its frequency response up to Nyquist.
@@ -57,6 +61,12 @@ pub struct Targets {
     pub sf_zeta: f64,
     /// Observer poles = speed pair × this (Sec. 6.2: "10 times faster").
     pub observer_speedup: f64,
+    /// Root-locus step after the placement (Sec. 6.2: "the root locus
+    /// method is used for further tuning of the P part"): the PI's K_P is
+    /// multiplied by this at a fixed T_I (K_I scales with it).
+    pub pi_kp_factor: f64,
+    /// The same for the state feedback's speed gain k_v (k_i, k_int kept).
+    pub sf_kv_factor: f64,
     /// How the state feedback's third gain is used.
     pub sf_third_pole: ThirdPole,
     /// Compute delay between sample and output, s.
@@ -72,6 +82,8 @@ impl Default for Targets {
             sf_omega_n_rad_s: 100.0,
             sf_zeta: 0.9,
             observer_speedup: 10.0,
+            pi_kp_factor: 1.0,
+            sf_kv_factor: 1.0,
             sf_third_pole: ThirdPole::Fastest,
             compute_delay_s: linear::COMPUTE_DELAY_S,
             measurement: Measurement::MeanOverPeriod,
@@ -121,8 +133,12 @@ pub struct Design {
     pub config: ControllerConfig,
     /// Every closed-loop pole of the full loop with the wire gains.
     pub poles: Vec<Complex<f64>>,
-    /// The poles that were placed (one of each conjugate pair).
+    /// The poles that were placed (one of each conjugate pair), before the
+    /// root-locus step.
     pub placed: Vec<Complex<f64>>,
+    /// The root-locus step on the proportional gain after the placement
+    /// (1 = none: the placed poles are poles of the loop).
+    pub proportional_factor: f64,
     pub margins: Margins,
     /// The gains before rounding, SI units, named.
     pub gains_si: Vec<(&'static str, f64, &'static str)>,
@@ -502,7 +518,16 @@ pub fn design(plant: &Plant, t: &Targets) -> Result<Designs, DesignError> {
 
     // PI: the dominant pair.
     let p_pi = pair(t.pi_omega_n_rad_s, t.pi_zeta, ts)?;
+    for (f, what) in [
+        (t.pi_kp_factor, "K_P factor"),
+        (t.sf_kv_factor, "k_v factor"),
+    ] {
+        if !(f.is_finite() && (0.1..=10.0).contains(&f)) {
+            return Err(DesignError::Target(format!("{what} {f}: need 0.1..=10")));
+        }
+    }
     let g = place(2, &[p_pi], |g| pi_loop(&s, g[0], g[1]).closed(), "PI")?;
+    let g = [g[0] * t.pi_kp_factor, g[1] * t.pi_kp_factor];
     let si = format!("K_P = {} V/(m/s), K_I = {} V/(m/s) per period", g[0], g[1]);
     let pi_cfg = check_wire("PI", pi_wire(g[0], g[1]), &si)?;
     let (kp_w, ki_w) = pi_from_wire(&pi_cfg).ok_or(DesignError::Singular("PI"))?;
@@ -519,6 +544,7 @@ pub fn design(plant: &Plant, t: &Targets) -> Result<Designs, DesignError> {
         config: pi_cfg,
         poles: pi_poles,
         placed: vec![p_pi],
+        proportional_factor: t.pi_kp_factor,
         margins: pi_l.margins(ts),
         gains_si: vec![
             ("K_P", g[0], "V/(m/s)"),
@@ -560,6 +586,7 @@ pub fn design(plant: &Plant, t: &Targets) -> Result<Designs, DesignError> {
             (k, q)
         }
     };
+    let k = [k[0], k[1] * t.sf_kv_factor, k[2]];
     let si = format!("k = {k:?}, L = {l:?}");
     let sf_cfg = check_wire("state feedback", sf_wire([k[0], k[1], k[2]], l), &si)?;
     let (kw, lw) = sf_from_wire(&sf_cfg).ok_or(DesignError::Singular("state feedback"))?;
@@ -579,6 +606,7 @@ pub fn design(plant: &Plant, t: &Targets) -> Result<Designs, DesignError> {
         config: sf_cfg,
         poles: sf_poles,
         placed: vec![p_sf, q],
+        proportional_factor: t.sf_kv_factor,
         margins: sf_l.margins(ts),
         gains_si: vec![
             ("k_current", k[0], "V/A"),
