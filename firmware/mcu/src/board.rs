@@ -634,11 +634,14 @@ pub fn on_usart0_rx() {
     });
 }
 
-/// USART0TX body.
-pub fn on_usart0_tx() {
+/// USART0TX body; returns the free space in the ring afterwards.
+pub fn on_usart0_tx() -> usize {
     UART_TX.with(|tx| match tx.pop() {
         // SAFETY: USART0 TX buffer.
-        Some(b) => unsafe { w8(U0TXBUF, b) },
+        Some(b) => {
+            unsafe { w8(U0TXBUF, b) };
+            tx.free()
+        }
         None => {
             // Servicing cleared UTXIFG0 although TXBUF is empty: set it
             // again so the next enable starts sending at once.
@@ -647,8 +650,9 @@ pub fn on_usart0_tx() {
                 clr8(IE1, UTXIE0);
                 set8(IFG1, UTXIFG0);
             }
+            TX_RING
         }
-    });
+    })
 }
 
 /// Copies received bytes into `out`; returns how many.

@@ -129,6 +129,63 @@ pub fn interrupt_disable() -> u16 {
     sr
 }
 
+/// Set by the interrupts that bring the main loop work ([`waking_isr!`]),
+/// cleared by the main loop when it wakes ([`sleep_until_woken`]).
+#[no_mangle]
+pub static mut SLEDGE_WAKE: u8 = 0;
+
+/// Sleeps in LPM0 until an interrupt brings the main loop work, unless one
+/// did since the last call. The check and the `bis #GIE|CPUOFF` that
+/// sleeps run with interrupts masked, so a request in between is taken
+/// right after the `bis` (with CPUOFF in the SR it stacks, which its
+/// [`waking_isr!`] clears): never slept through. Between two wakes the
+/// CPU does nothing (and the emulator skips to the next event).
+#[inline(always)]
+pub fn sleep_until_woken() {
+    // SAFETY: SLEDGE_WAKE is a byte, written by ISRs and here only; byte
+    // accesses are single instructions. GIE is on again on every path.
+    unsafe {
+        asm!("dint", "nop");
+        if core::ptr::read_volatile(core::ptr::addr_of!(SLEDGE_WAKE)) == 0 {
+            // GIE | CPUOFF: LPM0 until an interrupt clears CPUOFF on exit.
+            asm!("bis #24, r2", "nop");
+        } else {
+            asm!("eint");
+        }
+        core::ptr::write_volatile(core::ptr::addr_of_mut!(SLEDGE_WAKE), 0);
+    }
+}
+
+/// Interrupt vector `$name` running the Rust function `$body`
+/// (`extern "C" fn() -> bool`); when it returns true, the main loop is
+/// woken: `SLEDGE_WAKE` is set and CPUOFF cleared in the SR the interrupt
+/// stacked, so the main loop runs after `reti`. (The msp430-interrupt ABI
+/// gives Rust no handle on the stacked SR, so the entry is assembly; it
+/// saves the registers the C ABI lets `$body` clobber, R11-R15.)
+#[rustfmt::skip]
+#[macro_export]
+macro_rules! waking_isr {
+    ($name:literal, $body:literal) => {
+        core::arch::global_asm!(concat!(
+            ".section .text.", $name, ",\"ax\",@progbits\n",
+            ".global ", $name, "\n",
+            ".type ", $name, ",@function\n",
+            $name, ":\n",
+            "push r15\npush r14\npush r13\npush r12\npush r11\n",
+            "call #", $body, "\n",
+            "tst.b r12\n",
+            "jz 1f\n",
+            "mov.b #1, &SLEDGE_WAKE\n",
+            // The stacked SR, above the five saved registers.
+            "bic #16, 10(r1)\n",
+            "1:\n",
+            "pop r11\npop r12\npop r13\npop r14\npop r15\n",
+            "reti\n",
+            ".size ", $name, ", .-", $name, "\n",
+        ));
+    };
+}
+
 /// Enable interrupts.
 ///
 /// # Safety

@@ -4,6 +4,7 @@
 #![no_std]
 #![no_main]
 #![feature(abi_msp430_interrupt)]
+#![feature(asm_experimental_arch)]
 
 use sledge_core::{ActuatorOutputs, Device, Identity};
 use sledge_firmware::board::{self, IrqCell, TickShared};
@@ -132,16 +133,32 @@ fn serve() -> ! {
         if board::uart_tx_free() >= MAX_FRAME_LEN {
             if let Some(Some(len)) = DEVICE.lock(|d| d.poll_transmit(&mut frame)) {
                 board::uart_write(&frame[..len.min(MAX_FRAME_LEN)]);
+                // More may be queued: go round again before sleeping.
+                continue;
             }
+        }
+        // A full read may have left bytes in the ring: round again.
+        // Otherwise nothing to do until an interrupt brings something: the
+        // tick (every 4 ms, so the watchdog is still kicked), a received
+        // byte, room for a frame in the TX ring, or the oscillator fault.
+        if n < rx.len() {
+            rt::sleep_until_woken();
         }
     }
 }
 
-/// The 250 Hz control tick. Samples with interrupts masked, runs the core
-/// with them enabled (encoder captures and the UART must not wait ~0.1 ms),
-/// applies the outputs.
+// The interrupts that bring the main loop work wake it (rt::waking_isr).
+sledge_firmware::waking_isr!("TIMERA0", "timera0_body");
+sledge_firmware::waking_isr!("USART0RX", "usart0rx_body");
+sledge_firmware::waking_isr!("USART0TX", "usart0tx_body");
+sledge_firmware::waking_isr!("NMI", "nmi_body");
+
+/// The 250 Hz control tick (TIMERA0). Samples with interrupts masked, runs
+/// the core with them enabled (encoder captures and the UART must not wait
+/// ~0.1 ms), applies the outputs; wakes the main loop (telemetry to send,
+/// the watchdog to kick).
 #[no_mangle]
-pub extern "msp430-interrupt" fn TIMERA0() {
+pub extern "C" fn timera0_body() -> bool {
     board::advance_tick();
     let reentered = TICK.with(|t| {
         let was = t.busy;
@@ -152,7 +169,7 @@ pub extern "msp430-interrupt" fn TIMERA0() {
         was
     });
     if reentered {
-        return;
+        return false;
     }
     let inputs = board::sample();
     // SAFETY: the tick interrupt cannot re-enter (guarded above); the other
@@ -170,6 +187,7 @@ pub extern "msp430-interrupt" fn TIMERA0() {
             board::toggle_led();
         }
     });
+    true
 }
 
 #[no_mangle]
@@ -177,17 +195,23 @@ pub extern "msp430-interrupt" fn TIMERA1() {
     board::on_timer_a1();
 }
 
+/// USART0RX: a byte for the main loop.
 #[no_mangle]
-pub extern "msp430-interrupt" fn USART0RX() {
+pub extern "C" fn usart0rx_body() -> bool {
     board::on_usart0_rx();
+    true
 }
 
+/// USART0TX: wakes the main loop once the ring has room for a whole frame
+/// again (not on every byte).
 #[no_mangle]
-pub extern "msp430-interrupt" fn USART0TX() {
-    board::on_usart0_tx();
+pub extern "C" fn usart0tx_body() -> bool {
+    board::on_usart0_tx() == MAX_FRAME_LEN
 }
 
+/// NMI (oscillator fault): the main loop reports the clock fallback.
 #[no_mangle]
-pub extern "msp430-interrupt" fn NMI() {
+pub extern "C" fn nmi_body() -> bool {
     board::on_nmi();
+    true
 }
