@@ -314,7 +314,9 @@ fn fault_campaign() {
         let dev = VirtualDevice::start("4", &[]);
         let out = tempfile::tempdir().unwrap();
         let mut c = bench_run(&dev.port(), out.path(), "slow-travel");
-        const LIMIT: u64 = 24 * 1024;
+        // About a third of a slow-travel recording: the cut falls mid-run,
+        // after a few of the writer's once-a-second chunks are on disk.
+        const LIMIT: u64 = 96 * 1024;
         // SAFETY: between fork and exec only async-signal-safe calls.
         unsafe {
             c.pre_exec(|| {
@@ -338,6 +340,11 @@ fn fault_campaign() {
         assert_eq!(o.status.code(), Some(2));
         let file = recordings(out.path()).remove(0);
         let rec = Recording::open(&file).unwrap();
+        // What was synced before the disk filled is kept and readable.
+        assert!(
+            !rec.rx.is_empty(),
+            "nothing readable before the cut at {LIMIT} bytes"
+        );
         rows.push(Row {
             fault: "full disk mid-run (file size limit)",
             verdict: "error".into(),
