@@ -42,7 +42,7 @@ fn cargo() -> Command {
 }
 
 /// Runs `cmd` with inherited stdio; an error names the command and status.
-fn run_cmd(cmd: &mut Command) -> Result<()> {
+pub fn run_cmd(cmd: &mut Command) -> Result<()> {
     let shown = format!("{cmd:?}");
     println!("+ {shown}");
     let status = cmd
@@ -190,55 +190,13 @@ pub fn protocol_msp430() -> Result<()> {
 
 fn fmt() -> Result<()> {
     run_cmd(cargo().args(["fmt", "--all", "--check"]))?;
-    // The fuzz crate is its own workspace; rustfmt needs no nightly for it.
-    run_cmd(cargo().args([
-        "fmt",
-        "--check",
-        "--manifest-path",
-        "protocol/fuzz/Cargo.toml",
-    ]))
-}
-
-/// `cargo xtask fuzz [SECONDS] [TARGET]...`: the protocol's cargo-fuzz
-/// targets (all of them by default) for a bounded time each (default 30 s).
-/// Needs a nightly toolchain and cargo-fuzz, which is why CI does not run it.
-pub fn fuzz(args: &[String]) -> Result<()> {
-    let (seconds, mut targets): (u32, Vec<String>) = match args.split_first() {
-        None => (30, Vec::new()),
-        Some((s, rest)) => (
-            s.parse()
-                .with_context(|| format!("fuzz: `{s}` is not a number of seconds"))?,
-            rest.to_vec(),
-        ),
-    };
-    let fuzz_dir = workspace_root().join("protocol");
-    let nightly = || {
-        let mut cmd = Command::new("cargo");
-        cmd.current_dir(&fuzz_dir)
-            // Plain `cargo` resolves through rustup; `+nightly` must win.
-            .env_remove("RUSTUP_TOOLCHAIN")
-            .args(["+nightly", "fuzz"]);
-        cmd
-    };
-    let list = nightly().arg("list").stderr(Stdio::null()).output();
-    let list = match list {
-        Ok(out) if out.status.success() => String::from_utf8_lossy(&out.stdout).into_owned(),
-        _ => bail!(
-            "fuzz needs a nightly toolchain and cargo-fuzz: \
-             `rustup toolchain install nightly && cargo install cargo-fuzz`"
-        ),
-    };
-    if targets.is_empty() {
-        targets = list.split_whitespace().map(String::from).collect();
-    }
-    for target in &targets {
-        let t = Instant::now();
+    // The fuzz crates are their own workspaces.
+    for krate in ["protocol/fuzz", "host/bench/fuzz"] {
         run_cmd(
-            nightly()
-                .args(["run", target, "--"])
-                .arg(format!("-max_total_time={seconds}")),
+            cargo()
+                .args(["fmt", "--check", "--manifest-path"])
+                .arg(format!("{krate}/Cargo.toml")),
         )?;
-        println!("fuzz {target}: no failure in {}", secs(t.elapsed()));
     }
     Ok(())
 }
@@ -273,6 +231,7 @@ const STEPS: &[(&str, StepFn)] = &[
     ("protocol-msp430", protocol_msp430),
     ("firmware", firmware_ci),
     ("test", test),
+    ("fuzz", crate::fuzz::ci),
 ];
 
 fn secs(d: Duration) -> String {
@@ -381,7 +340,8 @@ mod tests {
                 "clippy",
                 "protocol-msp430",
                 "firmware",
-                "test"
+                "test",
+                "fuzz"
             ]
         );
     }

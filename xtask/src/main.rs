@@ -3,6 +3,7 @@
 
 mod ci;
 mod firmware;
+mod fuzz;
 
 use anyhow::{bail, Result};
 use std::process::ExitCode;
@@ -12,9 +13,9 @@ usage: cargo xtask <command> [args]
 
 commands:
   setup                 install the Debian packages the build needs (as root)
-  ci [--skip STEP]...   setup, fmt, clippy, tests, protocol MSP430 check, firmware ci
+  ci [--skip STEP]...   setup, fmt, clippy, protocol MSP430 check, firmware ci, tests, fuzz
   protocol-msp430       build sledge-protocol for msp430-none-elf (Debian toolchain)
-  fuzz [SECS] [TARGET]  run the protocol fuzz targets, SECS each (default 30; nightly + cargo-fuzz)
+  fuzz [SECS] [TARGET]  libFuzzer on the protocol and bench targets, SECS each (default 30; stable)
   firmware ARGS...      MSP430 image, sizes, cycle budgets, PIL (see `firmware help`)
 ";
 
@@ -40,7 +41,7 @@ fn dispatch() -> Result<()> {
         "setup" => ci::setup(),
         "ci" => ci::run(rest),
         "protocol-msp430" => ci::protocol_msp430(),
-        "fuzz" => ci::fuzz(rest),
+        "fuzz" => fuzz::run(rest),
         "firmware" => firmware::run(rest),
         "help" | "-h" | "--help" => {
             print!("{USAGE}");

@@ -385,6 +385,20 @@ impl RawController {
     }
 }
 
+/// Runs a campaign expands to: the product of its factors, saturating (so
+/// the limit check cannot overflow).
+fn expansion(controllers: usize, sequences: u64, plants: u64, repetitions: u32) -> u64 {
+    [
+        controllers as u64,
+        sequences,
+        plants,
+        u64::from(repetitions),
+    ]
+    .iter()
+    .try_fold(1u64, |acc, n| acc.checked_mul(*n))
+    .unwrap_or(u64::MAX)
+}
+
 impl Campaign {
     /// Parses and validates a campaign; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Campaign, CampaignError> {
@@ -610,15 +624,12 @@ impl Campaign {
             Some(s) => s.points(),
             None => variants.len().max(1) as u64,
         };
-        let total = [
-            controllers.len() as u64,
+        let total = expansion(
+            controllers.len(),
             sequences.len() as u64 + slot_pairs.len() as u64 * modes.len() as u64,
             plants,
-            u64::from(repetitions),
-        ]
-        .iter()
-        .try_fold(1u64, |acc, n| acc.checked_mul(*n))
-        .unwrap_or(u64::MAX);
+            repetitions,
+        );
         if total > MAX_RUNS {
             c.problems.push(Problem {
                 line: None,
@@ -656,6 +667,21 @@ impl Campaign {
             error,
         })?;
         Campaign::parse(&text, &origin)
+    }
+
+    /// How many runs [`Campaign::plans`] gives, without expanding them
+    /// (at most [`MAX_RUNS`]: `parse` refuses more).
+    pub fn run_count(&self) -> u64 {
+        let plants = match &self.sweep {
+            Some(s) => s.points(),
+            None => self.variants.len().max(1) as u64,
+        };
+        expansion(
+            self.controllers.len(),
+            self.sequences.len() as u64 + self.slot_pairs.len() as u64 * self.modes.len() as u64,
+            plants,
+            self.repetitions,
+        )
     }
 
     /// Every run of the campaign, in execution order.
@@ -1041,7 +1067,9 @@ layout_angle_mdeg = 90000
             let path = entry.unwrap().path();
             if path.extension().is_some_and(|e| e == "toml") {
                 let c = Campaign::load(&path).unwrap_or_else(|e| panic!("{e}"));
-                assert!(!c.plans().is_empty(), "{}", path.display());
+                let plans = c.plans();
+                assert!(!plans.is_empty(), "{}", path.display());
+                assert_eq!(c.run_count(), plans.len() as u64, "{}", path.display());
                 seen += 1;
             }
         }
