@@ -272,3 +272,82 @@ fn ctrl_c_through_the_daemon_stops_the_run_and_status_stays_responsive() {
     assert!(stopped, "EmergencyStop sent when the client went away");
     stop(d, &socket);
 }
+
+/// CPU seconds `pid` has used (user + system), from /proc.
+fn cpu_s(pid: u32) -> f64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    // Fields after the command name (which may hold spaces) in parentheses.
+    let rest = &stat[stat.rfind(')').unwrap() + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f[11].parse::<f64>().unwrap() + f[12].parse::<f64>().unwrap();
+    let hz = nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK)
+        .unwrap()
+        .unwrap() as f64;
+    ticks / hz
+}
+
+/// At its file-descriptor limit the daemon backs off instead of spinning
+/// on `accept` (it did: 100 % CPU), and serves again once clients leave.
+#[test]
+fn at_the_fd_limit_the_daemon_backs_off_and_recovers() {
+    use std::os::unix::net::UnixStream;
+    use std::os::unix::process::CommandExt;
+    let dev = VirtualDevice::start("1", &[]);
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("d.sock");
+    let mut cmd = Command::new(bin());
+    cmd.args(["daemon", "--port", &dev.port(), "--socket"])
+        .arg(&socket)
+        .arg("--out")
+        .arg(dir.path().join("rec"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+    // Room for the runtime, the port and a recording, not for 64 clients.
+    // SAFETY: between fork and exec only async-signal-safe calls.
+    unsafe {
+        cmd.pre_exec(|| {
+            nix::sys::resource::setrlimit(nix::sys::resource::Resource::RLIMIT_NOFILE, 48, 48)
+                .map_err(std::io::Error::from)
+        });
+    }
+    let d = cmd.spawn().unwrap();
+    wait_for(&socket, "daemon socket");
+    std::thread::sleep(Duration::from_millis(500));
+
+    // Connect more clients than it has descriptors for, and stay silent.
+    let held: Vec<UnixStream> = (0..80)
+        .filter_map(|_| UnixStream::connect(&socket).ok())
+        .collect();
+    assert!(held.len() >= 60, "only {} connections", held.len());
+    std::thread::sleep(Duration::from_millis(500));
+    let before = cpu_s(d.id());
+    std::thread::sleep(Duration::from_secs(3));
+    let used = cpu_s(d.id()) - before;
+    assert!(
+        used < 0.75,
+        "the daemon used {used:.2} CPU s in 3 s at its fd limit (spinning on accept)"
+    );
+
+    drop(held);
+    // Served again: `status` answers (the silent clients time out or close).
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let st = Command::new(bin())
+            .arg("status")
+            .env("SLEDGE_BENCH_SOCKET", &socket)
+            .output()
+            .unwrap();
+        if st.status.success() {
+            let text = String::from_utf8_lossy(&st.stdout);
+            assert!(text.contains("boards"), "{text}");
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "daemon never served again: {}",
+            String::from_utf8_lossy(&st.stderr)
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    stop(d, &socket);
+}

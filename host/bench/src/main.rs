@@ -5,6 +5,7 @@
 //! could not judge (link, handshake, timeout, bad input).
 
 use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
@@ -25,8 +26,21 @@ const VERSION: &str = concat!(
     ")"
 );
 
+/// Environment variables, listed in `--help`.
+const ENVIRONMENT: &str = "\
+Environment:
+  SLEDGE_BENCH_SOCKET     daemon socket path (default $XDG_RUNTIME_DIR/sledge-bench.sock,
+                          else $TMPDIR/sledge-bench-UID/sledge-bench.sock in a 0700 directory)
+  XDG_RUNTIME_DIR         where the daemon socket lives by default
+  SLEDGE_MCAP_ZSTD_LEVEL  zstd level of recordings' chunks (default 3; 1..=22)
+  RUST_LOG                tracing filter for the log on stderr (default warn), e.g. sledge_bench=debug
+  NO_COLOR                no colour codes in the log even on a terminal
+
+Exit codes: 0 every run passed, 1 a run failed a requirement, 2 the bench could
+not judge (link, handshake, timeout) or the input was bad, 130 interrupted.";
+
 #[derive(Parser)]
-#[command(name = "sledge-bench", version = VERSION, about)]
+#[command(name = "sledge-bench", version = VERSION, about, after_help = ENVIRONMENT)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -39,7 +53,8 @@ struct PortArgs {
     port: Option<String>,
     /// USB identity VID:PID[:SERIAL] (hex), as `sledge-bench ports` shows.
     #[arg(long)]
-    device: Option<String>,
+    device: Option<ports::UsbId>,
+    /// UART baud rate (the firmware's is 115200 8N1).
     #[arg(long, default_value_t = DEFAULT_BAUD)]
     baud: u32,
 }
@@ -48,7 +63,7 @@ impl PortArgs {
     fn spec(&self) -> Result<Option<PortSpec>> {
         Ok(match (&self.port, &self.device) {
             (Some(p), _) => Some(PortSpec::Path(p.clone())),
-            (None, Some(d)) => Some(PortSpec::Usb(d.parse()?)),
+            (None, Some(d)) => Some(PortSpec::Usb(d.clone())),
             (None, None) => None,
         })
     }
@@ -59,17 +74,17 @@ enum Cmd {
     /// Run a built-in sequence or a campaign; without a port, against a
     /// built-in virtual device on a pseudo-terminal.
     Run {
-        /// slow-travel, fast-travel, clamp-speed-check, glass-open-during-fast
-        #[arg(required_unless_present = "campaign")]
-        sequence: Option<String>,
+        /// The built-in sequence to run.
+        #[arg(value_enum, required_unless_present = "campaign")]
+        sequence: Option<plan::BuiltinSequence>,
         /// Campaign file (TOML) instead of a sequence.
         #[arg(long, conflicts_with = "sequence")]
         campaign: Option<PathBuf>,
         #[command(flatten)]
         port: PortArgs,
-        /// Controller preset: pi-anti-windup (pi), state-feedback (sf), zn-pid (pid).
-        #[arg(long, default_value = "pi-anti-windup")]
-        controller: String,
+        /// Controller preset (`sledge_core::presets`; aliases pi, sf, pid).
+        #[arg(long, value_enum, default_value_t = plan::Preset::PiAntiWindup)]
+        controller: plan::Preset,
         /// Recordings folder.
         #[arg(long, default_value = "sledge-recordings")]
         out: PathBuf,
@@ -83,7 +98,7 @@ enum Cmd {
         /// `max` (as fast as the host keeps up, paced by its heartbeat so the
         /// move watchdog is fed; see host/virtual/README.md).
         #[arg(long, default_value = "max")]
-        speed: String,
+        speed: sledge_virtual::Speed,
         /// Built-in virtual device: plant noise seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -119,6 +134,7 @@ enum Cmd {
     /// in process on every core: table, JSON, per-run CSV, heat map, spread
     /// plot, worst-run MCAPs, a reproduce command per run.
     Sweep {
+        /// Campaign file (TOML) with a [sweep] table or [[variant]]s.
         file: PathBuf,
         /// Output folder (default sledge-sweeps/NAME).
         #[arg(long)]
@@ -138,22 +154,29 @@ enum Cmd {
     },
     /// List serial ports with their USB identities.
     Ports {
+        /// Print the list as JSON.
         #[arg(long)]
         json: bool,
     },
     /// Validate a campaign file.
-    Check { file: PathBuf },
+    Check {
+        /// Campaign file (TOML).
+        file: PathBuf,
+    },
     /// Re-judge a recording from its raw frames.
     Replay {
+        /// MCAP recording (as `run` or the daemon wrote it).
         file: PathBuf,
         /// Judge against these limits (TOML) instead of the recorded ones.
         #[arg(long)]
         limits: Option<PathBuf>,
+        /// Print the result as JSON on stdout (docs/report.schema.json).
         #[arg(long)]
         json: bool,
         /// Re-stream the device→host bytes to this port at the original pace.
         #[arg(long)]
         to: Option<String>,
+        /// Baud rate of the `--to` port.
         #[arg(long, default_value_t = DEFAULT_BAUD)]
         baud: u32,
         /// Also print the device events with their ticks (stderr).
@@ -162,6 +185,7 @@ enum Cmd {
     },
     /// Rewrite a recording cut short (killed daemon) as a complete indexed file.
     Recover {
+        /// The cut MCAP file (it is only read).
         file: PathBuf,
         /// Output file (default: FILE with `.recovered.mcap`).
         #[arg(long)]
@@ -220,8 +244,10 @@ enum Cmd {
         /// Built-in virtual device: plant variations (`KEY=VALUE,…`, as `virtual --plant`).
         #[arg(long = "plant", value_name = "KEY=VALUE,…")]
         plant: Vec<sledge_plant::PlantOverrides>,
+        /// Built-in virtual device: simulated seconds per wall second, or `max`.
         #[arg(long, default_value = "max")]
-        speed: String,
+        speed: sledge_virtual::Speed,
+        /// Built-in virtual device: plant noise seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
@@ -230,20 +256,26 @@ enum Cmd {
     Params,
 }
 
-fn main() {
+/// Exit codes, mapped in one place: 0 every run passed, 1 a run failed a
+/// requirement, 2 the bench could not judge or the input was bad (clap's
+/// usage errors are 2 too), 130 interrupted.
+fn main() -> ExitCode {
+    use std::io::IsTerminal;
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .with_writer(std::io::stderr)
+        // Colour codes only for a person at a terminal, not in CI logs.
+        .with_ansi(std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none())
         .init();
     let cli = Cli::parse();
     let rt = match tokio::runtime::Runtime::new() {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("error: cannot start the runtime: {e}");
-            std::process::exit(2);
+            return ExitCode::from(2);
         }
     };
     let code = match rt.block_on(dispatch(cli.cmd)) {
@@ -253,7 +285,10 @@ fn main() {
             2
         }
     };
-    std::process::exit(code);
+    // Background tasks (a live view, a serial reader) must not keep the
+    // process alive past its verdict.
+    rt.shutdown_background();
+    ExitCode::from(u8::try_from(code).unwrap_or(2))
 }
 
 async fn dispatch(cmd: Cmd) -> Result<i32> {
@@ -330,7 +365,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                 yes,
                 &out,
                 &plant,
-                &speed,
+                speed,
                 seed,
             )
             .await
@@ -358,20 +393,19 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             live,
         } => {
             let started = HostClock::default().now_ns();
-            let suite = suite_name(sequence.as_deref(), campaign.as_deref());
-            let (mut plans, campaign_file) = match build_plans(
-                sequence.as_deref(),
+            let suite = suite_name(
+                sequence.map(plan::BuiltinSequence::name),
                 campaign.as_deref(),
-                &controller,
-                repeat,
-            ) {
-                Ok(p) => p,
-                Err(e) => {
-                    // No plan to name: the report holds the error alone.
-                    write_junit_error(junit.as_deref(), &suite, started, &format!("{e:#}"));
-                    return Err(e);
-                }
-            };
+            );
+            let (mut plans, campaign_file) =
+                match build_plans(sequence, campaign.as_deref(), controller, repeat) {
+                    Ok(p) => p,
+                    Err(e) => {
+                        // No plan to name: the report holds the error alone.
+                        write_junit_error(junit.as_deref(), &suite, started, &format!("{e:#}"));
+                        return Err(e);
+                    }
+                };
             if let Some(name) = &only {
                 plans.retain(|p| p.run_name == *name);
                 if plans.is_empty() {
@@ -406,11 +440,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                 }
                 None => None,
             };
-            let built_in = BuiltIn {
-                speed: &speed,
-                seed,
-                board,
-            };
+            let built_in = BuiltIn { speed, seed, board };
             let ran = run_plans(
                 &plans,
                 &port,
@@ -456,9 +486,9 @@ fn recovered_name(file: &Path) -> PathBuf {
 type CampaignFile = Option<(String, Vec<u8>)>;
 
 fn build_plans(
-    sequence: Option<&str>,
+    sequence: Option<plan::BuiltinSequence>,
     campaign: Option<&Path>,
-    controller: &str,
+    controller: plan::Preset,
     repeat: u32,
 ) -> Result<(Vec<RunPlan>, CampaignFile)> {
     if let Some(path) = campaign {
@@ -473,24 +503,14 @@ fn build_plans(
     let Some(seq) = sequence else {
         bail!("give a sequence or --campaign FILE");
     };
-    let gains = plan::controller_preset(controller)?;
-    let canonical = canonical_controller(controller);
-    let sequence = plan::parse_sequence(seq)?;
+    let gains = controller.config();
+    let canonical = controller.name();
+    let sequence = seq.kind();
     let mode = plan::sequence_mode(sequence).unwrap_or(sledge_protocol::ModeRequest::Slow);
     let plans = (1..=repeat)
         .map(|rep| plan::plan_for(sequence, mode, canonical, gains, rep))
         .collect::<Result<Vec<_>, _>>()?;
     Ok((plans, None))
-}
-
-/// Preset aliases (`pi`, `sf`, `pid`) recorded under one name.
-fn canonical_controller(name: &str) -> &str {
-    match name {
-        "pi" => "pi-anti-windup",
-        "sf" => "state-feedback",
-        "pid" | "ziegler-nichols-pid" => "zn-pid",
-        other => other,
-    }
 }
 
 fn campaign_plans(path: &Path) -> Result<Vec<RunPlan>> {
@@ -626,7 +646,7 @@ async fn run_local(
     spec: Option<PortSpec>,
     baud: u32,
     out: &Path,
-    built_in: BuiltIn<'_>,
+    built_in: BuiltIn,
     campaign: CampaignFile,
     live: Option<std::sync::Arc<sledge_bench::live::LiveView>>,
 ) -> Result<(Vec<RunOutput>, Option<String>)> {
@@ -640,7 +660,6 @@ async fn run_local(
             p.plant
         );
     }
-    let speed: sledge_virtual::Speed = speed.parse().map_err(|e: String| anyhow::anyhow!(e))?;
     let mut settings = RunSettings {
         out_dir: out.to_path_buf(),
         port: spec.as_ref().map(|s| s.to_string()).unwrap_or_default(),
@@ -725,8 +744,8 @@ async fn run_local(
 
 /// The built-in device's options of `run`: speed, plant seed, and the
 /// emulated board's image (`--board`).
-struct BuiltIn<'a> {
-    speed: &'a str,
+struct BuiltIn {
+    speed: sledge_virtual::Speed,
     seed: u64,
     board: Option<Option<PathBuf>>,
 }
@@ -754,7 +773,7 @@ async fn identify_cmd(
     yes: bool,
     out: &Path,
     plant: &[sledge_plant::PlantOverrides],
-    speed: &str,
+    speed: sledge_virtual::Speed,
     seed: u64,
 ) -> Result<i32> {
     use sledge_bench::ident_cmd;
@@ -968,7 +987,7 @@ async fn run_plans(
     port: &PortArgs,
     no_daemon: bool,
     out: &Path,
-    built_in: BuiltIn<'_>,
+    built_in: BuiltIn,
     campaign_file: CampaignFile,
     live: Option<std::sync::Arc<sledge_bench::live::LiveView>>,
 ) -> Result<(Vec<Judged>, Option<String>)> {
@@ -1213,4 +1232,57 @@ fn write_plot_beside(recording: &Path, r: &RunResult, d: &RunData) -> std::io::R
         .open(&path)?;
     f.write_all(report::speed_plot_svg(r, d).as_bytes())?;
     Ok(path)
+}
+
+#[cfg(test)]
+mod cli_tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    fn undocumented(cmd: &clap::Command, path: &str, out: &mut Vec<String>) {
+        for a in cmd.get_arguments() {
+            let builtin = matches!(a.get_id().as_str(), "help" | "version");
+            if !builtin && a.get_help().is_none() && a.get_long_help().is_none() {
+                out.push(format!("{path} {}", a.get_id()));
+            }
+        }
+        for sub in cmd.get_subcommands() {
+            if sub.get_about().is_none() && sub.get_name() != "help" {
+                out.push(format!("{path} {} (no about)", sub.get_name()));
+            }
+            undocumented(sub, &format!("{path} {}", sub.get_name()), out);
+        }
+    }
+
+    #[test]
+    fn every_argument_and_command_has_help() {
+        Cli::command().debug_assert();
+        let mut missing = Vec::new();
+        undocumented(&Cli::command(), "sledge-bench", &mut missing);
+        assert!(missing.is_empty(), "no help text: {missing:#?}");
+    }
+
+    #[test]
+    fn help_lists_the_environment_and_typed_values() {
+        let help = Cli::command().render_long_help().to_string();
+        for var in [
+            "SLEDGE_BENCH_SOCKET",
+            "XDG_RUNTIME_DIR",
+            "RUST_LOG",
+            "SLEDGE_MCAP_ZSTD_LEVEL",
+        ] {
+            assert!(help.contains(var), "{var} not in --help");
+        }
+        let Err(e) = Cli::try_parse_from(["sledge-bench", "run", "fast-travle"]) else {
+            panic!("a misspelt sequence parsed")
+        };
+        assert!(e.to_string().contains("fast-travel"), "{e}");
+        let Err(e) = Cli::try_parse_from(["sledge-bench", "run", "fast-travel", "--speed=-3"])
+        else {
+            panic!("a negative speed parsed")
+        };
+        assert!(e.to_string().contains("positive number or `max`"), "{e}");
+        let ok = Cli::try_parse_from(["sledge-bench", "run", "fast-travel", "--controller", "sf"]);
+        assert!(ok.is_ok());
+    }
 }

@@ -146,7 +146,76 @@ pub enum PlanError {
     NotBuiltin(String),
 }
 
-/// Built-in sequence names, for `--help` and error messages.
+/// The built-in sequences, as the CLI takes them (`sledge-bench run NAME`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BuiltinSequence {
+    /// Slot 1 → 6 and back in slow mode (glass open).
+    SlowTravel,
+    /// Slot 1 → 6 and back in fast mode (glass closed).
+    FastTravel,
+    /// Slot by slot, clamping at each; a clamp requested mid-move must be refused.
+    ClampSpeedCheck,
+    /// Fast 1 → 6 with the glass opened mid-move: the sledge must drop to slow.
+    GlassOpenDuringFast,
+}
+
+impl BuiltinSequence {
+    pub fn kind(self) -> SequenceKind {
+        match self {
+            BuiltinSequence::SlowTravel => SequenceKind::SlowTravel,
+            BuiltinSequence::FastTravel => SequenceKind::FastTravel,
+            BuiltinSequence::ClampSpeedCheck => SequenceKind::ClampSpeedCheck,
+            BuiltinSequence::GlassOpenDuringFast => SequenceKind::GlassOpenDuringFast,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        SEQUENCE_NAMES[self as usize]
+    }
+}
+
+/// Controller presets (`sledge_core::presets`), by the names the CLI and
+/// campaign files take; the aliases are the short forms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// Ziegler-Nichols PID (Sec. 5.1).
+    #[value(alias = "pid", alias = "ziegler-nichols-pid")]
+    ZnPid,
+    /// PI with anti-windup (Sec. 5.2).
+    #[value(alias = "pi")]
+    PiAntiWindup,
+    /// Observer-based state feedback with integral action (Sec. 5.3).
+    #[value(alias = "sf")]
+    StateFeedback,
+    /// Fixed armature voltage (slow-mode level), for identification.
+    OpenLoop,
+}
+
+impl Preset {
+    /// The canonical name (what run names and reports carry).
+    pub fn name(self) -> &'static str {
+        PRESET_NAMES[self as usize]
+    }
+
+    /// The core's gains, so the bench never carries its own tuning.
+    pub fn config(self) -> ControllerConfig {
+        match self {
+            Preset::ZnPid => presets::ZIEGLER_NICHOLS_PID,
+            Preset::PiAntiWindup => presets::PI_ANTI_WINDUP,
+            Preset::StateFeedback => presets::STATE_FEEDBACK,
+            Preset::OpenLoop => presets::OPEN_LOOP_SLOW,
+        }
+    }
+
+    /// A name or alias, exactly (campaign files are case-sensitive too).
+    pub fn from_name(name: &str) -> Result<Preset, PlanError> {
+        <Preset as clap::ValueEnum>::from_str(name, false)
+            .map_err(|_| PlanError::UnknownPreset(name.to_string()))
+    }
+}
+
+/// Built-in sequence names, in [`BuiltinSequence`] order (a test holds them
+/// to clap's names of the variants).
 pub const SEQUENCE_NAMES: &[&str] = &[
     "slow-travel",
     "fast-travel",
@@ -154,19 +223,13 @@ pub const SEQUENCE_NAMES: &[&str] = &[
     "glass-open-during-fast",
 ];
 
-/// Controller preset names accepted by the CLI and campaign files.
+/// Canonical preset names, in [`Preset`] order (a test holds them to clap's
+/// names of the variants).
 pub const PRESET_NAMES: &[&str] = &["zn-pid", "pi-anti-windup", "state-feedback", "open-loop"];
 
-/// Maps a preset name to the core's gains (`sledge_core::presets`), so the
-/// bench never carries its own tuning.
+/// Maps a preset name or alias to the core's gains.
 pub fn controller_preset(name: &str) -> Result<ControllerConfig, PlanError> {
-    match name {
-        "zn-pid" | "ziegler-nichols-pid" | "pid" => Ok(presets::ZIEGLER_NICHOLS_PID),
-        "pi-anti-windup" | "pi" => Ok(presets::PI_ANTI_WINDUP),
-        "state-feedback" | "sf" => Ok(presets::STATE_FEEDBACK),
-        "open-loop" => Ok(presets::OPEN_LOOP_SLOW),
-        other => Err(PlanError::UnknownPreset(other.to_string())),
-    }
+    Preset::from_name(name).map(Preset::config)
 }
 
 /// Whether the firmware would accept `config` (the core's own range check,
@@ -345,13 +408,10 @@ pub fn sequence_mode(sequence: SequenceKind) -> Option<ModeRequest> {
 
 /// Parses a built-in sequence name.
 pub fn parse_sequence(name: &str) -> Result<SequenceKind, PlanError> {
-    match name {
-        "slow-travel" => Ok(SequenceKind::SlowTravel),
-        "fast-travel" => Ok(SequenceKind::FastTravel),
-        "clamp-speed-check" => Ok(SequenceKind::ClampSpeedCheck),
-        "glass-open-during-fast" => Ok(SequenceKind::GlassOpenDuringFast),
-        "campaign" => Err(PlanError::NotBuiltin(name.to_string())),
-        other => Err(PlanError::UnknownSequence(other.to_string())),
+    match <BuiltinSequence as clap::ValueEnum>::from_str(name, false) {
+        Ok(b) => Ok(b.kind()),
+        Err(_) if name == "campaign" => Err(PlanError::NotBuiltin(name.to_string())),
+        Err(_) => Err(PlanError::UnknownSequence(name.to_string())),
     }
 }
 
@@ -539,5 +599,38 @@ mod tests {
         let text = serde_json::to_string(&plan).unwrap();
         let back: RunPlan = serde_json::from_str(&text).unwrap();
         assert_eq!(back, plan);
+    }
+
+    #[test]
+    fn the_name_tables_are_clap_names_of_the_enums() {
+        use clap::ValueEnum;
+        let clap_names = |vs: Vec<Option<clap::builder::PossibleValue>>| -> Vec<String> {
+            vs.into_iter()
+                .map(|v| v.unwrap().get_name().to_string())
+                .collect()
+        };
+        let seqs = BuiltinSequence::value_variants();
+        assert_eq!(
+            clap_names(seqs.iter().map(|v| v.to_possible_value()).collect()),
+            SEQUENCE_NAMES
+        );
+        for b in seqs {
+            assert_eq!(parse_sequence(b.name()).unwrap(), b.kind());
+            assert_eq!(b.kind().name(), b.name());
+        }
+        let presets = Preset::value_variants();
+        assert_eq!(
+            clap_names(presets.iter().map(|v| v.to_possible_value()).collect()),
+            PRESET_NAMES
+        );
+        for (alias, canonical) in [
+            ("pi", Preset::PiAntiWindup),
+            ("sf", Preset::StateFeedback),
+            ("pid", Preset::ZnPid),
+            ("ziegler-nichols-pid", Preset::ZnPid),
+        ] {
+            assert_eq!(Preset::from_name(alias).unwrap(), canonical);
+        }
+        assert!(Preset::from_name("PI").is_err());
     }
 }

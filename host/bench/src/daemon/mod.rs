@@ -45,6 +45,7 @@ pub struct DaemonArgs {
     /// USB identity VID:PID[:SERIAL]; repeat for several boards.
     #[arg(long = "device")]
     pub devices: Vec<String>,
+    /// UART baud rate of every board.
     #[arg(long, default_value_t = DEFAULT_BAUD)]
     pub baud: u32,
     /// Recordings folder.
