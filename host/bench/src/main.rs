@@ -678,8 +678,14 @@ async fn run_local(
         };
         settings.port = port.to_string();
         if link.is_none() {
-            let connect =
-                LinkHandle::connect(serial_connector(port.clone(), baud), LinkConfig::default());
+            // The built-in device runs in lock step with this host: the same
+            // seed, plant and sequence give the same run at any `--speed`.
+            let cfg = if spec.is_none() {
+                LinkConfig::lockstep()
+            } else {
+                LinkConfig::default()
+            };
+            let connect = LinkHandle::connect(serial_connector(port.clone(), baud), cfg);
             link = Some(tokio::select! {
                 l = connect => l.with_context(|| format!("connecting to {port}"))?,
                 _ = cancel.cancelled() => bail!("cancelled while connecting to {port}"),
@@ -845,6 +851,7 @@ fn start_virtual(
         speed,
         baud,
         plant: vec![key.plant.clone()],
+        lockstep: true,
         ..Default::default()
     };
     let mut config = args.config()?;

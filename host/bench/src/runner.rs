@@ -155,6 +155,13 @@ pub struct Runner {
     rec: Option<RecorderTap>,
     cancel: CancellationToken,
     period_us: u32,
+    /// Lock step (`LinkConfig::lockstep`): frames are judged strictly one by
+    /// one, never drained in bulk, and every command is anchored at the
+    /// tick its wait condition was met, so a lock-stepped virtual device
+    /// gives the same run whatever the host's timing.
+    lockstep: bool,
+    /// Lock step: the tick after which the device applied the last command.
+    applied: Option<u32>,
 }
 
 impl Runner {
@@ -179,6 +186,17 @@ impl Runner {
             rec,
             cancel,
             period_us,
+            lockstep: link.config().lockstep,
+            applied: None,
+        }
+    }
+
+    /// Lock step: the device tick the host's judgement has reached: the
+    /// last telemetry taken, or the last command's application if later.
+    fn now(&self) -> Option<u32> {
+        match (self.col.last_tick, self.applied) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
         }
     }
 
@@ -213,6 +231,10 @@ impl Runner {
     /// Everything already received, into the collector (before a command,
     /// so what the command causes is told apart from what came before).
     fn drain(&mut self) -> Result<(), Abort> {
+        if self.lockstep {
+            // What is queued is judged frame by frame by the next wait.
+            return Ok(());
+        }
         while let Some(item) = self.frames.try_recv() {
             self.take(Some(item))?;
         }
@@ -227,7 +249,11 @@ impl Runner {
         mut done: impl FnMut(&Collector) -> bool,
     ) -> Result<bool, Abort> {
         self.drain()?;
-        let start_tick = self.last_tick();
+        let start_tick = if self.lockstep {
+            self.now()
+        } else {
+            self.last_tick()
+        };
         let limit = self.ticks(device_ms);
         // A device far slower than real time is broken; 3× plus slack.
         let wall = Duration::from_millis(u64::from(device_ms) * 3 + 3_000);
@@ -257,11 +283,15 @@ impl Runner {
             return Err(Abort::Cancelled);
         }
         self.drain()?;
-        let answer = tokio::select! {
-            biased;
-            _ = self.cancel.cancelled() => return Err(Abort::Cancelled),
-            why = recording_failed(self.rec.as_ref()) => return Err(Abort::Recording(why)),
-            a = self.link.command(msg) => a,
+        let answer = if self.lockstep {
+            self.command_lockstep(msg).await?
+        } else {
+            tokio::select! {
+                biased;
+                _ = self.cancel.cancelled() => return Err(Abort::Cancelled),
+                why = recording_failed(self.rec.as_ref()) => return Err(Abort::Recording(why)),
+                a = self.link.command(msg) => a,
+            }
         };
         match answer {
             Ok(Answer::Ack) => Ok(Reply::Ack),
@@ -269,6 +299,72 @@ impl Runner {
             Err(LinkError::NoAnswer { .. }) => Ok(Reply::NoReply),
             Err(e) => Err(e.into()),
         }
+    }
+
+    /// Lock step: `msg` anchored at [`Runner::now`]; frames are taken
+    /// while the answer comes (their heartbeats let the device run on),
+    /// then up to the tick the device applied `msg` at, so what the next
+    /// wait sees does not depend on when the answer arrived.
+    async fn command_lockstep(
+        &mut self,
+        msg: HostMessage,
+    ) -> Result<Result<Answer, LinkError>, Abort> {
+        let anchor = match (self.now(), self.link.last_nonce()) {
+            (Some(a), Some(b)) => a.max(b),
+            (a, b) => a.or(b).unwrap_or(0),
+        };
+        let link = self.link.clone();
+        let sent = tokio::select! {
+            biased;
+            _ = self.cancel.cancelled() => return Err(Abort::Cancelled),
+            r = link.command_at(msg, anchor) => r,
+        };
+        let answer = match sent {
+            Ok(rx) => rx,
+            Err(e) => return Ok(Err(e)),
+        };
+        let answer =
+            async { answer.await.unwrap_or_else(|_| Err(LinkError::Lost("link task ended".into()))) };
+        tokio::pin!(answer);
+        let reset = matches!(msg, HostMessage::Command(Command::Reset));
+        let applied = anchor.saturating_add(sledge_virtual::LOCKSTEP_LEAD_TICKS);
+        // Frames up to the tick the device applies `msg` after, no further:
+        // what the runner has judged when the answer comes must not depend
+        // on when it comes (the device runs on meanwhile).
+        let caught_up = |c: &Collector| reset || c.last_tick.is_some_and(|t| t >= applied);
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+        let mut answered = None;
+        loop {
+            if answered.is_some() && (caught_up(&self.col) || answered.as_ref().is_some_and(Result::is_err)) {
+                break;
+            }
+            let reading = !caught_up(&self.col);
+            let item = tokio::select! {
+                biased;
+                _ = self.cancel.cancelled() => return Err(Abort::Cancelled),
+                why = recording_failed(self.rec.as_ref()) => return Err(Abort::Recording(why)),
+                a = &mut answer, if answered.is_none() => {
+                    answered = Some(a);
+                    continue;
+                }
+                item = self.frames.recv(), if reading => item,
+                _ = tokio::time::sleep_until(deadline), if answered.is_some() => break,
+            };
+            self.take(item)?;
+        }
+        let Some(answer) = answered else {
+            return Err(Abort::Bench("lock step: no answer".into()));
+        };
+        if answer.is_ok() {
+            if reset {
+                // The device's ticks start again.
+                self.applied = None;
+                self.col.last_tick = None;
+            } else {
+                self.applied = Some(applied);
+            }
+        }
+        Ok(answer)
     }
 
     fn events_len(&self) -> usize {
@@ -419,7 +515,18 @@ impl Runner {
             }
             if timed_out {
                 // A move that never arrives: motor off, the run is judged as is.
-                self.link.emergency_stop("step timed out").await;
+                if self.lockstep {
+                    // At a tick of the run's own making, as every command.
+                    let r = self
+                        .command(HostMessage::Command(Command::EmergencyStop))
+                        .await?;
+                    self.link.emit(crate::link::LinkEvent::EmergencyStop {
+                        reason: "step timed out".into(),
+                        answered: r != Reply::NoReply,
+                    });
+                } else {
+                    self.link.emergency_stop("step timed out").await;
+                }
                 return Ok(());
             }
         }

@@ -107,6 +107,14 @@ pub struct VirtualArgs {
     /// `plant_encoder_counts_per_rev` the plant alone (mismatch test).
     #[arg(long = "plant", value_name = "KEY=VALUE,…")]
     pub plant: Vec<PlantOverrides>,
+    /// Lock step: the clock follows the host's Pings (at most 50 ticks past
+    /// the last nonce, no wall-clock fallback) and every host frame lands
+    /// 50 ticks after the nonce of the Ping before it, so a host that pings
+    /// with ticks it has judged (`sledge-bench run --lockstep`) gets the
+    /// same run, tick for tick, at any `--speed` and machine load. Holds
+    /// at power-up until that host's first Ping.
+    #[arg(long)]
+    pub lockstep: bool,
 }
 
 impl Default for VirtualArgs {
@@ -126,6 +134,7 @@ impl Default for VirtualArgs {
             compute_delay_us: DEFAULT_COMPUTE_DELAY_US,
             ideal: false,
             plant: Vec::new(),
+            lockstep: false,
         }
     }
 }
@@ -188,6 +197,7 @@ impl VirtualArgs {
             sim,
             speed: self.speed,
             link: self.link.clone(),
+            lockstep: self.lockstep,
         })
     }
 }

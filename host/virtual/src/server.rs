@@ -32,6 +32,7 @@ use std::time::{Duration, Instant};
 use sledge_core::io::CONTROL_PERIOD_US;
 use sledge_protocol::{Accumulator, Command, HostMessage};
 
+use crate::lockstep::Gate;
 use crate::pty::{point_link, remove_link, Pty, ReadOutcome, Readiness};
 use crate::{SimConfig, Simulation, Speed, VirtualError};
 
@@ -42,6 +43,9 @@ pub struct VirtualConfig {
     pub speed: Speed,
     /// Stable symlink to the current slave (re-pointed after `unplug`).
     pub link: Option<PathBuf>,
+    /// Follow the host's Pings tick for tick (see [`crate::lockstep`]):
+    /// deterministic runs at any `speed`, for a host that keeps the rule.
+    pub lockstep: bool,
 }
 
 #[derive(Debug)]
@@ -252,6 +256,8 @@ struct Server {
     core_base_periods: u64,
     /// The last Ping nonce used as an anchor, in periods.
     ping_anchor: Option<u64>,
+    /// Lock step: host frames held until their tick.
+    gate: Option<Gate>,
 }
 
 impl Server {
@@ -263,6 +269,7 @@ impl Server {
         pty: Pty,
     ) -> Self {
         let sim = Simulation::new(config.sim.clone());
+        let gate = config.lockstep.then(Gate::new);
         Self {
             config,
             shared,
@@ -281,6 +288,7 @@ impl Server {
             host_decoder: Accumulator::new(),
             core_base_periods: 0,
             ping_anchor: None,
+            gate,
         }
     }
 
@@ -306,8 +314,12 @@ impl Server {
             self.read_input()?;
 
             let due = self.periods_due();
-            for _ in 0..due {
-                self.sim.step_period();
+            if self.gate.is_some() {
+                self.lockstep_periods(due);
+            } else {
+                for _ in 0..due {
+                    self.sim.step_period();
+                }
             }
             self.shared
                 .sim_time_us
@@ -396,7 +408,57 @@ impl Server {
             if matches!(self.config.speed, Speed::Max) {
                 self.rebase();
             }
+            if let Some(g) = &mut self.gate {
+                g.restart();
+            }
         }
+    }
+
+    /// Lock step: up to `due` periods (the pace), each only while the gate
+    /// allows, handing host frames to the core at their tick. Before the
+    /// host's first Ping the clock holds and the UART empties the control
+    /// queue (the handshake), so every run starts from the same tick.
+    fn lockstep_periods(&mut self, due: u64) {
+        let Some(gate) = self.gate.as_mut() else {
+            return;
+        };
+        let mut tick = self.sim.device().tick_count();
+        for f in gate.due(tick) {
+            self.sim.receive(&f);
+        }
+        if !gate.started() {
+            if self.connected {
+                self.sim.transmit_now();
+            }
+            return;
+        }
+        let mut ran = 0;
+        while ran < due && gate.may_run(tick) {
+            self.sim.step_period();
+            ran += 1;
+            tick = self.sim.device().tick_count();
+            for f in gate.due(tick) {
+                self.sim.receive(&f);
+            }
+        }
+        if ran < due {
+            // Waiting for the host is not lagging behind the clock.
+            self.rebase_factor();
+        }
+    }
+
+    fn rebase_factor(&mut self) {
+        if matches!(self.config.speed, Speed::Factor(_)) {
+            self.base_wall = Instant::now();
+            self.base_periods = self.sim.periods();
+        }
+    }
+
+    /// Lock step: whether the gate lets the clock run now.
+    fn lockstep_may_run(&self) -> bool {
+        self.gate
+            .as_ref()
+            .is_none_or(|g| g.may_run(self.sim.device().tick_count()))
     }
 
     fn rebase(&mut self) {
@@ -423,10 +485,13 @@ impl Server {
         loop {
             let Some(pty) = &self.pty else { return Ok(()) };
             match pty.read(&mut buf)? {
-                ReadOutcome::Data(n) => {
-                    self.sim.receive(&buf[..n]);
-                    self.host_frames(n, &buf);
-                }
+                ReadOutcome::Data(n) => match &mut self.gate {
+                    Some(g) => g.push(&buf[..n]),
+                    None => {
+                        self.sim.receive(&buf[..n]);
+                        self.host_frames(n, &buf);
+                    }
+                },
                 ReadOutcome::Empty => return Ok(()),
                 ReadOutcome::Hangup => {
                     self.set_connected(false);
@@ -502,6 +567,13 @@ impl Server {
                 }
                 due
             }
+            Speed::Max if self.gate.is_some() => {
+                if self.connected && self.tx.len() < MAX_MODE_HIGH_WATER {
+                    MAX_MODE_BATCH
+                } else {
+                    0
+                }
+            }
             Speed::Max => self
                 .max_mode_target()
                 .saturating_sub(self.sim.periods())
@@ -544,6 +616,14 @@ impl Server {
                     (self.sim.periods() + 1 - self.base_periods) as f64 * self.period_s() / f;
                 let wait = next - self.base_wall.elapsed().as_secs_f64();
                 (wait * 1e3).ceil().clamp(0.0, f64::from(IDLE_MS)) as u64
+            }
+            Speed::Max if self.gate.is_some() => {
+                // Host bytes (or room to write) wake the wait earlier.
+                if self.lockstep_may_run() && self.tx.len() < MAX_MODE_HIGH_WATER {
+                    0
+                } else {
+                    u64::from(IDLE_MS)
+                }
             }
             Speed::Max => {
                 if self.max_mode_target() > self.sim.periods() {

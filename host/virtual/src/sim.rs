@@ -308,6 +308,18 @@ impl Simulation {
         Ok(seq)
     }
 
+    /// Sends everything the core has queued at once, whatever the baud
+    /// rate, without a tick: lock step before the host's first Ping (the
+    /// handshake's `Ack` and `Hello`, while the clock holds). The line is
+    /// idle afterwards, as it would be after a pause of the right length.
+    pub fn transmit_now(&mut self) {
+        self.out.extend(self.uart.pending.drain(..));
+        while let Some(n) = self.device.poll_transmit(&mut self.frame_buf) {
+            self.out.extend_from_slice(&self.frame_buf[..n]);
+        }
+        self.uart.budget = 0.0;
+    }
+
     /// Device → host bytes produced since the last call.
     pub fn take_output(&mut self) -> Vec<u8> {
         std::mem::take(&mut self.out)

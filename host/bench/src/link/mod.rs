@@ -82,6 +82,28 @@ pub struct LinkConfig {
     pub reconnect_deadline: Duration,
     /// How long to wait for `Hello` after `GetInfo`.
     pub hello_timeout: Duration,
+    /// Lock step with a virtual device that follows the host's Pings
+    /// (`sledge_virtual::lockstep`): the link pings only with ticks its
+    /// subscriber has read (at the tick each heartbeat fell due, not
+    /// whenever the task got to it), never on its own timers, and holds
+    /// no silence against a device it is not granting ticks to; commands
+    /// sent with [`LinkHandle::command_at`] go behind a `Ping` of their
+    /// anchor tick.
+    pub lockstep: bool,
+}
+
+impl LinkConfig {
+    /// The configuration for a lock-stepped virtual device: also a longer
+    /// answer timeout, since a retransmission would add a frame to the
+    /// device's output (a machine under load may stall the host this long).
+    pub fn lockstep() -> Self {
+        LinkConfig {
+            lockstep: true,
+            ack_timeout: Duration::from_secs(2),
+            silence_timeout: Duration::from_secs(5),
+            ..LinkConfig::default()
+        }
+    }
 }
 
 impl Default for LinkConfig {
@@ -96,6 +118,7 @@ impl Default for LinkConfig {
             reconnect_backoff_max: Duration::from_secs(1),
             reconnect_deadline: Duration::from_secs(15),
             hello_timeout: Duration::from_secs(2),
+            lockstep: false,
         }
     }
 }
@@ -293,6 +316,10 @@ struct Pace {
     wake: Notify,
     /// Set by the link task when it cut this subscriber off.
     overflowed: AtomicBool,
+    /// Lock step: the ticks read at which a heartbeat fell due, in order,
+    /// each 25 past the one before (decided here, on the subscriber's side,
+    /// so the set does not depend on when the link task gets to them).
+    due: std::sync::Mutex<(Option<u32>, std::collections::VecDeque<u32>)>,
 }
 
 impl Pace {
@@ -303,6 +330,23 @@ impl Pace {
             every_ticks,
             ..Pace::default()
         }
+    }
+
+    /// Takes the ticks at which a heartbeat fell due (lock step), up to
+    /// `upto` if given (later ones wait for a later call).
+    fn take_due(&self, upto: Option<u32>) -> Vec<u32> {
+        self.due
+            .lock()
+            .map(|mut d| {
+                let q = &mut d.1;
+                let n = q.iter().take_while(|t| upto.is_none_or(|u| **t <= u)).count();
+                q.drain(..n).collect()
+            })
+            .unwrap_or_default()
+    }
+
+    fn any_due(&self) -> bool {
+        self.due.lock().is_ok_and(|d| !d.1.is_empty())
     }
 
     fn read_tick(&self) -> Option<u32> {
@@ -317,6 +361,13 @@ impl Pace {
         }) = item
         {
             self.read_tick.store(u64::from(t.tick), Ordering::Relaxed);
+            if let Ok(mut due) = self.due.lock() {
+                let (last, queue) = &mut *due;
+                if last.is_none_or(|l| t.tick.wrapping_sub(l) >= self.every_ticks) {
+                    *last = Some(t.tick);
+                    queue.push_back(t.tick);
+                }
+            }
             let ping = self.ping_tick.load(Ordering::Relaxed);
             if ping == u64::MAX || t.tick.wrapping_sub(ping as u32) >= self.every_ticks {
                 self.wake.notify_one();
@@ -358,7 +409,11 @@ enum Request {
     Command {
         msg: HostMessage,
         retries: u32,
+        /// Lock step: sent right behind a `Ping` of this tick.
+        anchor: Option<u32>,
         reply: oneshot::Sender<Result<Answer, LinkError>>,
+        /// Told (or dropped) once the frame is written.
+        written: Option<oneshot::Sender<()>>,
     },
     /// Replace the recorder tap and the frame subscriber (atomically, so
     /// both see the stream from the same frame on).
@@ -387,6 +442,8 @@ pub struct LinkHandle {
     taps: broadcast::Sender<Tap>,
     clock: HostClock,
     cfg: LinkConfig,
+    /// Largest Ping nonce sent on the current connection (`u64::MAX`: none).
+    last_nonce: Arc<AtomicU64>,
 }
 
 /// Taps an observer (live view) may lag behind before it misses some.
@@ -428,6 +485,7 @@ impl LinkHandle {
         let shutdown = CancellationToken::new();
         let (taps, _) = broadcast::channel(OBSERVER_QUEUE);
         let clock = HostClock::default();
+        let last_nonce = Arc::new(AtomicU64::new(u64::MAX));
         let task = task::LinkTask::new(
             connector,
             cfg.clone(),
@@ -435,6 +493,7 @@ impl LinkHandle {
             status_tx,
             taps.clone(),
             shutdown.clone(),
+            last_nonce.clone(),
         );
         tokio::spawn(task.run(req_rx, ready));
         LinkHandle {
@@ -444,6 +503,7 @@ impl LinkHandle {
             taps,
             clock,
             cfg,
+            last_nonce,
         }
     }
 
@@ -496,14 +556,57 @@ impl LinkHandle {
         msg: HostMessage,
         retries: u32,
     ) -> Result<Answer, LinkError> {
+        self.command_inner(msg, retries, None).await
+    }
+
+    /// Lock step: writes `Ping { nonce: anchor }` and right behind it
+    /// `msg`, so a lock-stepped virtual device applies `msg` after its tick
+    /// `anchor + LOCKSTEP_LEAD_TICKS`; returns once both are written (the
+    /// caller must not read frames before: a heartbeat for a tick read
+    /// after deciding must not go ahead of the anchor), with the answer to
+    /// come. `anchor` must be at least [`LinkHandle::last_nonce`].
+    pub async fn command_at(
+        &self,
+        msg: HostMessage,
+        anchor: u32,
+    ) -> Result<oneshot::Receiver<Result<Answer, LinkError>>, LinkError> {
+        let (reply, rx) = oneshot::channel();
+        let (written, was_written) = oneshot::channel();
+        self.send(Request::Command {
+            msg,
+            retries: self.cfg.retries,
+            anchor: Some(anchor),
+            reply,
+            written: Some(written),
+        })?;
+        // Dropped unwritten: the answer says why.
+        was_written.await.ok();
+        Ok(rx)
+    }
+
+    async fn command_inner(
+        &self,
+        msg: HostMessage,
+        retries: u32,
+        anchor: Option<u32>,
+    ) -> Result<Answer, LinkError> {
         let (reply, rx) = oneshot::channel();
         self.send(Request::Command {
             msg,
             retries,
+            anchor,
             reply,
+            written: None,
         })?;
         rx.await
             .unwrap_or_else(|_| Err(LinkError::Lost("link task ended".into())))
+    }
+
+    /// The largest Ping nonce sent since the link came up (lock step: the
+    /// device's clock may be up to `LOCKSTEP_LEAD_TICKS` past it).
+    pub fn last_nonce(&self) -> Option<u32> {
+        let n = self.last_nonce.load(Ordering::Relaxed);
+        (n != u64::MAX).then_some(n as u32)
     }
 
     /// Motor off now; best effort (the link may be what failed). Recorded

@@ -86,6 +86,8 @@ pub(super) struct LinkTask {
     attempts: u32,
     backoff: Duration,
     last_error: Option<String>,
+    /// Largest Ping nonce sent on this connection (shared with handles).
+    last_nonce: Arc<AtomicU64>,
 }
 
 /// Resolves when the subscriber has read far enough for a heartbeat.
@@ -112,6 +114,7 @@ impl LinkTask {
         status: watch::Sender<LinkStatus>,
         taps: broadcast::Sender<Tap>,
         shutdown: CancellationToken,
+        last_nonce: Arc<AtomicU64>,
     ) -> Self {
         let now = Instant::now();
         LinkTask {
@@ -141,6 +144,7 @@ impl LinkTask {
             ever_up: false,
             attempts: 0,
             last_error: None,
+            last_nonce,
         }
     }
 
@@ -208,11 +212,22 @@ impl LinkTask {
             _ => {}
         }
         if self.io.is_some() {
-            d = d
-                .min(self.last_rx_at + self.cfg.silence_timeout)
-                .min(self.last_ping_at + self.cfg.ping_wall_floor);
+            if self.granting() {
+                d = d.min(self.last_rx_at + self.cfg.silence_timeout);
+            }
+            // Lock step pings on ticks read only (a due floor left in the
+            // past would win every `select!` and starve the others).
+            if !self.cfg.lockstep {
+                d = d.min(self.last_ping_at + self.cfg.ping_wall_floor);
+            }
         }
         d
+    }
+
+    /// Whether the device is expected to send (lock step: a device nobody
+    /// grants ticks to is quiet, not gone).
+    fn granting(&self) -> bool {
+        !self.cfg.lockstep || self.sub.is_some()
     }
 
     fn publish(&self) {
@@ -276,7 +291,9 @@ impl LinkTask {
             Request::Command {
                 msg,
                 retries,
+                anchor,
                 reply,
+                written,
             } => {
                 if !matches!(self.phase, Phase::Up) {
                     let why = self.last_error.as_deref().unwrap_or("not connected");
@@ -284,6 +301,20 @@ impl LinkTask {
                         .send(Err(LinkError::Lost(format!("not connected: {why}"))))
                         .ok();
                     return;
+                }
+                if let Some(a) = anchor {
+                    // Heartbeats already due, then the anchor: the device
+                    // hands what follows to its core at the anchor's tick
+                    // + lead.
+                    if let Err(e) = self.lockstep_heartbeats(Some(a)).await {
+                        reply.send(Err(e)).ok();
+                        return;
+                    }
+                    let nonce = self.last_nonce().map_or(a, |n| n.max(a));
+                    if let Err(e) = self.write_ping(nonce).await {
+                        reply.send(Err(e)).ok();
+                        return;
+                    }
                 }
                 let seq = self.take_seq();
                 if matches!(msg, HostMessage::Command(Command::Reset)) {
@@ -295,6 +326,11 @@ impl LinkTask {
                         reply.send(Err(e)).ok();
                     }
                     Ok(()) => {
+                        if let Some(w) = written {
+                            w.send(()).ok();
+                        }
+                        // Heartbeats held back behind the anchor go next.
+                        self.ping_due |= anchor.is_some();
                         self.pending.insert(
                             seq,
                             Pending {
@@ -311,6 +347,8 @@ impl LinkTask {
             Request::Attach { tap, frames, done } => {
                 self.tap = tap;
                 self.sub = frames;
+                // Lock step: silence counts from when someone grants ticks.
+                self.last_rx_at = Instant::now();
                 done.send(self.acc.counters).ok();
             }
             Request::SetTap { tap, done } => {
@@ -370,18 +408,51 @@ impl LinkTask {
         Ok(())
     }
 
+    fn last_nonce(&self) -> Option<u32> {
+        let n = self.last_nonce.load(Ordering::Relaxed);
+        (n != u64::MAX).then_some(n as u32)
+    }
+
+    /// One Ping; pings are not matched: their Acks are dropped as unknown.
+    async fn write_ping(&mut self, nonce: u32) -> Result<(), LinkError> {
+        let seq = self.take_seq();
+        self.write(seq, HostMessage::Command(Command::Ping { nonce }))
+            .await?;
+        let n = self.last_nonce().map_or(nonce, |l| l.max(nonce));
+        self.last_nonce.store(u64::from(n), Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// Lock step: a Ping for exactly each tick the subscriber read when a
+    /// heartbeat fell due (the same on every run, however late this task
+    /// gets to them). Written before any anchor, so the nonces on the wire
+    /// never go back and the device hands each Ping to its core at the
+    /// Ping's own tick + lead.
+    /// `upto`: only those up to an anchor about to be written; the ones the
+    /// subscriber read after deciding on it go after it.
+    async fn lockstep_heartbeats(&mut self, upto: Option<u32>) -> Result<(), LinkError> {
+        let due = self.sub.as_ref().map(|(_, p)| p.take_due(upto));
+        for nonce in due.unwrap_or_default() {
+            self.write_ping(nonce).await?;
+            self.acc.counters.pings += 1;
+            self.last_ping_at = Instant::now();
+            if let Some((_, pace)) = &self.sub {
+                pace.ping_tick.store(u64::from(nonce), Ordering::Relaxed);
+            }
+        }
+        Ok(())
+    }
+
     async fn ping(&mut self) {
         if self.io.is_none() {
             return;
         }
+        if self.cfg.lockstep {
+            self.lockstep_heartbeats(None).await.ok();
+            return;
+        }
         let nonce = self.pace_tick().unwrap_or(0);
-        let seq = self.take_seq();
-        // Pings are not matched: their Acks are dropped as unknown.
-        if self
-            .write(seq, HostMessage::Command(Command::Ping { nonce }))
-            .await
-            .is_ok()
-        {
+        if self.write_ping(nonce).await.is_ok() {
             self.acc.counters.pings += 1;
             self.last_ping_at = Instant::now();
             self.last_ping_tick = self.pace_tick();
@@ -472,6 +543,10 @@ impl LinkTask {
     }
 
     fn heartbeat_due(&self) -> bool {
+        if self.cfg.lockstep {
+            // Only ticks a subscriber read; nothing on timers.
+            return self.sub.as_ref().is_some_and(|(_, p)| p.any_due());
+        }
         let by_ticks = match (self.pace_tick(), self.last_ping_tick) {
             (Some(now), Some(then)) => now.wrapping_sub(then) >= self.cfg.ping_every_ticks,
             (Some(_), None) => true,
@@ -523,6 +598,8 @@ impl LinkTask {
         };
         if matches!(p.msg, HostMessage::Command(Command::Reset)) {
             self.last_tick = None;
+            // Its ticks start again.
+            self.last_nonce.store(u64::MAX, Ordering::Relaxed);
         }
         match p.waiter {
             Waiter::Client(tx) => {
@@ -674,11 +751,17 @@ impl LinkTask {
                 return;
             }
         }
-        if self.io.is_some() && self.last_rx_at.elapsed() >= self.cfg.silence_timeout {
+        if self.io.is_some()
+            && self.granting()
+            && self.last_rx_at.elapsed() >= self.cfg.silence_timeout
+        {
             self.lost(LinkError::Silent(self.cfg.silence_timeout).to_string());
             return;
         }
-        if self.io.is_some() && self.last_ping_at.elapsed() >= self.cfg.ping_wall_floor {
+        if self.io.is_some()
+            && !self.cfg.lockstep
+            && self.last_ping_at.elapsed() >= self.cfg.ping_wall_floor
+        {
             self.ping().await;
         }
     }
@@ -731,6 +814,9 @@ impl LinkTask {
                 self.io = Some(io);
                 self.split = Splitter::new();
                 self.acc.seq.restart();
+                // A fresh connection: a lock-stepped device waits for the
+                // first Ping again.
+                self.last_nonce.store(u64::MAX, Ordering::Relaxed);
                 let now = Instant::now();
                 self.last_rx_at = now;
                 self.last_ping_at = now;
