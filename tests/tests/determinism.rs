@@ -101,7 +101,10 @@ fn within(r: &Recorded) -> (Vec<Telemetry>, Vec<Event>) {
 }
 
 fn assert_same(name: &str, a: &Recorded, b: &Recorded) {
-    assert_eq!(a.end_tick, b.end_tick, "{name}: the run ends at another tick");
+    assert_eq!(
+        a.end_tick, b.end_tick,
+        "{name}: the run ends at another tick"
+    );
     let (ta, ea) = within(a);
     let (tb, eb) = within(b);
     assert_eq!(ta.len(), tb.len(), "{name}: telemetry frames");

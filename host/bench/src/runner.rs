@@ -323,8 +323,11 @@ impl Runner {
             Ok(rx) => rx,
             Err(e) => return Ok(Err(e)),
         };
-        let answer =
-            async { answer.await.unwrap_or_else(|_| Err(LinkError::Lost("link task ended".into()))) };
+        let answer = async {
+            answer
+                .await
+                .unwrap_or_else(|_| Err(LinkError::Lost("link task ended".into())))
+        };
         tokio::pin!(answer);
         let reset = matches!(msg, HostMessage::Command(Command::Reset));
         let applied = anchor.saturating_add(sledge_virtual::LOCKSTEP_LEAD_TICKS);
@@ -335,7 +338,9 @@ impl Runner {
         let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
         let mut answered = None;
         loop {
-            if answered.is_some() && (caught_up(&self.col) || answered.as_ref().is_some_and(Result::is_err)) {
+            if answered.is_some()
+                && (caught_up(&self.col) || answered.as_ref().is_some_and(Result::is_err))
+            {
                 break;
             }
             let reading = !caught_up(&self.col);

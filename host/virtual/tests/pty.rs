@@ -171,6 +171,7 @@ fn max_speed_is_paced_by_the_baud_rate_in_simulated_time() {
         },
         speed: Speed::Max,
         link: None,
+        lockstep: false,
     })
     .unwrap_or_else(|e| panic!("{e}"));
     let mut host = Host::open(&dev.path()).unwrap_or_else(|e| panic!("{e}"));
@@ -192,4 +193,56 @@ fn max_speed_is_paced_by_the_baud_rate_in_simulated_time() {
     std::thread::sleep(Duration::from_millis(50));
     assert!(host.bytes as u64 <= dev.bytes_written());
     assert_eq!(dev.bytes_dropped(), 0);
+}
+
+/// Lock step (`sledge_virtual::lockstep`) seen from the wire: no tick before
+/// the first Ping, the clock stops at nonce + lead, and a command behind a
+/// Ping lands after exactly that tick, however long the host took to send it.
+#[test]
+fn lock_step_holds_at_the_lead_and_applies_a_command_at_its_anchor() {
+    use sledge_protocol::EventKind;
+    use sledge_virtual::LOCKSTEP_LEAD_TICKS as LEAD;
+    for speed in [Speed::Max, Speed::Factor(50.0)] {
+        let dev = spawn_pty(VirtualConfig {
+            speed,
+            lockstep: true,
+            ..VirtualConfig::default()
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+        let mut host = Host::open(&dev.path()).unwrap_or_else(|e| panic!("{e}"));
+        // The handshake is answered with the clock held at tick 0.
+        get_info(&mut host);
+        std::thread::sleep(Duration::from_millis(100));
+        assert_eq!(
+            dev.sim_time_us(),
+            0,
+            "{speed}: ticked before the first Ping"
+        );
+        host.send(&HostMessage::Command(Command::Ping { nonce: 0 }));
+        let mut last = 0;
+        let _ = host.recv_until(Duration::from_millis(400), |m| {
+            last = tick_of(m).unwrap_or(last).max(last);
+            false
+        });
+        // Up to the lead and no further (the last frame or two may wait in
+        // the UART for a tick that is not granted).
+        assert!((LEAD - 3..=LEAD).contains(&last), "{speed}: ran to {last}");
+        assert_eq!(dev.sim_time_us(), u64::from(LEAD) * 4_000, "{speed}");
+        // A command anchored at 25, sent late: applied right after tick 75
+        // (its event carries that tick; the next Ping lets the UART send it).
+        host.send(&HostMessage::Command(Command::Ping { nonce: 25 }));
+        host.send(&HostMessage::Command(Command::EmergencyStop));
+        std::thread::sleep(Duration::from_millis(50));
+        host.send(&HostMessage::Command(Command::Ping { nonce: 50 }));
+        let got = host
+            .recv_until(T, |m| {
+                matches!(m, DeviceMessage::Event(e) if matches!(e.kind, EventKind::Fault { .. }))
+            })
+            .unwrap_or_else(|e| panic!("{speed}: {e}"));
+        let Some(DeviceMessage::Event(e)) = got.last() else {
+            panic!("{got:?}")
+        };
+        assert_eq!(e.tick, 25 + LEAD, "{speed}: {e:?}");
+        dev.stop().unwrap_or_else(|e| panic!("{e}"));
+    }
 }

@@ -339,7 +339,10 @@ impl Pace {
             .lock()
             .map(|mut d| {
                 let q = &mut d.1;
-                let n = q.iter().take_while(|t| upto.is_none_or(|u| **t <= u)).count();
+                let n = q
+                    .iter()
+                    .take_while(|t| upto.is_none_or(|u| **t <= u))
+                    .count();
                 q.drain(..n).collect()
             })
             .unwrap_or_default()
