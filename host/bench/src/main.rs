@@ -608,8 +608,8 @@ fn check(path: &Path) -> Result<i32> {
 
 /// Opens the port (or starts the built-in virtual device), runs every plan,
 /// records each one. The built-in device is started again (from power-up)
-/// whenever a run's plant differs from the previous run's: its own seed
-/// (`[plant] seed`, per repetition) and its own parameter variations.
+/// for every run, in lock step with this host, with the run's seed
+/// (`[plant] seed`, per repetition, else `--seed`) and plant variations.
 #[allow(clippy::too_many_arguments)]
 async fn run_local(
     plans: Vec<RunPlan>,
@@ -659,7 +659,10 @@ async fn run_local(
                     seed: plan.plant_seed.unwrap_or(seed),
                     plant: plan.plant.clone(),
                 };
-                if device.as_ref().map(|(k, _)| k) != Some(&key) {
+                // Every run from power-up (lock step): the same seed, plant
+                // and sequence give the same run, alone (`--only`) or in a
+                // campaign.
+                {
                     // Close the old link before its device goes away.
                     if let Some(old) = link.take() {
                         old.shutdown();

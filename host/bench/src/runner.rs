@@ -311,7 +311,12 @@ impl Runner {
     ) -> Result<Result<Answer, LinkError>, Abort> {
         let anchor = match (self.now(), self.link.last_nonce()) {
             (Some(a), Some(b)) => a.max(b),
-            (a, b) => a.or(b).unwrap_or(0),
+            (Some(a), None) => a,
+            // A runner that has judged nothing yet, on a device an earlier
+            // one left waiting at `b + lead` (its last frames went to nobody):
+            // let it run on, so its frames come and the heartbeats with them.
+            (None, Some(b)) => b.saturating_add(sledge_virtual::LOCKSTEP_LEAD_TICKS / 2),
+            (None, None) => 0,
         };
         let link = self.link.clone();
         let sent = tokio::select! {

@@ -46,6 +46,10 @@ pub struct Gate {
     queue: VecDeque<(Option<u32>, Vec<u8>)>,
     /// The last core tick seen, to notice a reboot (ticks start again).
     last_tick: u32,
+    /// The core tick at the last (re)connect: a first Ping with a smaller
+    /// nonce (a host that does not know where the clock is) anchors here,
+    /// so the clock never holds for good.
+    floor: u32,
 }
 
 impl Gate {
@@ -53,10 +57,12 @@ impl Gate {
         Gate::default()
     }
 
-    /// A host (re)connected or went away: wait for its first Ping again.
-    /// Frames not handed over yet belong to the old connection: dropped.
-    pub fn restart(&mut self) {
+    /// A host (re)connected or went away at core tick `tick`: wait for its
+    /// first Ping again. Frames not handed over yet belong to the old
+    /// connection: dropped.
+    pub fn restart(&mut self, tick: u32) {
         self.anchor = None;
+        self.floor = tick;
         self.partial.clear();
         self.queue.clear();
     }
@@ -65,6 +71,7 @@ impl Gate {
     /// means nothing now; frames waiting for it go at once.
     fn rebooted(&mut self) {
         self.anchor = self.anchor.map(|_| 0);
+        self.floor = 0;
         for (at, _) in &mut self.queue {
             *at = None;
         }
@@ -96,7 +103,7 @@ impl Gate {
                     Err(_) => None,
                 };
                 if let Some(n) = ping {
-                    self.anchor = Some(self.anchor.map_or(n, |a| a.max(n)));
+                    self.anchor = Some(self.anchor.map_or(n.max(self.floor), |a| a.max(n)));
                 }
             }
             let at = self.anchor.map(|a| a.saturating_add(LOCKSTEP_LEAD_TICKS));
@@ -204,7 +211,11 @@ mod tests {
         // The core rebooted (tick 1 < 120): nothing waits for tick 150.
         let out = g.due(1);
         assert_eq!(out.len(), 3);
-        g.restart();
+        g.restart(300);
         assert!(!g.started());
+        // After a reconnect a Ping behind the clock anchors at the clock.
+        g.push(&ping(4, 0));
+        assert_eq!(g.anchor(), Some(300));
+        assert!(g.may_run(300));
     }
 }

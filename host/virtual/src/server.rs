@@ -409,7 +409,7 @@ impl Server {
                 self.rebase();
             }
             if let Some(g) = &mut self.gate {
-                g.restart();
+                g.restart(self.sim.device().tick_count());
             }
         }
     }

@@ -42,6 +42,10 @@ pub type ConnectFuture = Pin<Box<dyn Future<Output = io::Result<BoxTransport>> +
 /// Opens the transport again; called at start and for every reconnect.
 pub type Connector = Box<dyn FnMut() -> ConnectFuture + Send>;
 
+/// Lock step: ticks a stop sent while nobody reads lets the device run on
+/// after it, so the answer leaves its UART (100 ms of device time).
+const LOCKSTEP_STOP_GRANT_TICKS: u32 = 25;
+
 /// Largest single read from the transport, bytes.
 const READ_CHUNK: usize = 256;
 
@@ -417,6 +421,9 @@ enum Request {
         reply: oneshot::Sender<Result<Answer, LinkError>>,
         /// Told (or dropped) once the frame is written.
         written: Option<oneshot::Sender<()>>,
+        /// Lock step: a `Ping` of this tick right after the frame, so the
+        /// device runs on to send the answer although nobody reads.
+        then_grant: Option<u32>,
     },
     /// Replace the recorder tap and the frame subscriber (atomically, so
     /// both see the stream from the same frame on).
@@ -581,6 +588,7 @@ impl LinkHandle {
             anchor: Some(anchor),
             reply,
             written: Some(written),
+            then_grant: None,
         })?;
         // Dropped unwritten: the answer says why.
         was_written.await.ok();
@@ -593,6 +601,9 @@ impl LinkHandle {
         retries: u32,
         anchor: Option<u32>,
     ) -> Result<Answer, LinkError> {
+        // Lock step, nobody reading (an abort): applied where the device
+        // waits, then a grant so its answer gets out.
+        let then_grant = anchor.map(|a| a.saturating_add(LOCKSTEP_STOP_GRANT_TICKS));
         let (reply, rx) = oneshot::channel();
         self.send(Request::Command {
             msg,
@@ -600,6 +611,7 @@ impl LinkHandle {
             anchor,
             reply,
             written: None,
+            then_grant,
         })?;
         rx.await
             .unwrap_or_else(|_| Err(LinkError::Lost("link task ended".into())))
@@ -615,11 +627,9 @@ impl LinkHandle {
     /// Motor off now; best effort (the link may be what failed). Recorded
     /// as a link event with whether the device answered.
     pub async fn emergency_stop(&self, reason: &str) -> bool {
-        let answered = self.is_connected()
-            && self
-                .command_with_retries(HostMessage::Command(Command::EmergencyStop), 1)
-                .await
-                .is_ok();
+        let stop = HostMessage::Command(Command::EmergencyStop);
+        let anchor = self.cfg.lockstep.then(|| self.last_nonce().unwrap_or(0));
+        let answered = self.is_connected() && self.command_inner(stop, 1, anchor).await.is_ok();
         self.emit(LinkEvent::EmergencyStop {
             reason: reason.into(),
             answered,

@@ -294,6 +294,7 @@ impl LinkTask {
                 anchor,
                 reply,
                 written,
+                then_grant,
             } => {
                 if !matches!(self.phase, Phase::Up) {
                     let why = self.last_error.as_deref().unwrap_or("not connected");
@@ -328,6 +329,9 @@ impl LinkTask {
                     Ok(()) => {
                         if let Some(w) = written {
                             w.send(()).ok();
+                        }
+                        if let Some(g) = then_grant {
+                            self.write_ping(g).await.ok();
                         }
                         // Heartbeats held back behind the anchor go next.
                         self.ping_due |= anchor.is_some();
