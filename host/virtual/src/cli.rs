@@ -110,11 +110,16 @@ pub struct VirtualArgs {
     /// Lock step: the clock follows the host's Pings (at most 50 ticks past
     /// the last nonce, no wall-clock fallback) and every host frame lands
     /// 50 ticks after the nonce of the Ping before it, so a host that pings
-    /// with ticks it has judged (`sledge-bench run --lockstep`) gets the
+    /// with ticks it has judged (as `sledge-bench run` does with its built-in device) gets the
     /// same run, tick for tick, at any `--speed` and machine load. Holds
     /// at power-up until that host's first Ping.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "board")]
     pub lockstep: bool,
+    /// Serve the emulated board: this MSP430 image (default: the one
+    /// `cargo xtask firmware` built) running in the emulator with the plant
+    /// on its pins, instead of the host-compiled core.
+    #[arg(long, value_name = "ELF")]
+    pub board: Option<Option<PathBuf>>,
 }
 
 impl Default for VirtualArgs {
@@ -135,6 +140,7 @@ impl Default for VirtualArgs {
             ideal: false,
             plant: Vec::new(),
             lockstep: false,
+            board: None,
         }
     }
 }
@@ -193,6 +199,10 @@ impl VirtualArgs {
                 .with_overrides(o)
                 .map_err(|e| VirtualError::Config(e.to_string()))?;
         }
+        sim.board_image = self
+            .board
+            .as_ref()
+            .map(|p| p.clone().unwrap_or_else(crate::board::default_image));
         Ok(VirtualConfig {
             sim,
             speed: self.speed,

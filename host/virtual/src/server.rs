@@ -32,9 +32,10 @@ use std::time::{Duration, Instant};
 use sledge_core::io::CONTROL_PERIOD_US;
 use sledge_protocol::{Accumulator, Command, HostMessage};
 
+use crate::board::Backend;
 use crate::lockstep::Gate;
 use crate::pty::{point_link, remove_link, Pty, ReadOutcome, Readiness};
-use crate::{SimConfig, Simulation, Speed, VirtualError};
+use crate::{SimConfig, Speed, VirtualError};
 
 /// A virtual device behind a PTY.
 #[derive(Debug, Clone, Default)]
@@ -165,6 +166,13 @@ pub(crate) fn spawn_pty_with(
             )));
         }
     }
+    if config.lockstep && config.sim.board_image.is_some() {
+        return Err(VirtualError::Config(
+            "lock step needs the host-compiled core, not the emulated board".into(),
+        ));
+    }
+    // Built here so a missing or broken image fails the start.
+    let backend = Backend::new(&config.sim)?;
     let shared = Arc::new(Shared::default());
     let pty = open_pty(&config, &shared, &on_open)?;
     let (ctl, rx) = mpsc::channel();
@@ -174,7 +182,8 @@ pub(crate) fn spawn_pty_with(
         .name("sledge-virtual".into())
         .spawn(move || {
             let link = config.link.clone();
-            let result = Server::new(config, thread_shared, rx, Box::new(on_open), pty).run();
+            let result =
+                Server::new(config, thread_shared, rx, Box::new(on_open), pty, backend).run();
             if let Some(l) = link {
                 remove_link(&l);
             }
@@ -238,7 +247,7 @@ struct Server {
     shared: Arc<Shared>,
     rx: mpsc::Receiver<Control>,
     on_open: Box<dyn Fn(&Path) + Send>,
-    sim: Simulation,
+    sim: Backend,
     pty: Option<Pty>,
     replug_at: Option<Instant>,
     tx: VecDeque<u8>,
@@ -267,8 +276,8 @@ impl Server {
         rx: mpsc::Receiver<Control>,
         on_open: Box<dyn Fn(&Path) + Send>,
         pty: Pty,
+        sim: Backend,
     ) -> Self {
-        let sim = Simulation::new(config.sim.clone());
         let gate = config.lockstep.then(Gate::new);
         Self {
             config,
@@ -315,10 +324,10 @@ impl Server {
 
             let due = self.periods_due();
             if self.gate.is_some() {
-                self.lockstep_periods(due);
+                self.lockstep_periods(due)?;
             } else {
                 for _ in 0..due {
-                    self.sim.step_period();
+                    self.sim.step_period()?;
                 }
             }
             self.shared
@@ -379,7 +388,7 @@ impl Server {
             Control::Garbage(n) => self.sim.inject_garbage(n),
             Control::Reset => {
                 tracing::info!("device reset");
-                self.sim.reset_device();
+                self.sim.reset_device()?;
                 self.core_base_periods = self.sim.periods();
             }
         }
@@ -408,8 +417,9 @@ impl Server {
             if matches!(self.config.speed, Speed::Max) {
                 self.rebase();
             }
+            let tick = self.core_tick();
             if let Some(g) = &mut self.gate {
-                g.restart(self.sim.device().tick_count());
+                g.restart(tick);
             }
         }
     }
@@ -418,32 +428,46 @@ impl Server {
     /// allows, handing host frames to the core at their tick. Before the
     /// host's first Ping the clock holds and the UART empties the control
     /// queue (the handshake), so every run starts from the same tick.
-    fn lockstep_periods(&mut self, due: u64) {
-        let Some(gate) = self.gate.as_mut() else {
-            return;
+    fn lockstep_periods(&mut self, due: u64) -> Result<(), VirtualError> {
+        let Backend::Core(sim) = &mut self.sim else {
+            return Err(VirtualError::Config(
+                "lock step needs the host-compiled core, not the emulated board".into(),
+            ));
         };
-        let mut tick = self.sim.device().tick_count();
+        let Some(gate) = self.gate.as_mut() else {
+            return Ok(());
+        };
+        let mut tick = sim.device().tick_count();
         for f in gate.due(tick) {
-            self.sim.receive(&f);
+            sim.receive(&f);
         }
         if !gate.started() {
             if self.connected {
-                self.sim.transmit_now();
+                sim.transmit_now();
             }
-            return;
+            return Ok(());
         }
         let mut ran = 0;
         while ran < due && gate.may_run(tick) {
-            self.sim.step_period();
+            sim.step_period();
             ran += 1;
-            tick = self.sim.device().tick_count();
+            tick = sim.device().tick_count();
             for f in gate.due(tick) {
-                self.sim.receive(&f);
+                sim.receive(&f);
             }
         }
         if ran < due {
             // Waiting for the host is not lagging behind the clock.
             self.rebase_factor();
+        }
+        Ok(())
+    }
+
+    /// The core's tick count (lock step: the host-compiled core only).
+    fn core_tick(&self) -> u32 {
+        match &self.sim {
+            Backend::Core(s) => s.device().tick_count(),
+            Backend::Board(_) => 0,
         }
     }
 
@@ -458,7 +482,7 @@ impl Server {
     fn lockstep_may_run(&self) -> bool {
         self.gate
             .as_ref()
-            .is_none_or(|g| g.may_run(self.sim.device().tick_count()))
+            .is_none_or(|g| g.may_run(self.core_tick()))
     }
 
     fn rebase(&mut self) {
