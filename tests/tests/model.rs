@@ -150,6 +150,83 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     assert_eq!(recordings.len(), 3, "{recordings:?}");
     assert!(dir.path().join("board.report.txt").exists());
 
+    // validate (Fig. 12): the recordings of this plant replayed through
+    // the nominal model drift (exit 1, named), through the identified one
+    // they do not.
+    let nominal = dir.path().join("nominal.toml");
+    std::fs::write(&nominal, sledge(&["params"]).stdout).unwrap();
+    let plots = dir.path().join("plots");
+    let mut args = vec![
+        "validate".to_string(),
+        "--params".into(),
+        nominal.to_str().unwrap().into(),
+        "--plot-dir".into(),
+        plots.to_str().unwrap().into(),
+    ];
+    args.extend(recordings.iter().map(|p| p.to_str().unwrap().to_string()));
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let v = sledge(&a);
+    assert_eq!(v.code, 1, "{}\n{}", v.stdout, v.stderr);
+    assert!(
+        v.stderr
+            .contains("3 of 3 recording(s) drift from the model of")
+            && v.stdout.contains("DRIFT (RMS speed error")
+            && v.stdout.contains("time-constant error"),
+        "{}\n{}",
+        v.stdout,
+        v.stderr
+    );
+    let svgs: Vec<_> = std::fs::read_dir(&plots).unwrap().collect();
+    assert_eq!(svgs.len(), 3);
+    let svg = std::fs::read_to_string(svgs[0].as_ref().unwrap().path()).unwrap();
+    assert!(svg.contains("speed-model") && svg.contains("current-measured"));
+    args[2] = params.to_str().unwrap().into();
+    args.truncate(3);
+    args.push("--json".into());
+    args.extend(recordings.iter().map(|p| p.to_str().unwrap().to_string()));
+    let a: Vec<&str> = args.iter().map(String::as_str).collect();
+    let v = sledge(&a);
+    assert_eq!(v.code, 0, "{}\n{}", v.stdout, v.stderr);
+    let j = v.json();
+    for r in j["runs"].as_array().unwrap() {
+        assert_eq!(r["finding"], false, "{r}");
+        assert!(r["rms_speed_error_pct"].as_f64().unwrap() < 1.0, "{r}");
+        assert!(r["driven_samples"].as_u64().unwrap() > 500, "{r}");
+    }
+    // Bad input: a clear error naming it (exit 2), no panic.
+    let garbage = dir.path().join("garbage.mcap");
+    std::fs::write(&garbage, b"not an mcap").unwrap();
+    let p = params.to_str().unwrap();
+    let steps = recordings[0].to_str().unwrap();
+    for (args, want) in [
+        (
+            vec!["--params", p, garbage.to_str().unwrap()],
+            "garbage.mcap",
+        ),
+        (
+            vec!["--params", p, "/nonexistent/x.mcap"],
+            "/nonexistent/x.mcap",
+        ),
+        (
+            vec!["--params", "/nonexistent/p.toml", steps],
+            "/nonexistent/p.toml",
+        ),
+        (
+            vec!["--params", p, "--threshold-pct", "0", steps],
+            "--threshold-pct 0",
+        ),
+    ] {
+        let mut a = vec!["validate"];
+        a.extend(args);
+        let v = sledge(&a);
+        assert_eq!(v.code, 2, "{a:?}: {}", v.stdout);
+        assert!(
+            v.stderr.contains(want) && !v.stderr.contains("panicked"),
+            "{a:?}: {}",
+            v.stderr
+        );
+    }
+
     let campaign = dir.path().join("designed.toml");
     let d = sledge(&[
         "design",

@@ -17,3 +17,4 @@ pub mod replay;
 pub mod report;
 pub mod runner;
 pub mod sweep;
+pub mod validate_cmd;

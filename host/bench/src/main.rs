@@ -225,6 +225,10 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Replay recorded voltages through the model of a parameter file and
+    /// compare (Fig. 12): RMS speed error, time-constant error, overlay
+    /// plot; a drift above the threshold is a finding (exit 1).
+    Validate(sledge_bench::validate_cmd::ValidateArgs),
     /// Print the paper's parameter file (TOML, `sledge_core::model`), the
     /// starting point for `design --params` and `virtual --params`.
     Params,
@@ -335,6 +339,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             )
             .await
         }
+        Cmd::Validate(args) => sledge_bench::validate_cmd::validate_cmd(args),
         Cmd::Params => {
             print!("{}", sledge_ident::ParamFile::nominal().to_toml());
             Ok(0)

@@ -1,0 +1,570 @@
+//! `sledge-bench validate --params FILE RECORDING…` (Sec. 5, Fig. 12):
+//! the recorded armature voltage of every control period is replayed
+//! through the nonlinear model with the file's parameters (the paper's
+//! model: no sensor noise, no friction irregularities), and model and
+//! measurement are compared: RMS speed error, the time constant both
+//! imply, an overlay plot. A drift above the threshold is a finding
+//! (exit 1), so a board that wears or a model that is wrong shows up.
+//!
+//! Only driven samples are compared and fitted ([`Sample::driven`]): at a
+//! stop the M/T estimate decays over several periods while the braked
+//! model is at 0, and an end-stop impact is beyond the model; with them the
+//! model of the very plant that was recorded showed 5.1 % RMS and a 33 %
+//! τ difference, without them 0.55 % and −0.3 %.
+//!
+//! The model restarts at every start from rest at the recorded position,
+//! so position errors do not accumulate between moves. Like the virtual
+//! device, a period's new voltage reaches the bridge after the compute
+//! delay (200 µs); the model's speed is its mean over the period, as the
+//! M/T estimator measures it.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use sledge_core::io::{ActuatorOutputs, CONTROL_PERIOD_US, PWM_PERIOD_COUNTS};
+use sledge_ident::fit;
+use sledge_ident::ParamFile;
+use sledge_plant::{Plant, PlantParams};
+use sledge_protocol::{Flags, SledgeState, Telemetry};
+
+/// The time constant is compared only if the driven speeds span this much
+/// (a step; the open-loop steps of `identify` span 0 to 0.6-0.95 m/s, its
+/// break-away creep 0.25 m/s), m/s.
+pub const MIN_STEP_SPAN_M_S: f64 = 0.4;
+/// Fewer driven samples than this (0.2 s of moves) compare nothing.
+pub const MIN_DRIVEN_SAMPLES: usize = 50;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct ValidateArgs {
+    /// Parameter file of the model (as `identify` writes it).
+    #[arg(long)]
+    pub params: PathBuf,
+    /// Recordings (MCAP) to compare against.
+    #[arg(required = true)]
+    pub recordings: Vec<PathBuf>,
+    /// Drift threshold, %: RMS speed error (of the peak speed) or
+    /// time-constant error above it is a finding.
+    #[arg(long, default_value_t = 5.0)]
+    pub threshold_pct: f64,
+    /// Write an overlay plot (SVG) per recording into this folder.
+    #[arg(long)]
+    pub plot_dir: Option<PathBuf>,
+    /// Compute delay of the board, µs.
+    #[arg(long, default_value_t = 200)]
+    pub compute_delay_us: u32,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Model against measurement for one recording.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Drift {
+    pub recording: String,
+    pub samples: usize,
+    pub peak_speed_m_s: f64,
+    pub rms_speed_error_m_s: f64,
+    pub rms_speed_error_pct: f64,
+    pub rms_current_error_a: f64,
+    pub tau_measured_s: Option<f64>,
+    pub tau_model_s: Option<f64>,
+    pub tau_error_pct: Option<f64>,
+    /// Samples the figures are taken over (driven, see [`Sample::driven`]).
+    pub driven_samples: usize,
+    pub finding: bool,
+    /// Why it is a finding (empty if not).
+    pub why: Vec<String>,
+    #[serde(skip)]
+    pub trace: Vec<Sample>,
+}
+
+/// One control period, model beside measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub tick: u32,
+    pub measured_m_s: f64,
+    pub model_m_s: f64,
+    pub measured_a: f64,
+    pub model_a: f64,
+    /// Armature voltage commanded for the period that follows, V.
+    pub voltage_v: f64,
+    /// The motor drove the sledge through the period ending here (both ends
+    /// in a moving state, a voltage applied, clear of the end stops). The
+    /// comparison and the τ fits use only these: at a stop the M/T
+    /// estimate decays over several periods while the braked model is at 0
+    /// already, and an end-stop impact is not in the model's linear part;
+    /// both are measurement artefacts, not model drift.
+    pub driven: bool,
+}
+
+fn moving(s: SledgeState) -> bool {
+    matches!(
+        s,
+        SledgeState::Accelerating
+            | SledgeState::Cruising
+            | SledgeState::Decelerating
+            | SledgeState::Approaching
+    )
+}
+
+fn outputs(t: &Telemetry, supply_v: f64) -> ActuatorOutputs {
+    let counts = (f64::from(t.voltage_mv) * 1e-3 / supply_v * f64::from(PWM_PERIOD_COUNTS))
+        .round()
+        .clamp(-f64::from(PWM_PERIOD_COUNTS), f64::from(PWM_PERIOD_COUNTS)) as i16;
+    ActuatorOutputs {
+        pwm_counts: counts,
+        // The core brakes whenever it is not moving and outputs nothing.
+        brake: counts == 0 && !moving(t.state),
+        clamps_engaged: false,
+    }
+}
+
+/// Whether `x` (m) is clear of both end stops by more than a millimetre
+/// (slots 1 and 6 sit `END_STOP_OVERTRAVEL_M` inside them).
+fn clear_of_end_stops(x_m: f64, pitch_m: f64) -> bool {
+    let last = f64::from(sledge_core::model::SLOT_COUNT - 1) * pitch_m;
+    let margin = sledge_core::model::END_STOP_OVERTRAVEL_M - 1e-3;
+    x_m > -margin && x_m < last + margin
+}
+
+/// Replays `telemetry` through the model; returns one [`Sample`] per period
+/// while the sledge moves, in the recording or in the model.
+pub fn replay_model(telemetry: &[Telemetry], base: &PlantParams, delay_us: u32) -> Vec<Sample> {
+    let ts = f64::from(CONTROL_PERIOD_US) * 1e-6;
+    let delay = delay_us.min(CONTROL_PERIOD_US);
+    let mut out = Vec::new();
+    let mut plant: Option<Plant> = None;
+    let mut prev_out = ActuatorOutputs::default();
+    for w in telemetry.windows(2) {
+        let (t, next) = (w[0], w[1]);
+        // A gap, or a position not yet referenced (homing): resynchronise
+        // at the next start from rest.
+        if next.tick != t.tick.wrapping_add(1) || !t.flags.contains(Flags::HOMED) {
+            plant = None;
+            continue;
+        }
+        let o = outputs(&t, base.supply_v);
+        let at_rest = !moving(t.state) && t.speed_um_s == 0;
+        if plant.is_none() || (at_rest && moving(next.state)) {
+            if !at_rest {
+                continue;
+            }
+            let p = PlantParams {
+                initial_position_m: f64::from(t.position_um) * 1e-6,
+                ..base.clone()
+            };
+            plant = Some(Plant::new(p, 0));
+            prev_out = o;
+        }
+        let Some(pl) = plant.as_mut() else { continue };
+        let x0 = pl.state().position_m;
+        pl.advance(&prev_out, delay);
+        pl.advance(&o, CONTROL_PERIOD_US - delay);
+        prev_out = o;
+        let st = pl.state();
+        let model_v = (st.position_m - x0) / ts;
+        let meas_v = f64::from(next.speed_um_s) * 1e-6;
+        if moving(next.state) || meas_v != 0.0 || model_v.abs() > 1e-4 {
+            let x_m = f64::from(next.position_um) * 1e-6;
+            let driven = moving(t.state)
+                && moving(next.state)
+                && t.voltage_mv != 0
+                && !st.stuck
+                && clear_of_end_stops(x_m, base.slot_pitch_m)
+                && clear_of_end_stops(f64::from(t.position_um) * 1e-6, base.slot_pitch_m);
+            out.push(Sample {
+                tick: next.tick,
+                measured_m_s: meas_v,
+                model_m_s: model_v,
+                measured_a: f64::from(next.current_ma) * 1e-3,
+                model_a: st.current_a,
+                voltage_v: f64::from(next.voltage_mv) * 1e-3,
+                driven,
+            });
+        }
+    }
+    out
+}
+
+/// The time constant an input-output fit `v⁺ = α·v + b·u + c·sgn(v)`
+/// implies (τ = −Ts/ln α; the M/T means obey the same recursion), over
+/// consecutive driven samples above 0.04 m/s (below, stiction). With one
+/// voltage per direction (a single open-loop step) `u` and `sgn(v)` are
+/// collinear: then `v⁺ = α·v + β₊·[v > 0] + β₋·[v < 0]`, the same α.
+fn tau_of(trace: &[Sample], model: bool) -> Option<f64> {
+    let ts = f64::from(CONTROL_PERIOD_US) * 1e-6;
+    let v = |r: &Sample| if model { r.model_m_s } else { r.measured_m_s };
+    let mut pairs = Vec::new();
+    for w in trace.windows(2) {
+        if w[1].tick != w[0].tick.wrapping_add(1)
+            || !(w[0].driven && w[1].driven)
+            || v(&w[0]).abs() < 0.04
+        {
+            continue;
+        }
+        pairs.push((v(&w[0]), w[0].voltage_v, v(&w[1])));
+    }
+    let y: Vec<f64> = pairs.iter().map(|p| p.2).collect();
+    let with_u: Vec<Vec<f64>> = pairs
+        .iter()
+        .map(|&(v0, u, _)| vec![v0, u, v0.signum()])
+        .collect();
+    let by_direction: Vec<Vec<f64>> = pairs
+        .iter()
+        .map(|&(v0, _, _)| {
+            vec![
+                v0,
+                f64::from(u8::from(v0 > 0.0)),
+                f64::from(u8::from(v0 < 0.0)),
+            ]
+        })
+        .collect();
+    let l = fit::least_squares(&with_u, &y, "input-output fit")
+        .or_else(|_| fit::least_squares(&by_direction, &y, "input-output fit"))
+        .ok()?;
+    let a = l.beta[0];
+    (0.0 < a && a < 1.0).then(|| -ts / a.ln())
+}
+
+pub fn drift(
+    name: &str,
+    telemetry: &[Telemetry],
+    base: &PlantParams,
+    delay_us: u32,
+    threshold_pct: f64,
+) -> Drift {
+    let trace = replay_model(telemetry, base, delay_us);
+    let driven: Vec<&Sample> = trace.iter().filter(|r| r.driven).collect();
+    let n = driven.len().max(1) as f64;
+    let peak = driven
+        .iter()
+        .map(|r| r.measured_m_s.abs())
+        .fold(0.0, f64::max);
+    let rms_v = (driven
+        .iter()
+        .map(|r| (r.measured_m_s - r.model_m_s).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    let rms_i = (driven
+        .iter()
+        .map(|r| (r.measured_a - r.model_a).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
+    // τ is a step response's figure: judged only where the driven speeds
+    // span a step (a slow creep's fit is all stiction and Coulomb friction).
+    let (lo, hi) = driven.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), r| {
+        let v = r.measured_m_s.abs();
+        (lo.min(v), hi.max(v))
+    });
+    let step = hi - lo >= MIN_STEP_SPAN_M_S;
+    let tau_m = tau_of(&trace, false).filter(|_| step);
+    let tau_s = tau_of(&trace, true).filter(|_| step);
+    let tau_err = match (tau_m, tau_s) {
+        (Some(m), Some(s)) => Some((s - m) / m * 100.0),
+        _ => None,
+    };
+    let rms_pct = if peak > 0.0 {
+        rms_v / peak * 100.0
+    } else {
+        0.0
+    };
+    let mut why = Vec::new();
+    if rms_pct > threshold_pct {
+        why.push(format!(
+            "RMS speed error {rms_pct:.1} % of the peak speed > {threshold_pct} %"
+        ));
+    }
+    if let Some(e) = tau_err.filter(|e| e.abs() > threshold_pct) {
+        why.push(format!(
+            "time-constant error {e:+.1} % beyond ±{threshold_pct} %"
+        ));
+    }
+    Drift {
+        recording: name.to_string(),
+        samples: trace.len(),
+        peak_speed_m_s: peak,
+        rms_speed_error_m_s: rms_v,
+        rms_speed_error_pct: rms_pct,
+        rms_current_error_a: rms_i,
+        tau_measured_s: tau_m,
+        tau_model_s: tau_s,
+        tau_error_pct: tau_err,
+        driven_samples: driven.len(),
+        finding: !why.is_empty(),
+        why,
+        trace,
+    }
+}
+
+/// Fig. 12 style: measured and model speed (top) and current (bottom).
+pub fn overlay_svg(d: &Drift) -> String {
+    let (w, h, left, top) = (1000.0, 520.0, 70.0, 40.0);
+    let panel = 200.0;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(
+        s,
+        r#"<text x="{left}" y="20">{} — model vs measurement: RMS speed error {:.1} %, τ error {}</text>"#,
+        d.recording.replace('&', "&amp;").replace('<', "&lt;"),
+        d.rms_speed_error_pct,
+        d.tau_error_pct
+            .map_or("n/a".to_string(), |e| format!("{e:+.1} %"))
+    );
+    if d.trace.is_empty() {
+        s += "</svg>\n";
+        return s;
+    }
+    let n = d.trace.len();
+    let x = |k: usize| left + (k as f64) / (n.max(2) - 1) as f64 * (w - left - 20.0);
+    for (panel_i, (label, meas, model, unit)) in
+        [("speed", 1usize, 2usize, "m/s"), ("current", 3, 4, "A")]
+            .into_iter()
+            .enumerate()
+    {
+        let y0 = top + panel_i as f64 * (panel + 40.0);
+        let get = |r: &Sample, c: usize| match c {
+            1 => r.measured_m_s,
+            2 => r.model_m_s,
+            3 => r.measured_a,
+            _ => r.model_a,
+        };
+        let (lo, hi) = d.trace.iter().fold((0.0f64, 0.0f64), |(lo, hi), r| {
+            (
+                lo.min(get(r, meas)).min(get(r, model)),
+                hi.max(get(r, meas)).max(get(r, model)),
+            )
+        });
+        let span = (hi - lo).max(1e-6);
+        let y = |v: f64| y0 + panel - (v - lo) / span * panel;
+        let _ = writeln!(
+            s,
+            r##"<text x="5" y="{:.1}">{label} [{unit}]</text><line x1="{left}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#999"/>"##,
+            y0 + 12.0,
+            y(0.0),
+            w - 20.0,
+            y(0.0)
+        );
+        for (c, class, color) in [(meas, "measured", "#1f77b4"), (model, "model", "#d62728")] {
+            let pts: String = d
+                .trace
+                .iter()
+                .enumerate()
+                .map(|(k, r)| format!("{:.1},{:.1} ", x(k), y(get(r, c))))
+                .collect();
+            let _ = writeln!(
+                s,
+                r#"<polyline class="{label}-{class}" fill="none" stroke="{color}" stroke-width="1" points="{pts}"/>"#
+            );
+        }
+    }
+    let _ = writeln!(
+        s,
+        "<text x=\"{left}\" y=\"{:.0}\" fill=\"#1f77b4\">measured</text><text x=\"{:.0}\" y=\"{:.0}\" fill=\"#d62728\">model</text>",
+        h - 10.0,
+        left + 90.0,
+        h - 10.0
+    );
+    s += "</svg>\n";
+    s
+}
+
+pub fn validate_cmd(args: ValidateArgs) -> Result<i32> {
+    if !(args.threshold_pct.is_finite() && args.threshold_pct > 0.0) {
+        anyhow::bail!(
+            "--threshold-pct {}: need a positive percentage",
+            args.threshold_pct
+        );
+    }
+    let file = ParamFile::load(&args.params)?;
+    let mut plant = PlantParams::ideal();
+    let mut delay = args.compute_delay_us;
+    crate::model_cmd::file_overrides(&file)?
+        .apply(&mut plant, &mut delay)
+        .context("the parameter file as a plant")?;
+    let mut drifts = Vec::new();
+    for path in &args.recordings {
+        let r = crate::replay::load(path).with_context(|| format!("reading {}", path.display()))?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        // What the plan did to the simulated plant is part of the model
+        // (identify's added-mass run); a board's operator-placed mass is
+        // not recorded.
+        let mut model = plant.clone();
+        for sim in &r.plan.sim_setup {
+            if let sledge_protocol::SimCommand::SetAddedMass { mass_g } = sim {
+                model.added_mass_kg = f64::from(*mass_g) * 1e-3;
+            }
+        }
+        let d = drift(&name, &r.data.telemetry, &model, delay, args.threshold_pct);
+        if let Some(dir) = &args.plot_dir {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let out = dir.join(Path::new(&name).with_extension("validate.svg"));
+            std::fs::write(&out, overlay_svg(&d))
+                .with_context(|| format!("writing {}", out.display()))?;
+        }
+        drifts.push(d);
+    }
+    let thin: Vec<&Drift> = drifts
+        .iter()
+        .filter(|d| d.driven_samples < MIN_DRIVEN_SAMPLES)
+        .collect();
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "params": args.params.display().to_string(),
+                "threshold_pct": args.threshold_pct,
+                "min_driven_samples": MIN_DRIVEN_SAMPLES,
+                "runs": drifts,
+            }))?
+        );
+    } else {
+        println!(
+            "model {} against {} recording(s); drift threshold ±{} % (RMS speed error of the peak speed, time-constant error), over driven samples only",
+            args.params.display(),
+            drifts.len(),
+            args.threshold_pct
+        );
+        for d in &drifts {
+            println!(
+                "{}: {} samples, {} driven; RMS speed error {:.4} m/s = {:.2} % of {:.3} m/s; RMS current error {:.3} A; τ measured {}, model {} ({}): {}",
+                d.recording,
+                d.samples,
+                d.driven_samples,
+                d.rms_speed_error_m_s,
+                d.rms_speed_error_pct,
+                d.peak_speed_m_s,
+                d.rms_current_error_a,
+                d.tau_measured_s.map_or("n/a".into(), |t| format!("{:.1} ms", t * 1e3)),
+                d.tau_model_s.map_or("n/a".into(), |t| format!("{:.1} ms", t * 1e3)),
+                d.tau_error_pct.map_or("n/a".into(), |e| format!("{e:+.1} %")),
+                if d.finding {
+                    format!("DRIFT ({})", d.why.join("; "))
+                } else if d.driven_samples < MIN_DRIVEN_SAMPLES {
+                    "not comparable".to_string()
+                } else {
+                    "ok".to_string()
+                }
+            );
+        }
+    }
+    let drifted = drifts.iter().filter(|d| d.finding).count();
+    if drifted > 0 {
+        eprintln!(
+            "validate: {drifted} of {} recording(s) drift from the model of {} beyond ±{} %",
+            drifts.len(),
+            args.params.display(),
+            args.threshold_pct
+        );
+        return Ok(1);
+    }
+    if !thin.is_empty() {
+        eprintln!(
+            "validate: nothing to compare in {}: fewer than {MIN_DRIVEN_SAMPLES} driven samples (moves with the motor driving, clear of the end stops)",
+            thin.iter()
+                .map(|d| d.recording.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        return Ok(2);
+    }
+    Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sledge_core::DeviceConfig;
+    use sledge_protocol::{Command, ControllerConfig, DeviceMessage, HostMessage};
+    use sledge_virtual::{SimConfig, Simulation};
+
+    /// Telemetry of open-loop moves 1 → 5 → 1 on `plant`, in process.
+    fn telemetry_of(plant: PlantParams) -> Vec<Telemetry> {
+        let mut s = Simulation::new(SimConfig {
+            plant,
+            seed: 1,
+            device: DeviceConfig {
+                controller: ControllerConfig::OpenLoop { voltage_mv: 11_200 },
+                watchdog_ms: 0,
+                ..DeviceConfig::default()
+            },
+            baud: None,
+            ..SimConfig::default()
+        });
+        let mut out = Vec::new();
+        let take = |s: &mut Simulation, out: &mut Vec<Telemetry>| {
+            for m in s.take_messages().into_iter().flatten() {
+                if let DeviceMessage::Telemetry(t) = m.message {
+                    out.push(t);
+                }
+            }
+        };
+        assert!(s.run_until(5_000, |s| s.device().state() == SledgeState::Idle));
+        for slot in [5, 1, 5] {
+            s.send(&HostMessage::Command(Command::MoveTo { slot }))
+                .unwrap();
+            for _ in 0..500 {
+                s.step_period();
+                take(&mut s, &mut out);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_model_of_the_plant_itself_has_no_drift_a_wrong_mass_has() {
+        let truth = PlantParams::default();
+        let tel = telemetry_of(truth.clone());
+        assert!(tel.len() > 1_000);
+        let model = PlantParams::ideal();
+        let same = drift("same", &tel, &model, 200, 5.0);
+        let summary = |d: &Drift| {
+            format!(
+                "{} samples ({} driven), rms {:.2} %, τ {:?} vs {:?}",
+                d.samples, d.driven_samples, d.rms_speed_error_pct, d.tau_measured_s, d.tau_model_s
+            )
+        };
+        eprintln!("same: {}", summary(&same));
+        assert!(!same.finding, "{}", summary(&same));
+        assert!(
+            same.rms_speed_error_pct < 2.0,
+            "{}",
+            same.rms_speed_error_pct
+        );
+        assert!(
+            same.tau_error_pct.unwrap().abs() < 3.0,
+            "{:?}",
+            same.tau_error_pct
+        );
+        let heavy = PlantParams {
+            m_total_kg: truth.m_total_kg * 1.3,
+            k_viscous_n_per_m_s: truth.k_viscous_n_per_m_s * 1.3,
+            ..PlantParams::ideal()
+        };
+        let off = drift("off", &tel, &heavy, 200, 5.0);
+        eprintln!("heavy: {}", summary(&off));
+        assert!(off.finding, "{}", summary(&off));
+        assert!(
+            off.why.iter().any(|w| w.contains("time-constant error")),
+            "{:?}",
+            off.why
+        );
+        assert!(off.tau_error_pct.unwrap() > 5.0, "{:?}", off.tau_error_pct);
+        let svg = overlay_svg(&off);
+        assert!(
+            svg.contains("class=\"speed-measured\"") && svg.contains("class=\"current-model\"")
+        );
+        // Nothing to compare: no finding, no panic.
+        let empty = drift("empty", &[], &model, 200, 5.0);
+        assert_eq!(empty.samples, 0);
+        assert!(!empty.finding);
+        assert!(overlay_svg(&empty).ends_with("</svg>\n"));
+    }
+}
