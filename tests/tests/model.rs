@@ -190,7 +190,8 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     let j = v.json();
     for r in j["runs"].as_array().unwrap() {
         assert_eq!(r["finding"], false, "{r}");
-        assert!(r["rms_speed_error_pct"].as_f64().unwrap() < 1.0, "{r}");
+        // Half the threshold (the break-away creep, of a 0.25 m/s peak: ~1 %).
+        assert!(r["rms_speed_error_pct"].as_f64().unwrap() < 2.5, "{r}");
         assert!(r["driven_samples"].as_u64().unwrap() > 500, "{r}");
     }
     // Bad input: a clear error naming it (exit 2), no panic.
