@@ -251,6 +251,10 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Replay recorded voltages through the model of a parameter file and
+    /// compare (Fig. 12): RMS speed error, time-constant error, overlay
+    /// plot; a drift above the threshold is a finding (exit 1).
+    Validate(sledge_bench::validate_cmd::ValidateArgs),
     /// Print the paper's parameter file (TOML, `sledge_core::model`), the
     /// starting point for `design --params` and `virtual --params`.
     Params,
@@ -370,6 +374,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             )
             .await
         }
+        Cmd::Validate(args) => sledge_bench::validate_cmd::validate_cmd(args),
         Cmd::Params => {
             print!("{}", sledge_ident::ParamFile::nominal().to_toml());
             Ok(0)
@@ -638,8 +643,8 @@ fn check(path: &Path) -> Result<i32> {
 
 /// Opens the port (or starts the built-in virtual device), runs every plan,
 /// records each one. The built-in device is started again (from power-up)
-/// whenever a run's plant differs from the previous run's: its own seed
-/// (`[plant] seed`, per repetition) and its own parameter variations.
+/// for every run, in lock step with this host, with the run's seed
+/// (`[plant] seed`, per repetition, else `--seed`) and plant variations.
 #[allow(clippy::too_many_arguments)]
 async fn run_local(
     plans: Vec<RunPlan>,
@@ -688,7 +693,10 @@ async fn run_local(
                     seed: plan.plant_seed.unwrap_or(seed),
                     plant: plan.plant.clone(),
                 };
-                if device.as_ref().map(|(k, _)| k) != Some(&key) {
+                // Every run from power-up (lock step): the same seed, plant
+                // and sequence give the same run, alone (`--only`) or in a
+                // campaign.
+                {
                     // Close the old link before its device goes away.
                     if let Some(old) = link.take() {
                         old.shutdown();
@@ -707,8 +715,14 @@ async fn run_local(
         };
         settings.port = port.to_string();
         if link.is_none() {
-            let connect =
-                LinkHandle::connect(serial_connector(port.clone(), baud), LinkConfig::default());
+            // The built-in device runs in lock step with this host: the same
+            // seed, plant and sequence give the same run at any `--speed`.
+            let cfg = if spec.is_none() && board.is_none() {
+                LinkConfig::lockstep()
+            } else {
+                LinkConfig::default()
+            };
+            let connect = LinkHandle::connect(serial_connector(port.clone(), baud), cfg);
             link = Some(tokio::select! {
                 l = connect => l.with_context(|| format!("connecting to {port}"))?,
                 _ = cancel.cancelled() => bail!("cancelled while connecting to {port}"),
@@ -887,6 +901,9 @@ fn start_virtual(
         speed,
         baud,
         plant: vec![key.plant.clone()],
+        // Lock step needs the host-compiled core (the emulated board's
+        // firmware clock is not the gate's).
+        lockstep: board.is_none(),
         board,
         ..Default::default()
     };
