@@ -53,6 +53,7 @@ pub struct ValidateArgs {
     /// Compute delay of the board, µs.
     #[arg(long, default_value_t = 200)]
     pub compute_delay_us: u32,
+    /// Print the result as JSON instead of the text report.
     #[arg(long)]
     pub json: bool,
 }
