@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use sledge_protocol::Hello;
 
-use crate::eval::{Reply, RunData, StepOutcome};
+use crate::eval::{RunData, StepOutcome};
 use crate::link::{LinkCounters, RxAccounting, Splitter};
 use crate::plan::RunPlan;
 use crate::record::{meta, RecordError, Recording};
@@ -114,14 +114,8 @@ pub fn rebuild(recording: &Recording) -> Result<(RunPlan, RunData, LinkCounters)
         None => Some("recording cut short: the run did not finish (no result record)".into()),
     };
     while data.step_outcomes.len() < plan.steps.len() {
-        data.step_outcomes.push(StepOutcome {
-            step: data.step_outcomes.len() as u32,
-            reply: Reply::NotSent,
-            start_tick: None,
-            end_tick: None,
-            timed_out: false,
-            during: None,
-        });
+        data.step_outcomes
+            .push(StepOutcome::not_sent(data.step_outcomes.len() as u32));
     }
     Ok((plan, data, acc.counters))
 }

@@ -457,14 +457,7 @@ impl Runner {
         };
         while outcomes.len() < plan.steps.len() {
             let step = outcomes.len() as u32;
-            let o = StepOutcome {
-                step,
-                reply: Reply::NotSent,
-                start_tick: None,
-                end_tick: None,
-                timed_out: false,
-                during: None,
-            };
+            let o = StepOutcome::not_sent(step);
             self.record_step(&o);
             outcomes.push(o);
         }
@@ -835,14 +828,7 @@ pub async fn run_plan(
                 ..RunData::default()
             };
             d.step_outcomes = (0..plan.steps.len() as u32)
-                .map(|step| StepOutcome {
-                    step,
-                    reply: Reply::NotSent,
-                    start_tick: None,
-                    end_tick: None,
-                    timed_out: false,
-                    during: None,
-                })
+                .map(StepOutcome::not_sent)
                 .collect();
             (d, LinkCounters::default())
         }
