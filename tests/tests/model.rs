@@ -146,6 +146,8 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
             out.stdout
         );
     }
+    // A horizontal bench has no gravity term.
+    assert!(!text.contains("[gravity]"), "{text}");
     let recordings = sledge_e2e::recordings(&rec);
     assert_eq!(recordings.len(), 3, "{recordings:?}");
     assert!(dir.path().join("board.report.txt").exists());
@@ -299,4 +301,60 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
         twin.stdout
     );
     assert_eq!(runs[0]["verdict"], "pass");
+}
+
+/// A tilted bench (eq. 6): the rises both ways separate the constant
+/// gravity force from the Coulomb friction; `identify` writes it, and the
+/// file's twin is tilted by the same angle.
+#[test]
+fn identify_recovers_a_set_tilt() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("tilted.toml");
+    let rec = dir.path().join("rec");
+    let out = sledge(&[
+        "identify",
+        "--plant",
+        "layout_angle_deg=20",
+        "--params-out",
+        params.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert_eq!(out.code, 0, "{}\n{}", out.stdout, out.stderr);
+    assert!(
+        out.stdout.contains("gravity along the track"),
+        "{}",
+        out.stdout
+    );
+    let text = std::fs::read_to_string(&params).unwrap();
+    use sledge_core::model as m;
+    let f_g = -m::M_SLEDGE_KG * m::G_M_S2 * 20f64.to_radians().sin();
+    for (name, want) in [
+        ("gravity", f_g),
+        ("m_total", m::M_TOTAL_KG),
+        ("f_coulomb", m::F_COULOMB_N),
+        ("k_viscous", m::K_VISCOUS_N_PER_M_S),
+        ("f_static", m::F_STATIC_N),
+        ("r_a", m::R_A_OHM),
+    ] {
+        let got = value(&text, name);
+        assert!(
+            ((got - want) / want).abs() < 0.05,
+            "{name}: {got} vs {want}\n{}",
+            out.stdout
+        );
+    }
+    let twin = sledge(&[
+        "run",
+        "slow-travel",
+        "--params",
+        params.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_ne!(twin.code, 2, "{}", twin.stderr);
+    let runs = sledge_e2e::runs(&twin.json());
+    let plant = runs[0]["plant"].to_string();
+    assert!(plant.contains("layout_angle_deg"), "{plant}");
 }

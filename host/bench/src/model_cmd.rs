@@ -323,11 +323,23 @@ pub fn file_overrides(
         ("k_viscous_n_per_m_s", f.k_viscous.value),
         ("supply_v", f.supply.value),
     ];
-    let text = pairs
+    let mut text = pairs
         .iter()
         .map(|(k, v)| format!("{k}={v}"))
         .collect::<Vec<_>>()
         .join(",");
+    // A gravity term (a tilted bench) is the plant's layout angle through
+    // the sledge's mass (eq. 6); one beyond the sledge's weight is refused
+    // by the angle's range check.
+    if let Some(g) = &f.gravity {
+        let angle = sledge_ident::identify::layout_angle_deg(
+            g.value,
+            f.m_sledge.value,
+            sledge_core::model::G_M_S2,
+        )
+        .unwrap_or(if g.value < 0.0 { 91.0 } else { -91.0 });
+        text.push_str(&format!(",layout_angle_deg={angle}"));
+    }
     text.parse()
 }
 

@@ -14,7 +14,8 @@
 //!
 //! What telemetry cannot give is kept from the base file and said so: the
 //! shaft radius r_M (geometry: K_e is measured per rad through it), the
-//! supply, the sledge's own mass for gravity, and L_a (its 0.9 ms time
+//! supply, the sledge's own mass (gravity acts on it: the identified gravity
+//! force F_g gives the layout angle through it), and L_a (its 0.9 ms time
 //! constant is far below the 4 ms telemetry period; it needs a burst
 //! capture). K_t = K_e: the same constant in SI units (Sec. 4.1); the force
 //! balance's own K_t is reported beside it as a check.
@@ -52,6 +53,19 @@ pub struct Segment {
     pub experiment: Experiment,
     pub run: String,
     pub samples: Vec<Sample>,
+}
+
+/// A gravity term is kept when it is this many standard errors from 0 …
+pub const GRAVITY_SIGNIFICANT_SIGMAS: f64 = 5.0;
+/// … and at least this large, N (0.1° of tilt of the 0.25 kg sledge).
+pub const GRAVITY_MIN_N: f64 = 0.005;
+
+/// The layout angle (eq. 6, positive lifts the last slot) a gravity force
+/// `f_g_n` along the track (positive towards the last slot) means for a
+/// sledge of `m_sledge_kg`; `None` if it exceeds the sledge's weight.
+pub fn layout_angle_deg(f_g_n: f64, m_sledge_kg: f64, g_m_s2: f64) -> Option<f64> {
+    let s = -f_g_n / (m_sledge_kg * g_m_s2);
+    (s.abs() <= 1.0).then(|| s.asin().to_degrees())
 }
 
 /// Speeds below this are not used for slopes: the M/T estimate needs
@@ -311,9 +325,26 @@ pub fn identify(
             ),
         });
     }
-    let fb = fit::force_balance(&rows, m_eq14, r_m, false)?;
+    // The rises run both ways, so a constant force along the track (eq. 6,
+    // gravity on a tilted bench) separates from the Coulomb friction, which
+    // changes sign with the motion: fitted always, kept when significant.
+    let flat = fit::force_balance(&rows, m_eq14, r_m, false)?;
+    let tilted = fit::force_balance(&rows, m_eq14, r_m, true).ok();
+    let gravity = tilted.as_ref().and_then(|t| {
+        let g = t.gravity?;
+        (g.value.abs() > GRAVITY_SIGNIFICANT_SIGMAS * g.sigma && g.value.abs() > GRAVITY_MIN_N)
+            .then_some(g)
+    });
+    let fb = match (&tilted, gravity) {
+        (Some(t), Some(_)) => t.clone(),
+        _ => flat,
+    };
     rep.fits.push(FitLine {
-        name: "force balance M a = K_t i/r − K_f v − F_c (rises)".into(),
+        name: if gravity.is_some() {
+            "force balance M a = K_t i/r − K_f v − F_c + F_g (rises, both ways)".into()
+        } else {
+            "force balance M a = K_t i/r − K_f v − F_c (rises)".into()
+        },
         samples: fb.fit.n,
         rms: fb.fit.rms,
         rms_unit: "N",
@@ -322,6 +353,38 @@ pub fn identify(
             fb.k_viscous.value, fb.k_viscous.sigma, fb.f_coulomb.value, fb.f_coulomb.sigma, fb.k_t.value, fb.k_t.sigma
         ),
     });
+    let m_sledge = base.m_sledge.value;
+    let g_m_s2 = sledge_core::model::G_M_S2;
+    match (gravity, tilted.as_ref().and_then(|t| t.gravity)) {
+        (Some(g), _) => {
+            let angle = layout_angle_deg(g.value, m_sledge, g_m_s2);
+            rep.fits.push(FitLine {
+                name: "  gravity along the track (eq. 6)".into(),
+                samples: fb.fit.n,
+                rms: fb.fit.rms,
+                rms_unit: "N",
+                result: format!(
+                    "F_g = {:.3} ± {:.3} N (towards the last slot) → layout angle {:.1}° with m_sledge = {} kg (base file)",
+                    g.value,
+                    g.sigma,
+                    angle.unwrap_or(f64::NAN),
+                    m_sledge
+                ),
+            });
+            if angle.is_none() {
+                rep.notes.push(format!(
+                    "F_g = {:.3} N is more than the base file's sledge weight m_sledge·g = {:.3} N: m_sledge is wrong",
+                    g.value,
+                    m_sledge * g_m_s2
+                ));
+            }
+        }
+        (None, Some(g)) => rep.notes.push(format!(
+            "no gravity term: F_g = {:.3} ± {:.3} N is not significant (horizontal bench)",
+            g.value, g.sigma
+        )),
+        (None, None) => {}
+    }
     // Eq. (15) at constant speed with K_t = K_e: a second K_f, F_c.
     let (k_viscous, f_coulomb) = (fb.k_viscous, fb.f_coulomb);
     match fit::constant_speed_friction(&eq15_rows, k_t.value, r_m) {
@@ -362,8 +425,16 @@ pub fn identify(
             .skip_while(|x| !x.moving)
             .map(|x| (x.voltage_v, x.current_a, x.speed_m_s.abs() > 0.0))
             .collect();
+        // Uphill the motor overcomes F_s + |F_g|, downhill F_s − |F_g|.
+        let up = ramp.iter().map(|x| x.0).sum::<f64>().signum();
         match fit::static_friction(&ramp, k_t.value, r_m) {
-            Ok(f) => fs.push(f),
+            Ok(f) => fs.push(match gravity {
+                Some(g) => Fit::new(
+                    f.value + up * g.value,
+                    (f.sigma.powi(2) + g.sigma.powi(2)).sqrt(),
+                ),
+                None => f,
+            }),
             Err(e) => rep
                 .notes
                 .push(format!("{}: break-away skipped: {e}", seg.run)),
@@ -445,6 +516,14 @@ pub fn identify(
             &runs,
         );
     }
+    out.gravity = gravity.map(|g| {
+        est(
+            g,
+            "N",
+            "force balance over the open-loop rises both ways, constant term (eq. 6)".into(),
+            &step_runs,
+        )
+    });
     for (what, e) in [
         ("r_m", &mut out.r_m),
         ("l_a", &mut out.l_a),
@@ -456,5 +535,26 @@ pub fn identify(
     rep.notes.push(
         "L_a kept from the base file: its 0.9 ms time constant needs current samples faster than the 250 Hz telemetry".into(),
     );
+    rep.notes.push(
+        "no free coast-down (§4.3.1): the firmware shorts the motor at arrival and refuses a controller change while moving, so the protocol has no way to let the sledge coast; K_f and F_c come from the force balance over the rises, the braking fit is a check".into(),
+    );
     Ok((out, rep))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// eq. (6): F_g = −m_sledge·g·sin Φ, positive Φ lifting the last slot.
+    #[test]
+    fn layout_angle_inverts_the_gravity_force() {
+        let (m, g) = (0.25, 9.806_65);
+        for deg in [-90.0, -30.0, 0.0, 20.0, 90.0] {
+            let f = -m * g * f64::to_radians(deg).sin();
+            let back = layout_angle_deg(f, m, g).unwrap();
+            assert!((back - deg).abs() < 1e-6, "{deg} {back}");
+        }
+        assert_eq!(layout_angle_deg(m * g * 1.01, m, g), None);
+        assert_eq!(layout_angle_deg(f64::NAN, m, g), None);
+    }
 }
