@@ -34,12 +34,18 @@ fn image() -> Option<PathBuf> {
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn run_on_board(sequence: &str) {
+    run_on_board_with(sequence, "pi-anti-windup");
+}
+
+fn run_on_board_with(sequence: &str, controller: &str) {
     let Some(elf) = image() else { return };
     let _one = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let out_dir = tempfile::tempdir().unwrap();
     let out = sledge(&[
         "run",
         sequence,
+        "--controller",
+        controller,
         "--board",
         elf.to_str().unwrap(),
         "--out",
@@ -91,6 +97,18 @@ fn fast_travel_on_the_emulated_board() {
 
 /// Simulation commands (the glass) reach the emulated plant once the image
 /// acknowledges them; the core drops to slow mode as on the virtual device.
+#[test]
+fn slow_travel_on_the_emulated_board() {
+    run_on_board("slow-travel");
+}
+
+/// With state feedback (PI's clamp-speed-check is a known tuning defect
+/// that passes or fails with host timing, see `sequences.rs`).
+#[test]
+fn clamp_speed_check_on_the_emulated_board() {
+    run_on_board_with("clamp-speed-check", "state-feedback");
+}
+
 #[test]
 fn glass_open_during_fast_on_the_emulated_board() {
     run_on_board("glass-open-during-fast");
