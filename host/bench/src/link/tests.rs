@@ -153,7 +153,7 @@ fn good_script() -> Script {
     }
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn handshake_checks_the_schema_fingerprint() {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let opens = Arc::new(Mutex::new(0));
@@ -184,7 +184,7 @@ async fn handshake_checks_the_schema_fingerprint() {
     );
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn retries_reuse_the_sequence_number() {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let opens = Arc::new(Mutex::new(0));
@@ -201,7 +201,7 @@ async fn retries_reuse_the_sequence_number() {
     assert!(seqs[..3].iter().all(|&s| s == seqs[0]), "{seqs:?}");
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn no_answer_is_a_bounded_error() {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let opens = Arc::new(Mutex::new(0));
@@ -220,7 +220,7 @@ async fn no_answer_is_a_bounded_error() {
     }
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn eof_is_link_lost_and_the_task_reconnects_on_its_own() {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let opens = Arc::new(Mutex::new(0));
@@ -274,7 +274,7 @@ async fn eof_is_link_lost_and_the_task_reconnects_on_its_own() {
         .any(|e| matches!(e, LinkEvent::Reconnected { .. })));
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn a_port_that_stays_away_is_an_open_error_or_a_bounded_wait() {
     let fails = || -> Connector {
         Box::new(|| Box::pin(async { Err(io::Error::new(io::ErrorKind::NotFound, "unplugged")) }))
@@ -299,7 +299,7 @@ async fn a_port_that_stays_away_is_an_open_error_or_a_bounded_wait() {
     assert_eq!(link.status().state, LinkState::Closed);
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn status_never_waits_for_a_command_and_answers_match_their_seq() {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let opens = Arc::new(Mutex::new(0));
@@ -345,7 +345,7 @@ async fn status_never_waits_for_a_command_and_answers_match_their_seq() {
     assert_eq!(cmd.await.unwrap().unwrap(), Answer::Ack);
 }
 
-#[tokio::test]
+#[tokio::test(start_paused = true)]
 async fn heartbeat_follows_device_ticks() {
     let seen = Arc::new(Mutex::new(Seen::default()));
     let opens = Arc::new(Mutex::new(0));
