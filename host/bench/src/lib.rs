@@ -16,5 +16,6 @@ pub mod record;
 pub mod replay;
 pub mod report;
 pub mod runner;
+mod steps;
 pub mod sweep;
 pub mod validate_cmd;

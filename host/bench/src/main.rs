@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
-use sledge_bench::eval::{Reply, RunData, RunResult, StepOutcome, Verdict};
+use sledge_bench::eval::{RunData, RunResult, StepOutcome, Verdict};
 use sledge_bench::link::{serial_connector, HostClock, LinkConfig, LinkHandle, DEFAULT_BAUD};
 use sledge_bench::plan::{self, RunPlan};
 use sledge_bench::ports::{self, PortSpec};
@@ -1055,14 +1055,7 @@ fn error_run(plan: &RunPlan, why: &str) -> Judged {
     let data = RunData {
         bench_error: Some(why.to_string()),
         step_outcomes: (0..plan.steps.len() as u32)
-            .map(|step| StepOutcome {
-                step,
-                reply: Reply::NotSent,
-                start_tick: None,
-                end_tick: None,
-                timed_out: false,
-                during: None,
-            })
+            .map(StepOutcome::not_sent)
             .collect(),
         ..RunData::default()
     };

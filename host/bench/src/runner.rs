@@ -12,13 +12,11 @@ use std::time::Duration;
 
 use tokio_util::sync::CancellationToken;
 
-use sledge_protocol::{
-    Command, DeviceKind, DeviceMessage, EventKind, Flags, Hello, HostMessage, SledgeState,
-};
+use sledge_protocol::{Command, DeviceKind, DeviceMessage, Flags, Hello, HostMessage, SledgeState};
 
-use crate::eval::{DuringOutcome, Reply, RunData, StepOutcome};
+use crate::eval::{Reply, RunData, StepOutcome};
 use crate::link::{Answer, Frames, LinkCounters, LinkError, LinkHandle, LinkItem, TapFn};
-use crate::plan::{DuringAction, RunPlan, Step};
+use crate::plan::{RunPlan, Step};
 use crate::record::RecorderTap;
 
 /// Telemetry rate every run asks for: the full control rate.
@@ -35,7 +33,7 @@ pub(crate) fn rest_ticks(limits: &crate::eval::Limits, period_us: u32) -> u32 {
 }
 
 /// Device-time allowance for homing after a reset, ms.
-const HOMING_TIMEOUT_MS: u32 = 20_000;
+pub(crate) const HOMING_TIMEOUT_MS: u32 = 20_000;
 
 /// Frames in, `RunData` out. One decoding rule for live and replay.
 #[derive(Debug, Default, Clone)]
@@ -122,11 +120,21 @@ impl Collector {
     pub fn state(&self) -> Option<SledgeState> {
         self.last_state
     }
+
+    /// The latest telemetry says homed.
+    pub fn homed(&self) -> bool {
+        self.last_flags.contains(Flags::HOMED)
+    }
+
+    /// The latest telemetry says faulted.
+    pub fn faulted(&self) -> bool {
+        self.last_flags.contains(Flags::FAULT) || self.last_state == Some(SledgeState::Fault)
+    }
 }
 
 /// What ended a run early.
 #[derive(Debug, thiserror::Error)]
-enum Abort {
+pub(crate) enum Abort {
     #[error("{0}")]
     Link(#[from] LinkError),
     #[error("cancelled (Ctrl-C or client gone)")]
@@ -377,47 +385,6 @@ impl Runner {
         Ok(answer)
     }
 
-    fn events_len(&self) -> usize {
-        self.col.data.events.len()
-    }
-
-    /// Brings the device to a known state: full telemetry, no fault, homed.
-    async fn prepare(&mut self) -> Result<(), Abort> {
-        let hz = TELEMETRY_RATE_HZ;
-        self.command(HostMessage::Command(Command::SetTelemetryRate {
-            rate_hz: hz,
-        }))
-        .await?;
-        // Wait for one telemetry frame to learn the state.
-        self.pump(1_000, |c| c.last_tick.is_some()).await?;
-        let (faulted, homed) = {
-            let c = &self.col;
-            (
-                c.last_flags.contains(Flags::FAULT) || c.last_state == Some(SledgeState::Fault),
-                c.last_flags.contains(Flags::HOMED),
-            )
-        };
-        if faulted {
-            tracing::info!("device in fault before the run: Reset");
-            let r = self.command(HostMessage::Command(Command::Reset)).await?;
-            if r != Reply::Ack {
-                return Err(Abort::Bench(format!("Reset before the run: {r:?}")));
-            }
-        }
-        if faulted || !homed {
-            let ok = self
-                .pump(HOMING_TIMEOUT_MS, |c| {
-                    c.last_flags.contains(Flags::HOMED)
-                        && matches!(c.last_state, Some(SledgeState::Idle | SledgeState::Arrived))
-                })
-                .await?;
-            if !ok {
-                return Err(Abort::Bench("device did not finish homing".into()));
-            }
-        }
-        Ok(())
-    }
-
     /// Executes `plan` and returns everything seen. Never fails: bench
     /// problems end up in `RunData::bench_error` (an `error` verdict).
     pub async fn run(self, plan: &RunPlan) -> RunData {
@@ -456,15 +423,7 @@ impl Runner {
             }
         };
         while outcomes.len() < plan.steps.len() {
-            let step = outcomes.len() as u32;
-            let o = StepOutcome {
-                step,
-                reply: Reply::NotSent,
-                start_tick: None,
-                end_tick: None,
-                timed_out: false,
-                during: None,
-            };
+            let o = StepOutcome::not_sent(outcomes.len() as u32);
             self.record_step(&o);
             outcomes.push(o);
         }
@@ -505,67 +464,52 @@ impl Runner {
                 kind
             )));
         }
-        self.prepare().await?;
-        for sim in &plan.sim_setup {
-            let r = self.command(HostMessage::Sim(*sim)).await?;
-            if r != Reply::Ack {
-                return Err(Abort::Bench(format!("setup {sim:?}: {r:?}")));
-            }
+        crate::steps::run_steps(self, plan, outcomes).await
+    }
+}
+
+impl crate::steps::StepHost for Runner {
+    type Error = Abort;
+
+    fn bench_error(why: String) -> Abort {
+        Abort::Bench(why)
+    }
+
+    fn collector(&self) -> &Collector {
+        &self.col
+    }
+
+    fn period_us(&self) -> u32 {
+        self.period_us
+    }
+
+    async fn command(&mut self, msg: HostMessage) -> Result<Reply, Abort> {
+        Runner::command(self, msg).await
+    }
+
+    async fn pump(
+        &mut self,
+        device_ms: u32,
+        done: impl FnMut(&Collector) -> bool,
+    ) -> Result<bool, Abort> {
+        Runner::pump(self, device_ms, done).await
+    }
+
+    async fn stop_after_timeout(&mut self) -> Result<(), Abort> {
+        if self.lockstep {
+            // At a tick of the run's own making, as every command.
+            let r = Runner::command(self, HostMessage::Command(Command::EmergencyStop)).await?;
+            self.link.emit(crate::link::LinkEvent::EmergencyStop {
+                reason: "step timed out".into(),
+                answered: r != Reply::NoReply,
+            });
+        } else {
+            self.link.emergency_stop("step timed out").await;
         }
-        for (i, step) in plan.steps.iter().enumerate() {
-            if matches!(step, Step::MoveTo { .. }) {
-                self.settle(&plan.limits).await?;
-            }
-            let o = self.step(i as u32, step).await?;
-            self.record_step(&o);
-            let (timed_out, reply) = (o.timed_out, o.reply);
-            outcomes.push(o);
-            if reply == Reply::NoReply {
-                return Err(Abort::Bench(format!("no answer to step {i} ({step:?})")));
-            }
-            if timed_out {
-                // A move that never arrives: motor off, the run is judged as is.
-                if self.lockstep {
-                    // At a tick of the run's own making, as every command.
-                    let r = self
-                        .command(HostMessage::Command(Command::EmergencyStop))
-                        .await?;
-                    self.link.emit(crate::link::LinkEvent::EmergencyStop {
-                        reason: "step timed out".into(),
-                        answered: r != Reply::NoReply,
-                    });
-                } else {
-                    self.link.emergency_stop("step timed out").await;
-                }
-                return Ok(());
-            }
-        }
-        // The last move's rest belongs to the run too.
-        self.settle(&plan.limits).await?;
         Ok(())
     }
 
-    /// Waits, in device time, until the sledge is at rest as the evaluator
-    /// defines it (`rest_still_s` without an encoder count), so a move starts
-    /// from rest and every move's rest is in the data. A sledge that does not
-    /// settle within `SETTLE_TIMEOUT_MS` is left to the evaluator to report.
-    async fn settle(&mut self, limits: &crate::eval::Limits) -> Result<(), Abort> {
-        let ticks = rest_ticks(limits, self.period_us);
-        self.pump(SETTLE_TIMEOUT_MS, |c| c.at_rest_for(ticks))
-            .await?;
-        Ok(())
-    }
-
-    async fn step(&mut self, index: u32, step: &Step) -> Result<StepOutcome, Abort> {
-        let start_tick = self.last_tick();
-        let mut out = StepOutcome {
-            step: index,
-            reply: Reply::NotSent,
-            start_tick,
-            end_tick: None,
-            timed_out: false,
-            during: None,
-        };
+    fn step_started(&mut self, index: u32, step: &Step) {
         if let Some(r) = &self.rec {
             r.log(
                 crate::record::schemas::LOG_INFO,
@@ -573,99 +517,10 @@ impl Runner {
                 &format!("step {index}: {}", crate::record::schemas::json_text(step)),
             );
         }
-        match *step {
-            Step::SetMode(m) => {
-                out.reply = self
-                    .command(HostMessage::Command(Command::SetMode(m)))
-                    .await?
-            }
-            Step::SelectController(c) => {
-                out.reply = self
-                    .command(HostMessage::Command(Command::SelectController(c)))
-                    .await?
-            }
-            Step::Sim(s) => out.reply = self.command(HostMessage::Sim(s)).await?,
-            Step::Release => {
-                out.reply = self.command(HostMessage::Command(Command::Release)).await?
-            }
-            Step::Wait { ms } => {
-                self.pump(ms, |_| false).await?;
-                out.reply = Reply::Ack;
-            }
-            Step::Clamp { timeout_ms, .. } => {
-                let seen = self.events_len();
-                out.reply = self.command(HostMessage::Command(Command::Clamp)).await?;
-                if out.reply == Reply::Ack {
-                    let ok = self
-                        .pump(timeout_ms, |c| {
-                            c.data.events[seen.min(c.data.events.len())..]
-                                .iter()
-                                .any(|e| {
-                                    matches!(
-                                        e.kind,
-                                        EventKind::ClampEngaged { .. }
-                                            | EventKind::ClampRefused { .. }
-                                            | EventKind::Fault { .. }
-                                    )
-                                })
-                        })
-                        .await?;
-                    out.timed_out = !ok;
-                }
-            }
-            Step::MoveTo {
-                slot,
-                timeout_ms,
-                during,
-                ..
-            } => {
-                let seen = self.events_len();
-                out.reply = self
-                    .command(HostMessage::Command(Command::MoveTo { slot }))
-                    .await?;
-                if out.reply == Reply::Ack {
-                    let finished = move |c: &Collector| {
-                        c.data.events[seen.min(c.data.events.len())..]
-                            .iter()
-                            .any(|e| match e.kind {
-                                EventKind::MoveFinished { slot: s, .. } => s == slot,
-                                EventKind::Fault { .. } => true,
-                                _ => false,
-                            })
-                    };
-                    let ack_tick = self.last_tick();
-                    let mut done = false;
-                    let mut budget = timeout_ms;
-                    if let Some(d) = during {
-                        done = self.pump(d.after_ms.min(timeout_ms), finished).await?;
-                        if !done {
-                            let msg = match d.action {
-                                DuringAction::Sim(s) => HostMessage::Sim(s),
-                                DuringAction::Clamp => HostMessage::Command(Command::Clamp),
-                            };
-                            let tick = self.last_tick();
-                            let reply = self.command(msg).await?;
-                            out.during = Some(DuringOutcome { reply, tick });
-                        }
-                        let used = match (ack_tick, self.last_tick()) {
-                            (Some(a), Some(b)) => {
-                                (u64::from(b.wrapping_sub(a)) * u64::from(self.period_us) / 1000)
-                                    as u32
-                            }
-                            _ => d.after_ms,
-                        };
-                        budget = timeout_ms.saturating_sub(used);
-                    }
-                    if !done {
-                        done = self.pump(budget, finished).await?;
-                    }
-                    out.timed_out = !done;
-                }
-            }
-        }
-        // The event that ended the step may be newer than the last telemetry.
-        out.end_tick = self.col.last_device_tick;
-        Ok(out)
+    }
+
+    fn step_done(&mut self, outcome: &StepOutcome) {
+        self.record_step(outcome);
     }
 }
 
@@ -835,14 +690,7 @@ pub async fn run_plan(
                 ..RunData::default()
             };
             d.step_outcomes = (0..plan.steps.len() as u32)
-                .map(|step| StepOutcome {
-                    step,
-                    reply: Reply::NotSent,
-                    start_tick: None,
-                    end_tick: None,
-                    timed_out: false,
-                    during: None,
-                })
+                .map(StepOutcome::not_sent)
                 .collect();
             (d, LinkCounters::default())
         }
@@ -904,7 +752,7 @@ mod tests {
     use super::*;
     use crate::link::{BoxTransport, Connector, LinkConfig};
     use crate::plan::{controller_preset, plan_for, SequenceKind};
-    use sledge_protocol::ModeRequest;
+    use sledge_protocol::{EventKind, ModeRequest};
     use sledge_virtual::{spawn_duplex, Speed, VirtualConfig};
 
     fn duplex_connector() -> Connector {

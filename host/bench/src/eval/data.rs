@@ -39,6 +39,20 @@ pub struct StepOutcome {
     pub during: Option<DuringOutcome>,
 }
 
+impl StepOutcome {
+    /// A step the run never got to.
+    pub fn not_sent(step: u32) -> Self {
+        StepOutcome {
+            step,
+            reply: Reply::NotSent,
+            start_tick: None,
+            end_tick: None,
+            timed_out: false,
+            during: None,
+        }
+    }
+}
+
 /// Everything recorded during a run.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RunData {

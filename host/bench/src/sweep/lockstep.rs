@@ -5,21 +5,19 @@
 //! [`RunData`] the PTY runner would have collected (up to where in a 4 ms
 //! period a host command lands), judged by the same evaluator.
 //!
-//! The host side follows `runner::Runner` step for step: full telemetry,
-//! Reset if faulted, wait for homing, the plan's `sim_setup`, then every
-//! step with its timeout in device time; a `Ping` every 25 periods, as the
-//! link's heartbeat, feeds the move watchdog; a timed-out step ends with an
-//! `EmergencyStop`, as over the link.
+//! The host side is the PTY runner's own step executor (`crate::steps`):
+//! full telemetry, Reset if faulted, wait for homing, the plan's
+//! `sim_setup`, then every step with its timeout in device time; a `Ping`
+//! every 25 periods, as the link's heartbeat, feeds the move watchdog; a
+//! timed-out step ends with an `EmergencyStop`, as over the link.
 
-use sledge_protocol::{Command, DeviceMessage, EventKind, Flags, HostMessage, SledgeState};
+use sledge_protocol::{Command, DeviceMessage, HostMessage};
 use sledge_virtual::{SimConfig, Simulation};
 
-use crate::eval::{DuringOutcome, Reply, RunData, StepOutcome};
-use crate::plan::{DuringAction, RunPlan, Step};
-use crate::runner::{Collector, TELEMETRY_RATE_HZ};
+use crate::eval::{Reply, RunData, StepOutcome};
+use crate::plan::RunPlan;
+use crate::runner::Collector;
 
-/// Device-time allowance for homing, ms (as the PTY runner).
-const HOMING_TIMEOUT_MS: u32 = 20_000;
 /// Periods between heartbeats (the link pings every 25 ticks read).
 const PING_EVERY_PERIODS: u64 = 25;
 /// Periods to wait for an Ack (1 s of device time; the link retries for
@@ -139,7 +137,7 @@ impl Lockstep {
     }
 
     /// Sends and waits (in device time) for its answer.
-    fn command(&mut self, msg: HostMessage) -> Reply {
+    fn exchange(&mut self, msg: HostMessage) -> Reply {
         let seq = self.send(msg);
         for _ in 0..ACK_TIMEOUT_PERIODS {
             if let Some(i) = self.answers.iter().position(|(s, _)| *s == seq) {
@@ -157,7 +155,7 @@ impl Lockstep {
     }
 
     /// Runs periods until `done` holds or `device_ms` have passed.
-    fn pump(&mut self, device_ms: u32, mut done: impl FnMut(&Collector) -> bool) -> bool {
+    fn pump_now(&mut self, device_ms: u32, mut done: impl FnMut(&Collector) -> bool) -> bool {
         let limit = self.ticks(device_ms);
         for _ in 0..limit {
             if done(&self.col) {
@@ -168,45 +166,15 @@ impl Lockstep {
         done(&self.col)
     }
 
-    fn prepare(&mut self) -> Result<(), String> {
-        self.command(HostMessage::Command(Command::SetTelemetryRate {
-            rate_hz: TELEMETRY_RATE_HZ,
-        }));
-        self.pump(1_000, |c| c.last_tick().is_some());
-        let (faulted, homed) = (self.col.faulted(), self.col.homed());
-        if faulted {
-            let r = self.command(HostMessage::Command(Command::Reset));
-            if r != Reply::Ack {
-                return Err(format!("Reset before the run: {r:?}"));
-            }
-        }
-        if faulted || !homed {
-            let ok = self.pump(HOMING_TIMEOUT_MS, |c| {
-                c.homed() && matches!(c.state(), Some(SledgeState::Idle | SledgeState::Arrived))
-            });
-            if !ok {
-                return Err("device did not finish homing".into());
-            }
-        }
-        Ok(())
-    }
-
     /// Executes `plan` from power-up and returns what was collected.
     pub fn run(mut self, plan: &RunPlan) -> (RunData, Lockstep) {
         let mut outcomes: Vec<StepOutcome> = Vec::with_capacity(plan.steps.len());
         let bench_error = self.run_steps(plan, &mut outcomes).err();
         if bench_error.is_some() {
-            self.command(HostMessage::Command(Command::EmergencyStop));
+            self.exchange(HostMessage::Command(Command::EmergencyStop));
         }
         while outcomes.len() < plan.steps.len() {
-            outcomes.push(StepOutcome {
-                step: outcomes.len() as u32,
-                reply: Reply::NotSent,
-                start_tick: None,
-                end_tick: None,
-                timed_out: false,
-                during: None,
-            });
+            outcomes.push(StepOutcome::not_sent(outcomes.len() as u32));
         }
         let mut data = std::mem::take(&mut self.col.data);
         data.step_outcomes = outcomes;
@@ -217,144 +185,42 @@ impl Lockstep {
     fn run_steps(&mut self, plan: &RunPlan, outcomes: &mut Vec<StepOutcome>) -> Result<(), String> {
         // The device's boot Hello arrives in the first period.
         self.period();
-        self.prepare()?;
-        for sim in &plan.sim_setup {
-            let r = self.command(HostMessage::Sim(*sim));
-            if r != Reply::Ack {
-                return Err(format!("setup {sim:?}: {r:?}"));
-            }
-        }
-        for (i, step) in plan.steps.iter().enumerate() {
-            if matches!(step, Step::MoveTo { .. }) {
-                self.settle(plan);
-            }
-            let o = self.step(i as u32, step);
-            let (timed_out, reply) = (o.timed_out, o.reply);
-            outcomes.push(o);
-            if reply == Reply::NoReply {
-                return Err(format!("no answer to step {i} ({step:?})"));
-            }
-            if timed_out {
-                self.command(HostMessage::Command(Command::EmergencyStop));
-                return Ok(());
-            }
-        }
-        self.settle(plan);
+        // Nothing in it waits on anything but the simulation: done at once.
+        futures::executor::block_on(crate::steps::run_steps(self, plan, outcomes))
+    }
+}
+
+/// The PTY runner's steps, played period by period.
+impl crate::steps::StepHost for Lockstep {
+    type Error = String;
+
+    fn bench_error(why: String) -> String {
+        why
+    }
+
+    fn collector(&self) -> &Collector {
+        &self.col
+    }
+
+    fn period_us(&self) -> u32 {
+        self.period_us
+    }
+
+    async fn command(&mut self, msg: HostMessage) -> Result<Reply, String> {
+        Ok(self.exchange(msg))
+    }
+
+    async fn pump(
+        &mut self,
+        device_ms: u32,
+        done: impl FnMut(&Collector) -> bool,
+    ) -> Result<bool, String> {
+        Ok(self.pump_now(device_ms, done))
+    }
+
+    async fn stop_after_timeout(&mut self) -> Result<(), String> {
+        self.exchange(HostMessage::Command(Command::EmergencyStop));
         Ok(())
-    }
-
-    /// As the runner: a move starts from rest, and the last one's rest is
-    /// in the data.
-    fn settle(&mut self, plan: &RunPlan) {
-        let ticks = crate::runner::rest_ticks(&plan.limits, self.period_us);
-        self.pump(crate::runner::SETTLE_TIMEOUT_MS, |c| c.at_rest_for(ticks));
-    }
-
-    fn step(&mut self, index: u32, step: &Step) -> StepOutcome {
-        let start_tick = self.col.last_tick();
-        let mut out = StepOutcome {
-            step: index,
-            reply: Reply::NotSent,
-            start_tick,
-            end_tick: None,
-            timed_out: false,
-            during: None,
-        };
-        match *step {
-            Step::SetMode(m) => out.reply = self.command(HostMessage::Command(Command::SetMode(m))),
-            Step::SelectController(c) => {
-                out.reply = self.command(HostMessage::Command(Command::SelectController(c)))
-            }
-            Step::Sim(s) => out.reply = self.command(HostMessage::Sim(s)),
-            Step::Release => out.reply = self.command(HostMessage::Command(Command::Release)),
-            Step::Wait { ms } => {
-                self.pump(ms, |_| false);
-                out.reply = Reply::Ack;
-            }
-            Step::Clamp { timeout_ms, .. } => {
-                let seen = self.col.data.events.len();
-                out.reply = self.command(HostMessage::Command(Command::Clamp));
-                if out.reply == Reply::Ack {
-                    let ok = self.pump(timeout_ms, |c| {
-                        c.data.events[seen.min(c.data.events.len())..]
-                            .iter()
-                            .any(|e| {
-                                matches!(
-                                    e.kind,
-                                    EventKind::ClampEngaged { .. }
-                                        | EventKind::ClampRefused { .. }
-                                        | EventKind::Fault { .. }
-                                )
-                            })
-                    });
-                    out.timed_out = !ok;
-                }
-            }
-            Step::MoveTo {
-                slot,
-                timeout_ms,
-                during,
-                ..
-            } => {
-                let seen = self.col.data.events.len();
-                out.reply = self.command(HostMessage::Command(Command::MoveTo { slot }));
-                if out.reply == Reply::Ack {
-                    let finished = move |c: &Collector| {
-                        c.data.events[seen.min(c.data.events.len())..]
-                            .iter()
-                            .any(|e| match e.kind {
-                                EventKind::MoveFinished { slot: s, .. } => s == slot,
-                                EventKind::Fault { .. } => true,
-                                _ => false,
-                            })
-                    };
-                    let ack_tick = self.col.last_tick();
-                    let mut done = false;
-                    let mut budget = timeout_ms;
-                    if let Some(d) = during {
-                        done = self.pump(d.after_ms.min(timeout_ms), finished);
-                        if !done {
-                            let msg = match d.action {
-                                DuringAction::Sim(s) => HostMessage::Sim(s),
-                                DuringAction::Clamp => HostMessage::Command(Command::Clamp),
-                            };
-                            let tick = self.col.last_tick();
-                            let reply = self.command(msg);
-                            out.during = Some(DuringOutcome { reply, tick });
-                        }
-                        let used = match (ack_tick, self.col.last_tick()) {
-                            (Some(a), Some(b)) => {
-                                (u64::from(b.wrapping_sub(a)) * u64::from(self.period_us) / 1000)
-                                    as u32
-                            }
-                            _ => d.after_ms,
-                        };
-                        budget = timeout_ms.saturating_sub(used);
-                    }
-                    if !done {
-                        done = self.pump(budget, finished);
-                    }
-                    out.timed_out = !done;
-                }
-            }
-        }
-        out.end_tick = self.col.last_device_tick();
-        out
-    }
-}
-
-/// Whether the collector's latest telemetry says homed / faulted.
-trait Seen {
-    fn homed(&self) -> bool;
-    fn faulted(&self) -> bool;
-}
-
-impl Seen for Collector {
-    fn homed(&self) -> bool {
-        self.last_flags().contains(Flags::HOMED)
-    }
-    fn faulted(&self) -> bool {
-        self.last_flags().contains(Flags::FAULT) || self.state() == Some(SledgeState::Fault)
     }
 }
 
