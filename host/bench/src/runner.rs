@@ -423,7 +423,8 @@ impl Runner {
             }
         };
         while outcomes.len() < plan.steps.len() {
-            let o = StepOutcome::not_sent(outcomes.len() as u32);
+            let step = outcomes.len() as u32;
+            let o = StepOutcome::not_sent(step);
             self.record_step(&o);
             outcomes.push(o);
         }

@@ -40,8 +40,8 @@ pub struct StepOutcome {
 }
 
 impl StepOutcome {
-    /// A step the run never got to.
-    pub fn not_sent(step: u32) -> Self {
+    /// A step the bench never sent (the run stopped, or never started).
+    pub fn not_sent(step: u32) -> StepOutcome {
         StepOutcome {
             step,
             reply: Reply::NotSent,
