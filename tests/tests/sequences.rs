@@ -1,19 +1,16 @@
 //! Each built-in sequence with each controller, live over a PTY against
-//! `sledge-bench virtual --speed max`, one run at a time, then replayed from
-//! its recording: the replay must give the same verdicts and the same figures.
+//! the bench's built-in virtual device (`run` without `--port`: a
+//! `sledge-bench virtual` on a pseudo-terminal in lock step with the host,
+//! seed 0), one run at a time, then replayed from its recording: the replay
+//! must give the same verdicts and the same figures.
 //!
-//! `--speed max` is paced by the host: the device runs at most 50 ticks past
-//! the tick in the host's last Ping (or its last frame), so the host's
-//! heartbeat (a Ping per 25 ticks read) feeds the 1 s move watchdog however
-//! the host is scheduled; only a host silent for 100 ms of wall time lets the
-//! device run on, at 2× real time (host/virtual/README.md). A run takes well
-//! under a second instead of 1-3 s at 5×. One run at a time all the same, so
-//! a loaded 2-core CI machine does not stall a host past that.
+//! Lock step makes the verdict a property of the code, not of the machine's
+//! load: the device applies each command at the tick the host anchored it to
+//! (host/virtual/src/lockstep.rs). Against a free-running `virtual --speed
+//! max` the PI clamp-speed-check's marginal reversal came and went with the
+//! host's timing (an unexpected pass once on a loaded CI machine).
 
-use sledge_e2e::{recordings, runs, sledge, VirtualDevice};
-
-/// As fast as the host keeps up (see the module doc).
-const SPEED: &str = "max";
+use sledge_e2e::{recordings, runs, sledge};
 
 /// One live run at a time (see the module doc).
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -22,14 +19,15 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 /// checks that replay judges it identically.
 fn live_then_replay(sequence: &str, controller: &str, expected: &str) {
     let _one_at_a_time = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
-    let dev = VirtualDevice::start(SPEED, &[]);
     let out_dir = tempfile::tempdir().unwrap();
     let out = out_dir.path().to_str().unwrap();
     let live = sledge(&[
         "run",
         sequence,
-        "--port",
-        &dev.port(),
+        "--seed",
+        "0",
+        "--speed",
+        "max",
         "--controller",
         controller,
         "--out",
