@@ -1,24 +1,12 @@
 //! Header, frame encoding and the one decoding path every receiver shares.
 
-use postcard::experimental::max_size::MaxSize;
+use crate::PROTOCOL_VERSION;
 use serde::{de::DeserializeOwned, Serialize};
 
-use crate::message::{
-    Ack, Command, DeviceMessage, Event, Hello, HostMessage, Nack, SimCommand, Telemetry,
-};
-use crate::PROTOCOL_VERSION;
-
-/// `kind` byte of the header for every message variant. Device→host kinds
-/// live below 0x40, host→device kinds from 0x40, so a frame sent the wrong
-/// way is an [`FrameError::UnknownKind`], never a mis-decode.
+/// `kind` byte of the header for every message variant, from the message
+/// table (`table.rs`): device→host below 0x40, host→device from 0x40.
 pub mod kind {
-    pub const HELLO: u8 = 0x01;
-    pub const TELEMETRY: u8 = 0x02;
-    pub const EVENT: u8 = 0x03;
-    pub const ACK: u8 = 0x04;
-    pub const NACK: u8 = 0x05;
-    pub const COMMAND: u8 = 0x40;
-    pub const SIM: u8 = 0x41;
+    pub use crate::table::kind_table::*;
 }
 
 /// CRC-16/IBM-3740 (poly 0x1021, init 0xFFFF); the table is `const`, so on
@@ -28,25 +16,7 @@ pub const CRC: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_3740);
 pub const HEADER_LEN: usize = 4;
 pub const CRC_LEN: usize = 2;
 
-const fn max(a: usize, b: usize) -> usize {
-    if a > b {
-        a
-    } else {
-        b
-    }
-}
-
-/// Largest postcard payload of any message, from the types themselves.
-pub const MAX_PAYLOAD_LEN: usize = max(
-    max(
-        max(Hello::POSTCARD_MAX_SIZE, Telemetry::POSTCARD_MAX_SIZE),
-        max(Event::POSTCARD_MAX_SIZE, Ack::POSTCARD_MAX_SIZE),
-    ),
-    max(
-        Nack::POSTCARD_MAX_SIZE,
-        max(Command::POSTCARD_MAX_SIZE, SimCommand::POSTCARD_MAX_SIZE),
-    ),
-);
+pub use crate::table::MAX_PAYLOAD_LEN;
 /// Header, largest payload and CRC before COBS.
 pub const MAX_RAW_LEN: usize = HEADER_LEN + MAX_PAYLOAD_LEN + CRC_LEN;
 /// Smallest decoded frame: header and CRC around an empty payload.
@@ -138,13 +108,13 @@ pub struct Frame<M> {
     pub message: M,
 }
 
-fn ser<T: Serialize>(value: &T, out: &mut [u8]) -> Result<usize, FrameError> {
+pub(crate) fn ser<T: Serialize>(value: &T, out: &mut [u8]) -> Result<usize, FrameError> {
     postcard::to_slice(value, out)
         .map(|used| used.len())
         .map_err(|_| FrameError::BufferTooSmall)
 }
 
-fn de<T: DeserializeOwned>(header: &Header, payload: &[u8]) -> Result<T, FrameError> {
+pub(crate) fn de<T: DeserializeOwned>(header: &Header, payload: &[u8]) -> Result<T, FrameError> {
     match postcard::take_from_bytes(payload) {
         Ok((value, [])) => Ok(value),
         _ => Err(FrameError::Deserialize {
@@ -154,78 +124,10 @@ fn de<T: DeserializeOwned>(header: &Header, payload: &[u8]) -> Result<T, FrameEr
     }
 }
 
-fn unknown(header: &Header) -> FrameError {
+pub(crate) fn unknown(header: &Header) -> FrameError {
     FrameError::UnknownKind {
         kind: header.kind,
         seq: header.seq,
-    }
-}
-
-impl Message for DeviceMessage {
-    fn kind(&self) -> u8 {
-        match self {
-            DeviceMessage::Hello(_) => kind::HELLO,
-            DeviceMessage::Telemetry(_) => kind::TELEMETRY,
-            DeviceMessage::Event(_) => kind::EVENT,
-            DeviceMessage::Ack(_) => kind::ACK,
-            DeviceMessage::Nack(_) => kind::NACK,
-        }
-    }
-
-    fn is_known_kind(k: u8) -> bool {
-        matches!(
-            k,
-            kind::HELLO | kind::TELEMETRY | kind::EVENT | kind::ACK | kind::NACK
-        )
-    }
-
-    fn serialize_payload(&self, out: &mut [u8]) -> Result<usize, FrameError> {
-        match self {
-            DeviceMessage::Hello(m) => ser(m, out),
-            DeviceMessage::Telemetry(m) => ser(m, out),
-            DeviceMessage::Event(m) => ser(m, out),
-            DeviceMessage::Ack(m) => ser(m, out),
-            DeviceMessage::Nack(m) => ser(m, out),
-        }
-    }
-
-    fn deserialize_payload(h: &Header, payload: &[u8]) -> Result<Self, FrameError> {
-        match h.kind {
-            kind::HELLO => de(h, payload).map(DeviceMessage::Hello),
-            kind::TELEMETRY => de(h, payload).map(DeviceMessage::Telemetry),
-            kind::EVENT => de(h, payload).map(DeviceMessage::Event),
-            kind::ACK => de(h, payload).map(DeviceMessage::Ack),
-            kind::NACK => de(h, payload).map(DeviceMessage::Nack),
-            _ => Err(unknown(h)),
-        }
-    }
-}
-
-impl Message for HostMessage {
-    fn kind(&self) -> u8 {
-        match self {
-            HostMessage::Command(_) => kind::COMMAND,
-            HostMessage::Sim(_) => kind::SIM,
-        }
-    }
-
-    fn is_known_kind(k: u8) -> bool {
-        matches!(k, kind::COMMAND | kind::SIM)
-    }
-
-    fn serialize_payload(&self, out: &mut [u8]) -> Result<usize, FrameError> {
-        match self {
-            HostMessage::Command(m) => ser(m, out),
-            HostMessage::Sim(m) => ser(m, out),
-        }
-    }
-
-    fn deserialize_payload(h: &Header, payload: &[u8]) -> Result<Self, FrameError> {
-        match h.kind {
-            kind::COMMAND => de(h, payload).map(HostMessage::Command),
-            kind::SIM => de(h, payload).map(HostMessage::Sim),
-            _ => Err(unknown(h)),
-        }
     }
 }
 

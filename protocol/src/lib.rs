@@ -23,6 +23,7 @@ mod frame;
 pub mod message;
 pub mod samples;
 mod schema;
+mod table;
 
 pub use accumulator::{Accumulator, AccumulatorStats, Feed};
 pub use frame::{

@@ -400,19 +400,6 @@ pub enum SimFault {
     },
 }
 
-/// Device → host.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Schema)]
-pub enum DeviceMessage {
-    Hello(Hello),
-    Telemetry(Telemetry),
-    Event(Event),
-    Ack(Ack),
-    Nack(Nack),
-}
-
-/// Host → device.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Schema)]
-pub enum HostMessage {
-    Command(Command),
-    Sim(SimCommand),
-}
+// `DeviceMessage` and `HostMessage` are declared once, with their header
+// kinds, in the message table (`table.rs`).
+pub use crate::table::{DeviceMessage, HostMessage};

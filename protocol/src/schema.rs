@@ -3,16 +3,18 @@
 use postcard_schema::key::hash::fnv1a64::hash_ty_path;
 
 use crate::message::{DeviceMessage, Hello, HostMessage};
+use crate::table::kind_description;
 use crate::PROTOCOL_VERSION;
 
 /// The parts of the wire contract that are not in the Rust types: header
 /// layout, CRC, framing and the kind table. Hashed together with the
 /// postcard schemas of both directions.
-pub const SCHEMA_DESCRIPTION: &str = "sledge-protocol v1; \
-    frame=COBS(header|postcard(payload)|crc16le)|0x00; \
-    header=version:u8,kind:u8,seq:u16le; crc=CRC-16/IBM-3740; \
-    device: Hello=0x01 Telemetry=0x02 Event=0x03 Ack=0x04 Nack=0x05; \
-    host: Command=0x40 Sim=0x41";
+pub const SCHEMA_DESCRIPTION: &str = concat!(
+    "sledge-protocol v1; \
+     frame=COBS(header|postcard(payload)|crc16le)|0x00; \
+     header=version:u8,kind:u8,seq:u16le; crc=CRC-16/IBM-3740; ",
+    kind_description!()
+);
 
 /// Hash of [`SCHEMA_DESCRIPTION`] and of the postcard schema of every
 /// message (FNV-1a 64 as postcard-rpc keys use, folded to 32 bits). It

@@ -24,7 +24,6 @@ use bytes::Bytes;
 use serde::Serialize;
 use sledge_protocol::{
     Command, DeviceMessage, Frame, FrameError, Hello, HostMessage, NackReason, PROTOCOL_VERSION,
-    SCHEMA_FINGERPRINT,
 };
 use tokio::io::{AsyncRead, AsyncWrite};
 use tokio::sync::{broadcast, mpsc, oneshot, watch, Notify};
@@ -143,16 +142,10 @@ pub enum LinkError {
     },
     #[error("timed out after {0:?} waiting for {1}")]
     Timeout(Duration, &'static str),
-    #[error(
-        "protocol mismatch: device speaks version {device_version} schema {device_fingerprint:#010x}, \
-         host speaks version {host_version} schema {host_fingerprint:#010x}"
-    )]
-    Mismatch {
-        device_version: u8,
-        device_fingerprint: u32,
-        host_version: u8,
-        host_fingerprint: u32,
-    },
+    /// The device's `Hello` (or frame version) is not this host's protocol
+    /// (`Hello::check_compatible`, the one check both ends share).
+    #[error("protocol mismatch: {0}")]
+    Incompatible(#[from] sledge_protocol::Incompatible),
     #[error("cannot encode a frame: {0}")]
     Encode(FrameError),
     #[error("reconnect gave up after {0:?}: {1}")]
@@ -730,19 +723,6 @@ impl LinkHandle {
             .send(r)
             .map_err(|_| LinkError::Lost("link task ended".into()))
     }
-}
-
-/// Checks a device's `Hello` against this host's protocol.
-pub fn check_hello(h: &Hello) -> Result<(), LinkError> {
-    if h.protocol_version != PROTOCOL_VERSION || h.schema_fingerprint != SCHEMA_FINGERPRINT {
-        return Err(LinkError::Mismatch {
-            device_version: h.protocol_version,
-            device_fingerprint: h.schema_fingerprint,
-            host_version: PROTOCOL_VERSION,
-            host_fingerprint: SCHEMA_FINGERPRINT,
-        });
-    }
-    Ok(())
 }
 
 #[cfg(test)]

@@ -526,12 +526,12 @@ impl LinkTask {
                     }
                     if let FrameError::Version { got } = error {
                         if matches!(self.phase, Phase::Handshake { .. }) {
-                            self.fail_handshake(LinkError::Mismatch {
-                                device_version: got,
-                                device_fingerprint: 0,
-                                host_version: PROTOCOL_VERSION,
-                                host_fingerprint: SCHEMA_FINGERPRINT,
-                            });
+                            self.fail_handshake(LinkError::Incompatible(
+                                sledge_protocol::Incompatible::Version {
+                                    device: got,
+                                    host: PROTOCOL_VERSION,
+                                },
+                            ));
                         }
                     }
                     self.emit(LinkEvent::BadFrame {
@@ -635,8 +635,8 @@ impl LinkTask {
         let Some(h) = self.hello else {
             return;
         };
-        if let Err(e) = check_hello(&h) {
-            self.fail_handshake(e);
+        if let Err(e) = h.check_compatible() {
+            self.fail_handshake(e.into());
             return;
         }
         self.phase = Phase::Up;

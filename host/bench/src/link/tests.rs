@@ -1,6 +1,7 @@
 //! Link behaviour against a scripted in-process device over `tokio::io::duplex`.
 
 use super::*;
+use sledge_protocol::SCHEMA_FINGERPRINT;
 use sledge_protocol::{
     decode, Ack, ControllerConfig, DeviceKind, FirmwareVersion, Flags, Mode, ModeRequest,
     SledgeState, Telemetry,
@@ -173,7 +174,7 @@ async fn handshake_checks_the_schema_fingerprint() {
         .err()
         .unwrap();
     let text = err.to_string();
-    assert!(matches!(err, LinkError::Mismatch { .. }), "{text}");
+    assert!(matches!(err, LinkError::Incompatible(_)), "{text}");
     assert!(
         text.contains(&format!("{:#010x}", SCHEMA_FINGERPRINT)),
         "{text}"
