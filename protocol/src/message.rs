@@ -297,6 +297,25 @@ pub struct Ack {
     pub seq: u16,
 }
 
+/// What the simulated plant really did when the board sampled it for one
+/// tick: sim-only ground truth. Only the virtual device sends it, when
+/// asked (`SimCommand::SetTruth`); a board never does. Its header `seq` is
+/// 0: it is not part of the device's numbered stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
+pub struct PlantTruth {
+    /// The core tick of the telemetry sampled at the same instant.
+    pub tick: u32,
+    /// True position from slot 1, µm.
+    pub position_um: i32,
+    /// True speed, µm/s, positive towards slot 6.
+    pub speed_um_s: i32,
+    /// True armature current, mA.
+    pub current_ma: i16,
+    /// The sledge touches an end stop.
+    pub end_stop: bool,
+}
+
 /// Refusal of the command with header sequence `seq`; state is unchanged.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
 #[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
@@ -381,6 +400,12 @@ pub enum SimCommand {
     },
     InjectFault(SimFault),
     ClearSimFaults,
+    /// Send (or stop sending) the plant's ground truth, one
+    /// [`PlantTruth`] frame per control period, beside the device's own
+    /// frames (not through its UART budget).
+    SetTruth {
+        on: bool,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]

@@ -96,7 +96,7 @@ macro_rules! wire_table {
     };
 }
 
-use crate::message::{Ack, Command, Event, Hello, Nack, SimCommand, Telemetry};
+use crate::message::{Ack, Command, Event, Hello, Nack, PlantTruth, SimCommand, Telemetry};
 
 wire_table! {
     /// Device → host.
@@ -106,6 +106,7 @@ wire_table! {
         0x03 EVENT Event(Event),
         0x04 ACK Ack(Ack),
         0x05 NACK Nack(Nack),
+        0x06 TRUTH Truth(PlantTruth),
     }
     /// Host → device.
     host HostMessage {

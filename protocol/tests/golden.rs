@@ -120,20 +120,27 @@ fn kind_table_is_pinned() {
         kind::EVENT,
         kind::ACK,
         kind::NACK,
+        kind::TRUTH,
         kind::COMMAND,
         kind::SIM,
     ];
-    assert_eq!(kinds, [0x01, 0x02, 0x03, 0x04, 0x05, 0x40, 0x41]);
+    assert_eq!(kinds, [0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x40, 0x41]);
+    // The table is in the fingerprint.
+    assert!(SCHEMA_DESCRIPTION.ends_with(
+        "device: Hello=0x01 Telemetry=0x02 Event=0x03 Ack=0x04 Nack=0x05 Truth=0x06; \
+         host: Command=0x40 Sim=0x41"
+    ));
 }
 
 /// Pinned so a schema change is a deliberate edit here (and a protocol
 /// version bump), never an accident.
 #[test]
 fn schema_fingerprint_is_pinned() {
-    // v1 plus `DeviceKind::EmulatedBoard`, added as the last variant so
-    // that frames and recordings made before it still decode (no version
-    // bump: nothing older changes meaning).
-    assert_eq!(SCHEMA_FINGERPRINT, 0xe8dc_d3f3);
+    // v1 plus `DeviceKind::EmulatedBoard`, the sim-only `Truth` frame
+    // (kind 0x06) and `SimCommand::SetTruth`, each added as the last
+    // variant so that frames and recordings made before still decode (no
+    // version bump: nothing older changes meaning).
+    assert_eq!(SCHEMA_FINGERPRINT, 0x3de7_3961);
     assert!(SCHEMA_DESCRIPTION.starts_with("sledge-protocol v1;"));
 }
 

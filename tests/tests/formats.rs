@@ -90,6 +90,8 @@ fn fresh_recovered_and_reference_recordings_open_in_foxglove_and_python() {
             "/events",
             "/steps",
             "/commands",
+            // Every virtual run: the plant's sim-only ground truth.
+            "/plant/truth",
         ] {
             assert!(
                 f["topics"][topic]["count"].as_u64().unwrap_or(0) > 0,
@@ -98,6 +100,7 @@ fn fresh_recovered_and_reference_recordings_open_in_foxglove_and_python() {
             );
         }
         assert_eq!(f["topics"]["/events"]["schema"], "foxglove.Log");
+        assert_eq!(f["topics"]["/plant/truth"]["schema"], "sledge.PlantTruth");
         assert!(f["metadata"]["run"]["time_base"]
             .as_str()
             .is_some_and(|t| t.starts_with("device")));

@@ -81,6 +81,13 @@ impl Collector {
             DeviceMessage::Hello(h) => {
                 self.data.hello.get_or_insert(*h);
             }
+            DeviceMessage::Truth(p) => self.data.truth.push(crate::eval::TruthSample {
+                tick: p.tick,
+                position_m: f64::from(p.position_um) / 1e6,
+                speed_m_s: f64::from(p.speed_um_s) / 1e6,
+                current_a: f64::from(p.current_ma) / 1e3,
+                end_stop: p.end_stop,
+            }),
             DeviceMessage::Ack(_) | DeviceMessage::Nack(_) => {}
         }
     }
@@ -494,6 +501,10 @@ impl crate::steps::StepHost for Runner {
         done: impl FnMut(&Collector) -> bool,
     ) -> Result<bool, Abort> {
         Runner::pump(self, device_ms, done).await
+    }
+
+    fn wants_truth(&self) -> bool {
+        self.link.hello().map(|h| h.device_kind) == Some(DeviceKind::Virtual)
     }
 
     async fn stop_after_timeout(&mut self) -> Result<(), Abort> {

@@ -5,7 +5,7 @@
 //! what a step waits for, in device time, and what it records is decided
 //! here once, so the two cannot drift apart.
 
-use sledge_protocol::{Command, EventKind, HostMessage, SledgeState};
+use sledge_protocol::{Command, EventKind, HostMessage, SimCommand, SledgeState};
 
 use crate::eval::{DuringOutcome, Limits, Reply, StepOutcome};
 use crate::plan::{DuringAction, RunPlan, Step};
@@ -30,6 +30,9 @@ pub(crate) trait StepHost {
         device_ms: u32,
         done: impl FnMut(&Collector) -> bool,
     ) -> Result<bool, Self::Error>;
+    /// Ask the device for its sim-only ground truth (`/plant/truth`): a
+    /// virtual device; never a board.
+    fn wants_truth(&self) -> bool;
     /// A step timed out: motor off, the run is judged as it is.
     async fn stop_after_timeout(&mut self) -> Result<(), Self::Error>;
     /// About to run step `index` (the recorder logs it).
@@ -79,6 +82,13 @@ pub(crate) async fn run_steps<H: StepHost>(
     plan: &RunPlan,
     outcomes: &mut Vec<StepOutcome>,
 ) -> Result<(), H::Error> {
+    if h.wants_truth() {
+        // The plant's truth beside the telemetry, for the evaluator's
+        // estimate-vs-truth rows. A virtual device from before the truth
+        // frame answers Nack: the run is judged on telemetry alone.
+        h.command(HostMessage::Sim(SimCommand::SetTruth { on: true }))
+            .await?;
+    }
     prepare(h).await?;
     for sim in &plan.sim_setup {
         let r = h.command(HostMessage::Sim(*sim)).await?;

@@ -955,6 +955,8 @@ impl Plant {
             }
             SimCommand::InjectFault(f) => self.inject_fault(f),
             SimCommand::ClearSimFaults => self.clear_faults(),
+            // The simulation's, not the plant's (it sends the truth frames).
+            SimCommand::SetTruth { .. } => {}
         }
     }
 

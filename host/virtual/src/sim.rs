@@ -196,6 +196,10 @@ pub struct Simulation {
     encoder_view: Option<EncoderView>,
     /// Ground truth per period, when asked for ([`Simulation::record_truth`]).
     truth: Option<Vec<Truth>>,
+    /// The host asked for truth frames (`SimCommand::SetTruth`).
+    truth_frames: bool,
+    /// Truth frames waiting for a frame boundary on the line.
+    truth_out: Vec<u8>,
 }
 
 impl Simulation {
@@ -224,6 +228,8 @@ impl Simulation {
             host_seq: 0,
             decoder: Accumulator::new(),
             truth: None,
+            truth_frames: false,
+            truth_out: Vec::new(),
             encoder_view: config
                 .encoder_study
                 .then(|| EncoderView::new(config.plant.encoder_counts_per_rev))
@@ -242,16 +248,22 @@ impl Simulation {
         if let Some(v) = &self.encoder_view {
             self.inputs = v.translate(self.inputs);
         }
-        if let Some(log) = &mut self.truth {
+        if self.truth.is_some() || self.truth_frames {
             let st = self.plant.state();
-            log.push(Truth {
+            let t = Truth {
                 // `tick` below advances the core's counter by one.
                 tick: self.device.tick_count().wrapping_add(1),
                 position_m: st.position_m,
                 speed_m_s: st.speed_m_s,
                 current_a: st.current_a,
                 end_stop: st.end_stop.is_some(),
-            });
+            };
+            if let Some(log) = &mut self.truth {
+                log.push(t);
+            }
+            if self.truth_frames {
+                self.queue_truth_frame(&t);
+            }
         }
         let new = self.device.tick(&self.inputs);
         let delay = self.config.compute_delay_us;
@@ -261,6 +273,37 @@ impl Simulation {
         self.apply_sim_commands();
         self.periods += 1;
         self.transmit();
+        self.flush_truth();
+    }
+
+    /// One sim-only truth frame (seq 0: outside the device's numbered
+    /// stream), sent at the next frame boundary.
+    fn queue_truth_frame(&mut self, t: &Truth) {
+        let clamp_i32 = |v: f64| v.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
+        let msg = DeviceMessage::Truth(sledge_protocol::PlantTruth {
+            tick: t.tick,
+            position_um: clamp_i32(t.position_m * 1e6),
+            speed_um_s: clamp_i32(t.speed_m_s * 1e6),
+            current_ma: (t.current_a * 1e3)
+                .round()
+                .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16,
+            end_stop: t.end_stop,
+        });
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        if let Ok(n) = encode(0, &msg, &mut buf) {
+            // A host that stopped reading must not grow this without bound.
+            if self.truth_out.len() < 64 * MAX_FRAME_LEN {
+                self.truth_out.extend_from_slice(&buf[..n]);
+            }
+        }
+    }
+
+    /// Truth frames go out between the device's frames, never inside one,
+    /// and outside its UART budget: the board's own timing is unchanged.
+    fn flush_truth(&mut self) {
+        if !self.truth_out.is_empty() && self.uart.pending.is_empty() {
+            self.out.append(&mut self.truth_out);
+        }
     }
 
     /// Starts (or stops) keeping the plant's ground truth of every period.
@@ -397,6 +440,12 @@ impl Simulation {
     fn apply_sim_commands(&mut self) {
         while let Some(cmd) = self.device.take_sim_command() {
             tracing::debug!(?cmd, "sim command");
+            if let sledge_protocol::SimCommand::SetTruth { on } = cmd {
+                self.truth_frames = on;
+                if !on {
+                    self.truth_out.clear();
+                }
+            }
             self.plant.apply(&cmd);
         }
     }

@@ -250,7 +250,27 @@ pub fn sim_command() -> impl Strategy<Value = SimCommand> {
         any::<i32>().prop_map(|angle_mdeg| SetLayoutAngle { angle_mdeg }),
         sim_fault().prop_map(InjectFault),
         Just(ClearSimFaults),
+        any::<bool>().prop_map(|on| SetTruth { on }),
     ]
+}
+
+pub fn plant_truth() -> impl Strategy<Value = PlantTruth> {
+    (
+        any::<u32>(),
+        any::<i32>(),
+        any::<i32>(),
+        any::<i16>(),
+        any::<bool>(),
+    )
+        .prop_map(
+            |(tick, position_um, speed_um_s, current_ma, end_stop)| PlantTruth {
+                tick,
+                position_um,
+                speed_um_s,
+                current_ma,
+                end_stop,
+            },
+        )
 }
 
 pub fn device_message() -> impl Strategy<Value = DeviceMessage> {
@@ -261,6 +281,7 @@ pub fn device_message() -> impl Strategy<Value = DeviceMessage> {
         any::<u16>().prop_map(|seq| DeviceMessage::Ack(Ack { seq })),
         (any::<u16>(), nack_reason())
             .prop_map(|(seq, reason)| DeviceMessage::Nack(Nack { seq, reason })),
+        plant_truth().prop_map(DeviceMessage::Truth),
     ]
 }
 
@@ -286,7 +307,8 @@ pub fn strategies_cover_every_variant(
         | DeviceMessage::Telemetry(_)
         | DeviceMessage::Event(_)
         | DeviceMessage::Ack(_)
-        | DeviceMessage::Nack(_) => 0,
+        | DeviceMessage::Nack(_)
+        | DeviceMessage::Truth(_) => 0,
     };
     let b = match h {
         HostMessage::Command(cmd) => match cmd {
@@ -308,7 +330,8 @@ pub fn strategies_cover_every_variant(
             | SimCommand::SetAddedMass { .. }
             | SimCommand::SetLayoutAngle { .. }
             | SimCommand::InjectFault(_)
-            | SimCommand::ClearSimFaults => 2,
+            | SimCommand::ClearSimFaults
+            | SimCommand::SetTruth { .. } => 2,
         },
     };
     let e = match e {

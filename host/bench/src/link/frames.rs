@@ -225,8 +225,13 @@ impl RxAccounting {
                 if std::mem::take(&mut self.in_error) {
                     self.counters.resyncs += 1;
                 }
-                if let SeqStep::Gap { lost } = self.seq.observe(frame.header.seq) {
-                    self.counters.lost_frames += u64::from(lost);
+                // Sim-only truth frames come beside the device's own
+                // numbered stream, not in it.
+                let truth = matches!(frame.message, DeviceMessage::Truth(_));
+                if !truth {
+                    if let SeqStep::Gap { lost } = self.seq.observe(frame.header.seq) {
+                        self.counters.lost_frames += u64::from(lost);
+                    }
                 }
             }
             Err((_, e)) => {

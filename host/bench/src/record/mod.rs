@@ -25,6 +25,8 @@ pub mod topics {
     pub const ENVELOPE: &str = "/limits/envelope";
     /// The runner's outcome of each plan step, as JSON.
     pub const STEPS: &str = "/steps";
+    /// Sim-only ground truth of the virtual plant (a board never sends it).
+    pub const PLANT_TRUTH: &str = "/plant/truth";
 }
 
 /// Default zstd level of the chunks; `SLEDGE_MCAP_ZSTD_LEVEL` overrides it

@@ -10,7 +10,8 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use sledge_core::model::demands;
 use sledge_protocol::{
-    Command, ControllerKind, Event, EventKind, Flags, Mode, SimCommand, SledgeState, Telemetry,
+    Command, ControllerKind, Event, EventKind, Flags, Mode, PlantTruth, SimCommand, SledgeState,
+    Telemetry,
 };
 
 use crate::eval::StepOutcome;
@@ -96,6 +97,40 @@ impl TelemetryMsg {
             fault: t.flags.contains(Flags::FAULT),
             homed: t.flags.contains(Flags::HOMED),
             mode_auto: t.flags.contains(Flags::MODE_AUTO),
+        }
+    }
+}
+
+/// `/plant/truth`: what the simulated plant really did when the board
+/// sampled it for one tick. Simulation only: the virtual device sends it
+/// when asked (`SimCommand::SetTruth`); a real board never does.
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct TruthMsg {
+    pub timestamp: Time,
+    /// The core tick of the telemetry sampled at the same instant.
+    pub tick: u32,
+    /// True sledge position from slot 1, m.
+    pub position_m: f64,
+    /// True sledge speed, m/s, positive towards slot 6.
+    pub speed_m_s: f64,
+    /// True armature current, A.
+    pub current_a: f64,
+    /// The sledge touches an end stop.
+    pub end_stop: bool,
+    /// Always `true`: this channel exists only on the virtual bench.
+    pub sim_only: bool,
+}
+
+impl TruthMsg {
+    pub fn new(t: &PlantTruth, timestamp: Time) -> Self {
+        TruthMsg {
+            timestamp,
+            tick: t.tick,
+            position_m: f64::from(t.position_um) / 1e6,
+            speed_m_s: f64::from(t.speed_um_s) / 1e6,
+            current_a: f64::from(t.current_ma) / 1e3,
+            end_stop: t.end_stop,
+            sim_only: true,
         }
     }
 }

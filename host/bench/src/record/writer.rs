@@ -350,6 +350,7 @@ struct Channels {
     commands: Typed<sch::CommandMsg>,
     envelope: Typed<sch::EnvelopeMsg>,
     steps: Typed<sch::StepMsg>,
+    truth: Typed<sch::TruthMsg>,
 }
 
 impl Channels {
@@ -381,6 +382,7 @@ impl Channels {
             commands: Typed::add(w, specs, topics::COMMANDS, "sledge.Command")?,
             envelope: Typed::add(w, specs, topics::ENVELOPE, "sledge.Envelope")?,
             steps: Typed::add(w, specs, topics::STEPS, "sledge.StepOutcome")?,
+            truth: Typed::add(w, specs, topics::PLANT_TRUTH, "sledge.PlantTruth")?,
         })
     }
 }
@@ -635,6 +637,7 @@ impl WriterState {
                 let t = match message {
                     Some(DeviceMessage::Telemetry(t)) => self.clock.tick(t.tick, host_time_ns),
                     Some(DeviceMessage::Event(e)) => self.clock.tick(e.tick, host_time_ns),
+                    Some(DeviceMessage::Truth(p)) => self.clock.tick(p.tick, host_time_ns),
                     _ => self.clock.now(),
                 };
                 self.out.write(self.ch.raw_rx, seq, t, host_time_ns, &raw)?;
@@ -660,6 +663,10 @@ impl WriterState {
                     Some(DeviceMessage::Nack(n)) => {
                         let text = format!("Nack of seq {}: {}", n.seq, sch::json_text(&n.reason));
                         self.log(t, sch::LOG_WARNING, "device", text)?;
+                    }
+                    Some(DeviceMessage::Truth(p)) => {
+                        let m = sch::TruthMsg::new(&p, Time::from_ns(t));
+                        self.out.json(&self.ch.truth, seq, t, host_time_ns, &m)?;
                     }
                     Some(DeviceMessage::Ack(_)) | None => {}
                 }

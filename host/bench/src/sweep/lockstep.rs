@@ -37,6 +37,8 @@ pub struct Lockstep {
     pub tx_log: Option<Vec<(u64, Vec<u8>)>>,
     period_us: u32,
     decoder_for_log: sledge_protocol::Accumulator,
+    /// Ask for truth frames (`with_truth`).
+    truth: bool,
 }
 
 impl Lockstep {
@@ -49,15 +51,16 @@ impl Lockstep {
             tx_log: keep_bytes.then(Vec::new),
             period_us: sledge_core::io::CONTROL_PERIOD_US,
             decoder_for_log: sledge_protocol::Accumulator::new(),
+            truth: false,
         }
     }
 
-    /// Also collect the plant's ground truth into `RunData::truth`, which
-    /// the evaluator then judges too. Off by default: a recording (the
-    /// sweeps' worst runs) has no `/plant/truth` yet, and its replay must
-    /// judge the same rows as the sweep did.
+    /// Also ask the device for the plant's ground truth (truth frames, as
+    /// over the PTY: in `RunData::truth` and in a worst-run recording),
+    /// which the evaluator then judges too. Off by default: it costs the
+    /// sweeps' throughput.
     pub fn with_truth(mut self) -> Self {
-        self.sim.record_truth(true);
+        self.truth = true;
         self
     }
 
@@ -72,15 +75,6 @@ impl Lockstep {
 
     fn period(&mut self) {
         self.sim.step_period();
-        for t in self.sim.take_truth() {
-            self.col.data.truth.push(crate::eval::TruthSample {
-                tick: t.tick,
-                position_m: t.position_m,
-                speed_m_s: t.speed_m_s,
-                current_a: t.current_a,
-                end_stop: t.end_stop,
-            });
-        }
         if self.sim.periods().is_multiple_of(PING_EVERY_PERIODS) {
             let nonce = self.col.last_tick().unwrap_or(0);
             self.send(HostMessage::Command(Command::Ping { nonce }));
@@ -216,6 +210,10 @@ impl crate::steps::StepHost for Lockstep {
         done: impl FnMut(&Collector) -> bool,
     ) -> Result<bool, String> {
         Ok(self.pump_now(device_ms, done))
+    }
+
+    fn wants_truth(&self) -> bool {
+        self.truth
     }
 
     async fn stop_after_timeout(&mut self) -> Result<(), String> {
