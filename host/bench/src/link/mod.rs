@@ -145,11 +145,19 @@ pub enum LinkError {
     /// The device's `Hello` (or frame version) is not this host's protocol
     /// (`Hello::check_compatible`, the one check both ends share).
     #[error("protocol mismatch: {0}")]
-    Incompatible(#[from] sledge_protocol::Incompatible),
+    Incompatible(sledge_protocol::Incompatible),
     #[error("cannot encode a frame: {0}")]
     Encode(FrameError),
     #[error("reconnect gave up after {0:?}: {1}")]
     ReconnectFailed(Duration, String),
+}
+
+// Not `#[from]`: that would make it the error's source as well, and a
+// report would print the mismatch twice.
+impl From<sledge_protocol::Incompatible> for LinkError {
+    fn from(e: sledge_protocol::Incompatible) -> Self {
+        LinkError::Incompatible(e)
+    }
 }
 
 impl LinkError {
