@@ -83,8 +83,8 @@ fn a_full_disk_stops_at_once_and_keeps_the_judged_runs() {
     let out = tmp.path().join("rec");
     let campaign = tmp.path().join("c.toml");
     // The limit lies between the fast-travel and the slow-travel file of
-    // this campaign (zstd 3 with message indexes, every run from power-up:
-    // ~207 KB and ~340 KB).
+    // this campaign (zstd 3 with message indexes, every run from power-up,
+    // with the plant's truth: ~325 KB and ~546 KB).
     std::fs::write(
         &campaign,
         "name = \"full\"\nsequences = [\"fast-travel\", \"slow-travel\", \"clamp-speed-check\"]\n\n[[controller]]\npreset = \"state-feedback\"\n",
@@ -96,7 +96,7 @@ fn a_full_disk_stops_at_once_and_keeps_the_judged_runs() {
         .arg(&campaign)
         .args(["--speed", "4", "--json", "--out"])
         .arg(&out);
-    let o = limit_file_size(cmd, 260 * 1024).output().unwrap();
+    let o = limit_file_size(cmd, 420 * 1024).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stdout}\n{stderr}");
