@@ -314,9 +314,10 @@ fn fault_campaign() {
         let dev = VirtualDevice::start("4", &[]);
         let out = tempfile::tempdir().unwrap();
         let mut c = bench_run(&dev.port(), out.path(), "slow-travel");
-        // About a third of a slow-travel recording: the cut falls mid-run,
-        // after a few of the writer's once-a-second chunks are on disk.
-        const LIMIT: u64 = 96 * 1024;
+        // About a third of a slow-travel recording (~550 KB at zstd 3 with
+        // the plant's truth): the cut falls mid-run, after a few of the
+        // writer's once-a-second chunks are on disk.
+        const LIMIT: u64 = 192 * 1024;
         // SAFETY: between fork and exec only async-signal-safe calls.
         unsafe {
             c.pre_exec(|| {
