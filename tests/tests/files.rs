@@ -298,9 +298,10 @@ fn a_damaged_recording_keeps_what_follows_the_damage() {
         good.rx.last().map(|m| m.data.clone()),
         "the last frame survives"
     );
-    // About a second of 250 Hz frames (one chunk) is lost, not the rest.
+    // About a second of frames (one chunk: at --speed 2, 500 ticks of
+    // telemetry and as many truth frames) is lost, not the rest.
     let lost = good.rx.len() - rec.rx.len();
-    assert!(lost > 0 && lost < 800, "lost {lost} of {}", good.rx.len());
+    assert!(lost > 0 && lost < 1_600, "lost {lost} of {}", good.rx.len());
     let rv = bench(tmp.path())
         .args(["recover", damaged.to_str().unwrap(), "--out"])
         .arg(tmp.path().join("fixed.mcap"))
