@@ -7,6 +7,12 @@
 //! same options (zstd level, chunking, indexes). Targets: the pipeline at
 //! 0.35 of the baseline or more; the hour re-judged from its recording in under
 //! a second.
+//!
+//! Baseline and pipeline run alternately `ROUNDS` times and the median ratio
+//! is the figure: on a shared 2-core machine one pass of each is mostly noise
+//! from the neighbours. The ratio is given per wall second (what a user waits
+//! for) and per process CPU second (all threads: decode, writer, zstd workers;
+//! steadier under load).
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -21,6 +27,39 @@ use sledge_bench::replay;
 use sledge_protocol::{encode, DeviceMessage, ModeRequest, MAX_FRAME_LEN};
 
 const HOUR_FRAMES: usize = 3_600 * 250;
+const ROUNDS: usize = 3;
+
+/// Wall and CPU seconds of one pass over `frames` frames.
+#[derive(Clone, Copy)]
+struct Pass {
+    frames: u64,
+    wall_s: f64,
+    cpu_s: f64,
+}
+
+impl Pass {
+    fn fps(&self) -> f64 {
+        self.frames as f64 / self.wall_s
+    }
+    fn fps_cpu(&self) -> f64 {
+        self.frames as f64 / self.cpu_s
+    }
+}
+
+/// Process CPU time (user + system, every thread), s.
+fn cpu_s() -> f64 {
+    use nix::sys::resource::{getrusage, UsageWho};
+    let Ok(u) = getrusage(UsageWho::RUSAGE_SELF) else {
+        return f64::NAN;
+    };
+    let s = |t: nix::sys::time::TimeVal| t.tv_sec() as f64 + t.tv_usec() as f64 * 1e-6;
+    s(u.user_time()) + s(u.system_time())
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
 
 /// An hour of synthetic fast-travel repetitions.
 fn hour() -> (RunPlan, RunData) {
@@ -65,8 +104,9 @@ fn wire(data: &RunData) -> Vec<u8> {
 }
 
 /// The baseline: the raw frames of `stream` written by the `mcap` crate
-/// alone, one message each, with the recorder's write options. Frames/s.
-fn baseline(stream: &[u8], path: &std::path::Path) -> f64 {
+/// alone, one message each, with the recorder's write options.
+fn baseline(stream: &[u8], path: &std::path::Path) -> Pass {
+    let c0 = cpu_s();
     let t0 = Instant::now();
     let file = std::fs::File::create(path).expect("baseline file");
     let mut w = sledge_bench::record::write_options()
@@ -97,31 +137,33 @@ fn baseline(stream: &[u8], path: &std::path::Path) -> f64 {
     }
     w.finish().expect("finish");
     drop(w);
-    let s = t0.elapsed().as_secs_f64();
+    let pass = Pass {
+        frames: n,
+        wall_s: t0.elapsed().as_secs_f64(),
+        cpu_s: cpu_s() - c0,
+    };
     let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
     println!(
-        "baseline: mcap crate alone, {n} raw frames one message each in {s:.2} s: {:.0} frames/s, file {:.1} MB",
-        n as f64 / s,
+        "baseline: mcap crate alone, {n} raw frames one message each in {:.2} s ({:.2} CPU s): {:.0} frames/s, {:.0} per CPU s, file {:.1} MB",
+        pass.wall_s,
+        pass.cpu_s,
+        pass.fps(),
+        pass.fps_cpu(),
         size as f64 / 1e6
     );
-    n as f64 / s
+    pass
 }
 
-fn main() {
-    let (plan, data) = hour();
-    let stream = wire(&data);
-    let dir = tempfile::tempdir().expect("tempdir");
-    let path = dir.path().join("hour.mcap");
-    let base_fps = baseline(&stream, &dir.path().join("baseline.mcap"));
-
-    // Decode + record: split, check and decode every frame, hand it to the
-    // recorder thread, which writes raw + JSON channels; `finish` waits for all.
+/// Decode + record: split, check and decode every frame, hand it to the
+/// recorder thread, which writes raw + JSON channels; `finish` waits for all.
+fn record(plan: &RunPlan, data: &RunData, stream: &[u8], path: &std::path::Path) -> Pass {
+    let c0 = cpu_s();
     let t0 = Instant::now();
-    let rec = Recorder::create(&path).expect("recorder");
+    let rec = Recorder::create(path).expect("recorder");
     let mut run = BTreeMap::new();
     run.insert(
         meta::PLAN_KEY.to_string(),
-        serde_json::to_string(&plan).expect("plan json"),
+        serde_json::to_string(plan).expect("plan json"),
     );
     rec.metadata(meta::RUN, run);
     let tap = rec.tap();
@@ -148,22 +190,54 @@ fn main() {
     result.insert("verdict".to_string(), "pass".to_string());
     rec.metadata(meta::RESULT, result);
     let path = rec.finish().expect("finish");
-    let write_s = t0.elapsed().as_secs_f64();
-    let frames = acc.counters.rx_frames;
+    let pass = Pass {
+        frames: acc.counters.rx_frames,
+        wall_s: t0.elapsed().as_secs_f64(),
+        cpu_s: cpu_s() - c0,
+    };
     let size = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     println!(
-        "record: {frames} frames ({} telemetry = {:.0} s at 250 Hz) decoded and written in {:.2} s: {:.0} frames/s, file {:.1} MB ({:.1} bytes/frame)",
+        "record: {} frames ({} telemetry = {:.0} s at 250 Hz) decoded and written in {:.2} s ({:.2} CPU s): {:.0} frames/s, {:.0} per CPU s, file {:.1} MB ({:.1} bytes/frame)",
+        pass.frames,
         data.telemetry.len(),
         data.telemetry.len() as f64 / 250.0,
-        write_s,
-        frames as f64 / write_s,
+        pass.wall_s,
+        pass.cpu_s,
+        pass.fps(),
+        pass.fps_cpu(),
         size as f64 / 1e6,
-        size as f64 / frames as f64
+        size as f64 / pass.frames as f64
     );
-    let fps = frames as f64 / write_s;
+    pass
+}
+
+fn main() {
+    let (plan, data) = hour();
+    let stream = wire(&data);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("hour.mcap");
+    let (mut wall, mut cpu) = (Vec::new(), Vec::new());
+    for round in 1..=ROUNDS {
+        println!("round {round} of {ROUNDS}");
+        let base = baseline(&stream, &dir.path().join("baseline.mcap"));
+        // The recorder never overwrites a recording.
+        std::fs::remove_file(&path).ok();
+        let rec = record(&plan, &data, &stream, &path);
+        wall.push(rec.fps() / base.fps());
+        cpu.push(rec.fps_cpu() / base.fps_cpu());
+    }
+    let fmt = |v: &[f64]| {
+        v.iter()
+            .map(|r| format!("{r:.3}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     println!(
-        "record pipeline / baseline: {:.3} (target >= 0.35)",
-        fps / base_fps
+        "record pipeline / baseline: {:.3} per wall s (median of {ROUNDS}: {}), {:.3} per CPU s ({}) (target >= 0.35)",
+        median(wall.clone()),
+        fmt(&wall),
+        median(cpu.clone()),
+        fmt(&cpu)
     );
 
     // Replay + re-judge: read the file, re-decode /raw/rx, rebuild RunData,

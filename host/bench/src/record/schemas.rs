@@ -37,8 +37,11 @@ impl Time {
     }
 }
 
-/// `/telemetry`: one device telemetry frame in SI units (the wire's integer
-/// units are in `/raw/rx`).
+/// `/telemetry`: the continuous signals of one device telemetry frame in SI
+/// units, 250 a second (the wire's integer units are in `/raw/rx`). The
+/// discrete part of the frame (state, mode, controller, destination, flags)
+/// is on `/state`, written when it changes: repeating it here 250 times a
+/// second doubled the channel and the cost of recording it.
 #[derive(Debug, Clone, Serialize, JsonSchema)]
 pub struct TelemetryMsg {
     /// Device time of the sample (the message's log time).
@@ -59,20 +62,6 @@ pub struct TelemetryMsg {
     pub voltage_v: f64,
     /// PWM duty, signed, per mille.
     pub duty_permille: i16,
-    pub mode: Mode,
-    pub controller: ControllerKind,
-    pub state: SledgeState,
-    /// Destination slot (1-6).
-    pub target_slot: u8,
-    pub glass_open: bool,
-    pub clamps_engaged: bool,
-    /// The controller asked for more than the supply gives.
-    pub saturated: bool,
-    pub fault: bool,
-    /// Position is referenced to a completed homing move.
-    pub homed: bool,
-    /// Mode follows the glass sensor.
-    pub mode_auto: bool,
 }
 
 impl TelemetryMsg {
@@ -87,16 +76,6 @@ impl TelemetryMsg {
             current_a: f64::from(t.current_ma) / 1e3,
             voltage_v: f64::from(t.voltage_mv) / 1e3,
             duty_permille: t.duty_permille,
-            mode: t.mode,
-            controller: t.controller,
-            state: t.state,
-            target_slot: t.target_slot,
-            glass_open: t.flags.contains(Flags::GLASS_OPEN),
-            clamps_engaged: t.flags.contains(Flags::CLAMPS_ENGAGED),
-            saturated: t.flags.contains(Flags::SATURATED),
-            fault: t.flags.contains(Flags::FAULT),
-            homed: t.flags.contains(Flags::HOMED),
-            mode_auto: t.flags.contains(Flags::MODE_AUTO),
         }
     }
 }
@@ -135,15 +114,66 @@ impl TruthMsg {
     }
 }
 
-/// `/state`: the sledge state, written when it (or mode, controller,
-/// destination) changes; for Foxglove's State Transitions panel.
-#[derive(Debug, Clone, Serialize, JsonSchema)]
+/// `/state`: the discrete part of the telemetry (sledge state, mode,
+/// controller, destination, flags), written when any of it changes; for
+/// Foxglove's State Transitions panel.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, JsonSchema)]
 pub struct StateMsg {
     pub timestamp: Time,
+    /// Control period of the telemetry frame where it changed.
+    pub tick: u32,
     pub state: SledgeState,
     pub mode: Mode,
     pub controller: ControllerKind,
+    /// Destination slot (1-6; 0 = unknown).
     pub target_slot: u8,
+    pub glass_open: bool,
+    pub clamps_engaged: bool,
+    /// The controller asked for more than the supply gives.
+    pub saturated: bool,
+    pub fault: bool,
+    /// Position is referenced to a completed homing move.
+    pub homed: bool,
+    /// Mode follows the glass sensor.
+    pub mode_auto: bool,
+}
+
+impl StateMsg {
+    pub fn new(t: &Telemetry, timestamp: Time) -> Self {
+        StateMsg {
+            timestamp,
+            tick: t.tick,
+            state: t.state,
+            mode: t.mode,
+            controller: t.controller,
+            target_slot: t.target_slot,
+            glass_open: t.flags.contains(Flags::GLASS_OPEN),
+            clamps_engaged: t.flags.contains(Flags::CLAMPS_ENGAGED),
+            saturated: t.flags.contains(Flags::SATURATED),
+            fault: t.flags.contains(Flags::FAULT),
+            homed: t.flags.contains(Flags::HOMED),
+            mode_auto: t.flags.contains(Flags::MODE_AUTO),
+        }
+    }
+
+    /// Equal but for the time: nothing to write.
+    pub fn same_as(&self, other: &StateMsg) -> bool {
+        (
+            self.state,
+            self.mode,
+            self.controller,
+            self.target_slot,
+            [self.glass_open, self.clamps_engaged, self.saturated],
+            [self.fault, self.homed, self.mode_auto],
+        ) == (
+            other.state,
+            other.mode,
+            other.controller,
+            other.target_slot,
+            [other.glass_open, other.clamps_engaged, other.saturated],
+            [other.fault, other.homed, other.mode_auto],
+        )
+    }
 }
 
 /// `/limits/envelope`: the requirement lines to plot against the speed:

@@ -180,8 +180,14 @@ fn foxglove_layout_paths_exist_in_the_schemas() {
             s = &s["properties"][f];
             assert!(!s.is_null(), "{id}: {p}: no field {f}");
         }
+        // State Transitions shows booleans too; Plot only numbers.
+        let kinds: &[&str] = if id.starts_with("StateTransitions!") {
+            &["number", "integer", "string", "boolean"]
+        } else {
+            &["number", "integer", "string"]
+        };
         assert!(
-            ["number", "integer", "string"].contains(&s["type"].as_str().unwrap_or("")),
+            kinds.contains(&s["type"].as_str().unwrap_or("")),
             "{id}: {p} is not a plottable value: {s}"
         );
     }

@@ -512,7 +512,7 @@ struct WriterState {
     ch: Channels,
     specs: Vec<ChannelSpec>,
     clock: DeviceClock,
-    last_state: Option<(u8, u8, u8, u8)>,
+    last_state: Option<sch::StateMsg>,
     last_flush: Instant,
     error: Option<RecordError>,
     telemetry_seen: u32,
@@ -550,9 +550,31 @@ impl WriterState {
     }
 
     fn run(&mut self, rx: mpsc::Receiver<Item>) {
+        // Reading the clock per item cost ~5 % of the writer at 250 Hz x
+        // max speed; a backlog is drained with `try_recv` and the flush
+        // deadline is checked every `CLOCK_EVERY` items or when idle.
+        const CLOCK_EVERY: u32 = 64;
+        let mut since_clock = 0u32;
         loop {
-            let wait = FLUSH_INTERVAL.saturating_sub(self.last_flush.elapsed());
-            match rx.recv_timeout(wait) {
+            let next = match rx.try_recv() {
+                Ok(item) if since_clock < CLOCK_EVERY => {
+                    since_clock += 1;
+                    Ok(item)
+                }
+                Ok(item) => {
+                    since_clock = 0;
+                    self.flush_if_due();
+                    Ok(item)
+                }
+                Err(mpsc::TryRecvError::Empty) => {
+                    since_clock = 0;
+                    self.flush_if_due();
+                    let wait = FLUSH_INTERVAL.saturating_sub(self.last_flush.elapsed());
+                    rx.recv_timeout(wait)
+                }
+                Err(mpsc::TryRecvError::Disconnected) => Err(RecvTimeoutError::Disconnected),
+            };
+            match next {
                 Ok(Item::Finish(reply)) => {
                     reply.send(self.finish()).ok();
                     return;
@@ -565,7 +587,7 @@ impl WriterState {
                         self.fail(e);
                     }
                 }
-                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Timeout) => self.flush_if_due(),
                 Err(RecvTimeoutError::Disconnected) => {
                     // Every handle dropped without finish: close the file properly.
                     if let Err(e) = self.finish() {
@@ -574,10 +596,13 @@ impl WriterState {
                     return;
                 }
             }
-            if self.error.is_none() && self.last_flush.elapsed() >= FLUSH_INTERVAL {
-                if let Err(e) = self.flush() {
-                    self.fail(e);
-                }
+        }
+    }
+
+    fn flush_if_due(&mut self) {
+        if self.error.is_none() && self.last_flush.elapsed() >= FLUSH_INTERVAL {
+            if let Err(e) = self.flush() {
+                self.fail(e);
             }
         }
     }
@@ -774,22 +799,10 @@ impl WriterState {
         let m = sch::TelemetryMsg::new(tm, ts, Time::from_ns(host_time_ns));
         self.out
             .json(&self.ch.telemetry, seq, t, host_time_ns, &m)?;
-        let key = (
-            tm.state as u8,
-            tm.mode as u8,
-            tm.controller as u8,
-            tm.target_slot,
-        );
-        if self.last_state != Some(key) {
-            self.last_state = Some(key);
-            let m = sch::StateMsg {
-                timestamp: ts,
-                state: tm.state,
-                mode: tm.mode,
-                controller: tm.controller,
-                target_slot: tm.target_slot,
-            };
-            self.out.json(&self.ch.state, seq, t, host_time_ns, &m)?;
+        let state = sch::StateMsg::new(tm, ts);
+        if !self.last_state.as_ref().is_some_and(|s| s.same_as(&state)) {
+            self.out.json(&self.ch.state, seq, t, host_time_ns, &state)?;
+            self.last_state = Some(state);
         }
         if self.telemetry_seen.is_multiple_of(ENVELOPE_EVERY) {
             let m = sch::EnvelopeMsg::new(tm, ts);
