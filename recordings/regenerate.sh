@@ -3,7 +3,7 @@
 # sequence with PI anti-windup, fast-travel with state feedback, fast- and
 # slow-travel with the Ziegler-Nichols PID, against the built-in virtual
 # device (seed 1, 5x real time, full 250 Hz telemetry), zstd level 19.
-# Kept under 1 MB in total.
+# About 2.6 MB in total (each run records its homing and the plant truth).
 #
 #   recordings/regenerate.sh            # from the repository root
 #

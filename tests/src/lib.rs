@@ -115,6 +115,19 @@ impl Output {
     }
 }
 
+/// `sledge-bench ARGS --port PORT --out OUT`, not started: no daemon
+/// (a socket that cannot exist), stdout and stderr piped.
+pub fn bench_on_port(args: &[&str], port: &str, out: &Path) -> Command {
+    let mut c = Command::new(bin());
+    c.args(args)
+        .args(["--port", port, "--out"])
+        .arg(out)
+        .env("SLEDGE_BENCH_SOCKET", "/nonexistent/e2e.sock")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    c
+}
+
 /// Runs `sledge-bench ARGS` to completion.
 pub fn sledge(args: &[&str]) -> Output {
     let out = Command::new(bin())

@@ -12,7 +12,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use sledge_bench::record::Recording;
-use sledge_e2e::{bin, recordings, runs, VirtualDevice};
+use sledge_e2e::{bench_on_port, bin, recordings, runs, VirtualDevice};
 
 struct Row {
     fault: &'static str,
@@ -28,22 +28,7 @@ fn signal(pid: u32, sig: nix::sys::signal::Signal) {
 }
 
 fn bench_run(port: &str, out: &Path, sequence: &str) -> Command {
-    let mut c = Command::new(bin());
-    c.args([
-        "run",
-        sequence,
-        "--controller",
-        "sf",
-        "--port",
-        port,
-        "--json",
-        "--out",
-    ])
-    .arg(out)
-    .env("SLEDGE_BENCH_SOCKET", "/nonexistent/e2e.sock")
-    .stdout(Stdio::piped())
-    .stderr(Stdio::piped());
-    c
+    bench_on_port(&["run", sequence, "--controller", "sf", "--json"], port, out)
 }
 
 fn decode_tx(rec: &Recording) -> Vec<String> {

@@ -5,17 +5,14 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use sledge_bench::record::Recording;
-use sledge_e2e::{bin, recordings, runs, sledge, VirtualDevice};
+use sledge_e2e::{bench_on_port, bin, recordings, runs, sledge, VirtualDevice};
 
 #[test]
 fn a_run_killed_with_sigkill_is_replayable_and_recoverable() {
     // Real time, so the run is still going when it is killed.
     let dev = VirtualDevice::start("1", &[]);
     let out_dir = tempfile::tempdir().unwrap();
-    let mut child = Command::new(bin())
-        .args(["run", "slow-travel", "--port", &dev.port(), "--out"])
-        .arg(out_dir.path())
-        .env("SLEDGE_BENCH_SOCKET", "/nonexistent/e2e.sock")
+    let mut child = bench_on_port(&["run", "slow-travel"], &dev.port(), out_dir.path())
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -87,17 +84,14 @@ fn garbage_and_an_unplug_mid_campaign_are_survived_and_reported() {
     )
     .unwrap();
     let rec_dir = out_dir.path().join("rec");
-    let child = Command::new(bin())
-        .arg("run")
-        .arg("--campaign")
-        .arg(&campaign)
-        .args(["--port", &dev.port(), "--json", "--out"])
-        .arg(&rec_dir)
-        .env("SLEDGE_BENCH_SOCKET", "/nonexistent/e2e.sock")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let campaign = campaign.to_str().unwrap();
+    let child = bench_on_port(
+        &["run", "--campaign", campaign, "--json"],
+        &dev.port(),
+        &rec_dir,
+    )
+    .spawn()
+    .unwrap();
     // Garbage early in the first run, a 400 ms unplug early in the second
     // (its recording exists once it has started).
     std::thread::sleep(Duration::from_millis(400));
@@ -201,12 +195,7 @@ fn sledge_protocol_decode(raw: &[u8]) -> Option<String> {
 fn ctrl_c_stops_the_motor_and_finishes_the_recording() {
     let dev = VirtualDevice::start("1", &[]);
     let out_dir = tempfile::tempdir().unwrap();
-    let child = Command::new(bin())
-        .args(["run", "slow-travel", "--port", &dev.port(), "--out"])
-        .arg(out_dir.path())
-        .env("SLEDGE_BENCH_SOCKET", "/nonexistent/e2e.sock")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
+    let child = bench_on_port(&["run", "slow-travel"], &dev.port(), out_dir.path())
         .spawn()
         .unwrap();
     // Into the first move (homing takes about 3.6 s).
@@ -315,19 +304,7 @@ fn the_daemon_records_continuously_and_runs_requests() {
 fn a_board_reset_mid_run_is_detected_recorded_and_an_error() {
     let mut dev = VirtualDevice::start("4", &[]);
     let out_dir = tempfile::tempdir().unwrap();
-    let child = Command::new(bin())
-        .args([
-            "run",
-            "slow-travel",
-            "--port",
-            &dev.port(),
-            "--json",
-            "--out",
-        ])
-        .arg(out_dir.path())
-        .env("SLEDGE_BENCH_SOCKET", "/nonexistent/e2e.sock")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
+    let child = bench_on_port(&["run", "slow-travel", "--json"], &dev.port(), out_dir.path())
         .spawn()
         .unwrap();
     // After homing (~0.9 s at 4x), in the first slow move.
@@ -357,22 +334,13 @@ fn a_board_reset_mid_run_is_detected_recorded_and_an_error() {
 fn ctrl_c_during_a_reconnect_ends_the_run_at_once() {
     let mut dev = VirtualDevice::start("2", &[]);
     let out_dir = tempfile::tempdir().unwrap();
-    let child = Command::new(bin())
-        .args([
-            "run",
-            "slow-travel",
-            "--repeat",
-            "3",
-            "--port",
-            &dev.port(),
-            "--out",
-        ])
-        .arg(out_dir.path())
-        .env("SLEDGE_BENCH_SOCKET", "/nonexistent/e2e.sock")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = bench_on_port(
+        &["run", "slow-travel", "--repeat", "3"],
+        &dev.port(),
+        out_dir.path(),
+    )
+    .spawn()
+    .unwrap();
     std::thread::sleep(Duration::from_millis(2_500));
     // Unplugged for longer than the whole test.
     dev.hook("unplug 60000");

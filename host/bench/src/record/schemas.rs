@@ -158,21 +158,12 @@ impl StateMsg {
 
     /// Equal but for the time: nothing to write.
     pub fn same_as(&self, other: &StateMsg) -> bool {
-        (
-            self.state,
-            self.mode,
-            self.controller,
-            self.target_slot,
-            [self.glass_open, self.clamps_engaged, self.saturated],
-            [self.fault, self.homed, self.mode_auto],
-        ) == (
-            other.state,
-            other.mode,
-            other.controller,
-            other.target_slot,
-            [other.glass_open, other.clamps_engaged, other.saturated],
-            [other.fault, other.homed, other.mode_auto],
-        )
+        let timeless = StateMsg {
+            timestamp: other.timestamp,
+            tick: other.tick,
+            ..self.clone()
+        };
+        timeless == *other
     }
 }
 
