@@ -109,6 +109,31 @@ impl Default for Stats {
     }
 }
 
+/// Where the cycles of one interrupt vector's worst invocation went: the
+/// cycles of each instruction it executed itself (nested interrupts
+/// excluded), in order. For finding what to make cheaper in a budget; off
+/// unless [`Cpu::profile_isr`] asked for it.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct IsrProfile {
+    pub vector: u8,
+    /// (pc, cycles) of each instruction of the worst invocation so far.
+    pub worst: Vec<(u16, u32)>,
+    /// Its own cycles without the 6-cycle entry.
+    pub worst_cycles: u64,
+    current: Vec<(u16, u32)>,
+}
+
+impl IsrProfile {
+    fn finish(&mut self) {
+        let cycles: u64 = self.current.iter().map(|&(_, c)| u64::from(c)).sum();
+        if cycles > self.worst_cycles {
+            self.worst_cycles = cycles;
+            std::mem::swap(&mut self.worst, &mut self.current);
+        }
+        self.current.clear();
+    }
+}
+
 /// An interrupt being serviced (for the entry-to-`reti` timing).
 #[derive(Debug, Clone, Copy)]
 struct Frame {
@@ -156,6 +181,7 @@ pub struct Cpu {
     frames: Vec<Frame>,
     gie_armed: bool,
     gie_off_since: Option<(u64, u16)>,
+    profile: Option<Box<IsrProfile>>,
 }
 
 impl Cpu {
@@ -170,7 +196,21 @@ impl Cpu {
             frames: Vec::new(),
             gie_armed: false,
             gie_off_since: None,
+            profile: None,
         }
+    }
+
+    /// From now on, record where the cycles of `vector`'s worst invocation
+    /// go ([`Cpu::isr_profile`]).
+    pub fn profile_isr(&mut self, vector: u8) {
+        self.profile = Some(Box::new(IsrProfile {
+            vector,
+            ..IsrProfile::default()
+        }));
+    }
+
+    pub fn isr_profile(&self) -> Option<&IsrProfile> {
+        self.profile.as_deref()
     }
 
     /// Power-up or PUC: registers cleared, PC from the reset vector.
@@ -250,10 +290,23 @@ impl Cpu {
         }
         let pc = self.regs[PC];
         self.prev_gie = self.regs[SR] & GIE != 0;
+        let profiled = self
+            .profile
+            .as_ref()
+            .is_some_and(|p| self.frames.last().is_some_and(|f| f.vector == p.vector));
+        let (before, depth) = (self.cycles, self.frames.len());
         self.execute(bus).map_err(|e| match e {
             Fault::Bus(source) => EmuError::Bus { pc, source },
             Fault::Opcode(word) => EmuError::InvalidOpcode { pc, word },
         })?;
+        if profiled {
+            if let Some(p) = self.profile.as_deref_mut() {
+                p.current.push((pc, (self.cycles - before) as u32));
+                if self.frames.len() < depth {
+                    p.finish();
+                }
+            }
+        }
         self.stats.instructions += 1;
         self.after_instruction(pc);
         Ok(Event::Executed { pc })

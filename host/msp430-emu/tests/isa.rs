@@ -385,6 +385,50 @@ fn interrupt_entry_reti_and_eint_latency() {
     assert_eq!(cpu.stats.isr[6].max_cycles, 11);
 }
 
+/// The profiler records the instructions of the vector's worst invocation
+/// with their cycles (entry excluded), and keeps it over a shorter one.
+#[test]
+fn isr_profile_keeps_the_worst_invocation() {
+    let eint = f1(0xD, 2, 0, 0, 3, 2); // bis #8, sr
+    let nop = f1(0x4, 3, 0, 0, 0, 3); // mov #0, r3
+    let (mut cpu, mut bus) = machine(&[eint, nop, nop, nop, nop]);
+    cpu.profile_isr(6);
+    bus.flat.mem[0xFFEC..0xFFEE].copy_from_slice(&0x4100u16.to_le_bytes());
+    // ISR: tst r5; jz +1 (skip the nop when r5 = 0); nop; reti.
+    let isr = [f1(0x9, 3, 0, 0, 0, 5), 0x2401, nop, 0x1300];
+    for (i, w) in isr.iter().enumerate() {
+        let a = 0x4100 + 2 * i;
+        bus.flat.mem[a..a + 2].copy_from_slice(&w.to_le_bytes());
+    }
+    let irq = Some(Irq {
+        vector: 6,
+        non_maskable: false,
+    });
+    step(&mut cpu, &mut bus);
+    cpu.regs[5] = 1;
+    bus.irq = irq;
+    step(&mut cpu, &mut bus);
+    for _ in 0..5 {
+        step(&mut cpu, &mut bus);
+    }
+    assert_eq!(cpu.regs[PC], ORG + 4, "back from the first interrupt");
+    let p = cpu.isr_profile().unwrap();
+    let long = vec![(0x4100, 1), (0x4102, 2), (0x4104, 1), (0x4106, 5)];
+    assert_eq!((p.worst.clone(), p.worst_cycles), (long.clone(), 9));
+    cpu.regs[5] = 0;
+    bus.irq = irq;
+    for _ in 0..4 {
+        step(&mut cpu, &mut bus);
+    }
+    assert_eq!(cpu.stats.isr[6].count, 2);
+    let p = cpu.isr_profile().unwrap();
+    assert_eq!(
+        (p.worst.clone(), p.worst_cycles),
+        (long, 9),
+        "kept the longer one"
+    );
+}
+
 #[test]
 fn low_power_mode_idles_until_an_interrupt() {
     // bis #0x18, sr (GIE | CPUOFF), encoded with an immediate.

@@ -9,7 +9,10 @@
 //! UART overrun, no reset, RAM <= 2 KB); the tighter targets (tick
 //! <= 2,560 cycles, RAM <= 1,536 B) are printed as met or OVER. `cargo xtask firmware budgets` (and `firmware ci`) runs it.
 //!
-//! `cargo run -p sledge-virtual --example board_budgets [ELF]`
+//! `cargo run -p sledge-virtual --example board_budgets [ELF] [--profile]`
+//! (`--profile`: also where the worst tick's cycles went, per function, and
+//! its instructions as `pc cycles` lines in `target/tick-profile.txt` for
+//! `llvm-addr2line -i`).
 
 use msp430_emu::f149::vector;
 use sledge_core::presets;
@@ -75,8 +78,11 @@ fn script() -> Vec<(u32, HostMessage)> {
 const PERIODS: u32 = 4_800;
 
 fn main() {
-    let elf = std::env::args()
-        .nth(1)
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let profile = args.iter().any(|a| a == "--profile");
+    let elf = args
+        .iter()
+        .find(|a| !a.starts_with("--"))
         .map(Into::into)
         .unwrap_or_else(default_image);
     let mut b = match BoardSim::new(SimConfig::default(), &elf) {
@@ -86,6 +92,9 @@ fn main() {
             std::process::exit(2);
         }
     };
+    if profile {
+        b.cpu_mut().profile_isr(vector::TIMERA0);
+    }
     let script = script();
     let mut next = 0;
     let mut seq = 0u16;
@@ -148,6 +157,9 @@ fn main() {
         r.cpu.sp_min,
         static_ram + stack
     );
+    if let Some(p) = b.cpu().isr_profile().filter(|_| profile) {
+        print_profile(image, p);
+    }
     let mut failed = Vec::new();
     // The tick's own cycles: the encoder and UART interrupts it lets in
     // are their own (listed above).
@@ -203,5 +215,42 @@ fn main() {
     if !failed.is_empty() {
         eprintln!("budgets exceeded: {}", failed.join("; "));
         std::process::exit(1);
+    }
+}
+
+/// Cycles of the worst tick per function (inlined code counts for the
+/// function it was inlined into), most first; the raw instructions go to
+/// `target/tick-profile.txt`.
+fn print_profile(image: &msp430_emu::Image, p: &msp430_emu::cpu::IsrProfile) {
+    let mut per_fn: Vec<(String, u64, u64)> = Vec::new();
+    for &(pc, c) in &p.worst {
+        let name = image.function_at(pc).unwrap_or("?").to_string();
+        match per_fn.iter_mut().find(|(n, _, _)| *n == name) {
+            Some(e) => {
+                e.1 += u64::from(c);
+                e.2 += 1;
+            }
+            None => per_fn.push((name, u64::from(c), 1)),
+        }
+    }
+    per_fn.sort_by_key(|e| std::cmp::Reverse(e.1));
+    println!(
+        "  worst tick: {} cycles in {} instructions (+6 entry), by function:",
+        p.worst_cycles,
+        p.worst.len()
+    );
+    for (name, cycles, n) in &per_fn {
+        println!("    {cycles:>6} cycles {n:>5} instructions  {name}");
+    }
+    let text: String = p
+        .worst
+        .iter()
+        .map(|(pc, c)| format!("0x{pc:04x} {c}\n"))
+        .collect();
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/tick-profile.txt");
+    match std::fs::write(&path, text) {
+        Ok(()) => println!("  instructions: {}", path.display()),
+        Err(e) => eprintln!("budgets: {}: {e}", path.display()),
     }
 }

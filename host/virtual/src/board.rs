@@ -167,6 +167,11 @@ impl BoardSim {
         &self.mcu.cpu
     }
 
+    /// The CPU, to switch on its profiler ([`Cpu::profile_isr`]).
+    pub fn cpu_mut(&mut self) -> &mut Cpu {
+        &mut self.mcu.cpu
+    }
+
     /// 4 ms periods run.
     pub fn periods(&self) -> u64 {
         self.chunks / u64::from(CHUNKS_PER_PERIOD)
