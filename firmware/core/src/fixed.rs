@@ -222,6 +222,97 @@ pub const fn clamp_sym_i32(x: i32, limit: i32) -> i32 {
     }
 }
 
+/// `acc + a[0]·b[0] + a[1]·b[1] + a[2]·b[2] + a[3]·b[3]` of signed 16×16
+/// products (host: widening casts). The caller guarantees that the sum and
+/// every partial sum fit `i32` (the observer's rows: [`crate::observer`]
+/// bounds its gains for that).
+#[cfg(not(target_arch = "msp430"))]
+#[inline(always)]
+pub fn dot4_plus(acc: i32, a: [i16; 4], b: [i16; 4]) -> i32 {
+    acc + mul_i16_i16(a[0], b[0])
+        + mul_i16_i16(a[1], b[1])
+        + mul_i16_i16(a[2], b[2])
+        + mul_i16_i16(a[3], b[3])
+}
+
+/// [`dot4_plus`] on the F1xx hardware multiplier: `acc` preset into
+/// RESHI:RESLO, four MACS (0x0136) / OP2 pairs accumulating into it, one
+/// read: ~55 cycles against ~110 for four [`mul_i16_i16`] and the 32-bit
+/// adds. Interrupts are masked around the whole sequence, as there.
+#[cfg(target_arch = "msp430")]
+#[inline(always)]
+pub fn dot4_plus(acc: i32, a: [i16; 4], b: [i16; 4]) -> i32 {
+    let mut lo = acc as u16;
+    let mut hi = (acc >> 16) as u16;
+    // SAFETY: MACS (0x0136), OP2 (0x0138), RESLO (0x013A), RESHI (0x013C)
+    // are the F1xx multiplier's registers; RESLO/RESHI are writable and
+    // are the accumulator MACS adds to (SLAU049 7.2). Interrupts masked and
+    // SR restored as in `mul_i16_i16`; absolute-mode accesses only.
+    unsafe {
+        core::arch::asm!(
+            "push r2",
+            "dint",
+            "nop",
+            "mov {lo}, &0x013a",
+            "mov {hi}, &0x013c",
+            "mov {a0}, &0x0136",
+            "mov {b0}, &0x0138",
+            "mov {a1}, &0x0136",
+            "mov {b1}, &0x0138",
+            "mov {a2}, &0x0136",
+            "mov {b2}, &0x0138",
+            "mov {a3}, &0x0136",
+            "mov {b3}, &0x0138",
+            "mov &0x013a, {lo}",
+            "mov &0x013c, {hi}",
+            "pop r2",
+            lo = inout(reg) lo,
+            hi = inout(reg) hi,
+            a0 = in(reg) a[0],
+            b0 = in(reg) b[0],
+            a1 = in(reg) a[1],
+            b1 = in(reg) b[1],
+            a2 = in(reg) a[2],
+            b2 = in(reg) b[2],
+            a3 = in(reg) a[3],
+            b3 = in(reg) b[3],
+        );
+    }
+    (((hi as u32) << 16) | lo as u32) as i32
+}
+
+/// `sat_i16(x >> 15)` (host: the shift and the clamp).
+#[cfg(not(target_arch = "msp430"))]
+#[inline(always)]
+pub fn sat_shr15(x: i32) -> i16 {
+    sat_i16(x >> 15)
+}
+
+/// `sat_i16(x >> 15)` on the MSP430: the range test on the high word and
+/// [`shr15_to_i16`], all 16-bit (LLVM turns the 32-bit `>> 15` and the
+/// 32-bit compares into shift chains).
+#[cfg(target_arch = "msp430")]
+#[inline(always)]
+pub fn sat_shr15(x: i32) -> i16 {
+    sat_shr15_16bit(x)
+}
+
+/// The MSP430 form of [`sat_shr15`], compiled on both sides so the host
+/// tests can compare it with the plain one: `x >> 15` overflows `i16`
+/// exactly when `x ≥ 2^30` (high word ≥ 0x4000) or `x < −2^30` (high word
+/// < −0x4000).
+#[inline(always)]
+pub fn sat_shr15_16bit(x: i32) -> i16 {
+    let hi = (x >> 16) as i16;
+    if hi >= 0x4000 {
+        i16::MAX
+    } else if hi < -0x4000 {
+        i16::MIN
+    } else {
+        shr15_to_i16(x)
+    }
+}
+
 /// `x << N`, saturated: exact for `x` in [−2^(31−N), 2^(31−N)), else
 /// `(i32::MAX >> N) << N` (= 2^31 − 2^N) or `i32::MIN`, with the sign of
 /// `x` (a plain `<<` would drop the high bits silently). The range test
@@ -355,6 +446,45 @@ mod tests {
         fn divide_matches_exact_division(num: u32, den in 1u16..) {
             let exact = (num / den as u32).min(u16::MAX as u32);
             proptest::prop_assert_eq!(div_u32_u16(num, den), exact);
+        }
+    }
+
+    #[test]
+    fn sat_shr15_at_the_edges() {
+        for x in [
+            0,
+            1,
+            -1,
+            (1 << 30) - 1,
+            1 << 30,
+            -(1 << 30),
+            -(1 << 30) - 1,
+            i32::MAX,
+            i32::MIN,
+            0x3FFF_8000,
+            -0x4000_0001,
+        ] {
+            assert_eq!(sat_shr15_16bit(x), sat_i16(x >> 15), "{x:#x}");
+            assert_eq!(sat_shr15(x), sat_i16(x >> 15), "{x:#x}");
+        }
+    }
+
+    #[test]
+    fn dot4_plus_by_hand() {
+        assert_eq!(
+            dot4_plus(1 << 14, [2, -3, 4, 5], [10, 20, -30, 40]),
+            16_384 + 20 - 60 - 120 + 200
+        );
+        assert_eq!(
+            dot4_plus(0, [i16::MIN, 0, 0, 0], [i16::MIN, 0, 0, 0]),
+            1 << 30
+        );
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn sat_shr15_matches_the_shift(x: i32) {
+            proptest::prop_assert_eq!(sat_shr15_16bit(x), sat_i16(x >> 15));
         }
     }
 

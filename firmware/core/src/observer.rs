@@ -6,7 +6,7 @@
 //! those units (computed by the compiler from `model`), L_current in Q12 mA
 //! per Q4 unit, L_speed in Q14.
 
-use crate::fixed::{const_i16, mul_i16_i16, sat_i16};
+use crate::fixed::{const_i16, dot4_plus, sat_shr15};
 use crate::io::CONTROL_PERIOD_US;
 use crate::model;
 
@@ -114,16 +114,16 @@ impl Observer {
     /// for any operands: [`Observer::new`] bounds the gains.
     pub fn update(&mut self, u_mv: i16, y_q4: i16) {
         let [p11, _, g1, p21, _, g2] = PHI_GAMMA_Q15;
-        let i_next = mul_i16_i16(p11, self.i_ma)
-            + mul_i16_i16(self.phi12_minus_l, self.v_q4)
-            + mul_i16_i16(g1, u_mv)
-            + mul_i16_i16(self.l_current_q15, y_q4);
-        let v_next = mul_i16_i16(p21, self.i_ma)
-            + mul_i16_i16(self.phi22_minus_l, self.v_q4)
-            + mul_i16_i16(g2, u_mv)
-            + mul_i16_i16(self.l_speed_q15, y_q4);
-        self.i_ma = sat_i16((i_next + (1 << 14)) >> 15);
-        self.v_q4 = sat_i16((v_next + (1 << 14)) >> 15);
+        let x = [self.i_ma, self.v_q4, u_mv, y_q4];
+        // Each row with its rounding half, on the multiplier's accumulator.
+        let i_next = dot4_plus(
+            1 << 14,
+            [p11, self.phi12_minus_l, g1, self.l_current_q15],
+            x,
+        );
+        let v_next = dot4_plus(1 << 14, [p21, self.phi22_minus_l, g2, self.l_speed_q15], x);
+        self.i_ma = sat_shr15(i_next);
+        self.v_q4 = sat_shr15(v_next);
     }
 }
 

@@ -89,6 +89,9 @@ pub struct Stats {
     pub sleep_cycles: u64,
     /// Lowest SP seen after an instruction (the stack's high-water mark).
     pub sp_min: u16,
+    /// The instruction after which SP was at its lowest (or the one an
+    /// interrupt entry interrupted).
+    pub sp_min_pc: u16,
     /// Longest time with GIE clear after interrupts were first enabled,
     /// cycles, and the PC of the instruction that opened that window.
     pub gie_off_max: u64,
@@ -102,6 +105,7 @@ impl Default for Stats {
             instructions: 0,
             sleep_cycles: 0,
             sp_min: u16::MAX,
+            sp_min_pc: 0,
             gie_off_max: 0,
             gie_off_max_pc: 0,
             isr: [IsrStats::default(); 16],
@@ -316,6 +320,7 @@ impl Cpu {
     fn after_instruction(&mut self, pc: u16) {
         if self.regs[SP] < self.stats.sp_min {
             self.stats.sp_min = self.regs[SP];
+            self.stats.sp_min_pc = pc;
         }
         self.track_gie(pc);
     }

@@ -153,8 +153,10 @@ fn main() {
         .map_or(0, |e| u64::from(e.saturating_sub(RAM_START)));
     let stack = u64::from(RAM_END.saturating_sub(r.cpu.sp_min));
     println!(
-        "  RAM: {static_ram} B static + {stack} B stack (deepest SP 0x{:04x}) = {} B of {RAM_BYTES}",
+        "  RAM: {static_ram} B static + {stack} B stack (deepest SP 0x{:04x} at 0x{:04x}, {}) = {} B of {RAM_BYTES}",
         r.cpu.sp_min,
+        r.cpu.sp_min_pc,
+        image.function_at(r.cpu.sp_min_pc).unwrap_or("?"),
         static_ram + stack
     );
     if let Some(p) = b.cpu().isr_profile().filter(|_| profile) {

@@ -37,11 +37,34 @@ const MA_PER_SUM_Q16: u16 = 3014;
 /// Armature current, mA, signed by the drive direction (the LMD18200 sense
 /// output is unsigned).
 pub(super) fn current_ma() -> i16 {
-    let mut sum: u16 = 0;
-    for i in 0..ADC_SLOTS {
-        // SAFETY: ADC12MEM0..15 are consecutive words; 16 × 4095 < 2^16.
-        sum = sum.wrapping_add(unsafe { r16(ADC12MEM0 + 2 * i) } & 0x0FFF);
+    let sum: u16;
+    // SAFETY: ADC12MEM0..15 (0x0140..0x015E, `ADC12MEM0` + 2·i) are
+    // readable words; their bits 15-12 are always 0 (SLAU049, ADC12MEMx), so
+    // 16 × 4095 < 2^16 needs no mask. One `add &MEMi` per slot (3 cycles;
+    // the indexed loop with the mask took ~9 per slot).
+    unsafe {
+        core::arch::asm!(
+            "mov &0x0140, {sum}",
+            "add &0x0142, {sum}",
+            "add &0x0144, {sum}",
+            "add &0x0146, {sum}",
+            "add &0x0148, {sum}",
+            "add &0x014a, {sum}",
+            "add &0x014c, {sum}",
+            "add &0x014e, {sum}",
+            "add &0x0150, {sum}",
+            "add &0x0152, {sum}",
+            "add &0x0154, {sum}",
+            "add &0x0156, {sum}",
+            "add &0x0158, {sum}",
+            "add &0x015a, {sum}",
+            "add &0x015c, {sum}",
+            "add &0x015e, {sum}",
+            sum = out(reg) sum,
+            options(nostack),
+        );
     }
+    const _: () = assert!(ADC12MEM0 == 0x0140 && ADC_SLOTS == 16);
     let ma = mul_u16_hi(sum, MA_PER_SUM_Q16) as i16;
     if DRIVE_FORWARD.with(|f| *f) {
         ma
