@@ -28,7 +28,11 @@ fn signal(pid: u32, sig: nix::sys::signal::Signal) {
 }
 
 fn bench_run(port: &str, out: &Path, sequence: &str) -> Command {
-    bench_on_port(&["run", sequence, "--controller", "sf", "--json"], port, out)
+    bench_on_port(
+        &["run", sequence, "--controller", "sf", "--json"],
+        port,
+        out,
+    )
 }
 
 fn decode_tx(rec: &Recording) -> Vec<String> {

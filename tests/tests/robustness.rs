@@ -304,9 +304,13 @@ fn the_daemon_records_continuously_and_runs_requests() {
 fn a_board_reset_mid_run_is_detected_recorded_and_an_error() {
     let mut dev = VirtualDevice::start("4", &[]);
     let out_dir = tempfile::tempdir().unwrap();
-    let child = bench_on_port(&["run", "slow-travel", "--json"], &dev.port(), out_dir.path())
-        .spawn()
-        .unwrap();
+    let child = bench_on_port(
+        &["run", "slow-travel", "--json"],
+        &dev.port(),
+        out_dir.path(),
+    )
+    .spawn()
+    .unwrap();
     // After homing (~0.9 s at 4x), in the first slow move.
     std::thread::sleep(Duration::from_millis(2_000));
     dev.hook("reset");

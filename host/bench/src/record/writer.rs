@@ -801,7 +801,8 @@ impl WriterState {
             .json(&self.ch.telemetry, seq, t, host_time_ns, &m)?;
         let state = sch::StateMsg::new(tm, ts);
         if !self.last_state.as_ref().is_some_and(|s| s.same_as(&state)) {
-            self.out.json(&self.ch.state, seq, t, host_time_ns, &state)?;
+            self.out
+                .json(&self.ch.state, seq, t, host_time_ns, &state)?;
             self.last_state = Some(state);
         }
         if self.telemetry_seen.is_multiple_of(ENVELOPE_EVERY) {
