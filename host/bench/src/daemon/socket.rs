@@ -70,6 +70,19 @@ pub fn private_dir() -> PathBuf {
     std::env::temp_dir().join(format!("sledge-bench-{}", my_uid()))
 }
 
+/// `path` (whose metadata is `m`) belongs to this user.
+fn check_owner(path: &Path, m: &fs::Metadata) -> Result<(), SocketError> {
+    let me = my_uid();
+    if m.uid() != me {
+        return Err(SocketError::NotOwned {
+            path: path.to_path_buf(),
+            owner: m.uid(),
+            me,
+        });
+    }
+    Ok(())
+}
+
 /// A directory fit to hold the socket: a real directory (not a symlink),
 /// owned by this user, writable by nobody else.
 fn check_dir(dir: &Path) -> Result<(), SocketError> {
@@ -79,14 +92,7 @@ fn check_dir(dir: &Path) -> Result<(), SocketError> {
             path: dir.to_path_buf(),
         });
     }
-    let me = my_uid();
-    if m.uid() != me {
-        return Err(SocketError::NotOwned {
-            path: dir.to_path_buf(),
-            owner: m.uid(),
-            me,
-        });
-    }
+    check_owner(dir, &m)?;
     let mode = m.mode() & 0o7777;
     if mode & 0o022 != 0 {
         return Err(SocketError::OpenDirectory {
@@ -123,14 +129,7 @@ pub async fn prepare_bind(path: &Path) -> Result<bool, SocketError> {
                     path: path.to_path_buf(),
                 });
             }
-            let me = my_uid();
-            if m.uid() != me {
-                return Err(SocketError::NotOwned {
-                    path: path.to_path_buf(),
-                    owner: m.uid(),
-                    me,
-                });
-            }
+            check_owner(path, &m)?;
             if UnixStream::connect(path).await.is_ok() {
                 return Ok(true);
             }
@@ -165,14 +164,7 @@ pub fn check_socket_file(path: &Path) -> Result<bool, SocketError> {
         }
         Err(e) => Err(io_err(path)(e)),
         Ok(m) => {
-            let me = my_uid();
-            if m.uid() != me {
-                return Err(SocketError::NotOwned {
-                    path: path.to_path_buf(),
-                    owner: m.uid(),
-                    me,
-                });
-            }
+            check_owner(path, &m)?;
             if !m.file_type().is_socket() {
                 return Err(SocketError::NotASocket {
                     path: path.to_path_buf(),
