@@ -168,6 +168,14 @@ fn run_accumulator(
     (out, acc.stats())
 }
 
+/// Sequence numbers of the frames that decoded.
+fn ok_seqs(out: &[Result<Frame<DeviceMessage>, FrameError>]) -> Vec<u16> {
+    out.iter()
+        .filter_map(|r| r.as_ref().ok())
+        .map(|f| f.header.seq)
+        .collect()
+}
+
 #[test]
 fn damaged_streams_recover_every_intact_frame() {
     let mut total_damaged = 0usize;
@@ -201,11 +209,7 @@ fn every_single_bit_flip_of_a_frame_is_an_error() {
             let mut bytes = damage(&w, &[Damage::Flip(i, bit)]);
             bytes.extend(&next);
             let (out, _) = run_accumulator(&bytes);
-            let oks: Vec<u16> = out
-                .iter()
-                .filter_map(|r| r.ok())
-                .map(|f| f.header.seq)
-                .collect();
+            let oks = ok_seqs(&out);
             if i == w.len() - 1 {
                 // Flipped delimiter: both frames merge into one bad frame.
                 assert_eq!(oks, Vec::<u16>::new(), "bit {bit}");
@@ -230,11 +234,7 @@ fn every_single_dropped_byte_is_an_error() {
         let mut bytes = damage(&w, &[Damage::Drop(i)]);
         bytes.extend(&next);
         let (out, _) = run_accumulator(&bytes);
-        let oks: Vec<u16> = out
-            .iter()
-            .filter_map(|r| r.ok())
-            .map(|f| f.header.seq)
-            .collect();
+        let oks = ok_seqs(&out);
         if i == w.len() - 1 {
             // Dropped delimiter: the two frames merge into one bad frame.
             assert_eq!(oks, Vec::<u16>::new());
@@ -252,12 +252,8 @@ fn receiver_joining_mid_frame_resyncs_at_the_next_delimiter() {
     for cut in 1..stream.spans[2].end {
         let (out, _) = run_accumulator(&stream.bytes[cut..]);
         let first_whole = stream.spans.iter().position(|s| s.start >= cut).unwrap();
-        let oks: Vec<usize> = out
-            .iter()
-            .filter_map(|r| r.ok())
-            .map(|f| f.header.seq as usize)
-            .collect();
-        assert_eq!(oks, (first_whole..10).collect::<Vec<_>>(), "cut {cut}");
+        let oks = ok_seqs(&out);
+        assert_eq!(oks, (first_whole as u16..10).collect::<Vec<_>>(), "cut {cut}");
         // The tail of a cut frame is an error (or nothing, when the cut
         // left only its delimiter).
         assert!(out.len() - oks.len() <= 1, "cut {cut}");
@@ -277,12 +273,7 @@ fn garbage_between_frames_costs_no_intact_frame() {
         bytes.extend(&stream.bytes[span.clone()]);
     }
     let (out, stats) = run_accumulator(&bytes);
-    let oks: Vec<usize> = out
-        .iter()
-        .filter_map(|r| r.ok())
-        .map(|f| f.header.seq as usize)
-        .collect();
-    assert_eq!(oks, (0..30).collect::<Vec<_>>());
+    assert_eq!(ok_seqs(&out), (0..30).collect::<Vec<_>>());
     for (seq, frame) in out.iter().filter_map(|r| r.ok()).enumerate() {
         assert_eq!(frame.message, stream.messages[seq]);
     }
