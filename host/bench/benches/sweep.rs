@@ -8,7 +8,8 @@
 //! simulated seconds per wall second (all cores) and per CPU second, runs
 //! per second, the wall time a 10,000-run sweep would take at that rate,
 //! and how many verdicts the two integrators agree on.
-//! `SWEEP_BENCH_RUNS=N` sets the runs per integrator (default 1,000).
+//! `SWEEP_BENCH_RUNS=N` sets the runs per integrator (default 1,000);
+//! `SWEEP_BENCH_ONLY=fixed|exact` runs one integrator only (profiling).
 
 use sledge_bench::campaign::Campaign;
 use sledge_bench::sweep::{run_sweep, SweepOptions, SweepResult};
@@ -43,13 +44,33 @@ fn run(runs: usize, integrator: u8) -> SweepResult {
     run_sweep(&c, &opts, |_, _| {}).expect("thread pool")
 }
 
+/// FNV-1a over every run's outcome and measurements: an optimisation that
+/// must not change results keeps it.
+fn digest(r: &SweepResult) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for run in &r.runs {
+        let text = format!("{:?}{:?}{:?}", run.outcome, run.measurements, run.sim_s);
+        for b in text.bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
+}
+
 fn main() {
     let runs: usize = std::env::var("SWEEP_BENCH_RUNS")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(1_000);
+    let only = std::env::var("SWEEP_BENCH_ONLY").ok();
     let mut results = Vec::new();
-    for (name, kind) in [("fixed-step (50 µs)", 0u8), ("exact (events, ≤ 1 ms)", 1)] {
+    for (name, key, kind) in [
+        ("fixed-step (50 µs)", "fixed", 0u8),
+        ("exact (events, ≤ 1 ms)", "exact", 1),
+    ] {
+        if only.as_deref().is_some_and(|o| o != key) {
+            continue;
+        }
         let r = run(runs, kind);
         let t = r.throughput;
         let per_run_wall = t.wall_s / t.runs.max(1) as f64;
@@ -66,9 +87,13 @@ fn main() {
             per_run_wall * 10_000.0,
             t.threads
         );
+        println!(
+            "  digest of every run's outcome and measurements: {:016x} (same code, same digest)",
+            digest(&r)
+        );
         results.push(r);
     }
-    let (a, b) = (&results[0], &results[1]);
+    let [a, b] = &results[..] else { return };
     let same = a
         .runs
         .iter()

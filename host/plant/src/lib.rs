@@ -179,15 +179,21 @@ impl FrictionMap {
             })
             .collect();
         let n = ((x1 - x0) / Self::DX_M).ceil() as usize + 2;
-        let table_n = (0..n)
-            .map(|k| {
+        // Bump by bump, only where its Gaussian is not exactly zero: the
+        // same sums bit for bit as over the whole track (a +0.0 term changes
+        // nothing), at a fraction of the `exp` calls (they were a sixth of
+        // a sweep run's CPU time, most of it in exp's underflow path).
+        let mut table_n = vec![0.0; n];
+        for &(c, a, s) in &bumps {
+            // exp(-z) is exactly +0.0 for z > 745.2 (below the smallest subnormal).
+            let reach = (2.0 * 746.0 * s * s).sqrt() + 2.0 * Self::DX_M;
+            let k0 = ((c - reach - x0) / Self::DX_M).floor().max(0.0) as usize;
+            let k1 = (((c + reach - x0) / Self::DX_M).ceil().max(0.0) as usize).min(n);
+            for (k, t) in table_n.iter_mut().enumerate().take(k1).skip(k0) {
                 let x = x0 + k as f64 * Self::DX_M;
-                bumps
-                    .iter()
-                    .map(|&(c, a, s)| a * (-(x - c) * (x - c) / (2.0 * s * s)).exp())
-                    .sum()
-            })
-            .collect();
+                *t += a * (-(x - c) * (x - c) / (2.0 * s * s)).exp();
+            }
+        }
         Self {
             x0_m: x0,
             inv_dx: 1.0 / Self::DX_M,
@@ -204,6 +210,61 @@ impl FrictionMap {
         let k = (f as usize).min(last.saturating_sub(1));
         let t = f - k as f64;
         self.table_n[k] * (1.0 - t) + self.table_n[(k + 1).min(last)] * t
+    }
+}
+
+/// An integration segment from `(t0, x0)` to `(t1, x1)` that crossed the
+/// encoder's cell boundaries from cell `c0` into cell `c1`.
+#[derive(Debug, Clone, Copy)]
+struct EdgeSpan {
+    x0: f64,
+    x1: f64,
+    t0: f64,
+    t1: f64,
+    /// Hermite tangents `(h·v0, h·v1)`, m, or `None` for a straight line.
+    hermite: Option<(f64, f64)>,
+    c0: i64,
+    c1: i64,
+}
+
+impl EdgeSpan {
+    /// Capture time of the `j`-th edge from the end (0 = last), µs: whole
+    /// µs, truncated, as the 1 MHz capture timer counts.
+    fn edge_time_us(&self, j: i64, offset_m: f64, mpc_m: f64) -> u64 {
+        let (x0, x1, t0, t1) = (self.x0, self.x1, self.t0, self.t1);
+        let k = if self.c1 > self.c0 {
+            self.c1 - j
+        } else {
+            self.c1 + 1 + j
+        };
+        let b = offset_m + k as f64 * mpc_m;
+        let mut f = ((b - x0) / (x1 - x0)).clamp(0.0, 1.0);
+        if let Some((m0, m1)) = self.hermite {
+            // Newton on p(f) = b from the linear guess; p is monotone
+            // (no speed reversal inside an exact segment). It converges
+            // quadratically: stop once a step moves the edge by less than
+            // a picosecond per ms of segment (the timer counts µs).
+            for _ in 0..4 {
+                let (f2, f3) = (f * f, f * f * f);
+                let p = (2.0 * f3 - 3.0 * f2 + 1.0) * x0
+                    + (f3 - 2.0 * f2 + f) * m0
+                    + (-2.0 * f3 + 3.0 * f2) * x1
+                    + (f3 - f2) * m1;
+                let dp = (6.0 * f2 - 6.0 * f) * (x0 - x1)
+                    + (3.0 * f2 - 4.0 * f + 1.0) * m0
+                    + (3.0 * f2 - 2.0 * f) * m1;
+                if dp == 0.0 {
+                    break;
+                }
+                let step = (p - b) / dp;
+                f = (f - step).clamp(0.0, 1.0);
+                if step.abs() < 1e-9 {
+                    break;
+                }
+            }
+        }
+        // Truncation is the capture timer's floor (time is positive).
+        (t0 + f * (t1 - t0)) as u64
     }
 }
 
@@ -244,8 +305,11 @@ pub struct Plant {
     cell_lo_m: f64,
     cell_hi_m: f64,
     count: i64,
+    /// Capture times of the last two edges, µs, up to `edge_span`.
     last_edge_us: Option<u64>,
     prev_edge_us: Option<u64>,
+    /// The newest integration segment that crossed edges, not yet timed.
+    edge_span: Option<EdgeSpan>,
 
     noise: Option<Normal<f64>>,
     rng: Pcg64,
@@ -318,6 +382,7 @@ impl Plant {
             count: 0,
             last_edge_us: None,
             prev_edge_us: None,
+            edge_span: None,
             noise,
             rng,
             p: params,
@@ -787,6 +852,11 @@ impl Plant {
     /// through `(x0, v0)` and `(x1, v1)` (error O(h⁴), a fraction of a µs
     /// over 1 ms), where linear interpolation would be off by up to
     /// a·h²/(8v): hundreds of µs for a sledge accelerating from rest.
+    ///
+    /// Only the last two edges before a sample reach the board, so the
+    /// times are worked out when [`Plant::sample`] asks ([`EdgeSpan`]), not
+    /// for every segment the period is integrated in: the same numbers,
+    /// computed once or twice per period instead of for every segment.
     fn edges_at(&mut self, x0: f64, x1: f64, t0: f64, t1: f64, speeds: Option<(f64, f64)>) {
         if x1 >= self.cell_lo_m && x1 < self.cell_hi_m {
             return;
@@ -796,49 +866,42 @@ impl Plant {
         if c1 == c0 || x1 == x0 {
             return;
         }
-        let n = (c1 - c0).abs();
-        let (offset, mpc) = (self.enc_offset_m, self.mpc_m);
-        let boundary = |k: i64| offset + k as f64 * mpc;
-        // Boundary index of the j-th edge from the end (0 = last).
-        let edge_k = |j: i64| if c1 > c0 { c1 - j } else { c1 + 1 + j };
-        let hermite = speeds.map(|(v0, v1)| ((t1 - t0) * 1e-6 * v0, (t1 - t0) * 1e-6 * v1));
-        let time_of = |k: i64| {
-            let b = boundary(k);
-            let mut f = ((b - x0) / (x1 - x0)).clamp(0.0, 1.0);
-            if let Some((m0, m1)) = hermite {
-                // Newton on p(f) = b from the linear guess; p is monotone
-                // (no speed reversal inside an exact segment).
-                for _ in 0..4 {
-                    let (f2, f3) = (f * f, f * f * f);
-                    let p = (2.0 * f3 - 3.0 * f2 + 1.0) * x0
-                        + (f3 - 2.0 * f2 + f) * m0
-                        + (-2.0 * f3 + 3.0 * f2) * x1
-                        + (f3 - f2) * m1;
-                    let dp = (6.0 * f2 - 6.0 * f) * (x0 - x1)
-                        + (3.0 * f2 - 4.0 * f + 1.0) * m0
-                        + (3.0 * f2 - 2.0 * f) * m1;
-                    if dp == 0.0 {
-                        break;
-                    }
-                    f = (f - (p - b) / dp).clamp(0.0, 1.0);
-                }
-            }
-            // Truncation is the capture timer's floor (time is positive).
-            (t0 + f * (t1 - t0)) as u64
-        };
         self.set_cell(c1);
         if self.encoder_dead {
             return;
         }
         self.count += c1 - c0;
-        let last = time_of(edge_k(0));
-        let prev = if n >= 2 {
-            Some(time_of(edge_k(1)))
-        } else {
-            self.last_edge_us
+        let span = EdgeSpan {
+            x0,
+            x1,
+            t0,
+            t1,
+            hermite: speeds.map(|(v0, v1)| ((t1 - t0) * 1e-6 * v0, (t1 - t0) * 1e-6 * v1)),
+            c0,
+            c1,
         };
-        self.prev_edge_us = prev;
-        self.last_edge_us = Some(last);
+        if (c1 - c0).abs() < 2 {
+            // One edge: the one before it is the last edge so far.
+            if let Some(old) = self.edge_span.take() {
+                self.last_edge_us = Some(old.edge_time_us(0, self.enc_offset_m, self.mpc_m));
+            }
+        }
+        self.edge_span = Some(span);
+    }
+
+    /// Times the last two encoder edges of the newest span (see
+    /// [`Plant::edges_at`]).
+    fn resolve_edges(&mut self) {
+        if let Some(s) = self.edge_span.take() {
+            let (offset, mpc) = (self.enc_offset_m, self.mpc_m);
+            let last = s.edge_time_us(0, offset, mpc);
+            if (s.c1 - s.c0).abs() >= 2 {
+                self.prev_edge_us = Some(s.edge_time_us(1, offset, mpc));
+            } else {
+                self.prev_edge_us = self.last_edge_us;
+            }
+            self.last_edge_us = Some(last);
+        }
     }
 
     fn end_stop(&self) -> Option<EndStop> {
@@ -853,6 +916,7 @@ impl Plant {
 
     /// What the board's sensors read now (advances the noise generator).
     pub fn sample(&mut self) -> SensorInputs {
+        self.resolve_edges();
         let sat = |d: u64| u16::try_from(d).unwrap_or(u16::MAX);
         let edge_interval_us = match (self.prev_edge_us, self.last_edge_us) {
             (Some(p), Some(l)) => sat(l.saturating_sub(p)),
@@ -966,12 +1030,51 @@ impl Plant {
         self.count = 0;
         self.last_edge_us = None;
         self.prev_edge_us = None;
+        self.edge_span = None;
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The friction table built bump by bump over each bump's reach is the
+    /// whole-track sum of every bump, bit for bit.
+    #[test]
+    fn friction_map_equals_the_sum_over_every_bump() {
+        use rand::Rng;
+        for (seed, width_max_m) in [(1u64, 5e-3), (2, 1.2e-3), (3, 40e-3), (4, 0.3)] {
+            let p = PlantParams {
+                irregularity_count: 12,
+                irregularity_width_max_m: width_max_m,
+                ..PlantParams::default()
+            };
+            let mut rng = Pcg64::seed_from_u64(seed);
+            let map = FrictionMap::new(&p, &mut rng.clone());
+            // The reference: the same draws, every bump at every point.
+            let (x0, x1) = (p.lower_stop_m(), p.upper_stop_m());
+            let (w_lo, w_hi) = (p.irregularity_width_min_m, p.irregularity_width_max_m);
+            let bumps: Vec<(f64, f64, f64)> = (0..p.irregularity_count)
+                .map(|_| {
+                    let c = rng.gen_range(x0..=x1);
+                    let a = p.irregularity_max_n * rng.gen_range(0.2..=1.0);
+                    (c, a, rng.gen_range(w_lo..w_hi))
+                })
+                .collect();
+            assert!(map.table_n.len() > 2_000);
+            let mut nonzero = 0;
+            for (k, &t) in map.table_n.iter().enumerate() {
+                let x = x0 + k as f64 * FrictionMap::DX_M;
+                let full: f64 = bumps
+                    .iter()
+                    .map(|&(c, a, s)| a * (-(x - c) * (x - c) / (2.0 * s * s)).exp())
+                    .sum();
+                assert_eq!(t.to_bits(), full.to_bits(), "seed {seed}, point {k}");
+                nonzero += usize::from(t != 0.0);
+            }
+            assert!(nonzero > 0);
+        }
+    }
 
     /// The fast path must be an optimisation only: the general path on the
     /// same run gives the same state, bit for bit.
