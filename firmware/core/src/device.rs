@@ -1004,6 +1004,20 @@ impl Device {
     /// partial frame a reboot left on the line, so the boot `Hello` arrives
     /// whole. Every receiver ignores the empty frame.
     pub fn poll_transmit(&mut self, out: &mut [u8]) -> Option<usize> {
+        self.poll_transmit_seen(out, |_| {})
+    }
+
+    /// [`Device::poll_transmit`], also handing the message it encoded to
+    /// `seen` (not called for the boot delimiter): an in-process host
+    /// (the sweeps' lock step) takes the frame as a value instead of
+    /// decoding the bytes it just encoded. The firmware calls
+    /// `poll_transmit`, whose empty `seen` compiles away.
+    #[inline(always)]
+    pub fn poll_transmit_seen(
+        &mut self,
+        out: &mut [u8],
+        seen: impl FnOnce(&DeviceMessage),
+    ) -> Option<usize> {
         self.flush_raised();
         if self.boot_delimiter && !(self.tx.is_empty() && self.telemetry_q.is_empty()) {
             let first = out.first_mut()?;
@@ -1019,6 +1033,7 @@ impl Device {
             match encode(self.tx_seq, &msg, out) {
                 Ok(n) => {
                     self.tx_seq = self.tx_seq.wrapping_add(1);
+                    seen(&msg);
                     return Some(n);
                 }
                 Err(_) => {
@@ -1028,9 +1043,11 @@ impl Device {
             }
         }
         if let Some(t) = self.telemetry_q.pop() {
-            match encode(self.tx_seq, &DeviceMessage::Telemetry(t.telemetry()), out) {
+            let msg = DeviceMessage::Telemetry(t.telemetry());
+            match encode(self.tx_seq, &msg, out) {
                 Ok(n) => {
                     self.tx_seq = self.tx_seq.wrapping_add(1);
+                    seen(&msg);
                     return Some(n);
                 }
                 Err(_) => {

@@ -165,6 +165,21 @@ struct UartTx {
     bytes_per_period: Option<f64>,
     budget: f64,
     pending: std::collections::VecDeque<u8>,
+    /// Frames as values ([`Simulation::set_frame_values`]): what is on the
+    /// line, in order, as byte counts still to send and what they are.
+    line: std::collections::VecDeque<(usize, OnLine)>,
+}
+
+/// What a run of bytes on the line is, in values mode.
+#[derive(Debug, Clone, Copy)]
+enum OnLine {
+    /// A frame: the host has this message once its last byte is out
+    /// (`None`: the boot delimiter, a lone 0x00).
+    Frame(Option<DeviceMessage>),
+    /// Injected garbage: whether it holds a 0x00 (which ends whatever
+    /// junk came before) and whether bytes follow its last 0x00 (glued to
+    /// the next frame, which the host's decoder then drops).
+    Garbage { zero: bool, tail: bool },
 }
 
 /// What the plant really did when the board sampled it for one tick
@@ -200,6 +215,17 @@ pub struct Simulation {
     truth_frames: bool,
     /// Truth frames waiting for a frame boundary on the line.
     truth_out: Vec<u8>,
+    /// Frames as values, not bytes ([`Simulation::set_frame_values`]).
+    frame_values: bool,
+    /// Messages whose last byte has left the UART (values mode).
+    delivered: Vec<DeviceMessage>,
+    /// Truth frames waiting for a frame boundary (values mode).
+    truth_values: Vec<DeviceMessage>,
+    /// Bytes of truth frames waiting (values mode; the same bound as `truth_out`).
+    truth_values_len: usize,
+    /// Garbage ended mid-frame: the host decodes the next frame glued to
+    /// it and drops it (values mode; what the byte stream would do).
+    garbled: bool,
 }
 
 impl Simulation {
@@ -221,6 +247,7 @@ impl Simulation {
                 bytes_per_period,
                 budget: 0.0,
                 pending: Default::default(),
+                line: Default::default(),
             },
             out: Vec::new(),
             frame_buf: [0; MAX_FRAME_LEN],
@@ -230,6 +257,11 @@ impl Simulation {
             truth: None,
             truth_frames: false,
             truth_out: Vec::new(),
+            frame_values: false,
+            delivered: Vec::new(),
+            truth_values: Vec::new(),
+            truth_values_len: 0,
+            garbled: false,
             encoder_view: config
                 .encoder_study
                 .then(|| EncoderView::new(config.plant.encoder_counts_per_rev))
@@ -292,7 +324,12 @@ impl Simulation {
         let mut buf = [0u8; MAX_FRAME_LEN];
         if let Ok(n) = encode(0, &msg, &mut buf) {
             // A host that stopped reading must not grow this without bound.
-            if self.truth_out.len() < 64 * MAX_FRAME_LEN {
+            if self.frame_values {
+                if self.truth_values_len < 64 * MAX_FRAME_LEN {
+                    self.truth_values.push(msg);
+                    self.truth_values_len += n;
+                }
+            } else if self.truth_out.len() < 64 * MAX_FRAME_LEN {
                 self.truth_out.extend_from_slice(&buf[..n]);
             }
         }
@@ -301,9 +338,57 @@ impl Simulation {
     /// Truth frames go out between the device's frames, never inside one,
     /// and outside its UART budget: the board's own timing is unchanged.
     fn flush_truth(&mut self) {
+        if self.frame_values {
+            if !self.truth_values.is_empty() && self.uart.line.is_empty() {
+                self.truth_values_len = 0;
+                for m in std::mem::take(&mut self.truth_values) {
+                    self.deliver(m);
+                }
+            }
+            return;
+        }
         if !self.truth_out.is_empty() && self.uart.pending.is_empty() {
             self.out.append(&mut self.truth_out);
         }
+    }
+
+    /// Hands the device's frames to the host as values instead of bytes
+    /// ([`Simulation::take_values_into`]), with the same UART timing: a
+    /// message arrives in the period its last byte leaves the line, as the
+    /// host's decoder would have it. Saves encoding's inverse (COBS, CRC,
+    /// postcard) per frame for in-process hosts such as the sweeps' lock
+    /// step; the device still encodes every frame (its length is the
+    /// line time). Switch it before the first period.
+    pub fn set_frame_values(&mut self, on: bool) {
+        self.frame_values = on;
+    }
+
+    /// Messages that arrived since the last call (values mode), appended.
+    pub fn take_values_into(&mut self, into: &mut Vec<DeviceMessage>) {
+        into.append(&mut self.delivered);
+    }
+
+    /// A whole frame reached the host (values mode).
+    fn deliver(&mut self, m: DeviceMessage) {
+        if std::mem::take(&mut self.garbled) {
+            return;
+        }
+        self.delivered.push(m);
+    }
+
+    /// The last byte of the line's head left (values mode).
+    fn line_head_done(&mut self) {
+        match self.uart.line.pop_front() {
+            Some((_, OnLine::Frame(Some(m)))) => self.deliver(m),
+            // The delimiter ends any junk before it.
+            Some((_, OnLine::Frame(None))) => self.garbled = false,
+            Some((_, OnLine::Garbage { zero, tail })) => self.garbage_done(zero, tail),
+            None => {}
+        }
+    }
+
+    fn garbage_done(&mut self, zero: bool, tail: bool) {
+        self.garbled = if zero { tail } else { self.garbled || tail };
     }
 
     /// Starts (or stops) keeping the plant's ground truth of every period.
@@ -361,6 +446,16 @@ impl Simulation {
     /// handshake's `Ack` and `Hello`, while the clock holds). The line is
     /// idle afterwards, as it would be after a pause of the right length.
     pub fn transmit_now(&mut self) {
+        if self.frame_values {
+            while !self.uart.line.is_empty() {
+                self.line_head_done();
+            }
+            while let Some((_, m)) = self.poll_value() {
+                self.line_head_done_for(m);
+            }
+            self.uart.budget = 0.0;
+            return;
+        }
         self.out.extend(self.uart.pending.drain(..));
         while let Some(n) = self.device.poll_transmit(&mut self.frame_buf) {
             self.out.extend_from_slice(&self.frame_buf[..n]);
@@ -390,6 +485,22 @@ impl Simulation {
     /// being sent (a glitching cable).
     pub fn inject_garbage(&mut self, n: usize) {
         let bytes: Vec<u8> = (0..n).map(|_| self.garbage_rng.gen()).collect();
+        if self.frame_values {
+            if bytes.is_empty() {
+                return;
+            }
+            let zero = bytes.contains(&0);
+            let tail = bytes.last() != Some(&0);
+            match self.uart.bytes_per_period {
+                // After the frame being sent, as in the byte stream.
+                Some(_) => self
+                    .uart
+                    .line
+                    .push_back((bytes.len(), OnLine::Garbage { zero, tail })),
+                None => self.garbage_done(zero, tail),
+            }
+            return;
+        }
         match self.uart.bytes_per_period {
             Some(_) => self.uart.pending.extend(bytes),
             None => self.out.extend(bytes),
@@ -450,7 +561,65 @@ impl Simulation {
         }
     }
 
+    /// The device's next frame as its length and what it is (values mode).
+    fn poll_value(&mut self) -> Option<(usize, OnLine)> {
+        let mut msg = None;
+        let n = self
+            .device
+            .poll_transmit_seen(&mut self.frame_buf, |m| msg = Some(*m))?;
+        Some((n, OnLine::Frame(msg)))
+    }
+
+    /// A frame that went out whole at once (values mode).
+    fn line_head_done_for(&mut self, what: OnLine) {
+        self.uart.line.push_front((0, what));
+        self.line_head_done();
+    }
+
+    /// [`Simulation::transmit`] with frames as values: the same budget and
+    /// byte counts, no bytes.
+    fn transmit_values(&mut self) {
+        let Some(bpp) = self.uart.bytes_per_period else {
+            while !self.uart.line.is_empty() {
+                self.line_head_done();
+            }
+            while let Some((_, what)) = self.poll_value() {
+                self.line_head_done_for(what);
+            }
+            return;
+        };
+        self.uart.budget += bpp;
+        loop {
+            if self.uart.line.is_empty() {
+                match self.poll_value() {
+                    Some(entry) => self.uart.line.push_back(entry),
+                    None => {
+                        // An idle line does not save up time.
+                        self.uart.budget = self.uart.budget.min(1.0);
+                        return;
+                    }
+                }
+            }
+            let Some(head) = self.uart.line.front_mut() else {
+                return;
+            };
+            let k = (self.uart.budget.floor() as usize).min(head.0);
+            if k == 0 {
+                return;
+            }
+            head.0 -= k;
+            self.uart.budget -= k as f64;
+            if head.0 == 0 {
+                self.line_head_done();
+            }
+        }
+    }
+
     fn transmit(&mut self) {
+        if self.frame_values {
+            self.transmit_values();
+            return;
+        }
         let Some(bpp) = self.uart.bytes_per_period else {
             while let Some(n) = self.device.poll_transmit(&mut self.frame_buf) {
                 self.out.extend_from_slice(&self.frame_buf[..n]);

@@ -250,3 +250,72 @@ fn encoder_resolution_study_moves_core_and_plant_together_mismatch_does_not() {
     let x = move_to_slot_6(mismatch);
     assert!(x >= slot6 + 3e-3 - 1e-9, "mismatch ended at {x}");
 }
+
+/// Frames handed over as values (`set_frame_values`, the sweeps' lock
+/// step) arrive in the same period and order as the byte stream decodes
+/// to, whatever happens on the line: a slow line that queues, injected
+/// garbage with and without 0x00 bytes (which garbles the next frame),
+/// truth frames between the device's frames, a reboot, and the
+/// handshake's `transmit_now`.
+#[test]
+fn frames_as_values_arrive_as_the_byte_stream_decodes() {
+    for baud in [Some(115_200), Some(9_600), None] {
+        let config = SimConfig {
+            baud,
+            ..SimConfig::default()
+        };
+        let mut bytes = Simulation::new(config.clone());
+        let mut values = Simulation::new(config);
+        values.set_frame_values(true);
+        let (mut delivered, mut broken, mut truth) = (0, 0, 0);
+        for k in 0..2_500u32 {
+            for sim in [&mut bytes, &mut values] {
+                match k {
+                    _ if k % 25 == 0 => {
+                        sim.send(&HostMessage::Command(Command::Ping { nonce: k }))
+                            .unwrap_or_else(|e| panic!("{e:?}"));
+                    }
+                    101 | 103 | 240 | 241 | 400 | 777 | 1_200 | 1_201 | 1_202 => {
+                        sim.inject_garbage(1 + (k as usize * 7) % 90)
+                    }
+                    301 => {
+                        sim.send(&HostMessage::Sim(SimCommand::SetTruth { on: true }))
+                            .unwrap_or_else(|e| panic!("{e:?}"));
+                    }
+                    652 => sim.reset_device(),
+                    653 => sim.transmit_now(),
+                    1_501 => {
+                        sim.send(&HostMessage::Sim(SimCommand::SetTruth { on: false }))
+                            .unwrap_or_else(|e| panic!("{e:?}"));
+                    }
+                    _ => {}
+                }
+            }
+            bytes.step_period();
+            values.step_period();
+            let mut from_bytes = Vec::new();
+            for r in bytes.take_messages() {
+                match r {
+                    Ok(f) => from_bytes.push(f.message),
+                    Err(_) => broken += 1,
+                }
+            }
+            let mut as_values = Vec::new();
+            values.take_values_into(&mut as_values);
+            assert_eq!(as_values, from_bytes, "baud {baud:?}, period {k}");
+            assert_eq!(values.output_len(), 0, "no bytes in values mode");
+            delivered += from_bytes.len();
+            truth += from_bytes
+                .iter()
+                .filter(|m| matches!(m, DeviceMessage::Truth(_)))
+                .count();
+        }
+        assert!(broken > 0, "baud {baud:?}: the garbage broke no frame");
+        assert!(delivered > 400, "baud {baud:?}: {delivered}");
+        // A saturated 9,600 baud line never has a frame boundary to spare.
+        if baud != Some(9_600) {
+            assert!(truth > 100, "baud {baud:?}: {truth} truth frames");
+        }
+        assert_eq!(values.plant().state(), bytes.plant().state());
+    }
+}

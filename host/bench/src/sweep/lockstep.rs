@@ -39,12 +39,19 @@ pub struct Lockstep {
     decoder_for_log: sledge_protocol::Accumulator,
     /// Ask for truth frames (`with_truth`).
     truth: bool,
+    /// The device's messages of one period (reused).
+    values: Vec<DeviceMessage>,
 }
 
 impl Lockstep {
     pub fn new(config: SimConfig, keep_bytes: bool) -> Self {
+        let mut sim = Simulation::new(config);
+        // Without a recording nothing needs the bytes: the frames arrive as
+        // values, at the same device times.
+        sim.set_frame_values(!keep_bytes);
         Lockstep {
-            sim: Simulation::new(config),
+            sim,
+            values: Vec::new(),
             col: Collector::new(None),
             answers: Vec::new(),
             rx_log: keep_bytes.then(Vec::new),
@@ -90,10 +97,12 @@ impl Lockstep {
                 }
             }
         } else {
-            let frames = self.sim.take_messages();
-            for f in frames.into_iter().flatten() {
-                self.push(f.message);
+            let mut values = std::mem::take(&mut self.values);
+            self.sim.take_values_into(&mut values);
+            for m in values.drain(..) {
+                self.push(m);
             }
+            self.values = values;
         }
     }
 
