@@ -381,6 +381,41 @@ pub enum Command {
     Release,
     /// Clear faults, re-home, restart the sequence counters.
     Reset,
+    /// When a move stops driving and coasts onto the slot (see
+    /// [`StopRule`]). Refused while moving (`Moving`) and out of range
+    /// (`GainsOutOfRange`); a `SelectController` restores the firmware's
+    /// compiled rule, so a rule set for one controller never outlives it.
+    /// Appended last: frames and recordings made before still decode.
+    SetStopRule(StopRule),
+}
+
+/// The profile's stop rule per mode: the deceleration the shorted motor
+/// plus friction give the sledge at about the approach speed,
+/// `a_stop = (F_c + drag·v_app/2)/M_t`. The move brakes (motor shorted)
+/// once `v² ≥ 2·a_stop·r` with `r` the distance to the slot. The firmware's
+/// compiled values come from the paper's model; a board whose mass or
+/// friction differ needs its own (`sledge-bench design` computes them from
+/// an identified parameter file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
+pub struct StopRule {
+    /// a_stop in slow mode, mm/s² ([`StopRule::DECEL_MM_S2`]).
+    pub slow_decel_mm_s2: u16,
+    /// a_stop in fast mode, mm/s² ([`StopRule::DECEL_MM_S2`]).
+    pub fast_decel_mm_s2: u16,
+}
+
+impl StopRule {
+    /// Accepted range of each deceleration, mm/s²: 0.5..30 m/s² (the
+    /// paper's sledge: ~5 m/s²; above ~35 m/s² the firmware's 16×32-bit
+    /// stop product would overflow).
+    pub const DECEL_MM_S2: core::ops::RangeInclusive<u16> = 500..=30_000;
+
+    /// Both decelerations inside [`StopRule::DECEL_MM_S2`].
+    pub fn in_range(&self) -> bool {
+        Self::DECEL_MM_S2.contains(&self.slow_decel_mm_s2)
+            && Self::DECEL_MM_S2.contains(&self.fast_decel_mm_s2)
+    }
 }
 
 /// Controls of the simulated bench; real firmware answers `Nack(NotSupported)`.

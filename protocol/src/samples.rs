@@ -191,7 +191,7 @@ pub fn device_worst() -> [(&'static str, DeviceMessage); 5] {
 }
 
 /// Typical host→device messages, one per command and simulation variant.
-pub fn host_typical() -> [(&'static str, HostMessage); 17] {
+pub fn host_typical() -> [(&'static str, HostMessage); 18] {
     use HostMessage as H;
     [
         ("ping", H::Command(Command::Ping { nonce: 0xC0FFEE })),
@@ -237,6 +237,13 @@ pub fn host_typical() -> [(&'static str, HostMessage); 17] {
             })),
         ),
         ("sim-clear-faults", H::Sim(SimCommand::ClearSimFaults)),
+        (
+            "set-stop-rule",
+            H::Command(Command::SetStopRule(StopRule {
+                slow_decel_mm_s2: 5_200,
+                fast_decel_mm_s2: 5_900,
+            })),
+        ),
     ]
 }
 

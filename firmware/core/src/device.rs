@@ -85,6 +85,13 @@ impl Default for DeviceConfig {
     }
 }
 
+/// The profiles' compiled stop rules, `[Slow, Fast]` (`Mode as usize`).
+const COMPILED_STOP_C: [u32; 2] = [
+    profile::SLOW.stop_c_q4sq_per_count as u32,
+    profile::FAST.stop_c_q4sq_per_count as u32,
+];
+const _: () = assert!(Mode::Slow as usize == 0 && Mode::Fast as usize == 1);
+
 /// Control rate, Hz.
 pub const CONTROL_RATE_HZ: u16 = (1_000_000 / CONTROL_PERIOD_US) as u16;
 /// Default slot pitch from the model, µm.
@@ -392,6 +399,11 @@ pub struct Device {
     fault: Option<FaultKind>,
     estimator: SpeedEstimator,
     profile: Profile,
+    /// Stop rule per mode (`[Slow, Fast]`, `stop_c_q4sq_per_count`): the
+    /// compiled constants until a `SetStopRule`; a `SelectController`
+    /// restores them. Copied into the move's `Profile` at its start and on
+    /// a mode change, so the tick reads no table.
+    stop_c: [u32; 2],
     controller: Controller,
     homing_controller: Controller,
     mv: Option<Move>,
@@ -470,7 +482,8 @@ impl Device {
             state: SledgeState::Homing,
             fault: None,
             estimator: SpeedEstimator::new(),
-            profile: Profile::new(),
+            profile: Profile::new(COMPILED_STOP_C[Mode::Fast as usize]),
+            stop_c: COMPILED_STOP_C,
             controller,
             homing_controller: pi_preset(),
             mv: None,
@@ -685,6 +698,7 @@ impl Device {
             if mode == Mode::Slow {
                 if let Some(m) = self.mv.as_mut() {
                     m.mode = Mode::Slow;
+                    self.profile.set_stop_c(self.stop_c[Mode::Slow as usize]);
                 }
             }
         }
@@ -1225,6 +1239,20 @@ impl Device {
                 }?;
                 self.controller = c;
                 self.config.controller = cfg;
+                self.stop_c = COMPILED_STOP_C;
+                Ok(())
+            }
+            Command::SetStopRule(rule) => {
+                if self.is_moving() || self.state == SledgeState::Homing {
+                    return Err(NackReason::Moving);
+                }
+                if !rule.in_range() {
+                    return Err(NackReason::GainsOutOfRange);
+                }
+                self.stop_c = [
+                    profile::stop_c_of(rule.slow_decel_mm_s2),
+                    profile::stop_c_of(rule.fast_decel_mm_s2),
+                ];
                 Ok(())
             }
             Command::SetTelemetryRate { rate_hz } => {
@@ -1294,7 +1322,7 @@ impl Device {
             stopping: false,
         };
         self.mv = Some(m);
-        self.profile = Profile::new();
+        self.profile = Profile::new(self.stop_c[m.mode as usize]);
         self.controller.reset();
         self.stall_ticks = 0;
         self.state = SledgeState::Accelerating;

@@ -160,25 +160,53 @@ pub enum Phase {
     Arrived,
 }
 
+/// `2·a_stop` per count in Q4² units per mm/s² of a_stop, Q8
+/// (`2·mpc·16,000²/1,000·256`): [`stop_c_of`]'s factor.
+const STOP_C_PER_MM_S2_Q8: u32 =
+    const_i32(2.0 * model::metres_per_count() * Q4_PER_M_S * Q4_PER_M_S * 1e-3 * 256.0) as u32;
+
+/// The stop constant `stop_c_q4sq_per_count` of a stop deceleration in
+/// mm/s² (a [`sledge_protocol::StopRule`] field). Formed when the rule is
+/// set, never in the tick. In range (≤ 30,000 mm/s²) the product is below
+/// 2^28 and the result below `i32::MAX / 2_048` (the bound the profile's
+/// 16×32-bit product needs).
+pub fn stop_c_of(decel_mm_s2: u16) -> u32 {
+    (decel_mm_s2 as u32 * STOP_C_PER_MM_S2_Q8) >> 8
+}
+
+const _: () = assert!(30_000 * STOP_C_PER_MM_S2_Q8 < u32::MAX);
+const _: () = assert!((30_000 * STOP_C_PER_MM_S2_Q8) >> 8 < (i32::MAX / 2_048) as u32);
+
 /// Reference generator of one move.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Profile {
     v_q4: i16,
     phase: Phase,
+    /// The move's stop rule (`ProfileParams::stop_c_q4sq_per_count` or a
+    /// value set by `Command::SetStopRule`), kept here so the tick reads it
+    /// as cheaply as the compiled constant.
+    stop_c_q4sq_per_count: u32,
 }
 
 impl Default for Profile {
     fn default() -> Self {
-        Self::new()
+        Self::new(FAST.stop_c_q4sq_per_count as u32)
     }
 }
 
 impl Profile {
-    pub const fn new() -> Self {
+    /// A move's profile with its stop rule (`stop_c_q4sq_per_count`).
+    pub const fn new(stop_c_q4sq_per_count: u32) -> Self {
         Profile {
             v_q4: 0,
             phase: Phase::Accelerating,
+            stop_c_q4sq_per_count,
         }
+    }
+
+    /// The mode changed mid-move (glass opened): the new mode's stop rule.
+    pub fn set_stop_c(&mut self, stop_c_q4sq_per_count: u32) {
+        self.stop_c_q4sq_per_count = stop_c_q4sq_per_count;
     }
 
     pub fn phase(&self) -> Phase {
@@ -223,7 +251,7 @@ impl Profile {
             && remaining_counts > 0
             && remaining_counts <= 2_048
             // v² only when the cheap tests pass.
-            && mul_u16_u32(remaining_counts as u16, p.stop_c_q4sq_per_count as u32) as i32
+            && mul_u16_u32(remaining_counts as u16, self.stop_c_q4sq_per_count) as i32
                 <= mul_i16_i16(v, v);
         if remaining_counts <= 0 || coasts_there {
             self.phase = Phase::Arrived;
@@ -294,7 +322,7 @@ mod tests {
     fn integrate(p: &ProfileParams, distance_m: f64) -> (f64, f64, f64) {
         let mpc = model::metres_per_count();
         let target = distance_m / mpc;
-        let mut prof = Profile::new();
+        let mut prof = Profile::new(p.stop_c_q4sq_per_count as u32);
         let mut pos = 0.0f64;
         let mut t = 0.0;
         let mut last_v = 0.0;
@@ -337,11 +365,44 @@ mod tests {
     }
 
     #[test]
+    fn stop_rule_from_mm_s2_matches_the_compiled_constant() {
+        // The compiled constant's a_stop, converted back and forth.
+        for p in [&SLOW, &FAST] {
+            let per_mm_s2 = 2.0 * model::metres_per_count() * Q4_PER_M_S * Q4_PER_M_S * 1e-3;
+            let a = (p.stop_c_q4sq_per_count as f64 / per_mm_s2).round() as u16;
+            let c = stop_c_of(a) as f64;
+            let rel = c / p.stop_c_q4sq_per_count as f64 - 1.0;
+            assert!(rel.abs() < 2e-4, "a {a} mm/s²: {c} vs {}", p.stop_c_q4sq_per_count);
+        }
+        assert_eq!(stop_c_of(0), 0);
+        assert!(stop_c_of(30_000) < (i32::MAX / 2_048) as u32);
+    }
+
+    #[test]
+    fn a_weaker_stop_rule_brakes_earlier() {
+        // Half the deceleration: coasting from the same speed needs twice
+        // the distance, so the rule fires at twice the remaining distance.
+        let v = FAST.approach_q4;
+        let fires_at = |c: u32| {
+            (1..2_048)
+                .find(|&r| {
+                    let mut prof = Profile::new(c);
+                    prof.step(&FAST, r, v);
+                    prof.phase() != Phase::Arrived
+                })
+                .unwrap()
+        };
+        let c = FAST.stop_c_q4sq_per_count as u32;
+        let (full, half) = (fires_at(c), fires_at(c / 2));
+        assert!((half as f64 / full as f64 - 2.0).abs() < 0.05, "{full} vs {half}");
+    }
+
+    #[test]
     fn braking_bound_is_respected_every_tick() {
         // v² ≤ v_app² + 2·a·(r − d_app) + one decel step of slack.
         let mpc = model::metres_per_count();
         let target = (5.0 * SLOT_PITCH_M / mpc) as i32;
-        let mut prof = Profile::new();
+        let mut prof = Profile::new(FAST.stop_c_q4sq_per_count as u32);
         let mut pos = 0.0f64;
         while prof.phase() != Phase::Arrived {
             let r = target - pos as i32;

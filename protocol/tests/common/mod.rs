@@ -224,6 +224,12 @@ pub fn command() -> impl Strategy<Value = Command> {
         Just(Clamp),
         Just(Release),
         Just(Reset),
+        (any::<u16>(), any::<u16>()).prop_map(|(slow_decel_mm_s2, fast_decel_mm_s2)| {
+            SetStopRule(StopRule {
+                slow_decel_mm_s2,
+                fast_decel_mm_s2,
+            })
+        }),
     ]
 }
 
@@ -323,7 +329,8 @@ pub fn strategies_cover_every_variant(
             | Command::SetWatchdog { .. }
             | Command::Clamp
             | Command::Release
-            | Command::Reset => 1,
+            | Command::Reset
+            | Command::SetStopRule(_) => 1,
         },
         HostMessage::Sim(sim) => match sim {
             SimCommand::SetGlass { .. }

@@ -4,7 +4,7 @@ extern crate std;
 use std::vec::Vec;
 
 use super::*;
-use sledge_protocol::ControllerKind;
+use sledge_protocol::{ControllerKind, StopRule};
 use sledge_protocol::{decode, encode, MAX_FRAME_LEN};
 
 const ID: Identity = Identity {
@@ -1279,4 +1279,98 @@ fn split_receive_answers_exactly_like_receive() {
     assert_eq!(a.controller().config(), b.controller().config());
     assert_eq!(b.controller().kind(), ControllerKind::Pid);
     assert_eq!(a.link_stats(), b.link_stats());
+}
+
+/// Distance (µm) still to go to slot 2 when the move stops driving (the
+/// stop rule fires: reference 0 while approaching), on the test plant; 0 if
+/// it reached the slot under power.
+fn coast_start_short_of_slot_2_um(r: &mut Rig) -> i32 {
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.cmd(Command::MoveTo { slot: 2 });
+    r.control();
+    let slot_um = SLOT_PITCH_UM as i32;
+    let mut start = None;
+    for _ in 0..500 {
+        r.step(1);
+        if start.is_none()
+            && r.dev.state() == SledgeState::Approaching
+            && r.dev.reference_um_s() == 0
+        {
+            start = Some(slot_um - r.dev.position_um());
+        }
+        if r.dev.state() == SledgeState::Arrived {
+            break;
+        }
+    }
+    assert_eq!(r.dev.state(), SledgeState::Arrived);
+    start.unwrap_or(0)
+}
+
+#[test]
+fn set_stop_rule_is_range_checked_and_refused_while_moving() {
+    let mut r = Rig::new(DeviceKind::Board);
+    let rule = |slow, fast| {
+        Command::SetStopRule(StopRule {
+            slow_decel_mm_s2: slow,
+            fast_decel_mm_s2: fast,
+        })
+    };
+    for (slow, fast) in [(499, 5_000), (5_000, 30_001), (0, 0), (u16::MAX, 5_000)] {
+        let s = r.cmd(rule(slow, fast));
+        assert_eq!(r.control(), [nack(s, NackReason::GainsOutOfRange)]);
+    }
+    assert_eq!(r.dev.stop_c, COMPILED_STOP_C, "a refused rule changes nothing");
+    let s = r.cmd(rule(500, 30_000));
+    assert_eq!(r.control(), [ack(s)]);
+    assert_eq!(
+        r.dev.stop_c,
+        [profile::stop_c_of(500), profile::stop_c_of(30_000)]
+    );
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.cmd(Command::MoveTo { slot: 3 });
+    r.step(2);
+    r.control();
+    let s = r.cmd(rule(4_000, 4_000));
+    assert_eq!(r.control(), [nack(s, NackReason::Moving)]);
+    assert_eq!(
+        r.dev.stop_c,
+        [profile::stop_c_of(500), profile::stop_c_of(30_000)]
+    );
+}
+
+#[test]
+fn a_set_stop_rule_moves_the_coast_start_and_select_controller_restores_it() {
+    let nominal = coast_start_short_of_slot_2_um(&mut Rig::new(DeviceKind::Board));
+    assert!(nominal > 500, "the compiled rule coasts onto the slot: {nominal} µm");
+    // The compiled fast rule in mm/s², then four times it: the sledge
+    // (at the same speed, ~0.18 m/s after braking) must coast from about
+    // a quarter of the distance (v² = 2·a·r); the test plant moves ~0.7 mm
+    // a tick there, so only "clearly closer" is asserted.
+    let per_mm_s2 = profile::stop_c_of(10_000) as f64 / 10_000.0;
+    let a_mm_s2 = (COMPILED_STOP_C[Mode::Fast as usize] as f64 / per_mm_s2).round() as u16;
+    let mut r = Rig::new(DeviceKind::Board);
+    let s = r.cmd(Command::SetStopRule(StopRule {
+        slow_decel_mm_s2: a_mm_s2,
+        fast_decel_mm_s2: 4 * a_mm_s2,
+    }));
+    assert_eq!(r.control(), [ack(s)]);
+    let strong = coast_start_short_of_slot_2_um(&mut r);
+    assert!(
+        (strong as f64) < 0.7 * nominal as f64,
+        "4 × a_stop: coast from {strong} µm, compiled {nominal} µm"
+    );
+    // A controller selection brings the compiled rule back.
+    let mut r = Rig::new(DeviceKind::Board);
+    r.cmd(Command::SetStopRule(StopRule {
+        slow_decel_mm_s2: a_mm_s2,
+        fast_decel_mm_s2: 4 * a_mm_s2,
+    }));
+    let s = r.cmd(Command::SelectController(presets::PI_ANTI_WINDUP));
+    assert_eq!(r.control()[1..], [ack(s)]);
+    assert_eq!(r.dev.stop_c, COMPILED_STOP_C);
+    let again = coast_start_short_of_slot_2_um(&mut r);
+    assert!(
+        (again - nominal).abs() <= 120,
+        "{again} µm vs compiled {nominal} µm"
+    );
 }
