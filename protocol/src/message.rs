@@ -389,31 +389,35 @@ pub enum Command {
     SetStopRule(StopRule),
 }
 
-/// The profile's stop rule per mode: the deceleration the shorted motor
-/// plus friction give the sledge at about the approach speed,
-/// `a_stop = (F_c + drag·v_app/2)/M_t`. The move brakes (motor shorted)
-/// once `v² ≥ 2·a_stop·r` with `r` the distance to the slot. The firmware's
-/// compiled values come from the paper's model; a board whose mass or
-/// friction differ needs its own (`sledge-bench design` computes them from
-/// an identified parameter file).
+/// The end of a fast move: the speed of the last 2 mm and the stop rule.
+/// The move brakes (motor shorted) and coasts onto the slot once
+/// `v² ≥ 2·a_stop·r` (`r` the distance to go, `v` at most 1.25 × the
+/// approach speed), with `a_stop = (F_c + drag·v_app/2)/M_t` the
+/// deceleration of the coasting sledge. The firmware's compiled values
+/// (0.2 m/s, ~6.1 m/s²) come from the paper's model; a sledge that coasts
+/// further (heavier, less friction) needs a weaker rule and a slower
+/// approach, or it runs past the slot (`sledge-bench design` computes both
+/// from an identified parameter file). Slow moves keep the compiled end.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
 #[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
 pub struct StopRule {
-    /// a_stop in slow mode, mm/s² ([`StopRule::DECEL_MM_S2`]).
-    pub slow_decel_mm_s2: u16,
-    /// a_stop in fast mode, mm/s² ([`StopRule::DECEL_MM_S2`]).
+    /// Approach speed, mm/s ([`StopRule::APPROACH_MM_S`]).
+    pub fast_approach_mm_s: u16,
+    /// a_stop, mm/s² ([`StopRule::DECEL_MM_S2`]).
     pub fast_decel_mm_s2: u16,
 }
 
 impl StopRule {
-    /// Accepted range of each deceleration, mm/s²: 0.5..30 m/s² (the
-    /// paper's sledge: ~5 m/s²; above ~35 m/s² the firmware's 16×32-bit
-    /// stop product would overflow).
+    /// Accepted approach speeds, mm/s: at most the clamp speed limit.
+    pub const APPROACH_MM_S: core::ops::RangeInclusive<u16> = 20..=300;
+    /// Accepted decelerations, mm/s²: 0.5..30 m/s² (the paper's sledge:
+    /// ~6 m/s²; above ~35 m/s² the firmware's 16×32-bit stop product
+    /// would overflow).
     pub const DECEL_MM_S2: core::ops::RangeInclusive<u16> = 500..=30_000;
 
-    /// Both decelerations inside [`StopRule::DECEL_MM_S2`].
+    /// Both values inside their ranges.
     pub fn in_range(&self) -> bool {
-        Self::DECEL_MM_S2.contains(&self.slow_decel_mm_s2)
+        Self::APPROACH_MM_S.contains(&self.fast_approach_mm_s)
             && Self::DECEL_MM_S2.contains(&self.fast_decel_mm_s2)
     }
 }

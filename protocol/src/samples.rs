@@ -240,8 +240,8 @@ pub fn host_typical() -> [(&'static str, HostMessage); 18] {
         (
             "set-stop-rule",
             H::Command(Command::SetStopRule(StopRule {
-                slow_decel_mm_s2: 5_200,
-                fast_decel_mm_s2: 5_900,
+                fast_approach_mm_s: 130,
+                fast_decel_mm_s2: 4_100,
             })),
         ),
     ]

@@ -56,7 +56,7 @@ const HOST_GOLDEN: &[(&str, u16, &str)] = &[
     ("sim-layout-angle", 0x0122, "0b 01 41 22 01 02 a0 fe 0a 09 c6 00"),
     ("sim-inject-fault", 0x0123, "11 01 41 23 01 03 03 a0 8d 06 c0 a9 07 c8 01 4b 88 00"),
     ("sim-clear-faults", 0x0124, "08 01 41 24 01 04 c6 8a 00"),
-    ("set-stop-rule", 0x0125, "0c 01 40 25 01 0c d0 28 8c 2e 66 c0 00"),
+    ("set-stop-rule", 0x0125, "0c 01 40 25 01 0c 82 01 84 20 05 28 00"),
     ("command", 0x0126, "22 01 40 26 01 06 03 ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f 07 e3 00"),
     ("sim", 0x0127, "16 01 41 27 01 03 03 ff ff ff ff 0f ff ff ff ff 0f ff ff 03 b6 9d 00"),
 ];
@@ -142,7 +142,7 @@ fn schema_fingerprint_is_pinned() {
     // variant so that frames and recordings made before still decode (no
     // version bump: nothing older changes meaning); then
     // `Command::SetStopRule` (issue 13), appended last the same way.
-    assert_eq!(SCHEMA_FINGERPRINT, 0xe7d9_1d2c);
+    assert_eq!(SCHEMA_FINGERPRINT, 0xdb21_439e);
     assert!(SCHEMA_DESCRIPTION.starts_with("sledge-protocol v1;"));
 }
 

@@ -85,13 +85,6 @@ impl Default for DeviceConfig {
     }
 }
 
-/// The profiles' compiled stop rules, `[Slow, Fast]` (`Mode as usize`).
-const COMPILED_STOP_C: [u32; 2] = [
-    profile::SLOW.stop_c_q4sq_per_count as u32,
-    profile::FAST.stop_c_q4sq_per_count as u32,
-];
-const _: () = assert!(Mode::Slow as usize == 0 && Mode::Fast as usize == 1);
-
 /// Control rate, Hz.
 pub const CONTROL_RATE_HZ: u16 = (1_000_000 / CONTROL_PERIOD_US) as u16;
 /// Default slot pitch from the model, µm.
@@ -399,11 +392,12 @@ pub struct Device {
     fault: Option<FaultKind>,
     estimator: SpeedEstimator,
     profile: Profile,
-    /// Stop rule per mode (`[Slow, Fast]`, `stop_c_q4sq_per_count`): the
-    /// compiled constants until a `SetStopRule`; a `SelectController`
-    /// restores them. Copied into the move's `Profile` at its start and on
-    /// a mode change, so the tick reads no table.
-    stop_c: [u32; 2],
+    /// The end of a fast move (approach speed, stop rule): the compiled
+    /// `profile::FAST.end` until a `SetStopRule`; a `SelectController`
+    /// restores it. Slow moves keep the compiled end (a coast from
+    /// 0.05 m/s is ~0.3 mm: a wrong mass or friction moves it by a
+    /// fraction of that).
+    fast_end: profile::Approach,
     controller: Controller,
     homing_controller: Controller,
     mv: Option<Move>,
@@ -482,8 +476,8 @@ impl Device {
             state: SledgeState::Homing,
             fault: None,
             estimator: SpeedEstimator::new(),
-            profile: Profile::new(COMPILED_STOP_C[Mode::Fast as usize]),
-            stop_c: COMPILED_STOP_C,
+            profile: Profile::new(),
+            fast_end: profile::FAST.end,
             controller,
             homing_controller: pi_preset(),
             mv: None,
@@ -698,7 +692,6 @@ impl Device {
             if mode == Mode::Slow {
                 if let Some(m) = self.mv.as_mut() {
                     m.mode = Mode::Slow;
-                    self.profile.set_stop_c(self.stop_c[Mode::Slow as usize]);
                 }
             }
         }
@@ -817,7 +810,11 @@ impl Device {
             } else {
                 self.speed_q4.saturating_neg()
             };
-            self.profile.step(params, remaining, along)
+            let end = match m.mode {
+                Mode::Slow => &profile::SLOW.end,
+                Mode::Fast => &self.fast_end,
+            };
+            self.profile.step(params, end, remaining, along)
         };
         if m.stopping && magnitude == 0 {
             self.mv = None;
@@ -1239,7 +1236,7 @@ impl Device {
                 }?;
                 self.controller = c;
                 self.config.controller = cfg;
-                self.stop_c = COMPILED_STOP_C;
+                self.fast_end = profile::FAST.end;
                 Ok(())
             }
             Command::SetStopRule(rule) => {
@@ -1249,10 +1246,8 @@ impl Device {
                 if !rule.in_range() {
                     return Err(NackReason::GainsOutOfRange);
                 }
-                self.stop_c = [
-                    profile::stop_c_of(rule.slow_decel_mm_s2),
-                    profile::stop_c_of(rule.fast_decel_mm_s2),
-                ];
+                self.fast_end =
+                    profile::Approach::from_rule(rule.fast_approach_mm_s, rule.fast_decel_mm_s2);
                 Ok(())
             }
             Command::SetTelemetryRate { rate_hz } => {
@@ -1322,7 +1317,7 @@ impl Device {
             stopping: false,
         };
         self.mv = Some(m);
-        self.profile = Profile::new(self.stop_c[m.mode as usize]);
+        self.profile = Profile::new();
         self.controller.reset();
         self.stall_ticks = 0;
         self.state = SledgeState::Accelerating;

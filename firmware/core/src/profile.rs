@@ -40,22 +40,66 @@ pub struct ProfileParams {
     pub decel_step_q4: i16,
     /// `2·a_dec` per count in Q4² units: bound = v_app² + c·(r − d_app).
     pub decel_c_q4sq_per_count: i32,
+    pub approach_counts: i32,
+    /// Distance beyond `approach_counts` from which braking from cruise
+    /// starts: `cruise² / c`, rounded up.
+    pub brake_reach_counts: i32,
+    /// The end of the move (the compiled one; the device keeps a settable
+    /// copy for fast mode, see [`Approach`]).
+    pub end: Approach,
+}
+
+/// The end of a move: the approach speed and the stop rule. Apart from
+/// [`ProfileParams`] so the device can hold a RAM copy a host sets
+/// (`Command::SetStopRule`: a board whose mass or friction differ from the
+/// paper's coasts further or less far) and pass it to [`Profile::step`]
+/// beside the compiled parameters, at no cost in the tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Approach {
     pub approach_q4: i16,
-    /// `approach_q4²`, the braking bound at `approach_counts` (once, here,
-    /// instead of a multiply every tick).
-    pub approach_sq_q4sq: i32,
     /// Fastest speed from which the sledge may coast onto the slot:
     /// `approach + approach/4`.
     pub coast_max_q4: i16,
-    pub approach_counts: i32,
+    /// `approach_q4²`, the braking bound at `approach_counts` (once, here,
+    /// instead of a multiply every tick).
+    pub approach_sq_q4sq: i32,
     /// `2·a_stop` per count in Q4² units: the move ends (brake on) once
     /// `v² ≥ c·r`, i.e. when the shorted motor plus friction will stop the
     /// sledge at the slot. a_stop = (F_c + drag·v_app/2)/M_t from the model.
     pub stop_c_q4sq_per_count: i32,
-    /// Distance beyond `approach_counts` from which braking from cruise
-    /// starts: `cruise² / c`, rounded up.
-    pub brake_reach_counts: i32,
 }
+
+/// Q4 per mm/s.
+const Q4_PER_MM_S: u16 = 16;
+
+/// `2·a_stop` per count in Q4² units per mm/s² of a_stop, Q8
+/// (`2·mpc·16,000²/1,000·256`).
+const STOP_C_PER_MM_S2_Q8: u32 =
+    const_i32(2.0 * model::metres_per_count() * Q4_PER_M_S * Q4_PER_M_S * 1e-3 * 256.0) as u32;
+
+impl Approach {
+    /// From a [`sledge_protocol::StopRule`]'s approach speed (mm/s) and
+    /// stop deceleration (mm/s²), both in the rule's range (checked by the
+    /// caller: ≤ 300 mm/s and ≤ 30,000 mm/s² keep every product below
+    /// its bound, see the asserts below). Formed when the rule is set,
+    /// never in the tick.
+    pub fn from_rule(approach_mm_s: u16, stop_decel_mm_s2: u16) -> Approach {
+        let a = (approach_mm_s * Q4_PER_MM_S) as i16;
+        Approach {
+            approach_q4: a,
+            coast_max_q4: a + a / 4,
+            approach_sq_q4sq: mul_i16_i16(a, a),
+            stop_c_q4sq_per_count: ((stop_decel_mm_s2 as u32 * STOP_C_PER_MM_S2_Q8) >> 8) as i32,
+        }
+    }
+}
+
+// In range the rule's values keep `Profile::step`'s products inside their
+// types: coast_max (375 mm/s) in i16 Q4, the stop constant below
+// i32::MAX / 2_048 (the 16×32-bit product with r ≤ 2,048).
+const _: () = assert!(300 * 16 + 300 * 16 / 4 <= i16::MAX as i32);
+const _: () = assert!(30_000 * STOP_C_PER_MM_S2_Q8 < u32::MAX);
+const _: () = assert!((30_000 * STOP_C_PER_MM_S2_Q8) >> 8 < (i32::MAX / 2_048) as u32);
 
 const fn params(
     cruise_m_s: f64,
@@ -79,28 +123,30 @@ const fn params(
         decel_c_q4sq_per_count: const_i32(
             2.0 * decel_m_s2 * model::metres_per_count() * Q4_PER_M_S * Q4_PER_M_S,
         ),
-        approach_q4: const_i16(approach_m_s * Q4_PER_M_S),
-        approach_sq_q4sq: {
-            let a = const_i16(approach_m_s * Q4_PER_M_S) as i32;
-            a * a
-        },
-        coast_max_q4: {
-            let a = const_i16(approach_m_s * Q4_PER_M_S);
-            a + a / 4
-        },
         approach_counts: const_i32(approach_m / model::metres_per_count()),
         brake_reach_counts: {
             let c = 2.0 * decel_m_s2 * model::metres_per_count() * Q4_PER_M_S * Q4_PER_M_S;
             let v = cruise_m_s * Q4_PER_M_S;
             const_i32(v * v / c + 1.0)
         },
-        stop_c_q4sq_per_count: const_i32(
-            2.0 * (model::F_COULOMB_N + linear::drag_n_per_m_s() * approach_m_s / 2.0)
-                / model::M_TOTAL_KG
-                * model::metres_per_count()
-                * Q4_PER_M_S
-                * Q4_PER_M_S,
-        ),
+        end: Approach {
+            approach_q4: const_i16(approach_m_s * Q4_PER_M_S),
+            approach_sq_q4sq: {
+                let a = const_i16(approach_m_s * Q4_PER_M_S) as i32;
+                a * a
+            },
+            coast_max_q4: {
+                let a = const_i16(approach_m_s * Q4_PER_M_S);
+                a + a / 4
+            },
+            stop_c_q4sq_per_count: const_i32(
+                2.0 * (model::F_COULOMB_N + linear::drag_n_per_m_s() * approach_m_s / 2.0)
+                    / model::M_TOTAL_KG
+                    * model::metres_per_count()
+                    * Q4_PER_M_S
+                    * Q4_PER_M_S,
+            ),
+        },
     }
 }
 
@@ -132,9 +178,10 @@ pub const FAST: ProfileParams = params(
 const _: () = assert!(SLOW.accel_alpha_q15 >= 0 && FAST.accel_alpha_q15 >= 0);
 const _: () = assert!(SLOW.brake_reach_counts < 32_768 && FAST.brake_reach_counts < 32_768);
 const _: () = assert!(SLOW.decel_c_q4sq_per_count > 0 && FAST.decel_c_q4sq_per_count > 0);
-const _: () = assert!(SLOW.stop_c_q4sq_per_count > 0 && FAST.stop_c_q4sq_per_count > 0);
+const _: () = assert!(SLOW.end.stop_c_q4sq_per_count > 0 && FAST.end.stop_c_q4sq_per_count > 0);
 const _: () = assert!(
-    SLOW.stop_c_q4sq_per_count < i32::MAX / 2_048 && FAST.stop_c_q4sq_per_count < i32::MAX / 2_048
+    SLOW.end.stop_c_q4sq_per_count < i32::MAX / 2_048
+        && FAST.end.stop_c_q4sq_per_count < i32::MAX / 2_048
 );
 
 /// Reference fall per tick when the cruise speed drops (glass opened during
@@ -160,53 +207,25 @@ pub enum Phase {
     Arrived,
 }
 
-/// `2·a_stop` per count in Q4² units per mm/s² of a_stop, Q8
-/// (`2·mpc·16,000²/1,000·256`): [`stop_c_of`]'s factor.
-const STOP_C_PER_MM_S2_Q8: u32 =
-    const_i32(2.0 * model::metres_per_count() * Q4_PER_M_S * Q4_PER_M_S * 1e-3 * 256.0) as u32;
-
-/// The stop constant `stop_c_q4sq_per_count` of a stop deceleration in
-/// mm/s² (a [`sledge_protocol::StopRule`] field). Formed when the rule is
-/// set, never in the tick. In range (≤ 30,000 mm/s²) the product is below
-/// 2^28 and the result below `i32::MAX / 2_048` (the bound the profile's
-/// 16×32-bit product needs).
-pub fn stop_c_of(decel_mm_s2: u16) -> u32 {
-    (decel_mm_s2 as u32 * STOP_C_PER_MM_S2_Q8) >> 8
-}
-
-const _: () = assert!(30_000 * STOP_C_PER_MM_S2_Q8 < u32::MAX);
-const _: () = assert!((30_000 * STOP_C_PER_MM_S2_Q8) >> 8 < (i32::MAX / 2_048) as u32);
-
 /// Reference generator of one move.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Profile {
     v_q4: i16,
     phase: Phase,
-    /// The move's stop rule (`ProfileParams::stop_c_q4sq_per_count` or a
-    /// value set by `Command::SetStopRule`), kept here so the tick reads it
-    /// as cheaply as the compiled constant.
-    stop_c_q4sq_per_count: u32,
 }
 
 impl Default for Profile {
     fn default() -> Self {
-        Self::new(FAST.stop_c_q4sq_per_count as u32)
+        Self::new()
     }
 }
 
 impl Profile {
-    /// A move's profile with its stop rule (`stop_c_q4sq_per_count`).
-    pub const fn new(stop_c_q4sq_per_count: u32) -> Self {
+    pub const fn new() -> Self {
         Profile {
             v_q4: 0,
             phase: Phase::Accelerating,
-            stop_c_q4sq_per_count,
         }
-    }
-
-    /// The mode changed mid-move (glass opened): the new mode's stop rule.
-    pub fn set_stop_c(&mut self, stop_c_q4sq_per_count: u32) {
-        self.stop_c_q4sq_per_count = stop_c_q4sq_per_count;
     }
 
     pub fn phase(&self) -> Phase {
@@ -233,10 +252,17 @@ impl Profile {
 
     /// Advances one tick; `remaining_counts` is the distance still to go in
     /// the direction of travel (≤ 0 once the slot is reached or passed),
-    /// `speed_q4` the measured speed along it. Returns the reference
+    /// `speed_q4` the measured speed along it; `e` is the end of the move
+    /// (`p.end` or the device's settable copy). Returns the reference
     /// magnitude (Q4, ≥ 0); `Phase::Arrived` means: brake now, the sledge
     /// coasts to the slot.
-    pub fn step(&mut self, p: &ProfileParams, remaining_counts: i32, speed_q4: i16) -> i16 {
+    pub fn step(
+        &mut self,
+        p: &ProfileParams,
+        e: &Approach,
+        remaining_counts: i32,
+        speed_q4: i16,
+    ) -> i16 {
         if self.phase == Phase::Arrived {
             return 0;
         }
@@ -247,11 +273,11 @@ impl Profile {
         // product inside i32.
         // `r` is 1..=2,048 where the product is formed (16 bits: two
         // hardware 16×16 multiplies instead of the 32×32 helper).
-        let coasts_there = v <= p.coast_max_q4
+        let coasts_there = v <= e.coast_max_q4
             && remaining_counts > 0
             && remaining_counts <= 2_048
             // v² only when the cheap tests pass.
-            && mul_u16_u32(remaining_counts as u16, self.stop_c_q4sq_per_count) as i32
+            && mul_u16_u32(remaining_counts as u16, e.stop_c_q4sq_per_count as u32) as i32
                 <= mul_i16_i16(v, v);
         if remaining_counts <= 0 || coasts_there {
             self.phase = Phase::Arrived;
@@ -260,7 +286,7 @@ impl Profile {
         }
         if remaining_counts <= p.approach_counts {
             self.phase = Phase::Approaching;
-            self.v_q4 = p.approach_q4;
+            self.v_q4 = e.approach_q4;
             return self.v_q4;
         }
         // In i16: 0 ≤ v ≤ i16::MAX throughout (same values as in i32: the
@@ -290,12 +316,12 @@ impl Profile {
             i32::MAX
         } else {
             // 0 < over < brake_reach_counts (a few hundred): 16 bits.
-            p.approach_sq_q4sq + mul_u16_u32(over as u16, p.decel_c_q4sq_per_count as u32) as i32
+            e.approach_sq_q4sq + mul_u16_u32(over as u16, p.decel_c_q4sq_per_count as u32) as i32
         };
         // v > approach > 0 before each step, so `v − step` cannot overflow.
         let mut n = 0;
-        while n < 4 && v > p.approach_q4 && mul_i16_i16(v, v) > bound {
-            v = (v - p.decel_step_q4).max(p.approach_q4);
+        while n < 4 && v > e.approach_q4 && mul_i16_i16(v, v) > bound {
+            v = (v - p.decel_step_q4).max(e.approach_q4);
             n += 1;
         }
         if v < before_braking || self.phase == Phase::Decelerating {
@@ -320,16 +346,20 @@ mod tests {
     /// sledge follows it exactly. Returns (travel time s, arrival speed m/s,
     /// peak speed m/s).
     fn integrate(p: &ProfileParams, distance_m: f64) -> (f64, f64, f64) {
+        integrate_with(p, &p.end, distance_m)
+    }
+
+    fn integrate_with(p: &ProfileParams, e: &Approach, distance_m: f64) -> (f64, f64, f64) {
         let mpc = model::metres_per_count();
         let target = distance_m / mpc;
-        let mut prof = Profile::new(p.stop_c_q4sq_per_count as u32);
+        let mut prof = Profile::new();
         let mut pos = 0.0f64;
         let mut t = 0.0;
         let mut last_v = 0.0;
         let mut peak: f64 = 0.0;
         for _ in 0..10_000 {
             let remaining = (target - pos).floor() as i32;
-            let v = prof.step(p, remaining, (last_v * Q4_PER_M_S) as i16) as f64 / Q4_PER_M_S;
+            let v = prof.step(p, e, remaining, (last_v * Q4_PER_M_S) as i16) as f64 / Q4_PER_M_S;
             if prof.phase() == Phase::Arrived {
                 return (t, last_v, peak);
             }
@@ -365,36 +395,52 @@ mod tests {
     }
 
     #[test]
-    fn stop_rule_from_mm_s2_matches_the_compiled_constant() {
-        // The compiled constant's a_stop, converted back and forth.
+    fn a_rule_of_the_compiled_values_is_the_compiled_end() {
+        // The compiled constants in the rule's units, back through
+        // `from_rule`: the same end (the stop constant within rounding).
+        let per_mm_s2 = 2.0 * model::metres_per_count() * Q4_PER_M_S * Q4_PER_M_S * 1e-3;
         for p in [&SLOW, &FAST] {
-            let per_mm_s2 = 2.0 * model::metres_per_count() * Q4_PER_M_S * Q4_PER_M_S * 1e-3;
-            let a = (p.stop_c_q4sq_per_count as f64 / per_mm_s2).round() as u16;
-            let c = stop_c_of(a) as f64;
-            let rel = c / p.stop_c_q4sq_per_count as f64 - 1.0;
-            assert!(rel.abs() < 2e-4, "a {a} mm/s²: {c} vs {}", p.stop_c_q4sq_per_count);
+            let a = (p.end.stop_c_q4sq_per_count as f64 / per_mm_s2).round() as u16;
+            let v = (p.end.approach_q4 / 16) as u16;
+            let e = Approach::from_rule(v, a);
+            assert_eq!(e.approach_q4, p.end.approach_q4);
+            assert_eq!(e.coast_max_q4, p.end.coast_max_q4);
+            assert_eq!(e.approach_sq_q4sq, p.end.approach_sq_q4sq);
+            let rel = e.stop_c_q4sq_per_count as f64 / p.end.stop_c_q4sq_per_count as f64 - 1.0;
+            assert!(rel.abs() < 2e-4, "a {a} mm/s²: {e:?} vs {:?}", p.end);
         }
-        assert_eq!(stop_c_of(0), 0);
-        assert!(stop_c_of(30_000) < (i32::MAX / 2_048) as u32);
+        let top = Approach::from_rule(300, 30_000);
+        assert!(top.stop_c_q4sq_per_count < i32::MAX / 2_048);
+        assert_eq!(top.coast_max_q4, 6_000);
     }
 
     #[test]
-    fn a_weaker_stop_rule_brakes_earlier() {
+    fn a_weaker_stop_rule_brakes_earlier_and_a_slower_approach_arrives_slower() {
         // Half the deceleration: coasting from the same speed needs twice
         // the distance, so the rule fires at twice the remaining distance.
-        let v = FAST.approach_q4;
-        let fires_at = |c: u32| {
+        let v = FAST.end.approach_q4;
+        let fires_at = |e: &Approach| {
             (1..2_048)
                 .find(|&r| {
-                    let mut prof = Profile::new(c);
-                    prof.step(&FAST, r, v);
+                    let mut prof = Profile::new();
+                    prof.step(&FAST, e, r, v);
                     prof.phase() != Phase::Arrived
                 })
                 .unwrap()
         };
-        let c = FAST.stop_c_q4sq_per_count as u32;
-        let (full, half) = (fires_at(c), fires_at(c / 2));
-        assert!((half as f64 / full as f64 - 2.0).abs() < 0.05, "{full} vs {half}");
+        let half = Approach {
+            stop_c_q4sq_per_count: FAST.end.stop_c_q4sq_per_count / 2,
+            ..FAST.end
+        };
+        let (f, h) = (fires_at(&FAST.end), fires_at(&half));
+        assert!((h as f64 / f as f64 - 2.0).abs() < 0.05, "{f} vs {h}");
+        // A slower approach: the reference ends at it, a little later.
+        let d = 5.0 * SLOT_PITCH_M;
+        let (t_fast, v_fast, _) = integrate(&FAST, d);
+        let slow_end = Approach::from_rule(120, 4_000);
+        let (t_slow, v_slow, _) = integrate_with(&FAST, &slow_end, d);
+        assert!(v_slow <= 0.120 + 1e-3 && v_slow < v_fast, "{v_slow} vs {v_fast}");
+        assert!(t_slow > t_fast && t_slow < t_fast + 0.02, "{t_slow} vs {t_fast}");
     }
 
     #[test]
@@ -402,14 +448,14 @@ mod tests {
         // v² ≤ v_app² + 2·a·(r − d_app) + one decel step of slack.
         let mpc = model::metres_per_count();
         let target = (5.0 * SLOT_PITCH_M / mpc) as i32;
-        let mut prof = Profile::new(FAST.stop_c_q4sq_per_count as u32);
+        let mut prof = Profile::new();
         let mut pos = 0.0f64;
         while prof.phase() != Phase::Arrived {
             let r = target - pos as i32;
-            let v = prof.step(&FAST, r, 0) as f64;
+            let v = prof.step(&FAST, &FAST.end, r, 0) as f64;
             if prof.phase() == Phase::Decelerating {
                 let c = FAST.decel_c_q4sq_per_count as f64;
-                let app = FAST.approach_q4 as f64;
+                let app = FAST.end.approach_q4 as f64;
                 let bound = (app * app + c * (r - FAST.approach_counts) as f64).sqrt();
                 assert!(
                     v <= bound + FAST.decel_step_q4 as f64,

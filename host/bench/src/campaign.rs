@@ -17,6 +17,9 @@
 //! kp_uv_per_mm_s = 150000
 //! ti_us = 34400
 //! ka_ppm = 1000000
+//! stop_slow_decel_mm_s2 = 4100         # optional, both or neither: the stop
+//! stop_fast_decel_mm_s2 = 4600         # rule (`Command::SetStopRule`), sent
+//!                                      # after the controller is selected
 //!
 //! [limits]                             # any field of `eval::Limits`
 //! fast_travel_max_s = 0.8
@@ -48,7 +51,7 @@ use std::path::Path;
 use serde::Deserialize;
 use sledge_core::model;
 use sledge_plant::PlantOverrides;
-use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand};
+use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, StopRule};
 use toml::Spanned;
 
 use crate::eval::Limits;
@@ -107,6 +110,17 @@ struct RawController {
     k_integral_uv_per_mm: Option<i64>,
     l_current_ua_per_mm_s: Option<i64>,
     l_speed_ppm: Option<i64>,
+    stop_slow_decel_mm_s2: Option<i64>,
+    stop_fast_decel_mm_s2: Option<i64>,
+}
+
+/// One `[[controller]]`: gains and, optionally, the stop rule sent after
+/// selecting them (`design` computes it from a parameter file).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CampaignController {
+    pub name: String,
+    pub config: ControllerConfig,
+    pub stop_rule: Option<StopRule>,
 }
 
 /// Virtual-plant settings applied before every run.
@@ -184,8 +198,8 @@ pub struct Campaign {
     pub sequences: Vec<SequenceKind>,
     pub slot_pairs: Vec<(u8, u8)>,
     pub modes: Vec<ModeRequest>,
-    /// (name, gains), names unique.
-    pub controllers: Vec<(String, ControllerConfig)>,
+    /// Names unique.
+    pub controllers: Vec<CampaignController>,
     pub limits: Limits,
     pub plant: PlantSettings,
     /// `[[variant]]` tables, in file order (empty: one run on `[plant]`).
@@ -297,6 +311,45 @@ impl RawController {
             ("l_current_ua_per_mm_s", self.l_current_ua_per_mm_s),
             ("l_speed_ppm", self.l_speed_ppm),
         ]
+    }
+
+    /// The controller with its stop rule, or what is wrong.
+    fn controller(&self) -> Result<CampaignController, String> {
+        let (name, config) = self.config()?;
+        let stop_rule = match (self.stop_slow_decel_mm_s2, self.stop_fast_decel_mm_s2) {
+            (None, None) => None,
+            (Some(slow), Some(fast)) => {
+                let range = StopRule::DECEL_MM_S2;
+                let check = |field: &str, v: i64| -> Result<u16, String> {
+                    u16::try_from(v)
+                        .ok()
+                        .filter(|v| range.contains(v))
+                        .ok_or_else(|| {
+                            format!(
+                                "controller `{name}`: `{field}` = {v} is outside {}..={} mm/s² \
+                                 (the firmware would refuse it with GainsOutOfRange)",
+                                range.start(),
+                                range.end()
+                            )
+                        })
+                };
+                Some(StopRule {
+                    slow_decel_mm_s2: check("stop_slow_decel_mm_s2", slow)?,
+                    fast_decel_mm_s2: check("stop_fast_decel_mm_s2", fast)?,
+                })
+            }
+            _ => {
+                return Err(format!(
+                    "controller `{name}`: give both `stop_slow_decel_mm_s2` and \
+                     `stop_fast_decel_mm_s2`, or neither"
+                ))
+            }
+        };
+        Ok(CampaignController {
+            name,
+            config,
+            stop_rule,
+        })
     }
 
     /// Builds the config or says what is wrong (without a line; the caller adds it).
@@ -503,11 +556,11 @@ impl Campaign {
             );
         }
 
-        let mut controllers: Vec<(String, ControllerConfig)> = Vec::new();
+        let mut controllers: Vec<CampaignController> = Vec::new();
         for spec in &raw.controllers {
-            match spec.get_ref().config() {
-                Ok((name, _)) if controllers.iter().any(|(n, _)| *n == name) => {
-                    c.at(spec, format!("controller name `{name}` used twice"))
+            match spec.get_ref().controller() {
+                Ok(e) if controllers.iter().any(|n| n.name == e.name) => {
+                    c.at(spec, format!("controller name `{}` used twice", e.name))
                 }
                 Ok(entry) => controllers.push(entry),
                 Err(message) => c.at(spec, message),
@@ -716,7 +769,8 @@ impl Campaign {
             &self.variants[..]
         };
         let mut plans = Vec::new();
-        for (name, config) in &self.controllers {
+        for ctl in &self.controllers {
+            let (name, config) = (&ctl.name, &ctl.config);
             for &(seq, mode) in &work {
                 for (k, variant) in variants.iter().enumerate() {
                     for rep in 1..=self.repetitions {
@@ -724,6 +778,9 @@ impl Campaign {
                         let Ok(mut p) = plan::plan_for(seq, mode, name, *config, rep) else {
                             continue;
                         };
+                        if let Some(rule) = ctl.stop_rule {
+                            p.set_stop_rule(rule);
+                        }
                         // Plant settings first, then what the sequence itself needs.
                         let mut sim = setup.clone();
                         sim.append(&mut p.sim_setup);
@@ -761,8 +818,14 @@ impl Campaign {
             self.modes.len(),
             self.repetitions
         );
-        for (name, config) in &self.controllers {
-            out += &format!("  controller {name}: {config:?}\n");
+        for ctl in &self.controllers {
+            out += &format!("  controller {}: {:?}\n", ctl.name, ctl.config);
+            if let Some(r) = ctl.stop_rule {
+                out += &format!(
+                    "    stop rule: {} mm/s² slow, {} mm/s² fast\n",
+                    r.slow_decel_mm_s2, r.fast_decel_mm_s2
+                );
+            }
         }
         if self.modes.is_empty() {
             out += "  modes: (built-in sequences only)\n";

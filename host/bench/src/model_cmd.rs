@@ -19,7 +19,7 @@ use anyhow::{Context, Result};
 use sledge_ident::design::{self, Design, Designs, Margins, Targets};
 use sledge_ident::linear::{self, Measurement};
 use sledge_ident::{ParamFile, Plant};
-use sledge_protocol::ControllerConfig;
+use sledge_protocol::{ControllerConfig, StopRule};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct DesignArgs {
@@ -181,8 +181,9 @@ fn config_lines(c: &ControllerConfig) -> Vec<(&'static str, i64)> {
     }
 }
 
-/// The campaign with the designed gains: fast and slow travel for each.
-pub fn campaign_toml(d: &Designs, origin: &str) -> String {
+/// The campaign with the designed gains and the file's stop rule: fast and
+/// slow travel for each.
+pub fn campaign_toml(d: &Designs, stop_rule: StopRule, origin: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Written by `sledge-bench design` from {origin}.");
     let _ = writeln!(s, "name = \"designed\"");
@@ -200,8 +201,31 @@ pub fn campaign_toml(d: &Designs, origin: &str) -> String {
         for (k, v) in config_lines(&des.config) {
             let _ = writeln!(s, "{k} = {v}");
         }
+        let _ = writeln!(
+            s,
+            "stop_slow_decel_mm_s2 = {}\nstop_fast_decel_mm_s2 = {}",
+            stop_rule.slow_decel_mm_s2, stop_rule.fast_decel_mm_s2
+        );
     }
     s
+}
+
+/// The stop rule of a parameter file (the gravity term counted downhill).
+pub fn file_stop_rule(f: &ParamFile) -> Result<StopRule, sledge_ident::stop::StopRuleError> {
+    sledge_ident::stop::stop_rule(&f.plant(), f.gravity.as_ref().map_or(0.0, |g| g.value))
+}
+
+fn stop_rule_text(r: &StopRule) -> String {
+    let compiled = |c: i32| {
+        f64::from(c) / f64::from(sledge_core::profile::stop_c_of(10_000)) * 10_000.0
+    };
+    format!(
+        "stop rule (when a move stops driving and coasts onto the slot, a_stop = (F_c − |F_g| + drag·v_app/2)/M_t): slow {} mm/s², fast {} mm/s² (the firmware's compiled rule: {:.0} / {:.0} mm/s²); sent after each controller selection",
+        r.slow_decel_mm_s2,
+        r.fast_decel_mm_s2,
+        compiled(sledge_core::profile::SLOW.stop_c_q4sq_per_count),
+        compiled(sledge_core::profile::FAST.stop_c_q4sq_per_count)
+    )
 }
 
 fn report(file: &ParamFile, origin: &str, t: &Targets, d: &Designs) -> String {
@@ -445,6 +469,7 @@ fn relative_margin(m: &crate::eval::Measurement) -> f64 {
 /// crossing, arrival speed, rest, end-stop contact, oscillation.
 pub fn closed_loop_check(
     plant: &sledge_plant::PlantOverrides,
+    stop_rule: Option<StopRule>,
     config: ControllerConfig,
     sequences: &[crate::plan::SequenceKind],
     seeds: &[u64],
@@ -471,6 +496,9 @@ pub fn closed_loop_check(
             };
             plan.plant = plant.clone();
             plan.plant_seed = Some(seed);
+            if let Some(rule) = stop_rule {
+                plan.set_stop_rule(rule);
+            }
             // The clamp request after each move, delayed as over a link.
             let mut steps = Vec::with_capacity(plan.steps.len() + 4);
             for s in plan.steps.drain(..) {
@@ -565,6 +593,7 @@ fn choose(
     law: Law,
     plant: &Plant,
     overrides: &sledge_plant::PlantOverrides,
+    stop_rule: Option<StopRule>,
     base: &Targets,
     fixed: bool,
 ) -> Result<Chosen> {
@@ -613,6 +642,7 @@ fn choose(
         .map(|(t, d)| {
             let c = closed_loop_check(
                 overrides,
+                stop_rule,
                 d.config,
                 &[SequenceKind::FastTravel],
                 &CHECK_SEEDS[..1],
@@ -629,6 +659,7 @@ fn choose(
             c.runs.extend(
                 closed_loop_check(
                     overrides,
+                    stop_rule,
                     d.config,
                     &[SequenceKind::FastTravel],
                     &CHECK_SEEDS[1..],
@@ -650,6 +681,7 @@ fn choose(
     check.runs.extend(
         closed_loop_check(
             overrides,
+            stop_rule,
             d.config,
             &[SequenceKind::SlowTravel],
             &CHECK_SEEDS[..1],
@@ -734,8 +766,16 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
     design::design(&file.plant(), &t).context("design")?;
     let overrides = file_overrides(&file).context("the parameter file as a plant")?;
     let plant = file.plant();
-    let pi = choose(Law::Pi, &plant, &overrides, &t, args.fixed)?;
-    let sf = choose(Law::StateFeedback, &plant, &overrides, &t, args.fixed)?;
+    let stop_rule = file_stop_rule(&file).context("the parameter file's stop rule")?;
+    let pi = choose(Law::Pi, &plant, &overrides, Some(stop_rule), &t, args.fixed)?;
+    let sf = choose(
+        Law::StateFeedback,
+        &plant,
+        &overrides,
+        Some(stop_rule),
+        &t,
+        args.fixed,
+    )?;
     let observer = design::design(&plant, &sf.targets).context("design")?;
     let d = Designs {
         pi: pi.design.clone(),
@@ -746,9 +786,14 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
         let mut j = json(&d);
         j["pi_anti_windup"]["check"] = check_json(&pi);
         j["state_feedback"]["check"] = check_json(&sf);
+        j["stop_rule"] = serde_json::json!({
+            "slow_decel_mm_s2": stop_rule.slow_decel_mm_s2,
+            "fast_decel_mm_s2": stop_rule.fast_decel_mm_s2,
+        });
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
         print!("{}", report(&file, &origin, &t, &d));
+        println!("\n{}", stop_rule_text(&stop_rule));
         println!(
             "\nclosed-loop check (virtual device in lock step with the file's plant, judged by the bench's evaluator):"
         );
@@ -756,7 +801,7 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
         print!("{}", chosen_text("state feedback", &sf, args.fixed));
     }
     if let Some(out) = &args.campaign {
-        std::fs::write(out, campaign_toml(&d, &origin))
+        std::fs::write(out, campaign_toml(&d, stop_rule, &origin))
             .with_context(|| format!("writing {}", out.display()))?;
         if !args.json {
             println!("\ncampaign written to {}", out.display());
@@ -786,12 +831,24 @@ mod tests {
     #[test]
     fn the_written_campaign_is_a_valid_campaign_with_the_designed_gains() {
         let d = design::design(&Plant::nominal(), &Targets::default()).unwrap();
-        let text = campaign_toml(&d, "a \"quoted\" C:\\path.toml");
+        let rule = file_stop_rule(&ParamFile::nominal()).unwrap();
+        let text = campaign_toml(&d, rule, "a \"quoted\" C:\\path.toml");
         let c = Campaign::parse(&text, "designed.toml").unwrap_or_else(|e| panic!("{e}\n{text}"));
         assert_eq!(c.controllers.len(), 2);
-        assert_eq!(c.controllers[0].1, d.pi.config);
-        assert_eq!(c.controllers[1].1, d.state_feedback.config);
-        assert_eq!(c.plans().len(), 4);
+        assert_eq!(c.controllers[0].config, d.pi.config);
+        assert_eq!(c.controllers[1].config, d.state_feedback.config);
+        assert!(c.controllers.iter().all(|c| c.stop_rule == Some(rule)));
+        let plans = c.plans();
+        assert_eq!(plans.len(), 4);
+        // Every plan sends the rule right after its controller selection.
+        for p in &plans {
+            let i = p
+                .steps
+                .iter()
+                .position(|s| matches!(s, crate::plan::Step::SelectController(_)))
+                .unwrap();
+            assert_eq!(p.steps[i + 1], crate::plan::Step::SetStopRule(rule));
+        }
     }
 
     #[test]
@@ -852,11 +909,11 @@ mod tests {
     /// The designed gains in closed loop (core + nonlinear plant in lock
     /// step), judged by the bench's evaluator from the measured track: the
     /// slot crossing in the 1 mm band, the arrival speed there, the rest,
-    /// end-stop contact, oscillation. On the paper's plant both laws pass
-    /// fast and slow travel; on the 25 % heavier, less frictional plant of
-    /// the e2e test the PI does (the state feedback's best there arrives at
-    /// 0.27-0.30 m/s and coasts into the end stop: the firmware's stop rule
-    /// is compiled with the nominal mass and friction; notes of issue 13).
+    /// end-stop contact, oscillation. With the file's stop rule both laws
+    /// pass fast and slow travel on the paper's plant and on the 25 %
+    /// heavier, less frictional plant of the e2e test. With the firmware's
+    /// compiled rule the state feedback's best on that plant arrived at
+    /// 0.27-0.30 m/s and coasted into the end stop (notes of issue 13).
     #[test]
     fn designed_gains_pass_the_measured_judgement() {
         let t = Targets::default();
@@ -874,12 +931,13 @@ mod tests {
         };
         for (name, p, laws) in [
             ("nominal", &nominal, &[Law::Pi, Law::StateFeedback][..]),
-            ("perturbed", &perturbed, &[Law::Pi][..]),
+            ("perturbed", &perturbed, &[Law::Pi, Law::StateFeedback][..]),
         ] {
             let f = file_of(p);
             let o = file_overrides(&f).unwrap();
+            let rule = Some(file_stop_rule(&f).unwrap());
             for &law in laws {
-                let c = choose(law, &f.plant(), &o, &t, false).unwrap();
+                let c = choose(law, &f.plant(), &o, rule, &t, false).unwrap();
                 let sequences: Vec<&str> =
                     c.check.runs.iter().map(|r| r.sequence.as_str()).collect();
                 assert!(
@@ -906,7 +964,12 @@ mod tests {
         // perturbed plant: the check tells them apart.
         let f = file_of(&perturbed);
         let o = file_overrides(&f).unwrap();
-        let old = choose(Law::Pi, &f.plant(), &o, &t, true).unwrap();
+        let rule = Some(file_stop_rule(&f).unwrap());
+        let old = choose(Law::Pi, &f.plant(), &o, rule, &t, true).unwrap();
         assert!(!old.check.passed(), "{:#?}", old.check.runs);
+        // And the compiled stop rule fails the state feedback there: the
+        // check tells the rules apart too.
+        let compiled = choose(Law::StateFeedback, &f.plant(), &o, None, &t, false).unwrap();
+        assert!(!compiled.check.passed(), "{:#?}", compiled.check.runs);
     }
 }

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use sledge_core::model::{self, demands};
 use sledge_core::presets;
 use sledge_plant::PlantOverrides;
-use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand};
+use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, StopRule};
 
 use crate::eval::Limits;
 
@@ -83,6 +83,9 @@ pub enum Step {
     SetMode(ModeRequest),
     SelectController(ControllerConfig),
     Sim(SimCommand),
+    /// `Command::SetStopRule` (after the `SelectController` it belongs to:
+    /// a selection restores the firmware's compiled rule).
+    SetStopRule(StopRule),
     /// Move and wait for `MoveFinished` (or the timeout). `judged = false`
     /// moves only position the sledge and are not measured.
     MoveTo {
@@ -128,6 +131,22 @@ pub struct RunPlan {
     pub requires_virtual: bool,
     /// The limits this run is judged against (replay may override them).
     pub limits: Limits,
+}
+
+impl RunPlan {
+    /// Sends `rule` after every controller selection of the plan (each
+    /// `SelectController` restores the firmware's compiled stop rule).
+    pub fn set_stop_rule(&mut self, rule: StopRule) {
+        let mut steps = Vec::with_capacity(self.steps.len() + 1);
+        for s in self.steps.drain(..) {
+            let select = matches!(s, Step::SelectController(_));
+            steps.push(s);
+            if select {
+                steps.push(Step::SetStopRule(rule));
+            }
+        }
+        self.steps = steps;
+    }
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]

@@ -158,6 +158,11 @@ pub(crate) async fn run_step<H: StepHost>(
                 .await?
         }
         Step::Sim(s) => out.reply = h.command(HostMessage::Sim(s)).await?,
+        Step::SetStopRule(r) => {
+            out.reply = h
+                .command(HostMessage::Command(Command::SetStopRule(r)))
+                .await?
+        }
         Step::Release => out.reply = h.command(HostMessage::Command(Command::Release)).await?,
         Step::Wait { ms } => {
             h.pump(ms, |_| false).await?;

@@ -8,5 +8,6 @@ pub mod fit;
 pub mod identify;
 pub mod linear;
 pub mod params;
+pub mod stop;
 
 pub use params::{Estimate, ParamFile, Plant};

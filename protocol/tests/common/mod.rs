@@ -224,9 +224,9 @@ pub fn command() -> impl Strategy<Value = Command> {
         Just(Clamp),
         Just(Release),
         Just(Reset),
-        (any::<u16>(), any::<u16>()).prop_map(|(slow_decel_mm_s2, fast_decel_mm_s2)| {
+        (any::<u16>(), any::<u16>()).prop_map(|(fast_approach_mm_s, fast_decel_mm_s2)| {
             SetStopRule(StopRule {
-                slow_decel_mm_s2,
+                fast_approach_mm_s,
                 fast_decel_mm_s2,
             })
         }),

@@ -1309,48 +1309,62 @@ fn coast_start_short_of_slot_2_um(r: &mut Rig) -> i32 {
 #[test]
 fn set_stop_rule_is_range_checked_and_refused_while_moving() {
     let mut r = Rig::new(DeviceKind::Board);
-    let rule = |slow, fast| {
+    let rule = |v, a| {
         Command::SetStopRule(StopRule {
-            slow_decel_mm_s2: slow,
-            fast_decel_mm_s2: fast,
+            fast_approach_mm_s: v,
+            fast_decel_mm_s2: a,
         })
     };
-    for (slow, fast) in [(499, 5_000), (5_000, 30_001), (0, 0), (u16::MAX, 5_000)] {
-        let s = r.cmd(rule(slow, fast));
-        assert_eq!(r.control(), [nack(s, NackReason::GainsOutOfRange)]);
+    for (v, a) in [(19, 5_000), (301, 5_000), (130, 499), (130, 30_001), (0, 0)] {
+        let s = r.cmd(rule(v, a));
+        assert_eq!(r.control(), [nack(s, NackReason::GainsOutOfRange)], "{v} {a}");
     }
-    assert_eq!(r.dev.stop_c, COMPILED_STOP_C, "a refused rule changes nothing");
-    let s = r.cmd(rule(500, 30_000));
+    assert_eq!(r.dev.fast_end, profile::FAST.end, "a refused rule changes nothing");
+    let s = r.cmd(rule(300, 30_000));
     assert_eq!(r.control(), [ack(s)]);
-    assert_eq!(
-        r.dev.stop_c,
-        [profile::stop_c_of(500), profile::stop_c_of(30_000)]
-    );
+    assert_eq!(r.dev.fast_end, profile::Approach::from_rule(300, 30_000));
     r.cmd(Command::SetWatchdog { timeout_ms: 0 });
     r.cmd(Command::MoveTo { slot: 3 });
     r.step(2);
     r.control();
-    let s = r.cmd(rule(4_000, 4_000));
+    let s = r.cmd(rule(130, 4_000));
     assert_eq!(r.control(), [nack(s, NackReason::Moving)]);
-    assert_eq!(
-        r.dev.stop_c,
-        [profile::stop_c_of(500), profile::stop_c_of(30_000)]
-    );
+    assert_eq!(r.dev.fast_end, profile::Approach::from_rule(300, 30_000));
+}
+
+/// Arrival speed (µm/s, from `MoveFinished`) of a fast move to slot 2.
+fn arrival_at_slot_2_um_s(r: &mut Rig) -> i32 {
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.cmd(Command::MoveTo { slot: 2 });
+    r.control();
+    for _ in 0..500 {
+        r.step(1);
+        for e in r.events() {
+            if let EventKind::MoveFinished {
+                arrival_speed_um_s, ..
+            } = e
+            {
+                return arrival_speed_um_s;
+            }
+        }
+    }
+    panic!("no MoveFinished; state {:?}", r.dev.state());
 }
 
 #[test]
-fn a_set_stop_rule_moves_the_coast_start_and_select_controller_restores_it() {
+fn a_set_stop_rule_ends_the_move_its_way_and_select_controller_restores_it() {
     let nominal = coast_start_short_of_slot_2_um(&mut Rig::new(DeviceKind::Board));
     assert!(nominal > 500, "the compiled rule coasts onto the slot: {nominal} µm");
+    let v_nominal = arrival_at_slot_2_um_s(&mut Rig::new(DeviceKind::Board));
     // The compiled fast rule in mm/s², then four times it: the sledge
     // (at the same speed, ~0.18 m/s after braking) must coast from about
     // a quarter of the distance (v² = 2·a·r); the test plant moves ~0.7 mm
     // a tick there, so only "clearly closer" is asserted.
-    let per_mm_s2 = profile::stop_c_of(10_000) as f64 / 10_000.0;
-    let a_mm_s2 = (COMPILED_STOP_C[Mode::Fast as usize] as f64 / per_mm_s2).round() as u16;
+    let per_mm_s2 = profile::Approach::from_rule(200, 10_000).stop_c_q4sq_per_count as f64 / 10_000.0;
+    let a_mm_s2 = (profile::FAST.end.stop_c_q4sq_per_count as f64 / per_mm_s2).round() as u16;
     let mut r = Rig::new(DeviceKind::Board);
     let s = r.cmd(Command::SetStopRule(StopRule {
-        slow_decel_mm_s2: a_mm_s2,
+        fast_approach_mm_s: 200,
         fast_decel_mm_s2: 4 * a_mm_s2,
     }));
     assert_eq!(r.control(), [ack(s)]);
@@ -1359,15 +1373,26 @@ fn a_set_stop_rule_moves_the_coast_start_and_select_controller_restores_it() {
         (strong as f64) < 0.7 * nominal as f64,
         "4 × a_stop: coast from {strong} µm, compiled {nominal} µm"
     );
-    // A controller selection brings the compiled rule back.
+    // A slower approach arrives slower.
     let mut r = Rig::new(DeviceKind::Board);
     r.cmd(Command::SetStopRule(StopRule {
-        slow_decel_mm_s2: a_mm_s2,
+        fast_approach_mm_s: 100,
+        fast_decel_mm_s2: a_mm_s2,
+    }));
+    let v_slow = arrival_at_slot_2_um_s(&mut r);
+    assert!(
+        v_slow < v_nominal * 3 / 4,
+        "approach 0.1 m/s: arrival {v_slow} µm/s, compiled {v_nominal} µm/s"
+    );
+    // A controller selection brings the compiled end back.
+    let mut r = Rig::new(DeviceKind::Board);
+    r.cmd(Command::SetStopRule(StopRule {
+        fast_approach_mm_s: 100,
         fast_decel_mm_s2: 4 * a_mm_s2,
     }));
     let s = r.cmd(Command::SelectController(presets::PI_ANTI_WINDUP));
     assert_eq!(r.control()[1..], [ack(s)]);
-    assert_eq!(r.dev.stop_c, COMPILED_STOP_C);
+    assert_eq!(r.dev.fast_end, profile::FAST.end);
     let again = coast_start_short_of_slot_2_um(&mut r);
     assert!(
         (again - nominal).abs() <= 120,

@@ -373,7 +373,10 @@ impl<'a> Judge<'a> {
             self.faulted = true;
         }
         match *step {
-            Step::SetMode(_) | Step::SelectController(_) | Step::Sim(_) => {
+            Step::SetMode(_)
+            | Step::SelectController(_)
+            | Step::Sim(_)
+            | Step::SetStopRule(_) => {
                 self.reply_error(index, step, outcome.reply);
             }
             Step::Release => {
@@ -444,6 +447,10 @@ fn step_name(step: &Step) -> String {
         Step::SetMode(m) => format!("set mode {m:?}"),
         Step::SelectController(c) => format!("select controller {:?}", c.kind()),
         Step::Sim(s) => format!("sim {s:?}"),
+        Step::SetStopRule(r) => format!(
+            "set stop rule {}/{} mm/s² (slow/fast)",
+            r.slow_decel_mm_s2, r.fast_decel_mm_s2
+        ),
         Step::MoveTo { slot, .. } => format!("move to slot {slot}"),
         Step::Clamp { .. } => "clamp".to_string(),
         Step::Release => "release".to_string(),
