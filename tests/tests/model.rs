@@ -104,9 +104,9 @@ fn value(text: &str, table: &str) -> f64 {
 }
 
 /// identify → design → run, on a perturbed virtual plant, through the real
-/// binary: every identified parameter within 5 % of the truth, and the
-/// PI designed from the identified file passes fast and slow travel on
-/// that plant (the state feedback's runs are judged).
+/// binary: every identified parameter within 5 % of the truth, and both
+/// laws designed from the identified file (with the file's end of a fast
+/// move, `Command::SetStopRule`) pass fast and slow travel on that plant.
 #[test]
 fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     let dir = tempfile::tempdir().unwrap();
@@ -239,24 +239,26 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
         campaign.to_str().unwrap(),
         "--json",
     ]);
-    // Exit 1 = a law failed its closed-loop check (on this plant only the
-    // state feedback may: the firmware's stop rule is compiled for the
-    // nominal mass and friction, and it arrives at the approach speed).
-    assert!(d.code == 0 || d.code == 1, "{}", d.stderr);
+    // Both laws pass their closed-loop check on the file's plant.
+    assert_eq!(d.code, 0, "{}\n{}", d.stdout, d.stderr);
     let design = d.json();
-    assert_eq!(
-        design["pi_anti_windup"]["check"]["passed"], true,
-        "{design}"
-    );
-    if d.code == 1 {
-        assert!(
-            d.stderr
-                .contains("state feedback failed the closed-loop check"),
-            "{}",
-            d.stderr
-        );
+    for law in ["pi_anti_windup", "state_feedback"] {
+        assert_eq!(design[law]["check"]["passed"], true, "{law}: {design}");
     }
-    assert!(campaign.exists());
+    // The end of a fast move for this sledge (heavier, less friction than
+    // the paper's): a slower approach and a weaker stop rule than the
+    // firmware's compiled 200 mm/s and ~6,100 mm/s².
+    let rule = &design["stop_rule"];
+    let approach = rule["fast_approach_mm_s"].as_u64().unwrap();
+    let decel = rule["fast_decel_mm_s2"].as_u64().unwrap();
+    assert!((80..200).contains(&approach), "{design}");
+    assert!((2_500..5_500).contains(&decel), "{design}");
+    let text = std::fs::read_to_string(&campaign).unwrap();
+    assert!(
+        text.contains(&format!("stop_fast_approach_mm_s = {approach}"))
+            && text.contains(&format!("stop_fast_decel_mm_s2 = {decel}")),
+        "{text}"
+    );
     let run = sledge(&[
         "run",
         "--campaign",
@@ -269,19 +271,15 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     ]);
     // Judged from the measured track (slot crossing in the 1 mm band,
     // arrival speed there, rest, end-stop contact, oscillation), over the
-    // PTY, on the true plant: the designed PI passes fast and slow travel;
-    // the state feedback's runs are judged (its verdict is reported).
-    assert_ne!(run.code, 2, "{}\n{}", run.stdout, run.stderr);
+    // PTY, on the true plant: both designed laws pass fast and slow travel.
     let runs = sledge_e2e::runs(&run.json());
-    assert_eq!(runs.len(), 4);
+    assert_eq!(runs.len(), 4, "{}", run.stdout);
     for r in &runs {
         let name = r["run_name"].as_str().unwrap();
-        assert_ne!(r["verdict"], "error", "{name}: {r}");
-        if name.contains("designed-pi") {
-            assert_eq!(r["verdict"], "pass", "{name}: {r}\n{design}");
-        }
         eprintln!("{name}: {}", r["verdict"]);
+        assert_eq!(r["verdict"], "pass", "{name}: {r}\n{design}");
     }
+    assert_eq!(run.code, 0, "{}\n{}", run.stdout, run.stderr);
 
     // The identified file is the plant of `run --params` too.
     let twin = sledge(&[

@@ -17,9 +17,9 @@
 //! kp_uv_per_mm_s = 150000
 //! ti_us = 34400
 //! ka_ppm = 1000000
-//! stop_slow_decel_mm_s2 = 4100         # optional, both or neither: the stop
-//! stop_fast_decel_mm_s2 = 4600         # rule (`Command::SetStopRule`), sent
-//!                                      # after the controller is selected
+//! stop_fast_approach_mm_s = 130        # optional, both or neither: the end of
+//! stop_fast_decel_mm_s2 = 4100         # a fast move (`Command::SetStopRule`),
+//!                                      # sent after the controller is selected
 //!
 //! [limits]                             # any field of `eval::Limits`
 //! fast_travel_max_s = 0.8
@@ -110,7 +110,7 @@ struct RawController {
     k_integral_uv_per_mm: Option<i64>,
     l_current_ua_per_mm_s: Option<i64>,
     l_speed_ppm: Option<i64>,
-    stop_slow_decel_mm_s2: Option<i64>,
+    stop_fast_approach_mm_s: Option<i64>,
     stop_fast_decel_mm_s2: Option<i64>,
 }
 
@@ -316,17 +316,16 @@ impl RawController {
     /// The controller with its stop rule, or what is wrong.
     fn controller(&self) -> Result<CampaignController, String> {
         let (name, config) = self.config()?;
-        let stop_rule = match (self.stop_slow_decel_mm_s2, self.stop_fast_decel_mm_s2) {
+        let stop_rule = match (self.stop_fast_approach_mm_s, self.stop_fast_decel_mm_s2) {
             (None, None) => None,
-            (Some(slow), Some(fast)) => {
-                let range = StopRule::DECEL_MM_S2;
-                let check = |field: &str, v: i64| -> Result<u16, String> {
-                    u16::try_from(v)
+            (Some(v), Some(a)) => {
+                let check = |field: &str, x: i64, range: std::ops::RangeInclusive<u16>, unit: &str| {
+                    u16::try_from(x)
                         .ok()
-                        .filter(|v| range.contains(v))
+                        .filter(|x| range.contains(x))
                         .ok_or_else(|| {
                             format!(
-                                "controller `{name}`: `{field}` = {v} is outside {}..={} mm/s² \
+                                "controller `{name}`: `{field}` = {x} is outside {}..={} {unit} \
                                  (the firmware would refuse it with GainsOutOfRange)",
                                 range.start(),
                                 range.end()
@@ -334,13 +333,23 @@ impl RawController {
                         })
                 };
                 Some(StopRule {
-                    slow_decel_mm_s2: check("stop_slow_decel_mm_s2", slow)?,
-                    fast_decel_mm_s2: check("stop_fast_decel_mm_s2", fast)?,
+                    fast_approach_mm_s: check(
+                        "stop_fast_approach_mm_s",
+                        v,
+                        StopRule::APPROACH_MM_S,
+                        "mm/s",
+                    )?,
+                    fast_decel_mm_s2: check(
+                        "stop_fast_decel_mm_s2",
+                        a,
+                        StopRule::DECEL_MM_S2,
+                        "mm/s²",
+                    )?,
                 })
             }
             _ => {
                 return Err(format!(
-                    "controller `{name}`: give both `stop_slow_decel_mm_s2` and \
+                    "controller `{name}`: give both `stop_fast_approach_mm_s` and \
                      `stop_fast_decel_mm_s2`, or neither"
                 ))
             }
@@ -822,8 +831,8 @@ impl Campaign {
             out += &format!("  controller {}: {:?}\n", ctl.name, ctl.config);
             if let Some(r) = ctl.stop_rule {
                 out += &format!(
-                    "    stop rule: {} mm/s² slow, {} mm/s² fast\n",
-                    r.slow_decel_mm_s2, r.fast_decel_mm_s2
+                    "    end of a fast move: approach {} mm/s, stop rule {} mm/s²\n",
+                    r.fast_approach_mm_s, r.fast_decel_mm_s2
                 );
             }
         }

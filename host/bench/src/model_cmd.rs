@@ -203,8 +203,8 @@ pub fn campaign_toml(d: &Designs, stop_rule: StopRule, origin: &str) -> String {
         }
         let _ = writeln!(
             s,
-            "stop_slow_decel_mm_s2 = {}\nstop_fast_decel_mm_s2 = {}",
-            stop_rule.slow_decel_mm_s2, stop_rule.fast_decel_mm_s2
+            "stop_fast_approach_mm_s = {}\nstop_fast_decel_mm_s2 = {}",
+            stop_rule.fast_approach_mm_s, stop_rule.fast_decel_mm_s2
         );
     }
     s
@@ -216,15 +216,18 @@ pub fn file_stop_rule(f: &ParamFile) -> Result<StopRule, sledge_ident::stop::Sto
 }
 
 fn stop_rule_text(r: &StopRule) -> String {
-    let compiled = |c: i32| {
-        f64::from(c) / f64::from(sledge_core::profile::stop_c_of(10_000)) * 10_000.0
-    };
+    let e = sledge_core::profile::FAST.end;
+    let per_mm_s2 = f64::from(
+        sledge_core::profile::Approach::from_rule(200, 10_000).stop_c_q4sq_per_count,
+    ) / 10_000.0;
     format!(
-        "stop rule (when a move stops driving and coasts onto the slot, a_stop = (F_c − |F_g| + drag·v_app/2)/M_t): slow {} mm/s², fast {} mm/s² (the firmware's compiled rule: {:.0} / {:.0} mm/s²); sent after each controller selection",
-        r.slow_decel_mm_s2,
+        "end of a fast move (sent after each controller selection): approach {} mm/s, stop rule a_stop = (F_c − |F_g| + drag·v_app/2)/M_t = {} mm/s² (the firmware's compiled: {} mm/s, {:.0} mm/s²; the coast from the approach speed takes {:.0} % of the {:.1} mm approach)",
+        r.fast_approach_mm_s,
         r.fast_decel_mm_s2,
-        compiled(sledge_core::profile::SLOW.stop_c_q4sq_per_count),
-        compiled(sledge_core::profile::FAST.stop_c_q4sq_per_count)
+        e.approach_q4 / 16,
+        f64::from(e.stop_c_q4sq_per_count) / per_mm_s2,
+        sledge_ident::stop::COAST_SHARE_OF_APPROACH * 100.0,
+        f64::from(sledge_core::profile::FAST.approach_counts) * sledge_core::model::metres_per_count() * 1e3,
     )
 }
 
@@ -787,7 +790,7 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
         j["pi_anti_windup"]["check"] = check_json(&pi);
         j["state_feedback"]["check"] = check_json(&sf);
         j["stop_rule"] = serde_json::json!({
-            "slow_decel_mm_s2": stop_rule.slow_decel_mm_s2,
+            "fast_approach_mm_s": stop_rule.fast_approach_mm_s,
             "fast_decel_mm_s2": stop_rule.fast_decel_mm_s2,
         });
         println!("{}", serde_json::to_string_pretty(&j)?);

@@ -448,8 +448,8 @@ fn step_name(step: &Step) -> String {
         Step::SelectController(c) => format!("select controller {:?}", c.kind()),
         Step::Sim(s) => format!("sim {s:?}"),
         Step::SetStopRule(r) => format!(
-            "set stop rule {}/{} mm/s² (slow/fast)",
-            r.slow_decel_mm_s2, r.fast_decel_mm_s2
+            "set stop rule (fast approach {} mm/s, {} mm/s²)",
+            r.fast_approach_mm_s, r.fast_decel_mm_s2
         ),
         Step::MoveTo { slot, .. } => format!("move to slot {slot}"),
         Step::Clamp { .. } => "clamp".to_string(),
