@@ -165,4 +165,3 @@ fn hello_compatibility_check() {
         Err(Incompatible::Version { device: 2, host: 1 })
     );
 }
-

@@ -256,6 +256,9 @@ impl Profile {
     /// (`p.end` or the device's settable copy). Returns the reference
     /// magnitude (Q4, ≥ 0); `Phase::Arrived` means: brake now, the sledge
     /// coasts to the slot.
+    // Inlined into its one caller (`Device::step_move`): passed, the fifth
+    // argument went on the stack (16 cycles more in the tick).
+    #[inline(always)]
     pub fn step(
         &mut self,
         p: &ProfileParams,
@@ -439,8 +442,14 @@ mod tests {
         let (t_fast, v_fast, _) = integrate(&FAST, d);
         let slow_end = Approach::from_rule(120, 4_000);
         let (t_slow, v_slow, _) = integrate_with(&FAST, &slow_end, d);
-        assert!(v_slow <= 0.120 + 1e-3 && v_slow < v_fast, "{v_slow} vs {v_fast}");
-        assert!(t_slow > t_fast && t_slow < t_fast + 0.02, "{t_slow} vs {t_fast}");
+        assert!(
+            v_slow <= 0.120 + 1e-3 && v_slow < v_fast,
+            "{v_slow} vs {v_fast}"
+        );
+        assert!(
+            t_slow > t_fast && t_slow < t_fast + 0.02,
+            "{t_slow} vs {t_fast}"
+        );
     }
 
     #[test]

@@ -319,19 +319,20 @@ impl RawController {
         let stop_rule = match (self.stop_fast_approach_mm_s, self.stop_fast_decel_mm_s2) {
             (None, None) => None,
             (Some(v), Some(a)) => {
-                let check = |field: &str, x: i64, range: std::ops::RangeInclusive<u16>, unit: &str| {
-                    u16::try_from(x)
-                        .ok()
-                        .filter(|x| range.contains(x))
-                        .ok_or_else(|| {
-                            format!(
+                let check =
+                    |field: &str, x: i64, range: std::ops::RangeInclusive<u16>, unit: &str| {
+                        u16::try_from(x)
+                            .ok()
+                            .filter(|x| range.contains(x))
+                            .ok_or_else(|| {
+                                format!(
                                 "controller `{name}`: `{field}` = {x} is outside {}..={} {unit} \
                                  (the firmware would refuse it with GainsOutOfRange)",
                                 range.start(),
                                 range.end()
                             )
-                        })
-                };
+                            })
+                    };
                 Some(StopRule {
                     fast_approach_mm_s: check(
                         "stop_fast_approach_mm_s",
@@ -1052,6 +1053,68 @@ layout_angle_mdeg = 90000
         assert!(msg.contains("[from, to]"), "{msg}");
         let msg = problems(&text.replace("[2, 9]", "[-1, 3]"));
         assert!(msg.contains("slot -1 out of range"), "{msg}");
+    }
+
+    #[test]
+    fn a_stop_rule_is_sent_after_the_selection_and_checked() {
+        let base = "name = \"t\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"sf\"\n";
+        let c = Campaign::parse(
+            &format!("{base}stop_fast_approach_mm_s = 130\nstop_fast_decel_mm_s2 = 4100\n"),
+            "c.toml",
+        )
+        .unwrap();
+        let rule = StopRule {
+            fast_approach_mm_s: 130,
+            fast_decel_mm_s2: 4_100,
+        };
+        assert_eq!(c.controllers[0].stop_rule, Some(rule));
+        let steps = &c.plans()[0].steps;
+        let i = steps
+            .iter()
+            .position(|s| matches!(s, plan::Step::SelectController(_)))
+            .unwrap();
+        assert_eq!(steps[i + 1], plan::Step::SetStopRule(rule));
+        assert_eq!(
+            steps
+                .iter()
+                .filter(|s| matches!(s, plan::Step::SetStopRule(_)))
+                .count(),
+            steps
+                .iter()
+                .filter(|s| matches!(s, plan::Step::SelectController(_)))
+                .count()
+        );
+        assert!(c
+            .summary()
+            .contains("approach 130 mm/s, stop rule 4100 mm/s²"));
+        // Without the keys: no rule step (the firmware's compiled end).
+        let c = Campaign::parse(base, "c.toml").unwrap();
+        assert!(!c.plans()[0]
+            .steps
+            .iter()
+            .any(|s| matches!(s, plan::Step::SetStopRule(_))));
+        for (extra, want) in [
+            ("stop_fast_approach_mm_s = 130\n", "give both"),
+            ("stop_fast_decel_mm_s2 = 4100\n", "give both"),
+            (
+                "stop_fast_approach_mm_s = 301\nstop_fast_decel_mm_s2 = 4100\n",
+                "`stop_fast_approach_mm_s` = 301 is outside 20..=300 mm/s",
+            ),
+            (
+                "stop_fast_approach_mm_s = 130\nstop_fast_decel_mm_s2 = -1\n",
+                "`stop_fast_decel_mm_s2` = -1 is outside 500..=30000 mm/s²",
+            ),
+            (
+                "stop_fast_approach_mm_s = 130\nstop_fast_decel_mm_s2 = 99999999999\n",
+                "is outside 500..=30000",
+            ),
+        ] {
+            let msg = problems(&format!("{base}{extra}"));
+            assert!(
+                msg.contains("c.toml:3:") && msg.contains(want),
+                "{extra}: {msg}"
+            );
+        }
     }
 
     #[test]

@@ -217,9 +217,9 @@ pub fn file_stop_rule(f: &ParamFile) -> Result<StopRule, sledge_ident::stop::Sto
 
 fn stop_rule_text(r: &StopRule) -> String {
     let e = sledge_core::profile::FAST.end;
-    let per_mm_s2 = f64::from(
-        sledge_core::profile::Approach::from_rule(200, 10_000).stop_c_q4sq_per_count,
-    ) / 10_000.0;
+    let per_mm_s2 =
+        f64::from(sledge_core::profile::Approach::from_rule(200, 10_000).stop_c_q4sq_per_count)
+            / 10_000.0;
     format!(
         "end of a fast move (sent after each controller selection): approach {} mm/s, stop rule a_stop = (F_c − |F_g| + drag·v_app/2)/M_t = {} mm/s² (the firmware's compiled: {} mm/s, {:.0} mm/s²; the coast from the approach speed takes {:.0} % of the {:.1} mm approach)",
         r.fast_approach_mm_s,

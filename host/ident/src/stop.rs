@@ -111,7 +111,13 @@ mod tests {
     fn at_the_compiled_approach_the_nominal_plant_gives_the_compiled_rule() {
         let a = stop_decel_m_s2(&Plant::nominal(), 0.0, compiled_approach_m_s());
         let e = profile::Approach::from_rule(200, (a * 1e3).round() as u16);
-        assert_eq!(e, profile::Approach { stop_c_q4sq_per_count: e.stop_c_q4sq_per_count, ..profile::FAST.end });
+        assert_eq!(
+            e,
+            profile::Approach {
+                stop_c_q4sq_per_count: e.stop_c_q4sq_per_count,
+                ..profile::FAST.end
+            }
+        );
         let rel = f64::from(e.stop_c_q4sq_per_count)
             / f64::from(profile::FAST.end.stop_c_q4sq_per_count)
             - 1.0;
@@ -133,8 +139,14 @@ mod tests {
             let a = f64::from(r.fast_decel_mm_s2) * 1e-3;
             assert!((a - stop_decel_m_s2(&p, 0.0, v)).abs() < 1e-3, "{r:?}");
             let coast = v * v / (2.0 * a);
-            assert!(coast <= COAST_SHARE_OF_APPROACH * approach_m() + 1e-6, "{coast} m");
-            assert!(coast > 0.75 * approach_m(), "{coast} m: not needlessly slow");
+            assert!(
+                coast <= COAST_SHARE_OF_APPROACH * approach_m() + 1e-6,
+                "{coast} m"
+            );
+            assert!(
+                coast > 0.75 * approach_m(),
+                "{coast} m: not needlessly slow"
+            );
         }
     }
 
@@ -148,8 +160,14 @@ mod tests {
             ..n
         };
         let b = stop_rule(&heavy, 0.0).unwrap();
-        assert!(f64::from(b.fast_decel_mm_s2) < 0.7 * f64::from(a.fast_decel_mm_s2), "{b:?} vs {a:?}");
-        assert!(b.fast_approach_mm_s < a.fast_approach_mm_s, "{b:?} vs {a:?}");
+        assert!(
+            f64::from(b.fast_decel_mm_s2) < 0.7 * f64::from(a.fast_decel_mm_s2),
+            "{b:?} vs {a:?}"
+        );
+        assert!(
+            b.fast_approach_mm_s < a.fast_approach_mm_s,
+            "{b:?} vs {a:?}"
+        );
         // Gravity either way weakens it alike (the downhill coast counts).
         let up = stop_rule(&n, 0.5).unwrap();
         assert_eq!(up, stop_rule(&n, -0.5).unwrap());
@@ -161,7 +179,11 @@ mod tests {
         let n = Plant::nominal();
         // Gravity beyond the friction: the coasting sledge would not stop.
         let e = stop_rule(&n, 2.0 * n.f_coulomb_n).unwrap_err();
-        assert!(e.to_string().contains("outside the firmware's 500..=30000 mm/s²"), "{e}");
+        assert!(
+            e.to_string()
+                .contains("outside the firmware's 500..=30000 mm/s²"),
+            "{e}"
+        );
         // Far too light a sledge: beyond the 16×32-bit product's range.
         let light = Plant {
             m_total_kg: 0.05,

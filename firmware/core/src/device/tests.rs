@@ -4,8 +4,8 @@ extern crate std;
 use std::vec::Vec;
 
 use super::*;
-use sledge_protocol::{ControllerKind, StopRule};
 use sledge_protocol::{decode, encode, MAX_FRAME_LEN};
+use sledge_protocol::{ControllerKind, StopRule};
 
 const ID: Identity = Identity {
     device_id: 0x5EED,
@@ -1317,9 +1317,17 @@ fn set_stop_rule_is_range_checked_and_refused_while_moving() {
     };
     for (v, a) in [(19, 5_000), (301, 5_000), (130, 499), (130, 30_001), (0, 0)] {
         let s = r.cmd(rule(v, a));
-        assert_eq!(r.control(), [nack(s, NackReason::GainsOutOfRange)], "{v} {a}");
+        assert_eq!(
+            r.control(),
+            [nack(s, NackReason::GainsOutOfRange)],
+            "{v} {a}"
+        );
     }
-    assert_eq!(r.dev.fast_end, profile::FAST.end, "a refused rule changes nothing");
+    assert_eq!(
+        r.dev.fast_end,
+        profile::FAST.end,
+        "a refused rule changes nothing"
+    );
     let s = r.cmd(rule(300, 30_000));
     assert_eq!(r.control(), [ack(s)]);
     assert_eq!(r.dev.fast_end, profile::Approach::from_rule(300, 30_000));
@@ -1354,13 +1362,17 @@ fn arrival_at_slot_2_um_s(r: &mut Rig) -> i32 {
 #[test]
 fn a_set_stop_rule_ends_the_move_its_way_and_select_controller_restores_it() {
     let nominal = coast_start_short_of_slot_2_um(&mut Rig::new(DeviceKind::Board));
-    assert!(nominal > 500, "the compiled rule coasts onto the slot: {nominal} µm");
+    assert!(
+        nominal > 500,
+        "the compiled rule coasts onto the slot: {nominal} µm"
+    );
     let v_nominal = arrival_at_slot_2_um_s(&mut Rig::new(DeviceKind::Board));
     // The compiled fast rule in mm/s², then four times it: the sledge
     // (at the same speed, ~0.18 m/s after braking) must coast from about
     // a quarter of the distance (v² = 2·a·r); the test plant moves ~0.7 mm
     // a tick there, so only "clearly closer" is asserted.
-    let per_mm_s2 = profile::Approach::from_rule(200, 10_000).stop_c_q4sq_per_count as f64 / 10_000.0;
+    let per_mm_s2 =
+        profile::Approach::from_rule(200, 10_000).stop_c_q4sq_per_count as f64 / 10_000.0;
     let a_mm_s2 = (profile::FAST.end.stop_c_q4sq_per_count as f64 / per_mm_s2).round() as u16;
     let mut r = Rig::new(DeviceKind::Board);
     let s = r.cmd(Command::SetStopRule(StopRule {

@@ -373,10 +373,7 @@ impl<'a> Judge<'a> {
             self.faulted = true;
         }
         match *step {
-            Step::SetMode(_)
-            | Step::SelectController(_)
-            | Step::Sim(_)
-            | Step::SetStopRule(_) => {
+            Step::SetMode(_) | Step::SelectController(_) | Step::Sim(_) | Step::SetStopRule(_) => {
                 self.reply_error(index, step, outcome.reply);
             }
             Step::Release => {
