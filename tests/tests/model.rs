@@ -356,3 +356,100 @@ fn identify_recovers_a_set_tilt() {
     let plant = runs[0]["plant"].to_string();
     assert!(plant.contains("layout_angle_deg"), "{plant}");
 }
+
+/// `run --validate FILE` and a campaign's `[validate]`: every run is
+/// compared with the model of a parameter file; the figures are a note in
+/// the report, a drift beyond the threshold a finding (not a verdict).
+#[test]
+fn runs_are_validated_against_a_parameter_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let nominal = dir.path().join("nominal.toml");
+    std::fs::write(&nominal, sledge(&["params"]).stdout).unwrap();
+    let rec = dir.path().join("rec");
+    let nominal_s = nominal.to_str().unwrap();
+    let run = |extra: &[&str]| {
+        let mut a = vec!["run", "--out", rec.to_str().unwrap(), "--json"];
+        a.extend_from_slice(extra);
+        sledge(&a)
+    };
+    // The paper's plant against the paper's model: a note, no finding.
+    let ok = run(&["fast-travel", "--validate", nominal_s]);
+    assert_eq!(ok.code, 0, "{}\n{}", ok.stdout, ok.stderr);
+    let r = &sledge_e2e::runs(&ok.json())[0];
+    let notes = r["notes"].to_string();
+    assert!(
+        notes.contains("validate against") && notes.contains("RMS speed error"),
+        "{r}"
+    );
+    assert!(!r["findings"].to_string().contains("drifts"), "{r}");
+    // The perturbed plant against it: a finding naming the file; the
+    // verdict stays the sledge's (no error).
+    let off = run(&["fast-travel", "--plant", PERTURBED, "--validate", nominal_s]);
+    assert_ne!(off.code, 2, "{}\n{}", off.stdout, off.stderr);
+    let r = &sledge_e2e::runs(&off.json())[0];
+    let findings = r["findings"].to_string();
+    assert!(
+        findings.contains("drifts from the model of") && findings.contains("nominal.toml"),
+        "{r}"
+    );
+    assert_ne!(r["verdict"], "error", "{r}");
+    // The same from a campaign's [validate], the file relative to it.
+    let campaign = dir.path().join("c.toml");
+    std::fs::write(
+        &campaign,
+        "name = \"v\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi\"\n\
+         [plant]\nm_total = 1.25\nf_coulomb = 0.8\nk_viscous = 1.3\n\
+         [validate]\nparams = \"nominal.toml\"\nthreshold_pct = 5\n",
+    )
+    .unwrap();
+    let c = run(&["--campaign", campaign.to_str().unwrap()]);
+    assert_ne!(c.code, 2, "{}\n{}", c.stdout, c.stderr);
+    let r = &sledge_e2e::runs(&c.json())[0];
+    assert!(
+        r["findings"]
+            .to_string()
+            .contains("drifts from the model of"),
+        "{r}"
+    );
+    // Bad input: an error before anything runs, naming it.
+    let before = sledge_e2e::recordings(&rec).len();
+    let missing = dir.path().join("missing.toml");
+    for (args, want) in [
+        (
+            vec!["fast-travel", "--validate", missing.to_str().unwrap()],
+            "missing.toml",
+        ),
+        (
+            vec![
+                "fast-travel",
+                "--validate",
+                nominal_s,
+                "--validate-threshold-pct",
+                "0",
+            ],
+            "positive percentage",
+        ),
+    ] {
+        let out = run(&args);
+        assert_eq!(out.code, 2, "{args:?}: {}", out.stdout);
+        assert!(
+            out.stderr.contains(want) && !out.stderr.contains("panicked"),
+            "{args:?}: {}",
+            out.stderr
+        );
+    }
+    std::fs::write(
+        &campaign,
+        "name = \"v\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi\"\n\
+         [validate]\nparams = \"missing.toml\"\n",
+    )
+    .unwrap();
+    let out = run(&["--campaign", campaign.to_str().unwrap()]);
+    assert_eq!(out.code, 2, "{}", out.stdout);
+    assert!(
+        out.stderr.contains("[validate] of") && out.stderr.contains("missing.toml"),
+        "{}",
+        out.stderr
+    );
+    assert_eq!(sledge_e2e::recordings(&rec).len(), before, "nothing ran");
+}

@@ -35,6 +35,10 @@
 //! [[variant]]                          # optional: every run once per variant,
 //! name = "light"                       # on top of [plant]
 //! m_total = 0.7
+//!
+//! [validate]                           # optional: the model of a parameter
+//! params = "board.toml"                # file against every run (relative to
+//! threshold_pct = 5                    # this file); drift = a finding
 //! ```
 //!
 //! The parameter keys are those of `sledge_plant::PlantOverrides` (every
@@ -92,7 +96,29 @@ struct RawCampaign {
     variants: Vec<Spanned<toml::Table>>,
     #[serde(default)]
     sweep: Option<Spanned<toml::Table>>,
+    #[serde(default)]
+    validate: Option<Spanned<RawValidate>>,
 }
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawValidate {
+    params: String,
+    #[serde(default)]
+    threshold_pct: Option<f64>,
+}
+
+/// `[validate]`: compare every run with the model of a parameter file
+/// (`validate_cmd::Validation`); a drift beyond the threshold is a finding.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidateSpec {
+    /// As written; [`Campaign::load`] makes it relative to the campaign's folder.
+    pub params: std::path::PathBuf,
+    pub threshold_pct: f64,
+}
+
+/// `validate`'s default drift threshold, %.
+pub const DEFAULT_DRIFT_THRESHOLD_PCT: f64 = 5.0;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -206,6 +232,8 @@ pub struct Campaign {
     pub variants: Vec<Variant>,
     /// `[sweep]`: plant points instead of `[[variant]]`s (`sweep::spec`).
     pub sweep: Option<SweepSpec>,
+    /// `[validate]`, if given.
+    pub validate: Option<ValidateSpec>,
 }
 
 /// One problem in a campaign file, with its line when known.
@@ -682,6 +710,27 @@ impl Campaign {
             }
         }
 
+        let mut validate = None;
+        if let Some(v) = &raw.validate {
+            let r = v.get_ref();
+            let threshold_pct = r.threshold_pct.unwrap_or(DEFAULT_DRIFT_THRESHOLD_PCT);
+            if r.params.trim().is_empty() {
+                c.at(v, "[validate] `params` is empty: name a parameter file");
+            } else if !(threshold_pct.is_finite() && threshold_pct > 0.0) {
+                c.at(
+                    v,
+                    format!(
+                        "[validate] threshold_pct = {threshold_pct}: need a positive percentage"
+                    ),
+                );
+            } else {
+                validate = Some(ValidateSpec {
+                    params: r.params.clone().into(),
+                    threshold_pct,
+                });
+            }
+        }
+
         // The expansion is a product: bound it before anything expands it.
         let plants = match &sweep {
             Some(s) => s.points(),
@@ -717,6 +766,7 @@ impl Campaign {
             modes,
             controllers,
             limits,
+            validate,
             plant,
             variants,
             sweep,
@@ -729,7 +779,11 @@ impl Campaign {
             path: origin.clone(),
             error,
         })?;
-        Campaign::parse(&text, &origin)
+        let mut c = Campaign::parse(&text, &origin)?;
+        if let (Some(v), Some(dir)) = (&mut c.validate, path.parent()) {
+            v.params = dir.join(&v.params);
+        }
+        Ok(c)
     }
 
     /// How many runs [`Campaign::plans`] gives, without expanding them
@@ -1053,6 +1107,57 @@ layout_angle_mdeg = 90000
         assert!(msg.contains("[from, to]"), "{msg}");
         let msg = problems(&text.replace("[2, 9]", "[-1, 3]"));
         assert!(msg.contains("slot -1 out of range"), "{msg}");
+    }
+
+    #[test]
+    fn validate_table_is_checked_and_made_relative_to_the_campaign() {
+        let base = "name = \"t\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi\"\n";
+        let c = Campaign::parse(
+            &format!("{base}[validate]\nparams = \"b.toml\"\n"),
+            "c.toml",
+        )
+        .unwrap();
+        assert_eq!(
+            c.validate,
+            Some(ValidateSpec {
+                params: "b.toml".into(),
+                threshold_pct: DEFAULT_DRIFT_THRESHOLD_PCT
+            })
+        );
+        assert!(Campaign::parse(base, "c.toml").unwrap().validate.is_none());
+        for (t, want) in [
+            ("[validate]\nparams = \"\"\n", "`params` is empty"),
+            (
+                "[validate]\nparams = \"b.toml\"\nthreshold_pct = 0\n",
+                "need a positive percentage",
+            ),
+            (
+                "[validate]\nparams = \"b.toml\"\nthreshold_pct = -3\n",
+                "need a positive percentage",
+            ),
+            (
+                "[validate]\nparams = \"b.toml\"\nthreshold_pct = nan\n",
+                "need a positive percentage",
+            ),
+            (
+                "[validate]\nparams = \"b.toml\"\nthreshold = 3\n",
+                "unknown field `threshold`",
+            ),
+            ("[validate]\nthreshold_pct = 3\n", "missing field `params`"),
+        ] {
+            let msg = problems(&format!("{base}{t}"));
+            assert!(msg.contains(want), "{t}: {msg}");
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.toml");
+        std::fs::write(
+            &path,
+            format!("{base}[validate]\nparams = \"b.toml\"\nthreshold_pct = 2.5\n"),
+        )
+        .unwrap();
+        let v = Campaign::load(&path).unwrap().validate.unwrap();
+        assert_eq!(v.params, dir.path().join("b.toml"));
+        assert_eq!(v.threshold_pct, 2.5);
     }
 
     #[test]

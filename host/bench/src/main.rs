@@ -15,6 +15,7 @@ use sledge_bench::plan::{self, RunPlan};
 use sledge_bench::ports::{self, PortSpec};
 use sledge_bench::report::{ReportRun, RunContext, Session};
 use sledge_bench::runner::{run_plan, RunOutput, RunSettings};
+use sledge_bench::validate_cmd::Validation;
 use sledge_bench::{daemon, record, replay, report};
 use tokio_util::sync::CancellationToken;
 
@@ -129,6 +130,15 @@ enum Cmd {
         /// `identify` writes it), under the campaign's and `--plant` variations.
         #[arg(long)]
         params: Option<PathBuf>,
+        /// Compare every run with the model of this parameter file (as
+        /// `validate` does; overrides a campaign's `[validate]`): the
+        /// figures as a note, a drift beyond the threshold as a finding.
+        #[arg(long, value_name = "PARAMS")]
+        validate: Option<PathBuf>,
+        /// Drift threshold of `--validate`, % (RMS speed error of the
+        /// peak speed, time-constant error).
+        #[arg(long, default_value_t = sledge_bench::campaign::DEFAULT_DRIFT_THRESHOLD_PCT, requires = "validate")]
+        validate_threshold_pct: f64,
     },
     /// Run a campaign's runs over plant variations ([sweep] or [[variant]]s)
     /// in process on every core: table, JSON, per-run CSV, heat map, spread
@@ -395,6 +405,8 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             only,
             plant,
             params,
+            validate,
+            validate_threshold_pct,
             live,
         } => {
             let started = HostClock::default().now_ns();
@@ -430,6 +442,21 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                     p.requires_virtual = true;
                 }
             }
+            // Read before anything runs: a bad file is an error, not a
+            // campaign without its comparison.
+            let validation = match (&validate, campaign.as_deref()) {
+                (Some(file), _) => Some(Validation::load(file, validate_threshold_pct, 200)?),
+                (None, Some(path)) => {
+                    match sledge_bench::campaign::Campaign::load(path)?.validate {
+                        Some(v) => Some(
+                            Validation::load(&v.params, v.threshold_pct, 200)
+                                .with_context(|| format!("[validate] of {}", path.display()))?,
+                        ),
+                        None => None,
+                    }
+                }
+                (None, None) => None,
+            };
             let reports = Reports {
                 json,
                 junit: junit.clone(),
@@ -457,7 +484,16 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             )
             .await;
             match ran {
-                Ok((runs, stopped)) => finish_results(runs, &reports, stopped.as_deref()),
+                Ok((mut runs, stopped)) => {
+                    if let Some(v) = &validation {
+                        for (r, data) in &mut runs {
+                            if let Some(d) = data {
+                                v.annotate(&mut r.result, d);
+                            }
+                        }
+                    }
+                    finish_results(runs, &reports, stopped.as_deref())
+                }
                 Err(e) => {
                     // The bench failed before judging: still a report, one
                     // error per planned run, so CI shows what did not run.

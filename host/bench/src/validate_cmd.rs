@@ -374,6 +374,93 @@ pub fn overlay_svg(d: &Drift) -> String {
     s
 }
 
+/// The model of a parameter file, ready to be compared with runs: what
+/// `validate` does per recording and `run --validate FILE` (or a
+/// campaign's `[validate]`) per run, so a board that wears or a model that
+/// is wrong shows up in every campaign's report.
+#[derive(Debug, Clone)]
+pub struct Validation {
+    pub params: PathBuf,
+    pub threshold_pct: f64,
+    plant: PlantParams,
+    delay_us: u32,
+}
+
+impl Validation {
+    /// Reads the parameter file; a bad file or threshold is an error
+    /// naming it (before anything runs).
+    pub fn load(params: &Path, threshold_pct: f64, compute_delay_us: u32) -> Result<Validation> {
+        if !(threshold_pct.is_finite() && threshold_pct > 0.0) {
+            anyhow::bail!("drift threshold {threshold_pct} %: need a positive percentage");
+        }
+        let file = ParamFile::load(params)?;
+        let mut plant = PlantParams::ideal();
+        let mut delay_us = compute_delay_us;
+        crate::model_cmd::file_overrides(&file)?
+            .apply(&mut plant, &mut delay_us)
+            .with_context(|| format!("{} as a plant", params.display()))?;
+        Ok(Validation {
+            params: params.to_path_buf(),
+            threshold_pct,
+            plant,
+            delay_us,
+        })
+    }
+
+    /// The model of one run: the file's plant with what the plan did to
+    /// the simulated plant (identify's added mass); a board's
+    /// operator-placed mass is not recorded.
+    fn model_for(&self, plan: &crate::plan::RunPlan) -> PlantParams {
+        let mut model = self.plant.clone();
+        for sim in &plan.sim_setup {
+            if let sledge_protocol::SimCommand::SetAddedMass { mass_g } = sim {
+                model.added_mass_kg = f64::from(*mass_g) * 1e-3;
+            }
+        }
+        model
+    }
+
+    /// Model against one run's telemetry.
+    pub fn drift(&self, name: &str, plan: &crate::plan::RunPlan, telemetry: &[Telemetry]) -> Drift {
+        drift(
+            name,
+            telemetry,
+            &self.model_for(plan),
+            self.delay_us,
+            self.threshold_pct,
+        )
+    }
+
+    /// Adds the comparison to a judged run: a note with the figures, and
+    /// a finding if the run drifts from the model beyond the threshold (a
+    /// finding, not a verdict: the sledge did what it did; the model of it
+    /// is what is off).
+    pub fn annotate(&self, result: &mut crate::eval::RunResult, data: &crate::eval::RunData) {
+        let d = self.drift(&result.plan.run_name, &result.plan, &data.telemetry);
+        let file = self.params.display();
+        if d.driven_samples < MIN_DRIVEN_SAMPLES {
+            result.notes.push(format!(
+                "validate against {file}: not comparable ({} driven samples, fewer than {MIN_DRIVEN_SAMPLES})",
+                d.driven_samples
+            ));
+            return;
+        }
+        let tau = d
+            .tau_error_pct
+            .map_or("n/a (no step)".into(), |e| format!("{e:+.1} %"));
+        result.notes.push(format!(
+            "validate against {file}: RMS speed error {:.2} % of {:.3} m/s, τ error {tau}, over {} driven samples (threshold ±{} %)",
+            d.rms_speed_error_pct, d.peak_speed_m_s, d.driven_samples, self.threshold_pct
+        ));
+        if d.finding {
+            result.findings.push(format!(
+                "the run drifts from the model of {file}: {} (`sledge-bench validate --params {file} RECORDING --plot-dir DIR` overlays them)",
+                d.why.join("; ")
+            ));
+        }
+    }
+}
+
 pub fn validate_cmd(args: ValidateArgs) -> Result<i32> {
     if !(args.threshold_pct.is_finite() && args.threshold_pct > 0.0) {
         anyhow::bail!(
@@ -381,12 +468,7 @@ pub fn validate_cmd(args: ValidateArgs) -> Result<i32> {
             args.threshold_pct
         );
     }
-    let file = ParamFile::load(&args.params)?;
-    let mut plant = PlantParams::ideal();
-    let mut delay = args.compute_delay_us;
-    crate::model_cmd::file_overrides(&file)?
-        .apply(&mut plant, &mut delay)
-        .context("the parameter file as a plant")?;
+    let v = Validation::load(&args.params, args.threshold_pct, args.compute_delay_us)?;
     let mut drifts = Vec::new();
     for path in &args.recordings {
         let r = crate::replay::load(path).with_context(|| format!("reading {}", path.display()))?;
@@ -394,16 +476,7 @@ pub fn validate_cmd(args: ValidateArgs) -> Result<i32> {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        // What the plan did to the simulated plant is part of the model
-        // (identify's added-mass run); a board's operator-placed mass is
-        // not recorded.
-        let mut model = plant.clone();
-        for sim in &r.plan.sim_setup {
-            if let sledge_protocol::SimCommand::SetAddedMass { mass_g } = sim {
-                model.added_mass_kg = f64::from(*mass_g) * 1e-3;
-            }
-        }
-        let d = drift(&name, &r.data.telemetry, &model, delay, args.threshold_pct);
+        let d = v.drift(&name, &r.plan, &r.data.telemetry);
         if let Some(dir) = &args.plot_dir {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             let out = dir.join(Path::new(&name).with_extension("validate.svg"));
