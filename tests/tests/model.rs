@@ -274,10 +274,17 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     // PTY, on the true plant: both designed laws pass fast and slow travel.
     let runs = sledge_e2e::runs(&run.json());
     assert_eq!(runs.len(), 4, "{}", run.stdout);
+    // The campaign's [validate] (written by design) compared every run with
+    // the identified model: no drift on the plant it was identified on.
     for r in &runs {
         let name = r["run_name"].as_str().unwrap();
-        eprintln!("{name}: {}", r["verdict"]);
+        eprintln!("{name}: {} {}", r["verdict"], r["notes"]);
         assert_eq!(r["verdict"], "pass", "{name}: {r}\n{design}");
+        assert!(
+            r["notes"].to_string().contains("validate against"),
+            "{name}: {r}"
+        );
+        assert!(!r["findings"].to_string().contains("drifts"), "{name}: {r}");
     }
     assert_eq!(run.code, 0, "{}\n{}", run.stdout, run.stderr);
 

@@ -182,8 +182,15 @@ fn config_lines(c: &ControllerConfig) -> Vec<(&'static str, i64)> {
 }
 
 /// The campaign with the designed gains and the file's stop rule: fast and
-/// slow travel for each.
-pub fn campaign_toml(d: &Designs, stop_rule: StopRule, origin: &str) -> String {
+/// slow travel for each; with `validate` (the parameter file, absolute) a
+/// `[validate]` table, so every run of it is compared with the model the
+/// gains were designed on.
+pub fn campaign_toml(
+    d: &Designs,
+    stop_rule: StopRule,
+    origin: &str,
+    validate: Option<&std::path::Path>,
+) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Written by `sledge-bench design` from {origin}.");
     let _ = writeln!(s, "name = \"designed\"");
@@ -206,6 +213,11 @@ pub fn campaign_toml(d: &Designs, stop_rule: StopRule, origin: &str) -> String {
             "stop_fast_approach_mm_s = {}\nstop_fast_decel_mm_s2 = {}",
             stop_rule.fast_approach_mm_s, stop_rule.fast_decel_mm_s2
         );
+    }
+    if let Some(p) = validate {
+        // A TOML basic string: the path's backslashes and quotes escaped.
+        let quoted = toml::Value::String(p.display().to_string()).to_string();
+        let _ = writeln!(s, "\n[validate]\nparams = {quoted}");
     }
     s
 }
@@ -804,8 +816,17 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
         print!("{}", chosen_text("state feedback", &sf, args.fixed));
     }
     if let Some(out) = &args.campaign {
-        std::fs::write(out, campaign_toml(&d, stop_rule, &origin))
-            .with_context(|| format!("writing {}", out.display()))?;
+        let params = match &args.params {
+            Some(p) => Some(
+                std::fs::canonicalize(p).with_context(|| format!("locating {}", p.display()))?,
+            ),
+            None => None,
+        };
+        std::fs::write(
+            out,
+            campaign_toml(&d, stop_rule, &origin, params.as_deref()),
+        )
+        .with_context(|| format!("writing {}", out.display()))?;
         if !args.json {
             println!("\ncampaign written to {}", out.display());
         }
@@ -835,12 +856,21 @@ mod tests {
     fn the_written_campaign_is_a_valid_campaign_with_the_designed_gains() {
         let d = design::design(&Plant::nominal(), &Targets::default()).unwrap();
         let rule = file_stop_rule(&ParamFile::nominal()).unwrap();
-        let text = campaign_toml(&d, rule, "a \"quoted\" C:\\path.toml");
+        let text = campaign_toml(
+            &d,
+            rule,
+            "a \"quoted\" C:\\path.toml",
+            Some(std::path::Path::new("/a \"quoted\" dir/b.toml")),
+        );
         let c = Campaign::parse(&text, "designed.toml").unwrap_or_else(|e| panic!("{e}\n{text}"));
         assert_eq!(c.controllers.len(), 2);
         assert_eq!(c.controllers[0].config, d.pi.config);
         assert_eq!(c.controllers[1].config, d.state_feedback.config);
         assert!(c.controllers.iter().all(|c| c.stop_rule == Some(rule)));
+        assert_eq!(
+            c.validate.as_ref().map(|v| v.params.clone()),
+            Some("/a \"quoted\" dir/b.toml".into())
+        );
         let plans = c.plans();
         assert_eq!(plans.len(), 4);
         // Every plan sends the rule right after its controller selection.
