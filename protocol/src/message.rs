@@ -381,6 +381,45 @@ pub enum Command {
     Release,
     /// Clear faults, re-home, restart the sequence counters.
     Reset,
+    /// When a move stops driving and coasts onto the slot (see
+    /// [`StopRule`]). Refused while moving (`Moving`) and out of range
+    /// (`GainsOutOfRange`); a `SelectController` restores the firmware's
+    /// compiled rule, so a rule set for one controller never outlives it.
+    /// Appended last: frames and recordings made before still decode.
+    SetStopRule(StopRule),
+}
+
+/// The end of a fast move: the speed of the last 2 mm and the stop rule.
+/// The move brakes (motor shorted) and coasts onto the slot once
+/// `v² ≥ 2·a_stop·r` (`r` the distance to go, `v` at most 1.25 × the
+/// approach speed), with `a_stop = (F_c + drag·v_app/2)/M_t` the
+/// deceleration of the coasting sledge. The firmware's compiled values
+/// (0.2 m/s, ~6.1 m/s²) come from the paper's model; a sledge that coasts
+/// further (heavier, less friction) needs a weaker rule and a slower
+/// approach, or it runs past the slot (`sledge-bench design` computes both
+/// from an identified parameter file). Slow moves keep the compiled end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
+pub struct StopRule {
+    /// Approach speed, mm/s ([`StopRule::APPROACH_MM_S`]).
+    pub fast_approach_mm_s: u16,
+    /// a_stop, mm/s² ([`StopRule::DECEL_MM_S2`]).
+    pub fast_decel_mm_s2: u16,
+}
+
+impl StopRule {
+    /// Accepted approach speeds, mm/s: at most the clamp speed limit.
+    pub const APPROACH_MM_S: core::ops::RangeInclusive<u16> = 20..=300;
+    /// Accepted decelerations, mm/s²: 0.5..30 m/s² (the paper's sledge:
+    /// ~6 m/s²; above ~35 m/s² the firmware's 16×32-bit stop product
+    /// would overflow).
+    pub const DECEL_MM_S2: core::ops::RangeInclusive<u16> = 500..=30_000;
+
+    /// Both values inside their ranges.
+    pub fn in_range(&self) -> bool {
+        Self::APPROACH_MM_S.contains(&self.fast_approach_mm_s)
+            && Self::DECEL_MM_S2.contains(&self.fast_decel_mm_s2)
+    }
 }
 
 /// Controls of the simulated bench; real firmware answers `Nack(NotSupported)`.

@@ -17,6 +17,9 @@
 //! kp_uv_per_mm_s = 150000
 //! ti_us = 34400
 //! ka_ppm = 1000000
+//! stop_fast_approach_mm_s = 130        # optional, both or neither: the end of
+//! stop_fast_decel_mm_s2 = 4100         # a fast move (`Command::SetStopRule`),
+//!                                      # sent after the controller is selected
 //!
 //! [limits]                             # any field of `eval::Limits`
 //! fast_travel_max_s = 0.8
@@ -32,6 +35,10 @@
 //! [[variant]]                          # optional: every run once per variant,
 //! name = "light"                       # on top of [plant]
 //! m_total = 0.7
+//!
+//! [validate]                           # optional: the model of a parameter
+//! params = "board.toml"                # file against every run (relative to
+//! threshold_pct = 5                    # this file); drift = a finding
 //! ```
 //!
 //! The parameter keys are those of `sledge_plant::PlantOverrides` (every
@@ -48,7 +55,7 @@ use std::path::Path;
 use serde::Deserialize;
 use sledge_core::model;
 use sledge_plant::PlantOverrides;
-use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand};
+use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, StopRule};
 use toml::Spanned;
 
 use crate::eval::Limits;
@@ -89,7 +96,29 @@ struct RawCampaign {
     variants: Vec<Spanned<toml::Table>>,
     #[serde(default)]
     sweep: Option<Spanned<toml::Table>>,
+    #[serde(default)]
+    validate: Option<Spanned<RawValidate>>,
 }
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawValidate {
+    params: String,
+    #[serde(default)]
+    threshold_pct: Option<f64>,
+}
+
+/// `[validate]`: compare every run with the model of a parameter file
+/// (`validate_cmd::Validation`); a drift beyond the threshold is a finding.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidateSpec {
+    /// As written; [`Campaign::load`] makes it relative to the campaign's folder.
+    pub params: std::path::PathBuf,
+    pub threshold_pct: f64,
+}
+
+/// `validate`'s default drift threshold, %.
+pub const DEFAULT_DRIFT_THRESHOLD_PCT: f64 = 5.0;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -107,6 +136,17 @@ struct RawController {
     k_integral_uv_per_mm: Option<i64>,
     l_current_ua_per_mm_s: Option<i64>,
     l_speed_ppm: Option<i64>,
+    stop_fast_approach_mm_s: Option<i64>,
+    stop_fast_decel_mm_s2: Option<i64>,
+}
+
+/// One `[[controller]]`: gains and, optionally, the stop rule sent after
+/// selecting them (`design` computes it from a parameter file).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CampaignController {
+    pub name: String,
+    pub config: ControllerConfig,
+    pub stop_rule: Option<StopRule>,
 }
 
 /// Virtual-plant settings applied before every run.
@@ -184,14 +224,16 @@ pub struct Campaign {
     pub sequences: Vec<SequenceKind>,
     pub slot_pairs: Vec<(u8, u8)>,
     pub modes: Vec<ModeRequest>,
-    /// (name, gains), names unique.
-    pub controllers: Vec<(String, ControllerConfig)>,
+    /// Names unique.
+    pub controllers: Vec<CampaignController>,
     pub limits: Limits,
     pub plant: PlantSettings,
     /// `[[variant]]` tables, in file order (empty: one run on `[plant]`).
     pub variants: Vec<Variant>,
     /// `[sweep]`: plant points instead of `[[variant]]`s (`sweep::spec`).
     pub sweep: Option<SweepSpec>,
+    /// `[validate]`, if given.
+    pub validate: Option<ValidateSpec>,
 }
 
 /// One problem in a campaign file, with its line when known.
@@ -297,6 +339,55 @@ impl RawController {
             ("l_current_ua_per_mm_s", self.l_current_ua_per_mm_s),
             ("l_speed_ppm", self.l_speed_ppm),
         ]
+    }
+
+    /// The controller with its stop rule, or what is wrong.
+    fn controller(&self) -> Result<CampaignController, String> {
+        let (name, config) = self.config()?;
+        let stop_rule = match (self.stop_fast_approach_mm_s, self.stop_fast_decel_mm_s2) {
+            (None, None) => None,
+            (Some(v), Some(a)) => {
+                let check =
+                    |field: &str, x: i64, range: std::ops::RangeInclusive<u16>, unit: &str| {
+                        u16::try_from(x)
+                            .ok()
+                            .filter(|x| range.contains(x))
+                            .ok_or_else(|| {
+                                format!(
+                                "controller `{name}`: `{field}` = {x} is outside {}..={} {unit} \
+                                 (the firmware would refuse it with GainsOutOfRange)",
+                                range.start(),
+                                range.end()
+                            )
+                            })
+                    };
+                Some(StopRule {
+                    fast_approach_mm_s: check(
+                        "stop_fast_approach_mm_s",
+                        v,
+                        StopRule::APPROACH_MM_S,
+                        "mm/s",
+                    )?,
+                    fast_decel_mm_s2: check(
+                        "stop_fast_decel_mm_s2",
+                        a,
+                        StopRule::DECEL_MM_S2,
+                        "mm/s²",
+                    )?,
+                })
+            }
+            _ => {
+                return Err(format!(
+                    "controller `{name}`: give both `stop_fast_approach_mm_s` and \
+                     `stop_fast_decel_mm_s2`, or neither"
+                ))
+            }
+        };
+        Ok(CampaignController {
+            name,
+            config,
+            stop_rule,
+        })
     }
 
     /// Builds the config or says what is wrong (without a line; the caller adds it).
@@ -503,11 +594,11 @@ impl Campaign {
             );
         }
 
-        let mut controllers: Vec<(String, ControllerConfig)> = Vec::new();
+        let mut controllers: Vec<CampaignController> = Vec::new();
         for spec in &raw.controllers {
-            match spec.get_ref().config() {
-                Ok((name, _)) if controllers.iter().any(|(n, _)| *n == name) => {
-                    c.at(spec, format!("controller name `{name}` used twice"))
+            match spec.get_ref().controller() {
+                Ok(e) if controllers.iter().any(|n| n.name == e.name) => {
+                    c.at(spec, format!("controller name `{}` used twice", e.name))
                 }
                 Ok(entry) => controllers.push(entry),
                 Err(message) => c.at(spec, message),
@@ -619,6 +710,27 @@ impl Campaign {
             }
         }
 
+        let mut validate = None;
+        if let Some(v) = &raw.validate {
+            let r = v.get_ref();
+            let threshold_pct = r.threshold_pct.unwrap_or(DEFAULT_DRIFT_THRESHOLD_PCT);
+            if r.params.trim().is_empty() {
+                c.at(v, "[validate] `params` is empty: name a parameter file");
+            } else if !(threshold_pct.is_finite() && threshold_pct > 0.0) {
+                c.at(
+                    v,
+                    format!(
+                        "[validate] threshold_pct = {threshold_pct}: need a positive percentage"
+                    ),
+                );
+            } else {
+                validate = Some(ValidateSpec {
+                    params: r.params.clone().into(),
+                    threshold_pct,
+                });
+            }
+        }
+
         // The expansion is a product: bound it before anything expands it.
         let plants = match &sweep {
             Some(s) => s.points(),
@@ -654,6 +766,7 @@ impl Campaign {
             modes,
             controllers,
             limits,
+            validate,
             plant,
             variants,
             sweep,
@@ -666,7 +779,11 @@ impl Campaign {
             path: origin.clone(),
             error,
         })?;
-        Campaign::parse(&text, &origin)
+        let mut c = Campaign::parse(&text, &origin)?;
+        if let (Some(v), Some(dir)) = (&mut c.validate, path.parent()) {
+            v.params = dir.join(&v.params);
+        }
+        Ok(c)
     }
 
     /// How many runs [`Campaign::plans`] gives, without expanding them
@@ -716,7 +833,8 @@ impl Campaign {
             &self.variants[..]
         };
         let mut plans = Vec::new();
-        for (name, config) in &self.controllers {
+        for ctl in &self.controllers {
+            let (name, config) = (&ctl.name, &ctl.config);
             for &(seq, mode) in &work {
                 for (k, variant) in variants.iter().enumerate() {
                     for rep in 1..=self.repetitions {
@@ -724,6 +842,9 @@ impl Campaign {
                         let Ok(mut p) = plan::plan_for(seq, mode, name, *config, rep) else {
                             continue;
                         };
+                        if let Some(rule) = ctl.stop_rule {
+                            p.set_stop_rule(rule);
+                        }
                         // Plant settings first, then what the sequence itself needs.
                         let mut sim = setup.clone();
                         sim.append(&mut p.sim_setup);
@@ -761,8 +882,14 @@ impl Campaign {
             self.modes.len(),
             self.repetitions
         );
-        for (name, config) in &self.controllers {
-            out += &format!("  controller {name}: {config:?}\n");
+        for ctl in &self.controllers {
+            out += &format!("  controller {}: {:?}\n", ctl.name, ctl.config);
+            if let Some(r) = ctl.stop_rule {
+                out += &format!(
+                    "    end of a fast move: approach {} mm/s, stop rule {} mm/s²\n",
+                    r.fast_approach_mm_s, r.fast_decel_mm_s2
+                );
+            }
         }
         if self.modes.is_empty() {
             out += "  modes: (built-in sequences only)\n";
@@ -980,6 +1107,119 @@ layout_angle_mdeg = 90000
         assert!(msg.contains("[from, to]"), "{msg}");
         let msg = problems(&text.replace("[2, 9]", "[-1, 3]"));
         assert!(msg.contains("slot -1 out of range"), "{msg}");
+    }
+
+    #[test]
+    fn validate_table_is_checked_and_made_relative_to_the_campaign() {
+        let base = "name = \"t\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi\"\n";
+        let c = Campaign::parse(
+            &format!("{base}[validate]\nparams = \"b.toml\"\n"),
+            "c.toml",
+        )
+        .unwrap();
+        assert_eq!(
+            c.validate,
+            Some(ValidateSpec {
+                params: "b.toml".into(),
+                threshold_pct: DEFAULT_DRIFT_THRESHOLD_PCT
+            })
+        );
+        assert!(Campaign::parse(base, "c.toml").unwrap().validate.is_none());
+        for (t, want) in [
+            ("[validate]\nparams = \"\"\n", "`params` is empty"),
+            (
+                "[validate]\nparams = \"b.toml\"\nthreshold_pct = 0\n",
+                "need a positive percentage",
+            ),
+            (
+                "[validate]\nparams = \"b.toml\"\nthreshold_pct = -3\n",
+                "need a positive percentage",
+            ),
+            (
+                "[validate]\nparams = \"b.toml\"\nthreshold_pct = nan\n",
+                "need a positive percentage",
+            ),
+            (
+                "[validate]\nparams = \"b.toml\"\nthreshold = 3\n",
+                "unknown field `threshold`",
+            ),
+            ("[validate]\nthreshold_pct = 3\n", "missing field `params`"),
+        ] {
+            let msg = problems(&format!("{base}{t}"));
+            assert!(msg.contains(want), "{t}: {msg}");
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.toml");
+        std::fs::write(
+            &path,
+            format!("{base}[validate]\nparams = \"b.toml\"\nthreshold_pct = 2.5\n"),
+        )
+        .unwrap();
+        let v = Campaign::load(&path).unwrap().validate.unwrap();
+        assert_eq!(v.params, dir.path().join("b.toml"));
+        assert_eq!(v.threshold_pct, 2.5);
+    }
+
+    #[test]
+    fn a_stop_rule_is_sent_after_the_selection_and_checked() {
+        let base = "name = \"t\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"sf\"\n";
+        let c = Campaign::parse(
+            &format!("{base}stop_fast_approach_mm_s = 130\nstop_fast_decel_mm_s2 = 4100\n"),
+            "c.toml",
+        )
+        .unwrap();
+        let rule = StopRule {
+            fast_approach_mm_s: 130,
+            fast_decel_mm_s2: 4_100,
+        };
+        assert_eq!(c.controllers[0].stop_rule, Some(rule));
+        let steps = &c.plans()[0].steps;
+        let i = steps
+            .iter()
+            .position(|s| matches!(s, plan::Step::SelectController(_)))
+            .unwrap();
+        assert_eq!(steps[i + 1], plan::Step::SetStopRule(rule));
+        assert_eq!(
+            steps
+                .iter()
+                .filter(|s| matches!(s, plan::Step::SetStopRule(_)))
+                .count(),
+            steps
+                .iter()
+                .filter(|s| matches!(s, plan::Step::SelectController(_)))
+                .count()
+        );
+        assert!(c
+            .summary()
+            .contains("approach 130 mm/s, stop rule 4100 mm/s²"));
+        // Without the keys: no rule step (the firmware's compiled end).
+        let c = Campaign::parse(base, "c.toml").unwrap();
+        assert!(!c.plans()[0]
+            .steps
+            .iter()
+            .any(|s| matches!(s, plan::Step::SetStopRule(_))));
+        for (extra, want) in [
+            ("stop_fast_approach_mm_s = 130\n", "give both"),
+            ("stop_fast_decel_mm_s2 = 4100\n", "give both"),
+            (
+                "stop_fast_approach_mm_s = 301\nstop_fast_decel_mm_s2 = 4100\n",
+                "`stop_fast_approach_mm_s` = 301 is outside 20..=300 mm/s",
+            ),
+            (
+                "stop_fast_approach_mm_s = 130\nstop_fast_decel_mm_s2 = -1\n",
+                "`stop_fast_decel_mm_s2` = -1 is outside 500..=30000 mm/s²",
+            ),
+            (
+                "stop_fast_approach_mm_s = 130\nstop_fast_decel_mm_s2 = 99999999999\n",
+                "is outside 500..=30000",
+            ),
+        ] {
+            let msg = problems(&format!("{base}{extra}"));
+            assert!(
+                msg.contains("c.toml:3:") && msg.contains(want),
+                "{extra}: {msg}"
+            );
+        }
     }
 
     #[test]
