@@ -24,6 +24,12 @@ pub const MIN_RAW_LEN: usize = HEADER_LEN + CRC_LEN;
 /// Largest frame on the wire, COBS overhead and the `0x00` delimiter
 /// included: the receive buffer size that never drops a valid frame.
 pub const MAX_FRAME_LEN: usize = cobs::max_encoding_length(MAX_RAW_LEN) + 1;
+pub use crate::table::MAX_HOST_PAYLOAD_LEN;
+/// Largest host → device frame on the wire (COBS and delimiter included):
+/// the device's receive buffer, about half of [`MAX_FRAME_LEN`] (the
+/// device's `Hello` is the largest message).
+pub const MAX_HOST_FRAME_LEN: usize =
+    cobs::max_encoding_length(HEADER_LEN + MAX_HOST_PAYLOAD_LEN + CRC_LEN) + 1;
 
 /// Why a frame was not produced or not accepted. `Copy` and allocation-free
 /// so the firmware can keep and count them.

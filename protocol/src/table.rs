@@ -83,6 +83,15 @@ macro_rules! wire_table {
             m
         };
 
+        /// Largest postcard payload of a host → device message: what the
+        /// firmware's receive buffer must hold.
+        pub const MAX_HOST_PAYLOAD_LEN: usize = {
+            use postcard::experimental::max_size::MaxSize;
+            let mut m = 0;
+            $(if <$ht>::POSTCARD_MAX_SIZE > m { m = <$ht>::POSTCARD_MAX_SIZE; })+
+            m
+        };
+
         /// The kind part of the schema description: `device: Hello=0x01 …;
         /// host: Command=0x40 …`.
         macro_rules! kind_description {

@@ -29,6 +29,27 @@ fn largest_frame_fits_max_frame_len_exactly() {
     assert_eq!(largest, MAX_FRAME_LEN);
 }
 
+/// The device's receive buffer holds host frames only: every worst-case
+/// host message fits `MAX_HOST_FRAME_LEN` (one of them exactly), and an
+/// accumulator of that size decodes each of them.
+#[test]
+fn largest_host_frame_fits_max_host_frame_len_exactly() {
+    let worst = samples::host_worst();
+    let largest = worst
+        .iter()
+        .map(|(_, m)| wire(u16::MAX, m).len())
+        .max()
+        .unwrap();
+    assert_eq!(largest, MAX_HOST_FRAME_LEN);
+    const { assert!(MAX_HOST_FRAME_LEN < MAX_FRAME_LEN) };
+    let mut acc = Accumulator::<MAX_HOST_FRAME_LEN>::new();
+    for (name, m) in &worst {
+        let frames: Vec<_> = acc.feed::<HostMessage>(&wire(u16::MAX, m)).collect();
+        assert_eq!(frames.len(), 1, "{name}");
+        assert_eq!(frames[0].as_ref().map(|f| f.message), Ok(*m), "{name}");
+    }
+}
+
 #[test]
 fn worst_case_samples_are_the_longest_encodings() {
     // A typical message never encodes longer than the worst case of its kind.

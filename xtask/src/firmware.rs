@@ -18,10 +18,13 @@ commands:
   build (default)   build the images, write the Intel HEX, print flash/RAM use
   helpers           run the __mspabi_* helper vectors on the simulated CPU
   pil               processor-in-the-loop: MSP430 core vs host core, bit for bit
-  cycles            cycles of the control steps, telemetry encoding, tick ISR
+  cycles            cycles of the control steps, telemetry encoding and tick
+                    ISR on mspdebug's simulator (static worst case, the
+                    cross-check), then `budgets`
   budgets           the image on the emulated board for a scripted campaign:
                     worst interrupt cycles, interrupts-off window, UART
-                    overruns, stack and RAM against their budgets
+                    overruns, stack and RAM against their budgets (fails
+                    when one is exceeded: tick <= 2,560 cycles, RAM <= 1,536 B)
   ci                build + budgets + helpers + pil + cycles + emulated
                     budgets (fails on any miss)
   flash [DRIVER]    program the board with mspdebug (default driver: uif)
@@ -63,7 +66,10 @@ pub fn run(args: &[String]) -> Result<()> {
         }
         "cycles" => {
             let dir = build()?;
-            fw_sim(&["cycles"], &dir)
+            // mspdebug's static figures as the cross-check, then the
+            // emulator's measured ones, which fail the command.
+            fw_sim(&["cycles"], &dir)?;
+            emulated_budgets(&dir)
         }
         "budgets" => {
             let dir = build()?;

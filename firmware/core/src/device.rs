@@ -27,8 +27,8 @@ use heapless::Deque;
 use sledge_protocol::{
     encode, Accumulator, Ack, Command, ControllerConfig, ControllerKind, DeviceKind, DeviceMessage,
     Event, EventKind, FaultKind, FirmwareVersion, Flags, FrameError, Hello, HostMessage, Mode,
-    ModeRequest, Nack, NackReason, SimCommand, SimFault, SledgeState, Telemetry, PROTOCOL_VERSION,
-    SCHEMA_FINGERPRINT,
+    ModeRequest, Nack, NackReason, SimCommand, SimFault, SledgeState, Telemetry,
+    MAX_HOST_FRAME_LEN, PROTOCOL_VERSION, SCHEMA_FINGERPRINT,
 };
 
 use crate::controller::{Controller, U_MAX_MV};
@@ -335,7 +335,17 @@ impl TelemetryQueue {
         self.len += 1;
     }
 }
+
+/// Simulation commands held until the virtual plant takes them. The host's
+/// virtual device takes them after every `receive` (one PTY read can carry
+/// many); the MCU image after each `receive_until_select` of at most 16
+/// bytes, which can end at most two frames (the shortest host frame is 10
+/// bytes), and on a real board nothing is queued: two entries there, 72 B
+/// of its 2 KB.
+#[cfg(not(target_arch = "msp430"))]
 const SIM_QUEUE: usize = 8;
+#[cfg(target_arch = "msp430")]
+const SIM_QUEUE: usize = 2;
 
 /// Counters for the link, reported by the board if it wants.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -379,8 +389,12 @@ struct Move {
 pub struct Device {
     identity: Identity,
     config: DeviceConfig,
-    rx: Accumulator,
+    /// Host frames only (half the size of the largest device frame).
+    rx: Accumulator<MAX_HOST_FRAME_LEN>,
     tx: Deque<Outgoing, CONTROL_QUEUE>,
+    /// The boot `Hello`, sent before everything in `tx` (and counted in
+    /// its capacity) as if it were its first entry.
+    hello_due: bool,
     telemetry_q: TelemetryQueue,
     tx_seq: u16,
     sim: Deque<SimCommand, SIM_QUEUE>,
@@ -451,16 +465,15 @@ impl Device {
         if telemetry_divider_ok(config.telemetry_rate_hz).is_none() {
             config.telemetry_rate_hz = CONTROL_RATE_HZ;
         }
-        // Hello first. The queue is filled before the literal, and the
-        // literal is the tail expression, so the device is built in place:
-        // the MCU's 2 KB RAM has no room for a temporary copy.
-        let mut tx = Deque::new();
-        let _ = tx.push_back(Outgoing::Hello);
+        // Hello first (`hello_due`: a queue filled before the literal was
+        // built on the stack, 230 B of the MCU's 2 KB, and copied in). The
+        // literal is the tail expression, so the device is built in place.
         Device {
             identity,
             config,
             rx: Accumulator::new(),
-            tx,
+            tx: Deque::new(),
+            hello_due: true,
             telemetry_q: TelemetryQueue::EMPTY,
             tx_seq: 0,
             sim: Deque::new(),
@@ -1005,13 +1018,21 @@ impl Device {
     /// whole. Every receiver ignores the empty frame.
     pub fn poll_transmit(&mut self, out: &mut [u8]) -> Option<usize> {
         self.flush_raised();
-        if self.boot_delimiter && !(self.tx.is_empty() && self.telemetry_q.is_empty()) {
+        let queued = self.hello_due || !self.tx.is_empty();
+        if self.boot_delimiter && (queued || !self.telemetry_q.is_empty()) {
             let first = out.first_mut()?;
             *first = 0;
             self.boot_delimiter = false;
             return Some(1);
         }
-        if let Some(o) = self.tx.pop_front() {
+        let was_due = self.hello_due;
+        self.hello_due = false;
+        let next = if was_due {
+            Some(Outgoing::Hello)
+        } else {
+            self.tx.pop_front()
+        };
+        if let Some(o) = next {
             if let Outgoing::RestartAck(_) = o {
                 self.tx_seq = 0;
             }
@@ -1022,7 +1043,12 @@ impl Device {
                     return Some(n);
                 }
                 Err(_) => {
-                    let _ = self.tx.push_front(o);
+                    // Put back where it came from.
+                    if was_due {
+                        self.hello_due = true;
+                    } else {
+                        let _ = self.tx.push_front(o);
+                    }
                     return None;
                 }
             }
@@ -1076,7 +1102,8 @@ impl Device {
     }
 
     fn push(&mut self, o: Outgoing) {
-        if self.tx.push_back(o).is_err() {
+        let full = self.hello_due && self.tx.len() + 1 >= CONTROL_QUEUE;
+        if full || self.tx.push_back(o).is_err() {
             self.stats.control_dropped = self.stats.control_dropped.wrapping_add(1);
         }
     }
@@ -1187,10 +1214,14 @@ impl Device {
             answer,
             with_hello,
         });
-        let deferred = core::mem::take(&mut self.deferred);
-        for e in deferred {
+        // Drained in place: a `mem::take` would copy the whole Vec (58 B)
+        // onto the MCU's stack, on the main loop's deepest path.
+        let mut i = 0;
+        while let Some(&e) = self.deferred.get(i) {
             self.push(Outgoing::Event(e));
+            i += 1;
         }
+        self.deferred.clear();
     }
 
     fn command(&mut self, c: Command, prepared: Option<Prepared>) -> Result<(), NackReason> {
@@ -1382,9 +1413,11 @@ pub struct PreparedSelect {
 }
 
 impl PendingSelect {
-    /// Builds the controller: the expensive part, no device needed. Out of
-    /// line (like the two device steps) to keep the main loop's frame small.
-    #[inline(never)]
+    /// Builds the controller: the expensive part, no device needed. Inlined
+    /// into its caller (the firmware's out-of-line `select`), so the
+    /// controller is built straight into the result (a call of its own kept
+    /// a second copy on the MCU's stack, on its deepest path).
+    #[inline]
     pub fn prepare(self) -> PreparedSelect {
         PreparedSelect {
             seq: self.seq,

@@ -186,6 +186,17 @@ pub struct Cpu {
     gie_armed: bool,
     gie_off_since: Option<(u64, u16)>,
     profile: Option<Box<IsrProfile>>,
+    /// Calls and interrupt entries nested now, and at the deepest SP.
+    call_trace: Option<Box<CallTrace>>,
+    sp_min_moved: bool,
+}
+
+/// A shadow call stack: (entry address, SP after the call or entry) of each
+/// call and accepted interrupt still open, and a copy at the deepest SP.
+#[derive(Debug, Clone, Default)]
+struct CallTrace {
+    open: Vec<(u16, u16)>,
+    deepest: Vec<(u16, u16)>,
 }
 
 impl Cpu {
@@ -201,6 +212,8 @@ impl Cpu {
             gie_armed: false,
             gie_off_since: None,
             profile: None,
+            call_trace: None,
+            sp_min_moved: false,
         }
     }
 
@@ -215,6 +228,38 @@ impl Cpu {
 
     pub fn isr_profile(&self) -> Option<&IsrProfile> {
         self.profile.as_deref()
+    }
+
+    /// From now on, follow calls and interrupt entries (a shadow call
+    /// stack), to say which were nested at the deepest SP
+    /// ([`Cpu::deepest_calls`]).
+    pub fn trace_calls(&mut self) {
+        self.call_trace = Some(Box::default());
+    }
+
+    /// (entry address, SP) of each call and interrupt open at the deepest
+    /// SP so far, outermost first (with [`Cpu::trace_calls`]).
+    pub fn deepest_calls(&self) -> Option<&[(u16, u16)]> {
+        self.call_trace.as_deref().map(|t| t.deepest.as_slice())
+    }
+
+    /// After an instruction or an interrupt entry: calls opened (`call`,
+    /// `entered`) and returned from (SP above their frame).
+    fn trace_step(&mut self, opcode: Option<u16>, entered: bool) {
+        let (pc, sp) = (self.regs[PC], self.regs[SP]);
+        let Some(t) = self.call_trace.as_deref_mut() else {
+            return;
+        };
+        while t.open.last().is_some_and(|&(_, at)| at < sp) {
+            t.open.pop();
+        }
+        if entered || opcode.is_some_and(|w| w & 0xFF80 == 0x1280) {
+            t.open.push((pc, sp));
+        }
+        if self.sp_min_moved {
+            self.sp_min_moved = false;
+            t.deepest.clone_from(&t.open);
+        }
     }
 
     /// Power-up or PUC: registers cleared, PC from the reset vector.
@@ -272,6 +317,9 @@ impl Cpu {
             };
             if irq.non_maskable || gie {
                 self.enter_interrupt(bus, irq.vector)?;
+                if self.call_trace.is_some() {
+                    self.trace_step(None, true);
+                }
                 return Ok(Event::Interrupt { vector: irq.vector });
             }
         }
@@ -299,6 +347,10 @@ impl Cpu {
             .as_ref()
             .is_some_and(|p| self.frames.last().is_some_and(|f| f.vector == p.vector));
         let (before, depth) = (self.cycles, self.frames.len());
+        let opcode = match self.call_trace {
+            Some(_) => bus.fetch(pc).ok(),
+            None => None,
+        };
         self.execute(bus).map_err(|e| match e {
             Fault::Bus(source) => EmuError::Bus { pc, source },
             Fault::Opcode(word) => EmuError::InvalidOpcode { pc, word },
@@ -313,6 +365,9 @@ impl Cpu {
         }
         self.stats.instructions += 1;
         self.after_instruction(pc);
+        if self.call_trace.is_some() {
+            self.trace_step(opcode, false);
+        }
         Ok(Event::Executed { pc })
     }
 
@@ -321,6 +376,7 @@ impl Cpu {
         if self.regs[SP] < self.stats.sp_min {
             self.stats.sp_min = self.regs[SP];
             self.stats.sp_min_pc = pc;
+            self.sp_min_moved = true;
         }
         self.track_gie(pc);
     }

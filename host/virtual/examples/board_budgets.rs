@@ -5,9 +5,11 @@
 //! each interrupt (entry to the end of `reti`, nested interrupts included),
 //! the longest interrupt-disabled window, UART overruns and framing errors,
 //! the stack high-water mark and the RAM in use. Exits 1 if a budget is
-//! exceeded (tick <= 3,200 cycles, interrupts masked <= one UART byte, no
-//! UART overrun, no reset, RAM <= 2 KB); the issue's tighter targets (tick
-//! <= 2,560 cycles, RAM <= 1,536 B) are printed as met or OVER. `cargo xtask firmware budgets` (and `firmware ci`) runs it.
+//! exceeded: tick <= 2,560 cycles (20 % below the 3,200-cycle, 10 %
+//! budget of the period), interrupts masked <= one UART byte, no UART
+//! overrun or framing error, no reset, a tick every period, static RAM +
+//! deepest stack <= 1,536 B of the 2,048. `cargo xtask firmware budgets`,
+//! `firmware cycles` and `firmware ci` (so CI) run it.
 //!
 //! `cargo run -p sledge-virtual --example board_budgets [ELF] [--profile]`
 //! (`--profile`: also where the worst tick's cycles went, per function, and
@@ -20,16 +22,16 @@ use sledge_protocol::{encode, Command, HostMessage, ModeRequest, SimCommand, MAX
 use sledge_virtual::board::{default_image, BoardSim};
 use sledge_virtual::SimConfig;
 
-/// The 250 Hz interrupt's budget (10 % of the 32,000-cycle period), and
-/// the issue's target of 20 % below it.
-const TICK_BUDGET_CYCLES: u64 = 3_200;
-const TICK_TARGET_CYCLES: u64 = 2_560;
+/// The 250 Hz interrupt's budget: 20 % below 3,200 cycles (10 % of the
+/// 32,000-cycle period), the margin for what is still to come.
+const TICK_BUDGET_CYCLES: u64 = 3_200 * 8 / 10;
 /// One 10-bit UART frame at 115200 baud, 8 MHz MCLK: interrupts masked for
 /// longer can lose a received byte (RXBUF holds one, the shifter the next).
 const GIE_OFF_BUDGET_CYCLES: u64 = 694;
-/// The F149's RAM, and the issue's target for static RAM + stack.
+/// The F149's RAM, and the budget for static RAM + stack: a quarter kept
+/// free.
 const RAM_BYTES: u64 = 2_048;
-const RAM_TARGET_BYTES: u64 = 1_536;
+const RAM_BUDGET_BYTES: u64 = 1_536;
 const RAM_START: u16 = 0x0200;
 const RAM_END: u16 = 0x0A00;
 
@@ -94,6 +96,7 @@ fn main() {
     };
     if profile {
         b.cpu_mut().profile_isr(vector::TIMERA0);
+        b.cpu_mut().trace_calls();
     }
     let script = script();
     let mut next = 0;
@@ -162,6 +165,9 @@ fn main() {
     if let Some(p) = b.cpu().isr_profile().filter(|_| profile) {
         print_profile(image, p);
     }
+    if let Some(calls) = b.cpu().deepest_calls().filter(|_| profile) {
+        print_calls(image, r.cpu.sp_min, calls);
+    }
     let mut failed = Vec::new();
     // The tick's own cycles: the encoder and UART interrupts it lets in
     // are their own (listed above).
@@ -174,7 +180,7 @@ fn main() {
     };
     check(
         tick <= TICK_BUDGET_CYCLES,
-        format!("tick interrupt {tick} <= {TICK_BUDGET_CYCLES} cycles"),
+        format!("tick interrupt {tick} <= {TICK_BUDGET_CYCLES} cycles (20 % below 3,200)"),
     );
     check(
         r.cpu.gie_off_max <= GIE_OFF_BUDGET_CYCLES,
@@ -199,20 +205,11 @@ fn main() {
         ),
     );
     check(
-        static_ram > 0 && static_ram + stack <= RAM_BYTES,
-        format!("static RAM + stack {} <= {RAM_BYTES} B", static_ram + stack),
-    );
-    // The issue's tighter targets are reported, not enforced: the image
-    // does not meet them yet (see the issue notes).
-    let over = |ok: bool| if ok { "ok  " } else { "OVER" };
-    println!(
-        "  {} tick interrupt {tick} <= {TICK_TARGET_CYCLES} cycles (target: 20 % below the budget, not enforced)",
-        over(tick <= TICK_TARGET_CYCLES)
-    );
-    println!(
-        "  {} static RAM + stack {} <= {RAM_TARGET_BYTES} B (target, not enforced)",
-        over(static_ram + stack <= RAM_TARGET_BYTES),
-        static_ram + stack
+        static_ram > 0 && static_ram + stack <= RAM_BUDGET_BYTES,
+        format!(
+            "static RAM + stack {} <= {RAM_BUDGET_BYTES} B of {RAM_BYTES}",
+            static_ram + stack
+        ),
     );
     if !failed.is_empty() {
         eprintln!("budgets exceeded: {}", failed.join("; "));
@@ -254,5 +251,21 @@ fn print_profile(image: &msp430_emu::Image, p: &msp430_emu::cpu::IsrProfile) {
     match std::fs::write(&path, text) {
         Ok(()) => println!("  instructions: {}", path.display()),
         Err(e) => eprintln!("budgets: {}: {e}", path.display()),
+    }
+}
+
+/// The calls and interrupts open at the deepest SP, with the stack each
+/// had used when it was entered.
+fn print_calls(image: &msp430_emu::Image, sp: u16, calls: &[(u16, u16)]) {
+    println!(
+        "  deepest stack {} B (SP 0x{sp:04x}); open there, outermost first:",
+        RAM_END - sp
+    );
+    for &(entry, at) in calls {
+        let name = image.function_at(entry).unwrap_or("?");
+        println!(
+            "    {:>4} B  0x{entry:04x} {name}",
+            RAM_END.saturating_sub(at)
+        );
     }
 }

@@ -772,6 +772,33 @@ fn full_queue_drops_telemetry_never_answers_or_events() {
     );
 }
 
+/// The boot `Hello` is the control queue's first entry: before the host
+/// reads anything, it and `CONTROL_QUEUE - 1` answers fit, the next answer
+/// is dropped (and counted), and the Hello still goes out first.
+#[test]
+fn boot_hello_takes_the_first_control_queue_slot() {
+    let mut dev = Device::new(ID);
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    for seq in 0..CONTROL_QUEUE as u16 {
+        let n = encode(
+            seq,
+            &HostMessage::Command(Command::Ping { nonce: 0 }),
+            &mut buf,
+        )
+        .unwrap();
+        dev.receive(&buf[..n]);
+    }
+    assert_eq!(dev.link_stats().control_dropped, 1);
+    assert_eq!(dev.poll_transmit(&mut buf), Some(1), "boot delimiter first");
+    let mut got = Vec::new();
+    while let Some(n) = dev.poll_transmit(&mut buf) {
+        got.push(decode::<DeviceMessage>(&buf[..n]).unwrap().message);
+    }
+    assert!(matches!(got[0], DeviceMessage::Hello(_)), "{:?}", got[0]);
+    let acks: Vec<_> = (0..CONTROL_QUEUE as u16 - 1).map(ack).collect();
+    assert_eq!(got[1..], acks[..]);
+}
+
 #[test]
 fn select_controller_validates_gains_and_refuses_while_moving() {
     let mut r = Rig::new(DeviceKind::Board);

@@ -6,7 +6,7 @@
 #![feature(abi_msp430_interrupt)]
 #![feature(asm_experimental_arch)]
 
-use sledge_core::{ActuatorOutputs, Device, Identity};
+use sledge_core::{ActuatorOutputs, Device, Identity, PendingSelect};
 use sledge_firmware::board::{self, IrqCell, TickShared};
 use sledge_firmware::rt;
 use sledge_protocol::{DeviceKind, FaultKind, FirmwareVersion, MAX_FRAME_LEN};
@@ -97,7 +97,11 @@ pub extern "C" fn main() -> ! {
 #[inline(never)]
 fn serve() -> ! {
     let mut rx = [0u8; 16];
-    let mut frame = [0u8; MAX_FRAME_LEN];
+    let mut out = Outbox {
+        frame: [0; MAX_FRAME_LEN],
+        len: 0,
+        sent: 0,
+    };
     let mut clock_reported = false;
     let mut skips_seen = board::encoder_skips();
     loop {
@@ -112,38 +116,94 @@ fn serve() -> ! {
             skips_seen = skips;
             DEVICE.lock(|d| d.board_fault(FaultKind::Encoder));
         }
-        // The emulated board's plant follows the acknowledged simulation
-        // commands from the wire; the image only has to accept them.
-        DEVICE.lock(|d| while d.take_sim_command().is_some() {});
         let n = board::uart_read(&mut rx);
-        // Frames are handled under the lock (tick masked), except the
-        // building of a selected controller (64-bit divides, ~23,000
-        // cycles), which runs between two locks with the tick enabled.
         let mut rest = &rx[..n.min(rx.len())];
         while !rest.is_empty() {
-            let Some((used, pending)) = DEVICE.lock(|d| d.receive_until_select(rest)) else {
+            let Some(used) = receive(rest) else {
                 break;
             };
             rest = rest.get(used..).unwrap_or(&[]);
-            if let Some(p) = pending {
-                let prepared = p.prepare();
-                DEVICE.lock(|d| d.complete_select(prepared));
-            }
         }
-        if board::uart_tx_free() >= MAX_FRAME_LEN {
-            if let Some(Some(len)) = DEVICE.lock(|d| d.poll_transmit(&mut frame)) {
-                board::uart_write(&frame[..len.min(MAX_FRAME_LEN)]);
-                // More may be queued: go round again before sleeping.
-                continue;
-            }
+        // The frame in hand goes out first; once it is all in the TX ring,
+        // the next one is encoded.
+        if out.flush() && transmit(&mut out) {
+            // More may be queued: go round again before sleeping.
+            continue;
         }
         // A full read may have left bytes in the ring: round again.
         // Otherwise nothing to do until an interrupt brings something: the
         // tick (every 4 ms, so the watchdog is still kicked), a received
-        // byte, room for a frame in the TX ring, or the oscillator fault.
+        // byte, room in the TX ring (`board::TX_WAKE_FREE`), or the
+        // oscillator fault.
         if n < rx.len() {
             rt::sleep_until_woken();
         }
+    }
+}
+
+/// Handles the frames in `bytes` up to and including the first
+/// `SelectController`; returns how many bytes were used (`None`: the device
+/// is not there). Frames are handled under the lock (tick masked), except
+/// the building of a selected controller (64-bit divides, ~23,000 cycles),
+/// which runs between two locks with the tick enabled. Out of line, like
+/// [`select`]: what each holds is on the stack only while it runs (the
+/// main loop's frame sits under every path).
+#[inline(never)]
+fn receive(bytes: &[u8]) -> Option<usize> {
+    let (used, pending) = DEVICE.lock(|d| {
+        let r = d.receive_until_select(bytes);
+        // The emulated board's plant follows the acknowledged simulation
+        // commands from the wire; the image only has to accept them (and
+        // take them at once: the core holds two, see its SIM_QUEUE).
+        while d.take_sim_command().is_some() {}
+        r
+    })?;
+    if let Some(p) = pending {
+        select(p);
+    }
+    Some(used)
+}
+
+#[inline(never)]
+fn select(p: PendingSelect) {
+    let prepared = p.prepare();
+    DEVICE.lock(|d| d.complete_select(prepared));
+}
+
+/// The frame being handed to the UART: encoded whole, queued in the TX
+/// ring piece by piece as it drains (the ring, 64 B, is smaller than the
+/// largest frame).
+struct Outbox {
+    frame: [u8; MAX_FRAME_LEN],
+    len: usize,
+    sent: usize,
+}
+
+impl Outbox {
+    /// Queues what fits of the rest of the frame; true when all of it is
+    /// in the ring (or there was none).
+    fn flush(&mut self) -> bool {
+        if let Some(rest) = self.frame.get(self.sent..self.len) {
+            self.sent += board::uart_write(rest);
+        }
+        self.sent >= self.len
+    }
+}
+
+/// Encodes the next queued frame into the (empty) outbox and queues what
+/// fits; false if nothing was queued. Out of line: the message and the
+/// encoder's scratch (~150 B) are on the stack only while it runs, not
+/// under the receive path, the deepest of the main loop.
+#[inline(never)]
+fn transmit(out: &mut Outbox) -> bool {
+    match DEVICE.lock(|d| d.poll_transmit(&mut out.frame)) {
+        Some(Some(len)) => {
+            out.len = len.min(MAX_FRAME_LEN);
+            out.sent = 0;
+            out.flush();
+            true
+        }
+        _ => false,
     }
 }
 
@@ -202,11 +262,12 @@ pub extern "C" fn usart0rx_body() -> bool {
     true
 }
 
-/// USART0TX: wakes the main loop once the ring has room for a whole frame
-/// again (not on every byte).
+/// USART0TX: wakes the main loop when the ring has drained to
+/// `TX_WAKE_FREE` bytes of room (not on every byte), with enough still
+/// queued to keep the line busy meanwhile.
 #[no_mangle]
 pub extern "C" fn usart0tx_body() -> bool {
-    board::on_usart0_tx() == MAX_FRAME_LEN
+    board::on_usart0_tx() == board::TX_WAKE_FREE
 }
 
 /// NMI (oscillator fault): the main loop reports the clock fallback.

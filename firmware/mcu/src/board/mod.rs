@@ -41,7 +41,7 @@ pub use timer_a::{
 pub use timer_b::{apply, init_pwm, safe_state};
 pub use uart::{
     init_uart, on_usart0_rx, on_usart0_tx, uart_read, uart_tx_free, uart_write, Ring, Rx, RX_RING,
-    TX_RING, UART_RX, UART_TX,
+    TX_RING, TX_WAKE_FREE, UART_RX, UART_TX,
 };
 pub use watchdog::{watchdog_kick, watchdog_start};
 

@@ -54,7 +54,13 @@ impl<const N: usize> Default for Ring<N> {
 }
 
 pub const RX_RING: usize = 64;
-pub const TX_RING: usize = 128;
+/// 64 B: 5.6 ms of sending at 115200 baud. A frame (up to
+/// `MAX_FRAME_LEN`, 71 B) goes in as room frees up.
+pub const TX_RING: usize = 64;
+/// Room in the TX ring at which its interrupt wakes the main loop to
+/// refill it: 40 B (3.5 ms) are still queued then, more than the main
+/// loop's longest pass (building a selected controller, ~2.9 ms).
+pub const TX_WAKE_FREE: usize = 24;
 
 /// UART receive side: ring plus error counters.
 pub struct Rx {
