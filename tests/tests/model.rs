@@ -104,9 +104,9 @@ fn value(text: &str, table: &str) -> f64 {
 }
 
 /// identify → design → run, on a perturbed virtual plant, through the real
-/// binary: every identified parameter within 5 % of the truth, and the
-/// PI designed from the identified file passes fast and slow travel on
-/// that plant (the state feedback's runs are judged).
+/// binary: every identified parameter within 5 % of the truth, and both
+/// laws designed from the identified file (with the file's end of a fast
+/// move, `Command::SetStopRule`) pass fast and slow travel on that plant.
 #[test]
 fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     let dir = tempfile::tempdir().unwrap();
@@ -239,24 +239,26 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
         campaign.to_str().unwrap(),
         "--json",
     ]);
-    // Exit 1 = a law failed its closed-loop check (on this plant only the
-    // state feedback may: the firmware's stop rule is compiled for the
-    // nominal mass and friction, and it arrives at the approach speed).
-    assert!(d.code == 0 || d.code == 1, "{}", d.stderr);
+    // Both laws pass their closed-loop check on the file's plant.
+    assert_eq!(d.code, 0, "{}\n{}", d.stdout, d.stderr);
     let design = d.json();
-    assert_eq!(
-        design["pi_anti_windup"]["check"]["passed"], true,
-        "{design}"
-    );
-    if d.code == 1 {
-        assert!(
-            d.stderr
-                .contains("state feedback failed the closed-loop check"),
-            "{}",
-            d.stderr
-        );
+    for law in ["pi_anti_windup", "state_feedback"] {
+        assert_eq!(design[law]["check"]["passed"], true, "{law}: {design}");
     }
-    assert!(campaign.exists());
+    // The end of a fast move for this sledge (heavier, less friction than
+    // the paper's): a slower approach and a weaker stop rule than the
+    // firmware's compiled 200 mm/s and ~6,100 mm/s².
+    let rule = &design["stop_rule"];
+    let approach = rule["fast_approach_mm_s"].as_u64().unwrap();
+    let decel = rule["fast_decel_mm_s2"].as_u64().unwrap();
+    assert!((80..200).contains(&approach), "{design}");
+    assert!((2_500..5_500).contains(&decel), "{design}");
+    let text = std::fs::read_to_string(&campaign).unwrap();
+    assert!(
+        text.contains(&format!("stop_fast_approach_mm_s = {approach}"))
+            && text.contains(&format!("stop_fast_decel_mm_s2 = {decel}")),
+        "{text}"
+    );
     let run = sledge(&[
         "run",
         "--campaign",
@@ -269,19 +271,22 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     ]);
     // Judged from the measured track (slot crossing in the 1 mm band,
     // arrival speed there, rest, end-stop contact, oscillation), over the
-    // PTY, on the true plant: the designed PI passes fast and slow travel;
-    // the state feedback's runs are judged (its verdict is reported).
-    assert_ne!(run.code, 2, "{}\n{}", run.stdout, run.stderr);
+    // PTY, on the true plant: both designed laws pass fast and slow travel.
     let runs = sledge_e2e::runs(&run.json());
-    assert_eq!(runs.len(), 4);
+    assert_eq!(runs.len(), 4, "{}", run.stdout);
+    // The campaign's [validate] (written by design) compared every run with
+    // the identified model: no drift on the plant it was identified on.
     for r in &runs {
         let name = r["run_name"].as_str().unwrap();
-        assert_ne!(r["verdict"], "error", "{name}: {r}");
-        if name.contains("designed-pi") {
-            assert_eq!(r["verdict"], "pass", "{name}: {r}\n{design}");
-        }
-        eprintln!("{name}: {}", r["verdict"]);
+        eprintln!("{name}: {} {}", r["verdict"], r["notes"]);
+        assert_eq!(r["verdict"], "pass", "{name}: {r}\n{design}");
+        assert!(
+            r["notes"].to_string().contains("validate against"),
+            "{name}: {r}"
+        );
+        assert!(!r["findings"].to_string().contains("drifts"), "{name}: {r}");
     }
+    assert_eq!(run.code, 0, "{}\n{}", run.stdout, run.stderr);
 
     // The identified file is the plant of `run --params` too.
     let twin = sledge(&[
@@ -357,4 +362,101 @@ fn identify_recovers_a_set_tilt() {
     let runs = sledge_e2e::runs(&twin.json());
     let plant = runs[0]["plant"].to_string();
     assert!(plant.contains("layout_angle_deg"), "{plant}");
+}
+
+/// `run --validate FILE` and a campaign's `[validate]`: every run is
+/// compared with the model of a parameter file; the figures are a note in
+/// the report, a drift beyond the threshold a finding (not a verdict).
+#[test]
+fn runs_are_validated_against_a_parameter_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let nominal = dir.path().join("nominal.toml");
+    std::fs::write(&nominal, sledge(&["params"]).stdout).unwrap();
+    let rec = dir.path().join("rec");
+    let nominal_s = nominal.to_str().unwrap();
+    let run = |extra: &[&str]| {
+        let mut a = vec!["run", "--out", rec.to_str().unwrap(), "--json"];
+        a.extend_from_slice(extra);
+        sledge(&a)
+    };
+    // The paper's plant against the paper's model: a note, no finding.
+    let ok = run(&["fast-travel", "--validate", nominal_s]);
+    assert_eq!(ok.code, 0, "{}\n{}", ok.stdout, ok.stderr);
+    let r = &sledge_e2e::runs(&ok.json())[0];
+    let notes = r["notes"].to_string();
+    assert!(
+        notes.contains("validate against") && notes.contains("RMS speed error"),
+        "{r}"
+    );
+    assert!(!r["findings"].to_string().contains("drifts"), "{r}");
+    // The perturbed plant against it: a finding naming the file; the
+    // verdict stays the sledge's (no error).
+    let off = run(&["fast-travel", "--plant", PERTURBED, "--validate", nominal_s]);
+    assert_ne!(off.code, 2, "{}\n{}", off.stdout, off.stderr);
+    let r = &sledge_e2e::runs(&off.json())[0];
+    let findings = r["findings"].to_string();
+    assert!(
+        findings.contains("drifts from the model of") && findings.contains("nominal.toml"),
+        "{r}"
+    );
+    assert_ne!(r["verdict"], "error", "{r}");
+    // The same from a campaign's [validate], the file relative to it.
+    let campaign = dir.path().join("c.toml");
+    std::fs::write(
+        &campaign,
+        "name = \"v\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi\"\n\
+         [plant]\nm_total = 1.25\nf_coulomb = 0.8\nk_viscous = 1.3\n\
+         [validate]\nparams = \"nominal.toml\"\nthreshold_pct = 5\n",
+    )
+    .unwrap();
+    let c = run(&["--campaign", campaign.to_str().unwrap()]);
+    assert_ne!(c.code, 2, "{}\n{}", c.stdout, c.stderr);
+    let r = &sledge_e2e::runs(&c.json())[0];
+    assert!(
+        r["findings"]
+            .to_string()
+            .contains("drifts from the model of"),
+        "{r}"
+    );
+    // Bad input: an error before anything runs, naming it.
+    let before = sledge_e2e::recordings(&rec).len();
+    let missing = dir.path().join("missing.toml");
+    for (args, want) in [
+        (
+            vec!["fast-travel", "--validate", missing.to_str().unwrap()],
+            "missing.toml",
+        ),
+        (
+            vec![
+                "fast-travel",
+                "--validate",
+                nominal_s,
+                "--validate-threshold-pct",
+                "0",
+            ],
+            "positive percentage",
+        ),
+    ] {
+        let out = run(&args);
+        assert_eq!(out.code, 2, "{args:?}: {}", out.stdout);
+        assert!(
+            out.stderr.contains(want) && !out.stderr.contains("panicked"),
+            "{args:?}: {}",
+            out.stderr
+        );
+    }
+    std::fs::write(
+        &campaign,
+        "name = \"v\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi\"\n\
+         [validate]\nparams = \"missing.toml\"\n",
+    )
+    .unwrap();
+    let out = run(&["--campaign", campaign.to_str().unwrap()]);
+    assert_eq!(out.code, 2, "{}", out.stdout);
+    assert!(
+        out.stderr.contains("[validate] of") && out.stderr.contains("missing.toml"),
+        "{}",
+        out.stderr
+    );
+    assert_eq!(sledge_e2e::recordings(&rec).len(), before, "nothing ran");
 }

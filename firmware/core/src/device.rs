@@ -406,6 +406,12 @@ pub struct Device {
     fault: Option<FaultKind>,
     estimator: SpeedEstimator,
     profile: Profile,
+    /// The end of a fast move (approach speed, stop rule): the compiled
+    /// `profile::FAST.end` until a `SetStopRule`; a `SelectController`
+    /// restores it. Slow moves keep the compiled end (a coast from
+    /// 0.05 m/s is ~0.3 mm: a wrong mass or friction moves it by a
+    /// fraction of that).
+    fast_end: profile::Approach,
     controller: Controller,
     homing_controller: Controller,
     mv: Option<Move>,
@@ -484,6 +490,7 @@ impl Device {
             fault: None,
             estimator: SpeedEstimator::new(),
             profile: Profile::new(),
+            fast_end: profile::FAST.end,
             controller,
             homing_controller: pi_preset(),
             mv: None,
@@ -816,7 +823,11 @@ impl Device {
             } else {
                 self.speed_q4.saturating_neg()
             };
-            self.profile.step(params, remaining, along)
+            let end = match m.mode {
+                Mode::Slow => &profile::SLOW.end,
+                Mode::Fast => &self.fast_end,
+            };
+            self.profile.step(params, end, remaining, along)
         };
         if m.stopping && magnitude == 0 {
             self.mv = None;
@@ -1256,6 +1267,18 @@ impl Device {
                 }?;
                 self.controller = c;
                 self.config.controller = cfg;
+                self.fast_end = profile::FAST.end;
+                Ok(())
+            }
+            Command::SetStopRule(rule) => {
+                if self.is_moving() || self.state == SledgeState::Homing {
+                    return Err(NackReason::Moving);
+                }
+                if !rule.in_range() {
+                    return Err(NackReason::GainsOutOfRange);
+                }
+                self.fast_end =
+                    profile::Approach::from_rule(rule.fast_approach_mm_s, rule.fast_decel_mm_s2);
                 Ok(())
             }
             Command::SetTelemetryRate { rate_hz } => {

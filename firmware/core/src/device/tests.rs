@@ -4,8 +4,8 @@ extern crate std;
 use std::vec::Vec;
 
 use super::*;
-use sledge_protocol::ControllerKind;
 use sledge_protocol::{decode, encode, MAX_FRAME_LEN};
+use sledge_protocol::{ControllerKind, StopRule};
 
 const ID: Identity = Identity {
     device_id: 0x5EED,
@@ -1306,4 +1306,135 @@ fn split_receive_answers_exactly_like_receive() {
     assert_eq!(a.controller().config(), b.controller().config());
     assert_eq!(b.controller().kind(), ControllerKind::Pid);
     assert_eq!(a.link_stats(), b.link_stats());
+}
+
+/// Distance (µm) still to go to slot 2 when the move stops driving (the
+/// stop rule fires: reference 0 while approaching), on the test plant; 0 if
+/// it reached the slot under power.
+fn coast_start_short_of_slot_2_um(r: &mut Rig) -> i32 {
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.cmd(Command::MoveTo { slot: 2 });
+    r.control();
+    let slot_um = SLOT_PITCH_UM as i32;
+    let mut start = None;
+    for _ in 0..500 {
+        r.step(1);
+        if start.is_none()
+            && r.dev.state() == SledgeState::Approaching
+            && r.dev.reference_um_s() == 0
+        {
+            start = Some(slot_um - r.dev.position_um());
+        }
+        if r.dev.state() == SledgeState::Arrived {
+            break;
+        }
+    }
+    assert_eq!(r.dev.state(), SledgeState::Arrived);
+    start.unwrap_or(0)
+}
+
+#[test]
+fn set_stop_rule_is_range_checked_and_refused_while_moving() {
+    let mut r = Rig::new(DeviceKind::Board);
+    let rule = |v, a| {
+        Command::SetStopRule(StopRule {
+            fast_approach_mm_s: v,
+            fast_decel_mm_s2: a,
+        })
+    };
+    for (v, a) in [(19, 5_000), (301, 5_000), (130, 499), (130, 30_001), (0, 0)] {
+        let s = r.cmd(rule(v, a));
+        assert_eq!(
+            r.control(),
+            [nack(s, NackReason::GainsOutOfRange)],
+            "{v} {a}"
+        );
+    }
+    assert_eq!(
+        r.dev.fast_end,
+        profile::FAST.end,
+        "a refused rule changes nothing"
+    );
+    let s = r.cmd(rule(300, 30_000));
+    assert_eq!(r.control(), [ack(s)]);
+    assert_eq!(r.dev.fast_end, profile::Approach::from_rule(300, 30_000));
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.cmd(Command::MoveTo { slot: 3 });
+    r.step(2);
+    r.control();
+    let s = r.cmd(rule(130, 4_000));
+    assert_eq!(r.control(), [nack(s, NackReason::Moving)]);
+    assert_eq!(r.dev.fast_end, profile::Approach::from_rule(300, 30_000));
+}
+
+/// Arrival speed (µm/s, from `MoveFinished`) of a fast move to slot 2.
+fn arrival_at_slot_2_um_s(r: &mut Rig) -> i32 {
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.cmd(Command::MoveTo { slot: 2 });
+    r.control();
+    for _ in 0..500 {
+        r.step(1);
+        for e in r.events() {
+            if let EventKind::MoveFinished {
+                arrival_speed_um_s, ..
+            } = e
+            {
+                return arrival_speed_um_s;
+            }
+        }
+    }
+    panic!("no MoveFinished; state {:?}", r.dev.state());
+}
+
+#[test]
+fn a_set_stop_rule_ends_the_move_its_way_and_select_controller_restores_it() {
+    let nominal = coast_start_short_of_slot_2_um(&mut Rig::new(DeviceKind::Board));
+    assert!(
+        nominal > 500,
+        "the compiled rule coasts onto the slot: {nominal} µm"
+    );
+    let v_nominal = arrival_at_slot_2_um_s(&mut Rig::new(DeviceKind::Board));
+    // The compiled fast rule in mm/s², then four times it: the sledge
+    // (at the same speed, ~0.18 m/s after braking) must coast from about
+    // a quarter of the distance (v² = 2·a·r); the test plant moves ~0.7 mm
+    // a tick there, so only "clearly closer" is asserted.
+    let per_mm_s2 =
+        profile::Approach::from_rule(200, 10_000).stop_c_q4sq_per_count as f64 / 10_000.0;
+    let a_mm_s2 = (profile::FAST.end.stop_c_q4sq_per_count as f64 / per_mm_s2).round() as u16;
+    let mut r = Rig::new(DeviceKind::Board);
+    let s = r.cmd(Command::SetStopRule(StopRule {
+        fast_approach_mm_s: 200,
+        fast_decel_mm_s2: 4 * a_mm_s2,
+    }));
+    assert_eq!(r.control(), [ack(s)]);
+    let strong = coast_start_short_of_slot_2_um(&mut r);
+    assert!(
+        (strong as f64) < 0.7 * nominal as f64,
+        "4 × a_stop: coast from {strong} µm, compiled {nominal} µm"
+    );
+    // A slower approach arrives slower.
+    let mut r = Rig::new(DeviceKind::Board);
+    r.cmd(Command::SetStopRule(StopRule {
+        fast_approach_mm_s: 100,
+        fast_decel_mm_s2: a_mm_s2,
+    }));
+    let v_slow = arrival_at_slot_2_um_s(&mut r);
+    assert!(
+        v_slow < v_nominal * 3 / 4,
+        "approach 0.1 m/s: arrival {v_slow} µm/s, compiled {v_nominal} µm/s"
+    );
+    // A controller selection brings the compiled end back.
+    let mut r = Rig::new(DeviceKind::Board);
+    r.cmd(Command::SetStopRule(StopRule {
+        fast_approach_mm_s: 100,
+        fast_decel_mm_s2: 4 * a_mm_s2,
+    }));
+    let s = r.cmd(Command::SelectController(presets::PI_ANTI_WINDUP));
+    assert_eq!(r.control()[1..], [ack(s)]);
+    assert_eq!(r.dev.fast_end, profile::FAST.end);
+    let again = coast_start_short_of_slot_2_um(&mut r);
+    assert!(
+        (again - nominal).abs() <= 120,
+        "{again} µm vs compiled {nominal} µm"
+    );
 }
