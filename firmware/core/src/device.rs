@@ -27,8 +27,8 @@ use heapless::Deque;
 use sledge_protocol::{
     encode, Accumulator, Ack, Command, ControllerConfig, ControllerKind, DeviceKind, DeviceMessage,
     Event, EventKind, FaultKind, FirmwareVersion, Flags, FrameError, Hello, HostMessage, Mode,
-    ModeRequest, Nack, NackReason, SimCommand, SimFault, SledgeState, Telemetry, PROTOCOL_VERSION,
-    SCHEMA_FINGERPRINT,
+    ModeRequest, Nack, NackReason, SimCommand, SimFault, SledgeState, Telemetry,
+    MAX_HOST_FRAME_LEN, PROTOCOL_VERSION, SCHEMA_FINGERPRINT,
 };
 
 use crate::controller::{Controller, U_MAX_MV};
@@ -335,7 +335,17 @@ impl TelemetryQueue {
         self.len += 1;
     }
 }
+
+/// Simulation commands held until the virtual plant takes them. The host's
+/// virtual device takes them after every `receive` (one PTY read can carry
+/// many); the MCU image after each `receive_until_select` of at most 16
+/// bytes, which can end at most two frames (the shortest host frame is 10
+/// bytes), and on a real board nothing is queued: two entries there, 72 B
+/// of its 2 KB.
+#[cfg(not(target_arch = "msp430"))]
 const SIM_QUEUE: usize = 8;
+#[cfg(target_arch = "msp430")]
+const SIM_QUEUE: usize = 2;
 
 /// Counters for the link, reported by the board if it wants.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -379,8 +389,12 @@ struct Move {
 pub struct Device {
     identity: Identity,
     config: DeviceConfig,
-    rx: Accumulator,
+    /// Host frames only (half the size of the largest device frame).
+    rx: Accumulator<MAX_HOST_FRAME_LEN>,
     tx: Deque<Outgoing, CONTROL_QUEUE>,
+    /// The boot `Hello`, sent before everything in `tx` (and counted in
+    /// its capacity) as if it were its first entry.
+    hello_due: bool,
     telemetry_q: TelemetryQueue,
     tx_seq: u16,
     sim: Deque<SimCommand, SIM_QUEUE>,
@@ -392,6 +406,12 @@ pub struct Device {
     fault: Option<FaultKind>,
     estimator: SpeedEstimator,
     profile: Profile,
+    /// The end of a fast move (approach speed, stop rule): the compiled
+    /// `profile::FAST.end` until a `SetStopRule`; a `SelectController`
+    /// restores it. Slow moves keep the compiled end (a coast from
+    /// 0.05 m/s is ~0.3 mm: a wrong mass or friction moves it by a
+    /// fraction of that).
+    fast_end: profile::Approach,
     controller: Controller,
     homing_controller: Controller,
     mv: Option<Move>,
@@ -451,16 +471,15 @@ impl Device {
         if telemetry_divider_ok(config.telemetry_rate_hz).is_none() {
             config.telemetry_rate_hz = CONTROL_RATE_HZ;
         }
-        // Hello first. The queue is filled before the literal, and the
-        // literal is the tail expression, so the device is built in place:
-        // the MCU's 2 KB RAM has no room for a temporary copy.
-        let mut tx = Deque::new();
-        let _ = tx.push_back(Outgoing::Hello);
+        // Hello first (`hello_due`: a queue filled before the literal was
+        // built on the stack, 230 B of the MCU's 2 KB, and copied in). The
+        // literal is the tail expression, so the device is built in place.
         Device {
             identity,
             config,
             rx: Accumulator::new(),
-            tx,
+            tx: Deque::new(),
+            hello_due: true,
             telemetry_q: TelemetryQueue::EMPTY,
             tx_seq: 0,
             sim: Deque::new(),
@@ -471,6 +490,7 @@ impl Device {
             fault: None,
             estimator: SpeedEstimator::new(),
             profile: Profile::new(),
+            fast_end: profile::FAST.end,
             controller,
             homing_controller: pi_preset(),
             mv: None,
@@ -803,7 +823,11 @@ impl Device {
             } else {
                 self.speed_q4.saturating_neg()
             };
-            self.profile.step(params, remaining, along)
+            let end = match m.mode {
+                Mode::Slow => &profile::SLOW.end,
+                Mode::Fast => &self.fast_end,
+            };
+            self.profile.step(params, end, remaining, along)
         };
         if m.stopping && magnitude == 0 {
             self.mv = None;
@@ -1004,14 +1028,36 @@ impl Device {
     /// partial frame a reboot left on the line, so the boot `Hello` arrives
     /// whole. Every receiver ignores the empty frame.
     pub fn poll_transmit(&mut self, out: &mut [u8]) -> Option<usize> {
+        self.poll_transmit_seen(out, |_| {})
+    }
+
+    /// [`Device::poll_transmit`], also handing the message it encoded to
+    /// `seen` (not called for the boot delimiter): an in-process host
+    /// (the sweeps' lock step) takes the frame as a value instead of
+    /// decoding the bytes it just encoded. The firmware calls
+    /// `poll_transmit`, whose empty `seen` compiles away.
+    #[inline(always)]
+    pub fn poll_transmit_seen(
+        &mut self,
+        out: &mut [u8],
+        seen: impl FnOnce(&DeviceMessage),
+    ) -> Option<usize> {
         self.flush_raised();
-        if self.boot_delimiter && !(self.tx.is_empty() && self.telemetry_q.is_empty()) {
+        let queued = self.hello_due || !self.tx.is_empty();
+        if self.boot_delimiter && (queued || !self.telemetry_q.is_empty()) {
             let first = out.first_mut()?;
             *first = 0;
             self.boot_delimiter = false;
             return Some(1);
         }
-        if let Some(o) = self.tx.pop_front() {
+        let was_due = self.hello_due;
+        self.hello_due = false;
+        let next = if was_due {
+            Some(Outgoing::Hello)
+        } else {
+            self.tx.pop_front()
+        };
+        if let Some(o) = next {
             if let Outgoing::RestartAck(_) = o {
                 self.tx_seq = 0;
             }
@@ -1019,18 +1065,26 @@ impl Device {
             match encode(self.tx_seq, &msg, out) {
                 Ok(n) => {
                     self.tx_seq = self.tx_seq.wrapping_add(1);
+                    seen(&msg);
                     return Some(n);
                 }
                 Err(_) => {
-                    let _ = self.tx.push_front(o);
+                    // Put back where it came from.
+                    if was_due {
+                        self.hello_due = true;
+                    } else {
+                        let _ = self.tx.push_front(o);
+                    }
                     return None;
                 }
             }
         }
         if let Some(t) = self.telemetry_q.pop() {
-            match encode(self.tx_seq, &DeviceMessage::Telemetry(t.telemetry()), out) {
+            let msg = DeviceMessage::Telemetry(t.telemetry());
+            match encode(self.tx_seq, &msg, out) {
                 Ok(n) => {
                     self.tx_seq = self.tx_seq.wrapping_add(1);
+                    seen(&msg);
                     return Some(n);
                 }
                 Err(_) => {
@@ -1076,7 +1130,8 @@ impl Device {
     }
 
     fn push(&mut self, o: Outgoing) {
-        if self.tx.push_back(o).is_err() {
+        let full = self.hello_due && self.tx.len() + 1 >= CONTROL_QUEUE;
+        if full || self.tx.push_back(o).is_err() {
             self.stats.control_dropped = self.stats.control_dropped.wrapping_add(1);
         }
     }
@@ -1187,10 +1242,14 @@ impl Device {
             answer,
             with_hello,
         });
-        let deferred = core::mem::take(&mut self.deferred);
-        for e in deferred {
+        // Drained in place: a `mem::take` would copy the whole Vec (58 B)
+        // onto the MCU's stack, on the main loop's deepest path.
+        let mut i = 0;
+        while let Some(&e) = self.deferred.get(i) {
             self.push(Outgoing::Event(e));
+            i += 1;
         }
+        self.deferred.clear();
     }
 
     fn command(&mut self, c: Command, prepared: Option<Prepared>) -> Result<(), NackReason> {
@@ -1225,6 +1284,18 @@ impl Device {
                 }?;
                 self.controller = c;
                 self.config.controller = cfg;
+                self.fast_end = profile::FAST.end;
+                Ok(())
+            }
+            Command::SetStopRule(rule) => {
+                if self.is_moving() || self.state == SledgeState::Homing {
+                    return Err(NackReason::Moving);
+                }
+                if !rule.in_range() {
+                    return Err(NackReason::GainsOutOfRange);
+                }
+                self.fast_end =
+                    profile::Approach::from_rule(rule.fast_approach_mm_s, rule.fast_decel_mm_s2);
                 Ok(())
             }
             Command::SetTelemetryRate { rate_hz } => {
@@ -1382,9 +1453,11 @@ pub struct PreparedSelect {
 }
 
 impl PendingSelect {
-    /// Builds the controller: the expensive part, no device needed. Out of
-    /// line (like the two device steps) to keep the main loop's frame small.
-    #[inline(never)]
+    /// Builds the controller: the expensive part, no device needed. Inlined
+    /// into its caller (the firmware's out-of-line `select`), so the
+    /// controller is built straight into the result (a call of its own kept
+    /// a second copy on the MCU's stack, on its deepest path).
+    #[inline]
     pub fn prepare(self) -> PreparedSelect {
         PreparedSelect {
             seq: self.seq,
