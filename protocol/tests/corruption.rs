@@ -253,7 +253,11 @@ fn receiver_joining_mid_frame_resyncs_at_the_next_delimiter() {
         let (out, _) = run_accumulator(&stream.bytes[cut..]);
         let first_whole = stream.spans.iter().position(|s| s.start >= cut).unwrap();
         let oks = ok_seqs(&out);
-        assert_eq!(oks, (first_whole as u16..10).collect::<Vec<_>>(), "cut {cut}");
+        assert_eq!(
+            oks,
+            (first_whole as u16..10).collect::<Vec<_>>(),
+            "cut {cut}"
+        );
         // The tail of a cut frame is an error (or nothing, when the cut
         // left only its delimiter).
         assert!(out.len() - oks.len() <= 1, "cut {cut}");
