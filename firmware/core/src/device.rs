@@ -434,8 +434,9 @@ pub struct Device {
     still_ticks: u16,
     over_current_ticks: u8,
     homing_ticks: u32,
+    /// A command is running (`handle`): what it raises goes onto the
+    /// control queue at once, behind its answer's place.
     deferring: bool,
-    deferred: heapless::Vec<Event, 4>,
     /// Tick events not yet on the control queue. Three cover the busiest
     /// tick (fault, glass, mode); when full, the tick moves them to the
     /// queue itself (slow but exact: drops happen where they always did).
@@ -514,7 +515,6 @@ impl Device {
             over_current_ticks: 0,
             homing_ticks: 0,
             deferring: false,
-            deferred: heapless::Vec::new(),
             raised: RaisedQueue::EMPTY,
             finished: (0, 0, 0),
             last_out: ActuatorOutputs::default(),
@@ -1177,14 +1177,8 @@ impl Device {
             tick: self.tick,
             kind,
         };
-        if self.deferring {
-            // Events a command causes follow its Ack/Nack on the wire.
-            if self.deferred.push(e).is_err() {
-                self.stats.control_dropped = self.stats.control_dropped.wrapping_add(1);
-            }
-        } else {
-            self.push(Outgoing::Event(e));
-        }
+        // While a command runs, behind its answer's place (see `handle`).
+        self.push(Outgoing::Event(e));
     }
 
     fn handle(&mut self, seq: u16, msg: HostMessage, prepared: Option<Prepared>) {
@@ -1198,6 +1192,17 @@ impl Device {
                 return;
             }
         }
+        // The answer's place is taken first, right after what was queued
+        // before this frame: the events the command causes follow it on
+        // the wire (they are queued behind it as they happen), and it is
+        // filled in once the command has run.
+        let with_hello = matches!(msg, HostMessage::Command(Command::GetInfo));
+        let before = self.tx.len();
+        self.push(Outgoing::Ack(seq));
+        let answer_at = (self.tx.len() > before).then_some(before);
+        if with_hello {
+            self.push(Outgoing::Hello);
+        }
         self.deferring = true;
         let result = match msg {
             HostMessage::Command(c) => self.command(c, prepared),
@@ -1208,31 +1213,21 @@ impl Device {
             Ok(()) => Outgoing::Ack(seq),
             Err(reason) => Outgoing::Nack(Nack { seq, reason }),
         };
-        let with_hello = matches!(msg, HostMessage::Command(Command::GetInfo));
         let is_reset = matches!(msg, HostMessage::Command(Command::Reset));
-        // "restart the sequence counters": the Reset's Ack is device frame 0,
-        // whatever was queued before it.
-        self.push(if is_reset {
-            Outgoing::RestartAck(seq)
-        } else {
-            answer
-        });
-        if with_hello {
-            self.push(Outgoing::Hello);
+        if let Some(slot) = answer_at.and_then(|i| self.tx.iter_mut().nth(i)) {
+            // "restart the sequence counters": the Reset's Ack is device
+            // frame 0, whatever was queued before it.
+            *slot = if is_reset {
+                Outgoing::RestartAck(seq)
+            } else {
+                answer
+            };
         }
         self.last = Some(LastAnswer {
             seq,
             answer,
             with_hello,
         });
-        // Drained in place: a `mem::take` would copy the whole Vec (58 B)
-        // onto the MCU's stack, on the main loop's deepest path.
-        let mut i = 0;
-        while let Some(&e) = self.deferred.get(i) {
-            self.push(Outgoing::Event(e));
-            i += 1;
-        }
-        self.deferred.clear();
     }
 
     fn command(&mut self, c: Command, prepared: Option<Prepared>) -> Result<(), NackReason> {
