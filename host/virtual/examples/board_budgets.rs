@@ -8,8 +8,7 @@
 //! exceeded: tick <= 2,560 cycles (20 % below the 3,200-cycle, 10 %
 //! budget of the period), interrupts masked <= one UART byte, no UART
 //! overrun or framing error, no reset, a tick every period, static RAM +
-//! deepest stack <= 2,048 B (the target, 1,536 B, is printed as met or
-//! OVER). `cargo xtask firmware budgets`,
+//! deepest stack <= 1,536 B of the 2,048. `cargo xtask firmware budgets`,
 //! `firmware cycles` and `firmware ci` (so CI) run it.
 //!
 //! `cargo run -p sledge-virtual --example board_budgets [ELF] [--profile]`
@@ -206,19 +205,11 @@ fn main() {
         ),
     );
     check(
-        static_ram > 0 && static_ram + stack <= RAM_BYTES,
-        format!("static RAM + stack {} <= {RAM_BYTES} B", static_ram + stack),
-    );
-    // The RAM target is reported, not enforced, until the image meets it
-    // with issue 13's additions (see issue 12's notes).
-    println!(
-        "  {} static RAM + stack {} <= {RAM_BUDGET_BYTES} B (target, not enforced)",
-        if static_ram + stack <= RAM_BUDGET_BYTES {
-            "ok  "
-        } else {
-            "OVER"
-        },
-        static_ram + stack
+        static_ram > 0 && static_ram + stack <= RAM_BUDGET_BYTES,
+        format!(
+            "static RAM + stack {} <= {RAM_BUDGET_BYTES} B of {RAM_BYTES}",
+            static_ram + stack
+        ),
     );
     if !failed.is_empty() {
         eprintln!("budgets exceeded: {}", failed.join("; "));
