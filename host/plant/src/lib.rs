@@ -39,6 +39,25 @@ pub use params::{Integrator, PlantParams};
 /// Longest segment of the [`Integrator::Exact`] scheme, µs: at 0.8 m/s the
 /// sledge moves 0.8 mm, a fraction of the friction bumps' 1-5 mm width.
 pub const EXACT_SEGMENT_US: u32 = 1_000;
+/// Longest segment of the exact scheme for a sledge at rest or creeping, µs
+/// (a whole control period after the compute delay).
+pub const EXACT_LONG_SEGMENT_US: u32 = 4_000;
+/// Farthest a segment of the exact scheme may carry the sledge, m: what
+/// one `EXACT_SEGMENT_US` carries it at 0.8 m/s.
+pub const EXACT_TRAVEL_M: f64 = 0.8e-3;
+
+/// Largest speed change over a long segment of the exact scheme, m/s.
+pub const EXACT_STEADY_M_S: f64 = 2e-3;
+
+/// How a segment of the exact scheme went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Segment {
+    Done,
+    /// An event inside (stop, break-away, freewheel end, end stop).
+    Event,
+    /// Farther than allowed: shorter segments needed.
+    TooFar,
+}
 
 use disc::{Coeffs, Disc};
 use rand::SeedableRng;
@@ -277,7 +296,7 @@ pub struct Plant {
     /// Discretisations for sub-steps shorter than `step_us`, by length in µs.
     short: Vec<Option<Disc>>,
     /// Discretisations of the exact scheme's segments, by length in µs.
-    exact: Vec<Option<Disc>>,
+    exact: Vec<(u32, Disc)>,
     friction: FrictionMap,
     patches: Vec<Patch>,
     jam: bool,
@@ -403,7 +422,7 @@ impl Plant {
         self.coeffs = Coeffs::new(&self.p, m);
         self.step = self.coeffs.disc(f64::from(self.p.step_us) * 1e-6);
         self.short = vec![None; self.p.step_us as usize];
-        self.exact = Vec::new();
+        self.exact.clear();
         // eq. (6): positive Φ lifts the last slot, so gravity pulls towards slot 1.
         self.gravity_n = -(self.p.m_sledge_kg + self.added_mass_kg)
             * self.p.g_m_s2
@@ -462,37 +481,59 @@ impl Plant {
         }
     }
 
-    /// [`Integrator::Exact`]: whole segments of up to `EXACT_SEGMENT_US`,
-    /// each one step of the exact discretisation when nothing happens in
-    /// it; a segment with an event (the sledge stopping or breaking away,
+    /// [`Integrator::Exact`]: whole segments of up to `EXACT_SEGMENT_US`
+    /// (up to `EXACT_LONG_SEGMENT_US` at rest or at a steady creep), each
+    /// one step of the exact discretisation when nothing happens in it; a segment with an event (the sledge stopping or breaking away,
     /// the freewheel current ending, an end stop) is integrated by the
     /// fixed-step scheme instead, which locates the event within 50 µs.
     fn advance_exact(&mut self, drive: Drive, duration_us: u32) {
         let mut left = duration_us;
         while left > 0 {
-            let h = left.min(EXACT_SEGMENT_US);
-            let k = h as usize;
-            if self.exact.len() <= k {
-                self.exact.resize(k + 1, None);
-            }
-            let d = match self.exact[k] {
-                Some(d) => d,
-                None => {
-                    let d = self.coeffs.disc(f64::from(h) * 1e-6);
-                    self.exact[k] = Some(d);
-                    d
+            // A sledge at rest or creeping (homing at 0.08 m/s) goes in one
+            // segment as long as it travels no further than a 1 ms segment
+            // at 0.8 m/s would: the friction map is sampled as finely.
+            let long = left.min(EXACT_LONG_SEGMENT_US);
+            let creeping = self.v_m_s.abs() * f64::from(long) * 1e-6 <= EXACT_TRAVEL_M;
+            if long > EXACT_SEGMENT_US && (self.stuck || creeping) {
+                let d = self.exact_disc(long);
+                match self.exact_segment(drive, &d, long, Some(EXACT_TRAVEL_M)) {
+                    Segment::Done => {
+                        left -= long;
+                        continue;
+                    }
+                    // Too fast by its end, or an event: the short segments
+                    // below take it.
+                    Segment::TooFar | Segment::Event => {}
                 }
-            };
-            if !self.exact_segment(drive, &d, h) {
+            }
+            let h = left.min(EXACT_SEGMENT_US);
+            let d = self.exact_disc(h);
+            if self.exact_segment(drive, &d, h, None) != Segment::Done {
                 self.advance_fixed(drive, h);
             }
             left -= h;
         }
     }
 
-    /// One event-free segment of the exact scheme; false (nothing changed)
-    /// if the segment holds an event.
-    fn exact_segment(&mut self, drive: Drive, d: &Disc, h_us: u32) -> bool {
+    /// The exact discretisation for `h_us` (a handful of lengths per run).
+    fn exact_disc(&mut self, h_us: u32) -> Disc {
+        if let Some((_, d)) = self.exact.iter().find(|(k, _)| *k == h_us) {
+            return *d;
+        }
+        let d = self.coeffs.disc(f64::from(h_us) * 1e-6);
+        self.exact.push((h_us, d));
+        d
+    }
+
+    /// One event-free segment of the exact scheme; nothing changed unless
+    /// `Done` (an event inside, or a travel beyond `max_travel_m`).
+    fn exact_segment(
+        &mut self,
+        drive: Drive,
+        d: &Disc,
+        h_us: u32,
+        max_travel_m: Option<f64>,
+    ) -> Segment {
         let elec = self.elec(drive);
         let h = d.h_s;
         let x = self.x_m;
@@ -502,7 +543,7 @@ impl Plant {
             // means none inside.
             let i_end = match elec {
                 Elec::Driven(u) => d.e_el * self.i_a + (1.0 - d.e_el) * u * self.coeffs.inv_r,
-                Elec::Freewheel(_) => return false,
+                Elec::Freewheel(_) => return Segment::Event,
                 Elec::Open => self.i_a,
             };
             let fs = self.p.f_static_n + self.extra_friction_n(x);
@@ -516,19 +557,19 @@ impl Plant {
                 }
             };
             if breaks(self.i_a) || breaks(i_end) {
-                return false;
+                return Segment::Event;
             }
             let t0 = self.time_us as f64;
             self.segment(drive, d, t0, 0);
             self.time_us += u64::from(h_us);
-            return true;
+            return Segment::Done;
         }
         let dir = if self.v_m_s > 0.0 {
             1.0
         } else if self.v_m_s < 0.0 {
             -1.0
         } else {
-            return false;
+            return Segment::Event;
         };
         // Position-dependent friction where the segment is predicted to be
         // halfway (second order in the travel).
@@ -554,10 +595,17 @@ impl Plant {
             }
         };
         if v1 * dir <= 0.0 || x1 <= self.lower_stop_m || x1 >= self.upper_stop_m {
-            return false;
+            return Segment::Event;
         }
         if matches!(elec, Elec::Freewheel(_)) && i1 * self.i_a.signum() <= 0.0 {
-            return false;
+            return Segment::Event;
+        }
+        // A long segment only at a steady creep: its encoder edges are timed
+        // on a cubic, which a current transient (L/R ≈ 1 ms) would bend.
+        if max_travel_m
+            .is_some_and(|m| (x1 - x).abs() > m || (v1 - self.v_m_s).abs() > EXACT_STEADY_M_S)
+        {
+            return Segment::TooFar;
         }
         self.u_v = u;
         let t0 = self.time_us as f64;
@@ -566,7 +614,7 @@ impl Plant {
         self.v_m_s = v1;
         self.x_m = x1;
         self.time_us += u64::from(h_us);
-        true
+        Segment::Done
     }
 
     /// The common case, moving under a driven bridge with no event in the
