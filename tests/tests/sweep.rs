@@ -138,6 +138,25 @@ fn bad_sweep_input_is_refused_with_a_reason() {
         "{}",
         bad.stderr
     );
+    // Hostile output: a full stdout is reported (exit 2), not a panic.
+    let file = dir.path().join("one.toml");
+    std::fs::write(
+        &file,
+        "name = \"one\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi\"\n[sweep]\nworst = 0\n[sweep.grid]\nm_total = [1.0]\n",
+    )
+    .unwrap();
+    let full = std::process::Command::new(sledge_e2e::bin())
+        .args(["sweep", file.to_str().unwrap(), "--json", "--out"])
+        .arg(dir.path().join("out-full"))
+        .stdout(std::fs::File::create("/dev/full").unwrap())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&full.stderr);
+    assert_eq!(full.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("No space left on device") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
     let bad = sledge(&["run", "--campaign", &example(), "--only", "no-such-run"]);
     assert_eq!(bad.code, 2);
     assert!(

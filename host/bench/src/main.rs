@@ -651,10 +651,14 @@ async fn sweep_cmd(
             written.push(p);
         }
     }
+    // A full or closed stdout is an error, not a panic (`out`).
     if json {
-        println!("{}", serde_json::to_string_pretty(&sr::to_json(&result))?);
+        self::out(&format!(
+            "{}\n",
+            serde_json::to_string_pretty(&sr::to_json(&result))?
+        ))?;
     } else {
-        print!("{}", sr::table(&result));
+        self::out(&sr::table(&result))?;
     }
     for p in written {
         eprintln!("wrote {}", p.display());
