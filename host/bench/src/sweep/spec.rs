@@ -240,6 +240,13 @@ impl SweepSpec {
                         }
                     }
                 }
+                // Known settings out of range: say the range, not "unknown".
+                ("samples", v) => problems.push(format!(
+                    "[sweep] samples = {v}: must be a whole number 1..={MAX_POINTS} (points on one machine; split bigger sweeps with --shard, docs/sweeps.md)"
+                )),
+                ("worst", v) => problems.push(format!(
+                    "[sweep] worst = {v}: must be a whole number 0..=1000"
+                )),
                 (other, v) => problems.push(format!(
                     "[sweep] `{other}` = {v} is not a sweep setting (seed ≥ 0, samples ≥ 1, heatmap = [x, y], worst 0..=1000, [sweep.grid], [sweep.random])"
                 )),
@@ -419,6 +426,12 @@ mod tests {
         );
         assert!(e("samples = 0\n[grid]\nm_total = [1]\n").contains("samples"));
         assert!(e("samples = 2000000\n[grid]\nm_total = [1]\n").contains("exceed"));
+        let huge = e("samples = 100000000000\n[random]\nm_total = { uniform = [0.7, 1.3] }\n");
+        assert!(
+            huge.contains("samples = 100000000000: must be a whole number 1..=1000000"),
+            "{huge}"
+        );
+        assert!(e("worst = -1\n[grid]\nm_total = [1]\n").contains("worst = -1: must be"));
         assert!(e("[grid]\nm_total = { from = 1, to = 2, steps = 2.5 }\n").contains("steps"));
     }
 }
