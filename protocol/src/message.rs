@@ -387,6 +387,54 @@ pub enum Command {
     /// compiled rule, so a rule set for one controller never outlives it.
     /// Appended last: frames and recordings made before still decode.
     SetStopRule(StopRule),
+    /// From rest, step the armature to `voltage_mv` for one control period
+    /// and sample the armature current at the ADC/PWM rate (one sample per
+    /// 50 µs PWM period on the board) from just before the step: the
+    /// current's rise gives the electrical time constant L_a/R_a (0.87 ms
+    /// on the paper's motor, far below the 4 ms telemetry). Answered by
+    /// `Ack`, then [`BURST_SAMPLES`] samples in [`Burst`] frames of
+    /// [`BURST_CHUNK`] the next period; the motor is braked again after the
+    /// step (the sledge moves well under a millimetre). Refused while
+    /// moving or homing (`Moving`), clamped (`Clamped`), in fault
+    /// (`Faulted`), with |voltage| below 1 V or above 14 V
+    /// (`GainsOutOfRange`), while an earlier burst is unsent (`Moving`),
+    /// and by a board whose firmware cannot capture (`NotSupported`).
+    /// Appended last: frames and recordings made before still decode.
+    CaptureBurst {
+        voltage_mv: i16,
+    },
+}
+
+/// Samples in one burst capture ([`Command::CaptureBurst`]). The board
+/// keeps them in the ADC12's 16 conversion memories (no RAM buffer).
+pub const BURST_SAMPLES: u8 = 16;
+/// Samples per [`Burst`] frame: two frames per burst, each shorter than a
+/// `Hello`, so the largest frame (and every buffer sized by it) is unchanged.
+pub const BURST_CHUNK: u8 = 8;
+
+/// Accepted |voltage| of a burst step, mV.
+pub const BURST_VOLTAGE_MV: core::ops::RangeInclusive<u16> = 1_000..=14_000;
+
+/// Part of a current burst ([`Command::CaptureBurst`]): samples
+/// `first_index .. first_index + BURST_CHUNK` of [`BURST_SAMPLES`]. Sample
+/// `k` was taken `first_sample_ns + k·interval_ns` after the voltage step
+/// reached the motor terminals (a negative time is before the step).
+/// Appended last in the device messages (kind 0x07).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
+#[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
+pub struct Burst {
+    /// The tick whose outputs applied the step.
+    pub tick: u32,
+    /// The armature voltage of the step, mV (before it: 0, braked).
+    pub voltage_mv: i16,
+    /// Time of sample 0 after the step, ns.
+    pub first_sample_ns: i32,
+    /// Time between samples, ns (50,000 on the board: one per PWM period).
+    pub interval_ns: u32,
+    /// Index of `current_ma[0]` in the burst.
+    pub first_index: u8,
+    /// Armature current, mA, signed by the drive direction.
+    pub current_ma: [i16; BURST_CHUNK as usize],
 }
 
 /// The end of a fast move: the speed of the last 2 mm and the stop rule.

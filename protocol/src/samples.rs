@@ -90,7 +90,7 @@ pub const WORST_TELEMETRY: Telemetry = Telemetry {
 };
 
 /// Typical device→host messages, one per variant and per event kind.
-pub fn device_typical() -> [(&'static str, DeviceMessage); 15] {
+pub fn device_typical() -> [(&'static str, DeviceMessage); 16] {
     use DeviceMessage as D;
     let ev = |tick, kind| D::Event(Event { tick, kind });
     [
@@ -157,11 +157,22 @@ pub fn device_typical() -> [(&'static str, DeviceMessage); 15] {
                 reason: NackReason::SlotOutOfRange { slot: 7 },
             }),
         ),
+        (
+            "burst",
+            D::Burst(Burst {
+                tick: 2_500,
+                voltage_mv: 14_000,
+                first_sample_ns: -25_000,
+                interval_ns: 50_000,
+                first_index: 8,
+                current_ma: [0, 73, 144, 211, 275, 336, 394, 449],
+            }),
+        ),
     ]
 }
 
 /// Longest encoding of each device→host variant.
-pub fn device_worst() -> [(&'static str, DeviceMessage); 5] {
+pub fn device_worst() -> [(&'static str, DeviceMessage); 6] {
     use DeviceMessage as D;
     [
         ("hello", D::Hello(WORST_HELLO)),
@@ -187,11 +198,22 @@ pub fn device_worst() -> [(&'static str, DeviceMessage); 5] {
                 },
             }),
         ),
+        (
+            "burst",
+            D::Burst(Burst {
+                tick: u32::MAX,
+                voltage_mv: i16::MIN,
+                first_sample_ns: i32::MIN,
+                interval_ns: u32::MAX,
+                first_index: u8::MAX,
+                current_ma: [i16::MIN; BURST_CHUNK as usize],
+            }),
+        ),
     ]
 }
 
 /// Typical host→device messages, one per command and simulation variant.
-pub fn host_typical() -> [(&'static str, HostMessage); 18] {
+pub fn host_typical() -> [(&'static str, HostMessage); 19] {
     use HostMessage as H;
     [
         ("ping", H::Command(Command::Ping { nonce: 0xC0FFEE })),
@@ -243,6 +265,10 @@ pub fn host_typical() -> [(&'static str, HostMessage); 18] {
                 fast_approach_mm_s: 130,
                 fast_decel_mm_s2: 4_100,
             })),
+        ),
+        (
+            "capture-burst",
+            H::Command(Command::CaptureBurst { voltage_mv: 14_000 }),
         ),
     ]
 }

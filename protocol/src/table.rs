@@ -105,7 +105,7 @@ macro_rules! wire_table {
     };
 }
 
-use crate::message::{Ack, Command, Event, Hello, Nack, PlantTruth, SimCommand, Telemetry};
+use crate::message::{Ack, Burst, Command, Event, Hello, Nack, PlantTruth, SimCommand, Telemetry};
 
 wire_table! {
     /// Device → host.
@@ -116,6 +116,7 @@ wire_table! {
         0x04 ACK Ack(Ack),
         0x05 NACK Nack(Nack),
         0x06 TRUTH Truth(PlantTruth),
+        0x07 BURST Burst(Burst),
     }
     /// Host → device.
     host HostMessage {

@@ -38,7 +38,7 @@ fn noisy_stream(seed: u64) -> Vec<u8> {
     let mut rng = Pcg64::seed_from_u64(seed);
     let mut bytes = Vec::new();
     for seq in 0..40u16 {
-        let (_, m) = samples::device_typical()[rng.gen_range(0..15)];
+        let (_, m) = samples::device_typical()[rng.gen_range(0..16)];
         let mut w = wire(seq, &m);
         match rng.gen_range(0..6) {
             0 => {

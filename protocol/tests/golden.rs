@@ -2,7 +2,8 @@
 //! field, a variant, the header, the CRC or the framing) breaks this test.
 //! If the change is intended, bump `PROTOCOL_VERSION` and regenerate the
 //! vectors (the order is `samples::*_typical()` then `*_worst()`, seq from
-//! 0x0100 counting up).
+//! 0x0100 counting up; variants added later take the next free seq, so the
+//! vectors of the older ones never change).
 
 mod common;
 
@@ -31,11 +32,13 @@ const DEVICE_GOLDEN: &[(&str, u16, &str)] = &[
     ("event-fault-cleared", 0x010c, "0a 01 03 0c 01 b4 10 0a d6 fa 00"),
     ("ack", 0x010d, "08 01 04 0d 01 11 dc 02 00"),
     ("nack", 0x010e, "0a 01 05 0e 01 12 02 07 34 88 00"),
+    ("burst", 0x0128, "11 01 07 28 01 c4 13 e0 da 01 cf 86 03 d0 86 03 08 11 92 01 a0 02 a6 03 a6 04 a0 05 94 06 82 07 c5 95 00"),
     ("hello", 0x010f, "46 01 01 0f 01 ff ff ff ff ff 0f ff ff ff ff ff ff ff 0f ff ff ff ff 0f 01 ff ff ff ff 0f ff ff 03 02 03 ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff 03 1f c6 00"),
     ("telemetry", 0x0110, "29 01 02 10 01 ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff 03 ff ff 03 ff ff 03 01 03 08 ff ff 3d b9 00"),
     ("event", 0x0111, "18 01 03 11 01 ff ff ff ff 0f 02 ff ff ff ff ff 0f ff ff ff ff 0f 6e 6c 00"),
     ("ack", 0x0112, "0a 01 04 12 01 ff ff 03 9c 85 00"),
     ("nack", 0x0113, "10 01 05 13 01 ff ff 03 07 ff ff ff ff 0f 82 05 00"),
+    ("burst", 0x0129, "32 01 07 29 01 ff ff ff ff 0f ff ff 03 ff ff ff ff 0f ff ff ff ff 0f ff ff ff 03 ff ff 03 ff ff 03 ff ff 03 ff ff 03 ff ff 03 ff ff 03 ff ff 03 ac ca 00"),
 ];
 
 const HOST_GOLDEN: &[(&str, u16, &str)] = &[
@@ -57,6 +60,7 @@ const HOST_GOLDEN: &[(&str, u16, &str)] = &[
     ("sim-inject-fault", 0x0123, "11 01 41 23 01 03 03 a0 8d 06 c0 a9 07 c8 01 4b 88 00"),
     ("sim-clear-faults", 0x0124, "08 01 41 24 01 04 c6 8a 00"),
     ("set-stop-rule", 0x0125, "0c 01 40 25 01 0c 82 01 84 20 05 28 00"),
+    ("capture-burst", 0x012a, "0b 01 40 2a 01 0d e0 da 01 20 c1 00"),
     ("command", 0x0126, "22 01 40 26 01 06 03 ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f 07 e3 00"),
     ("sim", 0x0127, "16 01 41 27 01 03 03 ff ff ff ff 0f ff ff ff ff 0f ff ff 03 b6 9d 00"),
 ];
@@ -122,13 +126,14 @@ fn kind_table_is_pinned() {
         kind::ACK,
         kind::NACK,
         kind::TRUTH,
+        kind::BURST,
         kind::COMMAND,
         kind::SIM,
     ];
-    assert_eq!(kinds, [0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x40, 0x41]);
+    assert_eq!(kinds, [0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07, 0x40, 0x41]);
     // The table is in the fingerprint.
     assert!(SCHEMA_DESCRIPTION.ends_with(
-        "device: Hello=0x01 Telemetry=0x02 Event=0x03 Ack=0x04 Nack=0x05 Truth=0x06; \
+        "device: Hello=0x01 Telemetry=0x02 Event=0x03 Ack=0x04 Nack=0x05 Truth=0x06 Burst=0x07; \
          host: Command=0x40 Sim=0x41"
     ));
 }
@@ -141,8 +146,9 @@ fn schema_fingerprint_is_pinned() {
     // (kind 0x06) and `SimCommand::SetTruth`, each added as the last
     // variant so that frames and recordings made before still decode (no
     // version bump: nothing older changes meaning); then
-    // `Command::SetStopRule` (issue 13), appended last the same way.
-    assert_eq!(SCHEMA_FINGERPRINT, 0xdb21_439e);
+    // `Command::SetStopRule` (issue 13), appended last the same way; then
+    // `Command::CaptureBurst` and the `Burst` frame (kind 0x07, issue 13).
+    assert_eq!(SCHEMA_FINGERPRINT, 0xaefd_16b4);
     assert!(SCHEMA_DESCRIPTION.starts_with("sledge-protocol v1;"));
 }
 

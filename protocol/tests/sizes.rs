@@ -110,3 +110,16 @@ fn typical_telemetry_and_an_ack_fit_one_period() {
         "{typical} + {ack} B"
     );
 }
+
+/// A burst goes out in chunks that are each shorter than the worst `Hello`,
+/// so capturing one grows no buffer on the board.
+#[test]
+fn burst_chunks_do_not_grow_the_largest_frame() {
+    let burst = samples::device_worst()
+        .iter()
+        .find(|(n, _)| *n == "burst")
+        .map(|(_, m)| wire(u16::MAX, m).len())
+        .unwrap();
+    assert!(burst < MAX_FRAME_LEN, "{burst} B");
+    assert_eq!(BURST_SAMPLES % BURST_CHUNK, 0);
+}

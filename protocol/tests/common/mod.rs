@@ -230,6 +230,7 @@ pub fn command() -> impl Strategy<Value = Command> {
                 fast_decel_mm_s2,
             })
         }),
+        any::<i16>().prop_map(|voltage_mv| CaptureBurst { voltage_mv }),
     ]
 }
 
@@ -279,6 +280,27 @@ pub fn plant_truth() -> impl Strategy<Value = PlantTruth> {
         )
 }
 
+pub fn burst() -> impl Strategy<Value = Burst> {
+    (
+        any::<u32>(),
+        any::<i16>(),
+        any::<i32>(),
+        any::<u32>(),
+        any::<u8>(),
+        any::<[i16; BURST_CHUNK as usize]>(),
+    )
+        .prop_map(
+            |(tick, voltage_mv, first_sample_ns, interval_ns, first_index, current_ma)| Burst {
+                tick,
+                voltage_mv,
+                first_sample_ns,
+                interval_ns,
+                first_index,
+                current_ma,
+            },
+        )
+}
+
 pub fn device_message() -> impl Strategy<Value = DeviceMessage> {
     prop_oneof![
         hello().prop_map(DeviceMessage::Hello),
@@ -288,6 +310,7 @@ pub fn device_message() -> impl Strategy<Value = DeviceMessage> {
         (any::<u16>(), nack_reason())
             .prop_map(|(seq, reason)| DeviceMessage::Nack(Nack { seq, reason })),
         plant_truth().prop_map(DeviceMessage::Truth),
+        burst().prop_map(DeviceMessage::Burst),
     ]
 }
 
@@ -314,7 +337,8 @@ pub fn strategies_cover_every_variant(
         | DeviceMessage::Event(_)
         | DeviceMessage::Ack(_)
         | DeviceMessage::Nack(_)
-        | DeviceMessage::Truth(_) => 0,
+        | DeviceMessage::Truth(_)
+        | DeviceMessage::Burst(_) => 0,
     };
     let b = match h {
         HostMessage::Command(cmd) => match cmd {
@@ -330,7 +354,8 @@ pub fn strategies_cover_every_variant(
             | Command::Clamp
             | Command::Release
             | Command::Reset
-            | Command::SetStopRule(_) => 1,
+            | Command::SetStopRule(_)
+            | Command::CaptureBurst { .. } => 1,
         },
         HostMessage::Sim(sim) => match sim {
             SimCommand::SetGlass { .. }
