@@ -395,10 +395,12 @@ pub enum Command {
     /// `Ack`, then [`BURST_SAMPLES`] samples in [`Burst`] frames of
     /// [`BURST_CHUNK`] the next period; the motor is braked again after the
     /// step (the sledge moves well under a millimetre). Refused while
-    /// moving or homing (`Moving`), clamped (`Clamped`), in fault
-    /// (`Faulted`), with |voltage| below 1 V or above 14 V
-    /// (`GainsOutOfRange`), while an earlier burst is unsent (`Moving`),
-    /// and by a board whose firmware cannot capture (`NotSupported`).
+    /// moving or faster than 20 mm/s, or while an earlier burst is unsent
+    /// (`Moving`), before homing (`NotHomed`), clamped (`Clamped`), in
+    /// fault (`Faulted`), with |voltage| below 1 V or above 14 V
+    /// (`GainsOutOfRange`), and by a board whose firmware cannot capture
+    /// (`NotSupported`). While a burst is pending, `MoveTo` and `Clamp`
+    /// are refused (`Moving`).
     /// Appended last: frames and recordings made before still decode.
     CaptureBurst {
         voltage_mv: i16,

@@ -25,11 +25,13 @@
 
 use heapless::Deque;
 use sledge_protocol::{
-    encode, Accumulator, Ack, Command, ControllerConfig, ControllerKind, DeviceKind, DeviceMessage,
-    Event, EventKind, FaultKind, FirmwareVersion, Flags, FrameError, Hello, HostMessage, Mode,
-    ModeRequest, Nack, NackReason, SimCommand, SimFault, SledgeState, Telemetry,
-    MAX_HOST_FRAME_LEN, PROTOCOL_VERSION, SCHEMA_FINGERPRINT,
+    encode, Accumulator, Ack, Burst, Command, ControllerConfig, ControllerKind, DeviceKind,
+    DeviceMessage, Event, EventKind, FaultKind, FirmwareVersion, Flags, FrameError, Hello,
+    HostMessage, Mode, ModeRequest, Nack, NackReason, SimCommand, SimFault, SledgeState, Telemetry,
+    BURST_CHUNK, BURST_VOLTAGE_MV, MAX_HOST_FRAME_LEN, PROTOCOL_VERSION, SCHEMA_FINGERPRINT,
 };
+
+use crate::burst::{BurstSource, BurstState, NoBurst, Phase as BurstPhase};
 
 use crate::controller::{Controller, U_MAX_MV};
 use crate::estimator::SpeedEstimator;
@@ -71,6 +73,10 @@ pub struct DeviceConfig {
     /// not during homing, and trips a `Fault(Watchdog)` (motor off, brake).
     pub watchdog_ms: u16,
     pub telemetry_rate_hz: u16,
+    /// The board can sample a current burst (`Command::CaptureBurst`) and
+    /// hands the samples to [`Device::poll_transmit_from`]. Off by default:
+    /// the command is then refused with `NotSupported`.
+    pub burst_capture: bool,
 }
 
 impl Default for DeviceConfig {
@@ -81,6 +87,7 @@ impl Default for DeviceConfig {
             controller: presets::PI_ANTI_WINDUP,
             watchdog_ms: 1_000,
             telemetry_rate_hz: CONTROL_RATE_HZ,
+            burst_capture: false,
         }
     }
 }
@@ -454,6 +461,8 @@ pub struct Device {
     boot_delimiter: bool,
     /// Clock fell back to the DCO (reported by the board).
     clock_fallback: bool,
+    /// The current burst in progress (`Command::CaptureBurst`).
+    burst: BurstState,
 }
 
 impl Device {
@@ -523,6 +532,7 @@ impl Device {
             current_ma: 0,
             boot_delimiter: true,
             clock_fallback: false,
+            burst: BurstState::OFF,
         }
     }
 
@@ -627,7 +637,7 @@ impl Device {
             | SledgeState::Approaching => self.step_move(),
             SledgeState::Idle | SledgeState::Arrived | SledgeState::Clamped => {
                 self.reference_q4 = 0;
-                (0, true)
+                self.step_burst()
             }
             SledgeState::Fault => {
                 self.reference_q4 = 0;
@@ -656,6 +666,35 @@ impl Device {
         self.last_out = out;
         self.emit_telemetry();
         out
+    }
+
+    /// At rest: braked, or the one period of a burst's voltage step.
+    fn step_burst(&mut self) -> (i16, bool) {
+        match self.burst.phase {
+            BurstPhase::Requested => {
+                self.burst.phase = BurstPhase::Stepping;
+                self.burst.tick = self.tick;
+                (self.burst.voltage_mv, false)
+            }
+            BurstPhase::Stepping => {
+                self.burst.phase = BurstPhase::Sending(0);
+                (0, true)
+            }
+            _ => (0, true),
+        }
+    }
+
+    /// The outputs the last tick returned are a burst's voltage step: the
+    /// board samples the current from their start (the tick ISR asks
+    /// right after applying them).
+    pub fn burst_stepping(&self) -> bool {
+        self.burst.phase == BurstPhase::Stepping
+    }
+
+    /// A burst is requested, stepping or not yet sent: the board keeps its
+    /// samples until this is false.
+    pub fn burst_pending(&self) -> bool {
+        self.burst.phase != BurstPhase::Off
     }
 
     fn is_moving(&self) -> bool {
@@ -744,6 +783,7 @@ impl Device {
         self.state = SledgeState::Fault;
         self.fault = Some(kind);
         self.mv = None;
+        self.burst = BurstState::OFF;
         self.reference_q4 = 0;
         self.stall_ticks = 0;
         if kind == FaultKind::EmergencyStop {
@@ -1042,6 +1082,20 @@ impl Device {
         out: &mut [u8],
         seen: impl FnOnce(&DeviceMessage),
     ) -> Option<usize> {
+        self.poll_transmit_from(out, &NoBurst, seen)
+    }
+
+    /// [`Device::poll_transmit_seen`] on a board that captures bursts
+    /// (`DeviceConfig::burst_capture`): a burst's `Burst` frames are
+    /// encoded from `burst`'s samples, after the control queue and before
+    /// telemetry.
+    #[inline(always)]
+    pub fn poll_transmit_from(
+        &mut self,
+        out: &mut [u8],
+        burst: &impl BurstSource,
+        seen: impl FnOnce(&DeviceMessage),
+    ) -> Option<usize> {
         self.flush_raised();
         let queued = self.hello_due || !self.tx.is_empty();
         if self.boot_delimiter && (queued || !self.telemetry_q.is_empty()) {
@@ -1079,6 +1133,13 @@ impl Device {
                 }
             }
         }
+        if let BurstPhase::Sending(first) = self.burst.phase {
+            // A board with no samples ends the burst; telemetry goes on.
+            if let Some((first_sample_ns, interval_ns)) = burst.timing() {
+                return self.transmit_burst(out, burst, first, first_sample_ns, interval_ns, seen);
+            }
+            self.burst = BurstState::OFF;
+        }
         if let Some(t) = self.telemetry_q.pop() {
             let msg = DeviceMessage::Telemetry(t.telemetry());
             match encode(self.tx_seq, &msg, out) {
@@ -1094,6 +1155,42 @@ impl Device {
             }
         }
         None
+    }
+
+    /// The burst chunk starting at sample `first`. Out of line: its
+    /// message stays off the stack of the other frames' path.
+    #[inline(never)]
+    #[allow(clippy::too_many_arguments)]
+    fn transmit_burst(
+        &mut self,
+        out: &mut [u8],
+        burst: &impl BurstSource,
+        first: u8,
+        first_sample_ns: i32,
+        interval_ns: u32,
+        seen: impl FnOnce(&DeviceMessage),
+    ) -> Option<usize> {
+        let mut current_ma = [0i16; BURST_CHUNK as usize];
+        for (k, c) in (0u8..).zip(current_ma.iter_mut()) {
+            *c = burst.current_ma(first + k);
+        }
+        let msg = DeviceMessage::Burst(Burst {
+            tick: self.burst.tick,
+            voltage_mv: self.burst.voltage_mv,
+            first_sample_ns,
+            interval_ns,
+            first_index: first,
+            current_ma,
+        });
+        match encode(self.tx_seq, &msg, out) {
+            Ok(n) => {
+                self.tx_seq = self.tx_seq.wrapping_add(1);
+                self.burst.phase = BurstState::after(first);
+                seen(&msg);
+                Some(n)
+            }
+            Err(_) => None,
+        }
     }
 
     /// Simulation commands accepted for the virtual plant (the board never
@@ -1325,7 +1422,38 @@ impl Device {
                 self.reset();
                 Ok(())
             }
+            Command::CaptureBurst { voltage_mv } => self.capture_burst(voltage_mv),
         }
+    }
+
+    fn capture_burst(&mut self, voltage_mv: i16) -> Result<(), NackReason> {
+        if !self.config.burst_capture {
+            return Err(NackReason::NotSupported);
+        }
+        if let Some(kind) = self.fault {
+            return Err(NackReason::Faulted { kind });
+        }
+        match self.state {
+            SledgeState::Homing => return Err(NackReason::NotHomed),
+            SledgeState::Clamped => return Err(NackReason::Clamped),
+            SledgeState::Idle | SledgeState::Arrived if !self.burst_pending() => {}
+            // Moving, or an earlier burst not yet sent.
+            _ => return Err(NackReason::Moving),
+        }
+        // From rest: a sledge still coasting after a move would add its
+        // EMF to the rise (the firmware's own "stopped": 20 mm/s).
+        if self.speed_q4.unsigned_abs() > COAST_STOPPED_Q4 as u16 {
+            return Err(NackReason::Moving);
+        }
+        if !BURST_VOLTAGE_MV.contains(&voltage_mv.unsigned_abs()) {
+            return Err(NackReason::GainsOutOfRange);
+        }
+        self.burst = BurstState {
+            phase: BurstPhase::Requested,
+            voltage_mv,
+            tick: 0,
+        };
+        Ok(())
     }
 
     fn start_move(&mut self, slot: u8) -> Result<(), NackReason> {
@@ -1342,6 +1470,7 @@ impl Device {
             | SledgeState::Cruising
             | SledgeState::Decelerating
             | SledgeState::Approaching => return Err(NackReason::Moving),
+            _ if self.burst_pending() => return Err(NackReason::Moving),
             _ => {}
         }
         let target = self.slot_counts[slot as usize - 1];
@@ -1377,7 +1506,7 @@ impl Device {
         if let Some(kind) = self.fault {
             return Err(NackReason::Faulted { kind });
         }
-        if self.is_moving() || self.state == SledgeState::Homing {
+        if self.is_moving() || self.state == SledgeState::Homing || self.burst_pending() {
             return Err(NackReason::Moving);
         }
         if self.clamps {
@@ -1401,6 +1530,7 @@ impl Device {
             self.event(EventKind::FaultCleared);
         }
         self.mv = None;
+        self.burst = BurstState::OFF;
         self.clamps = false;
         self.homed = false;
         self.slot_held = 0;

@@ -5,6 +5,7 @@
 // (`fixed::mul_i16_i16`); the Debian toolchain builds it with RUSTC_BOOTSTRAP.
 #![cfg_attr(target_arch = "msp430", feature(asm_experimental_arch))]
 
+pub mod burst;
 pub mod controller;
 #[cfg(test)]
 mod design;
@@ -17,6 +18,7 @@ pub mod observer;
 pub mod presets;
 pub mod profile;
 
+pub use burst::{BurstSource, NoBurst};
 pub use device::{
     Device, DeviceConfig, HomingMode, Identity, LinkStats, PendingSelect, PreparedSelect,
 };

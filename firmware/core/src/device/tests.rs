@@ -1438,3 +1438,158 @@ fn a_set_stop_rule_ends_the_move_its_way_and_select_controller_restores_it() {
         "{again} µm vs compiled {nominal} µm"
     );
 }
+
+// ----- current burst (`Command::CaptureBurst`) -----
+
+/// A board's samples: sample k is `1000 + k` mA, taken at 25 + 50k µs.
+struct Samples;
+
+impl BurstSource for Samples {
+    fn timing(&self) -> Option<(i32, u32)> {
+        Some((25_000, 50_000))
+    }
+    fn current_ma(&self, index: u8) -> i16 {
+        1_000 + i16::from(index)
+    }
+}
+
+fn burst_rig() -> Rig {
+    let mut r = Rig::new(DeviceKind::Board);
+    r.dev.config.burst_capture = true;
+    r
+}
+
+/// Control messages and bursts since the last call, drained with `src`.
+fn drain_from(r: &mut Rig, src: &impl BurstSource) -> Vec<DeviceMessage> {
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    let mut got = Vec::new();
+    while let Some(n) = r.dev.poll_transmit_from(&mut buf, src, |_| {}) {
+        let m = decode::<DeviceMessage>(&buf[..n]).expect("decodes").message;
+        if !matches!(m, DeviceMessage::Telemetry(_)) {
+            got.push(m);
+        }
+    }
+    got
+}
+
+#[test]
+fn burst_steps_one_period_then_sends_the_samples_in_two_chunks() {
+    let mut r = burst_rig();
+    r.step(5);
+    r.control();
+    let s = r.cmd(Command::CaptureBurst {
+        voltage_mv: -14_000,
+    });
+    assert_eq!(drain_from(&mut r, &Samples), [ack(s)]);
+    assert!(r.dev.burst_pending() && !r.dev.burst_stepping());
+    let step = r.dev.tick(&SensorInputs::default());
+    assert_eq!((step.pwm_counts, step.brake), (-PWM_PERIOD_COUNTS, false));
+    assert!(r.dev.burst_stepping());
+    let step_tick = r.dev.tick_count();
+    // Nothing to send while the board samples.
+    assert_eq!(drain_from(&mut r, &Samples), []);
+    let after = r.dev.tick(&SensorInputs::default());
+    assert_eq!((after.pwm_counts, after.brake), (0, true), "braked again");
+    assert!(!r.dev.burst_stepping() && r.dev.burst_pending());
+    // A move waits for the samples to be out.
+    let m = r.cmd(Command::MoveTo { slot: 2 });
+    let got = drain_from(&mut r, &Samples);
+    assert_eq!(got[0], nack(m, NackReason::Moving));
+    let bursts: Vec<Burst> = got
+        .iter()
+        .filter_map(|m| match m {
+            DeviceMessage::Burst(b) => Some(*b),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(bursts.len(), 2);
+    for (c, b) in bursts.iter().enumerate() {
+        let first = (c * 8) as u8;
+        assert_eq!(b.first_index, first);
+        assert_eq!(b.tick, step_tick);
+        assert_eq!(b.voltage_mv, -14_000);
+        assert_eq!((b.first_sample_ns, b.interval_ns), (25_000, 50_000));
+        let want: Vec<i16> = (0..8).map(|k| 1_000 + i16::from(first) + k).collect();
+        assert_eq!(b.current_ma.to_vec(), want);
+    }
+    assert!(!r.dev.burst_pending());
+    let m = r.cmd(Command::MoveTo { slot: 2 });
+    assert_eq!(drain_from(&mut r, &Samples)[0], ack(m));
+}
+
+#[test]
+fn burst_is_refused_with_a_reason() {
+    // A board whose firmware does not capture.
+    let mut r = Rig::new(DeviceKind::Board);
+    let s = r.cmd(Command::CaptureBurst { voltage_mv: 14_000 });
+    assert_eq!(r.control(), [nack(s, NackReason::NotSupported)]);
+
+    let mut r = burst_rig();
+    for v in [0, 999, -999, 14_001, i16::MIN, i16::MAX] {
+        let s = r.cmd(Command::CaptureBurst { voltage_mv: v });
+        assert_eq!(
+            r.control(),
+            [nack(s, NackReason::GainsOutOfRange)],
+            "{v} mV"
+        );
+    }
+    // An earlier burst not yet sent.
+    let s1 = r.cmd(Command::CaptureBurst { voltage_mv: 1_000 });
+    let s2 = r.cmd(Command::CaptureBurst { voltage_mv: 1_000 });
+    let c = r.cmd(Command::Clamp);
+    assert_eq!(
+        drain_from(&mut r, &Samples),
+        [
+            ack(s1),
+            nack(s2, NackReason::Moving),
+            nack(c, NackReason::Moving)
+        ]
+    );
+    r.step(2);
+    assert!(drain_from(&mut r, &Samples)
+        .iter()
+        .all(|m| matches!(m, DeviceMessage::Burst(_))));
+    // Moving.
+    r.cmd(Command::MoveTo { slot: 6 });
+    r.step(20);
+    r.control();
+    let s = r.cmd(Command::CaptureBurst { voltage_mv: 14_000 });
+    assert_eq!(r.control(), [nack(s, NackReason::Moving)]);
+    // Clamped and faulted.
+    let mut r = burst_rig();
+    r.cmd(Command::Clamp);
+    let s = r.cmd(Command::CaptureBurst { voltage_mv: 14_000 });
+    assert_eq!(r.control().last(), Some(&nack(s, NackReason::Clamped)));
+    r.cmd(Command::EmergencyStop);
+    let s = r.cmd(Command::CaptureBurst { voltage_mv: 14_000 });
+    let kind = FaultKind::EmergencyStop;
+    assert_eq!(
+        r.control().last(),
+        Some(&nack(s, NackReason::Faulted { kind }))
+    );
+}
+
+#[test]
+fn a_fault_or_a_board_without_samples_drops_the_burst() {
+    let mut r = burst_rig();
+    r.cmd(Command::CaptureBurst { voltage_mv: 14_000 });
+    r.step(1);
+    assert!(r.dev.burst_stepping());
+    r.cmd(Command::EmergencyStop);
+    assert!(!r.dev.burst_pending());
+    assert_eq!(r.dev.tick(&SensorInputs::default()).pwm_counts, 0);
+    assert!(drain_from(&mut r, &Samples)
+        .iter()
+        .all(|m| !matches!(m, DeviceMessage::Burst(_))));
+
+    // `poll_transmit` has no samples to give: no frame, the burst ends.
+    let mut r = burst_rig();
+    r.cmd(Command::CaptureBurst { voltage_mv: 14_000 });
+    r.step(2);
+    assert!(r.dev.burst_pending());
+    assert!(r
+        .control()
+        .iter()
+        .all(|m| !matches!(m, DeviceMessage::Burst(_))));
+    assert!(!r.dev.burst_pending());
+}
