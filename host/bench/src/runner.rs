@@ -88,6 +88,7 @@ impl Collector {
                 current_a: f64::from(p.current_ma) / 1e3,
                 end_stop: p.end_stop,
             }),
+            DeviceMessage::Burst(b) => self.data.bursts.push(*b),
             DeviceMessage::Ack(_) | DeviceMessage::Nack(_) => {}
         }
     }

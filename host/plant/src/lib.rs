@@ -973,6 +973,18 @@ impl Plant {
         let since_edge_us = self
             .last_edge_us
             .map_or(u16::MAX, |l| sat(self.time_us.saturating_sub(l)));
+        SensorInputs {
+            encoder_count: self.count as i32,
+            edge_interval_us,
+            since_edge_us,
+            current_ma: self.current_reading_ma(),
+            glass_open: self.glass_open,
+        }
+    }
+
+    /// What the current sensor reads now, mA (noise, full scale, the
+    /// sensor fault); a burst capture reads it between control periods.
+    pub fn current_reading_ma(&mut self) -> i16 {
         let fs = self.p.current_full_scale_ma.clamp(0.0, f64::from(i16::MAX));
         let mut ma = self.i_a * 1e3;
         if let Some(n) = &self.noise {
@@ -981,13 +993,7 @@ impl Plant {
         if self.current_high {
             ma = fs;
         }
-        SensorInputs {
-            encoder_count: self.count as i32,
-            edge_interval_us,
-            since_edge_us,
-            current_ma: ma.clamp(-fs, fs).round() as i16,
-            glass_open: self.glass_open,
-        }
+        ma.clamp(-fs, fs).round() as i16
     }
 
     /// Ground truth now.

@@ -18,15 +18,45 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 use sledge_core::io::{ActuatorOutputs, SensorInputs, CONTROL_PERIOD_US};
 use sledge_core::model;
-use sledge_core::{Device, DeviceConfig, Identity};
+use sledge_core::{BurstSource, Device, DeviceConfig, Identity};
 use sledge_plant::{OverrideError, Param, Plant, PlantOverrides, PlantParams};
 use sledge_protocol::{
     encode, Accumulator, DeviceKind, DeviceMessage, FirmwareVersion, Frame, FrameError,
-    HostMessage, MAX_FRAME_LEN,
+    HostMessage, BURST_SAMPLES, MAX_FRAME_LEN,
 };
 
 /// Default compute time of one control step, µs (see module docs).
 pub const DEFAULT_COMPUTE_DELAY_US: u32 = 200;
+/// Delay of a burst's first current sample after the step reaches the
+/// motor, µs: the middle of the first PWM period, where the board's ADC
+/// strobe (TB1, mid on-time) samples at full duty.
+pub const BURST_FIRST_SAMPLE_US: u32 = 25;
+/// Time between burst samples, µs: one per 50 µs PWM period, as the board.
+pub const BURST_INTERVAL_US: u32 = 50;
+
+/// The samples of the last burst (`Command::CaptureBurst`), taken from
+/// the plant's current sensor at the exact sample instants.
+#[derive(Debug, Clone, Copy, Default)]
+struct BurstSamples {
+    current_ma: Option<[i16; BURST_SAMPLES as usize]>,
+}
+
+impl BurstSource for BurstSamples {
+    fn timing(&self) -> Option<(i32, u32)> {
+        self.current_ma.map(|_| {
+            (
+                (BURST_FIRST_SAMPLE_US * 1_000) as i32,
+                BURST_INTERVAL_US * 1_000,
+            )
+        })
+    }
+    fn current_ma(&self, index: u8) -> i16 {
+        self.current_ma
+            .and_then(|c| c.get(usize::from(index)).copied())
+            .unwrap_or(0)
+    }
+}
+
 /// Default UART rate, baud (8N1: 10 bits per byte).
 pub const DEFAULT_BAUD: u32 = 115_200;
 
@@ -226,12 +256,16 @@ pub struct Simulation {
     /// Garbage ended mid-frame: the host decodes the next frame glued to
     /// it and drops it (values mode; what the byte stream would do).
     garbled: bool,
+    /// The last burst's samples.
+    burst: BurstSamples,
 }
 
 impl Simulation {
     pub fn new(config: SimConfig) -> Self {
         let mut config = config;
         config.compute_delay_us = config.compute_delay_us.min(CONTROL_PERIOD_US);
+        // The simulation samples bursts (`BurstSamples`).
+        config.device.burst_capture = true;
         let device = Device::with_config(config.identity(), config.device);
         let plant = Plant::new(config.plant.clone(), config.seed);
         let bytes_per_period = config
@@ -262,6 +296,7 @@ impl Simulation {
             truth_values: Vec::new(),
             truth_values_len: 0,
             garbled: false,
+            burst: BurstSamples::default(),
             encoder_view: config
                 .encoder_study
                 .then(|| EncoderView::new(config.plant.encoder_counts_per_rev))
@@ -300,12 +335,31 @@ impl Simulation {
         let new = self.device.tick(&self.inputs);
         let delay = self.config.compute_delay_us;
         self.plant.advance(&self.outputs, delay);
-        self.plant.advance(&new, CONTROL_PERIOD_US - delay);
+        if self.device.burst_stepping() {
+            self.sample_burst(&new, CONTROL_PERIOD_US - delay);
+        } else {
+            self.plant.advance(&new, CONTROL_PERIOD_US - delay);
+        }
         self.outputs = new;
         self.apply_sim_commands();
         self.periods += 1;
         self.transmit();
         self.flush_truth();
+    }
+
+    /// The rest of a period whose outputs are a burst's step: the plant's
+    /// current sensor read at each sample instant.
+    fn sample_burst(&mut self, step: &ActuatorOutputs, rest_us: u32) {
+        let mut c = [0i16; BURST_SAMPLES as usize];
+        let mut at = 0;
+        for (k, slot) in (0u32..).zip(c.iter_mut()) {
+            let t = BURST_FIRST_SAMPLE_US + k * BURST_INTERVAL_US;
+            self.plant.advance(step, t - at);
+            at = t;
+            *slot = self.plant.current_reading_ma();
+        }
+        self.plant.advance(step, rest_us.saturating_sub(at));
+        self.burst.current_ma = Some(c);
     }
 
     /// One sim-only truth frame (seq 0: outside the device's numbered
@@ -457,7 +511,10 @@ impl Simulation {
             return;
         }
         self.out.extend(self.uart.pending.drain(..));
-        while let Some(n) = self.device.poll_transmit(&mut self.frame_buf) {
+        while let Some(n) = self
+            .device
+            .poll_transmit_from(&mut self.frame_buf, &self.burst, |_| {})
+        {
             self.out.extend_from_slice(&self.frame_buf[..n]);
         }
         self.uart.budget = 0.0;
@@ -566,7 +623,7 @@ impl Simulation {
         let mut msg = None;
         let n = self
             .device
-            .poll_transmit_seen(&mut self.frame_buf, |m| msg = Some(*m))?;
+            .poll_transmit_from(&mut self.frame_buf, &self.burst, |m| msg = Some(*m))?;
         Some((n, OnLine::Frame(msg)))
     }
 
@@ -621,7 +678,10 @@ impl Simulation {
             return;
         }
         let Some(bpp) = self.uart.bytes_per_period else {
-            while let Some(n) = self.device.poll_transmit(&mut self.frame_buf) {
+            while let Some(n) = self
+            .device
+            .poll_transmit_from(&mut self.frame_buf, &self.burst, |_| {})
+        {
                 self.out.extend_from_slice(&self.frame_buf[..n]);
             }
             return;
@@ -629,7 +689,10 @@ impl Simulation {
         self.uart.budget += bpp;
         loop {
             if self.uart.pending.is_empty() {
-                match self.device.poll_transmit(&mut self.frame_buf) {
+                match self
+                    .device
+                    .poll_transmit_from(&mut self.frame_buf, &self.burst, |_| {})
+                {
                     Some(n) => self.uart.pending.extend(&self.frame_buf[..n]),
                     None => {
                         // An idle line does not save up time.

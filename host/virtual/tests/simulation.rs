@@ -319,3 +319,55 @@ fn frames_as_values_arrive_as_the_byte_stream_decodes() {
         assert_eq!(values.plant().state(), bytes.plant().state());
     }
 }
+
+/// A burst samples the plant's current at its instants: on the ideal
+/// plant (no sensor noise) the samples are the RL rise
+/// `U/R_a·(1 − e^{−t·R_a/L_a})` (the sledge does not break away before
+/// the last sample: stiction needs ~0.7 A), and the motor is braked again
+/// the period after the step.
+#[test]
+fn a_burst_samples_the_current_rise_at_its_instants() {
+    use sledge_core::model;
+    let mut sim = Simulation::new(SimConfig {
+        plant: sledge_plant::PlantParams::ideal(),
+        baud: None,
+        ..SimConfig::default()
+    });
+    assert!(sim.run_until(5_000, |s| s.device().is_homed()));
+    sim.run_periods(100);
+    messages(&mut sim);
+    let x0 = sim.plant().state().position_m;
+    sim.send(&HostMessage::Command(Command::CaptureBurst {
+        voltage_mv: 14_000,
+    }))
+    .unwrap();
+    sim.run_periods(3);
+    let bursts: Vec<_> = messages(&mut sim)
+        .into_iter()
+        .filter_map(|m| match m {
+            DeviceMessage::Burst(b) => Some(b),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(bursts.len(), 2, "two chunks");
+    let tau = model::L_A_H / model::R_A_OHM;
+    let i_inf = 14.0 / model::R_A_OHM;
+    for b in &bursts {
+        assert_eq!((b.first_sample_ns, b.interval_ns), (25_000, 50_000));
+        for (k, &ma) in b.current_ma.iter().enumerate() {
+            let t = 25e-6 + 50e-6 * (usize::from(b.first_index) + k) as f64;
+            let want = i_inf * (1.0 - (-t / tau).exp()) * 1e3;
+            assert!(
+                (f64::from(ma) - want).abs() <= 1.0,
+                "sample {k} of chunk {}: {ma} mA, RL rise {want:.1} mA",
+                b.first_index
+            );
+        }
+    }
+    // Braked again: the sledge moved well inside the 1 mm slot window
+    // (0.15 mm on this plant).
+    sim.run_periods(50);
+    let moved = (sim.plant().state().position_m - x0).abs();
+    assert!(moved < 0.5e-3, "moved {moved} m");
+    assert!(sim.outputs().brake);
+}

@@ -68,6 +68,8 @@ pub struct RunData {
     /// (virtual device only: a real board has none). Empty = not known.
     #[serde(default)]
     pub truth: Vec<TruthSample>,
+    /// Current bursts (`Command::CaptureBurst`), one entry per `Burst` frame.
+    pub bursts: Vec<sledge_protocol::Burst>,
 }
 
 /// What the simulated plant really did in one control period, sampled when

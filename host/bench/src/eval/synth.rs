@@ -439,6 +439,7 @@ pub fn run_data_from(plan: &RunPlan, cfg: SynthConfig, start_tick: u32) -> RunDa
         bench_error: None,
         hello: None,
         truth: Vec::new(),
+        bursts: Vec::new(),
     }
 }
 

@@ -27,6 +27,8 @@ pub mod topics {
     pub const STEPS: &str = "/steps";
     /// Sim-only ground truth of the virtual plant (a board never sends it).
     pub const PLANT_TRUTH: &str = "/plant/truth";
+    /// Current bursts (`Command::CaptureBurst`), one message per sample.
+    pub const BURST: &str = "/burst";
 }
 
 /// Default zstd level of the chunks; `SLEDGE_MCAP_ZSTD_LEVEL` overrides it

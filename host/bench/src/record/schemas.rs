@@ -10,7 +10,7 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use sledge_core::model::demands;
 use sledge_protocol::{
-    Command, ControllerKind, Event, EventKind, Flags, Mode, PlantTruth, SimCommand, SledgeState,
+    Burst, Command, ControllerKind, Event, EventKind, Flags, Mode, PlantTruth, SimCommand, SledgeState,
     Telemetry,
 };
 
@@ -111,6 +111,51 @@ impl TruthMsg {
             end_stop: t.end_stop,
             sim_only: true,
         }
+    }
+}
+
+/// `/burst`: one sample of a current burst (`Command::CaptureBurst`): the
+/// armature current at the board's ADC rate after a voltage step from rest
+/// (plot `/burst.current_a` against `/burst.time_after_step_s`, or over
+/// time: the samples of one burst lie within its step's control period).
+#[derive(Debug, Clone, Serialize, JsonSchema)]
+pub struct BurstSampleMsg {
+    /// Device time of the step's control period plus the sample's delay.
+    pub timestamp: Time,
+    /// The tick whose outputs applied the step.
+    pub tick: u32,
+    /// Sample index within the burst.
+    pub index: u8,
+    /// Time of the sample after the step reached the motor, s.
+    pub time_after_step_s: f64,
+    /// Armature current, A, signed by the drive direction.
+    pub current_a: f64,
+    /// Armature voltage of the step, V.
+    pub voltage_v: f64,
+}
+
+impl BurstSampleMsg {
+    /// The samples of one `Burst` frame; `step_ns` is the device time of
+    /// its tick.
+    pub fn all(b: &Burst, step_ns: u64) -> Vec<(u64, Self)> {
+        (0u8..)
+            .zip(b.current_ma.iter())
+            .map(|(k, &ma)| {
+                let index = b.first_index.saturating_add(k);
+                let after_ns =
+                    i64::from(b.first_sample_ns) + i64::from(index) * i64::from(b.interval_ns);
+                let t = step_ns.saturating_add_signed(after_ns);
+                let msg = BurstSampleMsg {
+                    timestamp: Time::from_ns(t),
+                    tick: b.tick,
+                    index,
+                    time_after_step_s: after_ns as f64 * 1e-9,
+                    current_a: f64::from(ma) / 1e3,
+                    voltage_v: f64::from(b.voltage_mv) / 1e3,
+                };
+                (t, msg)
+            })
+            .collect()
     }
 }
 

@@ -351,6 +351,7 @@ struct Channels {
     envelope: Typed<sch::EnvelopeMsg>,
     steps: Typed<sch::StepMsg>,
     truth: Typed<sch::TruthMsg>,
+    burst: Typed<sch::BurstSampleMsg>,
 }
 
 impl Channels {
@@ -383,6 +384,7 @@ impl Channels {
             envelope: Typed::add(w, specs, topics::ENVELOPE, "sledge.Envelope")?,
             steps: Typed::add(w, specs, topics::STEPS, "sledge.StepOutcome")?,
             truth: Typed::add(w, specs, topics::PLANT_TRUTH, "sledge.PlantTruth")?,
+            burst: Typed::add(w, specs, topics::BURST, "sledge.BurstSample")?,
         })
     }
 }
@@ -692,6 +694,12 @@ impl WriterState {
                     Some(DeviceMessage::Truth(p)) => {
                         let m = sch::TruthMsg::new(&p, Time::from_ns(t));
                         self.out.json(&self.ch.truth, seq, t, host_time_ns, &m)?;
+                    }
+                    Some(DeviceMessage::Burst(b)) => {
+                        let step_ns = self.clock.tick(b.tick, host_time_ns);
+                        for (at, m) in sch::BurstSampleMsg::all(&b, step_ns) {
+                            self.out.json(&self.ch.burst, seq, at, host_time_ns, &m)?;
+                        }
                     }
                     Some(DeviceMessage::Ack(_)) | None => {}
                 }
