@@ -11,11 +11,14 @@
 //!    on the sledge (virtual device: `SetAddedMass`; a board: the
 //!    operator puts it on);
 //! 3. `identify-break-away`: slow mode, a PI so soft that its output
-//!    ramps ≈ 70 mV per period from rest, 1 → 3 and 6 → 4.
+//!    ramps ≈ 70 mV per period from rest, 1 → 3 and 6 → 4; then, at slot
+//!    1, the current bursts (`Command::CaptureBurst`) for L_a, alternately
+//!    ±[`BURST_VOLTAGE_MV`] so the sledge ends where it started (a device
+//!    that refuses them leaves L_a at the base file's value).
 
 use sledge_core::presets;
-use sledge_ident::identify::{Experiment, Sample, Segment};
-use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, SledgeState};
+use sledge_ident::identify::{BurstRise, Experiment, Sample, Segment};
+use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, SledgeState, BURST_SAMPLES};
 
 use crate::eval::RunData;
 use crate::plan::{self, RunPlan, SequenceKind, Step};
@@ -25,6 +28,13 @@ use crate::plan::{self, RunPlan, SequenceKind, Step};
 pub const STEP_VOLTAGES_MV: [i16; 4] = [9_800, 11_200, 12_600, 14_000];
 /// The voltages repeated with the added mass.
 pub const MASS_VOLTAGES_MV: [i16; 2] = [11_200, 14_000];
+/// The bursts' step voltage, mV: the supply (full duty, no PWM ripple in
+/// the sampled current; the fastest rise, still held by stiction until
+/// ~0.7 ms on the paper's plant).
+pub const BURST_VOLTAGE_MV: i16 = 11_200;
+/// Bursts per identification, alternating in sign.
+pub const BURSTS: usize = 8;
+
 /// Wait after an open-loop arrival: the braking and the rest, ms.
 const BRAKE_WAIT_MS: u32 = 600;
 const MOVE_TIMEOUT_MS: u32 = 5_000;
@@ -149,8 +159,47 @@ pub fn plans(added_mass_g: u16, virtual_mass: bool) -> Vec<(RunPlan, Vec<Tagged>
     reposition(&mut p.steps, 1);
     p.steps
         .push(Step::SelectController(presets::PI_ANTI_WINDUP));
+    for k in 0..BURSTS {
+        let sign = if k % 2 == 0 { 1 } else { -1 };
+        p.steps.push(Step::CaptureBurst {
+            voltage_mv: sign * BURST_VOLTAGE_MV,
+        });
+    }
     out.push((p, tags));
     out
+}
+
+/// The complete bursts of a run (both chunks of each), in SI units.
+pub fn bursts(run: &str, data: &RunData) -> Vec<BurstRise> {
+    let mut by_tick: Vec<(u32, f64, Vec<(u8, f64, f64)>)> = Vec::new();
+    for b in &data.bursts {
+        let at = match by_tick.iter().position(|e| e.0 == b.tick) {
+            Some(i) => i,
+            None => {
+                by_tick.push((b.tick, f64::from(b.voltage_mv) * 1e-3, Vec::new()));
+                by_tick.len() - 1
+            }
+        };
+        for (k, &ma) in (0u8..).zip(b.current_ma.iter()) {
+            let index = b.first_index.saturating_add(k);
+            let t_ns = i64::from(b.first_sample_ns) + i64::from(index) * i64::from(b.interval_ns);
+            by_tick[at]
+                .2
+                .push((index, t_ns as f64 * 1e-9, f64::from(ma) * 1e-3));
+        }
+    }
+    by_tick
+        .into_iter()
+        .filter_map(|(_, voltage_v, mut s)| {
+            s.sort_by_key(|x| x.0);
+            s.dedup_by_key(|x| x.0);
+            (s.len() == usize::from(BURST_SAMPLES)).then(|| BurstRise {
+                run: run.to_string(),
+                voltage_v,
+                samples: s.into_iter().map(|(_, t, i)| (t, i)).collect(),
+            })
+        })
+        .collect()
 }
 
 fn moving(s: SledgeState) -> bool {
@@ -229,5 +278,43 @@ mod tests {
             assert_eq!(mv % 35, 0);
         }
         assert!(sledge_core::controller::Controller::new(BREAK_AWAY_PI).is_ok());
+        // The bursts alternate, so the sledge ends where it started.
+        let volts: Vec<i16> = p[2]
+            .0
+            .steps
+            .iter()
+            .filter_map(|s| match s {
+                Step::CaptureBurst { voltage_mv } => Some(*voltage_mv),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(volts.len(), BURSTS);
+        assert_eq!(volts.iter().map(|&v| i32::from(v)).sum::<i32>(), 0);
+    }
+
+    fn chunk(tick: u32, first_index: u8) -> sledge_protocol::Burst {
+        sledge_protocol::Burst {
+            tick,
+            voltage_mv: -14_000,
+            first_sample_ns: 25_000,
+            interval_ns: 50_000,
+            first_index,
+            current_ma: [-100; 8],
+        }
+    }
+
+    #[test]
+    fn bursts_are_whole_or_not_used() {
+        let mut data = RunData::default();
+        // Chunks out of order and a duplicate; a burst missing its second
+        // chunk (a frame lost on the line).
+        data.bursts = vec![chunk(10, 8), chunk(10, 0), chunk(10, 8), chunk(20, 0)];
+        let b = bursts("r", &data);
+        assert_eq!(b.len(), 1);
+        assert_eq!(b[0].voltage_v, -14.0);
+        assert_eq!(b[0].samples.len(), 16);
+        assert!((b[0].samples[0].0 - 25e-6).abs() < 1e-12);
+        assert!((b[0].samples[15].0 - 775e-6).abs() < 1e-12);
+        assert_eq!(b[0].samples[15].1, -0.1);
     }
 }

@@ -841,6 +841,7 @@ async fn identify_cmd(
         .iter()
         .fold(sledge_plant::PlantOverrides::default(), |a, b| a.merged(b));
     let mut segments = Vec::new();
+    let mut bursts = Vec::new();
     let mut recordings = Vec::new();
     for (mut plan, tags) in ident_cmd::plans(added_mass_g, !board) {
         plan.plant = overrides.clone();
@@ -872,6 +873,7 @@ async fn identify_cmd(
                 bail!("{name}: {e}");
             }
             segments.extend(ident_cmd::segments(&name, &o.data, &tags));
+            bursts.extend(ident_cmd::bursts(&name, &o.data));
             recordings.extend(o.recording);
         }
         if board && mass_run {
@@ -882,7 +884,7 @@ async fn identify_cmd(
         }
     }
     let (file, report) =
-        sledge_ident::identify::identify(&segments, &base, sledge_core::model::TS_S)?;
+        sledge_ident::identify::identify(&segments, &bursts, &base, sledge_core::model::TS_S)?;
     let text = format!(
         "{}\n{}",
         report.render(),

@@ -104,6 +104,12 @@ pub enum Step {
     Wait {
         ms: u32,
     },
+    /// `Command::CaptureBurst` from rest, then wait for its `Burst`
+    /// frames (identification of L_a; a step that gets no samples within
+    /// a second times out).
+    CaptureBurst {
+        voltage_mv: i16,
+    },
 }
 
 /// One run: a sequence with one controller, one mode, one repetition.

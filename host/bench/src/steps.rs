@@ -5,7 +5,9 @@
 //! what a step waits for, in device time, and what it records is decided
 //! here once, so the two cannot drift apart.
 
-use sledge_protocol::{Command, EventKind, HostMessage, SimCommand, SledgeState};
+use sledge_protocol::{
+    Command, EventKind, HostMessage, SimCommand, SledgeState, BURST_CHUNK, BURST_SAMPLES,
+};
 
 use crate::eval::{DuringOutcome, Limits, Reply, StepOutcome};
 use crate::plan::{DuringAction, RunPlan, Step};
@@ -40,6 +42,10 @@ pub(crate) trait StepHost {
     /// Step finished (the recorder writes its outcome).
     fn step_done(&mut self, _outcome: &StepOutcome) {}
 }
+
+/// A burst's frames follow its step within two control periods and the
+/// UART time of two frames; a second is a bench problem.
+const BURST_TIMEOUT_MS: u32 = 1_000;
 
 fn ms_between(period_us: u32, a: u32, b: u32) -> u32 {
     (u64::from(b.wrapping_sub(a)) * u64::from(period_us) / 1000) as u32
@@ -97,7 +103,8 @@ pub(crate) async fn run_steps<H: StepHost>(
         }
     }
     for (i, step) in plan.steps.iter().enumerate() {
-        if matches!(step, Step::MoveTo { .. }) {
+        // A move and a burst start from rest.
+        if matches!(step, Step::MoveTo { .. } | Step::CaptureBurst { .. }) {
             settle(h, &plan.limits).await?;
         }
         h.step_started(i as u32, step);
@@ -164,6 +171,19 @@ pub(crate) async fn run_step<H: StepHost>(
                 .await?
         }
         Step::Release => out.reply = h.command(HostMessage::Command(Command::Release)).await?,
+        Step::CaptureBurst { voltage_mv } => {
+            let seen = h.collector().data.bursts.len();
+            out.reply = h
+                .command(HostMessage::Command(Command::CaptureBurst { voltage_mv }))
+                .await?;
+            if out.reply == Reply::Ack {
+                let chunks = usize::from(BURST_SAMPLES / BURST_CHUNK);
+                let ok = h
+                    .pump(BURST_TIMEOUT_MS, |c| c.data.bursts.len() >= seen + chunks)
+                    .await?;
+                out.timed_out = !ok;
+            }
+        }
         Step::Wait { ms } => {
             h.pump(ms, |_| false).await?;
             out.reply = Reply::Ack;

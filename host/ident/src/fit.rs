@@ -151,6 +151,69 @@ pub fn first_order_step(v: &[f64], ts_s: f64) -> Result<(Fit, Fit, Lsq), FitErro
     Ok((Fit::new(tau, tau_sigma), Fit::new(v_inf, v_sigma), l))
 }
 
+/// The armature current's rise after a voltage step from rest (eq. 1 with
+/// the sledge still held by stiction, so no EMF): `i/u = g·(1 − e^{−t/τ})`
+/// with `g = 1/R_a` and the electrical time constant `τ = L_a/R_a`, from
+/// samples `(t s after the step, i/u A/V)` of one or more bursts. Both
+/// `g` and `τ` are fitted (Gauss-Newton from `tau0_s`, `g0`), so a
+/// voltage drop in the bridge or a gain error of the current sense moves
+/// `g`, not `τ`. Returns (τ s, g A/V, fit of the last iteration).
+pub fn rl_rise(samples: &[(f64, f64)], tau0_s: f64, g0: f64) -> Result<(Fit, Fit, Lsq), FitError> {
+    const WHAT: &str = "current rise (i/u = g(1 − e^{−t/τ}))";
+    let used: Vec<(f64, f64)> = samples.iter().copied().filter(|&(t, _)| t > 0.0).collect();
+    if used.len() < 4 {
+        return Err(FitError::TooFew {
+            what: WHAT,
+            n: used.len(),
+            need: 4,
+        });
+    }
+    if !(tau0_s > 0.0 && g0 > 0.0) {
+        return Err(FitError::Implausible {
+            what: WHAT,
+            message: format!("start τ = {tau0_s} s, g = {g0} A/V: not positive"),
+        });
+    }
+    // In the rate θ = 1/τ the model is smooth for every θ > 0.
+    let (mut g, mut theta) = (g0, 1.0 / tau0_s);
+    let mut last = None;
+    for _ in 0..50 {
+        let rows: Vec<Vec<f64>> = used
+            .iter()
+            .map(|&(t, _)| {
+                let e = (-t * theta).exp();
+                vec![1.0 - e, g * t * e]
+            })
+            .collect();
+        let r: Vec<f64> = used
+            .iter()
+            .map(|&(t, y)| y - g * (1.0 - (-t * theta).exp()))
+            .collect();
+        let l = least_squares(&rows, &r, WHAT)?;
+        let (dg, dtheta) = (l.beta[0], l.beta[1]);
+        // Damped: never more than halve or double the rate in one step.
+        let dtheta = dtheta.clamp(-0.5 * theta, theta);
+        g += dg;
+        theta += dtheta;
+        let done = dtheta.abs() <= 1e-10 * theta && dg.abs() <= 1e-10 * g.abs();
+        last = Some(l);
+        if done {
+            break;
+        }
+    }
+    let l = last.ok_or(FitError::Singular { what: WHAT })?;
+    if !(g > 0.0 && theta > 0.0 && theta.is_finite()) {
+        return Err(FitError::Implausible {
+            what: WHAT,
+            message: format!("g = {g} A/V, τ = {} s: not a rise", 1.0 / theta),
+        });
+    }
+    let tau = 1.0 / theta;
+    // dτ/dθ = −1/θ².
+    let tau_sigma = l.sigma[1] / (theta * theta);
+    Ok((Fit::new(tau, tau_sigma), Fit::new(g, l.sigma[0]), l))
+}
+
 /// Eq. (14): `M_t = m_ex·τ/(τ_ex − τ)` from the time constants without and
 /// with a known added mass.
 pub fn mass_from_time_constants(tau: Fit, tau_ex: Fit, m_ex_kg: f64) -> Result<Fit, FitError> {
@@ -306,6 +369,38 @@ pub fn acceleration(v: &[f64], ts_s: f64) -> Vec<f64> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn rl_rise_recovers_tau_and_gain_from_noisy_bursts() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let (r_a, l_a) = (12.0, 11.5e-3);
+        let tau = l_a / r_a;
+        let noise = Normal::new(0.0, 5e-3).unwrap();
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let mut samples = Vec::new();
+        for u in [14.0, -14.0, 14.0, -14.0] {
+            for k in 0..16 {
+                let t = 25e-6 + 50e-6 * f64::from(k);
+                let i = u / r_a * (1.0 - (-t / tau).exp()) + noise.sample(&mut rng);
+                samples.push((t, i / u));
+            }
+        }
+        // Started 40 % off.
+        let (t, g, l) = rl_rise(&samples, 0.6 * tau, 1.0 / 11.1).unwrap();
+        assert!((t.value - tau).abs() < 3.0 * t.sigma, "{t:?} vs {tau}");
+        assert!(t.sigma < 0.03 * tau, "{t:?}");
+        assert!((g.value - 1.0 / r_a).abs() < 3.0 * g.sigma, "{g:?}");
+        assert_eq!(l.n, 64);
+        // Too few samples after the step; a start that is not a rise.
+        assert!(matches!(
+            rl_rise(&samples[..3], tau, 0.1),
+            Err(FitError::TooFew { .. })
+        ));
+        assert!(rl_rise(&samples, -1.0, 0.1).is_err());
+        let falling: Vec<(f64, f64)> = samples.iter().map(|&(t, y)| (t, -y)).collect();
+        assert!(rl_rise(&falling, tau, 0.1).is_err());
+    }
+
     use super::*;
     use proptest::prelude::*;
 

@@ -10,14 +10,18 @@
 //!   has no coast command): the deceleration with the measured braking
 //!   current is the §4.3.1 coast-down with the motor's share known;
 //! * **break-away**: a slow voltage ramp from rest until the encoder moves
-//!   (static friction, instead of the Newton meter).
+//!   (static friction, instead of the Newton meter);
+//! * **current burst** (not telemetry: `Command::CaptureBurst`, 16 current
+//!   samples 50 µs apart after a voltage step from rest): the rise gives
+//!   τ_e = L_a/R_a (0.87 ms on the paper's motor, far below the 4 ms
+//!   telemetry period), so L_a = τ_e·R_a with R_a from the armature fit.
+//!   A device without bursts leaves L_a at the base file's value.
 //!
-//! What telemetry cannot give is kept from the base file and said so: the
-//! shaft radius r_M (geometry: K_e is measured per rad through it), the
-//! supply, the sledge's own mass (gravity acts on it: the identified gravity
-//! force F_g gives the layout angle through it), and L_a (its 0.9 ms time
-//! constant is far below the 4 ms telemetry period; it needs a burst
-//! capture). K_t = K_e: the same constant in SI units (Sec. 4.1); the force
+//! What the experiments cannot give is kept from the base file and said
+//! so: the shaft radius r_M (geometry: K_e is measured per rad through it),
+//! the supply, and the sledge's own mass (gravity acts on it: the
+//! identified gravity force F_g gives the layout angle through it).
+//! K_t = K_e: the same constant in SI units (Sec. 4.1); the force
 //! balance's own K_t is reported beside it as a check.
 
 use crate::fit::{self, Fit, FitError};
@@ -53,6 +57,16 @@ pub struct Segment {
     pub experiment: Experiment,
     pub run: String,
     pub samples: Vec<Sample>,
+}
+
+/// One current burst: the armature current after a voltage step from rest.
+#[derive(Debug, Clone)]
+pub struct BurstRise {
+    pub run: String,
+    /// The step's armature voltage, V.
+    pub voltage_v: f64,
+    /// `(time after the step s, current A)`.
+    pub samples: Vec<(f64, f64)>,
 }
 
 /// A gravity term is kept when it is this many standard errors from 0 …
@@ -173,6 +187,7 @@ fn force_rows(samples: &[Sample], ts_s: f64) -> Vec<(f64, f64, f64)> {
 /// The fits, in the order of Sec. 4.
 pub fn identify(
     segments: &[Segment],
+    bursts: &[BurstRise],
     base: &ParamFile,
     ts_s: f64,
 ) -> Result<(ParamFile, Report), FitError> {
@@ -524,21 +539,104 @@ pub fn identify(
             &step_runs,
         )
     });
-    for (what, e) in [
+    // 6. L_a from the current bursts, on the samples taken while stiction
+    // still holds the sledge (no EMF yet): motor force below F_static
+    // (less gravity's help downhill on a tilted bench).
+    let f_hold =
+        f_static.map_or(base.f_static.value, |f| f.value) - gravity.map_or(0.0, |g| g.value.abs());
+    let i_hold_a = 0.95 * f_hold * r_m / k_t.value;
+    let l_a = inductance(bursts, r_a, i_hold_a, base, &mut rep);
+    if let Some(l) = l_a {
+        out.l_a = est(
+            l,
+            "H",
+            "current rise after a voltage step from rest (burst capture): L_a = τ_e·R_a (eq. 1)"
+                .into(),
+            &runs_of_bursts(bursts),
+        );
+    }
+    let mut kept = vec![
         ("r_m", &mut out.r_m),
-        ("l_a", &mut out.l_a),
         ("supply", &mut out.supply),
         ("m_sledge", &mut out.m_sledge),
-    ] {
+    ];
+    if l_a.is_none() {
+        kept.push(("l_a", &mut out.l_a));
+    }
+    for (what, e) in kept {
         e.source = format!("kept from the base file ({}): {}", what, e.source);
     }
-    rep.notes.push(
-        "L_a kept from the base file: its 0.9 ms time constant needs current samples faster than the 250 Hz telemetry".into(),
-    );
     rep.notes.push(
         "no free coast-down (§4.3.1): the firmware shorts the motor at arrival and refuses a controller change while moving, so the protocol has no way to let the sledge coast; K_f and F_c come from the force balance over the rises, the braking fit is a check".into(),
     );
     Ok((out, rep))
+}
+
+fn runs_of_bursts(bursts: &[BurstRise]) -> Vec<String> {
+    let mut v: Vec<String> = bursts.iter().map(|b| b.run.clone()).collect();
+    v.sort();
+    v.dedup();
+    v
+}
+
+/// L_a = τ_e·R_a from every burst at once (each normalised by its
+/// voltage); `None`, with a note, without bursts or when the fit fails.
+fn inductance(
+    bursts: &[BurstRise],
+    r_a: Fit,
+    i_hold_a: f64,
+    base: &ParamFile,
+    rep: &mut Report,
+) -> Option<Fit> {
+    if bursts.is_empty() {
+        rep.notes.push(
+            "L_a kept from the base file: no current burst (the device refused `CaptureBurst` or none was run); its 0.9 ms time constant is below the 250 Hz telemetry".into(),
+        );
+        return None;
+    }
+    let rows: Vec<(f64, f64)> = bursts
+        .iter()
+        .filter(|b| b.voltage_v != 0.0)
+        .flat_map(|b| {
+            b.samples
+                .iter()
+                .filter(|&&(_, i)| i.abs() < i_hold_a)
+                .map(move |&(t, i)| (t, i / b.voltage_v))
+        })
+        .collect();
+    let tau0 = base.l_a.value / r_a.value;
+    match fit::rl_rise(&rows, tau0, 1.0 / r_a.value) {
+        Ok((tau, g, l)) => {
+            let l_a = tau.value * r_a.value;
+            let sigma =
+                l_a * ((tau.sigma / tau.value).powi(2) + (r_a.sigma / r_a.value).powi(2)).sqrt();
+            rep.fits.push(FitLine {
+                name: format!(
+                    "current rise, {} burst(s), |i| < {:.2} A (sledge held)",
+                    bursts.len(),
+                    i_hold_a
+                ),
+                samples: l.n,
+                rms: l.rms * 1e3,
+                rms_unit: "mA/V",
+                result: format!(
+                    "τ_e = {:.4} ± {:.4} ms → L_a = {:.3} ± {:.3} mH; 1/g = {:.3} Ω (check against R_a)",
+                    tau.value * 1e3,
+                    tau.sigma * 1e3,
+                    l_a * 1e3,
+                    sigma * 1e3,
+                    1.0 / g.value
+                ),
+            });
+            Some(Fit::new(l_a, sigma))
+        }
+        Err(e) => {
+            rep.notes.push(format!(
+                "L_a kept from the base file: current rise not fitted: {e}"
+            ));
+            None
+        }
+    }
 }
 
 #[cfg(test)]

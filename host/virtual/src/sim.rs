@@ -678,10 +678,10 @@ impl Simulation {
             return;
         }
         let Some(bpp) = self.uart.bytes_per_period else {
-            while let Some(n) = self
-            .device
-            .poll_transmit_from(&mut self.frame_buf, &self.burst, |_| {})
-        {
+            while let Some(n) =
+                self.device
+                    .poll_transmit_from(&mut self.frame_buf, &self.burst, |_| {})
+            {
                 self.out.extend_from_slice(&self.frame_buf[..n]);
             }
             return;

@@ -373,7 +373,11 @@ impl<'a> Judge<'a> {
             self.faulted = true;
         }
         match *step {
-            Step::SetMode(_) | Step::SelectController(_) | Step::Sim(_) | Step::SetStopRule(_) => {
+            Step::SetMode(_)
+            | Step::SelectController(_)
+            | Step::Sim(_)
+            | Step::SetStopRule(_)
+            | Step::CaptureBurst { .. } => {
                 self.reply_error(index, step, outcome.reply);
             }
             Step::Release => {
@@ -452,6 +456,7 @@ fn step_name(step: &Step) -> String {
         Step::Clamp { .. } => "clamp".to_string(),
         Step::Release => "release".to_string(),
         Step::Wait { ms } => format!("wait {ms} ms"),
+        Step::CaptureBurst { voltage_mv } => format!("current burst at {voltage_mv} mV"),
     }
 }
 

@@ -404,7 +404,7 @@ pub fn run_data_from(plan: &RunPlan, cfg: SynthConfig, start_tick: u32) -> RunDa
             Step::SetMode(m) => dev.mode_request = m,
             Step::SelectController(c) => dev.controller = c.kind(),
             Step::Sim(SimCommand::SetGlass { open }) => dev.glass_open = open,
-            Step::Sim(_) | Step::SetStopRule(_) => {}
+            Step::Sim(_) | Step::SetStopRule(_) | Step::CaptureBurst { .. } => {}
             Step::MoveTo {
                 slot,
                 during: d,

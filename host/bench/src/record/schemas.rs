@@ -10,8 +10,8 @@ use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use sledge_core::model::demands;
 use sledge_protocol::{
-    Burst, Command, ControllerKind, Event, EventKind, Flags, Mode, PlantTruth, SimCommand, SledgeState,
-    Telemetry,
+    Burst, Command, ControllerKind, Event, EventKind, Flags, Mode, PlantTruth, SimCommand,
+    SledgeState, Telemetry,
 };
 
 use crate::eval::StepOutcome;
