@@ -31,7 +31,7 @@ pub const MASS_VOLTAGES_MV: [i16; 2] = [11_200, 14_000];
 /// The bursts' step voltage, mV: the supply (full duty, no PWM ripple in
 /// the sampled current; the fastest rise, still held by stiction until
 /// ~0.7 ms on the paper's plant).
-pub const BURST_VOLTAGE_MV: i16 = 11_200;
+pub const BURST_VOLTAGE_MV: i16 = 14_000;
 /// Bursts per identification, alternating in sign.
 pub const BURSTS: usize = 8;
 

@@ -154,11 +154,20 @@ pub fn first_order_step(v: &[f64], ts_s: f64) -> Result<(Fit, Fit, Lsq), FitErro
 /// The armature current's rise after a voltage step from rest (eq. 1 with
 /// the sledge still held by stiction, so no EMF): `i/u = g·(1 − e^{−t/τ})`
 /// with `g = 1/R_a` and the electrical time constant `τ = L_a/R_a`, from
-/// samples `(t s after the step, i/u A/V)` of one or more bursts. Both
-/// `g` and `τ` are fitted (Gauss-Newton from `tau0_s`, `g0`), so a
-/// voltage drop in the bridge or a gain error of the current sense moves
-/// `g`, not `τ`. Returns (τ s, g A/V, fit of the last iteration).
-pub fn rl_rise(samples: &[(f64, f64)], tau0_s: f64, g0: f64) -> Result<(Fit, Fit, Lsq), FitError> {
+/// samples `(t s after the step, i/u A/V)` of one or more bursts, by
+/// Gauss-Newton from `tau0_s`, `g0`. With `fit_g` both are fitted (a
+/// voltage drop in the bridge or a gain error of the current sense then
+/// moves `g`, not `τ`, but over a window shorter than τ the two are
+/// strongly correlated); without, `g` stays `g0` (g = 1/R_a from the
+/// armature fit: the same current sensor and commanded voltage, so the
+/// same drop and gain) and only `τ` is fitted, about three times more
+/// precisely. Returns (τ s, g A/V, fit of the last iteration).
+pub fn rl_rise(
+    samples: &[(f64, f64)],
+    tau0_s: f64,
+    g0: f64,
+    fit_g: bool,
+) -> Result<(Fit, Fit, Lsq), FitError> {
     const WHAT: &str = "current rise (i/u = g(1 − e^{−t/τ}))";
     let used: Vec<(f64, f64)> = samples.iter().copied().filter(|&(t, _)| t > 0.0).collect();
     if used.len() < 4 {
@@ -174,6 +183,12 @@ pub fn rl_rise(samples: &[(f64, f64)], tau0_s: f64, g0: f64) -> Result<(Fit, Fit
             message: format!("start τ = {tau0_s} s, g = {g0} A/V: not positive"),
         });
     }
+    if used.iter().map(|&(_, y)| y).sum::<f64>() <= 0.0 {
+        return Err(FitError::Implausible {
+            what: WHAT,
+            message: "the current does not rise with the voltage (sense sign?)".into(),
+        });
+    }
     // In the rate θ = 1/τ the model is smooth for every θ > 0.
     let (mut g, mut theta) = (g0, 1.0 / tau0_s);
     let mut last = None;
@@ -182,7 +197,11 @@ pub fn rl_rise(samples: &[(f64, f64)], tau0_s: f64, g0: f64) -> Result<(Fit, Fit
             .iter()
             .map(|&(t, _)| {
                 let e = (-t * theta).exp();
-                vec![1.0 - e, g * t * e]
+                if fit_g {
+                    vec![g * t * e, 1.0 - e]
+                } else {
+                    vec![g * t * e]
+                }
             })
             .collect();
         let r: Vec<f64> = used
@@ -190,7 +209,8 @@ pub fn rl_rise(samples: &[(f64, f64)], tau0_s: f64, g0: f64) -> Result<(Fit, Fit
             .map(|&(t, y)| y - g * (1.0 - (-t * theta).exp()))
             .collect();
         let l = least_squares(&rows, &r, WHAT)?;
-        let (dg, dtheta) = (l.beta[0], l.beta[1]);
+        let dtheta = l.beta[0];
+        let dg = if fit_g { l.beta[1] } else { 0.0 };
         // Damped: never more than halve or double the rate in one step.
         let dtheta = dtheta.clamp(-0.5 * theta, theta);
         g += dg;
@@ -210,8 +230,9 @@ pub fn rl_rise(samples: &[(f64, f64)], tau0_s: f64, g0: f64) -> Result<(Fit, Fit
     }
     let tau = 1.0 / theta;
     // dτ/dθ = −1/θ².
-    let tau_sigma = l.sigma[1] / (theta * theta);
-    Ok((Fit::new(tau, tau_sigma), Fit::new(g, l.sigma[0]), l))
+    let tau_sigma = l.sigma[0] / (theta * theta);
+    let g_sigma = if fit_g { l.sigma[1] } else { 0.0 };
+    Ok((Fit::new(tau, tau_sigma), Fit::new(g, g_sigma), l))
 }
 
 /// Eq. (14): `M_t = m_ex·τ/(τ_ex − τ)` from the time constants without and
@@ -386,19 +407,25 @@ mod tests {
             }
         }
         // Started 40 % off.
-        let (t, g, l) = rl_rise(&samples, 0.6 * tau, 1.0 / 11.1).unwrap();
-        assert!((t.value - tau).abs() < 3.0 * t.sigma, "{t:?} vs {tau}");
-        assert!(t.sigma < 0.03 * tau, "{t:?}");
+        let (t2, g, l) = rl_rise(&samples, 0.6 * tau, 1.0 / 11.1, true).unwrap();
+        assert!((t2.value - tau).abs() < 3.0 * t2.sigma, "{t2:?} vs {tau}");
+        assert!(t2.sigma < 0.03 * tau, "{t2:?}");
         assert!((g.value - 1.0 / r_a).abs() < 3.0 * g.sigma, "{g:?}");
         assert_eq!(l.n, 64);
+        // With g known, τ alone: more precise.
+        let (t1, g1, _) = rl_rise(&samples, 0.6 * tau, 1.0 / r_a, false).unwrap();
+        assert_eq!(g1.value, 1.0 / r_a);
+        assert!((t1.value - tau).abs() < 3.0 * t1.sigma, "{t1:?} vs {tau}");
+        assert!(t1.sigma < 0.5 * t2.sigma, "{t1:?} {t2:?}");
         // Too few samples after the step; a start that is not a rise.
         assert!(matches!(
-            rl_rise(&samples[..3], tau, 0.1),
+            rl_rise(&samples[..3], tau, 0.1, true),
             Err(FitError::TooFew { .. })
         ));
-        assert!(rl_rise(&samples, -1.0, 0.1).is_err());
+        assert!(rl_rise(&samples, -1.0, 0.1, true).is_err());
         let falling: Vec<(f64, f64)> = samples.iter().map(|&(t, y)| (t, -y)).collect();
-        assert!(rl_rise(&falling, tau, 0.1).is_err());
+        assert!(rl_rise(&falling, tau, 0.1, true).is_err());
+        assert!(rl_rise(&falling, tau, 0.1, false).is_err());
     }
 
     use super::*;

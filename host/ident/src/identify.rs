@@ -605,8 +605,12 @@ fn inductance(
         })
         .collect();
     let tau0 = base.l_a.value / r_a.value;
-    match fit::rl_rise(&rows, tau0, 1.0 / r_a.value) {
-        Ok((tau, g, l)) => {
+    let g0 = 1.0 / r_a.value;
+    // The check: g free too (a gain or drop differing between the burst
+    // and the telemetry would show as 1/g ≠ R_a).
+    let check = fit::rl_rise(&rows, tau0, g0, true);
+    match fit::rl_rise(&rows, tau0, g0, false) {
+        Ok((tau, _, l)) => {
             let l_a = tau.value * r_a.value;
             let sigma =
                 l_a * ((tau.sigma / tau.value).powi(2) + (r_a.sigma / r_a.value).powi(2)).sqrt();
@@ -620,14 +624,28 @@ fn inductance(
                 rms: l.rms * 1e3,
                 rms_unit: "mA/V",
                 result: format!(
-                    "τ_e = {:.4} ± {:.4} ms → L_a = {:.3} ± {:.3} mH; 1/g = {:.3} Ω (check against R_a)",
+                    "i/u = (1 − e^(−t/τ_e))/R_a: τ_e = {:.4} ± {:.4} ms → L_a = {:.3} ± {:.3} mH",
                     tau.value * 1e3,
                     tau.sigma * 1e3,
                     l_a * 1e3,
-                    sigma * 1e3,
-                    1.0 / g.value
+                    sigma * 1e3
                 ),
             });
+            if let Ok((t2, g2, l2)) = check {
+                rep.fits.push(FitLine {
+                    name: "  check: the same with the gain free".into(),
+                    samples: l2.n,
+                    rms: l2.rms * 1e3,
+                    rms_unit: "mA/V",
+                    result: format!(
+                        "τ_e = {:.4} ± {:.4} ms, 1/g = {:.3} Ω (R_a {:.3} Ω) (not used)",
+                        t2.value * 1e3,
+                        t2.sigma * 1e3,
+                        1.0 / g2.value,
+                        r_a.value
+                    ),
+                });
+            }
             Some(Fit::new(l_a, sigma))
         }
         Err(e) => {
