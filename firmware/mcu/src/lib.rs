@@ -7,6 +7,7 @@
 
 pub mod board;
 pub mod harness;
+pub mod hwmult;
 pub mod mspabi;
 pub mod pil_layout;
 pub mod reg;

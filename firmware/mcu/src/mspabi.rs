@@ -7,56 +7,11 @@
 //! Calling convention (MSP430 EABI as LLVM uses it): 16-bit arguments in
 //! R12, R13; 32-bit arguments in R12:R13 and R14:R15 (low word first);
 //! results in R12 (R12:R13). R11..R15 are scratch, R4..R10 callee-saved.
-//! Multiplies use the F149's 16-bit hardware multiplier with interrupts
-//! masked, since an ISR may use it too. Division is shift-and-subtract:
+//! The multiplies (`__mspabi_mpy*_hw`) are in [`crate::hwmult`], with the
+//! rest of the hardware multiplier's code. Division is shift-and-subtract:
 //! 16 iterations for 16 bits, 32 for 32 bits.
 
 use core::arch::global_asm;
-
-// ---- Multiplies on the hardware multiplier (MPY 0x0130, OP2 0x0138,
-// ---- RESLO 0x013A, RESHI 0x013C).
-global_asm!(
-    r#"
-    .section .text.__mspabi_mpyi_hw,"ax",@progbits
-    .global __mspabi_mpyi_hw
-    .type __mspabi_mpyi_hw,@function
-; r12 = low 16 bits of r12 * r13 (same for signed and unsigned).
-__mspabi_mpyi_hw:
-    push r2
-    dint
-    nop
-    mov r12, &0x0130
-    mov r13, &0x0138
-    mov &0x013a, r12
-    pop r2
-    ret
-    .size __mspabi_mpyi_hw, .-__mspabi_mpyi_hw
-
-    .section .text.__mspabi_mpyl_hw,"ax",@progbits
-    .global __mspabi_mpyl_hw
-    .type __mspabi_mpyl_hw,@function
-; r12:r13 = low 32 bits of (r12:r13) * (r14:r15):
-; al*bl + ((al*bh + ah*bl) << 16).
-__mspabi_mpyl_hw:
-    push r2
-    dint
-    nop
-    mov r12, &0x0130
-    mov r15, &0x0138
-    mov &0x013a, r15
-    mov r13, &0x0130
-    mov r14, &0x0138
-    add &0x013a, r15
-    mov r12, &0x0130
-    mov r14, &0x0138
-    mov &0x013a, r12
-    mov &0x013c, r13
-    add r15, r13
-    pop r2
-    ret
-    .size __mspabi_mpyl_hw, .-__mspabi_mpyl_hw
-"#
-);
 
 // ---- Unsigned and signed division.
 global_asm!(
@@ -395,81 +350,6 @@ __mspabi_sral:
     jnz .Lsral_loop
     ret
     .size __mspabi_sral, .-__mspabi_sral
-"#
-);
-
-// ---- 64-bit multiply, C convention: a in R12..R15, b on the stack (at
-// ---- 2(SP)..8(SP) on entry), result in R12..R15. Column-wise on the
-// ---- hardware multiplier: the 10 partial products of the low 64 bits.
-global_asm!(
-    r#"
-    .section .text.__mspabi_mpyll_hw,"ax",@progbits
-    .global __mspabi_mpyll_hw
-    .type __mspabi_mpyll_hw,@function
-__mspabi_mpyll_hw:
-    push r2
-    dint
-    nop
-    push r9
-    push r8
-    push r7
-    push r6
-; stack: r6 0, r7 2, r8 4, r9 6, sr 8, ret 10, b0 12, b1 14, b2 16, b3 18.
-; result words w0..w3 in r6..r9.
-    mov r12, &0x0130
-    mov 12(r1), &0x0138
-    mov &0x013a, r6
-    mov &0x013c, r7
-    clr r8
-    clr r9
-; column 1: a0*b1 + a1*b0 (low into w1, high into w2, carry into w3)
-    mov r12, &0x0130
-    mov 14(r1), &0x0138
-    add &0x013a, r7
-    addc &0x013c, r8
-    adc r9
-    mov r13, &0x0130
-    mov 12(r1), &0x0138
-    add &0x013a, r7
-    addc &0x013c, r8
-    adc r9
-; column 2: a0*b2 + a1*b1 + a2*b0
-    mov r12, &0x0130
-    mov 16(r1), &0x0138
-    add &0x013a, r8
-    addc &0x013c, r9
-    mov r13, &0x0130
-    mov 14(r1), &0x0138
-    add &0x013a, r8
-    addc &0x013c, r9
-    mov r14, &0x0130
-    mov 12(r1), &0x0138
-    add &0x013a, r8
-    addc &0x013c, r9
-; column 3: low words of a0*b3 + a1*b2 + a2*b1 + a3*b0
-    mov r12, &0x0130
-    mov 18(r1), &0x0138
-    add &0x013a, r9
-    mov r13, &0x0130
-    mov 16(r1), &0x0138
-    add &0x013a, r9
-    mov r14, &0x0130
-    mov 14(r1), &0x0138
-    add &0x013a, r9
-    mov r15, &0x0130
-    mov 12(r1), &0x0138
-    add &0x013a, r9
-    mov r6, r12
-    mov r7, r13
-    mov r8, r14
-    mov r9, r15
-    pop r6
-    pop r7
-    pop r8
-    pop r9
-    pop r2
-    ret
-    .size __mspabi_mpyll_hw, .-__mspabi_mpyll_hw
 "#
 );
 

@@ -4,7 +4,12 @@
 
 use core::arch::{asm, global_asm};
 
-use crate::reg;
+use crate::reg::{self, WDTCTL, WDTHOLD, WDTPW};
+
+/// Status-register bits (SLAU049 3.2.3).
+pub const GIE: u16 = 0x0008;
+/// CPU off: with GIE, low-power mode 0 (the clocks keep running).
+pub const CPUOFF: u16 = 0x0010;
 
 /// Word the reset handler paints over the free RAM so the simulator harness
 /// can measure the deepest stack use (`cargo xtask firmware` reports it).
@@ -19,7 +24,7 @@ global_asm!(
     .type Reset,@function
 Reset:
     mov #_stack_start, r1
-    mov #0x5a80, &0x0120
+    mov #{wdt_stop}, &{wdtctl}
     mov #_sbss, r12
     jmp .Lbss_test
 .Lbss_loop:
@@ -41,7 +46,7 @@ Reset:
     mov #_enoinit, r12
     jmp .Lpaint_test
 .Lpaint_loop:
-    mov #0xa55a, 0(r12)
+    mov #{paint}, 0(r12)
     incd r12
 .Lpaint_test:
     cmp #_stack_start, r12
@@ -50,7 +55,10 @@ Reset:
 .Lhalt:
     jmp .Lhalt
     .size Reset, .-Reset
-"#
+"#,
+    wdt_stop = const WDTPW | WDTHOLD,
+    wdtctl = const WDTCTL.addr(),
+    paint = const STACK_PAINT,
 );
 
 extern "C" {
@@ -115,8 +123,8 @@ fn panic(_info: &core::panic::PanicInfo) -> ! {
 
 /// A watchdog write with a wrong password triggers a PUC at once.
 pub fn reset() -> ! {
-    // SAFETY: WDTCTL is a valid register; the bad password is the point.
-    unsafe { reg::w16(reg::WDTCTL, 0x0000) };
+    // Any value without WDTPW in the high byte.
+    reg::WDTCTL.write(0x0000);
     loop {}
 }
 
@@ -147,8 +155,8 @@ pub fn sleep_until_woken() {
     unsafe {
         asm!("dint", "nop");
         if core::ptr::read_volatile(core::ptr::addr_of!(SLEDGE_WAKE)) == 0 {
-            // GIE | CPUOFF: LPM0 until an interrupt clears CPUOFF on exit.
-            asm!("bis #24, r2", "nop");
+            // LPM0 until an interrupt clears CPUOFF on exit.
+            asm!("bis #{lpm0}, r2", "nop", lpm0 = const GIE | CPUOFF);
         } else {
             asm!("eint");
         }
@@ -176,13 +184,13 @@ macro_rules! waking_isr {
             "tst.b r12\n",
             "jz 1f\n",
             "mov.b #1, &SLEDGE_WAKE\n",
-            // The stacked SR, above the five saved registers.
-            "bic #16, 10(r1)\n",
+            // CPUOFF in the stacked SR, above the five saved registers.
+            "bic #{cpuoff}, 10(r1)\n",
             "1:\n",
             "pop r11\npop r12\npop r13\npop r14\npop r15\n",
             "reti\n",
             ".size ", $name, ", .-", $name, "\n",
-        ));
+        ), cpuoff = const $crate::rt::CPUOFF);
     };
 }
 
@@ -196,8 +204,15 @@ pub unsafe fn interrupt_enable() {
     asm!("nop", "eint", "nop");
 }
 
-/// Status-register GIE bit.
-const GIE: u16 = 0x0008;
+/// Enables interrupts again if `sr` (from [`interrupt_disable`]) had
+/// them enabled.
+#[inline(always)]
+pub fn interrupt_restore(sr: u16) {
+    if sr & GIE != 0 {
+        // SAFETY: restores the state the section was entered with.
+        unsafe { interrupt_enable() };
+    }
+}
 
 struct SingleCore;
 critical_section::set_impl!(SingleCore);
@@ -208,8 +223,6 @@ unsafe impl critical_section::Impl for SingleCore {
         interrupt_disable()
     }
     unsafe fn release(sr: u16) {
-        if sr & GIE != 0 {
-            interrupt_enable();
-        }
+        interrupt_restore(sr);
     }
 }

@@ -36,8 +36,7 @@ pub static mut MSPABI_CYCLES: [u16; OPS + 1] = [0; OPS + 1];
 
 #[inline(always)]
 fn now() -> u16 {
-    // SAFETY: Timer_A counter register.
-    unsafe { reg::r16(reg::TAR) }
+    reg::TAR.read()
 }
 
 /// Runs `f` on black-boxed operands and records its cycles under `op`.
@@ -107,8 +106,7 @@ fn apply(a64: u64, b64: u64, c: &mut [u16; OPS + 1]) -> [u64; OPS] {
 #[no_mangle]
 pub extern "C" fn main() -> ! {
     // Timer_A free-running on SMCLK (= MCLK in the simulator).
-    // SAFETY: Timer_A control register.
-    unsafe { reg::w16(reg::TACTL, reg::TSSEL_SMCLK | reg::MC_CONTINUOUS) };
+    reg::TACTL.write(reg::TSSEL_SMCLK | reg::MC_CONTINUOUS);
     loop {
         harness_ready();
         // SAFETY: the simulator is stopped while the host writes the

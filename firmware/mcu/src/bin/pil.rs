@@ -8,7 +8,7 @@
 
 use sledge_core::controller::Controller;
 use sledge_core::{presets, Device, SensorInputs};
-use sledge_firmware::board::TickShared;
+use sledge_firmware::board::{MainContext, TickShared};
 use sledge_firmware::harness::{harness_mark, harness_ready, stack_depth_bytes};
 use sledge_firmware::pil_layout::*;
 use sledge_firmware::reg;
@@ -48,14 +48,13 @@ pub static mut PIL_STATUS: [u16; STATUS_WORDS] = [0; STATUS_WORDS];
 
 /// Timer_A free-running on SMCLK: one count per cycle in the simulator.
 fn cycle_counter_start() {
-    // SAFETY: Timer_A registers (emulated by `simio add timer`).
-    unsafe { reg::w16(reg::TACTL, reg::TSSEL_SMCLK | reg::MC_CONTINUOUS) };
+    // Emulated by `simio add timer`.
+    reg::TACTL.write(reg::TSSEL_SMCLK | reg::MC_CONTINUOUS);
 }
 
 #[inline(always)]
 fn now() -> u16 {
-    // SAFETY: Timer_A counter register.
-    unsafe { reg::r16(reg::TAR) }
+    reg::TAR.read()
 }
 
 /// Cycles of one `Controller::step` for each law (the preset gains), over
@@ -108,7 +107,10 @@ static DEVICE: TickShared<Device> = TickShared::new();
 pub extern "C" fn main() -> ! {
     cycle_counter_start();
     time_controllers();
-    DEVICE.init(|| Device::new(identity()));
+    let Some(mut main) = MainContext::take() else {
+        sledge_firmware::rt::reset()
+    };
+    DEVICE.init(&mut main, || Device::new(identity()));
     let mut frame = [0u8; MAX_FRAME_LEN];
     loop {
         harness_ready();
@@ -136,7 +138,7 @@ pub extern "C" fn main() -> ! {
             let rx_end = (rx_at + rx_len).min(RX_CAP);
             let sample = inputs(rec);
             let (t0, t1, t2, o) = DEVICE
-                .lock(|device| {
+                .lock(&mut main, |device| {
                     let t0 = now();
                     // As the production main loop: a selected controller
                     // is built outside the device lock, so its time is
@@ -171,7 +173,7 @@ pub extern "C" fn main() -> ! {
             let mut poll_total: u16 = 0;
             let mut poll_max: u16 = 0;
             loop {
-                let polled = DEVICE.lock(|device| {
+                let polled = DEVICE.lock(&mut main, |device| {
                     let p0 = now();
                     device
                         .poll_transmit(&mut frame)

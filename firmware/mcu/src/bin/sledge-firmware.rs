@@ -7,7 +7,10 @@
 #![feature(asm_experimental_arch)]
 
 use sledge_core::{ActuatorOutputs, Device, Identity, PendingSelect};
-use sledge_firmware::board::{self, IrqCell, TickShared};
+use sledge_firmware::board::{self, IrqCell, MainContext, TickShared};
+use sledge_firmware::reg::{
+    INFO_BOARD_KIND, INFO_DEVICE_ID_HI, INFO_DEVICE_ID_LO, INFO_EMULATED_BOARD,
+};
 use sledge_firmware::rt;
 use sledge_protocol::{DeviceKind, FaultKind, FirmwareVersion, MAX_FRAME_LEN};
 
@@ -20,6 +23,7 @@ static DEVICE: TickShared<Device> = TickShared::new();
 pub static SLEDGE_BUILD_ID: u32 = sledge_firmware::BUILD_ID;
 
 /// Tick bookkeeping: re-entry guard, overruns, heartbeat divider.
+#[derive(Clone, Copy)]
 struct TickState {
     busy: bool,
     overruns: u16,
@@ -32,15 +36,9 @@ static TICK: IrqCell<TickState> = IrqCell::new(TickState {
     beat: 0,
 });
 
-/// Device id from info flash segment A (0x1080); erased (0xFFFF_FFFF) = 0.
+/// Device id from info flash segment A; erased (0xFFFF_FFFF) = 0.
 fn device_id() -> u32 {
-    // SAFETY: info memory is readable flash.
-    let (lo, hi) = unsafe {
-        (
-            sledge_firmware::reg::r16(0x1080),
-            sledge_firmware::reg::r16(0x1082),
-        )
-    };
+    let (lo, hi) = (INFO_DEVICE_ID_LO.read(), INFO_DEVICE_ID_HI.read());
     let id = (hi as u32) << 16 | lo as u32;
     if id == u32::MAX {
         0
@@ -49,15 +47,10 @@ fn device_id() -> u32 {
     }
 }
 
-/// Info flash segment A word after the device id: the programmer of the
-/// emulated board (`msp430-emu`) writes [`EMULATED_BOARD`] there; on a real
-/// board it stays erased.
-const BOARD_KIND_ADDR: u16 = 0x1084;
-const EMULATED_BOARD: u16 = 0xEB01;
-
+/// The programmer of the emulated board (`msp430-emu`) marks info flash;
+/// on a real board the word stays erased.
 fn device_kind() -> DeviceKind {
-    // SAFETY: info memory is readable flash.
-    if unsafe { sledge_firmware::reg::r16(BOARD_KIND_ADDR) } == EMULATED_BOARD {
+    if INFO_BOARD_KIND.read() == INFO_EMULATED_BOARD {
         DeviceKind::EmulatedBoard
     } else {
         DeviceKind::Board
@@ -79,23 +72,28 @@ fn identity() -> Identity {
 
 #[no_mangle]
 pub extern "C" fn main() -> ! {
+    // First thing, before interrupts are enabled: see `MainContext`.
+    let Some(mut main) = MainContext::take() else {
+        rt::reset()
+    };
     board::init_pins();
     let _xt2_ok = board::init_clock();
     board::init_pwm();
     board::init_adc();
     board::init_uart();
-    DEVICE.init(|| Device::new(identity()));
+    DEVICE.init(&mut main, || Device::new(identity()));
     board::init_timer_a();
     board::watchdog_start();
-    // SAFETY: everything the ISRs touch is initialised.
+    // SAFETY: everything the ISRs touch is initialised, and the main
+    // context is taken.
     unsafe { rt::interrupt_enable() };
-    serve()
+    serve(main)
 }
 
 /// The main loop, out of line: its buffers are not on the stack while the
 /// device is built (the deepest path of the image, with 2 KB of RAM).
 #[inline(never)]
-fn serve() -> ! {
+fn serve(mut main: MainContext) -> ! {
     let mut rx = [0u8; 16];
     let mut out = Outbox {
         frame: [0; MAX_FRAME_LEN],
@@ -107,26 +105,26 @@ fn serve() -> ! {
     loop {
         board::watchdog_kick();
         // Faults the board detects: the core decides what they mean.
-        if !clock_reported && board::CLOCK_FALLBACK.with(|f| *f) {
+        if !clock_reported && board::CLOCK_FALLBACK.get() {
             clock_reported = true;
-            DEVICE.lock(|d| d.board_fault(FaultKind::ClockFallback));
+            DEVICE.lock(&mut main, |d| d.board_fault(FaultKind::ClockFallback));
         }
         let skips = board::encoder_skips();
         if skips != skips_seen {
             skips_seen = skips;
-            DEVICE.lock(|d| d.board_fault(FaultKind::Encoder));
+            DEVICE.lock(&mut main, |d| d.board_fault(FaultKind::Encoder));
         }
         let n = board::uart_read(&mut rx);
         let mut rest = &rx[..n.min(rx.len())];
         while !rest.is_empty() {
-            let Some(used) = receive(rest) else {
+            let Some(used) = receive(&mut main, rest) else {
                 break;
             };
             rest = rest.get(used..).unwrap_or(&[]);
         }
         // The frame in hand goes out first; once it is all in the TX ring,
         // the next one is encoded.
-        if out.flush() && transmit(&mut out) {
+        if out.flush() && transmit(&mut main, &mut out) {
             // More may be queued: go round again before sleeping.
             continue;
         }
@@ -149,8 +147,8 @@ fn serve() -> ! {
 /// [`select`]: what each holds is on the stack only while it runs (the
 /// main loop's frame sits under every path).
 #[inline(never)]
-fn receive(bytes: &[u8]) -> Option<usize> {
-    let (used, pending) = DEVICE.lock(|d| {
+fn receive(main: &mut MainContext, bytes: &[u8]) -> Option<usize> {
+    let (used, pending) = DEVICE.lock(main, |d| {
         let r = d.receive_until_select(bytes);
         // The emulated board's plant follows the acknowledged simulation
         // commands from the wire; the image only has to accept them (and
@@ -159,15 +157,15 @@ fn receive(bytes: &[u8]) -> Option<usize> {
         r
     })?;
     if let Some(p) = pending {
-        select(p);
+        select(main, p);
     }
     Some(used)
 }
 
 #[inline(never)]
-fn select(p: PendingSelect) {
+fn select(main: &mut MainContext, p: PendingSelect) {
     let prepared = p.prepare();
-    DEVICE.lock(|d| d.complete_select(prepared));
+    DEVICE.lock(main, |d| d.complete_select(prepared));
 }
 
 /// The frame being handed to the UART: encoded whole, queued in the TX
@@ -195,8 +193,8 @@ impl Outbox {
 /// encoder's scratch (~150 B) are on the stack only while it runs, not
 /// under the receive path, the deepest of the main loop.
 #[inline(never)]
-fn transmit(out: &mut Outbox) -> bool {
-    match DEVICE.lock(|d| d.poll_transmit(&mut out.frame)) {
+fn transmit(main: &mut MainContext, out: &mut Outbox) -> bool {
+    match DEVICE.lock(main, |d| d.poll_transmit(&mut out.frame)) {
         Some(Some(len)) => {
             out.len = len.min(MAX_FRAME_LEN);
             out.sent = 0;
@@ -220,7 +218,7 @@ sledge_firmware::waking_isr!("NMI", "nmi_body");
 #[no_mangle]
 pub extern "C" fn timera0_body() -> bool {
     board::advance_tick();
-    let reentered = TICK.with(|t| {
+    let reentered = TICK.update(|t| {
         let was = t.busy;
         if was {
             t.overruns = t.overruns.wrapping_add(1);
@@ -239,7 +237,7 @@ pub extern "C" fn timera0_body() -> bool {
     let out = unsafe { DEVICE.in_tick(|d| d.tick(&inputs)) }.unwrap_or(ActuatorOutputs::default());
     rt::interrupt_disable();
     board::apply(&out);
-    TICK.with(|t| {
+    TICK.update(|t| {
         t.busy = false;
         t.beat += 1;
         if t.beat >= 125 {

@@ -2,31 +2,32 @@
 
 use super::clock::delay_loops;
 use super::timer_b::DRIVE_FORWARD;
+use crate::hwmult::mul_u16_hi;
 use crate::reg::*;
-use crate::rt;
 
 /// Number of conversion memories used as a ring: one conversion per PWM
 /// period, so the sum covers the last 16 periods (0.8 ms).
-const ADC_SLOTS: u16 = 16;
+const ADC_SLOTS: usize = 16;
+const _: () = assert!(ADC_SLOTS == ADC12MEM.len() && ADC_SLOTS == ADC12MCTL.len());
+
+/// The reference needs ~17 ms to settle before the first valid sample
+/// (SLAS272); 40,000 loop passes are longer than that at any DCO setting.
+const REF_SETTLE_LOOPS: u16 = 40_000;
 
 /// ADC12 in repeat-sequence mode over MEM0..MEM15, all on A0 against the
 /// internal 2.5 V reference, one conversion per TB.OUT1 rising edge. No
 /// interrupt: the tick reads the 16 memories directly.
 pub fn init_adc() {
-    // SAFETY: ADC12 registers of this chip.
-    unsafe {
-        w16(ADC12CTL0, 0);
-        for i in 0..ADC_SLOTS {
-            let eos = if i == ADC_SLOTS - 1 { MCTL_EOS } else { 0 };
-            w8(ADC12MCTL0 + i, MCTL_SREF_VREF | eos);
-        }
-        w16(ADC12CTL1, SHS_TBOUT1 | SHP | CONSEQ_REPEAT_SEQUENCE);
-        w16(ADC12IE, 0);
-        w16(ADC12CTL0, SHT0_16 | REF2_5V | REFON | ADC12ON);
-        // The reference needs ~17 ms to settle before the first valid sample.
-        delay_loops(40_000);
-        w16(ADC12CTL0, SHT0_16 | REF2_5V | REFON | ADC12ON | ENC);
+    ADC12CTL0.write(0);
+    for (i, mctl) in ADC12MCTL.iter().enumerate() {
+        let eos = if i == ADC_SLOTS - 1 { MCTL_EOS } else { 0 };
+        mctl.write(MCTL_SREF_VREF | MCTL_INCH_A0 | eos);
     }
+    ADC12CTL1.write(SHS_TBOUT1 | SHP | CONSEQ_REPEAT_SEQUENCE);
+    ADC12IE.write(0);
+    ADC12CTL0.write(SHT0_16 | REF2_5V | REFON | ADC12ON);
+    delay_loops(REF_SETTLE_LOOPS);
+    ADC12CTL0.write(SHT0_16 | REF2_5V | REFON | ADC12ON | ENC);
 }
 
 /// mA per unit of the 16-sample sum, as a Q16 fraction: 2.5 V / 4096 per
@@ -38,55 +39,52 @@ const MA_PER_SUM_Q16: u16 = 3014;
 /// output is unsigned).
 pub(super) fn current_ma() -> i16 {
     let sum: u16;
-    // SAFETY: ADC12MEM0..15 (0x0140..0x015E, `ADC12MEM0` + 2·i) are
-    // readable words; their bits 15-12 are always 0 (SLAU049, ADC12MEMx), so
-    // 16 × 4095 < 2^16 needs no mask. One `add &MEMi` per slot (3 cycles;
-    // the indexed loop with the mask took ~9 per slot).
+    // SAFETY: reads of ADC12MEM0..15, readable words whose bits 15-12 are
+    // always 0 (SLAU049, ADC12MEMx), so 16 × 4095 < 2^16 needs no mask.
+    // One `add &MEMi` per slot (3 cycles; the indexed loop with the mask
+    // took ~9 per slot).
     unsafe {
         core::arch::asm!(
-            "mov &0x0140, {sum}",
-            "add &0x0142, {sum}",
-            "add &0x0144, {sum}",
-            "add &0x0146, {sum}",
-            "add &0x0148, {sum}",
-            "add &0x014a, {sum}",
-            "add &0x014c, {sum}",
-            "add &0x014e, {sum}",
-            "add &0x0150, {sum}",
-            "add &0x0152, {sum}",
-            "add &0x0154, {sum}",
-            "add &0x0156, {sum}",
-            "add &0x0158, {sum}",
-            "add &0x015a, {sum}",
-            "add &0x015c, {sum}",
-            "add &0x015e, {sum}",
+            "mov &{m0}, {sum}",
+            "add &{m1}, {sum}",
+            "add &{m2}, {sum}",
+            "add &{m3}, {sum}",
+            "add &{m4}, {sum}",
+            "add &{m5}, {sum}",
+            "add &{m6}, {sum}",
+            "add &{m7}, {sum}",
+            "add &{m8}, {sum}",
+            "add &{m9}, {sum}",
+            "add &{m10}, {sum}",
+            "add &{m11}, {sum}",
+            "add &{m12}, {sum}",
+            "add &{m13}, {sum}",
+            "add &{m14}, {sum}",
+            "add &{m15}, {sum}",
+            m0 = const ADC12MEM[0].addr(),
+            m1 = const ADC12MEM[1].addr(),
+            m2 = const ADC12MEM[2].addr(),
+            m3 = const ADC12MEM[3].addr(),
+            m4 = const ADC12MEM[4].addr(),
+            m5 = const ADC12MEM[5].addr(),
+            m6 = const ADC12MEM[6].addr(),
+            m7 = const ADC12MEM[7].addr(),
+            m8 = const ADC12MEM[8].addr(),
+            m9 = const ADC12MEM[9].addr(),
+            m10 = const ADC12MEM[10].addr(),
+            m11 = const ADC12MEM[11].addr(),
+            m12 = const ADC12MEM[12].addr(),
+            m13 = const ADC12MEM[13].addr(),
+            m14 = const ADC12MEM[14].addr(),
+            m15 = const ADC12MEM[15].addr(),
             sum = out(reg) sum,
             options(nostack),
         );
     }
-    const _: () = assert!(ADC12MEM0 == 0x0140 && ADC_SLOTS == 16);
     let ma = mul_u16_hi(sum, MA_PER_SUM_Q16) as i16;
-    if DRIVE_FORWARD.with(|f| *f) {
+    if DRIVE_FORWARD.get() {
         ma
     } else {
         -ma
     }
-}
-
-/// High word of a 16 × 16 → 32 unsigned product on the hardware multiplier
-/// (LLVM would call the 32 × 32 helper).
-#[inline(always)]
-pub fn mul_u16_hi(a: u16, b: u16) -> u16 {
-    let sr = rt::interrupt_disable();
-    // SAFETY: multiplier registers; interrupts masked so no ISR interleaves.
-    let hi = unsafe {
-        w16(MPY, a);
-        w16(OP2, b);
-        r16(RESHI)
-    };
-    if sr & 0x0008 != 0 {
-        // SAFETY: restores the caller's GIE.
-        unsafe { rt::interrupt_enable() };
-    }
-    hi
 }

@@ -31,10 +31,10 @@ mod watchdog;
 
 use sledge_core::io::SensorInputs;
 
-pub use adc::{init_adc, mul_u16_hi};
+pub use adc::init_adc;
 pub use clock::{init_clock, on_nmi, CLOCK_FALLBACK, SMCLK_HZ};
 pub use gpio::{glass_open, init_pins, toggle_led};
-pub use share::{IrqCell, TickShared};
+pub use share::{IrqCell, IrqRefCell, MainContext, NmiFlag, TickShared};
 pub use timer_a::{
     advance_tick, encoder_skips, init_timer_a, on_timer_a1, tick_interrupt, TICK_COUNTS, TIMER_A_HZ,
 };

@@ -2,7 +2,7 @@
 //! (CCR1/CCR2).
 
 use super::clock::SMCLK_HZ;
-use super::IrqCell;
+use super::IrqRefCell;
 use crate::reg::*;
 
 /// Timer_A counts at SMCLK / 8 = 1 MHz: one count per µs.
@@ -19,7 +19,6 @@ pub const TICK_COUNTS: u16 = (TIMER_A_HZ / 250) as u16;
 /// part of the window, was a speed error of up to ~6 mm/s at 0.8 m/s. Edges
 /// captured after the nominal instant while the tick waits belong to the
 /// next period; they are kept in `late_*` and folded in after the sample.
-#[derive(Clone, Copy)]
 struct Encoder {
     count: i32,
     /// Last levels, (A << 1) | B.
@@ -54,7 +53,7 @@ impl Encoder {
     }
 }
 
-static ENCODER: IrqCell<Encoder> = IrqCell::new(Encoder {
+static ENCODER: IrqRefCell<Encoder> = IrqRefCell::new(Encoder {
     count: 0,
     levels: 0,
     last_step: 1,
@@ -78,12 +77,9 @@ const QUADRATURE: [i8; 16] = [
 ];
 
 fn encoder_levels() -> u8 {
-    // SAFETY: Timer_A capture/compare control registers.
-    unsafe {
-        let a = (r16(TACCTL1) & CCI != 0) as u8;
-        let b = (r16(TACCTL2) & CCI != 0) as u8;
-        (a << 1) | b
-    }
+    let a = (TACCTL1.read() & CCI != 0) as u8;
+    let b = (TACCTL2.read() & CCI != 0) as u8;
+    (a << 1) | b
 }
 
 /// Timer_A continuous at 1 MHz: CCR0 compare-and-advance is the 250 Hz
@@ -91,45 +87,39 @@ fn encoder_levels() -> u8 {
 pub fn init_timer_a() {
     let levels = encoder_levels();
     ENCODER.with(|e| e.levels = levels);
-    // SAFETY: Timer_A registers of this chip.
-    unsafe {
-        w16(TACTL, TSSEL_SMCLK | ID_DIV8 | TCLR);
-        w16(TACCR0, TICK_COUNTS);
-        w16(TACCTL0, CCIE);
-        w16(TACCTL1, CM_BOTH | SCS | CAP | CCIE);
-        w16(TACCTL2, CM_BOTH | SCS | CAP | CCIE);
-        w16(TACTL, TSSEL_SMCLK | ID_DIV8 | MC_CONTINUOUS);
-    }
+    TACTL.write(TSSEL_SMCLK | ID_DIV8 | TCLR);
+    TACCR0.write(TICK_COUNTS);
+    TACCTL0.write(CCIE);
+    TACCTL1.write(CM_BOTH | SCS | CAP | CCIE);
+    TACCTL2.write(CM_BOTH | SCS | CAP | CCIE);
+    TACTL.write(TSSEL_SMCLK | ID_DIV8 | MC_CONTINUOUS);
 }
 
 /// Schedules the next tick 4 ms after the last one (no drift).
 #[inline(always)]
 pub fn advance_tick() {
-    // SAFETY: Timer_A register.
-    unsafe { w16(TACCR0, r16(TACCR0).wrapping_add(TICK_COUNTS)) };
+    TACCR0.write(TACCR0.read().wrapping_add(TICK_COUNTS));
 }
 
 /// Masks or unmasks the tick interrupt (CCR0) alone: the main loop uses it
 /// to exclude the tick ISR while the encoder and UART stay live.
 #[inline(always)]
 pub fn tick_interrupt(enabled: bool) {
-    // SAFETY: one bis/bic instruction on TACCTL0, so a CCIFG the timer
-    // sets meanwhile is not written back as 0 (the tick would be lost).
-    unsafe {
-        if enabled {
-            set16(TACCTL0, CCIE);
-        } else {
-            clr16(TACCTL0, CCIE);
-        }
+    // One bis/bic instruction on TACCTL0, so a CCIFG the timer sets
+    // meanwhile is not written back as 0 (the tick would be lost).
+    if enabled {
+        TACCTL0.set(CCIE);
+    } else {
+        TACCTL0.clear(CCIE);
     }
 }
 
 /// Whether the tick is pending (its compare matched, its ISR has not run)
 /// and `capture_us` is after its nominal instant: the edge is next period's.
 fn after_pending_tick(capture_us: u16) -> bool {
-    // SAFETY: Timer_A registers. CCR0 still holds the nominal instant: the
-    // tick ISR advances it first thing.
-    unsafe { r16(TACCTL0) & CCIFG != 0 && (capture_us.wrapping_sub(r16(TACCR0)) as i16) > 0 }
+    // CCR0 still holds the nominal instant: the tick ISR advances it first
+    // thing.
+    TACCTL0.read() & CCIFG != 0 && (capture_us.wrapping_sub(TACCR0.read()) as i16) > 0
 }
 
 /// One encoder edge captured at `capture_us` (Timer_A time).
@@ -181,13 +171,11 @@ fn on_edge(capture_us: u16) {
 /// TIMERA1 body: encoder A/B capture (and TAIFG, unused). Reading TAIV
 /// clears the flag.
 pub fn on_timer_a1() {
-    // SAFETY: Timer_A registers; reading TAIV acknowledges one source.
-    unsafe {
-        match r16(TAIV) {
-            2 => on_edge(r16(TACCR1)),
-            4 => on_edge(r16(TACCR2)),
-            _ => {}
-        }
+    // Reading TAIV acknowledges one source.
+    match TAIV.read() {
+        TAIV_CCR1 => on_edge(TACCR1.read()),
+        TAIV_CCR2 => on_edge(TACCR2.read()),
+        _ => {}
     }
 }
 
@@ -196,8 +184,8 @@ pub fn on_timer_a1() {
 /// after [`advance_tick`].
 #[inline(always)]
 pub(super) fn sample_encoder() -> (i32, u16, u16) {
-    // SAFETY: Timer_A register; CCR0 was advanced by one period already.
-    let now_us = unsafe { r16(TACCR0) }.wrapping_sub(TICK_COUNTS);
+    // CCR0 was advanced by one period already.
+    let now_us = TACCR0.read().wrapping_sub(TICK_COUNTS);
     ENCODER.with(|e| {
         let since = if e.age_ticks < 16 {
             now_us.wrapping_sub(e.last_capture)

@@ -10,12 +10,9 @@ use crate::reg::*;
 /// Motor off (bridge switches open), clamps released. Safe from any
 /// context, including the panic handler.
 pub fn safe_state() {
-    // SAFETY: port and Timer_B registers of this chip.
-    unsafe {
-        w16(TBCCTL2, OUTMOD_OUT);
-        w8(P4OUT, (r8(P4OUT) & !(P4_DIR)) | P4_BRAKE);
-        clr8(P2OUT, P2_CLAMPS);
-    }
+    TBCCTL2.write(OUTMOD_OUT);
+    P4OUT.write((P4OUT.read() & !(P4_DIR)) | P4_BRAKE);
+    P2OUT.clear(P2_CLAMPS);
 }
 
 /// Timer_B in up mode at SMCLK: period `PWM_PERIOD_COUNTS` = 20 kHz. TB2 is
@@ -23,16 +20,13 @@ pub fn safe_state() {
 /// TBCCR1 and triggers the ADC in the middle of the on-time, where the
 /// armature current equals its period average.
 pub fn init_pwm() {
-    // SAFETY: Timer_B registers of this chip.
-    unsafe {
-        w16(TBCTL, TCLR);
-        w16(TBCCR0, (PWM_PERIOD_COUNTS - 1) as u16);
-        w16(TBCCR1, 1);
-        w16(TBCCTL1, OUTMOD_SET_RESET | CLLD_ZERO);
-        w16(TBCCR2, 0);
-        w16(TBCCTL2, OUTMOD_OUT);
-        w16(TBCTL, TSSEL_SMCLK | MC_UP);
-    }
+    TBCTL.write(TCLR);
+    TBCCR0.write((PWM_PERIOD_COUNTS - 1) as u16);
+    TBCCR1.write(1);
+    TBCCTL1.write(OUTMOD_SET_RESET | CLLD_ZERO);
+    TBCCR2.write(0);
+    TBCCTL2.write(OUTMOD_OUT);
+    TBCTL.write(TSSEL_SMCLK | MC_UP);
 }
 
 /// Direction of the last drive, for the sign of the (unsigned) current.
@@ -43,36 +37,33 @@ pub(super) static DRIVE_FORWARD: IrqCell<bool> = IrqCell::new(true);
 /// PWM period.
 pub fn apply(out: &ActuatorOutputs) {
     let duty = out.pwm_counts.unsigned_abs().min(PWM_PERIOD_COUNTS as u16);
-    // SAFETY: port and Timer_B registers of this chip.
-    unsafe {
-        if out.brake {
-            // LMD18200: BRAKE high with PWM high shorts the motor.
-            w16(TBCCTL2, OUTMOD_OUT | OUT);
-            set8(P4OUT, P4_BRAKE);
-        } else {
-            if out.pwm_counts > 0 {
-                set8(P4OUT, P4_DIR);
-            } else if out.pwm_counts < 0 {
-                clr8(P4OUT, P4_DIR);
-            }
-            if duty == 0 {
-                w16(TBCCTL2, OUTMOD_OUT);
-            } else if duty >= PWM_PERIOD_COUNTS as u16 {
-                w16(TBCCTL2, OUTMOD_OUT | OUT);
-            } else {
-                w16(TBCCR2, duty);
-                w16(TBCCTL2, OUTMOD_RESET_SET | CLLD_ZERO);
-            }
-            clr8(P4OUT, P4_BRAKE);
+    if out.brake {
+        // LMD18200: BRAKE high with PWM high shorts the motor.
+        TBCCTL2.write(OUTMOD_OUT | OUT);
+        P4OUT.set(P4_BRAKE);
+    } else {
+        if out.pwm_counts > 0 {
+            P4OUT.set(P4_DIR);
+        } else if out.pwm_counts < 0 {
+            P4OUT.clear(P4_DIR);
         }
-        w16(TBCCR1, (duty / 2).clamp(1, PWM_PERIOD_COUNTS as u16 - 2));
-        if out.clamps_engaged {
-            set8(P2OUT, P2_CLAMPS);
+        if duty == 0 {
+            TBCCTL2.write(OUTMOD_OUT);
+        } else if duty >= PWM_PERIOD_COUNTS as u16 {
+            TBCCTL2.write(OUTMOD_OUT | OUT);
         } else {
-            clr8(P2OUT, P2_CLAMPS);
+            TBCCR2.write(duty);
+            TBCCTL2.write(OUTMOD_RESET_SET | CLLD_ZERO);
         }
+        P4OUT.clear(P4_BRAKE);
+    }
+    TBCCR1.write((duty / 2).clamp(1, PWM_PERIOD_COUNTS as u16 - 2));
+    if out.clamps_engaged {
+        P2OUT.set(P2_CLAMPS);
+    } else {
+        P2OUT.clear(P2_CLAMPS);
     }
     if out.pwm_counts != 0 {
-        DRIVE_FORWARD.with(|f| *f = out.pwm_counts > 0);
+        DRIVE_FORWARD.set(out.pwm_counts > 0);
     }
 }

@@ -1,6 +1,6 @@
 //! USART0 in UART mode: interrupt-driven receive and transmit rings.
 
-use super::IrqCell;
+use super::IrqRefCell;
 use crate::reg::*;
 
 /// Power-of-two ring of bytes; indices wrap on `u8`.
@@ -69,40 +69,42 @@ pub struct Rx {
     pub line_errors: u16,
 }
 
-pub static UART_RX: IrqCell<Rx> = IrqCell::new(Rx {
+pub static UART_RX: IrqRefCell<Rx> = IrqRefCell::new(Rx {
     ring: Ring::new(),
     overruns: 0,
     line_errors: 0,
 });
-pub static UART_TX: IrqCell<Ring<TX_RING>> = IrqCell::new(Ring::new());
+pub static UART_TX: IrqRefCell<Ring<TX_RING>> = IrqRefCell::new(Ring::new());
 
-/// USART0 as UART, 115200 8N1 from the 8 MHz SMCLK: UBR = 69, modulation
-/// 0xAA (69.5 average against 69.44; worst bit error 0.8 %, computed over
-/// the 10-bit frame).
+/// Baud-rate divider for 115200 baud from the 8 MHz SMCLK (8e6 / 115200 =
+/// 69.44).
+const UBR_115200: u16 = 69;
+/// Modulation pattern: one extra clock on every other bit, 69.5 on
+/// average (worst bit error 0.8 %, computed over the 10-bit frame).
+const UMCTL_115200: u8 = 0xAA;
+
+/// USART0 as UART, 115200 8N1 from the 8 MHz SMCLK.
 pub fn init_uart() {
-    // SAFETY: USART0 and SFR registers of this chip.
-    unsafe {
-        w8(U0CTL, SWRST | CHAR);
-        w8(U0TCTL, SSEL_SMCLK);
-        w8(U0BR0, 69);
-        w8(U0BR1, 0);
-        w8(U0MCTL, 0xAA);
-        w8(U0RCTL, 0);
-        set8(ME1, UTXE0 | URXE0);
-        clr8(U0CTL, SWRST);
-        set8(IE1, URXIE0);
-    }
+    U0CTL.write(SWRST | CHAR);
+    U0TCTL.write(SSEL_SMCLK);
+    U0BR0.write(UBR_115200 as u8);
+    U0BR1.write((UBR_115200 >> 8) as u8);
+    U0MCTL.write(UMCTL_115200);
+    U0RCTL.write(0);
+    ME1.set(UTXE0 | URXE0);
+    U0CTL.clear(SWRST);
+    IE1.set(URXIE0);
 }
 
 /// USART0RX body.
 pub fn on_usart0_rx() {
-    // SAFETY: USART0 registers; reading RXBUF clears URXIFG0.
-    let (status, byte) = unsafe { (r8(U0RCTL), r8(U0RXBUF)) };
+    // Reading RXBUF clears URXIFG0.
+    let (status, byte) = (U0RCTL.read(), U0RXBUF.read());
     UART_RX.with(|rx| {
         if status & URX_ERRORS != 0 {
             rx.line_errors = rx.line_errors.wrapping_add(1);
-            // SAFETY: clears the sticky error flags.
-            unsafe { w8(U0RCTL, 0) };
+            // Clears the sticky error flags.
+            U0RCTL.write(0);
         }
         if !rx.ring.push(byte) {
             rx.overruns = rx.overruns.wrapping_add(1);
@@ -113,19 +115,15 @@ pub fn on_usart0_rx() {
 /// USART0TX body; returns the free space in the ring afterwards.
 pub fn on_usart0_tx() -> usize {
     UART_TX.with(|tx| match tx.pop() {
-        // SAFETY: USART0 TX buffer.
         Some(b) => {
-            unsafe { w8(U0TXBUF, b) };
+            U0TXBUF.write(b);
             tx.free()
         }
         None => {
             // Servicing cleared UTXIFG0 although TXBUF is empty: set it
             // again so the next enable starts sending at once.
-            // SAFETY: SFR registers.
-            unsafe {
-                clr8(IE1, UTXIE0);
-                set8(IFG1, UTXIFG0);
-            }
+            IE1.clear(UTXIE0);
+            IFG1.set(UTXIFG0);
             TX_RING
         }
     })
@@ -161,7 +159,7 @@ pub fn uart_write(bytes: &[u8]) -> usize {
         }
         n += 1;
     }
-    // SAFETY: SFR register; the TX ISR drains the ring.
-    unsafe { set8(IE1, UTXIE0) };
+    // The TX ISR drains the ring.
+    IE1.set(UTXIE0);
     n
 }
