@@ -165,3 +165,260 @@ fn bad_sweep_input_is_refused_with_a_reason() {
         bad.stderr
     );
 }
+
+/// A small sweep: 4 runs, two of them infeasible (9 V), in a second or two.
+fn small_sweep(dir: &Path, seed: u32) -> String {
+    let file = dir.join(format!("small-{seed}.toml"));
+    std::fs::write(
+        &file,
+        format!(
+            "name = \"small\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi-anti-windup\"\n\
+             [sweep]\nseed = {seed}\nworst = 2\n[sweep.grid]\nsupply_v = [9, 14]\nm_total = [0.9, 1.1]\n\
+             [sweep.random]\nf_coulomb = {{ uniform = [0.8, 1.2] }}\n"
+        ),
+    )
+    .unwrap();
+    file.display().to_string()
+}
+
+fn files(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+fn json_without_run_figures(path: &Path) -> serde_json::Value {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    for k in ["throughput", "shard", "merged_shards"] {
+        v.as_object_mut().unwrap().remove(k);
+    }
+    v
+}
+
+#[test]
+fn shards_merge_into_exactly_the_whole_sweep() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = small_sweep(dir.path(), 11);
+    let at = |name: &str| dir.path().join(name).display().to_string();
+    let whole = sledge(&["sweep", &file, "--out", &at("whole")]);
+    assert_eq!(whole.code, 1, "a fail among the runs: {}", whole.stderr);
+    for k in 0..3 {
+        let shard = format!("{k}/3");
+        let o = sledge(&[
+            "sweep",
+            &file,
+            "--shard",
+            &shard,
+            "--out",
+            &at(&format!("s{k}")),
+        ]);
+        assert!(o.code <= 1, "{}", o.stderr);
+    }
+    // Given as folders and as a sweep.json, in any order.
+    let s2 = at("s2/sweep.json");
+    let merged = sledge(&[
+        "sweep",
+        &file,
+        "--merge",
+        &at("s1"),
+        &s2,
+        &at("s0"),
+        "--out",
+        &at("merged"),
+    ]);
+    assert_eq!(merged.code, whole.code, "{}", merged.stderr);
+    assert!(
+        merged.stderr.contains("merged from 3 shards"),
+        "{}",
+        merged.stderr
+    );
+    let strip = |t: &str| {
+        t.lines()
+            .filter(|l| !l.contains("× real time"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(strip(&merged.stdout), strip(&whole.stdout), "the table");
+    for f in ["runs.csv", "heatmap.svg", "spread.svg"] {
+        assert_eq!(
+            std::fs::read(dir.path().join("merged").join(f)).unwrap(),
+            std::fs::read(dir.path().join("whole").join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    assert_eq!(
+        json_without_run_figures(&dir.path().join("merged/sweep.json")),
+        json_without_run_figures(&dir.path().join("whole/sweep.json"))
+    );
+    // The worst runs are recorded again: the same runs, each replays to its verdict.
+    let worst = files(&dir.path().join("merged/worst"));
+    assert_eq!(worst.len(), 2, "{worst:?}");
+    // TIME-RUN.mcap: the same runs, recorded at another time.
+    let stem = |n: &str| n.split_once('-').map(|(_, run)| run.to_string()).unwrap();
+    assert_eq!(
+        worst.iter().map(|n| stem(n)).collect::<Vec<_>>(),
+        files(&dir.path().join("whole/worst"))
+            .iter()
+            .map(|n| stem(n))
+            .collect::<Vec<_>>()
+    );
+
+    // Hostile sets: a shard missing, one twice, a shard of another file, junk.
+    let before = files(&dir.path().join("merged"));
+    let bad = sledge(&[
+        "sweep",
+        &file,
+        "--merge",
+        &at("s0"),
+        &at("s1"),
+        "--out",
+        &at("merged"),
+    ]);
+    assert_eq!(bad.code, 2);
+    assert!(
+        bad.stderr.contains("runs are in no shard given"),
+        "{}",
+        bad.stderr
+    );
+    let bad = sledge(&[
+        "sweep",
+        &file,
+        "--merge",
+        &at("s0"),
+        &at("s1"),
+        &at("s2"),
+        &at("s1"),
+    ]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("is in both"), "{}", bad.stderr);
+    let other = small_sweep(dir.path(), 12);
+    let bad = sledge(&["sweep", &other, "--merge", &at("s0"), &at("s1"), &at("s2")]);
+    assert_eq!(bad.code, 2);
+    assert!(
+        bad.stderr.contains("swept from other runs"),
+        "{}",
+        bad.stderr
+    );
+    std::fs::write(dir.path().join("junk.json"), "{\"runs\": [1, 2]}").unwrap();
+    let bad = sledge(&["sweep", &file, "--merge", &at("junk.json")]);
+    assert_eq!(bad.code, 2);
+    assert!(
+        bad.stderr.contains("is not a sweep's sweep.json"),
+        "{}",
+        bad.stderr
+    );
+    let bad = sledge(&["sweep", &file, "--merge", &at("nope")]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("cannot read"), "{}", bad.stderr);
+    assert_eq!(
+        files(&dir.path().join("merged")),
+        before,
+        "a refused merge writes nothing"
+    );
+}
+
+#[test]
+fn a_sweep_that_cannot_write_leaves_the_folder_as_it_was() {
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let first = small_sweep(dir.path(), 21);
+    let o = sledge(&["sweep", &first, "--out", out.to_str().unwrap()]);
+    assert!(o.code <= 1, "{}", o.stderr);
+    let snapshot = |d: &Path| -> Vec<(String, Vec<u8>)> {
+        let mut all = Vec::new();
+        for name in files(d) {
+            let p = d.join(&name);
+            if p.is_dir() {
+                for n in files(&p) {
+                    all.push((format!("{name}/{n}"), std::fs::read(p.join(&n)).unwrap()));
+                }
+            } else {
+                all.push((name, std::fs::read(p).unwrap()));
+            }
+        }
+        all
+    };
+    let before = snapshot(&out);
+    // Another sweep into the same folder on a "full disk": 16 KiB per file
+    // is enough for runs.csv, not for the worst runs' MCAPs.
+    let second = small_sweep(dir.path(), 22);
+    let mut c = std::process::Command::new(bin());
+    c.args(["sweep", &second, "--out", out.to_str().unwrap()]);
+    // SAFETY: between fork and exec only async-signal-safe calls.
+    unsafe {
+        c.pre_exec(|| {
+            nix::sys::signal::signal(
+                nix::sys::signal::Signal::SIGXFSZ,
+                nix::sys::signal::SigHandler::SigIgn,
+            )
+            .map_err(std::io::Error::from)?;
+            nix::sys::resource::setrlimit(
+                nix::sys::resource::Resource::RLIMIT_FSIZE,
+                16 * 1024,
+                16 * 1024,
+            )
+            .map_err(std::io::Error::from)
+        });
+    }
+    let o = c.output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("nothing of this sweep was written") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+    // No data lost: the result still reached stdout.
+    assert!(String::from_utf8_lossy(&o.stdout).contains("pass rate"));
+    assert_eq!(
+        snapshot(&out),
+        before,
+        "the first sweep's outputs are intact"
+    );
+
+    // Two sweeps into one folder at once: the folder ends up with one
+    // sweep's files, never a mix.
+    let a = std::process::Command::new(bin())
+        .args(["sweep", &first, "--out", out.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let b = std::process::Command::new(bin())
+        .args(["sweep", &second, "--out", out.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    for mut p in [a, b] {
+        assert!(p.wait().unwrap().code().unwrap() <= 1);
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let seeds: Vec<String> = json["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["seed"].to_string())
+        .collect();
+    let csv = std::fs::read_to_string(out.join("runs.csv")).unwrap();
+    let col = csv
+        .lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|h| h == "seed")
+        .unwrap();
+    let csv_seeds: Vec<String> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(col).unwrap().to_string())
+        .collect();
+    assert_eq!(seeds, csv_seeds, "runs.csv and sweep.json of one sweep");
+    assert_eq!(files(&out.join("worst")).len(), 2);
+    assert!(!files(&out).iter().any(|n| n.starts_with(".sweep-staging")));
+}

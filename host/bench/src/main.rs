@@ -161,6 +161,10 @@ enum Cmd {
         /// MCAP recordings of the worst N runs (default: the file's `worst`).
         #[arg(long)]
         worst: Option<u32>,
+        /// Merge shards of FILE (their --out folders or sweep.json files)
+        /// instead of running: the outputs the whole sweep gives.
+        #[arg(long, num_args = 1.., value_name = "SHARD", conflicts_with = "shard")]
+        merge: Vec<PathBuf>,
     },
     /// List serial ports with their USB identities.
     Ports {
@@ -324,7 +328,8 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             threads,
             shard,
             worst,
-        } => sweep_cmd(&file, out, json, threads, shard, worst).await,
+            merge,
+        } => sweep_cmd(&file, out, json, threads, shard, worst, &merge).await,
         Cmd::Recover { file, out: dest } => {
             let dest = dest.unwrap_or_else(|| recovered_name(&file));
             let r = record::recover(&file, &dest)?;
@@ -568,6 +573,7 @@ fn parse_shard(s: &str) -> std::result::Result<(usize, usize), String> {
     Ok((i, n))
 }
 
+#[allow(clippy::too_many_arguments)]
 async fn sweep_cmd(
     file: &Path,
     out: Option<PathBuf>,
@@ -575,82 +581,73 @@ async fn sweep_cmd(
     threads: usize,
     shard: Option<(usize, usize)>,
     worst: Option<u32>,
+    merge: &[PathBuf],
 ) -> Result<i32> {
     use sledge_bench::sweep::{self, report as sr, Outcome};
     use std::io::IsTerminal;
     let campaign = sledge_bench::campaign::Campaign::load(file)?;
     let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
     let out = out.unwrap_or_else(|| PathBuf::from("sledge-sweeps").join(&campaign.name));
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let opts = sweep::SweepOptions {
-        file: file.display().to_string(),
-        threads,
-        shard,
-    };
-    let total = campaign.plans().len();
-    eprintln!("sweep `{}`: {total} runs", campaign.name);
-    let bar = std::io::stderr().is_terminal().then(|| {
-        let bar = indicatif::ProgressBar::new(total as u64);
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} runs, eta {eta}",
-        ) {
-            bar.set_style(style);
-        }
-        bar
-    });
-    let mut next_line = 0.1;
-    let result = tokio::task::block_in_place(|| {
-        sweep::run_sweep(&campaign, &opts, |done, total| match &bar {
-            Some(b) => b.set_position(done as u64),
-            None => {
-                let f = done as f64 / total.max(1) as f64;
-                if f >= next_line || done == total {
-                    eprintln!("  {done}/{total} runs");
-                    next_line = (f * 10.0).floor() / 10.0 + 0.1;
-                }
+    let file_arg = file.display().to_string();
+    let result = if merge.is_empty() {
+        let opts = sweep::SweepOptions {
+            file: file_arg,
+            threads,
+            shard,
+        };
+        let total = campaign.plans().len();
+        eprintln!("sweep `{}`: {total} runs", campaign.name);
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = indicatif::ProgressBar::new(total as u64);
+            if let Ok(style) = indicatif::ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} runs, eta {eta}",
+            ) {
+                bar.set_style(style);
             }
-        })
-    })?;
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
-    let write = |name: &str, text: &str| -> Result<PathBuf> {
-        let p = out.join(name);
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
-        Ok(p)
+            bar
+        });
+        let mut next_line = 0.1;
+        let result = tokio::task::block_in_place(|| {
+            sweep::run_sweep(&campaign, &opts, |done, total| match &bar {
+                Some(b) => b.set_position(done as u64),
+                None => {
+                    let f = done as f64 / total.max(1) as f64;
+                    if f >= next_line || done == total {
+                        eprintln!("  {done}/{total} runs");
+                        next_line = (f * 10.0).floor() / 10.0 + 0.1;
+                    }
+                }
+            })
+        })?;
+        if let Some(b) = bar {
+            b.finish_and_clear();
+        }
+        result
+    } else {
+        let r = sweep::merge::merge(&campaign, &file_arg, merge)?;
+        eprintln!(
+            "sweep `{}`: {} runs merged from {} shards",
+            campaign.name,
+            r.runs.len(),
+            merge.len()
+        );
+        r
     };
-    let mut written = vec![
-        write("runs.csv", &sr::to_csv(&result))?,
-        write(
-            "sweep.json",
-            &serde_json::to_string_pretty(&sr::to_json(&result))?,
-        )?,
-        write("spread.svg", &sr::spread_svg(&result))?,
-    ];
-    if let Some((x, y)) = &result.heatmap {
-        if let Some(svg) = sr::heatmap_svg(&result, x, y) {
-            written.push(write("heatmap.svg", &svg)?);
-        }
-    }
     let n_worst = worst.unwrap_or(result.worst) as usize;
-    if n_worst > 0 {
-        let plans = campaign.plans();
-        let name = file
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "sweep.toml".into());
-        for run in sweep::record::worst_runs(&result.runs, n_worst) {
-            let plan = &plans[run.index];
-            let p = tokio::task::block_in_place(|| {
-                sweep::record::record_run(
-                    &out.join("worst"),
-                    plan,
-                    Some((name.clone(), bytes.clone())),
-                )
-            })?;
-            written.push(p);
-        }
-    }
+    let name = file
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "sweep.toml".into());
+    let written = tokio::task::block_in_place(|| {
+        sweep::output::write_all(
+            &out,
+            &result,
+            &campaign.plans(),
+            Some((name, bytes)),
+            n_worst,
+        )
+    });
+    // The result reaches stdout even when the folder could not take it.
     // A full or closed stdout is an error, not a panic (`out`).
     if json {
         self::out(&format!(
@@ -660,7 +657,7 @@ async fn sweep_cmd(
     } else {
         self::out(&sr::table(&result))?;
     }
-    for p in written {
+    for p in written? {
         eprintln!("wrote {}", p.display());
     }
     eprintln!("{}", result.throughput.summary());

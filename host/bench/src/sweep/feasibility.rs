@@ -144,7 +144,7 @@ impl Physics {
 }
 
 /// One physical bound that makes a measured demand impossible.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Bound {
     /// The measurement it explains.
     pub measurement: String,

@@ -9,6 +9,8 @@
 
 pub mod feasibility;
 pub mod lockstep;
+pub mod merge;
+pub mod output;
 pub mod record;
 pub mod report;
 pub mod spec;
@@ -17,7 +19,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sledge_plant::PlantOverrides;
 
 use crate::campaign::Campaign;
@@ -27,7 +29,7 @@ use feasibility::{Bound, Physics};
 use lockstep::Lockstep;
 
 /// A sweep run's classification.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Outcome {
     Pass,
@@ -141,6 +143,29 @@ pub struct SweepResult {
     pub axes: Vec<String>,
     pub heatmap: Option<(String, String)>,
     pub worst: u32,
+    /// Runs of the whole campaign (a shard has fewer in `runs`).
+    pub runs_total: usize,
+    /// `(I, N)` when this is shard I of N.
+    pub shard: Option<(usize, usize)>,
+    /// SHA-256 of the campaign's expanded run list ([`plans_fingerprint`]):
+    /// shards merge only with the runs they were cut from.
+    pub plans_sha256: String,
+    /// How many shard results were merged into this one (0: run here).
+    pub merged_shards: usize,
+}
+
+/// SHA-256 (hex) of a campaign's run list: the same for the same runs,
+/// whatever the file's comments or layout, different when any plan,
+/// plant, seed or limit differs.
+pub fn plans_fingerprint(plans: &[RunPlan]) -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    for p in plans {
+        // A plan always serializes (plain data); an error would hash as empty.
+        h.update(serde_json::to_vec(p).unwrap_or_default());
+        h.update([0u8]);
+    }
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// CPU time of this process (user + system), s.
@@ -243,30 +268,15 @@ pub fn run_sweep(
     opts: &SweepOptions,
     mut on_progress: impl FnMut(usize, usize) + Send,
 ) -> Result<SweepResult, rayon::ThreadPoolBuildError> {
-    let plans: Vec<(usize, RunPlan)> = campaign
-        .plans()
+    let all = campaign.plans();
+    let runs_total = all.len();
+    let plans_sha256 = plans_fingerprint(&all);
+    let plans: Vec<(usize, RunPlan)> = all
         .into_iter()
         .enumerate()
         .filter(|(i, _)| opts.shard.is_none_or(|(k, n)| i % n == k))
         .collect();
-    let axes: Vec<String> = match &campaign.sweep {
-        Some(s) => s.axes().iter().map(|a| a.key()).collect(),
-        None => {
-            let mut keys: Vec<String> = Vec::new();
-            for v in &campaign.variants {
-                for (p, s) in v.overrides.iter() {
-                    let k = match s {
-                        sledge_plant::Setting::Absolute(_) => p.absolute_key(),
-                        sledge_plant::Setting::Scale(_) => p.scale_key().to_string(),
-                    };
-                    if !keys.contains(&k) {
-                        keys.push(k);
-                    }
-                }
-            }
-            keys
-        }
-    };
+    let axes = axes_of(campaign);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads)
         .build()?;
@@ -306,17 +316,49 @@ pub fn run_sweep(
         name: campaign.name.clone(),
         runs,
         throughput,
-        heatmap: campaign
-            .sweep
-            .as_ref()
-            .and_then(|s| s.heatmap.clone())
-            .or_else(|| match &axes[..] {
-                [x, y, ..] => Some((x.clone(), y.clone())),
-                _ => None,
-            }),
+        heatmap: heatmap_of(campaign, &axes),
         worst: campaign.sweep.as_ref().map_or(0, |s| s.worst),
         axes,
+        runs_total,
+        shard: opts.shard,
+        plans_sha256,
+        merged_shards: 0,
     })
+}
+
+/// The swept keys of `campaign`, in file order (`[sweep]` axes, else the
+/// keys its `[[variant]]`s set).
+pub fn axes_of(campaign: &Campaign) -> Vec<String> {
+    match &campaign.sweep {
+        Some(s) => s.axes().iter().map(|a| a.key()).collect(),
+        None => {
+            let mut keys: Vec<String> = Vec::new();
+            for v in &campaign.variants {
+                for (p, s) in v.overrides.iter() {
+                    let k = match s {
+                        sledge_plant::Setting::Absolute(_) => p.absolute_key(),
+                        sledge_plant::Setting::Scale(_) => p.scale_key().to_string(),
+                    };
+                    if !keys.contains(&k) {
+                        keys.push(k);
+                    }
+                }
+            }
+            keys
+        }
+    }
+}
+
+/// The heat map's two keys: the file's `heatmap`, else the first two axes.
+fn heatmap_of(campaign: &Campaign, axes: &[String]) -> Option<(String, String)> {
+    campaign
+        .sweep
+        .as_ref()
+        .and_then(|s| s.heatmap.clone())
+        .or_else(|| match axes {
+            [x, y, ..] => Some((x.clone(), y.clone())),
+            _ => None,
+        })
 }
 
 /// Value of swept key `key` in `o` (the setting as given).
@@ -330,6 +372,30 @@ fn swept_value(o: &PlantOverrides, key: &str) -> Option<f64> {
 fn sweep_run(index: usize, plan: &RunPlan, file: &str, axes: &[String]) -> SweepRun {
     let (result, _data, _ls, sim_s) = run_one(plan, false);
     let (outcome, bounds) = classify(plan, &result);
+    let judged = Judged {
+        outcome,
+        verdict: result.verdict,
+        bounds,
+        measurements: result.measurements,
+        errors: result.errors,
+        sim_s,
+    };
+    describe(index, plan, file, axes, judged)
+}
+
+/// What a run's judgement adds to its plan: all a shard's file must keep.
+#[derive(Debug, Clone)]
+pub struct Judged {
+    pub outcome: Outcome,
+    pub verdict: Verdict,
+    pub bounds: Vec<Bound>,
+    pub measurements: Vec<Measurement>,
+    pub errors: Vec<String>,
+    pub sim_s: f64,
+}
+
+/// The report's view of run `index` (`plan`) of the campaign `file`.
+fn describe(index: usize, plan: &RunPlan, file: &str, axes: &[String], j: Judged) -> SweepRun {
     SweepRun {
         index,
         run_name: plan.run_name.clone(),
@@ -343,12 +409,12 @@ fn sweep_run(index: usize, plan: &RunPlan, file: &str, axes: &[String]) -> Sweep
             .iter()
             .filter_map(|k| swept_value(&plan.plant, k).map(|v| (k.clone(), v)))
             .collect(),
-        outcome,
-        verdict: result.verdict,
-        bounds,
-        measurements: result.measurements,
-        errors: result.errors,
-        sim_s,
+        outcome: j.outcome,
+        verdict: j.verdict,
+        bounds: j.bounds,
+        measurements: j.measurements,
+        errors: j.errors,
+        sim_s: j.sim_s,
         reproduce: reproduce_command(file, plan),
     }
 }

@@ -262,6 +262,10 @@ pub fn to_json(r: &SweepResult) -> Value {
         .collect();
     json!({
         "sweep": r.name,
+        // What `sweep --merge` checks shards against (the run list's hash).
+        "campaign": { "plans_sha256": r.plans_sha256, "runs": r.runs_total },
+        "shard": r.shard.map(|(i, n)| json!({ "index": i, "of": n })),
+        "merged_shards": r.merged_shards,
         "throughput": {
             "runs": r.throughput.runs,
             "threads": r.throughput.threads,
