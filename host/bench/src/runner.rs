@@ -656,7 +656,6 @@ pub async fn run_plan(
     cancel: &CancellationToken,
 ) -> Result<RunOutput, crate::record::RecordError> {
     use crate::record::{meta, Recorder};
-    use crate::replay::keys;
     let now_ns = crate::link::HostClock::default().now_ns();
     let rec = Recorder::create_unique(&settings.out_dir, &plan.run_name, now_ns)?;
     if let Some(view) = &settings.live {
@@ -708,31 +707,7 @@ pub async fn run_plan(
         }
     };
     let result = crate::eval::evaluate(plan, &data, &plan.limits);
-    let mut m = std::collections::BTreeMap::new();
-    m.insert(
-        keys::VERDICT.to_string(),
-        result.verdict.as_str().to_string(),
-    );
-    m.insert(
-        keys::BENCH_ERROR.to_string(),
-        data.bench_error.clone().unwrap_or_default(),
-    );
-    m.insert(
-        keys::COUNTERS.to_string(),
-        serde_json::to_string(&counters).unwrap_or_default(),
-    );
-    m.insert(
-        "measurements".to_string(),
-        result.measurements.len().to_string(),
-    );
-    m.insert(
-        "failed".to_string(),
-        result.failed_measurements().count().to_string(),
-    );
-    m.insert(
-        keys::RESULT.to_string(),
-        serde_json::to_string(&result).unwrap_or_default(),
-    );
+    let m = result_record(&result, &data, Some(&counters));
     rec.metadata(meta::RESULT, m);
     let (recording, record_error) = match rec.finish() {
         Ok(p) => (Some(p), None),
@@ -757,6 +732,43 @@ pub async fn run_plan(
             / 1e9,
         record_error,
     })
+}
+
+/// The recording's `result` metadata: what `replay` reads back and checks.
+/// `counters` are the link's (none in lock step, where there is no link).
+pub(crate) fn result_record(
+    result: &crate::eval::RunResult,
+    data: &RunData,
+    counters: Option<&LinkCounters>,
+) -> std::collections::BTreeMap<String, String> {
+    let mut m = std::collections::BTreeMap::new();
+    m.insert(
+        crate::replay::keys::VERDICT.to_string(),
+        result.verdict.as_str().to_string(),
+    );
+    m.insert(
+        crate::replay::keys::BENCH_ERROR.to_string(),
+        data.bench_error.clone().unwrap_or_default(),
+    );
+    if let Some(c) = counters {
+        m.insert(
+            crate::replay::keys::COUNTERS.to_string(),
+            serde_json::to_string(c).unwrap_or_default(),
+        );
+    }
+    m.insert(
+        "measurements".to_string(),
+        result.measurements.len().to_string(),
+    );
+    m.insert(
+        "failed".to_string(),
+        result.failed_measurements().count().to_string(),
+    );
+    m.insert(
+        crate::replay::keys::RESULT.to_string(),
+        serde_json::to_string(result).unwrap_or_default(),
+    );
+    m
 }
 
 #[cfg(test)]

@@ -13,8 +13,7 @@ use sledge_protocol::{HostMessage, MAX_FRAME_LEN};
 use crate::link::{decode_rx, Tap};
 use crate::plan::RunPlan;
 use crate::record::{meta, run_file_name, RecordError, Recorder};
-use crate::replay::keys;
-use crate::runner::{run_record, RunSettings};
+use crate::runner::{result_record, run_record, RunSettings};
 
 use super::{run_one, Outcome, SweepRun};
 
@@ -125,19 +124,6 @@ pub fn record_run(
     for o in &data.step_outcomes {
         tap.step(o);
     }
-    let mut m = std::collections::BTreeMap::new();
-    m.insert(
-        keys::VERDICT.to_string(),
-        result.verdict.as_str().to_string(),
-    );
-    m.insert(
-        keys::BENCH_ERROR.to_string(),
-        data.bench_error.clone().unwrap_or_default(),
-    );
-    m.insert(
-        keys::RESULT.to_string(),
-        serde_json::to_string(&result).unwrap_or_default(),
-    );
-    rec.metadata(meta::RESULT, m);
+    rec.metadata(meta::RESULT, result_record(&result, &data, None));
     rec.finish()
 }
