@@ -257,3 +257,30 @@ fn reader_with(
     );
     (out.status.success(), lines)
 }
+
+/// Waits (at most 10 s) until `path` exists: a socket, a PTY link.
+pub fn wait_for(path: &Path, what: &str) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !path.exists() {
+        assert!(Instant::now() < deadline, "{what} never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `sledge-bench daemon --port PORT --socket SOCKET --out OUT EXTRA…`,
+/// started and listening; its stderr as given, stdout discarded.
+pub fn daemon(port: &str, socket: &Path, out: &Path, extra: &[&str], stderr: Stdio) -> Child {
+    let child = Command::new(bin())
+        .args(["daemon", "--port", port])
+        .args(extra)
+        .arg("--socket")
+        .arg(socket)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(stderr)
+        .spawn()
+        .expect("spawning sledge-bench daemon");
+    wait_for(socket, "daemon socket");
+    child
+}

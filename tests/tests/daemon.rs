@@ -8,30 +8,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use sledge_bench::record::Recording;
-use sledge_e2e::{bin, recordings, runs, VirtualDevice};
-
-fn wait_for(path: &Path, what: &str) {
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while !path.exists() {
-        assert!(Instant::now() < deadline, "{what} never appeared");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// A daemon on `port` listening on `socket`.
-fn daemon(port: &str, socket: &Path, out: &Path) -> Child {
-    let child = Command::new(bin())
-        .args(["daemon", "--port", port, "--socket"])
-        .arg(socket)
-        .arg("--out")
-        .arg(out)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    wait_for(socket, "daemon socket");
-    child
-}
+use sledge_e2e::{bin, daemon, recordings, runs, wait_for, VirtualDevice};
 
 fn stop(mut d: Child, socket: &Path) {
     Command::new(bin())
@@ -216,7 +193,7 @@ fn ctrl_c_through_the_daemon_stops_the_run_and_status_stays_responsive() {
     let dir = tempfile::tempdir().unwrap();
     let socket = dir.path().join("d.sock");
     let out = dir.path().join("rec");
-    let d = daemon(&dev.port(), &socket, &out);
+    let d = daemon(&dev.port(), &socket, &out, &[], Stdio::piped());
     let client = Command::new(bin())
         .args(["run", "slow-travel", "--repeat", "3", "--json", "--out"])
         .arg(&out)

@@ -142,20 +142,7 @@ fn killed_case(fault: &'static str, via_daemon: bool) -> Row {
     let socket = dir.path().join("d.sock");
     let mut daemon = None;
     let victim = if via_daemon {
-        let d = Command::new(bin())
-            .args(["daemon", "--port", &dev.port(), "--socket"])
-            .arg(&socket)
-            .arg("--out")
-            .arg(&out)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while !socket.exists() {
-            assert!(Instant::now() < deadline);
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        let d = sledge_e2e::daemon(&dev.port(), &socket, &out, &[], Stdio::null());
         daemon = Some(d);
         let client = Command::new(bin())
             .args(["run", "slow-travel", "--json"])

@@ -223,27 +223,13 @@ fn the_daemon_records_continuously_and_runs_requests() {
     let dir = tempfile::tempdir().unwrap();
     let socket = dir.path().join("daemon.sock");
     let out = dir.path().join("rec");
-    let mut daemon = Command::new(bin())
-        .args([
-            "daemon",
-            "--port",
-            &dev.port(),
-            "--rotate-s",
-            "1",
-            "--socket",
-        ])
-        .arg(&socket)
-        .arg("--out")
-        .arg(&out)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while !socket.exists() {
-        assert!(Instant::now() < deadline, "daemon socket never appeared");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let mut daemon = sledge_e2e::daemon(
+        &dev.port(),
+        &socket,
+        &out,
+        &["--rotate-s", "1"],
+        Stdio::null(),
+    );
     // Idle time is recorded, in files rotated every second.
     std::thread::sleep(Duration::from_millis(2_500));
     let run = Command::new(bin())
