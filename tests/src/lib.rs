@@ -284,3 +284,21 @@ pub fn daemon(port: &str, socket: &Path, out: &Path, extra: &[&str], stderr: Std
     wait_for(socket, "daemon socket");
     child
 }
+
+/// A full disk for `cmd`: its files cannot grow past `bytes` (writes fail
+/// with EFBIG, SIGXFSZ ignored), like ENOSPC without filling a real disk.
+pub fn full_disk_at(cmd: &mut Command, bytes: u64) -> &mut Command {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: between fork and exec only async-signal-safe calls.
+    unsafe {
+        cmd.pre_exec(move || {
+            nix::sys::signal::signal(
+                nix::sys::signal::Signal::SIGXFSZ,
+                nix::sys::signal::SigHandler::SigIgn,
+            )
+            .map_err(std::io::Error::from)?;
+            nix::sys::resource::setrlimit(nix::sys::resource::Resource::RLIMIT_FSIZE, bytes, bytes)
+                .map_err(std::io::Error::from)
+        })
+    }
+}

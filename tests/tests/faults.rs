@@ -6,7 +6,6 @@
 //! Prints the fault → outcome table that the README's reliability section
 //! shows (`cargo test -p sledge-e2e --test faults -- --nocapture`).
 
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -294,22 +293,7 @@ fn fault_campaign() {
         // the plant's truth): the cut falls mid-run, after a few of the
         // writer's once-a-second chunks are on disk.
         const LIMIT: u64 = 192 * 1024;
-        // SAFETY: between fork and exec only async-signal-safe calls.
-        unsafe {
-            c.pre_exec(|| {
-                nix::sys::signal::signal(
-                    nix::sys::signal::Signal::SIGXFSZ,
-                    nix::sys::signal::SigHandler::SigIgn,
-                )
-                .map_err(std::io::Error::from)?;
-                nix::sys::resource::setrlimit(
-                    nix::sys::resource::Resource::RLIMIT_FSIZE,
-                    LIMIT,
-                    LIMIT,
-                )
-                .map_err(std::io::Error::from)
-            });
-        }
+        sledge_e2e::full_disk_at(&mut c, LIMIT);
         let o = wait(c.spawn().unwrap(), Duration::from_secs(60));
         let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         let r = runs(&report);

@@ -323,7 +323,6 @@ fn shards_merge_into_exactly_the_whole_sweep() {
 
 #[test]
 fn a_sweep_that_cannot_write_leaves_the_folder_as_it_was() {
-    use std::os::unix::process::CommandExt;
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let first = small_sweep(dir.path(), 21);
@@ -349,22 +348,7 @@ fn a_sweep_that_cannot_write_leaves_the_folder_as_it_was() {
     let second = small_sweep(dir.path(), 22);
     let mut c = std::process::Command::new(bin());
     c.args(["sweep", &second, "--out", out.to_str().unwrap()]);
-    // SAFETY: between fork and exec only async-signal-safe calls.
-    unsafe {
-        c.pre_exec(|| {
-            nix::sys::signal::signal(
-                nix::sys::signal::Signal::SIGXFSZ,
-                nix::sys::signal::SigHandler::SigIgn,
-            )
-            .map_err(std::io::Error::from)?;
-            nix::sys::resource::setrlimit(
-                nix::sys::resource::Resource::RLIMIT_FSIZE,
-                16 * 1024,
-                16 * 1024,
-            )
-            .map_err(std::io::Error::from)
-        });
-    }
+    sledge_e2e::full_disk_at(&mut c, 16 * 1024);
     let o = c.output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stderr}");
