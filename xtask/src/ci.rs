@@ -13,6 +13,8 @@ pub const DEBIAN_PACKAGES: &[&str] = &[
     "rustc-web",
     "cargo-web",
     "rust-web-src",
+    // clippy for the firmware crate, which only Debian's toolchain builds.
+    "rust-web-clippy",
     "lld-16",
     "llvm-22",
     "mspdebug",
@@ -190,8 +192,8 @@ pub fn protocol_msp430() -> Result<()> {
 
 fn fmt() -> Result<()> {
     run_cmd(cargo().args(["fmt", "--all", "--check"]))?;
-    // The fuzz crates are their own workspaces.
-    for krate in ["protocol/fuzz", "host/bench/fuzz"] {
+    // The fuzz crates and the firmware crate are their own workspaces.
+    for krate in ["protocol/fuzz", "host/bench/fuzz", "firmware/mcu"] {
         run_cmd(
             cargo()
                 .args(["fmt", "--check", "--manifest-path"])
@@ -209,7 +211,8 @@ fn clippy() -> Result<()> {
         "--",
         "-D",
         "warnings",
-    ]))
+    ]))?;
+    crate::firmware::clippy()
 }
 
 fn test() -> Result<()> {

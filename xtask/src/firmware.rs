@@ -27,11 +27,16 @@ commands:
                     when one is exceeded: tick <= 2,560 cycles, RAM <= 1,536 B)
   ci                build + budgets + helpers + pil + cycles + emulated
                     budgets (fails on any miss)
+  clippy            lint the firmware crate (all images) with Debian's clippy
+                    for msp430, warnings are errors (CI's clippy step runs it)
   flash [DRIVER]    program the board with mspdebug (default driver: uif)
 ";
 
 const DEBIAN_CARGO: &str = "/usr/bin/cargo";
 const DEBIAN_RUSTC: &str = "/usr/bin/rustc";
+/// Called directly: `cargo clippy` would find rustup's `cargo-clippy` in
+/// `~/.cargo/bin` first.
+const DEBIAN_CARGO_CLIPPY: &str = "/usr/bin/cargo-clippy";
 /// Tools the build and the simulator tests call, by the path or name used.
 const TOOLS: &[&str] = &[
     DEBIAN_CARGO,
@@ -43,6 +48,8 @@ const TOOLS: &[&str] = &[
     "/usr/bin/llvm-nm-22",
     "/usr/bin/llvm-objdump-22",
     "/usr/bin/mspdebug",
+    DEBIAN_CARGO_CLIPPY,
+    "/usr/bin/clippy-driver",
 ];
 
 /// F149 main flash 0x1100..0xFFDF (the vectors 0xFFE0..0xFFFF are separate).
@@ -81,6 +88,7 @@ pub fn run(args: &[String]) -> Result<()> {
             fw_sim(&["ci"], &dir)?;
             emulated_budgets(&dir)
         }
+        "clippy" => clippy(),
         "flash" => {
             let driver = args.get(1).map(String::as_str).unwrap_or("uif");
             let dir = build()?;
@@ -118,7 +126,7 @@ fn ensure_tools() -> Result<()> {
     );
     crate::ci::setup().context(
         "install the MSP430 toolchain: apt-get update && apt-get install -y \
-         rustc-web cargo-web rust-web-src lld-16 llvm-22 mspdebug",
+         rustc-web cargo-web rust-web-src rust-web-clippy lld-16 llvm-22 mspdebug",
     )?;
     for t in TOOLS {
         if !Path::new(t).exists() {
@@ -152,6 +160,34 @@ fn output(cmd: &mut Command) -> Result<String> {
         );
     }
     Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// `cargo clippy --all-targets -D warnings` on the firmware crate with
+/// Debian's toolchain (a check build: no codegen, in the images' target
+/// dir). PATH is narrowed to the system's so that `cargo-clippy` runs
+/// Debian's cargo, not the rustup shim.
+pub fn clippy() -> Result<()> {
+    ensure_tools()?;
+    let mcu = mcu_dir();
+    println!("firmware: clippy (Debian toolchain, msp430-none-elf)");
+    run_cmd(
+        Command::new(DEBIAN_CARGO_CLIPPY)
+            .current_dir(&mcu)
+            .args(["clippy", "--all-targets", "--target-dir"])
+            .arg(mcu.join("target"))
+            .args(["--", "-D", "warnings"])
+            .env("RUSTC_BOOTSTRAP", "1")
+            .env("RUSTC", DEBIAN_RUSTC)
+            .env("CARGO", DEBIAN_CARGO)
+            .env("PATH", "/usr/bin:/bin")
+            .env_remove("RUSTUP_TOOLCHAIN")
+            .env_remove("RUSTC_WRAPPER")
+            .env_remove("RUSTC_WORKSPACE_WRAPPER")
+            .env_remove("RUSTFLAGS")
+            .env_remove("CARGO_ENCODED_RUSTFLAGS")
+            .env_remove("CARGO_TARGET_DIR")
+            .env_remove("CARGO_BUILD_TARGET"),
+    )
 }
 
 /// Builds every image with Debian's toolchain in `firmware/mcu/target`,

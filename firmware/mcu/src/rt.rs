@@ -125,7 +125,10 @@ fn panic(_info: &core::panic::PanicInfo) -> ! {
 pub fn reset() -> ! {
     // Any value without WDTPW in the high byte.
     reg::WDTCTL.write(0x0000);
-    loop {}
+    // Not reached: the PUC comes with the write.
+    loop {
+        core::hint::spin_loop();
+    }
 }
 
 /// Disable interrupts, returning the previous status register.
