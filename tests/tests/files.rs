@@ -2,7 +2,6 @@
 //! one folder, a full disk, a reader that goes away, FIFOs and devices
 //! instead of recordings, damaged recordings, temp files left behind.
 
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -96,7 +95,9 @@ fn a_full_disk_stops_at_once_and_keeps_the_judged_runs() {
         .arg(&campaign)
         .args(["--speed", "4", "--json", "--out"])
         .arg(&out);
-    let o = limit_file_size(cmd, 420 * 1024).output().unwrap();
+    let o = sledge_e2e::full_disk_at(&mut cmd, 420 * 1024)
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stdout}\n{stderr}");
@@ -125,24 +126,6 @@ fn a_full_disk_stops_at_once_and_keeps_the_judged_runs() {
     assert!(first.with_extension("svg").exists());
 }
 
-/// `cmd` with a file size limit (`EFBIG` past it, as a full disk gives
-/// `ENOSPC`) and SIGXFSZ ignored.
-fn limit_file_size(mut cmd: Command, limit: u64) -> Command {
-    // SAFETY: between fork and exec only async-signal-safe calls.
-    unsafe {
-        cmd.pre_exec(move || {
-            nix::sys::signal::signal(
-                nix::sys::signal::Signal::SIGXFSZ,
-                nix::sys::signal::SigHandler::SigIgn,
-            )
-            .map_err(std::io::Error::from)?;
-            nix::sys::resource::setrlimit(nix::sys::resource::Resource::RLIMIT_FSIZE, limit, limit)
-                .map_err(std::io::Error::from)
-        });
-    }
-    cmd
-}
-
 /// The disk fills mid-run: the run stops at once (motor off) as an error.
 #[test]
 fn a_write_error_mid_run_stops_the_run_at_once() {
@@ -153,7 +136,9 @@ fn a_write_error_mid_run_stops_the_run_at_once() {
     cmd.args(["run", "slow-travel", "--speed", "2", "--json", "--out"])
         .arg(&out);
     let started = Instant::now();
-    let o = limit_file_size(cmd, 16 * 1024).output().unwrap();
+    let o = sledge_e2e::full_disk_at(&mut cmd, 16 * 1024)
+        .output()
+        .unwrap();
     let took = started.elapsed();
     let stdout = String::from_utf8_lossy(&o.stdout);
     let stderr = String::from_utf8_lossy(&o.stderr);
