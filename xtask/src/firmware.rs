@@ -2,8 +2,8 @@
 //! RAM use against the chip's budget), the simulator tests (`__mspabi_*`
 //! helpers, processor-in-the-loop against the host build of `sledge-core`)
 //! and the cycle budgets. The simulator side lives in the host crate
-//! `firmware/mcu/pil` (`fw-sim`), which needs `sledge-core` and so cannot be
-//! part of xtask (anyhow + std only).
+//! `host/fw-sim` (`fw-sim`), which needs `sledge-core` and the emulator and
+//! so cannot be part of xtask (anyhow + std only).
 
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
@@ -304,22 +304,18 @@ fn check_budgets(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Runs the simulator harness (host crate `firmware/mcu/pil`) with the
-/// rustup toolchain that runs xtask, in its own target dir.
+/// Runs the image tests' host side (`host/fw-sim`, on the root workspace)
+/// with the cargo that runs xtask. Dev profile, like the tests: the
+/// emulator and the plant are optimised in it (root Cargo.toml), and the
+/// build is shared with the test step.
 fn fw_sim(args: &[&str], elf_dir: &Path) -> Result<()> {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let mcu = mcu_dir();
     run_cmd(
         Command::new(cargo)
             .current_dir(workspace_root())
-            .args(["run", "--quiet", "--release", "--manifest-path"])
-            .arg(mcu.join("pil").join("Cargo.toml"))
-            .arg("--target-dir")
-            .arg(mcu.join("target").join("host"))
-            .arg("--")
+            .args(["run", "--quiet", "-p", "sledge-fw-sim", "--"])
             .args(args)
-            .arg(elf_dir)
-            .env_remove("CARGO_TARGET_DIR"),
+            .arg(elf_dir),
     )
 }
 

@@ -9,7 +9,6 @@ pub mod board;
 pub mod harness;
 pub mod hwmult;
 pub mod mspabi;
-pub mod pil_layout;
 pub mod reg;
 pub mod rt;
 

@@ -10,8 +10,8 @@ use sledge_core::controller::Controller;
 use sledge_core::{presets, Device, SensorInputs};
 use sledge_firmware::board::{MainContext, TickShared};
 use sledge_firmware::harness::{harness_mark, harness_ready, stack_depth_bytes};
-use sledge_firmware::pil_layout::*;
 use sledge_firmware::reg;
+use sledge_pil_layout::*;
 use sledge_protocol::MAX_FRAME_LEN;
 
 #[no_mangle]

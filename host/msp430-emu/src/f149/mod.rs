@@ -796,6 +796,22 @@ impl Mcu {
         self.cpu.run_until(&mut self.chip, limit)
     }
 
+    /// Runs until the CPU is about to execute the instruction at `pc` (a
+    /// breakpoint, after at least one step) or MCLK cycle `limit`; true
+    /// when it stopped at `pc`.
+    #[inline(never)]
+    pub fn run_to_pc(&mut self, pc: u16, limit: u64) -> Result<bool, crate::EmuError> {
+        loop {
+            self.cpu.step_bounded(&mut self.chip, limit)?;
+            if self.cpu.pc() == pc {
+                return Ok(true);
+            }
+            if self.cpu.cycles >= limit {
+                return Ok(false);
+            }
+        }
+    }
+
     /// Runs until the chip's time `t_ps`.
     pub fn run_to_ps(&mut self, t_ps: u64) -> Result<(), crate::EmuError> {
         let limit = self.chip.cycle_at(t_ps);

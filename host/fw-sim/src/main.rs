@@ -3,14 +3,12 @@
 
 mod cycles;
 mod helpers;
-#[path = "../../src/pil_layout.rs"]
-#[allow(dead_code)]
-mod layout;
 mod pil;
 mod sim;
 mod stack;
 
 use anyhow::{bail, Result};
+use sledge_pil_layout as layout;
 use std::path::PathBuf;
 
 fn main() -> std::process::ExitCode {
@@ -26,7 +24,7 @@ fn main() -> std::process::ExitCode {
 fn dispatch() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (Some(cmd), Some(dir)) = (args.first(), args.get(1)) else {
-        bail!("usage: fw-sim helpers|pil|cycles|ci ELF_DIR");
+        bail!("usage: fw-sim helpers|pil|pil-emu|cycles|ci ELF_DIR");
     };
     let dir = PathBuf::from(dir);
     match cmd.as_str() {
@@ -37,7 +35,12 @@ fn dispatch() -> Result<()> {
             println!("stack: worst case {worst} B: {detail}");
             Ok(())
         }
-        "pil" => pil::compare(&dir).map(|_| ()),
+        // On the emulator (the test), then on mspdebug (the cross-check).
+        "pil" => {
+            let (periods, _) = pil::compare(&dir, pil::Sim::Emulator)?;
+            pil::compare_with(&dir, pil::Sim::Mspdebug, periods).map(|_| ())
+        }
+        "pil-emu" => pil::compare(&dir, pil::Sim::Emulator).map(|_| ()),
         // helpers and the PIL comparison run inside `cycles`.
         "ci" => cycles::run(&dir),
         other => bail!("unknown command `{other}`"),

@@ -23,6 +23,24 @@ use sledge_protocol::{
 use crate::layout::*;
 use crate::sim::{ReadId, Script, Symbols};
 
+/// Which simulated MSP430 runs the `pil` image.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sim {
+    /// `msp430-emu`'s F149 (SLAU049 cycle counts): the test.
+    Emulator,
+    /// mspdebug 0.22's simulator: the cross-check.
+    Mspdebug,
+}
+
+impl Sim {
+    pub fn name(self) -> &'static str {
+        match self {
+            Sim::Emulator => "msp430-emu",
+            Sim::Mspdebug => "mspdebug",
+        }
+    }
+}
+
 /// One control period of the reference run.
 pub struct Period {
     /// Bytes fed to `receive` before the tick.
@@ -214,7 +232,112 @@ pub struct McuRun {
     pub step_cycles: Vec<(u16, u16)>,
 }
 
-pub fn run_on_mcu(elf: &Path, periods: &[Period]) -> Result<McuRun> {
+/// MCLK cycles the emulator may spend between two mailbox stops (the boot,
+/// with the controller timing, is the longest: well under 1 s of 8 MHz).
+const EMU_STOP_LIMIT: u64 = 8_000_000;
+
+/// The `pil` image on `msp430-emu`: the same mailbox protocol as on
+/// mspdebug (poke, run to `harness_ready`, read), through the emulator's
+/// bus.
+pub fn run_on_emulator(elf: &Path, periods: &[Period]) -> Result<McuRun> {
+    use msp430_emu::f149::Mcu;
+    use msp430_emu::{Bus, Image};
+    let image = Image::load(elf)?;
+    let a = |n: &str| -> Result<u16> {
+        image
+            .symbol(n)
+            .ok_or_else(|| anyhow::anyhow!("{}: no symbol {n}", elf.display()))
+    };
+    let mut mcu = Mcu::new(&image)?;
+    let ready = a("harness_ready")?;
+    let write = |mcu: &mut Mcu, addr: u16, bytes: &[u8]| -> Result<()> {
+        let now = mcu.cpu.cycles;
+        for (i, &b) in bytes.iter().enumerate() {
+            mcu.chip.write8(addr + i as u16, b, now)?;
+        }
+        Ok(())
+    };
+    let read = |mcu: &Mcu, addr: u16, len: usize| -> Vec<u8> {
+        (0..len).map(|i| mcu.chip.peek(addr + i as u16)).collect()
+    };
+    let words = |b: Vec<u8>| -> Vec<u16> {
+        b.chunks_exact(2)
+            .map(|w| u16::from_le_bytes([w[0], w[1]]))
+            .collect()
+    };
+    let run_to_ready = |mcu: &mut Mcu| -> Result<()> {
+        let limit = mcu.cpu.cycles + EMU_STOP_LIMIT;
+        if !mcu.run_to_pc(ready, limit)? {
+            bail!(
+                "the pil image did not reach harness_ready within {EMU_STOP_LIMIT} cycles (pc 0x{:04x})",
+                mcu.cpu.pc()
+            );
+        }
+        Ok(())
+    };
+    // .noinit survives the reset: arm measure mode before the first run.
+    write(&mut mcu, a("PIL_MEASURE")?, &1u16.to_le_bytes())?;
+    run_to_ready(&mut mcu)?;
+    let mut run = McuRun {
+        outputs: Vec::new(),
+        tx: Vec::new(),
+        cycles: Vec::new(),
+        tx_overflows: 0,
+        batches: 0,
+        stack_bytes: 0,
+        step_cycles: words(read(&mcu, a("PIL_STEP_CYCLES")?, STEP_KINDS * 4))
+            .chunks_exact(2)
+            .map(|w| (w[0], w[1]))
+            .collect(),
+    };
+    let (count, input_at, rx_at) = (a("PIL_COUNT")?, a("PIL_IN")?, a("PIL_RX")?);
+    let (out_at, tx_len_at, tx_at, cycles_at) = (
+        a("PIL_OUT")?,
+        a("PIL_TX_LEN")?,
+        a("PIL_TX")?,
+        a("PIL_CYCLES")?,
+    );
+    for batch in periods.chunks(BATCH) {
+        let mut input = Vec::new();
+        let mut rx = Vec::new();
+        for p in batch {
+            input.extend_from_slice(&record(p));
+            rx.extend_from_slice(&p.rx);
+        }
+        if rx.len() > RX_CAP {
+            bail!(
+                "a batch carries {} RX bytes, the mailbox holds {RX_CAP}",
+                rx.len()
+            );
+        }
+        write(&mut mcu, count, &(batch.len() as u16).to_le_bytes())?;
+        write(&mut mcu, input_at, &words_to_bytes(&input))?;
+        write(&mut mcu, rx_at, &rx)?;
+        run_to_ready(&mut mcu)?;
+        for w in words(read(&mcu, out_at, batch.len() * OUT_WORDS * 2)).chunks_exact(OUT_WORDS) {
+            run.outputs.push(ActuatorOutputs {
+                pwm_counts: w[0] as i16,
+                brake: w[1] & 1 != 0,
+                clamps_engaged: w[1] & 2 != 0,
+            });
+        }
+        let len = (words(read(&mcu, tx_len_at, 2))[0] as usize).min(TX_CAP);
+        run.tx.push(read(&mcu, tx_at, len));
+        for w in
+            words(read(&mcu, cycles_at, batch.len() * CYCLE_WORDS * 2)).chunks_exact(CYCLE_WORDS)
+        {
+            run.cycles.push([w[0], w[1], w[2], w[3]]);
+        }
+    }
+    let status = words(read(&mcu, a("PIL_STATUS")?, STATUS_WORDS * 2));
+    run.tx_overflows = status[0];
+    run.batches = status[1];
+    run.stack_bytes = status[2];
+    Ok(run)
+}
+
+/// The `pil` image on mspdebug's simulator.
+pub fn run_on_mspdebug(elf: &Path, periods: &[Period]) -> Result<McuRun> {
     let sym = Symbols::load(elf)?;
     let a = |n: &str| sym.addr(n);
     let mut script = Script::new(elf);
@@ -288,10 +411,23 @@ pub fn run_on_mcu(elf: &Path, periods: &[Period]) -> Result<McuRun> {
 
 pub const PERIODS: usize = 4_000;
 
-/// Runs the comparison; returns both runs for the cycle report.
-pub fn compare(elf_dir: &Path) -> Result<(Vec<Period>, McuRun)> {
+/// Runs the comparison on `sim`; returns both runs for the cycle report.
+pub fn compare(elf_dir: &Path, sim: Sim) -> Result<(Vec<Period>, McuRun)> {
     let periods = reference_run(PERIODS)?;
-    let mcu = run_on_mcu(&elf_dir.join("pil"), &periods)?;
+    compare_with(elf_dir, sim, periods)
+}
+
+/// [`compare`] with the reference run already made.
+pub fn compare_with(
+    elf_dir: &Path,
+    sim: Sim,
+    periods: Vec<Period>,
+) -> Result<(Vec<Period>, McuRun)> {
+    let elf = elf_dir.join("pil");
+    let mcu = match sim {
+        Sim::Emulator => run_on_emulator(&elf, &periods)?,
+        Sim::Mspdebug => run_on_mspdebug(&elf, &periods)?,
+    };
     let mut mismatches = Vec::new();
     if mcu.outputs.len() != periods.len() {
         bail!(
@@ -358,7 +494,8 @@ pub fn compare(elf_dir: &Path) -> Result<(Vec<Period>, McuRun)> {
     states.sort();
     states.dedup();
     println!(
-        "pil: {} periods ({} driving; controllers {}; states {}), {} RX bytes, {} frames / {} wire bytes",
+        "pil ({}): {} periods ({} driving; controllers {}; states {}), {} RX bytes, {} frames / {} wire bytes",
+        sim.name(),
         periods.len(),
         moving,
         kinds.join(", "),
@@ -369,7 +506,8 @@ pub fn compare(elf_dir: &Path) -> Result<(Vec<Period>, McuRun)> {
     );
     let compared = periods.len() + mcu.tx.len();
     println!(
-        "pil: MSP430 vs host, outputs per period and wire bytes per batch: {} passed, {} failed",
+        "pil ({}): MSP430 vs host, outputs per period and wire bytes per batch: {} passed, {} failed",
+        sim.name(),
         compared - mismatches.len().min(compared),
         mismatches.len()
     );
@@ -382,7 +520,10 @@ pub fn compare(elf_dir: &Path) -> Result<(Vec<Period>, McuRun)> {
         {
             println!("  {m}");
         }
-        bail!("the MSP430 build of sledge-core differs from the host build");
+        bail!(
+            "the MSP430 build of sledge-core differs from the host build (on {})",
+            sim.name()
+        );
     }
     if moving < periods.len() / 4 || kinds.len() < 4 {
         bail!("the reference run exercised too little: {moving} driving periods, controllers {kinds:?}");

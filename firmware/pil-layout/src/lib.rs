@@ -1,6 +1,8 @@
-//! Mailbox layout of the `pil` image, shared word for word with the host
-//! harness (`firmware/mcu/pil`, which includes this file by path). All
-//! fields are `u16` arrays: no padding, little-endian on both sides.
+//! Mailbox layout of the MSP430 `pil` image (`firmware/mcu/src/bin/pil.rs`),
+//! shared word for word with its host harness (`host/fw-sim`): both depend
+//! on this crate. All fields are `u16` arrays: no padding, little-endian on
+//! both sides.
+#![no_std]
 
 /// Control periods per batch. RAM is the limit: the device is ~0.8 KB and
 /// the deepest stack (building a controller) ~0.9 KB of the 2 KB.

@@ -202,7 +202,10 @@ fn profile_tick(elf_dir: &Path, periods: &[Period], k: usize) -> Result<Vec<(Str
 
 pub fn run(elf_dir: &Path) -> Result<()> {
     let helper_costs = helpers::run(elf_dir)?;
-    let (periods, mcu) = pil::compare(elf_dir)?;
+    // The PIL test on the emulator, then mspdebug as the cross-check (its
+    // cycle figures are the ones reported below).
+    let (periods, _) = pil::compare(elf_dir, pil::Sim::Emulator)?;
+    let (periods, mcu) = pil::compare_with(elf_dir, pil::Sim::Mspdebug, periods)?;
     println!();
     println!(
         "cycles on the simulated MSP430F149 (8 MHz: one 4 ms period = {PERIOD_CYCLES} cycles)"
