@@ -257,3 +257,48 @@ fn reader_with(
     );
     (out.status.success(), lines)
 }
+
+/// Waits (at most 10 s) until `path` exists: a socket, a PTY link.
+pub fn wait_for(path: &Path, what: &str) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !path.exists() {
+        assert!(Instant::now() < deadline, "{what} never appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `sledge-bench daemon --port PORT --socket SOCKET --out OUT EXTRA…`,
+/// started and listening; its stderr as given, stdout discarded.
+pub fn daemon(port: &str, socket: &Path, out: &Path, extra: &[&str], stderr: Stdio) -> Child {
+    let child = Command::new(bin())
+        .args(["daemon", "--port", port])
+        .args(extra)
+        .arg("--socket")
+        .arg(socket)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(stderr)
+        .spawn()
+        .expect("spawning sledge-bench daemon");
+    wait_for(socket, "daemon socket");
+    child
+}
+
+/// A full disk for `cmd`: its files cannot grow past `bytes` (writes fail
+/// with EFBIG, SIGXFSZ ignored), like ENOSPC without filling a real disk.
+pub fn full_disk_at(cmd: &mut Command, bytes: u64) -> &mut Command {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: between fork and exec only async-signal-safe calls.
+    unsafe {
+        cmd.pre_exec(move || {
+            nix::sys::signal::signal(
+                nix::sys::signal::Signal::SIGXFSZ,
+                nix::sys::signal::SigHandler::SigIgn,
+            )
+            .map_err(std::io::Error::from)?;
+            nix::sys::resource::setrlimit(nix::sys::resource::Resource::RLIMIT_FSIZE, bytes, bytes)
+                .map_err(std::io::Error::from)
+        })
+    }
+}
