@@ -171,7 +171,9 @@ pub fn plans(added_mass_g: u16, virtual_mass: bool) -> Vec<(RunPlan, Vec<Tagged>
 
 /// The complete bursts of a run (both chunks of each), in SI units.
 pub fn bursts(run: &str, data: &RunData) -> Vec<BurstRise> {
-    let mut by_tick: Vec<(u32, f64, Vec<(u8, f64, f64)>)> = Vec::new();
+    /// (step tick, voltage V, samples (index, t s, i A)).
+    type Gathered = (u32, f64, Vec<(u8, f64, f64)>);
+    let mut by_tick: Vec<Gathered> = Vec::new();
     for b in &data.bursts {
         let at = match by_tick.iter().position(|e| e.0 == b.tick) {
             Some(i) => i,
@@ -305,10 +307,12 @@ mod tests {
 
     #[test]
     fn bursts_are_whole_or_not_used() {
-        let mut data = RunData::default();
         // Chunks out of order and a duplicate; a burst missing its second
         // chunk (a frame lost on the line).
-        data.bursts = vec![chunk(10, 8), chunk(10, 0), chunk(10, 8), chunk(20, 0)];
+        let data = RunData {
+            bursts: vec![chunk(10, 8), chunk(10, 0), chunk(10, 8), chunk(20, 0)],
+            ..RunData::default()
+        };
         let b = bursts("r", &data);
         assert_eq!(b.len(), 1);
         assert_eq!(b[0].voltage_v, -14.0);
