@@ -101,6 +101,8 @@ pub trait Message: Sized {
     fn is_known_kind(kind: u8) -> bool;
     /// Postcard of the inner struct into `out`; returns its length.
     fn serialize_payload(&self, out: &mut [u8]) -> Result<usize, FrameError>;
+    /// Length of [`Message::serialize_payload`]'s output, without writing it.
+    fn payload_len(&self) -> usize;
     /// Inverse of [`Message::serialize_payload`] for the message `header`
     /// announces; trailing bytes are an error. `header.seq` only goes into
     /// the [`FrameError::Deserialize`]/[`FrameError::UnknownKind`] errors.
@@ -118,6 +120,11 @@ pub(crate) fn ser<T: Serialize>(value: &T, out: &mut [u8]) -> Result<usize, Fram
     postcard::to_slice(value, out)
         .map(|used| used.len())
         .map_err(|_| FrameError::BufferTooSmall)
+}
+
+pub(crate) fn ser_len<T: Serialize>(value: &T) -> usize {
+    // The size flavour cannot fail: it only counts.
+    postcard::experimental::serialized_size(value).unwrap_or(0)
 }
 
 pub(crate) fn de<T: DeserializeOwned>(header: &Header, payload: &[u8]) -> Result<T, FrameError> {
@@ -149,6 +156,21 @@ pub fn encode<M: Message>(seq: u16, msg: &M, out: &mut [u8]) -> Result<usize, Fr
         seq,
     };
     encode_raw(&header, payload.get(..len).unwrap_or(&[]), out)
+}
+
+/// Wire length of [`encode`]'s frame for `msg`, trailing `0x00` included,
+/// without encoding it: an in-process receiver that takes the message as a
+/// value (the sweeps' lock step) still needs the bytes it occupies on the
+/// line. COBS adds exactly one byte to anything shorter than 254 bytes
+/// (every zero becomes a code byte, plus the leading one); longer frames,
+/// whose overhead depends on where the zeros are, are encoded.
+pub fn encoded_len<M: Message>(seq: u16, msg: &M) -> usize {
+    let raw_len = HEADER_LEN + msg.payload_len() + CRC_LEN;
+    if raw_len < 254 {
+        return raw_len + 2;
+    }
+    let mut out = [0u8; MAX_FRAME_LEN];
+    encode(seq, msg, &mut out).unwrap_or(0)
 }
 
 /// Frames arbitrary header and payload bytes; for tests, fuzzing and tools

@@ -27,9 +27,9 @@ mod table;
 
 pub use accumulator::{Accumulator, AccumulatorStats, Feed};
 pub use frame::{
-    decode, decode_in_place, encode, encode_raw, kind, Frame, FrameError, Header, Message, CRC,
-    CRC_LEN, HEADER_LEN, MAX_FRAME_LEN, MAX_HOST_FRAME_LEN, MAX_HOST_PAYLOAD_LEN, MAX_PAYLOAD_LEN,
-    MAX_RAW_LEN, MIN_RAW_LEN,
+    decode, decode_in_place, encode, encode_raw, encoded_len, kind, Frame, FrameError, Header,
+    Message, CRC, CRC_LEN, HEADER_LEN, MAX_FRAME_LEN, MAX_HOST_FRAME_LEN, MAX_HOST_PAYLOAD_LEN,
+    MAX_PAYLOAD_LEN, MAX_RAW_LEN, MIN_RAW_LEN,
 };
 pub use message::*;
 pub use schema::{Incompatible, SCHEMA_DESCRIPTION, SCHEMA_FINGERPRINT};

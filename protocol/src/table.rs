@@ -40,6 +40,12 @@ macro_rules! direction {
                 }
             }
 
+            fn payload_len(&self) -> usize {
+                match self {
+                    $($name::$variant(m) => $crate::frame::ser_len(m),)+
+                }
+            }
+
             fn deserialize_payload(
                 h: &$crate::frame::Header,
                 payload: &[u8],

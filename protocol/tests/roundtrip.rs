@@ -15,6 +15,7 @@ fn check_round_trip<M: Message + Copy + PartialEq + std::fmt::Debug>(seq: u16, m
         wire.len()
     );
     assert_eq!(wire.last(), Some(&0));
+    assert_eq!(encoded_len(seq, &msg), wire.len(), "encoded_len of {msg:?}");
     assert!(
         !wire[..wire.len() - 1].contains(&0),
         "COBS body holds no 0x00"

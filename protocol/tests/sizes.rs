@@ -50,6 +50,23 @@ fn largest_host_frame_fits_max_host_frame_len_exactly() {
     }
 }
 
+/// `encoded_len` (the in-process lock step's frame length) is the wire
+/// length for every sample, worst cases included.
+#[test]
+fn encoded_len_is_the_wire_length() {
+    for (name, m) in samples::device_worst()
+        .iter()
+        .chain(&samples::device_typical())
+    {
+        for seq in [0, 0x00ff, u16::MAX] {
+            assert_eq!(encoded_len(seq, m), wire(seq, m).len(), "{name}");
+        }
+    }
+    for (name, m) in samples::host_worst().iter().chain(&samples::host_typical()) {
+        assert_eq!(encoded_len(7, m), wire(7, m).len(), "{name}");
+    }
+}
+
 #[test]
 fn worst_case_samples_are_the_longest_encodings() {
     // A typical message never encodes longer than the worst case of its kind.

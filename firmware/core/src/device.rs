@@ -25,9 +25,9 @@
 
 use heapless::Deque;
 use sledge_protocol::{
-    encode, Accumulator, Ack, Command, ControllerConfig, ControllerKind, DeviceKind, DeviceMessage,
-    Event, EventKind, FaultKind, FirmwareVersion, Flags, FrameError, Hello, HostMessage, Mode,
-    ModeRequest, Nack, NackReason, SimCommand, SimFault, SledgeState, Telemetry,
+    encode, encoded_len, Accumulator, Ack, Command, ControllerConfig, ControllerKind, DeviceKind,
+    DeviceMessage, Event, EventKind, FaultKind, FirmwareVersion, Flags, FrameError, Hello,
+    HostMessage, Mode, ModeRequest, Nack, NackReason, SimCommand, SimFault, SledgeState, Telemetry,
     MAX_HOST_FRAME_LEN, PROTOCOL_VERSION, SCHEMA_FINGERPRINT,
 };
 
@@ -1028,27 +1028,30 @@ impl Device {
     /// partial frame a reboot left on the line, so the boot `Hello` arrives
     /// whole. Every receiver ignores the empty frame.
     pub fn poll_transmit(&mut self, out: &mut [u8]) -> Option<usize> {
-        self.poll_transmit_seen(out, |_| {})
+        self.poll_into(&mut Wire(out))
     }
 
-    /// [`Device::poll_transmit`], also handing the message it encoded to
-    /// `seen` (not called for the boot delimiter): an in-process host
-    /// (the sweeps' lock step) takes the frame as a value instead of
-    /// decoding the bytes it just encoded. The firmware calls
-    /// `poll_transmit`, whose empty `seen` compiles away.
+    /// [`Device::poll_transmit`] for an in-process host (the sweeps' lock
+    /// step): the same frame, sequence number and order, handed over as
+    /// the message and its wire length (`sledge_protocol::encoded_len`)
+    /// instead of bytes the host would only decode again. The boot
+    /// delimiter is `(1, None)`.
+    pub fn poll_transmit_value(&mut self) -> Option<(usize, Option<DeviceMessage>)> {
+        let mut sink = Measure(None);
+        let n = self.poll_into(&mut sink)?;
+        Some((n, sink.0))
+    }
+
+    /// The one queue-draining path behind both: what goes next, and its
+    /// sequence number, do not depend on the sink.
     #[inline(always)]
-    pub fn poll_transmit_seen(
-        &mut self,
-        out: &mut [u8],
-        seen: impl FnOnce(&DeviceMessage),
-    ) -> Option<usize> {
+    fn poll_into(&mut self, sink: &mut impl Sink) -> Option<usize> {
         self.flush_raised();
         let queued = self.hello_due || !self.tx.is_empty();
         if self.boot_delimiter && (queued || !self.telemetry_q.is_empty()) {
-            let first = out.first_mut()?;
-            *first = 0;
+            let n = sink.delimiter()?;
             self.boot_delimiter = false;
-            return Some(1);
+            return Some(n);
         }
         let was_due = self.hello_due;
         self.hello_due = false;
@@ -1062,10 +1065,9 @@ impl Device {
                 self.tx_seq = 0;
             }
             let msg = self.materialise(o);
-            match encode(self.tx_seq, &msg, out) {
+            match sink.frame(self.tx_seq, &msg) {
                 Ok(n) => {
                     self.tx_seq = self.tx_seq.wrapping_add(1);
-                    seen(&msg);
                     return Some(n);
                 }
                 Err(_) => {
@@ -1081,10 +1083,9 @@ impl Device {
         }
         if let Some(t) = self.telemetry_q.pop() {
             let msg = DeviceMessage::Telemetry(t.telemetry());
-            match encode(self.tx_seq, &msg, out) {
+            match sink.frame(self.tx_seq, &msg) {
                 Ok(n) => {
                     self.tx_seq = self.tx_seq.wrapping_add(1);
-                    seen(&msg);
                     return Some(n);
                 }
                 Err(_) => {
@@ -1511,3 +1512,41 @@ const _: () = assert!(PWM_PERIOD_COUNTS == 400, "duty_permille assumes 400 count
 
 #[cfg(test)]
 mod tests;
+
+/// Where [`Device::poll_into`] puts the next frame.
+trait Sink {
+    /// The boot delimiter (`0x00` alone); `None` if it does not fit.
+    fn delimiter(&mut self) -> Option<usize>;
+    /// One frame; its wire length.
+    fn frame(&mut self, seq: u16, msg: &DeviceMessage) -> Result<usize, FrameError>;
+}
+
+/// The bytes on the wire (the firmware, the PTY device).
+struct Wire<'a>(&'a mut [u8]);
+
+impl Sink for Wire<'_> {
+    #[inline(always)]
+    fn delimiter(&mut self) -> Option<usize> {
+        *self.0.first_mut()? = 0;
+        Some(1)
+    }
+
+    #[inline(always)]
+    fn frame(&mut self, seq: u16, msg: &DeviceMessage) -> Result<usize, FrameError> {
+        encode(seq, msg, self.0)
+    }
+}
+
+/// The message as a value and the length it would have on the wire.
+struct Measure(Option<DeviceMessage>);
+
+impl Sink for Measure {
+    fn delimiter(&mut self) -> Option<usize> {
+        Some(1)
+    }
+
+    fn frame(&mut self, seq: u16, msg: &DeviceMessage) -> Result<usize, FrameError> {
+        self.0 = Some(*msg);
+        Ok(encoded_len(seq, msg))
+    }
+}

@@ -77,29 +77,16 @@ pub fn mul_shr(a: i16, b: i16, shift: u32) -> i32 {
 /// the generic 32/32 `__mspabi_divul` (~540-770 cycles). Kept in one place
 /// (and out of line: two call sites); the MCU build uses the assembly
 /// version below (same results: the PIL test compares them bit for bit).
+/// On the host the quotient is the native divide's, saturated: exactly
+/// what the loop computes (`divide_matches_exact_division`), at a fraction
+/// of its cost in the sweeps.
 #[cfg(not(target_arch = "msp430"))]
-#[inline(never)]
+#[inline]
 pub fn div_u32_u16(num: u32, den: u16) -> u32 {
-    if den == 0 || (num >> 16) >= den as u32 {
+    if den == 0 {
         return u16::MAX as u32;
     }
-    // All 16-bit: the remainder of each step is 17 bits at most, its top
-    // bit is the carry out of the shift. Sign tests stand in for `>> 15`,
-    // which LLVM expands into a chain of single-bit shifts on the MSP430.
-    let mut rem = (num >> 16) as u16;
-    let mut lo = num as u16;
-    let mut q: u16 = 0;
-    for _ in 0..16 {
-        let carry = (rem as i16) < 0;
-        rem = (rem << 1) | ((lo as i16) < 0) as u16;
-        lo <<= 1;
-        q <<= 1;
-        if carry || rem >= den {
-            rem = rem.wrapping_sub(den);
-            q |= 1;
-        }
-    }
-    q as u32
+    (num / den as u32).min(u16::MAX as u32)
 }
 
 /// [`div_u32_u16`] on the MSP430: the same restoring shift-subtract loop

@@ -563,10 +563,7 @@ impl Simulation {
 
     /// The device's next frame as its length and what it is (values mode).
     fn poll_value(&mut self) -> Option<(usize, OnLine)> {
-        let mut msg = None;
-        let n = self
-            .device
-            .poll_transmit_seen(&mut self.frame_buf, |m| msg = Some(*m))?;
+        let (n, msg) = self.device.poll_transmit_value()?;
         Some((n, OnLine::Frame(msg)))
     }
 

@@ -1438,3 +1438,50 @@ fn a_set_stop_rule_ends_the_move_its_way_and_select_controller_restores_it() {
         "{again} µm vs compiled {nominal} µm"
     );
 }
+
+/// The lock step's frames as values: the same messages in the same order,
+/// with the wire length of the bytes `poll_transmit` writes (boot
+/// delimiter, Hello, answers, events, telemetry, and a Reset's Ack that
+/// resets the sequence number).
+#[test]
+fn frames_as_values_are_the_frames_on_the_wire() {
+    let cfg = DeviceConfig {
+        homing: HomingMode::AssumeSlot1,
+        ..DeviceConfig::default()
+    };
+    let mut a = Device::with_config(ID, cfg);
+    let mut b = Device::with_config(ID, cfg);
+    let script: [(u16, Command); 6] = [
+        (1, Command::GetInfo),
+        (2, Command::SetWatchdog { timeout_ms: 0 }),
+        (3, Command::MoveTo { slot: 3 }),
+        (4, Command::Stop),
+        (5, Command::Reset),
+        (9, Command::GetInfo),
+    ];
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    let mut frames = 0;
+    for (seq, c) in script {
+        let n = encode(seq, &HostMessage::Command(c), &mut buf).unwrap();
+        let wire = buf[..n].to_vec();
+        a.receive(&wire);
+        b.receive(&wire);
+        for _ in 0..3 {
+            let s = SensorInputs::default();
+            assert_eq!(a.tick(&s), b.tick(&s));
+        }
+        loop {
+            let bytes = a.poll_transmit(&mut buf);
+            let value = b.poll_transmit_value();
+            let (Some(n), Some((len, msg))) = (bytes, value) else {
+                assert_eq!(bytes.is_some(), value.is_some(), "both drained together");
+                break;
+            };
+            assert_eq!(n, len, "wire length");
+            let decoded = (n > 1).then(|| decode::<DeviceMessage>(&buf[..n]).unwrap().message);
+            assert_eq!(decoded, msg);
+            frames += 1;
+        }
+    }
+    assert!(frames > 10, "{frames} frames");
+}
