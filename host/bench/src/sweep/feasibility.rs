@@ -125,7 +125,20 @@ impl Physics {
         let dt = 1e-4;
         let e = (-dt / tau).exp();
         let (mut t, mut x, mut s) = (0.0f64, 0.0f64, 0.0f64);
+        // Braking decelerates by at least A/M at every speed, so it needs at
+        // most M·(s² − s_a²)/(2A): where even that falls short (by more than
+        // rounding), the exact distance does too, and its logarithm is
+        // skipped (the same steps, the same result, a fraction of the cost).
+        let brake_at_most =
+            |s: f64| (m * (s * s - arrival_m_s * arrival_m_s) / (2.0 * a_brake)).max(0.0);
         while t < 1_000.0 {
+            if a_brake > 0.0 && x + brake_at_most(s) * (1.0 + 1e-9) + 1e-12 < distance_m {
+                let s1 = s_inf + (s - s_inf) * e;
+                x += s_inf * dt + (s - s_inf) * tau * (1.0 - e);
+                s = s1;
+                t += dt;
+                continue;
+            }
             let (tb, xb) = brake(s);
             if x + xb >= distance_m {
                 // Overshot the switch by < one step: a bound within 0.1 ms.
@@ -366,5 +379,73 @@ mod tests {
             }
         }
         assert!((best - t).abs() < 2e-3, "bang-bang {best} vs bound {t}");
+    }
+
+    /// The braking-distance shortcut changes nothing: the same bound, bit
+    /// for bit, as evaluating the exact braking distance at every step
+    /// (the loop as it was), over masses, supplies, angles, arrival speeds.
+    #[test]
+    fn the_shortcut_gives_the_same_bound_bit_for_bit() {
+        fn reference(ph: &Physics, distance_m: f64, d: f64, arrival_m_s: f64) -> Option<f64> {
+            let (m, b) = (ph.mass_kg, ph.drag_n_per_m_s);
+            let ku = ph.force_per_volt_n * ph.supply_v;
+            let push = ku - ph.f_coulomb_n + ph.along(d);
+            let a_brake = ku + ph.f_coulomb_n - ph.along(d);
+            let brake = |s: f64| -> (f64, f64) {
+                if s <= arrival_m_s {
+                    return (0.0, 0.0);
+                }
+                let r = ((a_brake + b * s) / (a_brake + b * arrival_m_s)).ln();
+                (m / b * r, m / b * ((s - arrival_m_s) - a_brake / b * r))
+            };
+            let (s_inf, tau, dt) = (push / b, m / b, 1e-4);
+            let e = (-dt / tau).exp();
+            let (mut t, mut x, mut s) = (0.0f64, 0.0f64, 0.0f64);
+            while t < 1_000.0 {
+                let (tb, xb) = brake(s);
+                if x + xb >= distance_m {
+                    return Some(t + tb);
+                }
+                if s <= arrival_m_s && x >= distance_m {
+                    return Some(t);
+                }
+                let s1 = s_inf + (s - s_inf) * e;
+                x += s_inf * dt + (s - s_inf) * tau * (1.0 - e);
+                s = s1;
+                t += dt;
+            }
+            None
+        }
+        let mut checked = 0;
+        for mass in [0.5, 0.7, 1.0, 1.3, 2.0] {
+            for supply_v in [9.0, 12.0, 14.0, 16.0] {
+                for angle_mdeg in [0, 30_000, 90_000] {
+                    let p = PlantParams {
+                        m_total_kg: PlantParams::default().m_total_kg * mass,
+                        supply_v,
+                        ..PlantParams::default()
+                    };
+                    let ph = Physics::of(&p, &[SimCommand::SetLayoutAngle { angle_mdeg }]);
+                    for (dist, d, arr) in [
+                        (0.5, 1.0, 0.3),
+                        (0.5, -1.0, 0.3),
+                        (0.1, 1.0, 0.0),
+                        (0.02, -1.0, 0.1),
+                    ] {
+                        if !ph.breaks_away(d) || ph.top_speed_m_s(d) <= 0.0 {
+                            continue;
+                        }
+                        let (a, b) = (ph.min_travel_s(dist, d, arr), reference(&ph, dist, d, arr));
+                        assert_eq!(
+                            a.map(f64::to_bits),
+                            b.map(f64::to_bits),
+                            "{mass} {supply_v} {angle_mdeg} {dist} {d}"
+                        );
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 150, "{checked}");
     }
 }
