@@ -148,8 +148,9 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     }
     // A horizontal bench has no gravity term.
     assert!(!text.contains("[gravity]"), "{text}");
+    // The probe and the three experiments.
     let recordings = sledge_e2e::recordings(&rec);
-    assert_eq!(recordings.len(), 3, "{recordings:?}");
+    assert_eq!(recordings.len(), 4, "{recordings:?}");
     assert!(dir.path().join("board.report.txt").exists());
 
     // validate (Fig. 12): the recordings of this plant replayed through
@@ -171,7 +172,7 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     assert_eq!(v.code, 1, "{}\n{}", v.stdout, v.stderr);
     assert!(
         v.stderr
-            .contains("3 of 3 recording(s) drift from the model of")
+            .contains("4 of 4 recording(s) drift from the model of")
             && v.stdout.contains("DRIFT (RMS speed error")
             && v.stdout.contains("time-constant error"),
         "{}\n{}",
@@ -179,7 +180,7 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
         v.stderr
     );
     let svgs: Vec<_> = std::fs::read_dir(&plots).unwrap().collect();
-    assert_eq!(svgs.len(), 3);
+    assert_eq!(svgs.len(), 4);
     let svg = std::fs::read_to_string(svgs[0].as_ref().unwrap().path()).unwrap();
     assert!(svg.contains("speed-model") && svg.contains("current-measured"));
     args[2] = params.to_str().unwrap().into();
@@ -362,6 +363,82 @@ fn identify_recovers_a_set_tilt() {
     let runs = sledge_e2e::runs(&twin.json());
     let plant = runs[0]["plant"].to_string();
     assert!(plant.contains("layout_angle_deg"), "{plant}");
+}
+
+/// A vertical bench (slot 6 up): the probe's cruise both ways shows the
+/// tilt, so the open-loop steps are chosen per direction (uphill they must
+/// break the sledge away, downhill it must still stop), the 200 g mass,
+/// which the sledge can neither lift nor hold at 90°, goes on lighter and
+/// per move, and M_t comes from the force balance. On a board (the same
+/// virtual device on `--port`) an operator cannot put a mass on per move:
+/// refused before any open-loop step, naming the mass to use.
+#[test]
+fn identify_a_vertical_bench() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("vertical.toml");
+    let rec = dir.path().join("rec");
+    let out = sledge(&[
+        "identify",
+        "--plant",
+        "layout_angle_deg=90",
+        "--params-out",
+        params.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert_eq!(out.code, 0, "{}\n{}", out.stdout, out.stderr);
+    assert!(
+        out.stderr
+            .contains("identify-probe: gravity along the track -2.4")
+            && out.stderr.contains("on for each move only"),
+        "{}",
+        out.stderr
+    );
+    assert!(
+        out.stdout.contains("M_t from the force balance"),
+        "{}",
+        out.stdout
+    );
+    let text = std::fs::read_to_string(&params).unwrap();
+    use sledge_core::model as m;
+    for (name, want) in [
+        ("gravity", -m::M_SLEDGE_KG * m::G_M_S2),
+        ("m_total", m::M_TOTAL_KG),
+        ("f_coulomb", m::F_COULOMB_N),
+        ("k_viscous", m::K_VISCOUS_N_PER_M_S),
+        ("f_static", m::F_STATIC_N),
+        ("r_a", m::R_A_OHM),
+        ("k_e", m::K_E_V_S_PER_RAD),
+    ] {
+        let got = value(&text, name);
+        assert!(
+            ((got - want) / want).abs() < 0.05,
+            "{name}: {got} vs {want}\n{}",
+            out.stdout
+        );
+    }
+
+    let dev = sledge_e2e::VirtualDevice::start("max", &["--plant", "layout_angle_deg=90"]);
+    let board = sledge(&[
+        "identify",
+        "--port",
+        &dev.port(),
+        "--yes",
+        "--params-out",
+        dir.path().join("board.toml").to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert_eq!(board.code, 2, "{}\n{}", board.stdout, board.stderr);
+    assert!(
+        board
+            .stderr
+            .contains("cannot move the sledge both ways with the 200 g mass")
+            && board.stderr.contains("--added-mass-g"),
+        "{}",
+        board.stderr
+    );
+    assert!(!dir.path().join("board.toml").exists());
 }
 
 /// `run --validate FILE` and a campaign's `[validate]`: every run is

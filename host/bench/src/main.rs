@@ -839,38 +839,51 @@ async fn identify_cmd(
         .fold(sledge_plant::PlantOverrides::default(), |a, b| a.merged(b));
     let mut segments = Vec::new();
     let mut recordings = Vec::new();
-    for (mut plan, tags) in ident_cmd::plans(added_mass_g, !board) {
+    let run = |mut plan: RunPlan| {
         plan.plant = overrides.clone();
+        let spec = spec.clone();
+        async move {
+            let name = plan.run_name.clone();
+            let built_in = BuiltIn {
+                speed,
+                seed,
+                board: None,
+            };
+            let (outs, stopped) =
+                run_local(vec![plan], spec, port.baud, out, built_in, None, None).await?;
+            if let Some(why) = stopped {
+                bail!("{name}: {why}");
+            }
+            let Some(o) = outs.into_iter().next() else {
+                bail!("{name}: no run output");
+            };
+            if let Some(e) = &o.data.bench_error {
+                bail!("{name}: {e}");
+            }
+            Ok(o)
+        }
+    };
+    // The probe first: the open-loop steps are chosen for what it saw.
+    let (probe_plan, moves) = ident_cmd::probe_plan();
+    let o = run(probe_plan).await?;
+    recordings.extend(o.recording.clone());
+    let probe = ident_cmd::probe(&o.data, moves, &base)
+        .map_err(|e| anyhow::anyhow!("identify-probe: {e}"))?;
+    let design =
+        ident_cmd::StepDesign::for_probe(&probe, &base, added_mass_g, !board).map_err(|e| {
+            anyhow::anyhow!("identify-probe: the bench cannot be identified open loop: {e}")
+        })?;
+    eprintln!("identify-probe: {}", design.note);
+    let added_mass_g = design.mass_g;
+    for (plan, tags) in ident_cmd::plans(!board, &design) {
         let mass_run = plan.run_name == "identify-added-mass";
         if board && mass_run {
             operator(&format!("put the {added_mass_g} g mass on the sledge"), yes)?;
         }
         let name = plan.run_name.clone();
-        let built_in = BuiltIn {
-            speed,
-            seed,
-            board: None,
-        };
-        let (outs, stopped) = run_local(
-            vec![plan],
-            spec.clone(),
-            port.baud,
-            out,
-            built_in,
-            None,
-            None,
-        )
-        .await?;
-        if let Some(why) = stopped {
-            bail!("{name}: {why}");
-        }
-        for o in outs {
-            if let Some(e) = &o.data.bench_error {
-                bail!("{name}: {e}");
-            }
-            segments.extend(ident_cmd::segments(&name, &o.data, &tags));
-            recordings.extend(o.recording);
-        }
+        let o = run(plan).await?;
+        segments.extend(ident_cmd::segments(&name, &o.data, &tags));
+        recordings.extend(o.recording);
         if board && mass_run {
             operator(
                 &format!("take the {added_mass_g} g mass off the sledge"),

@@ -371,8 +371,9 @@ pub fn file_overrides(
     // the sledge's mass (eq. 6); one beyond the sledge's weight is refused
     // by the angle's range check.
     if let Some(g) = &f.gravity {
-        let angle = sledge_ident::identify::layout_angle_deg(
+        let angle = sledge_ident::identify::layout_angle_of_fit_deg(
             g.value,
+            g.uncertainty,
             f.m_sledge.value,
             sledge_core::model::G_M_S2,
         )

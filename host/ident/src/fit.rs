@@ -217,6 +217,55 @@ pub fn force_balance(
     })
 }
 
+/// The force balance solved for the mass, with the motor force known from
+/// the armature fit (K_t = K_e): `K_t·i/r = M·a + K_f·v + F_c·sgn(v) − F_g`
+/// over `(v, a, i)` rows. What eq. (14) cannot give where only a light
+/// added mass can be moved (a steep bench): returns (M_t, the fit with
+/// `k_t` = the given one, its uncertainty from `k_t`'s).
+pub fn force_balance_mass(
+    samples: &[(f64, f64, f64)],
+    k_t: Fit,
+    r_m_m: f64,
+    with_gravity: bool,
+) -> Result<(Fit, ForceFit), FitError> {
+    let fit_at = |k: f64| {
+        let rows: Vec<Vec<f64>> = samples
+            .iter()
+            .map(|&(v, a, _)| {
+                let mut r = vec![a, v, v.signum()];
+                if with_gravity {
+                    r.push(-1.0);
+                }
+                r
+            })
+            .collect();
+        let y: Vec<f64> = samples.iter().map(|&(_, _, i)| k * i / r_m_m).collect();
+        least_squares(
+            &rows,
+            &y,
+            "force balance for M (K_t i/r = M a + K_f v + F_c − F_g)",
+        )
+    };
+    let l = fit_at(k_t.value)?;
+    let hi = fit_at(k_t.value + k_t.sigma)?;
+    let lo = fit_at(k_t.value - k_t.sigma)?;
+    let f = |k: usize| {
+        let sys = 0.5 * (hi.beta[k] - lo.beta[k]).abs();
+        Fit::new(l.beta[k], (l.sigma[k].powi(2) + sys * sys).sqrt())
+    };
+    let mass = f(0);
+    Ok((
+        mass,
+        ForceFit {
+            k_t,
+            k_viscous: f(1),
+            f_coulomb: f(2),
+            gravity: with_gravity.then(|| f(3)),
+            fit: l,
+        },
+    ))
+}
+
 /// What [`force_balance`] found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ForceFit {

@@ -68,6 +68,25 @@ pub fn layout_angle_deg(f_g_n: f64, m_sledge_kg: f64, g_m_s2: f64) -> Option<f64
     (s.abs() <= 1.0).then(|| s.asin().to_degrees())
 }
 
+/// [`layout_angle_deg`] for a fitted force with standard error `sigma_n`:
+/// a vertical bench's F_g may come out a little above the sledge's weight,
+/// which within three standard errors is ±90°, not an error.
+pub fn layout_angle_of_fit_deg(
+    f_g_n: f64,
+    sigma_n: f64,
+    m_sledge_kg: f64,
+    g_m_s2: f64,
+) -> Option<f64> {
+    let weight = m_sledge_kg * g_m_s2;
+    layout_angle_deg(f_g_n, m_sledge_kg, g_m_s2)
+        .or_else(|| (f_g_n.abs() - weight <= 3.0 * sigma_n.abs()).then(|| -f_g_n.signum() * 90.0))
+}
+
+/// Eq. (14)'s M_t is replaced by the force balance's own when its relative
+/// uncertainty is above this (a steep bench, where only a light added mass
+/// can be moved: at 90° the paper's sledge holds ≤ 50 g downhill).
+pub const EQ14_MAX_REL_SIGMA: f64 = 0.03;
+
 /// Speeds below this are not used for slopes: the M/T estimate needs
 /// edges (one count per period is ≈ 14 mm/s).
 pub const MIN_SPEED_M_S: f64 = 0.04;
@@ -309,6 +328,34 @@ pub fn identify(
             .collect()
     };
     let rows = rows_of(0);
+    // With a light added mass eq. (14) is imprecise: the rises themselves
+    // give M_t once the motor force is known (K_t = K_e).
+    let mut m_source = format!("eq. 14 with +{:.0} g", m_ex * 1e3);
+    let m_eq14 = match fit::force_balance_mass(&rows, k_t, r_m, true) {
+        Ok((m, f))
+            if m_eq14.sigma > EQ14_MAX_REL_SIGMA * m_eq14.value && m.sigma < m_eq14.sigma =>
+        {
+            rep.fits.push(FitLine {
+                name: "force balance for M_t, K_t = K_e (rises, both ways)".into(),
+                samples: f.fit.n,
+                rms: f.fit.rms,
+                rms_unit: "N",
+                result: format!("M_t = {:.4} ± {:.4} kg", m.value, m.sigma),
+            });
+            rep.notes.push(format!(
+                "M_t from the force balance ({:.4} ± {:.4} kg), not eq. 14 ({:.4} ± {:.4} kg: the +{:.0} g mass is too light for it)",
+                m.value, m.sigma, m_eq14.value, m_eq14.sigma, m_ex * 1e3
+            ));
+            m_source = format!(
+                "force balance over the rises with K_t = K_e (eq. 14 with +{:.0} g: {:.4} ± {:.4} kg)",
+                m_ex * 1e3,
+                m_eq14.value,
+                m_eq14.sigma
+            );
+            m
+        }
+        _ => m_eq14,
+    };
     if let Ok(f) = fit::force_balance(&rows_of(1), m_eq14, r_m, false) {
         rep.fits.push(FitLine {
             name: "  check: braking after arrival (§4.3.1)".into(),
@@ -357,7 +404,7 @@ pub fn identify(
     let g_m_s2 = sledge_core::model::G_M_S2;
     match (gravity, tilted.as_ref().and_then(|t| t.gravity)) {
         (Some(g), _) => {
-            let angle = layout_angle_deg(g.value, m_sledge, g_m_s2);
+            let angle = layout_angle_of_fit_deg(g.value, g.sigma, m_sledge, g_m_s2);
             rep.fits.push(FitLine {
                 name: "  gravity along the track (eq. 6)".into(),
                 samples: fb.fit.n,
@@ -485,12 +532,7 @@ pub fn identify(
         ),
         &step_runs,
     );
-    out.m_total = est(
-        m_eq14,
-        "kg",
-        format!("eq. 14 with +{:.0} g", m_ex * 1e3),
-        &step_runs,
-    );
+    out.m_total = est(m_eq14, "kg", m_source, &step_runs);
     out.k_viscous = est(
         k_viscous,
         "N*s/m",
@@ -555,6 +597,16 @@ mod tests {
             assert!((back - deg).abs() < 1e-6, "{deg} {back}");
         }
         assert_eq!(layout_angle_deg(m * g * 1.01, m, g), None);
+        // Within three standard errors of the weight: vertical.
+        assert_eq!(
+            layout_angle_of_fit_deg(-m * g * 1.01, 0.01, m, g),
+            Some(90.0)
+        );
+        assert_eq!(
+            layout_angle_of_fit_deg(m * g * 1.01, 0.01, m, g),
+            Some(-90.0)
+        );
+        assert_eq!(layout_angle_of_fit_deg(m * g * 1.1, 0.01, m, g), None);
         assert_eq!(layout_angle_deg(f64::NAN, m, g), None);
     }
 }
