@@ -25,10 +25,11 @@
 
 use heapless::Deque;
 use sledge_protocol::{
-    encode, Accumulator, Ack, Burst, Command, ControllerConfig, ControllerKind, DeviceKind,
-    DeviceMessage, Event, EventKind, FaultKind, FirmwareVersion, Flags, FrameError, Hello,
-    HostMessage, Mode, ModeRequest, Nack, NackReason, SimCommand, SimFault, SledgeState, Telemetry,
-    BURST_CHUNK, BURST_VOLTAGE_MV, MAX_HOST_FRAME_LEN, PROTOCOL_VERSION, SCHEMA_FINGERPRINT,
+    encode, encoded_len, Accumulator, Ack, Burst, Command, ControllerConfig, ControllerKind,
+    DeviceKind, DeviceMessage, Event, EventKind, FaultKind, FirmwareVersion, Flags, FrameError,
+    Hello, HostMessage, Mode, ModeRequest, Nack, NackReason, SimCommand, SimFault, SledgeState,
+    Telemetry, BURST_CHUNK, BURST_VOLTAGE_MV, MAX_HOST_FRAME_LEN, PROTOCOL_VERSION,
+    SCHEMA_FINGERPRINT,
 };
 
 use crate::burst::{BurstSource, BurstState, NoBurst, Phase as BurstPhase};
@@ -1068,41 +1069,51 @@ impl Device {
     /// partial frame a reboot left on the line, so the boot `Hello` arrives
     /// whole. Every receiver ignores the empty frame.
     pub fn poll_transmit(&mut self, out: &mut [u8]) -> Option<usize> {
-        self.poll_transmit_seen(out, |_| {})
+        self.poll_into(&mut Wire(out), &NoBurst)
     }
 
-    /// [`Device::poll_transmit`], also handing the message it encoded to
-    /// `seen` (not called for the boot delimiter): an in-process host
-    /// (the sweeps' lock step) takes the frame as a value instead of
-    /// decoding the bytes it just encoded. The firmware calls
-    /// `poll_transmit`, whose empty `seen` compiles away.
-    #[inline(always)]
-    pub fn poll_transmit_seen(
-        &mut self,
-        out: &mut [u8],
-        seen: impl FnOnce(&DeviceMessage),
-    ) -> Option<usize> {
-        self.poll_transmit_from(out, &NoBurst, seen)
-    }
-
-    /// [`Device::poll_transmit_seen`] on a board that captures bursts
+    /// [`Device::poll_transmit`] on a board that captures bursts
     /// (`DeviceConfig::burst_capture`): a burst's `Burst` frames are
     /// encoded from `burst`'s samples, after the control queue and before
-    /// telemetry.
-    #[inline(always)]
+    /// telemetry. Without samples (`NoBurst`) a burst is dropped.
     pub fn poll_transmit_from(
         &mut self,
         out: &mut [u8],
         burst: &impl BurstSource,
-        seen: impl FnOnce(&DeviceMessage),
     ) -> Option<usize> {
+        self.poll_into(&mut Wire(out), burst)
+    }
+
+    /// [`Device::poll_transmit`] for an in-process host (the sweeps' lock
+    /// step): the same frame, sequence number and order, handed over as
+    /// the message and its wire length (`sledge_protocol::encoded_len`)
+    /// instead of bytes the host would only decode again. The boot
+    /// delimiter is `(1, None)`.
+    pub fn poll_transmit_value(&mut self) -> Option<(usize, Option<DeviceMessage>)> {
+        self.poll_transmit_value_from(&NoBurst)
+    }
+
+    /// [`Device::poll_transmit_value`] with a burst's samples (see
+    /// [`Device::poll_transmit_from`]).
+    pub fn poll_transmit_value_from(
+        &mut self,
+        burst: &impl BurstSource,
+    ) -> Option<(usize, Option<DeviceMessage>)> {
+        let mut sink = Measure(None);
+        let n = self.poll_into(&mut sink, burst)?;
+        Some((n, sink.0))
+    }
+
+    /// The one queue-draining path behind both: what goes next, and its
+    /// sequence number, do not depend on the sink.
+    #[inline(always)]
+    fn poll_into(&mut self, sink: &mut impl Sink, burst: &impl BurstSource) -> Option<usize> {
         self.flush_raised();
         let queued = self.hello_due || !self.tx.is_empty();
         if self.boot_delimiter && (queued || !self.telemetry_q.is_empty()) {
-            let first = out.first_mut()?;
-            *first = 0;
+            let n = sink.delimiter()?;
             self.boot_delimiter = false;
-            return Some(1);
+            return Some(n);
         }
         let was_due = self.hello_due;
         self.hello_due = false;
@@ -1116,10 +1127,9 @@ impl Device {
                 self.tx_seq = 0;
             }
             let msg = self.materialise(o);
-            match encode(self.tx_seq, &msg, out) {
+            match sink.frame(self.tx_seq, &msg) {
                 Ok(n) => {
                     self.tx_seq = self.tx_seq.wrapping_add(1);
-                    seen(&msg);
                     return Some(n);
                 }
                 Err(_) => {
@@ -1136,16 +1146,15 @@ impl Device {
         if let BurstPhase::Sending(first) = self.burst.phase {
             // A board with no samples ends the burst; telemetry goes on.
             if let Some((first_sample_ns, interval_ns)) = burst.timing() {
-                return self.transmit_burst(out, burst, first, first_sample_ns, interval_ns, seen);
+                return self.transmit_burst(sink, burst, first, first_sample_ns, interval_ns);
             }
             self.burst = BurstState::OFF;
         }
         if let Some(t) = self.telemetry_q.pop() {
             let msg = DeviceMessage::Telemetry(t.telemetry());
-            match encode(self.tx_seq, &msg, out) {
+            match sink.frame(self.tx_seq, &msg) {
                 Ok(n) => {
                     self.tx_seq = self.tx_seq.wrapping_add(1);
-                    seen(&msg);
                     return Some(n);
                 }
                 Err(_) => {
@@ -1160,15 +1169,13 @@ impl Device {
     /// The burst chunk starting at sample `first`. Out of line: its
     /// message stays off the stack of the other frames' path.
     #[inline(never)]
-    #[allow(clippy::too_many_arguments)]
     fn transmit_burst(
         &mut self,
-        out: &mut [u8],
+        sink: &mut impl Sink,
         burst: &impl BurstSource,
         first: u8,
         first_sample_ns: i32,
         interval_ns: u32,
-        seen: impl FnOnce(&DeviceMessage),
     ) -> Option<usize> {
         let mut current_ma = [0i16; BURST_CHUNK as usize];
         for (k, c) in (0u8..).zip(current_ma.iter_mut()) {
@@ -1182,11 +1189,10 @@ impl Device {
             first_index: first,
             current_ma,
         });
-        match encode(self.tx_seq, &msg, out) {
+        match sink.frame(self.tx_seq, &msg) {
             Ok(n) => {
                 self.tx_seq = self.tx_seq.wrapping_add(1);
                 self.burst.phase = BurstState::after(first);
-                seen(&msg);
                 Some(n)
             }
             Err(_) => None,
@@ -1641,3 +1647,41 @@ const _: () = assert!(PWM_PERIOD_COUNTS == 400, "duty_permille assumes 400 count
 
 #[cfg(test)]
 mod tests;
+
+/// Where [`Device::poll_into`] puts the next frame.
+trait Sink {
+    /// The boot delimiter (`0x00` alone); `None` if it does not fit.
+    fn delimiter(&mut self) -> Option<usize>;
+    /// One frame; its wire length.
+    fn frame(&mut self, seq: u16, msg: &DeviceMessage) -> Result<usize, FrameError>;
+}
+
+/// The bytes on the wire (the firmware, the PTY device).
+struct Wire<'a>(&'a mut [u8]);
+
+impl Sink for Wire<'_> {
+    #[inline(always)]
+    fn delimiter(&mut self) -> Option<usize> {
+        *self.0.first_mut()? = 0;
+        Some(1)
+    }
+
+    #[inline(always)]
+    fn frame(&mut self, seq: u16, msg: &DeviceMessage) -> Result<usize, FrameError> {
+        encode(seq, msg, self.0)
+    }
+}
+
+/// The message as a value and the length it would have on the wire.
+struct Measure(Option<DeviceMessage>);
+
+impl Sink for Measure {
+    fn delimiter(&mut self) -> Option<usize> {
+        Some(1)
+    }
+
+    fn frame(&mut self, seq: u16, msg: &DeviceMessage) -> Result<usize, FrameError> {
+        self.0 = Some(*msg);
+        Ok(encoded_len(seq, msg))
+    }
+}

@@ -513,7 +513,7 @@ impl Simulation {
         self.out.extend(self.uart.pending.drain(..));
         while let Some(n) = self
             .device
-            .poll_transmit_from(&mut self.frame_buf, &self.burst, |_| {})
+            .poll_transmit_from(&mut self.frame_buf, &self.burst)
         {
             self.out.extend_from_slice(&self.frame_buf[..n]);
         }
@@ -620,10 +620,7 @@ impl Simulation {
 
     /// The device's next frame as its length and what it is (values mode).
     fn poll_value(&mut self) -> Option<(usize, OnLine)> {
-        let mut msg = None;
-        let n = self
-            .device
-            .poll_transmit_from(&mut self.frame_buf, &self.burst, |m| msg = Some(*m))?;
+        let (n, msg) = self.device.poll_transmit_value_from(&self.burst)?;
         Some((n, OnLine::Frame(msg)))
     }
 
@@ -678,9 +675,9 @@ impl Simulation {
             return;
         }
         let Some(bpp) = self.uart.bytes_per_period else {
-            while let Some(n) =
-                self.device
-                    .poll_transmit_from(&mut self.frame_buf, &self.burst, |_| {})
+            while let Some(n) = self
+                .device
+                .poll_transmit_from(&mut self.frame_buf, &self.burst)
             {
                 self.out.extend_from_slice(&self.frame_buf[..n]);
             }
@@ -691,7 +688,7 @@ impl Simulation {
             if self.uart.pending.is_empty() {
                 match self
                     .device
-                    .poll_transmit_from(&mut self.frame_buf, &self.burst, |_| {})
+                    .poll_transmit_from(&mut self.frame_buf, &self.burst)
                 {
                     Some(n) => self.uart.pending.extend(&self.frame_buf[..n]),
                     None => {
