@@ -406,3 +406,63 @@ fn a_sweep_that_cannot_write_leaves_the_folder_as_it_was() {
     assert_eq!(files(&out.join("worst")).len(), 2);
     assert!(!files(&out).iter().any(|n| n.starts_with(".sweep-staging")));
 }
+
+/// Sweeps integrate exactly by default, and their plans say so: the
+/// reproduce command over the PTY (a fresh virtual device from power-up)
+/// gives each run's verdict, here on plants near the limits where the
+/// fixed-step integrator gives a different verdict (so the PTY device must
+/// have used the exact one).
+#[test]
+fn reproduce_commands_use_the_sweeps_exact_integrator() {
+    let dir = tempfile::tempdir().unwrap();
+    let sweep_file = |integrator: &str| {
+        let file = dir.path().join(format!("near{integrator}.toml"));
+        std::fs::write(
+            &file,
+            format!(
+                "name = \"near\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi-anti-windup\"\n\
+                 {integrator}[sweep]\nseed = 11\nsamples = 80\n[sweep.random]\n\
+                 m_total = {{ uniform = [0.7, 1.3] }}\nf_coulomb = {{ uniform = [0.7, 1.3] }}\n"
+            ),
+        )
+        .unwrap();
+        file.display().to_string()
+    };
+    // Points 10, 32, 54, 76 of 80 random plants (mass, friction ±30 %).
+    let shard = |file: &str| {
+        let out = sledge(&["sweep", file, "--shard", "10/22", "--json"]);
+        assert!(out.code == 0 || out.code == 1, "{}", out.stderr);
+        out.json()["runs"].as_array().unwrap().clone()
+    };
+    let file = sweep_file("");
+    let exact = shard(&file);
+    let fixed = shard(&sweep_file("[plant]\nintegrator_kind = 0\n"));
+    assert_eq!(exact.len(), 4);
+    assert!(exact.iter().all(|r| r["plant"]["integrator_kind"] == 1.0));
+    assert!(fixed.iter().all(|r| r["plant"]["integrator_kind"] == 0.0));
+    let differ = exact
+        .iter()
+        .zip(&fixed)
+        .filter(|(e, f)| e["verdict"] != f["verdict"])
+        .count();
+    assert!(
+        differ >= 1,
+        "no near-limit plant in the shard any more (the integrators agree on all): pick another"
+    );
+    for r in &exact {
+        let cmd = r["reproduce"].as_str().unwrap();
+        let mut args: Vec<&str> = cmd.split_whitespace().skip(1).collect();
+        assert_eq!(args[..3], ["run", "--campaign", file.as_str()]);
+        args.push("--json");
+        let again = sledge(&args);
+        let p = &again.json()["runs"][0];
+        assert_eq!(p["run_name"], r["run_name"]);
+        assert_eq!(p["plant_seed"], r["seed"]);
+        assert_eq!(p["plant"]["integrator_kind"], 1.0);
+        assert_eq!(
+            p["verdict"], r["verdict"],
+            "{}: {}",
+            r["run_name"], again.stderr
+        );
+    }
+}

@@ -54,7 +54,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 use sledge_core::model;
-use sledge_plant::PlantOverrides;
+use sledge_plant::{Param, PlantOverrides, Setting};
 use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, StopRule};
 use toml::Spanned;
 
@@ -67,6 +67,11 @@ use crate::sweep::spec::SweepSpec;
 
 /// Most repetitions a campaign may ask for (a typo guard, ~1 day of runs).
 pub const MAX_REPETITIONS: u32 = 10_000;
+
+/// `integrator_kind` of a sweep's runs unless its file sets one:
+/// `sledge_plant::Integrator::Exact` (within the stated tolerance of the
+/// fixed step, `host/virtual/tests/integrators.rs`, several times faster).
+pub const SWEEP_INTEGRATOR: f64 = 1.0;
 
 /// Most runs a campaign may expand to, all factors multiplied (a sweep's
 /// plant points included): each run is a plan in memory before it runs.
@@ -849,6 +854,14 @@ impl Campaign {
                         let mut sim = setup.clone();
                         sim.append(&mut p.sim_setup);
                         p.plant = self.plant.overrides.merged(&variant.overrides);
+                        if self.sweep.is_some() && p.plant.get(Param::Integrator).is_none() {
+                            // Sweeps integrate exactly unless told otherwise;
+                            // in the plan, so `run --campaign --only` (the
+                            // reproduce command over the PTY) does too.
+                            let _ = p
+                                .plant
+                                .set(Param::Integrator, Setting::Absolute(SWEEP_INTEGRATOR));
+                        }
                         p.requires_virtual |= !sim.is_empty() || !p.plant.is_empty();
                         p.sim_setup = sim;
                         p.plant_seed = match &self.sweep {
@@ -933,6 +946,32 @@ preset = "pi-anti-windup"
         let msg = problems(&text);
         assert!(msg.contains("expands to"), "{msg}");
         assert!(msg.contains(&MAX_RUNS.to_string()), "{msg}");
+    }
+
+    /// A sweep's plans integrate exactly unless the file says otherwise
+    /// (so the reproduce command does too); other campaigns keep the
+    /// device's default.
+    #[test]
+    fn sweep_plans_carry_the_exact_integrator_unless_the_file_sets_one() {
+        let kinds = |extra: &str| -> Vec<Option<Setting>> {
+            let c = Campaign::parse(&format!("{MINIMAL}{extra}"), "t.toml").unwrap();
+            c.plans()
+                .iter()
+                .map(|p| p.plant.get(Param::Integrator))
+                .collect()
+        };
+        let sweep = "[sweep]\nsamples = 3\n[sweep.random]\nm_total = { uniform = [0.9, 1.1] }\n";
+        assert_eq!(
+            kinds(sweep),
+            vec![Some(Setting::Absolute(SWEEP_INTEGRATOR)); 3]
+        );
+        let fixed = format!("[plant]\nintegrator_kind = 0\n{sweep}");
+        assert_eq!(kinds(&fixed), vec![Some(Setting::Absolute(0.0)); 3]);
+        assert_eq!(kinds(""), vec![None]);
+        assert_eq!(
+            kinds("[[variant]]\nname = \"light\"\nm_total = 0.8\n"),
+            vec![None]
+        );
     }
 
     fn problems(text: &str) -> String {
