@@ -240,6 +240,64 @@ fn saturate(u_q12: i32) -> Output {
     }
 }
 
+impl PiAntiWindup {
+    /// The law alone (without a [`Controller`] around it): for a fixed PI
+    /// such as homing's, whose configuration never changes, it keeps the
+    /// ~40 B of a `Controller` (the largest law and configuration) out of
+    /// RAM. `None` if `config` is not a valid PI with anti-windup.
+    pub fn new(config: ControllerConfig) -> Option<Self> {
+        match Controller::new(config).ok()?.law {
+            Law::PiAntiWindup(p) => Some(p),
+            _ => None,
+        }
+    }
+
+    /// All gains 0: the output stays 0 V (a `Controller::OFF` for this law).
+    pub const OFF: PiAntiWindup = PiAntiWindup {
+        kp_q8: 0,
+        ki: Coef { raw: 0, shl: 0 },
+        kp_sat_q8: 0,
+        ki_sat: Coef { raw: 0, shl: 0 },
+        leak_q15: 0,
+        e1: 0,
+        uc_q12: 0,
+    };
+
+    /// One control period, as [`Controller::step`].
+    #[inline(always)]
+    pub fn step(&mut self, reference_q4: i16, measured_q4: i16) -> Output {
+        self.step_error(sat_i16(reference_q4 as i32 - measured_q4 as i32))
+    }
+
+    /// Forgets the dynamic state, as [`Controller::reset`].
+    pub fn reset(&mut self) {
+        self.e1 = 0;
+        self.uc_q12 = 0;
+    }
+
+    #[inline(always)]
+    fn step_error(&mut self, e: i16) -> Output {
+        let de = sat_i16(e as i32 - self.e1 as i32);
+        let inside = self.uc_q12 > -U_MAX_Q12 && self.uc_q12 < U_MAX_Q12;
+        // |kp·de| ≤ 2^30 ≤ Q8_SUM_MAX for any i16 gain.
+        let du = if inside {
+            q8_plus_coef(mul_i16_i16(self.kp_q8, de), self.ki, e)
+        } else {
+            let u_sat = clamp_sym_i32(self.uc_q12, U_MAX_Q12);
+            let excess_mv = sat_i16((self.uc_q12 - u_sat) >> 12);
+            // The leak is below 2^27: subtracted from a saturated
+            // increment it still drives u_c to its limit.
+            add_sat(
+                q8_plus_coef(mul_i16_i16(self.kp_sat_q8, de), self.ki_sat, e),
+                -(mul_i16_i16(self.leak_q15, excess_mv) >> 3),
+            )
+        };
+        self.uc_q12 = clamp_sym_i32(add_sat(self.uc_q12, du), STATE_LIMIT_Q12);
+        self.e1 = e;
+        saturate(self.uc_q12)
+    }
+}
+
 impl Controller {
     /// Open loop at 0 V: the motor off.
     pub const OFF: Controller = Controller {
@@ -423,26 +481,7 @@ impl Controller {
                 p.e1 = e;
                 out
             }
-            Law::PiAntiWindup(p) => {
-                let de = sat_i16(e as i32 - p.e1 as i32);
-                let inside = p.uc_q12 > -U_MAX_Q12 && p.uc_q12 < U_MAX_Q12;
-                // |kp·de| ≤ 2^30 ≤ Q8_SUM_MAX for any i16 gain.
-                let du = if inside {
-                    q8_plus_coef(mul_i16_i16(p.kp_q8, de), p.ki, e)
-                } else {
-                    let u_sat = clamp_sym_i32(p.uc_q12, U_MAX_Q12);
-                    let excess_mv = sat_i16((p.uc_q12 - u_sat) >> 12);
-                    // The leak is below 2^27: subtracted from a saturated
-                    // increment it still drives u_c to its limit.
-                    add_sat(
-                        q8_plus_coef(mul_i16_i16(p.kp_sat_q8, de), p.ki_sat, e),
-                        -(mul_i16_i16(p.leak_q15, excess_mv) >> 3),
-                    )
-                };
-                p.uc_q12 = clamp_sym_i32(add_sat(p.uc_q12, du), STATE_LIMIT_Q12);
-                p.e1 = e;
-                saturate(p.uc_q12)
-            }
+            Law::PiAntiWindup(p) => p.step_error(e),
             Law::StateFeedback(s) => {
                 let (i_ma, v_q4) = s.observer.estimate();
                 let ev = sat_i16(reference_q4 as i32 - v_q4 as i32);

@@ -31,7 +31,7 @@ use sledge_protocol::{
     MAX_HOST_FRAME_LEN, PROTOCOL_VERSION, SCHEMA_FINGERPRINT,
 };
 
-use crate::controller::{Controller, U_MAX_MV};
+use crate::controller::{Controller, PiAntiWindup, U_MAX_MV};
 use crate::estimator::SpeedEstimator;
 use crate::fixed::{
     clamp_sym_i32, const_i16, const_i32, mul_i16_i16, shr15_to_i16, speed_q4_to_um_s,
@@ -413,7 +413,9 @@ pub struct Device {
     /// fraction of that).
     fast_end: profile::Approach,
     controller: Controller,
-    homing_controller: Controller,
+    /// Homing's fixed PI (the preset): the law alone, see
+    /// [`PiAntiWindup::new`].
+    homing_controller: PiAntiWindup,
     mv: Option<Move>,
     mode: Mode,
     mode_request: ModeRequest,
@@ -493,7 +495,8 @@ impl Device {
             profile: Profile::new(),
             fast_end: profile::FAST.end,
             controller,
-            homing_controller: pi_preset(),
+            homing_controller: PiAntiWindup::new(presets::PI_ANTI_WINDUP)
+                .unwrap_or(PiAntiWindup::OFF),
             mv: None,
             mode: Mode::Fast,
             mode_request: ModeRequest::Auto,
@@ -774,9 +777,7 @@ impl Device {
             return (0, true);
         }
         self.reference_q4 = -HOMING_SPEED_Q4;
-        let out = self
-            .homing_controller
-            .step(-HOMING_SPEED_Q4, self.speed_q4, -1);
+        let out = self.homing_controller.step(-HOMING_SPEED_Q4, self.speed_q4);
         let v = clamp_sym_i32(out.voltage_mv as i32, HOMING_VOLTAGE_MV as i32) as i16;
         self.saturated = out.saturated || v != out.voltage_mv;
         (v, false)
@@ -993,10 +994,14 @@ impl Device {
     #[inline(never)]
     pub fn complete_select(&mut self, p: PreparedSelect) {
         self.flush_raised();
+        let (cfg, prepared) = match p.controller {
+            Ok(c) => (c.config(), Ok(c)),
+            Err(cfg) => (cfg, Err(NackReason::GainsOutOfRange)),
+        };
         self.handle(
             p.seq,
-            HostMessage::Command(Command::SelectController(p.cfg)),
-            Some(Prepared(p.controller)),
+            HostMessage::Command(Command::SelectController(cfg)),
+            Some(Prepared(prepared)),
         );
     }
 
@@ -1439,12 +1444,13 @@ pub struct PendingSelect {
     cfg: ControllerConfig,
 }
 
-/// A `SelectController` with its controller built (or the gains refused).
+/// A `SelectController` with its controller built, or its configuration
+/// back when the gains were refused (the controller holds it otherwise: one
+/// copy, not two, on the MCU's deepest stack path).
 #[derive(Debug, Clone)]
 pub struct PreparedSelect {
     seq: u16,
-    cfg: ControllerConfig,
-    controller: Result<Controller, NackReason>,
+    controller: Result<Controller, ControllerConfig>,
 }
 
 impl PendingSelect {
@@ -1456,8 +1462,7 @@ impl PendingSelect {
     pub fn prepare(self) -> PreparedSelect {
         PreparedSelect {
             seq: self.seq,
-            cfg: self.cfg,
-            controller: Controller::new(self.cfg).map_err(|_| NackReason::GainsOutOfRange),
+            controller: Controller::new(self.cfg).map_err(|_| self.cfg),
         }
     }
 }

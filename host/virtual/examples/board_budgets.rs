@@ -1,6 +1,7 @@
 //! The image's budgets measured by the emulator on a whole scripted
 //! campaign (homing; every controller preset; fast and slow travel both
-//! ways; the glass opening during a fast move; clamp and release; host
+//! ways; the glass opening during a fast move; a clamp request during a
+//! fast move (the clamp-speed check) and clamp and release at rest; host
 //! pings, bursts of frames and telemetry-rate changes): the worst cycles of
 //! each interrupt (entry to the end of `reti`, nested interrupts included),
 //! the longest interrupt-disabled window, UART overruns and framing errors,
@@ -18,7 +19,10 @@
 
 use msp430_emu::f149::vector;
 use sledge_core::presets;
-use sledge_protocol::{encode, Command, HostMessage, ModeRequest, SimCommand, MAX_FRAME_LEN};
+use sledge_protocol::{
+    decode, encode, Command, DeviceMessage, EventKind, HostMessage, ModeRequest, NackReason,
+    SimCommand, MAX_FRAME_LEN,
+};
 use sledge_virtual::board::{default_image, BoardSim};
 use sledge_virtual::SimConfig;
 
@@ -38,37 +42,49 @@ const RAM_END: u16 = 0x0A00;
 /// (period, message) of the script; pings every 100 ms come on top.
 fn script() -> Vec<(u32, HostMessage)> {
     let c = HostMessage::Command;
+    // Homing takes ~3.3 s (ends near period 830): the campaign starts
+    // after it. Fast moves take ~0.73 s (~185 periods), slow ~4.2 s
+    // (~1,060), a fast one the glass slows ~2.6 s.
     let mut s = vec![
-        (500, c(Command::SelectController(presets::PI_ANTI_WINDUP))),
-        (501, c(Command::SetMode(ModeRequest::Fast))),
-        (502, c(Command::MoveTo { slot: 6 })),
-        (900, c(Command::MoveTo { slot: 1 })),
-        (1_300, c(Command::SelectController(presets::STATE_FEEDBACK))),
-        (1_301, c(Command::MoveTo { slot: 6 })),
-        (1_700, c(Command::MoveTo { slot: 1 })),
+        (900, c(Command::SelectController(presets::PI_ANTI_WINDUP))),
+        (901, c(Command::SetMode(ModeRequest::Fast))),
+        (902, c(Command::MoveTo { slot: 6 })),
+        (1_250, c(Command::MoveTo { slot: 1 })),
+        (1_600, c(Command::SelectController(presets::STATE_FEEDBACK))),
+        (1_601, c(Command::MoveTo { slot: 6 })),
+        (2_000, c(Command::MoveTo { slot: 1 })),
         (
-            2_100,
+            2_400,
             c(Command::SelectController(presets::ZIEGLER_NICHOLS_PID)),
         ),
-        (2_101, c(Command::SetMode(ModeRequest::Slow))),
-        (2_102, c(Command::MoveTo { slot: 6 })),
-        (3_400, c(Command::SelectController(presets::PI_ANTI_WINDUP))),
-        (3_401, c(Command::SetMode(ModeRequest::Fast))),
-        (3_402, c(Command::MoveTo { slot: 1 })),
-        (3_800, c(Command::MoveTo { slot: 6 })),
-        (3_850, HostMessage::Sim(SimCommand::SetGlass { open: true })),
+        (2_401, c(Command::SetMode(ModeRequest::Slow))),
+        (2_402, c(Command::MoveTo { slot: 6 })),
+        (3_600, c(Command::SelectController(presets::PI_ANTI_WINDUP))),
+        (3_601, c(Command::SetMode(ModeRequest::Fast))),
+        (3_602, c(Command::MoveTo { slot: 1 })),
+        // The clamp-speed check: clamps asked for at speed (refused).
+        (CLAMP_AT_SPEED, c(Command::Clamp)),
+        (4_000, c(Command::MoveTo { slot: 6 })),
+        (4_050, HostMessage::Sim(SimCommand::SetGlass { open: true })),
         (
-            4_500,
+            4_700,
             HostMessage::Sim(SimCommand::SetGlass { open: false }),
         ),
-        (4_501, c(Command::Clamp)),
-        (4_600, c(Command::Release)),
-        (4_601, c(Command::SetTelemetryRate { rate_hz: 125 })),
-        (4_700, c(Command::SetTelemetryRate { rate_hz: 250 })),
-        (4_701, c(Command::GetInfo)),
+        (4_701, c(Command::Clamp)),
+        (4_800, c(Command::Release)),
+        (4_801, c(Command::SetTelemetryRate { rate_hz: 125 })),
+        (4_900, c(Command::SetTelemetryRate { rate_hz: 250 })),
+        (4_901, c(Command::GetInfo)),
+        // Slow travel the other way (6 -> 1).
+        (
+            4_950,
+            c(Command::SelectController(presets::ZIEGLER_NICHOLS_PID)),
+        ),
+        (4_951, c(Command::SetMode(ModeRequest::Slow))),
+        (4_952, c(Command::MoveTo { slot: 1 })),
     ];
     // Bursts: ten frames back to back, during a move and at rest.
-    for at in [950, 4_650] {
+    for at in [1_000, 4_850] {
         for k in 0..10 {
             s.push((at, c(Command::Ping { nonce: 7_000 + k })));
         }
@@ -77,7 +93,45 @@ fn script() -> Vec<(u32, HostMessage)> {
     s
 }
 
-const PERIODS: u32 = 4_800;
+const PERIODS: u32 = 6_100;
+/// The period of the clamp request during a fast move.
+const CLAMP_AT_SPEED: u32 = 3_640;
+
+/// What the image reported doing, from its own frames: the campaign has to
+/// have happened for its figures to mean "a whole campaign".
+#[derive(Default)]
+struct Coverage {
+    moves_finished: u32,
+    clamp_refused: u32,
+    clamp_engaged: u32,
+    glass_opened: u32,
+}
+
+impl Coverage {
+    /// `clamp_seq`: the seq of the clamp request sent at speed, whose
+    /// `Nack(Moving)` is a refusal too.
+    fn note(&mut self, m: &DeviceMessage, clamp_seq: Option<u16>) {
+        if let DeviceMessage::Nack(n) = m {
+            if Some(n.seq) == clamp_seq && n.reason == NackReason::Moving {
+                self.clamp_refused += 1;
+            }
+        }
+        if let DeviceMessage::Event(e) = m {
+            match e.kind {
+                EventKind::MoveFinished { .. } => self.moves_finished += 1,
+                EventKind::ClampRefused { .. } => self.clamp_refused += 1,
+                EventKind::ClampEngaged { .. } => self.clamp_engaged += 1,
+                EventKind::GlassOpened => self.glass_opened += 1,
+                _ => {}
+            }
+        }
+    }
+}
+
+/// Moves in the script: PI fast 1->6->1, SF fast 1->6->1, ZN slow 1->6,
+/// PI fast 6->1 (clamps asked for at speed) and 1->6 (the glass opens,
+/// the move ends slow), ZN slow 6->1.
+const SCRIPT_MOVES: u32 = 8;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -99,6 +153,9 @@ fn main() {
         b.cpu_mut().trace_calls();
     }
     let script = script();
+    let mut seen = Coverage::default();
+    let mut clamp_seq = None;
+    let mut wire: Vec<u8> = Vec::new();
     let mut next = 0;
     let mut seq = 0u16;
     for p in 0..PERIODS {
@@ -111,6 +168,9 @@ fn main() {
             next += 1;
         }
         for m in msgs {
+            if p == CLAMP_AT_SPEED && m == HostMessage::Command(Command::Clamp) {
+                clamp_seq = Some(seq);
+            }
             let mut buf = [0u8; MAX_FRAME_LEN];
             let n = encode(seq, &m, &mut buf).expect("host frame");
             seq = seq.wrapping_add(1);
@@ -120,13 +180,24 @@ fn main() {
             eprintln!("budgets: {e}");
             std::process::exit(2);
         }
-        b.take_output();
+        wire.extend(b.take_output());
+        while let Some(end) = wire.iter().position(|&x| x == 0) {
+            let frame: Vec<u8> = wire.drain(..=end).collect();
+            if let Ok(f) = decode::<DeviceMessage>(&frame) {
+                if std::env::var_os("BUDGETS_EVENTS").is_some()
+                    && !matches!(f.message, DeviceMessage::Telemetry(_))
+                {
+                    eprintln!("period {p}: {:?}", f.message);
+                }
+                seen.note(&f.message, clamp_seq);
+            }
+        }
     }
     let r = b.report();
     let image = b.image();
     let isr = |v: u8| r.cpu.isr[usize::from(v)];
     println!(
-        "emulated board, {:.1} s scripted campaign (homing, PI/SF/ZN, fast and slow both ways, glass, clamps, bursts):",
+        "emulated board, {:.1} s scripted campaign (homing, PI/SF/ZN, fast and slow both ways, glass during fast, clamps at speed and at rest, bursts):",
         f64::from(PERIODS) * 4e-3
     );
     for (name, v) in [
@@ -209,6 +280,16 @@ fn main() {
         format!(
             "static RAM + stack {} <= {RAM_BUDGET_BYTES} B of {RAM_BYTES}",
             static_ram + stack
+        ),
+    );
+    check(
+        seen.moves_finished >= SCRIPT_MOVES
+            && seen.clamp_refused >= 1
+            && seen.clamp_engaged >= 1
+            && seen.glass_opened >= 1,
+        format!(
+            "the campaign ran (image's events): {} of {SCRIPT_MOVES} moves finished, clamps refused at speed {}, engaged at rest {}, glass opened {}",
+            seen.moves_finished, seen.clamp_refused, seen.clamp_engaged, seen.glass_opened
         ),
     );
     if !failed.is_empty() {

@@ -54,13 +54,16 @@ impl<const N: usize> Default for Ring<N> {
 }
 
 pub const RX_RING: usize = 64;
-/// 64 B: 5.6 ms of sending at 115200 baud. A frame (up to
-/// `MAX_FRAME_LEN`, 71 B) goes in as room frees up.
-pub const TX_RING: usize = 64;
+/// 32 B: 2.8 ms of sending at 115200 baud. A frame (up to
+/// `MAX_FRAME_LEN`, 71 B) goes in as room frees up (RAM: the 32 B it saved
+/// are issue 13's burst buffer's).
+pub const TX_RING: usize = 32;
 /// Room in the TX ring at which its interrupt wakes the main loop to
-/// refill it: 40 B (3.5 ms) are still queued then, more than the main
-/// loop's longest pass (building a selected controller, ~2.9 ms).
-pub const TX_WAKE_FREE: usize = 24;
+/// refill it: 16 B (1.4 ms) are still queued then, more than a main-loop
+/// pass that receives a command (~1.2 ms) or encodes telemetry (~1 ms).
+/// Building a selected controller (~2.9 ms) leaves the line idle for
+/// ~1.5 ms once per `SelectController`: a gap, nothing lost.
+pub const TX_WAKE_FREE: usize = 16;
 
 /// UART receive side: ring plus error counters.
 pub struct Rx {
