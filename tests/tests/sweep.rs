@@ -429,8 +429,17 @@ fn reproduce_commands_use_the_sweeps_exact_integrator() {
         file.display().to_string()
     };
     // Points 10, 32, 54, 76 of 80 random plants (mass, friction ±30 %).
+    let out_dir = dir.path().join("out");
     let shard = |file: &str| {
-        let out = sledge(&["sweep", file, "--shard", "10/22", "--json"]);
+        let out = sledge(&[
+            "sweep",
+            file,
+            "--shard",
+            "10/22",
+            "--json",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ]);
         assert!(out.code == 0 || out.code == 1, "{}", out.stderr);
         out.json()["runs"].as_array().unwrap().clone()
     };
@@ -453,7 +462,8 @@ fn reproduce_commands_use_the_sweeps_exact_integrator() {
         let cmd = r["reproduce"].as_str().unwrap();
         let mut args: Vec<&str> = cmd.split_whitespace().skip(1).collect();
         assert_eq!(args[..3], ["run", "--campaign", file.as_str()]);
-        args.push("--json");
+        let rec = dir.path().join("rec");
+        args.extend(["--json", "--out", rec.to_str().unwrap()]);
         let again = sledge(&args);
         let p = &again.json()["runs"][0];
         assert_eq!(p["run_name"], r["run_name"]);
