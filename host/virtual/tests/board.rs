@@ -59,3 +59,159 @@ fn boots_says_hello_and_homes() {
         b.chip().timer_a.ccr0_latency_max_ps / 1_000_000
     );
 }
+
+/// Telemetry (speed µm/s, current mA, position µm) per period from the
+/// move's start, and the `MoveFinished` travel time, of one fast move 1 -> 6
+/// with the PI preset selected first (what `sledge-bench run` does), the
+/// same host frames for both devices: from `Idle` after homing, the select,
+/// 25 periods, the move.
+struct MoveRun {
+    /// (tick since `MoveStarted`, speed, current, position, state).
+    samples: Vec<(u32, i32, i16, i32, sledge_protocol::SledgeState)>,
+    travel_ms: Option<u32>,
+}
+
+fn fast_move(
+    step: &mut dyn FnMut(),
+    rx: &mut dyn FnMut(&[u8]),
+    out: &mut dyn FnMut() -> Vec<u8>,
+) -> MoveRun {
+    use sledge_protocol::{Command, EventKind, HostMessage, ModeRequest, SledgeState};
+    let mut acc: Accumulator = Accumulator::new();
+    let mut seq = 0u16;
+    let mut send = |rx: &mut dyn FnMut(&[u8]), m: Command| {
+        let mut buf = [0u8; sledge_protocol::MAX_FRAME_LEN];
+        let n = sledge_protocol::encode(seq, &HostMessage::Command(m), &mut buf).unwrap();
+        seq += 1;
+        rx(&buf[..n]);
+    };
+    let mut run = MoveRun {
+        samples: Vec::new(),
+        travel_ms: None,
+    };
+    let mut start_tick: Option<u32> = None;
+    // None: homing; Some(k): the move was sent k periods ago.
+    let mut started: Option<u32> = None;
+    let mut idle_at = None;
+    for p in 0..2_500u32 {
+        if p % 25 == 0 {
+            send(rx, Command::Ping { nonce: p });
+        }
+        if idle_at == Some(p) {
+            send(
+                rx,
+                Command::SelectController(sledge_core::presets::PI_ANTI_WINDUP),
+            );
+        }
+        if idle_at.map(|i| i + 25) == Some(p) {
+            send(rx, Command::SetMode(ModeRequest::Fast));
+            send(rx, Command::MoveTo { slot: 6 });
+            started = Some(0);
+        }
+        step();
+        for f in acc.feed::<DeviceMessage>(&out()).flatten() {
+            match f.message {
+                DeviceMessage::Telemetry(t) => {
+                    if idle_at.is_none() && started.is_none() && t.state == SledgeState::Idle {
+                        idle_at = Some(p + 1);
+                    }
+                    if let (Some(s), None) = (start_tick, run.travel_ms) {
+                        if t.tick >= s {
+                            run.samples.push((
+                                t.tick - s,
+                                t.speed_um_s,
+                                t.current_ma,
+                                t.position_um,
+                                t.state,
+                            ));
+                        }
+                    }
+                }
+                DeviceMessage::Event(e) => match e.kind {
+                    EventKind::MoveStarted { .. } => start_tick = Some(e.tick),
+                    EventKind::MoveFinished { travel_time_ms, .. } => {
+                        run.travel_ms = Some(travel_time_ms)
+                    }
+                    _ => {}
+                },
+                _ => {}
+            }
+        }
+        if let Some(k) = started.as_mut() {
+            *k += 1;
+        }
+    }
+    run
+}
+
+/// The emulated board against the host-compiled core (the virtual device)
+/// on the same move with the same host frames: the image is the core, so
+/// the only differences are the board's real effects, bounded here: the
+/// current through ADC12 (12-bit, 16 samples per tick; the core gets the
+/// plant's current), the tick's interrupt latency (the sample is taken at
+/// the nominal instant, the outputs apply up to ~30 µs late), and the
+/// image's boot (its homing starts ~23 periods later; the move is aligned
+/// on its start).
+#[test]
+fn board_and_core_agree_on_a_fast_move() {
+    let Some(elf) = image() else { return };
+    let cfg = SimConfig::default();
+    let mut core = sledge_virtual::Simulation::new(cfg.clone());
+    let core_run = {
+        let c = std::cell::RefCell::new(&mut core);
+        fast_move(
+            &mut || c.borrow_mut().step_period(),
+            &mut |b| c.borrow_mut().receive(b),
+            &mut || c.borrow_mut().take_output(),
+        )
+    };
+    let mut board = BoardSim::new(cfg, &elf).unwrap();
+    let board_run = {
+        let b = std::cell::RefCell::new(&mut board);
+        fast_move(
+            &mut || b.borrow_mut().step_period().unwrap(),
+            &mut |x| b.borrow_mut().receive(x),
+            &mut || b.borrow_mut().take_output(),
+        )
+    };
+    let (tc, tb) = (
+        core_run.travel_ms.expect("core finished"),
+        board_run.travel_ms.expect("board finished"),
+    );
+    // Accelerating and cruising: the same trajectory. From the approach on,
+    // where a stop decision falls one period earlier or later on either
+    // side, the speeds part for a few periods (the outcome is compared
+    // instead: travel time, where it came to rest).
+    use sledge_protocol::SledgeState::{Accelerating, Cruising};
+    let mut n = 0;
+    let mut speed_diff = 0i32;
+    let mut pos_diff = 0i32;
+    let mut current_diff = 0i32;
+    for c in core_run
+        .samples
+        .iter()
+        .filter(|c| matches!(c.4, Accelerating | Cruising))
+    {
+        let Some(b) = board_run.samples.iter().find(|b| b.0 == c.0) else {
+            continue;
+        };
+        n += 1;
+        if std::env::var_os("BOARD_VS_CORE").is_some() {
+            println!("{} core {:?} board {:?}", c.0, c, b);
+        }
+        speed_diff = speed_diff.max((c.1 - b.1).abs());
+        current_diff = current_diff.max((i32::from(c.2) - i32::from(b.2)).abs());
+        pos_diff = pos_diff.max((c.3 - b.3).abs());
+    }
+    let rest = |r: &MoveRun| r.samples.last().map_or(0, |s| s.3);
+    let rest_diff = (rest(&core_run) - rest(&board_run)).abs();
+    println!(
+        "travel core {tc} ms, board {tb} ms; accelerating and cruising, {n} periods: speed differs by <= {speed_diff} µm/s, current by <= {current_diff} mA, position by <= {pos_diff} µm; at rest {rest_diff} µm apart"
+    );
+    assert!(n > 100, "accelerating and cruising lasted {n} periods");
+    assert!(tc.abs_diff(tb) <= 12, "travel core {tc} ms, board {tb} ms");
+    assert!(speed_diff <= 8_000, "speed differs by {speed_diff} µm/s");
+    assert!(pos_diff <= 500, "position differs by {pos_diff} µm");
+    assert!(current_diff <= 150, "current differs by {current_diff} mA");
+    assert!(rest_diff <= 1_000, "at rest {rest_diff} µm apart");
+}
