@@ -11,6 +11,19 @@
 //! * current: `i16` mA,
 //! * controller accumulators: `i32` mV in Q12 (1/4096 mV).
 
+/// The F1xx hardware multiplier's registers (SLAU049 7.3), for the
+/// sequences below (the firmware crate's `hwmult` module has the board's;
+/// the core cannot depend on it).
+#[cfg(target_arch = "msp430")]
+mod hwmult {
+    pub const MPY: u16 = 0x0130;
+    pub const MPYS: u16 = 0x0132;
+    pub const MACS: u16 = 0x0136;
+    pub const OP2: u16 = 0x0138;
+    pub const RESLO: u16 = 0x013A;
+    pub const RESHI: u16 = 0x013C;
+}
+
 /// Internal speed units per mm/s (Q4): 0.8 m/s = 12,800, 0.16 m/s = 2,560.
 pub const SPEED_Q4_PER_MM_S: i32 = 16;
 
@@ -45,15 +58,19 @@ pub fn mul_i16_i16(a: i16, b: i16) -> i32 {
             "push r2",
             "dint",
             "nop",
-            "mov {a}, &0x0132",
-            "mov {b}, &0x0138",
-            "mov &0x013a, {lo}",
-            "mov &0x013c, {hi}",
+            "mov {a}, &{mpys}",
+            "mov {b}, &{op2}",
+            "mov &{reslo}, {lo}",
+            "mov &{reshi}, {hi}",
             "pop r2",
             a = in(reg) a,
             b = in(reg) b,
             lo = lateout(reg) lo,
             hi = lateout(reg) hi,
+            mpys = const hwmult::MPYS,
+            op2 = const hwmult::OP2,
+            reslo = const hwmult::RESLO,
+            reshi = const hwmult::RESHI,
         );
     }
     (((hi as u32) << 16) | lo as u32) as i32
@@ -153,15 +170,19 @@ pub fn mul_u16_u16(a: u16, b: u16) -> u32 {
             "push r2",
             "dint",
             "nop",
-            "mov {a}, &0x0130",
-            "mov {b}, &0x0138",
-            "mov &0x013a, {lo}",
-            "mov &0x013c, {hi}",
+            "mov {a}, &{mpy}",
+            "mov {b}, &{op2}",
+            "mov &{reslo}, {lo}",
+            "mov &{reshi}, {hi}",
             "pop r2",
             a = in(reg) a,
             b = in(reg) b,
             lo = lateout(reg) lo,
             hi = lateout(reg) hi,
+            mpy = const hwmult::MPY,
+            op2 = const hwmult::OP2,
+            reslo = const hwmult::RESLO,
+            reshi = const hwmult::RESHI,
         );
     }
     ((hi as u32) << 16) | lo as u32
@@ -240,18 +261,18 @@ pub fn dot4_plus(acc: i32, a: [i16; 4], b: [i16; 4]) -> i32 {
             "push r2",
             "dint",
             "nop",
-            "mov {lo}, &0x013a",
-            "mov {hi}, &0x013c",
-            "mov {a0}, &0x0136",
-            "mov {b0}, &0x0138",
-            "mov {a1}, &0x0136",
-            "mov {b1}, &0x0138",
-            "mov {a2}, &0x0136",
-            "mov {b2}, &0x0138",
-            "mov {a3}, &0x0136",
-            "mov {b3}, &0x0138",
-            "mov &0x013a, {lo}",
-            "mov &0x013c, {hi}",
+            "mov {lo}, &{reslo}",
+            "mov {hi}, &{reshi}",
+            "mov {a0}, &{macs}",
+            "mov {b0}, &{op2}",
+            "mov {a1}, &{macs}",
+            "mov {b1}, &{op2}",
+            "mov {a2}, &{macs}",
+            "mov {b2}, &{op2}",
+            "mov {a3}, &{macs}",
+            "mov {b3}, &{op2}",
+            "mov &{reslo}, {lo}",
+            "mov &{reshi}, {hi}",
             "pop r2",
             lo = inout(reg) lo,
             hi = inout(reg) hi,
@@ -263,6 +284,10 @@ pub fn dot4_plus(acc: i32, a: [i16; 4], b: [i16; 4]) -> i32 {
             b2 = in(reg) b[2],
             a3 = in(reg) a[3],
             b3 = in(reg) b[3],
+            macs = const hwmult::MACS,
+            op2 = const hwmult::OP2,
+            reslo = const hwmult::RESLO,
+            reshi = const hwmult::RESHI,
         );
     }
     (((hi as u32) << 16) | lo as u32) as i32
