@@ -487,6 +487,19 @@ impl Plant {
     /// the freewheel current ending, an end stop) is integrated by the
     /// fixed-step scheme instead, which locates the event within 50 µs.
     fn advance_exact(&mut self, drive: Drive, duration_us: u32) {
+        // The discretisations are borrowed from the cache, not copied
+        // (152 B each, several per period); nothing below touches it.
+        let cache = std::mem::take(&mut self.exact);
+        let cache = self.advance_exact_with(drive, duration_us, cache);
+        self.exact = cache;
+    }
+
+    fn advance_exact_with(
+        &mut self,
+        drive: Drive,
+        duration_us: u32,
+        mut cache: Vec<(u32, Disc)>,
+    ) -> Vec<(u32, Disc)> {
         let mut left = duration_us;
         while left > 0 {
             // A sledge at rest or creeping (homing at 0.08 m/s) goes in one
@@ -495,8 +508,8 @@ impl Plant {
             let long = left.min(EXACT_LONG_SEGMENT_US);
             let creeping = self.v_m_s.abs() * f64::from(long) * 1e-6 <= EXACT_TRAVEL_M;
             if long > EXACT_SEGMENT_US && (self.stuck || creeping) {
-                let d = self.exact_disc(long);
-                match self.exact_segment(drive, &d, long, Some(EXACT_TRAVEL_M)) {
+                let k = self.exact_disc(&mut cache, long);
+                match self.exact_segment(drive, &cache[k].1, long, Some(EXACT_TRAVEL_M)) {
                     Segment::Done => {
                         left -= long;
                         continue;
@@ -507,22 +520,23 @@ impl Plant {
                 }
             }
             let h = left.min(EXACT_SEGMENT_US);
-            let d = self.exact_disc(h);
-            if self.exact_segment(drive, &d, h, None) != Segment::Done {
+            let k = self.exact_disc(&mut cache, h);
+            if self.exact_segment(drive, &cache[k].1, h, None) != Segment::Done {
                 self.advance_fixed(drive, h);
             }
             left -= h;
         }
+        cache
     }
 
-    /// The exact discretisation for `h_us` (a handful of lengths per run).
-    fn exact_disc(&mut self, h_us: u32) -> Disc {
-        if let Some((_, d)) = self.exact.iter().find(|(k, _)| *k == h_us) {
-            return *d;
+    /// Index in `cache` of the exact discretisation for `h_us` (a handful
+    /// of lengths per run).
+    fn exact_disc(&self, cache: &mut Vec<(u32, Disc)>, h_us: u32) -> usize {
+        if let Some(k) = cache.iter().position(|(len, _)| *len == h_us) {
+            return k;
         }
-        let d = self.coeffs.disc(f64::from(h_us) * 1e-6);
-        self.exact.push((h_us, d));
-        d
+        cache.push((h_us, self.coeffs.disc(f64::from(h_us) * 1e-6)));
+        cache.len() - 1
     }
 
     /// One event-free segment of the exact scheme; nothing changed unless
