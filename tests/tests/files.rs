@@ -151,9 +151,12 @@ fn a_write_error_mid_run_stops_the_run_at_once() {
         "{}",
         r[0]
     );
+    // Stopped at once, not after the run: judged on the device's clock
+    // (the whole sequence is ~10 s of it), not on this machine's load.
+    let device_s = r[0]["device_time_s"].as_f64().unwrap();
     assert!(
-        took < Duration::from_secs(5),
-        "stopped at once, not after the run: {took:?}"
+        device_s < 7.0,
+        "stopped after {device_s} s of device time ({took:?} wall): not at once"
     );
     assert!(stderr.lines().count() < 30, "{stderr}");
 }
