@@ -44,9 +44,6 @@ pub struct Collector {
     last_device_tick: Option<u32>,
     last_flags: Flags,
     last_state: Option<SledgeState>,
-    /// Telemetry position and the tick since which it has held (within one
-    /// encoder count): the sledge is at rest once that lasts.
-    still: Option<(i32, u32)>,
 }
 
 impl Collector {
@@ -67,11 +64,6 @@ impl Collector {
                 self.last_device_tick = Some(t.tick);
                 self.last_flags = t.flags;
                 self.last_state = Some(t.state);
-                let count_um = (sledge_core::model::metres_per_count() * 1.01e6) as i32;
-                self.still = match self.still {
-                    Some((p, since)) if (t.position_um - p).abs() <= count_um => Some((p, since)),
-                    _ => Some((t.position_um, t.tick)),
-                };
                 self.data.telemetry.push(*t);
             }
             DeviceMessage::Event(e) => {
@@ -108,10 +100,25 @@ impl Collector {
                     | SledgeState::Fault
             )
         );
-        match (self.still, self.last_tick) {
-            (Some((_, since)), Some(now)) => idle && now.wrapping_sub(since) >= ticks,
-            _ => false,
+        let (Some(now), Some(last)) = (self.last_tick, self.data.telemetry.last()) else {
+            return false;
+        };
+        // The evaluator's rest (`eval::track`): the final stretch within one
+        // encoder count of where the sledge is now. Anchored at the first
+        // sample instead, a sledge dithering ±1 count passed here and was
+        // not at rest for the evaluator.
+        let count_um = (sledge_core::model::metres_per_count() * 1.01e6) as i32;
+        let mut since = last.tick;
+        for x in self.data.telemetry.iter().rev().skip(1) {
+            if (x.position_um - last.position_um).abs() > count_um {
+                break;
+            }
+            since = x.tick;
+            if now.wrapping_sub(since) >= ticks {
+                break;
+            }
         }
+        idle && now.wrapping_sub(since) >= ticks
     }
 
     /// Latest tick of any telemetry or event.

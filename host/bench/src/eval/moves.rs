@@ -10,6 +10,10 @@ use super::{
 };
 use crate::plan::{DuringAction, Step};
 
+/// A sledge still moving this long after reaching the slot is judged as
+/// not settling (a fail); with less data after the slot it cannot be judged.
+const HUNTING_WATCH_S: f64 = 1.0;
+
 /// How late a speed loop may follow the braking reference, periods: the
 /// speed estimate lags about one period, the output acts one period after
 /// the sample, and the motor current needs about one more (L_a/R_a plus
@@ -252,9 +256,28 @@ impl Judge<'_> {
                     )),
                 );
             }
-            _ => self.errors.push(format!(
-                "move {label}: the sledge was not seen at rest before the next move or the end of the data"
-            )),
+            _ => {
+                // Watched long enough after reaching the slot and still
+                // moving: the sledge hunts, which is the controller's doing,
+                // not something the bench could not judge.
+                let watched_s = match (m.slot_reached, points.last()) {
+                    (Some(c), Some(last)) => (f64::from(last.tick) - c.tick) * self.tick_s,
+                    _ => 0.0,
+                };
+                if watched_s >= HUNTING_WATCH_S {
+                    self.measurements.push(
+                        Measurement::check(format!("settled[{label}]"), 0.0, "bool", Some(1.0), None)
+                            .with_note(format!(
+                                "still moving {watched_s:.2} s after reaching the slot: never within one encoder count for {} s (hunting)",
+                                self.limits.rest_still_s
+                            )),
+                    );
+                } else {
+                    self.errors.push(format!(
+                        "move {label}: the sledge was not seen at rest before the next move or the end of the data ({watched_s:.2} s of data after it reached the slot)"
+                    ));
+                }
+            }
         }
         self.measurements.push(Measurement::check(
             format!("slot_overshoot[{label}]"),

@@ -785,6 +785,52 @@ fn a_sledge_still_moving_when_the_data_ends_cannot_be_judged() {
 }
 
 #[test]
+fn a_sledge_hunting_around_the_slot_fails_to_settle() {
+    let p = plan("slow-travel");
+    let mut data = run_data(&p, SynthConfig::default());
+    let last = data
+        .events
+        .iter()
+        .rev()
+        .find(|e| matches!(e.kind, EventKind::MoveFinished { .. }))
+        .unwrap()
+        .tick;
+    // After the arrival the sledge swings ±0.3 mm around where it is, for
+    // two more seconds of data.
+    let tail = *data.telemetry.last().unwrap();
+    for k in 1..=500 {
+        let mut t = tail;
+        t.tick = tail.tick + k;
+        data.telemetry.push(t);
+    }
+    let end = data.telemetry.last().unwrap().tick;
+    for o in data.step_outcomes.iter_mut() {
+        if o.end_tick == Some(tail.tick) {
+            o.end_tick = Some(end);
+        }
+    }
+    for t in data.telemetry.iter_mut().filter(|t| t.tick > last + 10) {
+        t.position_um += if t.tick % 16 < 8 { 300 } else { -300 };
+    }
+    data.truth.clear();
+    let r = evaluate(&p, &data, &Limits::default());
+    assert_eq!(r.verdict, Verdict::Fail, "{}", summary(&r));
+    assert!(
+        !r.errors.iter().any(|e| e.contains("not seen at rest")),
+        "{:?}",
+        r.errors
+    );
+    let settled: Vec<_> = r
+        .measurements
+        .iter()
+        .filter(|m| m.name.starts_with("settled["))
+        .collect();
+    assert_eq!(settled.len(), 1, "{settled:?}");
+    assert_eq!(settled[0].verdict, Verdict::Fail);
+    assert!(settled[0].note.as_deref().unwrap().contains("hunting"));
+}
+
+#[test]
 fn a_travel_time_below_the_physical_bound_is_a_bench_error() {
     let p = plan("fast-travel");
     let mut data = run_data(&p, SynthConfig::default());
