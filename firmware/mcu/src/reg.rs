@@ -212,6 +212,7 @@ pub const TAIV_CCR2: u16 = 4;
 // ---- Timer_B7 (SLAU049 12.3).
 regs! { Reg16:
     TBCTL = 0x0180;
+    TBR = 0x0190;
     TBCCTL0 = 0x0182;
     TBCCTL1 = 0x0184;
     TBCCTL2 = 0x0186;
@@ -278,6 +279,8 @@ pub const SHT0_16: u16 = 0x0200;
 pub const SHS_TBOUT1: u16 = 0x0C00;
 pub const SHP: u16 = 0x0200;
 pub const CONSEQ_REPEAT_SEQUENCE: u16 = 0x0006;
+/// One sequence of channels (MEM0..EOS), one conversion per trigger.
+pub const CONSEQ_SEQUENCE: u16 = 0x0002;
 pub const MCTL_EOS: u8 = 0x80;
 pub const MCTL_SREF_VREF: u8 = 0x10;
 /// ADC12MCTLx INCHx: input channel A0.

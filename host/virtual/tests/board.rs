@@ -215,3 +215,86 @@ fn board_and_core_agree_on_a_fast_move() {
     assert!(current_diff <= 150, "current differs by {current_diff} mA");
     assert!(rest_diff <= 1_000, "at rest {rest_diff} µm apart");
 }
+
+/// A current burst on the emulated board: the image switches the ADC12 to
+/// one sequence at the step and sends the 16 conversions; they follow the
+/// plant's RL rise `U/R_a·(1 − e^{−t/τ})` at the instants the image
+/// reports (within the ADC's 0.74 mA count, the sense gain's rounding and
+/// the sampling jitter of a few µs), and the image's ADC returns to the
+/// running ring after (the telemetry current is the plant's again).
+#[test]
+fn a_burst_on_the_board_samples_the_current_rise() {
+    use sledge_core::model;
+    use sledge_protocol::{Command, HostMessage, SledgeState};
+    let Some(elf) = image() else { return };
+    let cfg = SimConfig {
+        plant: sledge_plant::PlantParams::ideal(),
+        ..SimConfig::default()
+    };
+    let mut b = BoardSim::new(cfg, &elf).unwrap();
+    let mut acc: Accumulator = Accumulator::new();
+    let mut seq = 0u16;
+    let mut send = |b: &mut BoardSim, m: Command| {
+        let mut buf = [0u8; sledge_protocol::MAX_FRAME_LEN];
+        let n = sledge_protocol::encode(seq, &HostMessage::Command(m), &mut buf).unwrap();
+        seq += 1;
+        b.receive(&buf[..n]);
+    };
+    let mut bursts = Vec::new();
+    let mut idle_at = None;
+    let mut nacks = Vec::new();
+    let mut after = Vec::new();
+    for p in 0..1_500u32 {
+        if p % 25 == 0 {
+            send(&mut b, Command::Ping { nonce: p });
+        }
+        if idle_at.map(|i| i + 50) == Some(p) {
+            send(&mut b, Command::CaptureBurst { voltage_mv: 14_000 });
+        }
+        b.step_period().unwrap();
+        for f in acc.feed::<DeviceMessage>(&b.take_output()).flatten() {
+            match f.message {
+                DeviceMessage::Telemetry(t) => {
+                    if idle_at.is_none() && t.state == SledgeState::Idle {
+                        idle_at = Some(p);
+                    }
+                    if bursts.len() == 2 {
+                        after.push(t.current_ma);
+                    }
+                }
+                DeviceMessage::Burst(x) => bursts.push(x),
+                DeviceMessage::Nack(n) => nacks.push(n),
+                _ => {}
+            }
+        }
+        if after.len() > 50 {
+            break;
+        }
+    }
+    assert!(nacks.is_empty(), "{nacks:?}");
+    assert_eq!(bursts.len(), 2, "two chunks");
+    let tau = model::L_A_H / model::R_A_OHM;
+    let i_inf = 14.0 / model::R_A_OHM;
+    for x in &bursts {
+        assert_eq!(x.interval_ns, 50_000);
+        println!("{x:?}");
+        for (k, &ma) in x.current_ma.iter().enumerate() {
+            let t = (f64::from(x.first_sample_ns)
+                + f64::from(x.interval_ns) * (usize::from(x.first_index) + k) as f64)
+                * 1e-9;
+            let want = i_inf * (1.0 - (-t / tau).exp()) * 1e3;
+            // 5 µs of timing is ~7 mA early in the rise.
+            assert!(
+                (f64::from(ma) - want).abs() <= 10.0 + 0.01 * want,
+                "sample {} at {:.1} µs: {ma} mA, RL rise {want:.1} mA",
+                usize::from(x.first_index) + k,
+                t * 1e6
+            );
+        }
+    }
+    // Braked again, the ring running: the telemetry current back at 0.
+    assert!(
+        after.iter().rev().take(10).all(|&c| c.abs() <= 5),
+        "{after:?}"
+    );
+}

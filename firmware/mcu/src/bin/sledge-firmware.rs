@@ -6,7 +6,7 @@
 #![feature(abi_msp430_interrupt)]
 #![feature(asm_experimental_arch)]
 
-use sledge_core::{ActuatorOutputs, Device, Identity, PendingSelect};
+use sledge_core::{ActuatorOutputs, Device, DeviceConfig, Identity, PendingSelect};
 use sledge_firmware::board::{self, IrqCell, MainContext, TickShared};
 use sledge_firmware::reg::{
     INFO_BOARD_KIND, INFO_DEVICE_ID_HI, INFO_DEVICE_ID_LO, INFO_EMULATED_BOARD,
@@ -81,7 +81,12 @@ pub extern "C" fn main() -> ! {
     board::init_pwm();
     board::init_adc();
     board::init_uart();
-    DEVICE.init(&mut main, || Device::new(identity()));
+    // The samples of a current burst stay in the ADC12 (board::AdcBurst).
+    let config = DeviceConfig {
+        burst_capture: true,
+        ..DeviceConfig::default()
+    };
+    DEVICE.init(&mut main, || Device::with_config(identity(), config));
     board::init_timer_a();
     board::watchdog_start();
     // SAFETY: everything the ISRs touch is initialised, and the main
@@ -194,7 +199,14 @@ impl Outbox {
 /// under the receive path, the deepest of the main loop.
 #[inline(never)]
 fn transmit(main: &mut MainContext, out: &mut Outbox) -> bool {
-    match DEVICE.lock(main, |d| d.poll_transmit(&mut out.frame)) {
+    let sent = DEVICE.lock(main, |d| {
+        let n = d.poll_transmit_from(&mut out.frame, &board::AdcBurst);
+        (n, d.burst_pending())
+    });
+    if let Some((_, false)) = sent {
+        board::burst_release();
+    }
+    match sent.map(|s| s.0) {
         Some(Some(len)) => {
             out.len = len.min(MAX_FRAME_LEN);
             out.sent = 0;
@@ -234,9 +246,13 @@ pub extern "C" fn timera0_body() -> bool {
     // ISRs do not touch the device.
     unsafe { rt::interrupt_enable() };
     // SAFETY: tick ISR, re-entry guarded.
-    let out = unsafe { DEVICE.in_tick(|d| d.tick(&inputs)) }.unwrap_or(ActuatorOutputs::default());
+    let (out, stepping) = unsafe { DEVICE.in_tick(|d| (d.tick(&inputs), d.burst_stepping())) }
+        .unwrap_or((ActuatorOutputs::default(), false));
     rt::interrupt_disable();
     board::apply(&out);
+    if stepping {
+        board::burst_arm();
+    }
     TICK.update(|t| {
         t.busy = false;
         t.beat += 1;

@@ -31,7 +31,7 @@ mod watchdog;
 
 use sledge_core::io::SensorInputs;
 
-pub use adc::init_adc;
+pub use adc::{burst_arm, burst_release, init_adc, AdcBurst};
 pub use clock::{init_clock, on_nmi, CLOCK_FALLBACK, SMCLK_HZ};
 pub use gpio::{glass_open, init_pins, toggle_led};
 pub use share::{IrqCell, IrqRefCell, MainContext, NmiFlag, TickShared};

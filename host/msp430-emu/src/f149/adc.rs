@@ -197,6 +197,14 @@ impl Adc12 {
                 }
             }
             CTL1 => {
+                // CONSEQx may change with ENC set (SLAU049 17.2.7.6: CONSEQ
+                // = 0 and then ENC reset stop any mode at once); the other
+                // bits only with ENC reset.
+                const CONSEQ: u16 = 0x0006;
+                if self.ctl0 & ENC != 0 && (v ^ self.ctl1) & !CONSEQ & !1 == 0 {
+                    self.ctl1 = (self.ctl1 & !CONSEQ) | (v & CONSEQ);
+                    return Ok(());
+                }
                 if self.ctl0 & ENC != 0 {
                     return Err(BusError::Peripheral {
                         addr,
