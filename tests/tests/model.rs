@@ -103,6 +103,45 @@ fn value(text: &str, table: &str) -> f64 {
         .unwrap_or_else(|| panic!("{table}"))
 }
 
+/// `identify --plant PLANT` on the built-in virtual device into a fresh
+/// folder: the folder, the parameter file `NAME.toml`, the recordings'
+/// folder and the command's output (asserted to succeed).
+fn identify(
+    plant: &str,
+    name: &str,
+) -> (
+    tempfile::TempDir,
+    std::path::PathBuf,
+    std::path::PathBuf,
+    sledge_e2e::Output,
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join(format!("{name}.toml"));
+    let rec = dir.path().join("rec");
+    let out = sledge(&[
+        "identify",
+        "--plant",
+        plant,
+        "--params-out",
+        params.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert_eq!(out.code, 0, "{}\n{}", out.stdout, out.stderr);
+    (dir, params, rec, out)
+}
+
+/// Every `(table, truth)` of the parameter file `text` within `pct` %.
+fn assert_within(text: &str, truth: &[(&str, f64)], pct: f64, report: &str) {
+    for &(name, want) in truth {
+        let got = value(text, name);
+        assert!(
+            ((got - want) / want).abs() < pct / 100.0,
+            "{name}: {got} vs {want} (±{pct} %)\n{report}"
+        );
+    }
+}
+
 /// identify → design → run, on a perturbed virtual plant, through the real
 /// binary: every identified parameter within 5 % of the truth (L_a, from
 /// the current bursts, within 10 %), the bursts in the recording as a
@@ -111,19 +150,7 @@ fn value(text: &str, table: &str) -> f64 {
 /// move, `Command::SetStopRule`) pass fast and slow travel on that plant.
 #[test]
 fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
-    let dir = tempfile::tempdir().unwrap();
-    let params = dir.path().join("board.toml");
-    let rec = dir.path().join("rec");
-    let out = sledge(&[
-        "identify",
-        "--plant",
-        PERTURBED,
-        "--params-out",
-        params.to_str().unwrap(),
-        "--out",
-        rec.to_str().unwrap(),
-    ]);
-    assert_eq!(out.code, 0, "{}\n{}", out.stdout, out.stderr);
+    let (dir, params, rec, out) = identify(PERTURBED, "board");
     assert!(
         out.stdout.contains("eq. 14") && out.stdout.contains("break-away"),
         "{}",
@@ -140,19 +167,12 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
         ("k_t", sledge_core::model::K_T_NM_PER_A * 1.1),
         ("k_e", sledge_core::model::K_E_V_S_PER_RAD * 1.1),
     ];
-    for (name, want) in truth {
-        let got = value(&text, name);
-        assert!(
-            ((got - want) / want).abs() < 0.05,
-            "{name}: {got} vs {want}\n{}",
-            out.stdout
-        );
-    }
-    let (got, want) = (value(&text, "l_a"), sledge_core::model::L_A_H * 1.2);
-    assert!(
-        ((got - want) / want).abs() < 0.10,
-        "l_a: {got} vs {want}\n{}",
-        out.stdout
+    assert_within(&text, &truth, 5.0, &out.stdout);
+    assert_within(
+        &text,
+        &[("l_a", sledge_core::model::L_A_H * 1.2)],
+        10.0,
+        &out.stdout,
     );
     assert!(
         out.stdout.contains("current rise, 8 burst(s)"),
@@ -341,19 +361,7 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
 /// file's twin is tilted by the same angle.
 #[test]
 fn identify_recovers_a_set_tilt() {
-    let dir = tempfile::tempdir().unwrap();
-    let params = dir.path().join("tilted.toml");
-    let rec = dir.path().join("rec");
-    let out = sledge(&[
-        "identify",
-        "--plant",
-        "layout_angle_deg=20",
-        "--params-out",
-        params.to_str().unwrap(),
-        "--out",
-        rec.to_str().unwrap(),
-    ]);
-    assert_eq!(out.code, 0, "{}\n{}", out.stdout, out.stderr);
+    let (_dir, params, rec, out) = identify("layout_angle_deg=20", "tilted");
     assert!(
         out.stdout.contains("gravity along the track"),
         "{}",
@@ -362,22 +370,20 @@ fn identify_recovers_a_set_tilt() {
     let text = std::fs::read_to_string(&params).unwrap();
     use sledge_core::model as m;
     let f_g = -m::M_SLEDGE_KG * m::G_M_S2 * 20f64.to_radians().sin();
-    for (name, want) in [
-        ("gravity", f_g),
-        ("m_total", m::M_TOTAL_KG),
-        ("f_coulomb", m::F_COULOMB_N),
-        ("k_viscous", m::K_VISCOUS_N_PER_M_S),
-        ("f_static", m::F_STATIC_N),
-        ("r_a", m::R_A_OHM),
-        ("l_a", m::L_A_H),
-    ] {
-        let got = value(&text, name);
-        assert!(
-            ((got - want) / want).abs() < 0.05,
-            "{name}: {got} vs {want}\n{}",
-            out.stdout
-        );
-    }
+    assert_within(
+        &text,
+        &[
+            ("gravity", f_g),
+            ("m_total", m::M_TOTAL_KG),
+            ("f_coulomb", m::F_COULOMB_N),
+            ("k_viscous", m::K_VISCOUS_N_PER_M_S),
+            ("f_static", m::F_STATIC_N),
+            ("r_a", m::R_A_OHM),
+            ("l_a", m::L_A_H),
+        ],
+        5.0,
+        &out.stdout,
+    );
     let twin = sledge(&[
         "run",
         "slow-travel",
@@ -402,19 +408,7 @@ fn identify_recovers_a_set_tilt() {
 /// refused before any open-loop step, naming the mass to use.
 #[test]
 fn identify_a_vertical_bench() {
-    let dir = tempfile::tempdir().unwrap();
-    let params = dir.path().join("vertical.toml");
-    let rec = dir.path().join("rec");
-    let out = sledge(&[
-        "identify",
-        "--plant",
-        "layout_angle_deg=90",
-        "--params-out",
-        params.to_str().unwrap(),
-        "--out",
-        rec.to_str().unwrap(),
-    ]);
-    assert_eq!(out.code, 0, "{}\n{}", out.stdout, out.stderr);
+    let (dir, params, rec, out) = identify("layout_angle_deg=90", "vertical");
     assert!(
         out.stderr
             .contains("identify-probe: gravity along the track -2.4")
@@ -429,22 +423,20 @@ fn identify_a_vertical_bench() {
     );
     let text = std::fs::read_to_string(&params).unwrap();
     use sledge_core::model as m;
-    for (name, want) in [
-        ("gravity", -m::M_SLEDGE_KG * m::G_M_S2),
-        ("m_total", m::M_TOTAL_KG),
-        ("f_coulomb", m::F_COULOMB_N),
-        ("k_viscous", m::K_VISCOUS_N_PER_M_S),
-        ("f_static", m::F_STATIC_N),
-        ("r_a", m::R_A_OHM),
-        ("k_e", m::K_E_V_S_PER_RAD),
-    ] {
-        let got = value(&text, name);
-        assert!(
-            ((got - want) / want).abs() < 0.05,
-            "{name}: {got} vs {want}\n{}",
-            out.stdout
-        );
-    }
+    assert_within(
+        &text,
+        &[
+            ("gravity", -m::M_SLEDGE_KG * m::G_M_S2),
+            ("m_total", m::M_TOTAL_KG),
+            ("f_coulomb", m::F_COULOMB_N),
+            ("k_viscous", m::K_VISCOUS_N_PER_M_S),
+            ("f_static", m::F_STATIC_N),
+            ("r_a", m::R_A_OHM),
+            ("k_e", m::K_E_V_S_PER_RAD),
+        ],
+        5.0,
+        &out.stdout,
+    );
 
     let dev = sledge_e2e::VirtualDevice::start("max", &["--plant", "layout_angle_deg=90"]);
     let board = sledge(&[

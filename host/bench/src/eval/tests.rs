@@ -762,18 +762,22 @@ fn a_move_never_reaching_the_slot_fails_travel_and_arrival() {
     );
 }
 
+/// Tick of the last `MoveFinished`.
+fn last_arrival(data: &RunData) -> u32 {
+    data.events
+        .iter()
+        .rev()
+        .find(|e| matches!(e.kind, EventKind::MoveFinished { .. }))
+        .unwrap()
+        .tick
+}
+
 #[test]
 fn a_sledge_still_moving_when_the_data_ends_cannot_be_judged() {
     let p = plan("slow-travel");
     let mut data = run_data(&p, SynthConfig::default());
     // Cut the data right after the last arrival.
-    let last = data
-        .events
-        .iter()
-        .rev()
-        .find(|e| matches!(e.kind, EventKind::MoveFinished { .. }))
-        .unwrap()
-        .tick;
+    let last = last_arrival(&data);
     data.telemetry.retain(|t| t.tick <= last + 3);
     let r = evaluate(&p, &data, &Limits::default());
     assert_eq!(r.verdict, Verdict::Error, "{}", summary(&r));
@@ -788,13 +792,7 @@ fn a_sledge_still_moving_when_the_data_ends_cannot_be_judged() {
 fn a_sledge_hunting_around_the_slot_fails_to_settle() {
     let p = plan("slow-travel");
     let mut data = run_data(&p, SynthConfig::default());
-    let last = data
-        .events
-        .iter()
-        .rev()
-        .find(|e| matches!(e.kind, EventKind::MoveFinished { .. }))
-        .unwrap()
-        .tick;
+    let last = last_arrival(&data);
     // After the arrival the sledge swings ±0.3 mm around where it is, for
     // two more seconds of data.
     let tail = *data.telemetry.last().unwrap();
