@@ -165,6 +165,9 @@ struct FrictionMap {
 
 impl FrictionMap {
     const DX_M: f64 = 0.25e-3;
+    /// A bump's Gaussian is left out where it is below e^-TAIL_Z (2.9e-20)
+    /// of its height.
+    const TAIL_Z: f64 = 45.0;
 
     fn new(p: &PlantParams, rng: &mut Pcg64) -> Self {
         use rand::Rng;
@@ -198,19 +201,21 @@ impl FrictionMap {
             })
             .collect();
         let n = ((x1 - x0) / Self::DX_M).ceil() as usize + 2;
-        // Bump by bump, only where its Gaussian is not exactly zero: the
-        // same sums bit for bit as over the whole track (a +0.0 term changes
-        // nothing), at a fraction of the `exp` calls (they were a sixth of
-        // a sweep run's CPU time, most of it in exp's underflow path).
+        // Bump by bump, only where its Gaussian is above e^-Z of its
+        // height (`FrictionMap::TAIL_Z`): a tail term is then below 3e-21 N,
+        // 10^5 times under the rounding unit of the Coulomb friction it is
+        // added to, and a bump costs 9.5 σ of `exp` calls either side
+        // instead of the whole track (they were a tenth of a sweep run's
+        // CPU time, much of it in exp's underflow path).
         let mut table_n = vec![0.0; n];
         for &(c, a, s) in &bumps {
-            // exp(-z) is exactly +0.0 for z > 745.2 (below the smallest subnormal).
-            let reach = (2.0 * 746.0 * s * s).sqrt() + 2.0 * Self::DX_M;
+            let reach = (2.0 * Self::TAIL_Z * s * s).sqrt() + 2.0 * Self::DX_M;
+            let inv_2s2 = 1.0 / (2.0 * s * s);
             let k0 = ((c - reach - x0) / Self::DX_M).floor().max(0.0) as usize;
             let k1 = (((c + reach - x0) / Self::DX_M).ceil().max(0.0) as usize).min(n);
             for (k, t) in table_n.iter_mut().enumerate().take(k1).skip(k0) {
                 let x = x0 + k as f64 * Self::DX_M;
-                *t += a * (-(x - c) * (x - c) / (2.0 * s * s)).exp();
+                *t += a * (-(x - c) * (x - c) * inv_2s2).exp();
             }
         }
         Self {
@@ -247,43 +252,87 @@ struct EdgeSpan {
 }
 
 impl EdgeSpan {
-    /// Capture time of the `j`-th edge from the end (0 = last), µs: whole
-    /// µs, truncated, as the 1 MHz capture timer counts.
-    fn edge_time_us(&self, j: i64, offset_m: f64, mpc_m: f64) -> u64 {
-        let (x0, x1, t0, t1) = (self.x0, self.x1, self.t0, self.t1);
+    /// Cell boundary of the `j`-th edge from the end (0 = last), m.
+    fn boundary_m(&self, j: i64, offset_m: f64, mpc_m: f64) -> f64 {
         let k = if self.c1 > self.c0 {
             self.c1 - j
         } else {
             self.c1 + 1 + j
         };
-        let b = offset_m + k as f64 * mpc_m;
-        let mut f = ((b - x0) / (x1 - x0)).clamp(0.0, 1.0);
-        if let Some((m0, m1)) = self.hermite {
-            // Newton on p(f) = b from the linear guess; p is monotone
-            // (no speed reversal inside an exact segment). It converges
-            // quadratically: stop once a step moves the edge by less than
-            // a picosecond per ms of segment (the timer counts µs).
-            for _ in 0..4 {
-                let (f2, f3) = (f * f, f * f * f);
-                let p = (2.0 * f3 - 3.0 * f2 + 1.0) * x0
-                    + (f3 - 2.0 * f2 + f) * m0
-                    + (-2.0 * f3 + 3.0 * f2) * x1
-                    + (f3 - f2) * m1;
-                let dp = (6.0 * f2 - 6.0 * f) * (x0 - x1)
-                    + (3.0 * f2 - 4.0 * f + 1.0) * m0
-                    + (3.0 * f2 - 2.0 * f) * m1;
-                if dp == 0.0 {
-                    break;
-                }
-                let step = (p - b) / dp;
-                f = (f - step).clamp(0.0, 1.0);
-                if step.abs() < 1e-9 {
-                    break;
-                }
+        offset_m + k as f64 * mpc_m
+    }
+
+    /// Capture time at fraction `f` of the segment, µs: whole µs,
+    /// truncated, as the 1 MHz capture timer counts.
+    fn time_us(&self, f: f64) -> u64 {
+        // Truncation is the capture timer's floor (time is positive).
+        (self.t0 + f * (self.t1 - self.t0)) as u64
+    }
+
+    /// Capture times of the last edge and, if `both`, of the one before
+    /// it (in this span), µs.
+    fn edge_times_us(&self, offset_m: f64, mpc_m: f64, both: bool) -> (u64, Option<u64>) {
+        let b0 = self.boundary_m(0, offset_m, mpc_m);
+        let b1 = both.then(|| self.boundary_m(1, offset_m, mpc_m));
+        let (x0, x1) = (self.x0, self.x1);
+        let linear = |b: f64| ((b - x0) / (x1 - x0)).clamp(0.0, 1.0);
+        let Some((m0, m1)) = self.hermite else {
+            return (
+                self.time_us(linear(b0)),
+                b1.map(|b| self.time_us(linear(b))),
+            );
+        };
+        // The cubic Hermite curve from x0, as p(f) = ((c3·f + c2)·f + m0)·f.
+        let d = x1 - x0;
+        let c2 = 3.0 * d - 2.0 * m0 - m1;
+        let c3 = m0 + m1 - 2.0 * d;
+        let cubic = Cubic { m0, c2, c3 };
+        let (f0, slope) = cubic.solve(b0 - x0, linear(b0));
+        let prev = b1.map(|b| {
+            // The edge one count earlier, from the last edge's tangent.
+            let guess = if slope != 0.0 {
+                (f0 - (b0 - b) / slope).clamp(0.0, 1.0)
+            } else {
+                linear(b)
+            };
+            self.time_us(cubic.solve(b - x0, guess).0)
+        });
+        (self.time_us(f0), prev)
+    }
+}
+
+/// A segment's position from its start, `((c3·f + c2)·f + m0)·f`, m, over
+/// the fraction `f` of the segment (a cubic Hermite curve).
+#[derive(Debug, Clone, Copy)]
+struct Cubic {
+    m0: f64,
+    c2: f64,
+    c3: f64,
+}
+
+impl Cubic {
+    /// The fraction where the curve reaches `y`, by Newton from `f`
+    /// (monotone: no speed reversal inside an exact segment), and the
+    /// slope there. Newton converges quadratically: the error after a step
+    /// `s` is about p''/(2p')·s², so it stops once that is below 1e-12 of
+    /// the segment (4 ps in 4 ms; the timer counts µs).
+    fn solve(&self, y: f64, mut f: f64) -> (f64, f64) {
+        let Cubic { m0, c2, c3 } = *self;
+        let mut dp = m0;
+        for _ in 0..4 {
+            let p = ((c3 * f + c2) * f + m0) * f;
+            dp = (3.0 * c3 * f + 2.0 * c2) * f + m0;
+            if dp == 0.0 {
+                break;
+            }
+            let step = (p - y) / dp;
+            f = (f - step).clamp(0.0, 1.0);
+            let ddp = 6.0 * c3 * f + 2.0 * c2;
+            if (ddp * step * step).abs() < 2e-12 * dp.abs() {
+                break;
             }
         }
-        // Truncation is the capture timer's floor (time is positive).
-        (t0 + f * (t1 - t0)) as u64
+        (f, dp)
     }
 }
 
@@ -329,6 +378,9 @@ pub struct Plant {
     prev_edge_us: Option<u64>,
     /// The newest integration segment that crossed edges, not yet timed.
     edge_span: Option<EdgeSpan>,
+    /// The span before it, when the newest crossed one edge only (its last
+    /// edge is then the one before the last), not yet timed.
+    older_span: Option<EdgeSpan>,
 
     noise: Option<Normal<f64>>,
     rng: Pcg64,
@@ -402,6 +454,7 @@ impl Plant {
             last_edge_us: None,
             prev_edge_us: None,
             edge_span: None,
+            older_span: None,
             noise,
             rng,
             p: params,
@@ -942,26 +995,28 @@ impl Plant {
             c0,
             c1,
         };
-        if (c1 - c0).abs() < 2 {
-            // One edge: the one before it is the last edge so far.
-            if let Some(old) = self.edge_span.take() {
-                self.last_edge_us = Some(old.edge_time_us(0, self.enc_offset_m, self.mpc_m));
-            }
-        }
+        // One edge: the one before it is the last edge so far (timed when
+        // asked); two or more: the earlier spans are not needed.
+        self.older_span = if (c1 - c0).abs() < 2 {
+            self.edge_span.take()
+        } else {
+            None
+        };
         self.edge_span = Some(span);
     }
 
     /// Times the last two encoder edges of the newest span (see
     /// [`Plant::edges_at`]).
     fn resolve_edges(&mut self) {
+        let (offset, mpc) = (self.enc_offset_m, self.mpc_m);
         if let Some(s) = self.edge_span.take() {
-            let (offset, mpc) = (self.enc_offset_m, self.mpc_m);
-            let last = s.edge_time_us(0, offset, mpc);
-            if (s.c1 - s.c0).abs() >= 2 {
-                self.prev_edge_us = Some(s.edge_time_us(1, offset, mpc));
-            } else {
-                self.prev_edge_us = self.last_edge_us;
-            }
+            let (last, prev) = s.edge_times_us(offset, mpc, (s.c1 - s.c0).abs() >= 2);
+            let older = self.older_span.take();
+            self.prev_edge_us = match (prev, older) {
+                (Some(p), _) => Some(p),
+                (None, Some(o)) => Some(o.edge_times_us(offset, mpc, false).0),
+                (None, None) => self.last_edge_us,
+            };
             self.last_edge_us = Some(last);
         }
     }
@@ -1099,6 +1154,7 @@ impl Plant {
         self.last_edge_us = None;
         self.prev_edge_us = None;
         self.edge_span = None;
+        self.older_span = None;
     }
 }
 
@@ -1107,7 +1163,8 @@ mod tests {
     use super::*;
 
     /// The friction table built bump by bump over each bump's reach is the
-    /// whole-track sum of every bump, bit for bit.
+    /// whole-track sum of every bump, up to the tails left out (each below
+    /// e^-45 of its bump's height) and rounding.
     #[test]
     fn friction_map_equals_the_sum_over_every_bump() {
         use rand::Rng;
@@ -1137,7 +1194,12 @@ mod tests {
                     .iter()
                     .map(|&(c, a, s)| a * (-(x - c) * (x - c) / (2.0 * s * s)).exp())
                     .sum();
-                assert_eq!(t.to_bits(), full.to_bits(), "seed {seed}, point {k}");
+                let tails = f64::from(p.irregularity_count) * p.irregularity_max_n * (-45f64).exp();
+                let err = (t - full).abs();
+                assert!(
+                    err <= 1e-13 * full + tails,
+                    "seed {seed}, point {k}: {t} vs {full}"
+                );
                 nonzero += usize::from(t != 0.0);
             }
             assert!(nonzero > 0);

@@ -184,9 +184,8 @@ fn impossible_move(
     let arrival = r.limits.arrival_speed_max_m_s;
     let label = format!("{a}->{b}");
     let measured = |kind: &str| {
-        r.measurements
-            .iter()
-            .find(|m| m.name == format!("{kind}[{label}]"))
+        let name = format!("{kind}[{label}]");
+        r.measurements.iter().find(|m| m.name == name)
     };
     let fast = plan.mode == ModeRequest::Fast;
     let travel_limit = measured("travel_time")
@@ -246,12 +245,21 @@ pub fn explain(plan: &RunPlan, r: &RunResult, phys: &Physics) -> (Vec<Bound>, bo
     let stuck = !phys.breaks_away(1.0) || !phys.breaks_away(-1.0);
     let mut bounds = Vec::new();
     let mut faulted_impossible_move = None;
+    // A move's bounds, worked out once for all its failed measurements.
+    let mut moves: Vec<((u8, u8), (Option<String>, Option<String>))> = Vec::new();
     for m in r.failed_measurements() {
         let kind = m.name.split('[').next().unwrap_or("");
         let why = match move_of(&m.name) {
             _ if stuck => Some(stuck_why(phys)),
             Some(mv) => {
-                let (travel, speed) = impossible_move(plan, r, phys, mv);
+                let k = match moves.iter().position(|(x, _)| *x == mv) {
+                    Some(k) => k,
+                    None => {
+                        moves.push((mv, impossible_move(plan, r, phys, mv)));
+                        moves.len() - 1
+                    }
+                };
+                let (travel, speed) = moves[k].1.clone();
                 match kind {
                     "travel_time" => travel,
                     "move_completed" => {
