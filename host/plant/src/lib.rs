@@ -287,16 +287,20 @@ impl EdgeSpan {
         let c2 = 3.0 * d - 2.0 * m0 - m1;
         let c3 = m0 + m1 - 2.0 * d;
         let cubic = Cubic { m0, c2, c3 };
-        let (f0, slope) = cubic.solve(b0 - x0, linear(b0));
-        let prev = b1.map(|b| {
-            // The edge one count earlier, from the last edge's tangent.
-            let guess = if slope != 0.0 {
-                (f0 - (b0 - b) / slope).clamp(0.0, 1.0)
+        // Both edges lie within a count or two of the end: Newton's first
+        // step from the end (where the slope is m1) starts each, a better
+        // start than the chord; the two solves do not wait for each other.
+        let inv_m1 = 1.0 / m1;
+        let start = |b: f64| {
+            let f = 1.0 - (x1 - b) * inv_m1;
+            if (0.0..=1.0).contains(&f) {
+                f
             } else {
                 linear(b)
-            };
-            self.time_us(cubic.solve(b - x0, guess).0)
-        });
+            }
+        };
+        let f0 = cubic.solve(b0 - x0, start(b0)).0;
+        let prev = b1.map(|b| self.time_us(cubic.solve(b - x0, start(b)).0));
         (self.time_us(f0), prev)
     }
 }
@@ -316,6 +320,7 @@ impl Cubic {
     /// slope there. Newton converges quadratically: the error after a step
     /// `s` is about p''/(2p')·s², so it stops once that is below 1e-12 of
     /// the segment (4 ps in 4 ms; the timer counts µs).
+    #[inline(always)]
     fn solve(&self, y: f64, mut f: f64) -> (f64, f64) {
         let Cubic { m0, c2, c3 } = *self;
         let mut dp = m0;
