@@ -409,7 +409,9 @@ impl Curve {
 pub struct Plant {
     p: PlantParams,
     coeffs: Coeffs,
-    step: Disc,
+    /// The sub-step's discretisation, made when first needed (the exact
+    /// scheme mostly never does).
+    step: Option<Disc>,
     /// Discretisations for sub-steps shorter than `step_us`, by length in µs.
     short: Vec<Option<Disc>>,
     /// Discretisations of the exact scheme's segments, by length in µs.
@@ -491,7 +493,7 @@ impl Plant {
             .filter(|_| params.current_noise_ma > 0.0);
         let mut plant = Self {
             coeffs: Coeffs::new(&params, params.m_total_kg),
-            step: Coeffs::new(&params, params.m_total_kg).disc(1e-6),
+            step: None,
             short: Vec::new(),
             exact: Vec::new(),
             friction,
@@ -541,8 +543,8 @@ impl Plant {
     fn rebuild(&mut self) {
         let m = self.p.m_total_kg + self.added_mass_kg;
         self.coeffs = Coeffs::new(&self.p, m);
-        self.step = self.coeffs.disc(f64::from(self.p.step_us) * 1e-6);
-        self.short = vec![None; self.p.step_us as usize];
+        self.step = None;
+        self.short.clear();
         self.exact.clear();
         // eq. (6): positive Φ lifts the last slot, so gravity pulls towards slot 1.
         self.gravity_n = -(self.p.m_sledge_kg + self.added_mass_kg)
@@ -567,11 +569,23 @@ impl Plant {
         }
     }
 
+    /// The discretisation of one `step_us` sub-step.
+    fn step_disc(&mut self) -> Disc {
+        match self.step {
+            Some(d) => d,
+            None => {
+                let d = self.coeffs.disc(f64::from(self.p.step_us) * 1e-6);
+                self.step = Some(d);
+                d
+            }
+        }
+    }
+
     /// [`Integrator::FixedStep`]: sub-steps of `step_us`.
     fn advance_fixed(&mut self, drive: Drive, duration_us: u32) {
         let step = self.p.step_us;
         let mut left = duration_us;
-        let d = self.step;
+        let d = self.step_disc();
         let driven_v = match drive {
             Drive::Voltage(u) if u.is_finite() => Some(u.clamp(-self.p.supply_v, self.p.supply_v)),
             Drive::Brake => Some(0.0),
@@ -590,6 +604,9 @@ impl Plant {
         }
         if left > 0 {
             let k = left as usize;
+            if self.short.len() < step as usize {
+                self.short = vec![None; step as usize];
+            }
             let d = match self.short[k] {
                 Some(d) => d,
                 None => {
@@ -1162,6 +1179,11 @@ impl Plant {
         ma.clamp(-fs, fs).round() as i16
     }
 
+    /// Simulated time since construction, µs (`state().time_us`).
+    pub fn time_us(&self) -> u64 {
+        self.time_us
+    }
+
     /// Ground truth now.
     pub fn state(&self) -> PlantState {
         PlantState {
@@ -1325,7 +1347,7 @@ mod tests {
         for (k, &drive) in drives.iter().cycle().take(60).enumerate() {
             let us = 20_000 + 1_000 * k as u32;
             fast.advance_drive(drive, us);
-            let d = general.step;
+            let d = general.step_disc();
             for _ in 0..us / general.p.step_us {
                 general.substep(drive, &d, general.p.step_us);
             }

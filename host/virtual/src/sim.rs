@@ -602,7 +602,7 @@ impl Simulation {
     }
     /// Simulated time, µs.
     pub fn time_us(&self) -> u64 {
-        self.plant.state().time_us
+        self.plant.time_us()
     }
 
     fn apply_sim_commands(&mut self) {
@@ -657,7 +657,8 @@ impl Simulation {
             let Some(head) = self.uart.line.front_mut() else {
                 return;
             };
-            let k = (self.uart.budget.floor() as usize).min(head.0);
+            // The budget is never negative: truncation is its floor.
+            let k = (self.uart.budget as usize).min(head.0);
             if k == 0 {
                 return;
             }
@@ -698,7 +699,7 @@ impl Simulation {
                     }
                 }
             }
-            let k = (self.uart.budget.floor() as usize).min(self.uart.pending.len());
+            let k = (self.uart.budget as usize).min(self.uart.pending.len());
             if k == 0 {
                 return;
             }

@@ -131,8 +131,33 @@ impl Physics {
         // skipped (the same steps, the same result, a fraction of the cost).
         let brake_at_most =
             |s: f64| (m * (s * s - arrival_m_s * arrival_m_s) / (2.0 * a_brake)).max(0.0);
+        let far = |x: f64, s: f64| x + brake_at_most(s) * (1.0 + 1e-9) + 1e-12 < distance_m;
+        if a_brake > 0.0 {
+            // The steps are exact, so step n is the closed form at n·dt (up
+            // to rounding): jump, by bisection, to two steps before the
+            // last one the shortcut below would take, instead of stepping
+            // there (thousands of steps per move).
+            let at = |n: f64| {
+                let t = n * dt;
+                let decay = (-t / tau).exp();
+                (s_inf * (t - tau * (1.0 - decay)), s_inf * (1.0 - decay))
+            };
+            let (mut lo, mut hi) = (0.0f64, 1e7);
+            while hi - lo > 1.0 {
+                let mid = ((lo + hi) * 0.5).floor();
+                let (xm, sm) = at(mid);
+                if far(xm, sm) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let n = (lo - 2.0).max(0.0);
+            (x, s) = at(n);
+            t = n * dt;
+        }
         while t < 1_000.0 {
-            if a_brake > 0.0 && x + brake_at_most(s) * (1.0 + 1e-9) + 1e-12 < distance_m {
+            if a_brake > 0.0 && far(x, s) {
                 let s1 = s_inf + (s - s_inf) * e;
                 x += s_inf * dt + (s - s_inf) * tau * (1.0 - e);
                 s = s1;
@@ -172,14 +197,13 @@ fn move_of(name: &str) -> Option<(u8, u8)> {
     Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
 }
 
+/// Why a move's travel time, and why its cruise speed, are beyond the
+/// physics (`None`: they are not).
+type MoveBounds = (Option<String>, Option<String>);
+
 /// Why a move `a->b` is beyond the physics, if it is: the minimum travel
 /// time against the travel limit, the top speed against the cruise band.
-fn impossible_move(
-    plan: &RunPlan,
-    r: &RunResult,
-    phys: &Physics,
-    (a, b): (u8, u8),
-) -> (Option<String>, Option<String>) {
+fn impossible_move(plan: &RunPlan, r: &RunResult, phys: &Physics, (a, b): (u8, u8)) -> MoveBounds {
     let d = if b > a { 1.0 } else { -1.0 };
     let arrival = r.limits.arrival_speed_max_m_s;
     let label = format!("{a}->{b}");
@@ -246,7 +270,7 @@ pub fn explain(plan: &RunPlan, r: &RunResult, phys: &Physics) -> (Vec<Bound>, bo
     let mut bounds = Vec::new();
     let mut faulted_impossible_move = None;
     // A move's bounds, worked out once for all its failed measurements.
-    let mut moves: Vec<((u8, u8), (Option<String>, Option<String>))> = Vec::new();
+    let mut moves: Vec<((u8, u8), MoveBounds)> = Vec::new();
     for m in r.failed_measurements() {
         let kind = m.name.split('[').next().unwrap_or("");
         let why = match move_of(&m.name) {
@@ -389,11 +413,12 @@ mod tests {
         assert!((best - t).abs() < 2e-3, "bang-bang {best} vs bound {t}");
     }
 
-    /// The braking-distance shortcut changes nothing: the same bound, bit
-    /// for bit, as evaluating the exact braking distance at every step
-    /// (the loop as it was), over masses, supplies, angles, arrival speeds.
+    /// The braking-distance shortcut and the jump ahead change nothing but
+    /// rounding: the same bound as evaluating the exact braking distance
+    /// at every step (the loop as it was), over masses, supplies, angles,
+    /// arrival speeds (within a step where rounding moves the switch).
     #[test]
-    fn the_shortcut_gives_the_same_bound_bit_for_bit() {
+    fn the_shortcut_gives_the_same_bound() {
         fn reference(ph: &Physics, distance_m: f64, d: f64, arrival_m_s: f64) -> Option<f64> {
             let (m, b) = (ph.mass_kg, ph.drag_n_per_m_s);
             let ku = ph.force_per_volt_n * ph.supply_v;
@@ -424,7 +449,7 @@ mod tests {
             }
             None
         }
-        let mut checked = 0;
+        let (mut checked, mut close) = (0, 0);
         for mass in [0.5, 0.7, 1.0, 1.3, 2.0] {
             for supply_v in [9.0, 12.0, 14.0, 16.0] {
                 for angle_mdeg in [0, 30_000, 90_000] {
@@ -444,16 +469,24 @@ mod tests {
                             continue;
                         }
                         let (a, b) = (ph.min_travel_s(dist, d, arr), reference(&ph, dist, d, arr));
-                        assert_eq!(
-                            a.map(f64::to_bits),
-                            b.map(f64::to_bits),
-                            "{mass} {supply_v} {angle_mdeg} {dist} {d}"
-                        );
+                        assert_eq!(a.is_some(), b.is_some(), "{mass} {supply_v} {angle_mdeg}");
+                        if let (Some(a), Some(b)) = (a, b) {
+                            let err = (a - b).abs();
+                            assert!(
+                                err < 1e-4 + 1e-9,
+                                "{mass} {supply_v} {angle_mdeg} {dist} {d}: {a} vs {b}"
+                            );
+                            close += usize::from(err < 1e-9);
+                        }
                         checked += 1;
                     }
                 }
             }
         }
         assert!(checked > 150, "{checked}");
+        assert!(
+            close * 20 >= checked * 19,
+            "{close} of {checked} within 1 ns"
+        );
     }
 }

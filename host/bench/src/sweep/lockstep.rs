@@ -49,10 +49,14 @@ impl Lockstep {
         // Without a recording nothing needs the bytes: the frames arrive as
         // values, at the same device times.
         sim.set_frame_values(!keep_bytes);
+        let mut col = Collector::new(None);
+        // A fast travel from power-up is ~1,300 periods of telemetry: room
+        // for it at once instead of a dozen copies as the vector grows.
+        col.data.telemetry.reserve(2_048);
         Lockstep {
             sim,
             values: Vec::new(),
-            col: Collector::new(None),
+            col,
             answers: Vec::new(),
             rx_log: keep_bytes.then(Vec::new),
             tx_log: keep_bytes.then(Vec::new),

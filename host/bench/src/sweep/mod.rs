@@ -15,8 +15,8 @@ pub mod record;
 pub mod report;
 pub mod spec;
 
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -283,26 +283,39 @@ pub fn run_sweep(
     let threads = pool.current_num_threads();
     let total = plans.len();
     let done = AtomicUsize::new(0);
-    let (tx, rx) = std::sync::mpsc::channel::<usize>();
+    let finished = AtomicBool::new(false);
     let started = Instant::now();
     let cpu0 = process_cpu_s();
     let runs: Vec<SweepRun> = std::thread::scope(|scope| {
-        scope.spawn(move || {
-            for n in rx {
-                on_progress(n, total);
+        // The progress is looked at every 50 ms: a wake-up per run (a
+        // channel) cost the workers context switches.
+        let progress = scope.spawn(|| {
+            let mut shown = 0;
+            loop {
+                let last = finished.load(Ordering::Acquire);
+                let n = done.load(Ordering::Relaxed);
+                if n != shown {
+                    on_progress(n, total);
+                    shown = n;
+                }
+                if last {
+                    return;
+                }
+                std::thread::park_timeout(Duration::from_millis(50));
             }
         });
         let runs = pool.install(|| {
             plans
                 .par_iter()
-                .map_with(tx, |tx, (index, plan)| {
+                .map(|(index, plan)| {
                     let run = sweep_run(*index, plan, &opts.file, &axes);
-                    let n = done.fetch_add(1, Ordering::Relaxed) + 1;
-                    let _ = tx.send(n);
+                    done.fetch_add(1, Ordering::Relaxed);
                     run
                 })
                 .collect()
         });
+        finished.store(true, Ordering::Release);
+        progress.thread().unpark();
         runs
     });
     let throughput = Throughput {
