@@ -405,6 +405,17 @@ pub enum Command {
     CaptureBurst {
         voltage_mv: i16,
     },
+    /// Switch the H-bridge off (every switch open: the motor neither
+    /// driven nor shorted) for the rest of the move and let the sledge
+    /// coast until it stops (the free coast-down of Sec. 4.3.1: its
+    /// deceleration against speed gives the viscous and Coulomb friction
+    /// with no motor share). The move then ends without `MoveFinished`
+    /// (state `Idle`, the slot it stopped at, if any); a `Stop` while
+    /// coasting shorts the motor instead. At rest there is nothing to
+    /// coast: `Ack`, the motor stays braked. Refused before homing
+    /// (`NotHomed`) and in fault (`Faulted`).
+    /// Appended last: frames and recordings made before still decode.
+    Coast,
 }
 
 /// Samples in one burst capture ([`Command::CaptureBurst`]). The board

@@ -213,7 +213,7 @@ pub fn device_worst() -> [(&'static str, DeviceMessage); 6] {
 }
 
 /// Typical host→device messages, one per command and simulation variant.
-pub fn host_typical() -> [(&'static str, HostMessage); 19] {
+pub fn host_typical() -> [(&'static str, HostMessage); 20] {
     use HostMessage as H;
     [
         ("ping", H::Command(Command::Ping { nonce: 0xC0FFEE })),
@@ -270,6 +270,7 @@ pub fn host_typical() -> [(&'static str, HostMessage); 19] {
             "capture-burst",
             H::Command(Command::CaptureBurst { voltage_mv: 14_000 }),
         ),
+        ("coast", H::Command(Command::Coast)),
     ]
 }
 

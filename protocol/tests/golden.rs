@@ -61,6 +61,7 @@ const HOST_GOLDEN: &[(&str, u16, &str)] = &[
     ("sim-clear-faults", 0x0124, "08 01 41 24 01 04 c6 8a 00"),
     ("set-stop-rule", 0x0125, "0c 01 40 25 01 0c 82 01 84 20 05 28 00"),
     ("capture-burst", 0x012a, "0b 01 40 2a 01 0d e0 da 01 20 c1 00"),
+    ("coast", 0x012b, "08 01 40 2b 01 0e 09 71 00"),
     ("command", 0x0126, "22 01 40 26 01 06 03 ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f ff ff ff ff 0f 07 e3 00"),
     ("sim", 0x0127, "16 01 41 27 01 03 03 ff ff ff ff 0f ff ff ff ff 0f ff ff 03 b6 9d 00"),
 ];
@@ -150,8 +151,9 @@ fn schema_fingerprint_is_pinned() {
     // variant so that frames and recordings made before still decode (no
     // version bump: nothing older changes meaning); then
     // `Command::SetStopRule` (issue 13), appended last the same way; then
-    // `Command::CaptureBurst` and the `Burst` frame (kind 0x07, issue 13).
-    assert_eq!(SCHEMA_FINGERPRINT, 0xaefd_16b4);
+    // `Command::CaptureBurst` and the `Burst` frame (kind 0x07, issue 13);
+    // then `Command::Coast` (issue 13, the free coast-down).
+    assert_eq!(SCHEMA_FINGERPRINT, 0xdbc2_57e9);
     assert!(SCHEMA_DESCRIPTION.starts_with("sledge-protocol v1;"));
 }
 

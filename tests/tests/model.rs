@@ -181,9 +181,31 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     );
     // A horizontal bench has no gravity term.
     assert!(!text.contains("[gravity]"), "{text}");
-    // The probe and the three experiments.
+    // K_f and F_c (within 5 % above) from the free coast-down (§4.3.1),
+    // the force balance over the rises and eq. 15 beside them.
+    let file: toml::Value = toml::from_str(&text).unwrap();
+    for p in ["k_viscous", "f_coulomb"] {
+        let source = file[p]["source"].as_str().unwrap();
+        assert!(
+            source.starts_with("free coast-down after 14 V")
+                && source.contains("force balance over the rises")
+                && source.contains("eq. 15"),
+            "{p}: {source}"
+        );
+        let runs = file[p]["runs"].as_array().unwrap();
+        assert_eq!(runs.len(), 1, "{runs:?}");
+        assert_eq!(runs[0].as_str(), Some("identify-coast-down"));
+    }
+    assert!(
+        out.stdout
+            .contains("free coast-down M a = −K_f v − F_c (§4.3.1)")
+            && out.stdout.contains("over 4 coast(s)"),
+        "{}",
+        out.stdout
+    );
+    // The probe and the four experiments.
     let recordings = sledge_e2e::recordings(&rec);
-    assert_eq!(recordings.len(), 4, "{recordings:?}");
+    assert_eq!(recordings.len(), 5, "{recordings:?}");
     let bursts = recordings
         .iter()
         .find(|r| r.to_string_lossy().contains("identify-break-away"))
@@ -212,7 +234,7 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     assert_eq!(v.code, 1, "{}\n{}", v.stdout, v.stderr);
     assert!(
         v.stderr
-            .contains("4 of 4 recording(s) drift from the model of")
+            .contains("5 of 5 recording(s) drift from the model of")
             && v.stdout.contains("DRIFT (RMS speed error")
             && v.stdout.contains("time-constant error"),
         "{}\n{}",
@@ -220,7 +242,7 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
         v.stderr
     );
     let svgs: Vec<_> = std::fs::read_dir(&plots).unwrap().collect();
-    assert_eq!(svgs.len(), 4);
+    assert_eq!(svgs.len(), 5);
     let svg = std::fs::read_to_string(svgs[0].as_ref().unwrap().path()).unwrap();
     assert!(svg.contains("speed-model") && svg.contains("current-measured"));
     args[2] = params.to_str().unwrap().into();
@@ -239,7 +261,10 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
         // the model does not have weigh most there; 2.8-4.4 % with L_a
         // in the perturbation, ~1 % without) only below the threshold.
         let name = r["recording"].as_str().unwrap_or_default();
-        if name.contains("identify-steps") || name.contains("identify-added-mass") {
+        if name.contains("identify-steps")
+            || name.contains("identify-added-mass")
+            || name.contains("identify-coast-down")
+        {
             assert!(r["rms_speed_error_pct"].as_f64().unwrap() < 2.5, "{r}");
         }
         assert!(r["driven_samples"].as_u64().unwrap() > 500, "{r}");

@@ -22,6 +22,11 @@
 //! Arrival: once the sledge is within its coasting distance of the slot at
 //! about the approach speed, the motor is shorted (brake) and it coasts onto
 //! the slot; `MoveFinished` reports the speed at that moment.
+//!
+//! Coast (`Command::Coast`, for the free coast-down of Sec. 4.3.1): the
+//! bridge is switched off (pwm 0 without brake: every switch open) for the
+//! rest of the move; once the sledge has stopped the move ends where it is,
+//! without `MoveFinished`.
 
 use heapless::Deque;
 use sledge_protocol::{
@@ -390,6 +395,8 @@ struct Move {
     mode: Mode,
     start_tick: u32,
     stopping: bool,
+    /// `Command::Coast`: the bridge is off until the sledge stops.
+    coasting: bool,
 }
 
 /// Everything the firmware decides.
@@ -849,6 +856,9 @@ impl Device {
             self.state = SledgeState::Idle;
             return (0, true);
         };
+        if m.coasting {
+            return self.step_coast(m.stopping);
+        }
         let params = profile::for_mode(m.mode);
         let remaining = if m.direction > 0 {
             m.target_counts - self.position_counts
@@ -922,6 +932,23 @@ impl Device {
         let out = self.controller.step(reference, self.speed_q4, m.direction);
         self.saturated = out.saturated;
         (out.voltage_mv, false)
+    }
+
+    /// A move after `Command::Coast`: bridge off (pwm 0, not braked) until
+    /// the sledge has stopped (the firmware's 20 mm/s), then at rest where
+    /// it is; after a `Stop` the motor is shorted the rest of the way.
+    #[inline(never)]
+    fn step_coast(&mut self, stopping: bool) -> (i16, bool) {
+        self.reference_q4 = 0;
+        self.saturated = false;
+        if self.speed_q4.unsigned_abs() <= COAST_STOPPED_Q4 as u16 {
+            self.mv = None;
+            self.state = SledgeState::Idle;
+            self.slot_held = self.slot_at_position();
+            return (0, true);
+        }
+        self.state = SledgeState::Decelerating;
+        (0, stopping)
     }
 
     /// Nearest slot if within the slot window, else 0.
@@ -1433,6 +1460,18 @@ impl Device {
                 Ok(())
             }
             Command::CaptureBurst { voltage_mv } => self.capture_burst(voltage_mv),
+            Command::Coast => {
+                if let Some(kind) = self.fault {
+                    return Err(NackReason::Faulted { kind });
+                }
+                if self.state == SledgeState::Homing {
+                    return Err(NackReason::NotHomed);
+                }
+                if let Some(m) = self.mv.as_mut() {
+                    m.coasting = true;
+                }
+                Ok(())
+            }
         }
     }
 
@@ -1497,6 +1536,7 @@ impl Device {
             mode: self.mode,
             start_tick: self.tick,
             stopping: false,
+            coasting: false,
         };
         self.mv = Some(m);
         self.profile = Profile::new();

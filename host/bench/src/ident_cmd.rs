@@ -20,7 +20,14 @@
 //!    ramps ≈ 70 mV per period from rest, 1 → 3 and 6 → 4; then, at slot
 //!    1, the current bursts (`Command::CaptureBurst`) for L_a, alternately
 //!    ±[`BURST_VOLTAGE_MV`] so the sledge ends where it started (a device
-//!    that refuses them leaves L_a at the base file's value).
+//!    that refuses them leaves L_a at the base file's value);
+//! 4. `identify-coast-down` (level benches only: downhill a steep bench's
+//!    sledge would not stop): open loop at 14 V from slot 1 towards 5 and
+//!    from 6 towards 2, twice each, the bridge switched off
+//!    (`Command::Coast`) [`COAST_AFTER_MS`] into the move: the sledge
+//!    coasts to rest between the slots (§4.3.1's free coast-down). A
+//!    `Coast` that comes too late only lets the move end as the steps do,
+//!    braked at its slot with 0.1 m left before the end stop.
 
 use sledge_core::presets;
 use sledge_ident::identify::{BurstRise, Experiment, Sample, Segment};
@@ -28,7 +35,7 @@ use sledge_ident::ParamFile;
 use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, SledgeState, BURST_SAMPLES};
 
 use crate::eval::RunData;
-use crate::plan::{self, RunPlan, SequenceKind, Step};
+use crate::plan::{self, During, DuringAction, RunPlan, SequenceKind, Step};
 
 /// Open-loop voltages, mV: whole PWM counts (35 mV each at 14 V), all
 /// above the break-away of the paper's plant with 30 % margin.
@@ -41,6 +48,19 @@ pub const MASS_VOLTAGES_MV: [i16; 2] = [11_200, 14_000];
 pub const BURST_VOLTAGE_MV: i16 = 14_000;
 /// Bursts per identification, alternating in sign.
 pub const BURSTS: usize = 8;
+
+/// The coast-down's drive before the bridge goes off, mV (the paper's 14 V).
+pub const COAST_VOLTAGE_MV: i16 = 14_000;
+/// Time at [`COAST_VOLTAGE_MV`] before `Command::Coast` is sent, ms. The
+/// device applies it after the link's latency: a few ms over a serial
+/// line (the coast then starts at ≈ 0.8 m/s, 0.07 m from the start on the
+/// paper's plant), 50 periods later in the built-in device's lock step
+/// (≈ 0.95 m/s, 0.25 m). Either way the coast (≈ 0.1 m from 1 m/s, 0.13 m
+/// downhill on a 20° bench) ends before slot 5/2 is passed by more than
+/// the room before the end stop.
+pub const COAST_AFTER_MS: u32 = 150;
+/// Coasts per direction.
+pub const COASTS: usize = 2;
 
 /// Wait after an open-loop arrival: the braking and the rest, ms.
 const BRAKE_WAIT_MS: u32 = 600;
@@ -139,6 +159,9 @@ pub struct StepDesign {
     /// sledge cannot carry it back up.
     pub mass_per_move: bool,
     pub break_away: [ControllerConfig; 2],
+    /// Run the free coast-down (a level bench: a tilted one's sledge would
+    /// coast downhill into the end).
+    pub coast_down: bool,
     /// How they were chosen, for the report.
     pub note: String,
 }
@@ -176,6 +199,7 @@ impl StepDesign {
                 .collect(),
             mass_per_move: false,
             break_away: [BREAK_AWAY_PI, BREAK_AWAY_PI],
+            coast_down: true,
             note: format!(
                 "open-loop steps at {} mV both ways (with the mass {})",
                 list(&STEP_VOLTAGES_MV),
@@ -297,12 +321,14 @@ impl StepDesign {
             note +=
                 &format!(" (the {added_mass_g} g asked for cannot be held or lifted at this tilt)");
         }
+        note += "; no free coast-down (the sledge would coast downhill into the end)";
         Ok(StepDesign {
             steps_mv,
             mass_g,
             mass_mv: steps,
             mass_per_move,
             break_away,
+            coast_down: false,
             note,
         })
     }
@@ -566,6 +592,34 @@ pub fn plans(virtual_mass: bool, d: &StepDesign) -> Vec<(RunPlan, Vec<Tagged>)> 
         });
     }
     out.push((p, tags));
+
+    if d.coast_down {
+        let mut p = base_plan("identify-coast-down");
+        let mut tags = Vec::new();
+        for _ in 0..COASTS {
+            for (home, to) in [(1, 5), (6, 2)] {
+                reposition(&mut p.steps, home);
+                p.steps.push(Step::SelectController(ControllerConfig::OpenLoop {
+                    voltage_mv: COAST_VOLTAGE_MV,
+                }));
+                tags.push(Tagged {
+                    step: p.steps.len(),
+                    experiment: Experiment::CoastDown,
+                });
+                p.steps.push(Step::MoveTo {
+                    slot: to,
+                    timeout_ms: MOVE_TIMEOUT_MS,
+                    judged: false,
+                    during: Some(During {
+                        after_ms: COAST_AFTER_MS,
+                        action: DuringAction::Coast,
+                    }),
+                });
+            }
+        }
+        reposition(&mut p.steps, 1);
+        out.push((p, tags));
+    }
     out
 }
 
@@ -631,6 +685,13 @@ pub fn segments(run: &str, data: &RunData, tags: &[Tagged]) -> Vec<Segment> {
         if o.timed_out && t.experiment != Experiment::BreakAway {
             continue;
         }
+        // Coasting: after the acknowledged `Coast`, reported as
+        // `Decelerating` with no voltage (a move that reached its slot
+        // first was braked, not coasting: `Approaching`/`Arrived`).
+        let coast_from = match (t.experiment, o.during) {
+            (Experiment::CoastDown, Some(d)) if d.reply == crate::eval::Reply::Ack => d.tick,
+            _ => None,
+        };
         let samples: Vec<Sample> = data
             .telemetry
             .iter()
@@ -642,6 +703,9 @@ pub fn segments(run: &str, data: &RunData, tags: &[Tagged]) -> Vec<Segment> {
                 voltage_v: f64::from(x.voltage_mv) * 1e-3,
                 moving: moving(x.state),
                 position_m: f64::from(x.position_um) * 1e-6,
+                coasting: coast_from.is_some_and(|c| {
+                    x.tick > c && x.state == SledgeState::Decelerating && x.voltage_mv == 0
+                }),
             })
             .collect();
         out.push(Segment {
@@ -660,7 +724,8 @@ mod tests {
     #[test]
     fn the_plans_are_tagged_at_their_moves_and_waits() {
         let p = plans(true, &StepDesign::fixed(200));
-        assert_eq!(p.len(), 3);
+        assert_eq!(p.len(), 4);
+        assert_eq!(p[3].1.len(), 2 * COASTS);
         for (plan, tags) in &p {
             assert!(!tags.is_empty());
             for t in tags {
@@ -670,6 +735,19 @@ mod tests {
                         assert!(matches!(step, Step::MoveTo { .. }), "{step:?}")
                     }
                     Experiment::Brake { .. } => assert!(matches!(step, Step::Wait { .. })),
+                    Experiment::CoastDown => assert!(
+                        matches!(
+                            step,
+                            Step::MoveTo {
+                                during: Some(During {
+                                    action: DuringAction::Coast,
+                                    ..
+                                }),
+                                ..
+                            }
+                        ),
+                        "{step:?}"
+                    ),
                 }
             }
         }
@@ -741,6 +819,7 @@ mod tests {
         assert_eq!(d.steps_mv, StepDesign::fixed(200).steps_mv);
         assert_eq!(d.mass_mv, StepDesign::fixed(200).mass_mv);
         assert!(!d.mass_per_move);
+        assert!(d.coast_down);
     }
 
     #[test]
@@ -764,7 +843,10 @@ mod tests {
         // 200 g cannot be held downhill (F_c < weight): lighter, per move.
         assert!(d.mass_g < 200 && d.mass_g > 0, "{}", d.mass_g);
         assert!(d.mass_per_move);
+        // No coast-down: downhill the sledge would not stop in the room.
+        assert!(!d.coast_down);
         let plans = plans(true, &d);
+        assert_eq!(plans.len(), 3);
         let mass_run = &plans[1].0;
         assert!(mass_run.sim_setup.is_empty(), "the mass goes on per move");
         let ons = mass_run

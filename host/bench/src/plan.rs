@@ -75,6 +75,9 @@ pub enum DuringAction {
     Sim(SimCommand),
     /// `Command::Clamp` while moving; the evaluator checks it was refused.
     Clamp,
+    /// `Command::Coast`: the bridge off for the rest of the move; the
+    /// step then ends when the device is at rest (no `MoveFinished`).
+    Coast,
 }
 
 /// One step of a sequence.

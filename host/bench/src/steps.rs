@@ -228,15 +228,18 @@ pub(crate) async fn run_step<H: StepHost>(
                 let ack_tick = h.collector().last_tick();
                 let mut done = false;
                 let mut budget = timeout_ms;
+                let mut coasting = false;
                 if let Some(d) = during {
                     done = h.pump(d.after_ms.min(timeout_ms), finished).await?;
                     if !done {
                         let msg = match d.action {
                             DuringAction::Sim(s) => HostMessage::Sim(s),
                             DuringAction::Clamp => HostMessage::Command(Command::Clamp),
+                            DuringAction::Coast => HostMessage::Command(Command::Coast),
                         };
                         let tick = h.collector().last_tick();
                         let reply = h.command(msg).await?;
+                        coasting = d.action == DuringAction::Coast && reply == Reply::Ack;
                         out.during = Some(DuringOutcome { reply, tick });
                     }
                     let used = match (ack_tick, h.collector().last_tick()) {
@@ -244,6 +247,15 @@ pub(crate) async fn run_step<H: StepHost>(
                         _ => d.after_ms,
                     };
                     budget = timeout_ms.saturating_sub(used);
+                }
+                if !done && coasting {
+                    // A coasting move ends at rest, without `MoveFinished`
+                    // (telemetry after the Ack is newer than the command).
+                    done = h
+                        .pump(budget, |c| {
+                            finished(c) || matches!(c.state(), Some(SledgeState::Idle))
+                        })
+                        .await?;
                 }
                 if !done {
                     done = h.pump(budget, finished).await?;

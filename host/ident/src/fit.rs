@@ -350,6 +350,128 @@ pub fn force_balance_mass(
     ))
 }
 
+/// The free coast-down (Sec. 4.3.1): with the bridge off the motor adds no
+/// force, so `M_t·a = −K_f·v − F_c·sgn(v) + F_g` ("deceleration against
+/// speed") on the coasting sledge. Fitted on the encoder positions, not on
+/// a differentiated speed: integrated twice from each stretch's first
+/// sample `t₀`,
+///
+/// ```text
+/// x(t) = x₀ + v₀·(t − t₀) − (K_f/M)·∫(x − x₀)dt + (F_g/M − sgn·F_c/M)·(t − t₀)²/2
+/// ```
+///
+/// which is linear in the shared K_f/M, F_c/M (and F_g/M) and in each
+/// stretch's x₀, v₀; the integral is the trapezoid over the measured
+/// positions (the quantisation noise averages out in it). `stretches`:
+/// `(t s, x m)` samples of each coast in time order; the direction of each
+/// is that of its travel. M_t's uncertainty is propagated (K_f and F_c
+/// scale with it). F_g needs stretches both ways (`with_gravity`).
+pub fn coast_down(
+    stretches: &[Vec<(f64, f64)>],
+    mass: Fit,
+    with_gravity: bool,
+) -> Result<CoastFit, FitError> {
+    const WHAT: &str = "free coast-down (M a = −K_f v − F_c)";
+    let used: Vec<&Vec<(f64, f64)>> = stretches.iter().filter(|s| s.len() >= 8).collect();
+    if used.is_empty() {
+        return Err(FitError::TooFew {
+            what: WHAT,
+            n: stretches.iter().map(Vec::len).max().unwrap_or(0),
+            need: 8,
+        });
+    }
+    let shared = if with_gravity { 3 } else { 2 };
+    let p = 2 * used.len() + shared;
+    let mut rows = Vec::new();
+    let mut y = Vec::new();
+    let mut dirs = Vec::new();
+    for (j, s) in used.iter().enumerate() {
+        let (t0, x0) = s[0];
+        let dir = (s[s.len() - 1].1 - x0).signum();
+        dirs.push(dir);
+        let mut integral = 0.0;
+        for k in 0..s.len() {
+            if k > 0 {
+                let (ta, xa) = s[k - 1];
+                let (tb, xb) = s[k];
+                integral += 0.5 * ((xa - x0) + (xb - x0)) * (tb - ta);
+            }
+            let tau = s[k].0 - t0;
+            let mut r = vec![0.0; p];
+            r[2 * j] = 1.0;
+            r[2 * j + 1] = tau;
+            r[2 * used.len()] = -integral;
+            r[2 * used.len() + 1] = -dir * 0.5 * tau * tau;
+            if with_gravity {
+                r[2 * used.len() + 2] = 0.5 * tau * tau;
+            }
+            rows.push(r);
+            y.push(s[k].1);
+        }
+    }
+    if with_gravity && !(dirs.contains(&1.0) && dirs.contains(&-1.0)) {
+        return Err(FitError::Implausible {
+            what: WHAT,
+            message: "the gravity term needs coasts both ways".into(),
+        });
+    }
+    let l = least_squares(&rows, &y, WHAT)?;
+    let b = 2 * used.len();
+    let scaled = |k: usize| {
+        let (q, sq) = (l.beta[b + k], l.sigma[b + k]);
+        Fit::new(
+            q * mass.value,
+            ((sq * mass.value).powi(2) + (q * mass.sigma).powi(2)).sqrt(),
+        )
+    };
+    let (k_viscous, f_coulomb) = (scaled(0), scaled(1));
+    if k_viscous.value <= 0.0 || f_coulomb.value <= 0.0 {
+        return Err(FitError::Implausible {
+            what: WHAT,
+            message: format!(
+                "K_f = {:.3} N·s/m, F_c = {:.3} N: not positive",
+                k_viscous.value, f_coulomb.value
+            ),
+        });
+    }
+    let speeds = used
+        .iter()
+        .map(|s| {
+            // The first and last two samples' mean speeds: the span covered.
+            let v = |a: (f64, f64), b: (f64, f64)| ((b.1 - a.1) / (b.0 - a.0)).abs();
+            let n = s.len();
+            (v(s[0], s[2]), v(s[n - 3], s[n - 1]))
+        })
+        .fold((0.0f64, f64::INFINITY), |(hi, lo), (a, b)| {
+            (hi.max(a), lo.min(b))
+        });
+    Ok(CoastFit {
+        k_viscous,
+        f_coulomb,
+        gravity: with_gravity.then(|| scaled(2)),
+        stretches: used.len(),
+        speed_span_m_s: (speeds.1, speeds.0),
+        fit: l,
+    })
+}
+
+/// What [`coast_down`] found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CoastFit {
+    /// N/(m/s).
+    pub k_viscous: Fit,
+    /// N.
+    pub f_coulomb: Fit,
+    /// N, positive towards the last slot.
+    pub gravity: Option<Fit>,
+    /// Coasts used (each at least 8 samples).
+    pub stretches: usize,
+    /// Lowest and highest speed covered, m/s (from the positions).
+    pub speed_span_m_s: (f64, f64),
+    /// Residuals in m (positions).
+    pub fit: Lsq,
+}
+
 /// What [`force_balance`] found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ForceFit {
@@ -483,6 +605,64 @@ mod tests {
     /// Deterministic pseudo-noise in [−1, 1].
     fn noise(k: usize) -> f64 {
         ((k as f64 * 12.9898).sin() * 43_758.545_3).fract() * 2.0 - 1.0
+    }
+
+    /// Coasts of `M a = −K_f v − F_c sgn v + F_g` (exact solution), sampled
+    /// at 250 Hz and quantised to the encoder's 57.2 µm counts.
+    fn coasts(m: f64, k_f: f64, f_c: f64, f_g: f64, starts: &[(f64, f64)]) -> Vec<Vec<(f64, f64)>> {
+        let count = 2.0 * std::f64::consts::PI * 9.1e-3 / 1000.0;
+        starts
+            .iter()
+            .map(|&(x0, v0)| {
+                let dir = v0.signum();
+                let tau = m / k_f;
+                let c = (f_c - dir * f_g) / k_f;
+                let w0 = v0.abs();
+                (0..)
+                    .map(|k| f64::from(k) * 0.004 + 0.0013)
+                    .map(|t: f64| {
+                        let w = (w0 + c) * (-t / tau).exp() - c;
+                        let d = tau * (w0 + c) * (1.0 - (-t / tau).exp()) - c * t;
+                        (t + 1.0, ((x0 + dir * d) / count).floor() * count, w)
+                    })
+                    .take_while(|&(_, _, w)| w > 0.05)
+                    .map(|(t, x, _)| (t, x))
+                    .collect()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn coast_down_recovers_viscous_and_coulomb_friction_from_quantised_positions() {
+        let (m, k_f, f_c) = (0.7125, 1.625, 2.384);
+        let mass = Fit::new(m, 0.005 * m);
+        let s = coasts(m, k_f, f_c, 0.0, &[(0.28, 0.97), (0.22, -0.97), (0.3, 0.9)]);
+        let f = coast_down(&s, mass, false).unwrap();
+        assert_eq!(f.stretches, 3);
+        for (got, want) in [(f.k_viscous, k_f), (f.f_coulomb, f_c)] {
+            assert!((got.value - want).abs() < 0.01 * want, "{got:?} vs {want}");
+            assert!((got.value - want).abs() < 4.0 * got.sigma, "{got:?} vs {want}");
+            // M_t's 0.5 % is in the uncertainty.
+            assert!(got.sigma >= 0.005 * got.value, "{got:?}");
+        }
+        assert!(f.fit.rms < 30e-6, "{} m", f.fit.rms);
+        assert!(f.speed_span_m_s.1 > 0.85 && f.speed_span_m_s.0 < 0.1, "{:?}", f.speed_span_m_s);
+        // A tilted bench: the gravity term from coasts both ways.
+        let s = coasts(m, k_f, f_c, -0.8, &[(0.28, 0.97), (0.22, -0.97)]);
+        let f = coast_down(&s, mass, true).unwrap();
+        let g = f.gravity.unwrap();
+        assert!((g.value + 0.8).abs() < 0.03, "{g:?}");
+        assert!((f.f_coulomb.value - f_c).abs() < 0.02 * f_c, "{:?}", f.f_coulomb);
+        // Without it, gravity is taken for friction: one way only it
+        // cannot be told apart.
+        assert!(coast_down(&s[..1], mass, true).is_err());
+        // Too short; a coast that does not slow down.
+        assert!(matches!(
+            coast_down(&[s[0][..5].to_vec()], mass, false),
+            Err(FitError::TooFew { .. })
+        ));
+        let steady: Vec<(f64, f64)> = (0..40).map(|k| (f64::from(k) * 0.004, 0.4 * f64::from(k) * 0.004)).collect();
+        assert!(coast_down(&[steady], mass, false).is_err());
     }
 
     #[test]

@@ -6,9 +6,13 @@
 //!   (without and with a known added mass): the rise gives the time
 //!   constant (eq. 12-14), the constant-speed tail `(u, i, ω)` for the
 //!   armature equation (R_a, K_e) and eq. (15);
-//! * **brake**: after arrival the firmware shorts the motor (the bridge
-//!   has no coast command): the deceleration with the measured braking
-//!   current is the §4.3.1 coast-down with the motor's share known;
+//! * **free coast-down** (§4.3.1): an open-loop move at 14 V, then the
+//!   bridge off (`Command::Coast`) until the sledge stops: the deceleration
+//!   against speed, from the encoder positions, gives K_f and F_c with no
+//!   motor share (the force balance over the rises and eq. 15 are printed
+//!   beside it as checks);
+//! * **brake**: after arrival the firmware shorts the motor: the
+//!   deceleration with the measured braking current (a check only);
 //! * **break-away**: a slow voltage ramp from rest until the encoder moves
 //!   (static friction, instead of the Newton meter);
 //! * **current burst** (not telemetry: `Command::CaptureBurst`, 16 current
@@ -39,6 +43,9 @@ pub struct Sample {
     /// The core's state is a moving one (not Idle/Arrived/Fault).
     pub moving: bool,
     pub position_m: f64,
+    /// The bridge is off after an acknowledged `Command::Coast` (the core
+    /// reports `Decelerating` with no voltage until the sledge stops).
+    pub coasting: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,6 +56,8 @@ pub enum Experiment {
     Brake { added_mass_kg: f64 },
     /// A slow ramp from rest until the encoder moves.
     BreakAway,
+    /// An open-loop move, then the bridge off until the sledge stops.
+    CoastDown,
 }
 
 /// The samples of one experiment and where they were recorded.
@@ -448,8 +457,7 @@ pub fn identify(
         (None, None) => {}
     }
     // Eq. (15) at constant speed with K_t = K_e: a second K_f, F_c.
-    let (k_viscous, f_coulomb) = (fb.k_viscous, fb.f_coulomb);
-    match fit::constant_speed_friction(&eq15_rows, k_t.value, r_m) {
+    let eq15 = match fit::constant_speed_friction(&eq15_rows, k_t.value, r_m) {
         Ok((kf15, fc15, l15)) => {
             rep.fits.push(FitLine {
                 name: "  check: eq. 15 F_M = K_f v + F_c (±2 % of v∞)".into(),
@@ -461,11 +469,85 @@ pub fn identify(
                     kf15.value, kf15.sigma, fc15.value, fc15.sigma
                 ),
             });
+            Some((kf15, fc15))
         }
-        Err(e) => rep.notes.push(format!(
-            "eq. 15 skipped (too few constant-speed samples): {e}"
-        )),
-    }
+        Err(e) => {
+            rep.notes.push(format!(
+                "eq. 15 skipped (too few constant-speed samples): {e}"
+            ));
+            None
+        }
+    };
+    // The free coast-down (§4.3.1): K_f and F_c with no motor share, when
+    // the device coasted; else the force balance's.
+    let coast_segs: Vec<&Segment> = segments
+        .iter()
+        .filter(|s| s.experiment == Experiment::CoastDown)
+        .collect();
+    let stretches: Vec<Vec<(f64, f64)>> = coast_segs
+        .iter()
+        .filter_map(|s| coast_stretch(&s.samples, ts_s))
+        .collect();
+    let checks = format!(
+        "force balance over the rises {:.3} ± {:.3} N·s/m, {:.3} ± {:.3} N{}",
+        fb.k_viscous.value,
+        fb.k_viscous.sigma,
+        fb.f_coulomb.value,
+        fb.f_coulomb.sigma,
+        eq15.map_or(String::new(), |(k, f)| format!(
+            "; eq. 15 at constant speed {:.3} ± {:.3} N·s/m, {:.3} ± {:.3} N",
+            k.value, k.sigma, f.value, f.sigma
+        ))
+    );
+    let coast = if coast_segs.is_empty() {
+        rep.notes.push(
+            "no free coast-down run (§4.3.1; not run on a tilted bench): K_f and F_c come from the force balance over the rises".into(),
+        );
+        None
+    } else {
+        match fit::coast_down(&stretches, m_eq14, gravity.is_some()) {
+            Ok(c) => {
+                rep.fits.push(FitLine {
+                    name: format!(
+                        "free coast-down M a = −K_f v − F_c{} (§4.3.1)",
+                        if gravity.is_some() { " + F_g" } else { "" }
+                    ),
+                    samples: c.fit.n,
+                    rms: c.fit.rms * 1e6,
+                    rms_unit: "µm",
+                    result: format!(
+                        "K_f = {:.3} ± {:.3} N·s/m, F_c = {:.3} ± {:.3} N{} over {} coast(s), {:.2}..{:.2} m/s, M_t = {:.4} kg",
+                        c.k_viscous.value,
+                        c.k_viscous.sigma,
+                        c.f_coulomb.value,
+                        c.f_coulomb.sigma,
+                        c.gravity.map_or(String::new(), |g| format!(
+                            ", F_g = {:.3} ± {:.3} N",
+                            g.value, g.sigma
+                        )),
+                        c.stretches,
+                        c.speed_span_m_s.0,
+                        c.speed_span_m_s.1,
+                        m_eq14.value
+                    ),
+                });
+                rep.notes.push(
+                    "K_f and F_c from the free coast-down (§4.3.1); the force balance over the rises and eq. 15 are checks".into(),
+                );
+                Some(c)
+            }
+            Err(e) => {
+                rep.notes.push(format!(
+                    "free coast-down not fitted ({e}): K_f and F_c come from the force balance over the rises"
+                ));
+                None
+            }
+        }
+    };
+    let (k_viscous, f_coulomb) = match &coast {
+        Some(c) => (c.k_viscous, c.f_coulomb),
+        None => (fb.k_viscous, fb.f_coulomb),
+    };
     if (fb.k_t.value - k_t.value).abs()
         > 3.0 * (fb.k_t.sigma.powi(2) + k_t.sigma.powi(2)).sqrt() + 0.02 * k_t.value
     {
@@ -548,18 +630,21 @@ pub fn identify(
         &step_runs,
     );
     out.m_total = est(m_eq14, "kg", m_source, &step_runs);
-    out.k_viscous = est(
-        k_viscous,
-        "N*s/m",
-        "force balance M a = K_t i/r − K_f v − F_c over the open-loop rises (eq. 8, 16)".into(),
-        &all_runs,
-    );
-    out.f_coulomb = est(
-        f_coulomb,
-        "N",
-        "force balance over the open-loop rises (eq. 8, 16)".into(),
-        &all_runs,
-    );
+    let (friction_source, friction_runs) = match &coast {
+        Some(_) => (
+            format!(
+                "free coast-down after 14 V (§4.3.1): M_t a = −K_f v − F_c on the encoder positions, M_t = {:.4} kg; checks: {checks}",
+                m_eq14.value
+            ),
+            runs_of(coast_segs.iter().copied()),
+        ),
+        None => (
+            "force balance M a = K_t i/r − K_f v − F_c over the open-loop rises (eq. 8, 16)".into(),
+            all_runs,
+        ),
+    };
+    out.k_viscous = est(k_viscous, "N*s/m", friction_source.clone(), &friction_runs);
+    out.f_coulomb = est(f_coulomb, "N", friction_source, &friction_runs);
     if let Some(f) = f_static {
         let runs = runs_of(
             segments
@@ -608,10 +693,36 @@ pub fn identify(
     for (what, e) in kept {
         e.source = format!("kept from the base file ({}): {}", what, e.source);
     }
-    rep.notes.push(
-        "no free coast-down (§4.3.1): the firmware shorts the motor at arrival and refuses a controller change while moving, so the protocol has no way to let the sledge coast; K_f and F_c come from the force balance over the rises, the braking fit is a check".into(),
-    );
     Ok((out, rep))
+}
+
+/// Encoder speed below which a coast's last samples are dropped, m/s: near
+/// the stop a period may end after the sledge stopped (the ODE would run
+/// it backwards), and the firmware ends the coast at 20 mm/s.
+pub const COAST_MIN_SPEED_M_S: f64 = 0.05;
+
+/// The coasting samples of one coast-down segment as `(t s, x m)`:
+/// consecutive periods with the bridge off, until the encoder speed (the
+/// position difference over one period) falls below
+/// [`COAST_MIN_SPEED_M_S`]. `None` without coasting samples.
+fn coast_stretch(samples: &[Sample], ts_s: f64) -> Option<Vec<(f64, f64)>> {
+    let start = samples.iter().position(|x| x.coasting)?;
+    let mut out: Vec<(f64, f64)> = Vec::new();
+    let t0 = samples[start].tick;
+    let mut prev: Option<&Sample> = None;
+    for x in samples[start..].iter().take_while(|x| x.coasting) {
+        if let Some(p) = prev {
+            if x.tick.wrapping_sub(p.tick) != 1 {
+                break;
+            }
+            if (x.position_m - p.position_m).abs() < COAST_MIN_SPEED_M_S * ts_s {
+                break;
+            }
+        }
+        out.push((f64::from(x.tick.wrapping_sub(t0)) * ts_s, x.position_m));
+        prev = Some(x);
+    }
+    Some(out)
 }
 
 fn runs_of_bursts(bursts: &[BurstRise]) -> Vec<String> {

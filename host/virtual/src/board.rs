@@ -204,6 +204,15 @@ impl BoardSim {
                 clamps_engaged,
             });
         }
+        if !pwm_high {
+            // PWM low with BRAKE low: both high-side switches on, the motor
+            // shorted (the firmware opens the bridge with BRAKE high).
+            return Ok(ActuatorOutputs {
+                pwm_counts: 0,
+                brake: true,
+                clamps_engaged,
+            });
+        }
         let counts = (u64::from(high) * u64::from(PWM_PERIOD_COUNTS as u16)
             / u64::from(period.max(1))) as i16;
         let pwm_counts = if self.mcu.chip.pin(DIR) {

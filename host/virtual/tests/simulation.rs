@@ -371,3 +371,58 @@ fn a_burst_samples_the_current_rise_at_its_instants() {
     assert!(moved < 0.5e-3, "moved {moved} m");
     assert!(sim.outputs().brake);
 }
+
+/// `Command::Coast` during an open-loop move: the bridge is off (no
+/// current after the freewheel), the ideal plant decelerates by friction
+/// alone, `M_t·a = −K_f·v − F_c` (not by the much stronger shorted-motor
+/// braking), and the move ends at rest where the sledge stopped.
+#[test]
+fn a_coast_lets_the_sledge_decelerate_by_friction_alone() {
+    use sledge_core::model;
+    use sledge_protocol::{ControllerConfig, SledgeState};
+    let mut sim = Simulation::new(SimConfig {
+        plant: sledge_plant::PlantParams::ideal(),
+        baud: None,
+        ..SimConfig::default()
+    });
+    assert!(sim.run_until(5_000, |s| s.device().is_homed()));
+    sim.run_periods(50);
+    for m in [
+        Command::SetWatchdog { timeout_ms: 0 },
+        Command::SelectController(ControllerConfig::OpenLoop { voltage_mv: 14_000 }),
+        Command::MoveTo { slot: 6 },
+    ] {
+        sim.send(&HostMessage::Command(m)).unwrap();
+        sim.run_periods(1);
+    }
+    sim.run_periods(100);
+    messages(&mut sim);
+    let v0 = sim.plant().state().speed_m_s;
+    assert!(v0 > 0.9, "{v0}");
+    let seq = sim.send(&HostMessage::Command(Command::Coast)).unwrap();
+    sim.run_periods(2);
+    assert!(messages(&mut sim).contains(&DeviceMessage::Ack(sledge_protocol::Ack { seq })));
+    let out = sim.outputs();
+    assert_eq!((out.pwm_counts, out.brake), (0, false), "bridge off");
+    // Deceleration over 40 ms against the model's friction alone.
+    let (a, b) = (sim.plant().state(), {
+        sim.run_periods(10);
+        sim.plant().state()
+    });
+    assert!(b.current_a.abs() < 1e-3, "{} A", b.current_a);
+    let dv = b.speed_m_s - a.speed_m_s;
+    let dt = (b.time_us - a.time_us) as f64 * 1e-6;
+    let v_mid = 0.5 * (a.speed_m_s + b.speed_m_s);
+    let want = -(model::K_VISCOUS_N_PER_M_S * v_mid + model::F_COULOMB_N) / model::M_TOTAL_KG;
+    assert!(
+        (dv / dt - want).abs() < 0.02 * want.abs(),
+        "{} m/s² vs friction alone {want} m/s²",
+        dv / dt
+    );
+    assert!(sim.run_until(2_000, |s| s.device().state() == SledgeState::Idle));
+    let rest = sim.plant().state();
+    assert!(rest.speed_m_s.abs() < 0.03 && rest.end_stop.is_none(), "{rest:?}");
+    assert!(rest.position_m < 0.45, "{}", rest.position_m);
+    sim.run_periods(5);
+    assert!(sim.outputs().brake, "braked at rest");
+}

@@ -231,6 +231,7 @@ pub fn command() -> impl Strategy<Value = Command> {
             })
         }),
         any::<i16>().prop_map(|voltage_mv| CaptureBurst { voltage_mv }),
+        Just(Coast),
     ]
 }
 
@@ -355,7 +356,8 @@ pub fn strategies_cover_every_variant(
             | Command::Release
             | Command::Reset
             | Command::SetStopRule(_)
-            | Command::CaptureBurst { .. } => 1,
+            | Command::CaptureBurst { .. }
+            | Command::Coast => 1,
         },
         HostMessage::Sim(sim) => match sim {
             SimCommand::SetGlass { .. }

@@ -1640,3 +1640,111 @@ fn frames_as_values_are_the_frames_on_the_wire() {
     }
     assert!(frames > 10, "{frames} frames");
 }
+
+// ----- free coast-down (`Command::Coast`) -----
+
+#[test]
+fn coast_opens_the_bridge_until_the_sledge_stops_then_rests_where_it_is() {
+    let mut r = Rig::new(DeviceKind::Board);
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.control();
+    let s = r.cmd(Command::SelectController(ControllerConfig::OpenLoop {
+        voltage_mv: 14_000,
+    }));
+    assert_eq!(r.control(), [ack(s)]);
+    r.cmd(Command::MoveTo { slot: 6 });
+    r.step(60);
+    assert!(r.dev.is_moving(), "{:?}", r.dev.state());
+    let v0 = r.plant.v_m_s;
+    assert!(v0 > 0.5, "{v0}");
+    r.control();
+    let s = r.cmd(Command::Coast);
+    assert_eq!(r.control(), [ack(s)]);
+    let mut ticks = 0;
+    loop {
+        let out = r.dev.tick(&r.plant.sample());
+        r.plant.advance(&out);
+        ticks += 1;
+        if r.dev.state() != SledgeState::Decelerating {
+            // Stopped: at rest where it is, braked.
+            assert!(out.brake && out.pwm_counts == 0, "{out:?}");
+            break;
+        }
+        // Every switch open: no drive, no short.
+        assert_eq!((out.pwm_counts, out.brake), (0, false), "tick {ticks}");
+        assert_eq!(r.dev.reference_um_s(), 0);
+        assert!(ticks < 200, "still coasting after {ticks} ticks");
+    }
+    assert_eq!(r.dev.state(), SledgeState::Idle);
+    assert!(r.plant.v_m_s.abs() < 0.03, "{}", r.plant.v_m_s);
+    // It stopped between the slots (well short of slot 6): no slot held,
+    // and the move ended without `MoveFinished`.
+    assert!(r.dev.position_um() < 450_000, "{}", r.dev.position_um());
+    assert_eq!(r.dev.slot_held(), r.dev.slot_at_position());
+    assert!(!r
+        .events()
+        .iter()
+        .any(|e| matches!(e, EventKind::MoveFinished { .. })));
+    // A new move starts from there.
+    let s = r.cmd(Command::MoveTo { slot: 1 });
+    assert_eq!(r.control()[0], ack(s));
+    assert!(r.dev.is_moving());
+}
+
+#[test]
+fn stop_while_coasting_shorts_the_motor() {
+    let mut r = Rig::new(DeviceKind::Board);
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.cmd(Command::MoveTo { slot: 6 });
+    r.step(50);
+    r.cmd(Command::Coast);
+    r.step(2);
+    assert_eq!(r.dev.state(), SledgeState::Decelerating);
+    r.cmd(Command::Stop);
+    let out = r.dev.tick(&r.plant.sample());
+    assert!(out.brake && out.pwm_counts == 0, "{out:?}");
+}
+
+#[test]
+fn coast_at_rest_changes_nothing_and_is_refused_in_fault_and_before_homing() {
+    let mut r = Rig::new(DeviceKind::Board);
+    let s = r.cmd(Command::Coast);
+    assert_eq!(r.control(), [ack(s)]);
+    let out = r.dev.tick(&r.plant.sample());
+    assert!(out.brake && out.pwm_counts == 0);
+    assert_eq!(r.dev.state(), SledgeState::Idle);
+    r.cmd(Command::EmergencyStop);
+    r.control();
+    let s = r.cmd(Command::Coast);
+    assert_eq!(
+        r.control(),
+        [nack(
+            s,
+            NackReason::Faulted {
+                kind: FaultKind::EmergencyStop
+            }
+        )]
+    );
+    // Before homing (end-stop homing still seeking the stop).
+    let mut dev = Device::new(ID);
+    dev.tick(&SensorInputs::default());
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    let n = encode(7, &HostMessage::Command(Command::Coast), &mut buf).unwrap();
+    dev.receive(&buf[..n]);
+    let mut answers = Vec::new();
+    while let Some(n) = dev.poll_transmit(&mut buf) {
+        if let Ok(f) = decode::<DeviceMessage>(&buf[..n]) {
+            if let DeviceMessage::Nack(k) = f.message {
+                answers.push(k);
+            }
+        }
+    }
+    assert_eq!(
+        answers,
+        [Nack {
+            seq: 7,
+            reason: NackReason::NotHomed
+        }]
+    );
+    assert_eq!(dev.state(), SledgeState::Homing);
+}

@@ -37,9 +37,15 @@ pub(super) static DRIVE_FORWARD: IrqCell<bool> = IrqCell::new(true);
 /// PWM period.
 pub fn apply(out: &ActuatorOutputs) {
     let duty = out.pwm_counts.unsigned_abs().min(PWM_PERIOD_COUNTS as u16);
-    if out.brake {
-        // LMD18200: BRAKE high with PWM high shorts the motor.
-        TBCCTL2.write(OUTMOD_OUT | OUT);
+    if out.brake || duty == 0 {
+        // LMD18200: BRAKE high with PWM high shorts the motor (brake), with
+        // PWM low opens every switch (coast: `Command::Coast`). PWM low with
+        // BRAKE low would short it through the high sides.
+        TBCCTL2.write(if out.brake {
+            OUTMOD_OUT | OUT
+        } else {
+            OUTMOD_OUT
+        });
         P4OUT.set(P4_BRAKE);
     } else {
         if out.pwm_counts > 0 {
@@ -47,9 +53,7 @@ pub fn apply(out: &ActuatorOutputs) {
         } else if out.pwm_counts < 0 {
             P4OUT.clear(P4_DIR);
         }
-        if duty == 0 {
-            TBCCTL2.write(OUTMOD_OUT);
-        } else if duty >= PWM_PERIOD_COUNTS as u16 {
+        if duty >= PWM_PERIOD_COUNTS as u16 {
             TBCCTL2.write(OUTMOD_OUT | OUT);
         } else {
             TBCCR2.write(duty);

@@ -240,7 +240,7 @@ impl Device {
                                 tick: Some(sent_tick),
                             });
                         }
-                        DuringAction::Sim(_) => {
+                        DuringAction::Sim(_) | DuringAction::Coast => {
                             outcome = Some(DuringOutcome {
                                 reply: Reply::Ack,
                                 tick: Some(sent_tick),
