@@ -264,6 +264,12 @@ enum Cmd {
         /// Built-in virtual device: plant noise seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Built-in device: the emulated board, this MSP430 image (default:
+        /// the one `cargo xtask firmware` built) in the emulator with the
+        /// plant (`--plant`) on its pins: identify's board path (the
+        /// image's protocol, timing and ADC) without a board.
+        #[arg(long, value_name = "ELF")]
+        board: Option<Option<PathBuf>>,
     },
     /// Replay recorded voltages through the model of a parameter file and
     /// compare (Fig. 12): RMS speed error, time-constant error, overlay
@@ -375,6 +381,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             plant,
             speed,
             seed,
+            board,
         } => {
             identify_cmd(
                 port,
@@ -384,8 +391,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
                 yes,
                 &out,
                 &plant,
-                speed,
-                seed,
+                BuiltIn { speed, seed, board },
             )
             .await
         }
@@ -824,15 +830,24 @@ async fn identify_cmd(
     yes: bool,
     out: &Path,
     plant: &[sledge_plant::PlantOverrides],
-    speed: sledge_virtual::Speed,
-    seed: u64,
+    built_in: BuiltIn,
 ) -> Result<i32> {
     use sledge_bench::ident_cmd;
+    let BuiltIn { speed, seed, board: emulated } = built_in;
     let base = match base {
         Some(p) => sledge_ident::ParamFile::load(p)?,
         None => sledge_ident::ParamFile::nominal(),
     };
     let spec = port.spec()?;
+    if spec.is_some() && emulated.is_some() {
+        bail!("--board starts the emulated board; it does not go with a port");
+    }
+    if let Some(Some(elf)) = &emulated {
+        if !elf.exists() {
+            bail!("--board {}: no such MSP430 image", elf.display());
+        }
+    }
+    // A board on a port: no simulation commands, an operator for the mass.
     let board = spec.is_some();
     let overrides = plant
         .iter()
@@ -843,12 +858,13 @@ async fn identify_cmd(
     let run = |mut plan: RunPlan| {
         plan.plant = overrides.clone();
         let spec = spec.clone();
+        let emulated = emulated.clone();
         async move {
             let name = plan.run_name.clone();
             let built_in = BuiltIn {
                 speed,
                 seed,
-                board: None,
+                board: emulated,
             };
             let (outs, stopped) =
                 run_local(vec![plan], spec, port.baud, out, built_in, None, None).await?;

@@ -110,6 +110,11 @@ pub fn layout_angle_of_fit_deg(
 /// can be moved: at 90° the paper's sledge holds ≤ 50 g downhill).
 pub const EQ14_MAX_REL_SIGMA: f64 = 0.03;
 
+/// The least relative uncertainty taken for the force balance's M_t: its
+/// least-squares σ (≈ 0.15 %) counts a thousand serially correlated rows
+/// as independent; over noise seeds it scatters ≈ 0.5 %.
+pub const FB_MASS_MIN_REL_SIGMA: f64 = 0.005;
+
 /// Speeds below this are not used for slopes: the M/T estimate needs
 /// edges (one count per period is ≈ 14 mm/s).
 pub const MIN_SPEED_M_S: f64 = 0.04;
@@ -377,6 +382,35 @@ pub fn identify(
                 m_eq14.sigma
             );
             m
+        }
+        Ok((m, f)) => {
+            // Both: the inverse-variance mean (the force balance's σ, from
+            // serially correlated rows, floored at FB_MASS_MIN_REL_SIGMA).
+            let fb = Fit::new(m.value, m.sigma.max(FB_MASS_MIN_REL_SIGMA * m.value));
+            let (w1, w2) = (fb.sigma.powi(-2), m_eq14.sigma.powi(-2));
+            let mean = Fit::new(
+                (fb.value * w1 + m_eq14.value * w2) / (w1 + w2),
+                (w1 + w2).sqrt().recip(),
+            );
+            rep.fits.push(FitLine {
+                name: "force balance for M_t, K_t = K_e (rises)".into(),
+                samples: f.fit.n,
+                rms: f.fit.rms,
+                rms_unit: "N",
+                result: format!(
+                    "M_t = {:.4} ± {:.4} kg → with eq. 14: M_t = {:.4} ± {:.4} kg",
+                    m.value, fb.sigma, mean.value, mean.sigma
+                ),
+            });
+            m_source = format!(
+                "inverse-variance mean of eq. 14 with +{:.0} g ({:.4} ± {:.4} kg) and the force balance over the rises with K_t = K_e ({:.4} ± {:.4} kg)",
+                m_ex * 1e3,
+                m_eq14.value,
+                m_eq14.sigma,
+                fb.value,
+                fb.sigma
+            );
+            mean
         }
         _ => m_eq14,
     };

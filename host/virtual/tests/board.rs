@@ -298,3 +298,104 @@ fn a_burst_on_the_board_samples_the_current_rise() {
         "{after:?}"
     );
 }
+
+/// `Command::Coast` on the board: the image opens the LMD18200 (BRAKE
+/// high, PWM low: every switch off; PWM low with BRAKE low would short the
+/// motor through the high sides), so the plant's current is 0 and the
+/// sledge decelerates by friction alone, `M_t·a = −K_f·v − F_c`; at rest
+/// the image brakes again.
+#[test]
+fn a_coast_on_the_board_opens_the_bridge() {
+    use sledge_core::model;
+    use sledge_protocol::{Command, ControllerConfig, HostMessage, SledgeState};
+    let Some(elf) = image() else { return };
+    let cfg = SimConfig {
+        plant: sledge_plant::PlantParams::ideal(),
+        ..SimConfig::default()
+    };
+    let mut b = BoardSim::new(cfg, &elf).unwrap();
+    let mut acc: Accumulator = Accumulator::new();
+    let mut seq = 0u16;
+    let mut send = |b: &mut BoardSim, m: Command| {
+        let mut buf = [0u8; sledge_protocol::MAX_FRAME_LEN];
+        let n = sledge_protocol::encode(seq, &HostMessage::Command(m), &mut buf).unwrap();
+        seq += 1;
+        b.receive(&buf[..n]);
+    };
+    let mut state = None;
+    let mut idle_at = None;
+    let mut nacks = Vec::new();
+    // (period, position m, speed m/s, current A) of the plant while the
+    // image reports the coast.
+    let mut coast = Vec::new();
+    let mut drives = Vec::new();
+    let mut coast_sent = None;
+    for p in 0..3_000u32 {
+        if p % 25 == 0 {
+            send(&mut b, Command::Ping { nonce: p });
+        }
+        if idle_at.map(|i| i + 20) == Some(p) {
+            send(
+                &mut b,
+                Command::SelectController(ControllerConfig::OpenLoop { voltage_mv: 14_000 }),
+            );
+        }
+        if idle_at.map(|i| i + 30) == Some(p) {
+            send(&mut b, Command::MoveTo { slot: 5 });
+        }
+        if idle_at.map(|i| i + 30 + 75) == Some(p) {
+            send(&mut b, Command::Coast);
+            coast_sent = Some(p);
+        }
+        b.step_period().unwrap();
+        for f in acc.feed::<DeviceMessage>(&b.take_output()).flatten() {
+            match f.message {
+                DeviceMessage::Telemetry(t) => state = Some(t.state),
+                DeviceMessage::Nack(n) => nacks.push(n),
+                _ => {}
+            }
+        }
+        if idle_at.is_none() && state == Some(SledgeState::Idle) {
+            idle_at = Some(p);
+        }
+        if coast_sent.is_some() {
+            let s = b.plant().state();
+            if state == Some(SledgeState::Decelerating) {
+                coast.push((s.time_us, s.speed_m_s, s.current_a));
+                drives.push(b.drive().unwrap());
+            } else if !coast.is_empty() && state == Some(SledgeState::Idle) {
+                break;
+            }
+        }
+    }
+    assert!(nacks.is_empty(), "{nacks:?}");
+    assert!(coast.len() > 20, "{} coasting periods", coast.len());
+    // Bridge off while coasting (the telemetry lags the drive by a period
+    // at each end; the freewheel current is gone after the first).
+    let n = coast.len();
+    assert!(
+        drives[1..n - 1]
+            .iter()
+            .all(|d| d.pwm_counts == 0 && !d.brake),
+        "{drives:?}"
+    );
+    assert!(
+        coast[2..n - 1].iter().all(|c| c.2.abs() < 1e-3),
+        "{coast:?}"
+    );
+    // Friction alone: between two instants 40 ms apart in the coast.
+    let (a, z) = (coast[2], coast[12]);
+    let dt = (z.0 - a.0) as f64 * 1e-6;
+    let v_mid = 0.5 * (a.1 + z.1);
+    let want = -(model::K_VISCOUS_N_PER_M_S * v_mid + model::F_COULOMB_N) / model::M_TOTAL_KG;
+    let got = (z.1 - a.1) / dt;
+    assert!(
+        (got - want).abs() < 0.03 * want.abs(),
+        "{got} m/s² vs friction alone {want} m/s²"
+    );
+    // At rest where it stopped, braked (BRAKE high, PWM high).
+    b.step_period().unwrap();
+    assert!(b.drive().unwrap().brake);
+    let rest = b.plant().state();
+    assert!(rest.end_stop.is_none() && rest.position_m < 0.45, "{rest:?}");
+}
