@@ -124,3 +124,82 @@ fn a_missing_image_is_a_clear_error() {
         out.stderr
     );
 }
+
+/// `identify --board`: identify's whole path (probe, open-loop steps, the
+/// added mass by simulation command, break-away, current bursts, the free
+/// coast-down) against the MSP430 image in the emulator, whose plant is the
+/// paper's: every parameter within 5 % (L_a within 10 %), friction from
+/// the coast-down, every recording made on the emulated board.
+#[test]
+fn identify_on_the_emulated_board() {
+    let Some(elf) = image() else { return };
+    let _one = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("board.toml");
+    let rec = dir.path().join("rec");
+    let out = sledge(&[
+        "identify",
+        "--board",
+        elf.to_str().unwrap(),
+        "--params-out",
+        params.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert_eq!(out.code, 0, "{}\n{}", out.stdout, out.stderr);
+    println!("{}", out.stdout);
+    let file: toml::Value = toml::from_str(&std::fs::read_to_string(&params).unwrap()).unwrap();
+    use sledge_core::model as m;
+    for (name, want, pct) in [
+        ("r_a", m::R_A_OHM, 5.0),
+        ("k_e", m::K_E_V_S_PER_RAD, 5.0),
+        ("k_t", m::K_T_NM_PER_A, 5.0),
+        ("m_total", m::M_TOTAL_KG, 5.0),
+        ("k_viscous", m::K_VISCOUS_N_PER_M_S, 5.0),
+        ("f_coulomb", m::F_COULOMB_N, 5.0),
+        ("f_static", m::F_STATIC_N, 5.0),
+        ("l_a", m::L_A_H, 10.0),
+    ] {
+        let got = file[name]["value"].as_float().unwrap();
+        assert!(
+            ((got - want) / want).abs() < pct / 100.0,
+            "{name}: {got} vs {want} (±{pct} %)\n{}",
+            out.stdout
+        );
+    }
+    let source = file["k_viscous"]["source"].as_str().unwrap();
+    assert!(source.starts_with("free coast-down"), "{source}");
+    assert!(
+        out.stdout.contains("current rise, 8 burst(s)"),
+        "{}",
+        out.stdout
+    );
+    let files = recordings(&rec);
+    assert_eq!(files.len(), 5, "{files:?}");
+    for f in &files {
+        let r = Recording::open(f).unwrap();
+        let kind: String = serde_json::from_str(&r.metadata["run"]["device_kind"]).unwrap();
+        assert_eq!(kind, "EmulatedBoard", "{}", f.display());
+    }
+    // With a port it is refused, naming the conflict; a missing image too.
+    let dev = sledge(&[
+        "identify",
+        "--board",
+        "/nonexistent/fw.elf",
+        "--params-out",
+        dir.path().join("x.toml").to_str().unwrap(),
+    ]);
+    assert_eq!(dev.code, 2, "{}", dev.stderr);
+    assert!(dev.stderr.contains("/nonexistent/fw.elf"), "{}", dev.stderr);
+    let both = sledge(&[
+        "identify",
+        "--board",
+        "--port",
+        "/dev/null",
+        "--params-out",
+        dir.path().join("y.toml").to_str().unwrap(),
+    ]);
+    assert_eq!(both.code, 2, "{}", both.stderr);
+    assert!(both.stderr.contains("does not go with a port"), "{}", both.stderr);
+    assert!(!dir.path().join("x.toml").exists() && !dir.path().join("y.toml").exists());
+}
