@@ -13,6 +13,23 @@ fn example() -> String {
         .to_string()
 }
 
+/// `sweep FILE --shard SHARD --json --out OUT_DIR`, which must finish with
+/// a verdict (exit 0 or 1), and its JSON.
+fn shard_json(file: &str, shard: &str, out_dir: &Path) -> (sledge_e2e::Output, serde_json::Value) {
+    let out = sledge(&[
+        "sweep",
+        file,
+        "--shard",
+        shard,
+        "--json",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(out.code == 0 || out.code == 1, "{}", out.stderr);
+    let json = out.json();
+    (out, json)
+}
+
 #[test]
 fn the_shipped_sweep_writes_every_output_and_its_runs_reproduce_over_the_pty() {
     let dir = tempfile::tempdir().unwrap();
@@ -20,17 +37,7 @@ fn the_shipped_sweep_writes_every_output_and_its_runs_reproduce_over_the_pty() {
     let file = example();
     // Shard 98 of 100: point p49 (vertical with slot 6 up, mass and
     // friction +30 %), repetition 1, for every controller and sequence: 6 runs.
-    let out = sledge(&[
-        "sweep",
-        &file,
-        "--shard",
-        "98/100",
-        "--json",
-        "--out",
-        out_dir.to_str().unwrap(),
-    ]);
-    assert!(out.code == 0 || out.code == 1, "{}", out.stderr);
-    let json = out.json();
+    let (out, json) = shard_json(&file, "98/100", &out_dir);
     let runs = json["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 6, "{}", out.stderr);
     assert!(runs
@@ -431,17 +438,10 @@ fn reproduce_commands_use_the_sweeps_exact_integrator() {
     // Points 10, 32, 54, 76 of 80 random plants (mass, friction ±30 %).
     let out_dir = dir.path().join("out");
     let shard = |file: &str| {
-        let out = sledge(&[
-            "sweep",
-            file,
-            "--shard",
-            "10/22",
-            "--json",
-            "--out",
-            out_dir.to_str().unwrap(),
-        ]);
-        assert!(out.code == 0 || out.code == 1, "{}", out.stderr);
-        out.json()["runs"].as_array().unwrap().clone()
+        shard_json(file, "10/22", &out_dir).1["runs"]
+            .as_array()
+            .unwrap()
+            .clone()
     };
     let file = sweep_file("");
     let exact = shard(&file);

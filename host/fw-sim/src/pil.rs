@@ -214,6 +214,34 @@ pub fn record(p: &Period) -> [u16; IN_WORDS] {
     ]
 }
 
+/// One batch's input records and RX bytes, as the mailbox takes them.
+fn mailbox(batch: &[Period]) -> Result<(Vec<u16>, Vec<u8>)> {
+    let mut input = Vec::new();
+    let mut rx = Vec::new();
+    for p in batch {
+        input.extend_from_slice(&record(p));
+        rx.extend_from_slice(&p.rx);
+    }
+    if rx.len() > RX_CAP {
+        bail!(
+            "a batch carries {} RX bytes, the mailbox holds {RX_CAP}",
+            rx.len()
+        );
+    }
+    Ok((input, rx))
+}
+
+/// Appends the actuator outputs of one batch's `PIL_OUT` words.
+fn outputs(run: &mut McuRun, out_words: &[u16]) {
+    for w in out_words.chunks_exact(OUT_WORDS) {
+        run.outputs.push(ActuatorOutputs {
+            pwm_counts: w[0] as i16,
+            brake: w[1] & 1 != 0,
+            clamps_engaged: w[1] & 2 != 0,
+        });
+    }
+}
+
 fn words_to_bytes(w: &[u16]) -> Vec<u8> {
     w.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
@@ -298,29 +326,15 @@ pub fn run_on_emulator(elf: &Path, periods: &[Period]) -> Result<McuRun> {
         a("PIL_CYCLES")?,
     );
     for batch in periods.chunks(BATCH) {
-        let mut input = Vec::new();
-        let mut rx = Vec::new();
-        for p in batch {
-            input.extend_from_slice(&record(p));
-            rx.extend_from_slice(&p.rx);
-        }
-        if rx.len() > RX_CAP {
-            bail!(
-                "a batch carries {} RX bytes, the mailbox holds {RX_CAP}",
-                rx.len()
-            );
-        }
+        let (input, rx) = mailbox(batch)?;
         write(&mut mcu, count, &(batch.len() as u16).to_le_bytes())?;
         write(&mut mcu, input_at, &words_to_bytes(&input))?;
         write(&mut mcu, rx_at, &rx)?;
         run_to_ready(&mut mcu)?;
-        for w in words(read(&mcu, out_at, batch.len() * OUT_WORDS * 2)).chunks_exact(OUT_WORDS) {
-            run.outputs.push(ActuatorOutputs {
-                pwm_counts: w[0] as i16,
-                brake: w[1] & 1 != 0,
-                clamps_engaged: w[1] & 2 != 0,
-            });
-        }
+        outputs(
+            &mut run,
+            &words(read(&mcu, out_at, batch.len() * OUT_WORDS * 2)),
+        );
         let len = (words(read(&mcu, tx_len_at, 2))[0] as usize).min(TX_CAP);
         run.tx.push(read(&mcu, tx_at, len));
         for w in
@@ -349,18 +363,7 @@ pub fn run_on_mspdebug(elf: &Path, periods: &[Period]) -> Result<McuRun> {
     let steps_id = script.read(a("PIL_STEP_CYCLES")?, STEP_KINDS * 4);
     let mut ids: Vec<(ReadId, ReadId, ReadId, ReadId)> = Vec::new();
     for batch in periods.chunks(BATCH) {
-        let mut input = Vec::new();
-        let mut rx = Vec::new();
-        for p in batch {
-            input.extend_from_slice(&record(p));
-            rx.extend_from_slice(&p.rx);
-        }
-        if rx.len() > RX_CAP {
-            bail!(
-                "a batch carries {} RX bytes, the mailbox holds {RX_CAP}",
-                rx.len()
-            );
-        }
+        let (input, rx) = mailbox(batch)?;
         script.write(a("PIL_COUNT")?, &(batch.len() as u16).to_le_bytes());
         script.write(a("PIL_IN")?, &words_to_bytes(&input));
         if !rx.is_empty() {
@@ -386,13 +389,7 @@ pub fn run_on_mspdebug(elf: &Path, periods: &[Period]) -> Result<McuRun> {
         step_cycles: Vec::new(),
     };
     for (o, tl, t, c) in ids {
-        for w in out.words(o).chunks_exact(OUT_WORDS) {
-            run.outputs.push(ActuatorOutputs {
-                pwm_counts: w[0] as i16,
-                brake: w[1] & 1 != 0,
-                clamps_engaged: w[1] & 2 != 0,
-            });
-        }
+        outputs(&mut run, &out.words(o));
         let len = (out.words(tl)[0] as usize).min(TX_CAP);
         run.tx.push(out.bytes(t)[..len].to_vec());
         for w in out.words(c).chunks_exact(CYCLE_WORDS) {
