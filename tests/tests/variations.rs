@@ -131,3 +131,39 @@ fn plant_variations_are_refused_where_they_cannot_apply() {
     assert_eq!(bad.code, 2);
     assert!(bad.stderr.contains("f_coulomb"), "{}", bad.stderr);
 }
+
+/// Slot 1 up from power-up (the plant's tilt, not a later sim command):
+/// the firmware's homing must not take the spot where 9 V cannot break the
+/// sledge away for the end stop, and the bench checks that against the
+/// plant rather than the device's `Homed`.
+#[test]
+fn a_bench_tilted_slot_1_up_homes_at_the_stop_and_moves() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let out = sledge(&[
+        "run",
+        "slow-travel",
+        "--speed",
+        "max",
+        "--plant",
+        "layout_angle_deg=-60",
+        "--json",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    let r = runs(&out.json());
+    assert_eq!(r.len(), 1, "{}", out.stderr);
+    let m = |name: &str| {
+        r[0]["measurements"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|m| m["name"] == name)
+            .unwrap_or_else(|| panic!("no {name}: {}", r[0]))
+            .clone()
+    };
+    assert_eq!(m("truth.homed_at_end_stop")["verdict"], "pass", "{}", r[0]);
+    assert_eq!(m("device_faults")["value"], 0.0, "{}", r[0]);
+    // Slow mode is within reach uphill and down: the whole run passes.
+    assert_eq!(out.code, 0, "{}", r[0]);
+}

@@ -117,6 +117,13 @@ const STALL_TICKS: u16 = 75;
 const HOMING_SPEED_Q4: i16 = const_i16(0.08 * 16_000.0);
 const HOMING_VOLTAGE_MV: i16 = 9_000;
 const HOMING_STILL_TICKS: u16 = 25;
+/// A sledge that has not moved this far towards slot 1 when it stands still
+/// at 9 V may be held by static friction plus gravity (slot 1 up: 9 V gives
+/// 5.3 N, break-away uphill needs F_s + m_sledge·g·sin Φ, 5.3 N at 16°), not
+/// by the stop: it gets the full supply (8.2 N, enough at 90°) before it
+/// counts as at the stop. Once moving, 9 V carries it uphill up to 50°, and
+/// beyond that it never broke away at 9 V. 1 mm (the slot window).
+const HOMING_MOVED_COUNTS: u16 = const_i32(1e-3 / model::metres_per_count()) as u16;
 /// Within this of a slot the sledge is at it (the slot window; also
 /// [`Device::slot_at_position`]'s): 1 mm.
 const SLOT_WINDOW_COUNTS: i32 = const_i32(1e-3 / model::metres_per_count());
@@ -442,7 +449,10 @@ pub struct Device {
     stall_ticks: u16,
     still_ticks: u16,
     over_current_ticks: u8,
-    homing_ticks: u32,
+    /// Counts homing has moved towards slot 1 (saturating at
+    /// [`HOMING_MOVED_COUNTS`]), and whether it pushes at the full supply.
+    homing_moved_counts: u16,
+    homing_push: bool,
     /// A command is running (`handle`): what it raises goes onto the
     /// control queue at once, behind its answer's place.
     deferring: bool,
@@ -525,7 +535,8 @@ impl Device {
             stall_ticks: 0,
             still_ticks: 0,
             over_current_ticks: 0,
-            homing_ticks: 0,
+            homing_moved_counts: 0,
+            homing_push: false,
             deferring: false,
             raised: RaisedQueue::EMPTY,
             finished: (0, 0, 0),
@@ -800,15 +811,25 @@ impl Device {
             self.finish_homing();
             return (0, true);
         }
-        self.homing_ticks = self.homing_ticks.saturating_add(1);
         if delta == 0 {
             self.still_ticks = self.still_ticks.saturating_add(1);
         } else {
             self.still_ticks = 0;
+            if delta < 0 {
+                self.homing_moved_counts = self
+                    .homing_moved_counts
+                    .saturating_add(delta.unsigned_abs().min(u16::MAX as u32) as u16)
+                    .min(HOMING_MOVED_COUNTS);
+            }
         }
         if self.still_ticks >= HOMING_STILL_TICKS {
-            self.finish_homing();
-            return (0, true);
+            if !self.homing_push && self.homing_moved_counts < HOMING_MOVED_COUNTS {
+                self.homing_push = true;
+                self.still_ticks = 0;
+            } else {
+                self.finish_homing();
+                return (0, true);
+            }
         }
         // Travelled more than the track without meeting the stop.
         let track = self.slot_counts[self.slot_counts.len() - 1] + 2 * TRACK_MARGIN_COUNTS;
@@ -818,7 +839,12 @@ impl Device {
         }
         self.reference_q4 = -HOMING_SPEED_Q4;
         let out = self.homing_controller.step(-HOMING_SPEED_Q4, self.speed_q4);
-        let v = clamp_sym_i32(out.voltage_mv as i32, HOMING_VOLTAGE_MV as i32) as i16;
+        let limit_mv = if self.homing_push {
+            U_MAX_MV
+        } else {
+            HOMING_VOLTAGE_MV
+        };
+        let v = clamp_sym_i32(out.voltage_mv as i32, limit_mv as i32) as i16;
         self.saturated = out.saturated || v != out.voltage_mv;
         (v, false)
     }
@@ -838,7 +864,8 @@ impl Device {
         self.homed = true;
         self.slot_held = if at == 0 { 1 } else { 0 };
         self.still_ticks = 0;
-        self.homing_ticks = 0;
+        self.homing_moved_counts = 0;
+        self.homing_push = false;
         self.state = SledgeState::Idle;
         self.reference_q4 = 0;
         self.raise(Raised::Homed);
@@ -1548,7 +1575,8 @@ impl Device {
         self.stall_ticks = 0;
         self.still_ticks = 0;
         self.over_current_ticks = 0;
-        self.homing_ticks = 0;
+        self.homing_moved_counts = 0;
+        self.homing_push = false;
         self.homing_controller.reset();
         self.controller.reset();
     }

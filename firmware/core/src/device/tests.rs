@@ -285,6 +285,64 @@ fn end_stop_homing_drives_towards_slot1_and_references_at_the_stop() {
     );
 }
 
+/// Homes a sledge that starts 30 mm from the stop and moves only when the
+/// drive exceeds `break_away_counts` of PWM (static friction plus gravity
+/// with slot 1 up); returns where it homed, the ticks it took and the
+/// strongest drive.
+fn home_against_stiction(break_away_counts: u16) -> (i32, u32, u16) {
+    let mut dev = Device::new(ID);
+    let (mut count, stop) = (1_500i32, 1_000);
+    let (mut since, mut ticks, mut strongest, mut moving) = (0u16, 0u32, 0u16, false);
+    while dev.state() == SledgeState::Homing && ticks < 5_000 {
+        let out = dev.tick(&SensorInputs {
+            encoder_count: count,
+            edge_interval_us: 500,
+            since_edge_us: since,
+            ..Default::default()
+        });
+        ticks += 1;
+        assert!(out.pwm_counts <= 0, "homing drives towards slot 1");
+        strongest = strongest.max(out.pwm_counts.unsigned_abs());
+        moving |= out.pwm_counts.unsigned_abs() > break_away_counts;
+        if moving && out.pwm_counts < 0 && count > stop {
+            count -= 5;
+            since = 100;
+        } else {
+            since = since.saturating_add(4_000);
+        }
+    }
+    assert!(dev.is_homed(), "{:?}", dev.state());
+    dev.tick(&SensorInputs {
+        encoder_count: count,
+        since_edge_us: u16::MAX,
+        ..Default::default()
+    });
+    (count, ticks, strongest)
+}
+
+#[test]
+fn homing_held_by_stiction_pushes_harder_before_it_calls_the_spot_the_stop() {
+    let pwm_9v = 400 * 9 / 14 + 1;
+    // Breaks away at 9 V: the stop is found without ever exceeding 9 V.
+    let (at, easy_ticks, strongest) = home_against_stiction(pwm_9v - 20);
+    assert_eq!(at, 1_000);
+    assert!(strongest <= pwm_9v, "{strongest}");
+    // Held at 9 V (slot 1 up): not the stop; the full supply moves it.
+    let (at, ticks, strongest) = home_against_stiction(pwm_9v + 20);
+    assert_eq!(at, 1_000, "homed where stiction held it, not at the stop");
+    assert!(strongest > pwm_9v + 20, "{strongest}");
+    // The stop confirmed once: the escalation costs one standstill window.
+    assert!(
+        ticks <= easy_ticks + u32::from(HOMING_STILL_TICKS) + 2,
+        "{ticks} vs {easy_ticks}"
+    );
+    // Held even at the full supply: the sledge is at the stop already.
+    let (at, ticks, strongest) = home_against_stiction(u16::MAX);
+    assert_eq!(at, 1_500);
+    assert_eq!(ticks, 2 * u32::from(HOMING_STILL_TICKS));
+    assert!(strongest > pwm_9v, "{strongest}");
+}
+
 #[test]
 fn move_to_invalid_slot_or_before_homing_is_refused_with_state_unchanged() {
     let mut dev = Device::new(ID); // end-stop homing, still Homing

@@ -250,6 +250,7 @@ pub fn evaluate(plan: &RunPlan, data: &RunData, limits: &Limits) -> RunResult {
     let first_step_tick = data.step_outcomes.iter().find_map(|o| o.start_tick);
     judge.faults(first_step_tick.unwrap_or(0));
     judge.clamp_engagements();
+    judge.homing_truth();
 
     let mut verdict = Verdict::worst(judge.measurements.iter().map(|m| m.verdict));
     if !judge.errors.is_empty() {

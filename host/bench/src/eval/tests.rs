@@ -1026,3 +1026,51 @@ fn telemetry_that_contradicts_the_truth_is_a_finding() {
     );
     assert_eq!(r.verdict, Verdict::Pass, "{}", summary(&r));
 }
+
+/// Tilted with slot 1 up from power-up: 9 V cannot break the sledge away
+/// uphill, so homing must push harder before it calls a standstill the end
+/// stop. The plant's truth says whether it really was at the stop, and a
+/// device that homed elsewhere fails `truth.homed_at_end_stop`.
+#[test]
+fn homing_is_judged_against_the_plant_and_finds_the_stop_uphill() {
+    use crate::plan::{plan_for, SequenceKind};
+    let plan = plan_for(
+        SequenceKind::FastTravel,
+        sledge_protocol::ModeRequest::Fast,
+        "pi-anti-windup",
+        controller_preset("pi-anti-windup").unwrap(),
+        1,
+    )
+    .unwrap();
+    for angle_deg in [-30.0, -90.0] {
+        let mut sim = sledge_virtual::SimConfig::default();
+        sim.plant.layout_angle_deg = angle_deg;
+        let ls = crate::sweep::lockstep::Lockstep::new(sim, false).with_truth();
+        let (mut data, _) = ls.run(&plan);
+        let r = evaluate(&plan, &data, &plan.limits);
+        let ctx = format!("{angle_deg}°: {}", summary(&r));
+        let homed = measurement(&r, "truth.homed_at_end_stop");
+        assert_eq!(homed.len(), 1, "{ctx}");
+        assert_eq!(homed[0].verdict, Verdict::Pass, "{ctx}");
+        assert_eq!(measurement(&r, "device_faults")[0].value, 0.0, "{ctx}");
+        // The same run, had the device homed 250 mm short of the stop.
+        let tick = data
+            .events
+            .iter()
+            .find(|e| e.kind == EventKind::Homed)
+            .unwrap()
+            .tick;
+        for t in data.truth.iter_mut().filter(|t| t.tick <= tick + 5) {
+            t.end_stop = false;
+            t.position_m = 0.25;
+        }
+        let r = evaluate(&plan, &data, &plan.limits);
+        let homed = measurement(&r, "truth.homed_at_end_stop");
+        assert_eq!(homed[0].verdict, Verdict::Fail, "{}", summary(&r));
+        assert!(
+            homed[0].note.as_deref().unwrap().contains("250.00 mm"),
+            "{homed:?}"
+        );
+        assert_eq!(r.verdict, Verdict::Fail);
+    }
+}

@@ -8,6 +8,8 @@
 
 use super::moves::count_m;
 use super::track::{self, Geometry, Point, Rules, TrackMeasure};
+use sledge_protocol::EventKind;
+
 use super::{m_s, Judge, Measurement, MoveAnalysis};
 
 /// What the encoder can resolve: one count (plus the µm rounding on the
@@ -197,5 +199,55 @@ impl Judge<'_> {
             ));
         }
         analysis.truth = Some(m);
+    }
+}
+
+impl Judge<'_> {
+    /// The device says it is homed; on the virtual bench the plant says
+    /// whether the sledge was against the end stop then. A homing that took
+    /// a sledge held by stiction (or gravity) for the stop puts every later
+    /// position off by the distance: fail it here, where it happened.
+    pub(super) fn homing_truth(&mut self) {
+        let homed: Vec<u32> = self
+            .timeline
+            .events
+            .iter()
+            .filter(|e| e.kind == EventKind::Homed)
+            .map(|e| e.tick)
+            .collect();
+        for tick in homed {
+            // Truth may start later (it is switched on after the handshake,
+            // and a held sledge "homes" in 0.1 s): the motor is off after
+            // homing, so the first sample before any move tells the same.
+            let Some(t) = self.timeline.truth_in(tick, u32::MAX).first().copied() else {
+                continue;
+            };
+            let moved = self
+                .timeline
+                .events_in(tick, t.tick)
+                .iter()
+                .any(|e| matches!(e.kind, EventKind::MoveStarted { .. }));
+            if moved {
+                continue;
+            }
+            let m = Measurement::check(
+                "truth.homed_at_end_stop".to_string(),
+                f64::from(u8::from(t.end_stop)),
+                "bool",
+                Some(1.0),
+                None,
+            );
+            let note = if t.end_stop {
+                format!("tick {tick} (truth at tick {})", t.tick)
+            } else {
+                format!(
+                    "tick {tick}: the sledge was {:.2} mm from slot 1 at {:.3} m/s (truth at tick {}), not against the end stop",
+                    t.position_m * 1e3,
+                    t.speed_m_s,
+                    t.tick
+                )
+            };
+            self.measurements.push(m.with_note(note));
+        }
     }
 }
