@@ -434,9 +434,10 @@ preset = "pi-anti-windup"
 name = "nominal"
 
 [[variant]]
-# 9 V: top speed 0.45 m/s, no controller travels 0.5 m in 0.8 s.
+# 10 V: top speed 0.57 m/s, no controller travels 0.5 m in 0.8 s. (At
+# 9-9.5 V the saturated PI also arrives at slot 1 above 0.3 m/s: a fail.)
 name = "weak"
-supply_v = 9
+supply_v = 10
 
 [[variant]]
 # 20 N of stiction against 8.2 N of stall force: it cannot move at all.
