@@ -529,12 +529,21 @@ async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> An
 mod tests {
     use super::*;
 
-    async fn ask(line: &str) -> (Answer, bool) {
+    type Served = tokio::task::JoinHandle<Result<(), std::io::Error>>;
+
+    /// A client end served by `serve_client` with no boards, the server's
+    /// task and its shutdown token.
+    fn served_client() -> (UnixStream, Served, CancellationToken) {
         let (client, server) = UnixStream::pair().unwrap();
         let shutdown = CancellationToken::new();
         let boards: Vec<Board> = Vec::new();
         let token = shutdown.clone();
         let serve = tokio::spawn(async move { serve_client(server, &boards, token).await });
+        (client, serve, shutdown)
+    }
+
+    async fn ask(line: &str) -> (Answer, bool) {
+        let (client, serve, shutdown) = served_client();
         let (r, mut w) = client.into_split();
         w.write_all(line.as_bytes()).await.unwrap();
         w.write_all(b"\n").await.unwrap();
@@ -567,12 +576,7 @@ mod tests {
     #[tokio::test]
     async fn an_oversize_request_is_refused_without_reading_it_all() {
         // Longer than the limit, no newline: refused once the limit is hit.
-        let (client, server) = UnixStream::pair().unwrap();
-        let boards: Vec<Board> = Vec::new();
-        let serve =
-            tokio::spawn(
-                async move { serve_client(server, &boards, CancellationToken::new()).await },
-            );
+        let (client, serve, _) = served_client();
         let (r, mut w) = client.into_split();
         let writer = tokio::spawn(async move {
             let chunk = vec![b'x'; 1 << 20];
@@ -602,12 +606,7 @@ mod tests {
 
     #[tokio::test(start_paused = true)]
     async fn an_idle_client_is_dropped() {
-        let (client, server) = UnixStream::pair().unwrap();
-        let boards: Vec<Board> = Vec::new();
-        let serve =
-            tokio::spawn(
-                async move { serve_client(server, &boards, CancellationToken::new()).await },
-            );
+        let (client, serve, _) = served_client();
         let (r, _w) = client.into_split();
         let answer = BufReader::new(r)
             .lines()
