@@ -200,6 +200,10 @@ fn identify_on_the_emulated_board() {
         dir.path().join("y.toml").to_str().unwrap(),
     ]);
     assert_eq!(both.code, 2, "{}", both.stderr);
-    assert!(both.stderr.contains("does not go with a port"), "{}", both.stderr);
+    assert!(
+        both.stderr.contains("does not go with a port"),
+        "{}",
+        both.stderr
+    );
     assert!(!dir.path().join("x.toml").exists() && !dir.path().join("y.toml").exists());
 }

@@ -599,9 +599,10 @@ pub fn plans(virtual_mass: bool, d: &StepDesign) -> Vec<(RunPlan, Vec<Tagged>)> 
         for _ in 0..COASTS {
             for (home, to) in [(1, 5), (6, 2)] {
                 reposition(&mut p.steps, home);
-                p.steps.push(Step::SelectController(ControllerConfig::OpenLoop {
-                    voltage_mv: COAST_VOLTAGE_MV,
-                }));
+                p.steps
+                    .push(Step::SelectController(ControllerConfig::OpenLoop {
+                        voltage_mv: COAST_VOLTAGE_MV,
+                    }));
                 tags.push(Tagged {
                     step: p.steps.len(),
                     experiment: Experiment::CoastDown,

@@ -833,7 +833,11 @@ async fn identify_cmd(
     built_in: BuiltIn,
 ) -> Result<i32> {
     use sledge_bench::ident_cmd;
-    let BuiltIn { speed, seed, board: emulated } = built_in;
+    let BuiltIn {
+        speed,
+        seed,
+        board: emulated,
+    } = built_in;
     let base = match base {
         Some(p) => sledge_ident::ParamFile::load(p)?,
         None => sledge_ident::ParamFile::nominal(),

@@ -641,18 +641,29 @@ mod tests {
         assert_eq!(f.stretches, 3);
         for (got, want) in [(f.k_viscous, k_f), (f.f_coulomb, f_c)] {
             assert!((got.value - want).abs() < 0.01 * want, "{got:?} vs {want}");
-            assert!((got.value - want).abs() < 4.0 * got.sigma, "{got:?} vs {want}");
+            assert!(
+                (got.value - want).abs() < 4.0 * got.sigma,
+                "{got:?} vs {want}"
+            );
             // M_t's 0.5 % is in the uncertainty.
             assert!(got.sigma >= 0.005 * got.value, "{got:?}");
         }
         assert!(f.fit.rms < 30e-6, "{} m", f.fit.rms);
-        assert!(f.speed_span_m_s.1 > 0.85 && f.speed_span_m_s.0 < 0.1, "{:?}", f.speed_span_m_s);
+        assert!(
+            f.speed_span_m_s.1 > 0.85 && f.speed_span_m_s.0 < 0.1,
+            "{:?}",
+            f.speed_span_m_s
+        );
         // A tilted bench: the gravity term from coasts both ways.
         let s = coasts(m, k_f, f_c, -0.8, &[(0.28, 0.97), (0.22, -0.97)]);
         let f = coast_down(&s, mass, true).unwrap();
         let g = f.gravity.unwrap();
         assert!((g.value + 0.8).abs() < 0.03, "{g:?}");
-        assert!((f.f_coulomb.value - f_c).abs() < 0.02 * f_c, "{:?}", f.f_coulomb);
+        assert!(
+            (f.f_coulomb.value - f_c).abs() < 0.02 * f_c,
+            "{:?}",
+            f.f_coulomb
+        );
         // Without it, gravity is taken for friction: one way only it
         // cannot be told apart.
         assert!(coast_down(&s[..1], mass, true).is_err());
@@ -661,7 +672,9 @@ mod tests {
             coast_down(&[s[0][..5].to_vec()], mass, false),
             Err(FitError::TooFew { .. })
         ));
-        let steady: Vec<(f64, f64)> = (0..40).map(|k| (f64::from(k) * 0.004, 0.4 * f64::from(k) * 0.004)).collect();
+        let steady: Vec<(f64, f64)> = (0..40)
+            .map(|k| (f64::from(k) * 0.004, 0.4 * f64::from(k) * 0.004))
+            .collect();
         assert!(coast_down(&[steady], mass, false).is_err());
     }
 

@@ -397,5 +397,8 @@ fn a_coast_on_the_board_opens_the_bridge() {
     b.step_period().unwrap();
     assert!(b.drive().unwrap().brake);
     let rest = b.plant().state();
-    assert!(rest.end_stop.is_none() && rest.position_m < 0.45, "{rest:?}");
+    assert!(
+        rest.end_stop.is_none() && rest.position_m < 0.45,
+        "{rest:?}"
+    );
 }

@@ -421,7 +421,10 @@ fn a_coast_lets_the_sledge_decelerate_by_friction_alone() {
     );
     assert!(sim.run_until(2_000, |s| s.device().state() == SledgeState::Idle));
     let rest = sim.plant().state();
-    assert!(rest.speed_m_s.abs() < 0.03 && rest.end_stop.is_none(), "{rest:?}");
+    assert!(
+        rest.speed_m_s.abs() < 0.03 && rest.end_stop.is_none(),
+        "{rest:?}"
+    );
     assert!(rest.position_m < 0.45, "{}", rest.position_m);
     sim.run_periods(5);
     assert!(sim.outputs().brake, "braked at rest");
