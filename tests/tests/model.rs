@@ -424,6 +424,46 @@ fn identify_recovers_a_set_tilt() {
     assert!(plant.contains("layout_angle_deg"), "{plant}");
 }
 
+/// Slot 1 up (−30°: the firmware's homing pushes at the full supply when
+/// 9 V cannot break the sledge away uphill): the gravity force and the
+/// rest within 5 %, M_t from eq. 14 averaged with the force balance (eq.
+/// 14 alone read −5 % here), no coast-down (said so).
+#[test]
+fn identify_a_bench_with_slot_1_up() {
+    let (_dir, params, _rec, out) = identify("layout_angle_deg=-30", "slot1up");
+    let text = std::fs::read_to_string(&params).unwrap();
+    use sledge_core::model as m;
+    assert_within(
+        &text,
+        &[
+            (
+                "gravity",
+                -m::M_SLEDGE_KG * m::G_M_S2 * (-30f64).to_radians().sin(),
+            ),
+            ("m_total", m::M_TOTAL_KG),
+            ("f_coulomb", m::F_COULOMB_N),
+            ("k_viscous", m::K_VISCOUS_N_PER_M_S),
+            ("f_static", m::F_STATIC_N),
+            ("r_a", m::R_A_OHM),
+        ],
+        5.0,
+        &out.stdout,
+    );
+    let file: toml::Value = toml::from_str(&text).unwrap();
+    assert!(
+        file["m_total"]["source"]
+            .as_str()
+            .unwrap()
+            .starts_with("inverse-variance mean of eq. 14"),
+        "{text}"
+    );
+    assert!(
+        out.stdout.contains("no free coast-down run"),
+        "{}",
+        out.stdout
+    );
+}
+
 /// A vertical bench (slot 6 up): the probe's cruise both ways shows the
 /// tilt, so the open-loop steps are chosen per direction (uphill they must
 /// break the sledge away, downhill it must still stop), the 200 g mass,
