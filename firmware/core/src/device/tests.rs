@@ -285,6 +285,64 @@ fn end_stop_homing_drives_towards_slot1_and_references_at_the_stop() {
     );
 }
 
+/// Homes a sledge that starts 30 mm from the stop and moves only when the
+/// drive exceeds `break_away_counts` of PWM (static friction plus gravity
+/// with slot 1 up); returns where it homed, the ticks it took and the
+/// strongest drive.
+fn home_against_stiction(break_away_counts: u16) -> (i32, u32, u16) {
+    let mut dev = Device::new(ID);
+    let (mut count, stop) = (1_500i32, 1_000);
+    let (mut since, mut ticks, mut strongest, mut moving) = (0u16, 0u32, 0u16, false);
+    while dev.state() == SledgeState::Homing && ticks < 5_000 {
+        let out = dev.tick(&SensorInputs {
+            encoder_count: count,
+            edge_interval_us: 500,
+            since_edge_us: since,
+            ..Default::default()
+        });
+        ticks += 1;
+        assert!(out.pwm_counts <= 0, "homing drives towards slot 1");
+        strongest = strongest.max(out.pwm_counts.unsigned_abs());
+        moving |= out.pwm_counts.unsigned_abs() > break_away_counts;
+        if moving && out.pwm_counts < 0 && count > stop {
+            count -= 5;
+            since = 100;
+        } else {
+            since = since.saturating_add(4_000);
+        }
+    }
+    assert!(dev.is_homed(), "{:?}", dev.state());
+    dev.tick(&SensorInputs {
+        encoder_count: count,
+        since_edge_us: u16::MAX,
+        ..Default::default()
+    });
+    (count, ticks, strongest)
+}
+
+#[test]
+fn homing_held_by_stiction_pushes_harder_before_it_calls_the_spot_the_stop() {
+    let pwm_9v = 400 * 9 / 14 + 1;
+    // Breaks away at 9 V: the stop is found without ever exceeding 9 V.
+    let (at, easy_ticks, strongest) = home_against_stiction(pwm_9v - 20);
+    assert_eq!(at, 1_000);
+    assert!(strongest <= pwm_9v, "{strongest}");
+    // Held at 9 V (slot 1 up): not the stop; the full supply moves it.
+    let (at, ticks, strongest) = home_against_stiction(pwm_9v + 20);
+    assert_eq!(at, 1_000, "homed where stiction held it, not at the stop");
+    assert!(strongest > pwm_9v + 20, "{strongest}");
+    // The stop confirmed once: the escalation costs one standstill window.
+    assert!(
+        ticks <= easy_ticks + u32::from(HOMING_STILL_TICKS) + 2,
+        "{ticks} vs {easy_ticks}"
+    );
+    // Held even at the full supply: the sledge is at the stop already.
+    let (at, ticks, strongest) = home_against_stiction(u16::MAX);
+    assert_eq!(at, 1_500);
+    assert_eq!(ticks, 2 * u32::from(HOMING_STILL_TICKS));
+    assert!(strongest > pwm_9v, "{strongest}");
+}
+
 #[test]
 fn move_to_invalid_slot_or_before_homing_is_refused_with_state_unchanged() {
     let mut dev = Device::new(ID); // end-stop homing, still Homing
@@ -1639,4 +1697,112 @@ fn frames_as_values_are_the_frames_on_the_wire() {
         }
     }
     assert!(frames > 10, "{frames} frames");
+}
+
+// ----- free coast-down (`Command::Coast`) -----
+
+#[test]
+fn coast_opens_the_bridge_until_the_sledge_stops_then_rests_where_it_is() {
+    let mut r = Rig::new(DeviceKind::Board);
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.control();
+    let s = r.cmd(Command::SelectController(ControllerConfig::OpenLoop {
+        voltage_mv: 14_000,
+    }));
+    assert_eq!(r.control(), [ack(s)]);
+    r.cmd(Command::MoveTo { slot: 6 });
+    r.step(60);
+    assert!(r.dev.is_moving(), "{:?}", r.dev.state());
+    let v0 = r.plant.v_m_s;
+    assert!(v0 > 0.5, "{v0}");
+    r.control();
+    let s = r.cmd(Command::Coast);
+    assert_eq!(r.control(), [ack(s)]);
+    let mut ticks = 0;
+    loop {
+        let out = r.dev.tick(&r.plant.sample());
+        r.plant.advance(&out);
+        ticks += 1;
+        if r.dev.state() != SledgeState::Decelerating {
+            // Stopped: at rest where it is, braked.
+            assert!(out.brake && out.pwm_counts == 0, "{out:?}");
+            break;
+        }
+        // Every switch open: no drive, no short.
+        assert_eq!((out.pwm_counts, out.brake), (0, false), "tick {ticks}");
+        assert_eq!(r.dev.reference_um_s(), 0);
+        assert!(ticks < 200, "still coasting after {ticks} ticks");
+    }
+    assert_eq!(r.dev.state(), SledgeState::Idle);
+    assert!(r.plant.v_m_s.abs() < 0.03, "{}", r.plant.v_m_s);
+    // It stopped between the slots (well short of slot 6): no slot held,
+    // and the move ended without `MoveFinished`.
+    assert!(r.dev.position_um() < 450_000, "{}", r.dev.position_um());
+    assert_eq!(r.dev.slot_held(), r.dev.slot_at_position());
+    assert!(!r
+        .events()
+        .iter()
+        .any(|e| matches!(e, EventKind::MoveFinished { .. })));
+    // A new move starts from there.
+    let s = r.cmd(Command::MoveTo { slot: 1 });
+    assert_eq!(r.control()[0], ack(s));
+    assert!(r.dev.is_moving());
+}
+
+#[test]
+fn stop_while_coasting_shorts_the_motor() {
+    let mut r = Rig::new(DeviceKind::Board);
+    r.cmd(Command::SetWatchdog { timeout_ms: 0 });
+    r.cmd(Command::MoveTo { slot: 6 });
+    r.step(50);
+    r.cmd(Command::Coast);
+    r.step(2);
+    assert_eq!(r.dev.state(), SledgeState::Decelerating);
+    r.cmd(Command::Stop);
+    let out = r.dev.tick(&r.plant.sample());
+    assert!(out.brake && out.pwm_counts == 0, "{out:?}");
+}
+
+#[test]
+fn coast_at_rest_changes_nothing_and_is_refused_in_fault_and_before_homing() {
+    let mut r = Rig::new(DeviceKind::Board);
+    let s = r.cmd(Command::Coast);
+    assert_eq!(r.control(), [ack(s)]);
+    let out = r.dev.tick(&r.plant.sample());
+    assert!(out.brake && out.pwm_counts == 0);
+    assert_eq!(r.dev.state(), SledgeState::Idle);
+    r.cmd(Command::EmergencyStop);
+    r.control();
+    let s = r.cmd(Command::Coast);
+    assert_eq!(
+        r.control(),
+        [nack(
+            s,
+            NackReason::Faulted {
+                kind: FaultKind::EmergencyStop
+            }
+        )]
+    );
+    // Before homing (end-stop homing still seeking the stop).
+    let mut dev = Device::new(ID);
+    dev.tick(&SensorInputs::default());
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    let n = encode(7, &HostMessage::Command(Command::Coast), &mut buf).unwrap();
+    dev.receive(&buf[..n]);
+    let mut answers = Vec::new();
+    while let Some(n) = dev.poll_transmit(&mut buf) {
+        if let Ok(f) = decode::<DeviceMessage>(&buf[..n]) {
+            if let DeviceMessage::Nack(k) = f.message {
+                answers.push(k);
+            }
+        }
+    }
+    assert_eq!(
+        answers,
+        [Nack {
+            seq: 7,
+            reason: NackReason::NotHomed
+        }]
+    );
+    assert_eq!(dev.state(), SledgeState::Homing);
 }
