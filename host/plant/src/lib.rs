@@ -404,6 +404,21 @@ fn floor_i64(y: f64) -> i64 {
     }
 }
 
+/// `x.round()` (half away from zero) for |x| < 2^52 without the libm call
+/// (the x86-64 baseline has no `roundsd`): the integer part is exact, so is
+/// the fraction left. NaN gives 0.0, as `round() as i16` then does.
+fn round_small(x: f64) -> f64 {
+    let i = x as i64;
+    let frac = x - i as f64;
+    if frac >= 0.5 {
+        (i + 1) as f64
+    } else if frac <= -0.5 {
+        (i - 1) as f64
+    } else {
+        i as f64
+    }
+}
+
 /// Below this the rest of a split sub-step is dropped, s.
 const MIN_SEGMENT_S: f64 = 1e-12;
 
@@ -1084,7 +1099,7 @@ impl Plant {
         if self.current_high {
             ma = fs;
         }
-        ma.clamp(-fs, fs).round() as i16
+        round_small(ma.clamp(-fs, fs)) as i16
     }
 
     /// Simulated time since construction, µs (`state().time_us`).
@@ -1188,6 +1203,31 @@ impl Plant {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `round_small` is `f64::round` wherever the current sensor reads.
+    #[test]
+    fn round_small_is_round() {
+        let mut rng = Pcg64::seed_from_u64(5);
+        use rand::Rng;
+        let mut xs: Vec<f64> = (0..100_000).map(|_| rng.gen_range(-3.5e3..3.5e3)).collect();
+        for k in -40_000i32..40_000 {
+            let h = f64::from(k) * 0.5;
+            xs.extend([h, h.next_up(), h.next_down()]);
+        }
+        xs.extend([
+            0.0,
+            -0.0,
+            0.49999999999999994,
+            -0.49999999999999994,
+            32_767.0,
+            -32_768.0,
+        ]);
+        for x in xs {
+            assert_eq!(round_small(x) as i16, x.round() as i16, "{x}");
+            assert_eq!(round_small(x), x.round() + 0.0, "{x}");
+        }
+        assert_eq!(round_small(f64::NAN) as i16, f64::NAN.round() as i16);
+    }
 
     /// The friction table built bump by bump over each bump's reach is the
     /// whole-track sum of every bump, up to the tails left out (each below

@@ -419,7 +419,12 @@ impl Simulation {
 
     /// Messages that arrived since the last call (values mode), appended.
     pub fn take_values_into(&mut self, into: &mut Vec<DeviceMessage>) {
-        into.append(&mut self.delivered);
+        if into.is_empty() {
+            // The same, without copying the messages (64 B each).
+            std::mem::swap(into, &mut self.delivered);
+        } else {
+            into.append(&mut self.delivered);
+        }
     }
 
     /// A whole frame reached the host (values mode).
