@@ -24,6 +24,31 @@ fn image() -> Option<std::path::PathBuf> {
     None
 }
 
+/// Host commands as the link frames them, numbered from 0.
+#[derive(Default)]
+struct Sender {
+    seq: u16,
+}
+
+impl Sender {
+    fn frame(&mut self, m: sledge_protocol::Command) -> Vec<u8> {
+        let mut buf = [0u8; sledge_protocol::MAX_FRAME_LEN];
+        let msg = sledge_protocol::HostMessage::Command(m);
+        let n = sledge_protocol::encode(self.seq, &msg, &mut buf).unwrap();
+        self.seq += 1;
+        buf[..n].to_vec()
+    }
+}
+
+/// The image on the paper's ideal plant (no noise, no friction map).
+fn ideal_board(elf: &std::path::Path) -> BoardSim {
+    let cfg = SimConfig {
+        plant: sledge_plant::PlantParams::ideal(),
+        ..SimConfig::default()
+    };
+    BoardSim::new(cfg, elf).unwrap()
+}
+
 #[test]
 fn boots_says_hello_and_homes() {
     let Some(elf) = image() else { return };
@@ -76,15 +101,10 @@ fn fast_move(
     rx: &mut dyn FnMut(&[u8]),
     out: &mut dyn FnMut() -> Vec<u8>,
 ) -> MoveRun {
-    use sledge_protocol::{Command, EventKind, HostMessage, ModeRequest, SledgeState};
+    use sledge_protocol::{Command, EventKind, ModeRequest, SledgeState};
     let mut acc: Accumulator = Accumulator::new();
-    let mut seq = 0u16;
-    let mut send = |rx: &mut dyn FnMut(&[u8]), m: Command| {
-        let mut buf = [0u8; sledge_protocol::MAX_FRAME_LEN];
-        let n = sledge_protocol::encode(seq, &HostMessage::Command(m), &mut buf).unwrap();
-        seq += 1;
-        rx(&buf[..n]);
-    };
+    let mut sender = Sender::default();
+    let mut send = |rx: &mut dyn FnMut(&[u8]), m: Command| rx(&sender.frame(m));
     let mut run = MoveRun {
         samples: Vec::new(),
         travel_ms: None,
@@ -225,21 +245,12 @@ fn board_and_core_agree_on_a_fast_move() {
 #[test]
 fn a_burst_on_the_board_samples_the_current_rise() {
     use sledge_core::model;
-    use sledge_protocol::{Command, HostMessage, SledgeState};
+    use sledge_protocol::{Command, SledgeState};
     let Some(elf) = image() else { return };
-    let cfg = SimConfig {
-        plant: sledge_plant::PlantParams::ideal(),
-        ..SimConfig::default()
-    };
-    let mut b = BoardSim::new(cfg, &elf).unwrap();
+    let mut b = ideal_board(&elf);
     let mut acc: Accumulator = Accumulator::new();
-    let mut seq = 0u16;
-    let mut send = |b: &mut BoardSim, m: Command| {
-        let mut buf = [0u8; sledge_protocol::MAX_FRAME_LEN];
-        let n = sledge_protocol::encode(seq, &HostMessage::Command(m), &mut buf).unwrap();
-        seq += 1;
-        b.receive(&buf[..n]);
-    };
+    let mut sender = Sender::default();
+    let mut send = |b: &mut BoardSim, m: Command| b.receive(&sender.frame(m));
     let mut bursts = Vec::new();
     let mut idle_at = None;
     let mut nacks = Vec::new();
@@ -307,21 +318,12 @@ fn a_burst_on_the_board_samples_the_current_rise() {
 #[test]
 fn a_coast_on_the_board_opens_the_bridge() {
     use sledge_core::model;
-    use sledge_protocol::{Command, ControllerConfig, HostMessage, SledgeState};
+    use sledge_protocol::{Command, ControllerConfig, SledgeState};
     let Some(elf) = image() else { return };
-    let cfg = SimConfig {
-        plant: sledge_plant::PlantParams::ideal(),
-        ..SimConfig::default()
-    };
-    let mut b = BoardSim::new(cfg, &elf).unwrap();
+    let mut b = ideal_board(&elf);
     let mut acc: Accumulator = Accumulator::new();
-    let mut seq = 0u16;
-    let mut send = |b: &mut BoardSim, m: Command| {
-        let mut buf = [0u8; sledge_protocol::MAX_FRAME_LEN];
-        let n = sledge_protocol::encode(seq, &HostMessage::Command(m), &mut buf).unwrap();
-        seq += 1;
-        b.receive(&buf[..n]);
-    };
+    let mut sender = Sender::default();
+    let mut send = |b: &mut BoardSim, m: Command| b.receive(&sender.frame(m));
     let mut state = None;
     let mut idle_at = None;
     let mut nacks = Vec::new();
