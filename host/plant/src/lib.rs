@@ -46,7 +46,10 @@ pub const EXACT_LONG_SEGMENT_US: u32 = 4_000;
 /// one `EXACT_SEGMENT_US` carries it at 0.8 m/s.
 pub const EXACT_TRAVEL_M: f64 = 0.8e-3;
 
-/// Largest speed change over a long segment of the exact scheme, m/s.
+/// Largest speed change over a long segment of the exact scheme whose
+/// encoder edges are timed on a cubic through the ends' speeds, m/s; a
+/// long segment whose speed changes more (the homing creep after a new
+/// voltage) has them timed on the quintic through the accelerations too.
 pub const EXACT_STEADY_M_S: f64 = 2e-3;
 
 /// How a segment of the exact scheme went.
@@ -237,6 +240,20 @@ impl FrictionMap {
     }
 }
 
+/// How an [`EdgeSpan`]'s position runs between its ends.
+#[derive(Debug, Clone, Copy)]
+enum Shape {
+    /// A straight line (the fixed-step scheme's sub-steps).
+    Line,
+    /// The cubic Hermite curve through the ends' speeds: tangents
+    /// `(h·v0, h·v1)`, m (speeds `(v0, v1)`, m/s, when given to
+    /// [`Plant::edges_at`]).
+    Cubic(f64, f64),
+    /// The quintic Hermite curve through the ends' speeds and
+    /// accelerations `(v0, v1, a0, a1)`, m/s and m/s².
+    Quintic(f64, f64, f64, f64),
+}
+
 /// An integration segment from `(t0, x0)` to `(t1, x1)` that crossed the
 /// encoder's cell boundaries from cell `c0` into cell `c1`.
 #[derive(Debug, Clone, Copy)]
@@ -245,8 +262,8 @@ struct EdgeSpan {
     x1: f64,
     t0: f64,
     t1: f64,
-    /// Hermite tangents `(h·v0, h·v1)`, m, or `None` for a straight line.
-    hermite: Option<(f64, f64)>,
+    /// The curve between the ends the edges are timed on.
+    shape: Shape,
     c0: i64,
     c1: i64,
 }
@@ -276,68 +293,114 @@ impl EdgeSpan {
         let b1 = both.then(|| self.boundary_m(1, offset_m, mpc_m));
         let (x0, x1) = (self.x0, self.x1);
         let linear = |b: f64| ((b - x0) / (x1 - x0)).clamp(0.0, 1.0);
-        let Some((m0, m1)) = self.hermite else {
-            return (
-                self.time_us(linear(b0)),
-                b1.map(|b| self.time_us(linear(b))),
-            );
+        let (curve, tangent_end) = match self.shape {
+            Shape::Line => {
+                return (
+                    self.time_us(linear(b0)),
+                    b1.map(|b| self.time_us(linear(b))),
+                )
+            }
+            Shape::Cubic(m0, m1) => (Curve::cubic(x1 - x0, m0, m1), m1),
+            Shape::Quintic(v0, v1, a0, a1) => {
+                let h_s = (self.t1 - self.t0) * 1e-6;
+                (Curve::quintic(x1 - x0, h_s, (v0, v1), (a0, a1)), h_s * v1)
+            }
         };
-        // The cubic Hermite curve from x0, as p(f) = ((c3·f + c2)·f + m0)·f.
-        let d = x1 - x0;
-        let c2 = 3.0 * d - 2.0 * m0 - m1;
-        let c3 = m0 + m1 - 2.0 * d;
-        let cubic = Cubic { m0, c2, c3 };
         // Both edges lie within a count or two of the end: Newton's first
-        // step from the end (where the slope is m1) starts each, a better
+        // step from the end (where the slope is h·v1) starts each, a better
         // start than the chord; the two solves do not wait for each other.
-        let inv_m1 = 1.0 / m1;
+        let inv_end = 1.0 / tangent_end;
         let start = |b: f64| {
-            let f = 1.0 - (x1 - b) * inv_m1;
+            let f = 1.0 - (x1 - b) * inv_end;
             if (0.0..=1.0).contains(&f) {
                 f
             } else {
                 linear(b)
             }
         };
-        let f0 = cubic.solve(b0 - x0, start(b0)).0;
-        let prev = b1.map(|b| self.time_us(cubic.solve(b - x0, start(b)).0));
+        let f0 = curve.solve(b0 - x0, start(b0));
+        let prev = b1.map(|b| self.time_us(curve.solve(b - x0, start(b))));
         (self.time_us(f0), prev)
     }
 }
 
-/// A segment's position from its start, `((c3·f + c2)·f + m0)·f`, m, over
-/// the fraction `f` of the segment (a cubic Hermite curve).
+/// A segment's position from its start over the fraction `f` of it, m,
+/// `p(f) = ((((c5·f + c4)·f + c3)·f + c2)·f + c1)·f`: a cubic Hermite
+/// curve through both ends' position and speed (c4 = c5 = 0), or, where
+/// the speed changes within a long segment (the current's transient after
+/// a new voltage, L/R ≈ 0.9 ms, bends x(t) more than a cubic follows), the
+/// quintic through their accelerations too, which the exact scheme knows
+/// from the segment's own linear dynamics (error O(h⁶)).
 #[derive(Debug, Clone, Copy)]
-struct Cubic {
-    m0: f64,
-    c2: f64,
-    c3: f64,
+enum Curve {
+    Cubic { m0: f64, c2: f64, c3: f64 },
+    Quintic([f64; 5]),
 }
 
-impl Cubic {
-    /// The fraction where the curve reaches `y`, by Newton from `f`
-    /// (monotone: no speed reversal inside an exact segment), and the
-    /// slope there. Newton converges quadratically: the error after a step
-    /// `s` is about p''/(2p')·s², so it stops once that is below 1e-12 of
-    /// the segment (4 ps in 4 ms; the timer counts µs).
+impl Curve {
+    /// Through `d` m with tangents `m0 = h·v0`, `m1 = h·v1`.
+    fn cubic(d: f64, m0: f64, m1: f64) -> Self {
+        Curve::Cubic {
+            m0,
+            c2: 3.0 * d - 2.0 * m0 - m1,
+            c3: m0 + m1 - 2.0 * d,
+        }
+    }
+
+    /// Through `d` m in `h_s` with speeds `v` and accelerations `a` at the ends.
+    fn quintic(d: f64, h_s: f64, v: (f64, f64), a: (f64, f64)) -> Self {
+        let (v0, v1) = (h_s * v.0, h_s * v.1);
+        let (a0, a1) = (h_s * h_s * a.0, h_s * h_s * a.1);
+        Curve::Quintic([
+            v0,
+            0.5 * a0,
+            10.0 * d - 6.0 * v0 - 4.0 * v1 - 0.5 * (3.0 * a0 - a1),
+            -15.0 * d + 8.0 * v0 + 7.0 * v1 + 0.5 * (3.0 * a0 - 2.0 * a1),
+            6.0 * d - 3.0 * v0 - 3.0 * v1 - 0.5 * (a0 - a1),
+        ])
+    }
+
+    /// The curve and its first two derivatives at `f`.
     #[inline(always)]
-    fn solve(&self, y: f64, mut f: f64) -> (f64, f64) {
-        let Cubic { m0, c2, c3 } = *self;
-        let mut dp = m0;
+    fn eval(&self, f: f64) -> (f64, f64, f64) {
+        match *self {
+            Curve::Cubic { m0, c2, c3 } => (
+                ((c3 * f + c2) * f + m0) * f,
+                (3.0 * c3 * f + 2.0 * c2) * f + m0,
+                6.0 * c3 * f + 2.0 * c2,
+            ),
+            Curve::Quintic([c1, c2, c3, c4, c5]) => {
+                // Estrin's scheme: shorter chains of dependent operations.
+                let f2 = f * f;
+                (
+                    f * ((c1 + c2 * f) + f2 * ((c3 + c4 * f) + f2 * c5)),
+                    (c1 + 2.0 * c2 * f) + f2 * ((3.0 * c3 + 4.0 * c4 * f) + f2 * (5.0 * c5)),
+                    (2.0 * c2 + 6.0 * c3 * f) + f2 * (12.0 * c4 + 20.0 * c5 * f),
+                )
+            }
+        }
+    }
+
+    /// The fraction where the curve reaches `y`, by Newton from `f`
+    /// (monotone: no speed reversal inside an exact segment). Newton
+    /// converges quadratically: the error after a step `s` is about
+    /// p''/(2p')·s², so it stops once that is below 1e-12 of the segment
+    /// (4 ps in 4 ms; the timer counts µs).
+    #[inline(always)]
+    fn solve(&self, y: f64, mut f: f64) -> f64 {
         for _ in 0..4 {
-            let p = ((c3 * f + c2) * f + m0) * f;
-            dp = (3.0 * c3 * f + 2.0 * c2) * f + m0;
+            let (p, dp, _) = self.eval(f);
             if dp == 0.0 {
                 break;
             }
             let step = (p - y) / dp;
             f = (f - step).clamp(0.0, 1.0);
-            let ddp = 6.0 * c3 * f + 2.0 * c2;
+            let ddp = self.eval(f).2;
             if (ddp * step * step).abs() < 2e-12 * dp.abs() {
                 break;
             }
         }
-        (f, dp)
+        f
     }
 }
 
@@ -572,8 +635,9 @@ impl Plant {
     }
 
     /// [`Integrator::Exact`]: whole segments of up to `EXACT_SEGMENT_US`
-    /// (up to `EXACT_LONG_SEGMENT_US` at rest or at a steady creep), each
-    /// one step of the exact discretisation when nothing happens in it; a segment with an event (the sledge stopping or breaking away,
+    /// (up to `EXACT_LONG_SEGMENT_US` at rest or creeping, as far as
+    /// `EXACT_TRAVEL_M`), each one step of the exact discretisation when
+    /// nothing happens in it; a segment with an event (the sledge stopping or breaking away,
     /// the freewheel current ending, an end stop) is integrated by the
     /// fixed-step scheme instead, which locates the event within 50 µs.
     fn advance_exact(&mut self, drive: Drive, duration_us: u32) {
@@ -676,8 +740,23 @@ impl Plant {
             return Segment::Event;
         };
         // Position-dependent friction where the segment is predicted to be
-        // halfway (second order in the travel).
-        let xm = (x + 0.5 * self.v_m_s * h).clamp(self.lower_stop_m, self.upper_stop_m);
+        // halfway in time (second order in the travel); a long segment,
+        // whose speed may change (see `Curve`), also from the acceleration
+        // now (the bumps' share of it left out).
+        let c = &self.coeffs;
+        let accel =
+            |i: f64, v: f64, force: f64| c.kt_over_rm * i - c.kf_over_m * v + force * c.inv_m;
+        let ahead = if max_travel_m.is_some() {
+            let a0 = accel(
+                self.i_a,
+                self.v_m_s,
+                self.gravity_n - dir * self.p.f_coulomb_n,
+            );
+            0.5 * self.v_m_s * h + 0.125 * a0 * h * h
+        } else {
+            0.5 * self.v_m_s * h
+        };
+        let xm = (x + ahead).clamp(self.lower_stop_m, self.upper_stop_m);
         let fc = self.p.f_coulomb_n + self.extra_friction_n(xm);
         let force = self.gravity_n - dir * fc;
         let (i1, v1, x1, u) = match elec {
@@ -704,16 +783,24 @@ impl Plant {
         if matches!(elec, Elec::Freewheel(_)) && i1 * self.i_a.signum() <= 0.0 {
             return Segment::Event;
         }
-        // A long segment only at a steady creep: its encoder edges are timed
-        // on a cubic, which a current transient (L/R ≈ 1 ms) would bend.
-        if max_travel_m
-            .is_some_and(|m| (x1 - x).abs() > m || (v1 - self.v_m_s).abs() > EXACT_STEADY_M_S)
-        {
+        if max_travel_m.is_some_and(|m| (x1 - x).abs() > m) {
             return Segment::TooFar;
         }
+        // The edges on a cubic through the speeds, or where a long
+        // segment's speed changes, on the quintic (see `Curve`).
+        let shape = if max_travel_m.is_some() && (v1 - self.v_m_s).abs() > EXACT_STEADY_M_S {
+            Shape::Quintic(
+                self.v_m_s,
+                v1,
+                accel(self.i_a, self.v_m_s, force),
+                accel(i1, v1, force),
+            )
+        } else {
+            Shape::Cubic(self.v_m_s, v1)
+        };
         self.u_v = u;
         let t0 = self.time_us as f64;
-        self.edges_at(x, x1, t0, t0 + h * 1e6, Some((self.v_m_s, v1)));
+        self.edges_at(x, x1, t0, t0 + h * 1e6, shape);
         self.i_a = i1;
         self.v_m_s = v1;
         self.x_m = x1;
@@ -996,7 +1083,7 @@ impl Plant {
     /// Encoder edges between `x0` and `x1`, timestamped as the 1 MHz capture
     /// timer would (whole µs, truncated), position linear in time.
     fn edges(&mut self, x0: f64, x1: f64, t0: f64, t1: f64) {
-        self.edges_at(x0, x1, t0, t1, None);
+        self.edges_at(x0, x1, t0, t1, Shape::Line);
     }
 
     /// As [`Plant::edges`]; with the speeds at both ends (the exact
@@ -1009,7 +1096,7 @@ impl Plant {
     /// times are worked out when [`Plant::sample`] asks ([`EdgeSpan`]), not
     /// for every segment the period is integrated in: the same numbers,
     /// computed once or twice per period instead of for every segment.
-    fn edges_at(&mut self, x0: f64, x1: f64, t0: f64, t1: f64, speeds: Option<(f64, f64)>) {
+    fn edges_at(&mut self, x0: f64, x1: f64, t0: f64, t1: f64, shape: Shape) {
         if x1 >= self.cell_lo_m && x1 < self.cell_hi_m {
             return;
         }
@@ -1023,12 +1110,17 @@ impl Plant {
             return;
         }
         self.count += c1 - c0;
+        // The cubic's tangents over the span's length.
+        let shape = match shape {
+            Shape::Cubic(v0, v1) => Shape::Cubic((t1 - t0) * 1e-6 * v0, (t1 - t0) * 1e-6 * v1),
+            other => other,
+        };
         let span = EdgeSpan {
             x0,
             x1,
             t0,
             t1,
-            hermite: speeds.map(|(v0, v1)| ((t1 - t0) * 1e-6 * v0, (t1 - t0) * 1e-6 * v1)),
+            shape,
             c0,
             c1,
         };
