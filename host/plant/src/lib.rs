@@ -46,6 +46,23 @@ pub const EXACT_LONG_SEGMENT_US: u32 = 4_000;
 /// one `EXACT_SEGMENT_US` carries it at 0.8 m/s.
 pub const EXACT_TRAVEL_M: f64 = 0.8e-3;
 
+/// Farthest a whole-period segment of the exact scheme may carry a
+/// sledge at cruise, m (1 m/s over the period after the compute delay):
+/// its friction is the map's mean over the path, not a sample of it.
+pub const EXACT_CRUISE_TRAVEL_M: f64 = 4e-3;
+/// Largest speed change over a whole-period segment at cruise, m/s: the
+/// path's mean friction is its mean over time while the speed is steady.
+pub const EXACT_CRUISE_DV_M_S: f64 = 0.02;
+
+/// Bounds of a long segment of the exact scheme.
+#[derive(Debug, Clone, Copy)]
+struct Long {
+    /// Farthest travel, m.
+    travel_m: f64,
+    /// Largest speed change, m/s.
+    dv_m_s: f64,
+}
+
 /// Largest speed change over a long segment of the exact scheme whose
 /// encoder edges are timed on a cubic through the ends' speeds, m/s; a
 /// long segment whose speed changes more (the homing creep after a new
@@ -164,6 +181,10 @@ struct FrictionMap {
     x0_m: f64,
     inv_dx: f64,
     table_n: Vec<f64>,
+    /// `cum_n_m[k]` = the integral of the (linearly interpolated) table
+    /// from the first grid point to the `k`-th, N·m: a segment's mean
+    /// friction over the path it covers is then two look-ups.
+    cum_n_m: Vec<f64>,
 }
 
 impl FrictionMap {
@@ -171,6 +192,8 @@ impl FrictionMap {
     /// A bump's Gaussian is left out where it is below e^-TAIL_Z (2.9e-20)
     /// of its height.
     const TAIL_Z: f64 = 45.0;
+    /// Grid points between fresh `exp` calls in a bump's recurrence.
+    const EXACT_EVERY: usize = 32;
 
     fn new(p: &PlantParams, rng: &mut Pcg64) -> Self {
         use rand::Rng;
@@ -181,6 +204,7 @@ impl FrictionMap {
                 x0_m: x0,
                 inv_dx: 1.0 / Self::DX_M,
                 table_n: Vec::new(),
+                cum_n_m: Vec::new(),
             };
         }
         let (w_lo, w_hi) = (
@@ -210,22 +234,71 @@ impl FrictionMap {
         // added to, and a bump costs 9.5 σ of `exp` calls either side
         // instead of the whole track (they were a tenth of a sweep run's
         // CPU time, much of it in exp's underflow path).
+        //
+        // Along the grid a Gaussian is a product recurrence: with
+        // d = x - c, g(x + dx) = g(x)·r and r(x + dx) = r(x)·q, where
+        // r = exp(-(2·d·dx + dx²)/(2s²)) and q = exp(-dx²/s²); `exp` is
+        // called afresh every `Self::EXACT_EVERY` points, so the rounding
+        // the products gather stays below 1e-13 of a bump.
         let mut table_n = vec![0.0; n];
+        let dx = Self::DX_M;
         for &(c, a, s) in &bumps {
-            let reach = (2.0 * Self::TAIL_Z * s * s).sqrt() + 2.0 * Self::DX_M;
+            let reach = (2.0 * Self::TAIL_Z * s * s).sqrt() + 2.0 * dx;
             let inv_2s2 = 1.0 / (2.0 * s * s);
-            let k0 = ((c - reach - x0) / Self::DX_M).floor().max(0.0) as usize;
-            let k1 = (((c + reach - x0) / Self::DX_M).ceil().max(0.0) as usize).min(n);
-            for (k, t) in table_n.iter_mut().enumerate().take(k1).skip(k0) {
-                let x = x0 + k as f64 * Self::DX_M;
-                *t += a * (-(x - c) * (x - c) * inv_2s2).exp();
+            let q = (-2.0 * dx * dx * inv_2s2).exp();
+            let k0 = ((c - reach - x0) / dx).floor().max(0.0) as usize;
+            let k1 = (((c + reach - x0) / dx).ceil().max(0.0) as usize).min(n);
+            let (mut g, mut r) = (0.0, 0.0);
+            for (j, t) in table_n.iter_mut().take(k1).skip(k0).enumerate() {
+                if j % Self::EXACT_EVERY == 0 {
+                    let d = x0 + (k0 + j) as f64 * dx - c;
+                    g = a * (-d * d * inv_2s2).exp();
+                    r = (-(2.0 * d * dx + dx * dx) * inv_2s2).exp();
+                }
+                *t += g;
+                g *= r;
+                r *= q;
             }
+        }
+        let mut cum_n_m = Vec::with_capacity(n);
+        let mut sum = 0.0;
+        cum_n_m.push(0.0);
+        for w in table_n.windows(2) {
+            sum += 0.5 * (w[0] + w[1]) * Self::DX_M;
+            cum_n_m.push(sum);
         }
         Self {
             x0_m: x0,
             inv_dx: 1.0 / Self::DX_M,
             table_n,
+            cum_n_m,
         }
+    }
+
+    /// The integral of [`FrictionMap::at`] from the table's start to
+    /// `x_m` (inside the table), N·m: exact for the linear interpolation.
+    #[inline]
+    fn integral(&self, x_m: f64) -> f64 {
+        let last = self.table_n.len() - 1;
+        let f = ((x_m - self.x0_m) * self.inv_dx).max(0.0).min(last as f64);
+        let k = (f as usize).min(last.saturating_sub(1));
+        let t = f - k as f64;
+        let (a, b) = (self.table_n[k], self.table_n[(k + 1).min(last)]);
+        self.cum_n_m[k] + Self::DX_M * t * (a + 0.5 * t * (b - a))
+    }
+
+    /// The mean of [`FrictionMap::at`] over the path from `xa_m` to
+    /// `xb_m`, N: what a segment that covers it at a steady speed feels
+    /// on average, however many bumps it crosses.
+    fn mean(&self, xa_m: f64, xb_m: f64) -> f64 {
+        if self.table_n.is_empty() {
+            return 0.0;
+        }
+        let dx = xb_m - xa_m;
+        if dx.abs() < 1e-9 {
+            return self.at(0.5 * (xa_m + xb_m));
+        }
+        (self.integral(xb_m) - self.integral(xa_m)) / dx
     }
 
     fn at(&self, x_m: f64) -> f64 {
@@ -659,11 +732,27 @@ impl Plant {
             // A sledge at rest or creeping (homing at 0.08 m/s) goes in one
             // segment as long as it travels no further than a 1 ms segment
             // at 0.8 m/s would: the friction map is sampled as finely.
+            // At cruise it goes in one segment too, as far as
+            // `EXACT_CRUISE_TRAVEL_M` at a steady speed, its friction the
+            // map's mean over the path (`FrictionMap::mean`).
             let long = left.min(EXACT_LONG_SEGMENT_US);
             let creeping = self.v_m_s.abs() * f64::from(long) * 1e-6 <= EXACT_TRAVEL_M;
-            if long > EXACT_SEGMENT_US && (self.stuck || creeping) {
+            let bounds = if self.stuck || creeping {
+                Some(Long {
+                    travel_m: EXACT_TRAVEL_M,
+                    dv_m_s: f64::INFINITY,
+                })
+            } else if self.patches.is_empty() {
+                Some(Long {
+                    travel_m: EXACT_CRUISE_TRAVEL_M,
+                    dv_m_s: EXACT_CRUISE_DV_M_S,
+                })
+            } else {
+                None
+            };
+            if let (true, Some(bounds)) = (long > EXACT_SEGMENT_US, bounds) {
                 let k = self.exact_disc(&mut cache, long);
-                match self.exact_segment(drive, &cache[k].1, long, Some(EXACT_TRAVEL_M)) {
+                match self.exact_segment(drive, &cache[k].1, long, Some(bounds)) {
                     Segment::Done => {
                         left -= long;
                         continue;
@@ -694,14 +783,8 @@ impl Plant {
     }
 
     /// One event-free segment of the exact scheme; nothing changed unless
-    /// `Done` (an event inside, or a travel beyond `max_travel_m`).
-    fn exact_segment(
-        &mut self,
-        drive: Drive,
-        d: &Disc,
-        h_us: u32,
-        max_travel_m: Option<f64>,
-    ) -> Segment {
+    /// `Done` (an event inside, or a long segment beyond its bounds).
+    fn exact_segment(&mut self, drive: Drive, d: &Disc, h_us: u32, long: Option<Long>) -> Segment {
         let elec = self.elec(drive);
         let h = d.h_s;
         let x = self.x_m;
@@ -741,23 +824,25 @@ impl Plant {
         };
         // Position-dependent friction where the segment is predicted to be
         // halfway in time (second order in the travel); a long segment,
-        // whose speed may change (see `Curve`), also from the acceleration
+        // whose speed may change (see `Curve`) and which may cross a
+        // bump, the mean over the path predicted with the acceleration
         // now (the bumps' share of it left out).
         let c = &self.coeffs;
         let accel =
             |i: f64, v: f64, force: f64| c.kt_over_rm * i - c.kf_over_m * v + force * c.inv_m;
-        let ahead = if max_travel_m.is_some() {
+        let (lo, hi) = (self.lower_stop_m, self.upper_stop_m);
+        let fc = if long.is_some() {
             let a0 = accel(
                 self.i_a,
                 self.v_m_s,
                 self.gravity_n - dir * self.p.f_coulomb_n,
             );
-            0.5 * self.v_m_s * h + 0.125 * a0 * h * h
+            let xe = (x + self.v_m_s * h + 0.5 * a0 * h * h).clamp(lo, hi);
+            self.p.f_coulomb_n + self.extra_friction_over_n(x, xe)
         } else {
-            0.5 * self.v_m_s * h
+            let xm = (x + 0.5 * self.v_m_s * h).clamp(lo, hi);
+            self.p.f_coulomb_n + self.extra_friction_n(xm)
         };
-        let xm = (x + ahead).clamp(self.lower_stop_m, self.upper_stop_m);
-        let fc = self.p.f_coulomb_n + self.extra_friction_n(xm);
         let force = self.gravity_n - dir * fc;
         let (i1, v1, x1, u) = match elec {
             Elec::Open => {
@@ -783,12 +868,12 @@ impl Plant {
         if matches!(elec, Elec::Freewheel(_)) && i1 * self.i_a.signum() <= 0.0 {
             return Segment::Event;
         }
-        if max_travel_m.is_some_and(|m| (x1 - x).abs() > m) {
+        if long.is_some_and(|b| (x1 - x).abs() > b.travel_m || (v1 - self.v_m_s).abs() > b.dv_m_s) {
             return Segment::TooFar;
         }
         // The edges on a cubic through the speeds, or where a long
         // segment's speed changes, on the quintic (see `Curve`).
-        let shape = if max_travel_m.is_some() && (v1 - self.v_m_s).abs() > EXACT_STEADY_M_S {
+        let shape = if long.is_some() && (v1 - self.v_m_s).abs() > EXACT_STEADY_M_S {
             Shape::Quintic(
                 self.v_m_s,
                 v1,
@@ -847,9 +932,19 @@ impl Plant {
         self.time_us += u64::from(h_us);
     }
 
+    /// Friction added on top of the paper's values over the path from
+    /// `xa` to `xb`, N: the bumps' mean over it, the rest at its middle.
+    fn extra_friction_over_n(&self, xa: f64, xb: f64) -> f64 {
+        self.plus_fault_friction_n(self.friction.mean(xa, xb), 0.5 * (xa + xb))
+    }
+
     /// Friction added on top of the paper's values at `x`, N.
     fn extra_friction_n(&self, x: f64) -> f64 {
-        let mut f = self.friction.at(x);
+        self.plus_fault_friction_n(self.friction.at(x), x)
+    }
+
+    /// `f` plus the friction of the injected faults and the clamps at `x`, N.
+    fn plus_fault_friction_n(&self, mut f: f64, x: f64) -> f64 {
         for p in &self.patches {
             if x >= p.from_m && x <= p.to_m {
                 f += p.extra_n;
@@ -1324,6 +1419,47 @@ mod tests {
     /// The friction table built bump by bump over each bump's reach is the
     /// whole-track sum of every bump, up to the tails left out (each below
     /// e^-45 of its bump's height) and rounding.
+    /// A long segment's friction (`FrictionMap::mean`) is the map's mean
+    /// over the path it covers, in either direction, however many grid
+    /// cells and bumps that crosses.
+    #[test]
+    fn friction_mean_is_the_mean_over_the_path() {
+        use rand::Rng;
+        let p = PlantParams {
+            irregularity_count: 12,
+            irregularity_width_min_m: 0.3e-3,
+            ..PlantParams::default()
+        };
+        let map = FrictionMap::new(&p, &mut Pcg64::seed_from_u64(5));
+        let mut rng = Pcg64::seed_from_u64(6);
+        let (lo, hi) = (p.lower_stop_m(), p.upper_stop_m());
+        for _ in 0..300 {
+            let a = rng.gen_range(lo..hi);
+            let len = rng.gen_range(-6e-3..6e-3) * rng.gen_range(0.0..1.0f64).powi(3);
+            let b = (a + len).clamp(lo, hi);
+            // Midpoint rule on steps far finer than the grid.
+            let n = 4_000;
+            let step = (b - a) / f64::from(n);
+            let sum: f64 = (0..n)
+                .map(|k| map.at(a + (f64::from(k) + 0.5) * step))
+                .sum();
+            let reference = if b == a {
+                map.at(a)
+            } else {
+                sum / f64::from(n)
+            };
+            let mean = map.mean(a, b);
+            assert!(
+                (mean - reference).abs() <= 1e-7 * p.irregularity_max_n,
+                "{a} -> {b}: {mean} vs {reference}"
+            );
+        }
+        assert_eq!(
+            FrictionMap::new(&PlantParams::ideal(), &mut Pcg64::seed_from_u64(1)).mean(0.0, 0.01),
+            0.0
+        );
+    }
+
     #[test]
     fn friction_map_equals_the_sum_over_every_bump() {
         use rand::Rng;
@@ -1355,8 +1491,12 @@ mod tests {
                     .sum();
                 let tails = f64::from(p.irregularity_count) * p.irregularity_max_n * (-45f64).exp();
                 let err = (t - full).abs();
+                // The grid point itself is rounded (ε·|x| ≈ 3e-17 m), which
+                // moves a tail value 9.5 σ out by |d|/s²·δx ≈ 3e-13 of
+                // itself: both sums are that uncertain, whichever way each
+                // gets there (the map by a product recurrence).
                 assert!(
-                    err <= 1e-13 * full + tails,
+                    err <= 1e-12 * full + tails,
                     "seed {seed}, point {k}: {t} vs {full}"
                 );
                 nonzero += usize::from(t != 0.0);

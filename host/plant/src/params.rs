@@ -15,10 +15,11 @@ pub enum Integrator {
     #[default]
     FixedStep,
     /// The same exact discretisation over whole segments between events
-    /// (at most [`crate::EXACT_SEGMENT_US`], a whole period at rest or
-    /// creeping: the voltage is held over the 200 µs and 3,800 µs parts of
-    /// a period), the position-dependent friction taken at the segment's
-    /// predicted midpoint, stick/slip and the freewheel current located
+    /// (at most [`crate::EXACT_SEGMENT_US`]; a whole period at rest,
+    /// creeping, or at a steady cruise: the voltage is held over the 200 µs
+    /// and 3,800 µs parts of a period), the position-dependent friction
+    /// taken at the segment's predicted midpoint (for a whole-period
+    /// segment, its mean over the predicted path), stick/slip and the freewheel current located
     /// inside the segment as before, and the last encoder edges timed on a
     /// Hermite curve through the segment's end states (speeds, and for a
     /// long segment whose speed changes, accelerations). ~15× fewer steps;

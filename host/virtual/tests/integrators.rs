@@ -2,8 +2,8 @@
 //! fixed-step one: the same trajectories within stated tolerances, open
 //! loop (the same actuator sequence) and closed loop (the core driving each).
 //!
-//! Tolerances (measured: open loop 0.3 µm, 7 µm/s, 4 µA, ≤ 1 count, edge
-//! times 4 µs; closed loop 18-53 µm, 0.5-1.5 mm/s, 16-22 mA, ≤ 1 count):
+//! Tolerances (measured: open loop 0.4 µm, 6 µm/s, 38 µA, ≤ 1 count, edge
+//! times 4 µs; closed loop 26-104 µm, 1.5-1.7 mm/s, 22-28 mA, ≤ 2 counts):
 //! * open loop, every 4 ms period of homing + 1 → 6 → 1: position within
 //!   0.1 mm (under 2 counts), speed within 2 mm/s, current within 5 mA,
 //!   encoder count within 2, the last edge's capture time within 5 µs
