@@ -122,9 +122,33 @@ pub(crate) fn ser<T: Serialize>(value: &T, out: &mut [u8]) -> Result<usize, Fram
         .map_err(|_| FrameError::BufferTooSmall)
 }
 
-pub(crate) fn ser_len<T: Serialize>(value: &T) -> usize {
+pub(crate) fn ser_len<T: Serialize + 'static>(value: &T) -> usize {
+    // Telemetry, 250 frames a second, is counted from its fields: postcard's
+    // size pass went through serde field by field (a twentieth of a sweep
+    // run's CPU time). `Any` resolves at compile time per type.
+    if let Some(t) = (value as &dyn core::any::Any).downcast_ref::<crate::Telemetry>() {
+        return t.payload_len();
+    }
     // The size flavour cannot fail: it only counts.
     postcard::experimental::serialized_size(value).unwrap_or(0)
+}
+
+/// Bytes of `v` as a postcard varint (LEB128: 7 bits a byte).
+#[inline(always)]
+pub(crate) const fn varint_len_u32(v: u32) -> usize {
+    ((32 - (v | 1).leading_zeros() + 6) / 7) as usize
+}
+
+/// Bytes of `v` as a postcard zigzag varint.
+#[inline(always)]
+pub(crate) const fn varint_len_i32(v: i32) -> usize {
+    varint_len_u32(((v << 1) ^ (v >> 31)) as u32)
+}
+
+/// Bytes of `v` as a postcard zigzag varint (a u16 varint: 1-3 bytes).
+#[inline(always)]
+pub(crate) const fn varint_len_i16(v: i16) -> usize {
+    varint_len_u32(((v << 1) ^ (v >> 15)) as u16 as u32)
 }
 
 pub(crate) fn de<T: DeserializeOwned>(header: &Header, payload: &[u8]) -> Result<T, FrameError> {

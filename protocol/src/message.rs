@@ -244,6 +244,26 @@ pub struct Telemetry {
     pub flags: Flags,
 }
 
+impl Telemetry {
+    /// Length of its postcard payload, from the fields (what
+    /// `postcard::experimental::serialized_size` says, without serde):
+    /// varints for the integers (zigzag for the signed ones), one byte
+    /// for each unit enum (variant index < 128) and each `u8`.
+    #[inline]
+    pub(crate) fn payload_len(&self) -> usize {
+        use crate::frame::{varint_len_i16, varint_len_i32, varint_len_u32};
+        varint_len_u32(self.tick)
+            + varint_len_i32(self.position_um)
+            + varint_len_i32(self.speed_um_s)
+            + varint_len_i32(self.speed_setpoint_um_s)
+            + varint_len_i16(self.current_ma)
+            + varint_len_i16(self.voltage_mv)
+            + varint_len_i16(self.duty_permille)
+            // mode, controller, state, target_slot, flags
+            + 5
+    }
+}
+
 /// Something that happened, stamped with the device tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
 #[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]

@@ -39,7 +39,48 @@ fn check_round_trip<M: Message + Copy + PartialEq + std::fmt::Debug>(seq: u16, m
     assert_eq!(acc.pending_len(), 0);
 }
 
+/// Integers of every varint length (1-5 bytes; an arithmetic shift of a
+/// random value keeps its sign and spreads the magnitudes), where `any`
+/// alone almost always gives the longest.
+fn spread_i32() -> impl Strategy<Value = i32> {
+    (0u32..32, any::<i32>()).prop_map(|(b, v)| v >> b)
+}
+
+fn spread_i16() -> impl Strategy<Value = i16> {
+    (0u32..16, any::<i16>()).prop_map(|(b, v)| v >> b)
+}
+
+fn spread_telemetry() -> impl Strategy<Value = Telemetry> {
+    (
+        telemetry(),
+        (0u32..32, spread_i32(), spread_i32(), spread_i32()),
+        (spread_i16(), spread_i16(), spread_i16()),
+    )
+        .prop_map(|(t, (b, p, s, r), (c, v, d))| Telemetry {
+            tick: t.tick >> b,
+            position_um: p,
+            speed_um_s: s,
+            speed_setpoint_um_s: r,
+            current_ma: c,
+            voltage_mv: v,
+            duty_permille: d,
+            ..t
+        })
+}
+
 proptest! {
+    /// Telemetry's length is counted from its fields (`Telemetry::payload_len`),
+    /// not by postcard: it must be postcard's, at every varint length.
+    #[test]
+    fn telemetry_length_from_the_fields_is_postcards(seq in any::<u16>(), t in spread_telemetry()) {
+        let msg = DeviceMessage::Telemetry(t);
+        let mut buf = [0u8; MAX_PAYLOAD_LEN];
+        let n = msg.serialize_payload(&mut buf).unwrap();
+        prop_assert_eq!(msg.payload_len(), n, "{:?}", t);
+        prop_assert_eq!(postcard::to_slice(&t, &mut [0u8; 64]).unwrap().len(), n);
+        prop_assert_eq!(encoded_len(seq, &msg), wire(seq, &msg).len());
+    }
+
     #[test]
     fn device_messages_round_trip(seq in any::<u16>(), msg in device_message()) {
         check_round_trip(seq, msg);
