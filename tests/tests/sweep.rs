@@ -30,21 +30,38 @@ fn shard_json(file: &str, shard: &str, out_dir: &Path) -> (sledge_e2e::Output, s
     (out, json)
 }
 
+/// Every measurement the sweep made, as the PTY run made it: the lock
+/// steps hand the commands to the core at the same ticks, so the runs are
+/// the same tick for tick (the PTY run also judges the plant's truth).
+fn assert_same_measurements(sweep: &serde_json::Value, pty: &serde_json::Value) {
+    let name = sweep["run_name"].as_str().unwrap_or("?");
+    let swept = sweep["measurements"].as_array().unwrap();
+    assert!(!swept.is_empty(), "{name}");
+    let over_pty = pty["measurements"].as_array().unwrap();
+    for m in swept {
+        let p = over_pty
+            .iter()
+            .find(|p| p["name"] == m["name"])
+            .unwrap_or_else(|| panic!("{name}: {} not measured over the PTY", m["name"]));
+        assert_eq!(p, m, "{name}");
+    }
+}
+
 #[test]
 fn the_shipped_sweep_writes_every_output_and_its_runs_reproduce_over_the_pty() {
     let dir = tempfile::tempdir().unwrap();
     let out_dir = dir.path().join("out");
     let file = example();
-    // Shard 98 of 100: point p49 (vertical with slot 6 up, mass and
+    // Shard 92 of 100: point p46 (vertical with slot 6 up, mass -15 %,
     // friction +30 %), repetition 1, for every controller and sequence: 6 runs.
-    let (out, json) = shard_json(&file, "98/100", &out_dir);
+    let (out, json) = shard_json(&file, "92/100", &out_dir);
     let runs = json["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 6, "{}", out.stderr);
     assert!(runs
         .iter()
-        .all(|r| r["index"].as_u64().unwrap() % 100 == 98));
+        .all(|r| r["index"].as_u64().unwrap() % 100 == 92));
     assert!(runs.iter().all(|r| r["plant"]["layout_angle_deg"] == 90.0
-        && r["plant"]["m_total"] == 1.3
+        && r["plant"]["m_total"] == 0.85
         && r["plant"]["f_coulomb"] == 1.3));
     // Fast travel upwards is beyond a 14 V supply at 90°: the bound is
     // reported for every controller; a run is infeasible unless it also
@@ -107,7 +124,8 @@ fn the_shipped_sweep_writes_every_output_and_its_runs_reproduce_over_the_pty() {
         assert_eq!(r["measurements"], swept["measurements"], "{name}");
     }
 
-    // A reproduce command over the PTY gives the same verdict.
+    // A reproduce command over the PTY gives the same verdict and the
+    // same measurements.
     let fail = runs.iter().find(|r| r["mode"] == "fast").unwrap();
     let cmd = fail["reproduce"].as_str().unwrap();
     let args: Vec<&str> = cmd.split_whitespace().skip(1).collect();
@@ -120,6 +138,7 @@ fn the_shipped_sweep_writes_every_output_and_its_runs_reproduce_over_the_pty() {
     assert_eq!(r["run_name"], fail["run_name"]);
     assert_eq!(r["verdict"], fail["verdict"], "{}", again.stderr);
     assert_eq!(r["plant_seed"], fail["seed"]);
+    assert_same_measurements(fail, r);
     let _ = bin();
 }
 
@@ -474,5 +493,6 @@ fn reproduce_commands_use_the_sweeps_exact_integrator() {
             "{}: {}",
             r["run_name"], again.stderr
         );
+        assert_same_measurements(r, p);
     }
 }

@@ -39,7 +39,7 @@ pub(crate) const HOMING_TIMEOUT_MS: u32 = 20_000;
 #[derive(Debug, Default, Clone)]
 pub struct Collector {
     pub data: RunData,
-    last_tick: Option<u32>,
+    pub(crate) last_tick: Option<u32>,
     /// Latest tick of any telemetry or event.
     last_device_tick: Option<u32>,
     last_flags: Flags,

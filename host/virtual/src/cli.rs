@@ -107,9 +107,9 @@ pub struct VirtualArgs {
     /// `plant_encoder_counts_per_rev` the plant alone (mismatch test).
     #[arg(long = "plant", value_name = "KEY=VALUE,…")]
     pub plant: Vec<PlantOverrides>,
-    /// Lock step: the clock follows the host's Pings (at most 50 ticks past
+    /// Lock step: the clock follows the host's Pings (at most 8 ticks past
     /// the last nonce, no wall-clock fallback) and every host frame lands
-    /// 50 ticks after the nonce of the Ping before it, so a host that pings
+    /// 8 ticks after the nonce of the Ping before it, so a host that pings
     /// with ticks it has judged (as `sledge-bench run` does with its built-in device) gets the
     /// same run, tick for tick, at any `--speed` and machine load. Holds
     /// at power-up until that host's first Ping.

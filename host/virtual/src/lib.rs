@@ -18,7 +18,7 @@ mod sim;
 
 pub use cli::{serve, Speed, VirtualArgs};
 pub use duplex::spawn_duplex;
-pub use lockstep::LOCKSTEP_LEAD_TICKS;
+pub use lockstep::{Gate, CORE_PING_EVERY_TICKS, LOCKSTEP_GRANT_EVERY_TICKS, LOCKSTEP_LEAD_TICKS};
 pub use server::{
     spawn_pty, VirtualConfig, VirtualHandle, MAX_MODE_FALLBACK_SPEED, MAX_MODE_GRACE,
     MAX_MODE_HIGH_WATER, MAX_MODE_LEAD,

@@ -8,11 +8,17 @@
 //!   the *anchor* is the largest nonce so far;
 //! * the device runs at most to tick `anchor + LOCKSTEP_LEAD_TICKS`, never
 //!   beyond (no wall-clock fallback while lock-stepped);
-//! * a host frame (the Ping itself included) is handed to the core once the
-//!   core has run tick `anchor + LOCKSTEP_LEAD_TICKS`, with the anchor in
-//!   force when the frame arrived: a host that sends `Ping(t)` right before
-//!   a command decided at tick `t` has it applied between ticks `t + LEAD`
-//!   and `t + LEAD + 1`, however late the bytes come;
+//! * a host frame is handed to the core once the core has run tick
+//!   `anchor + LOCKSTEP_LEAD_TICKS`, with the anchor in force when the
+//!   frame arrived: a host that sends `Ping(t)` right before a command
+//!   decided at tick `t` has it applied between ticks `t + LEAD` and
+//!   `t + LEAD + 1`, however late the bytes come;
+//! * the lead is short (a real board gets a command a few ticks after the
+//!   telemetry it answers), so the host grants ticks often
+//!   ([`LOCKSTEP_GRANT_EVERY_TICKS`]); the core gets one of those Pings per
+//!   [`CORE_PING_EVERY_TICKS`] (its move watchdog's heartbeat, as from a
+//!   host that is not lock-stepped) and the rest only move the anchor, so
+//!   they cost the UART no `Ack`;
 //! * before the first Ping after a (re)connect the device does not tick: it
 //!   hands over what the host sends at once and lets its UART empty the
 //!   control queue (the handshake: `GetInfo`, its `Ack` and `Hello`), so a
@@ -22,17 +28,28 @@
 //! pings only with ticks it has read, and anchors every command at the tick
 //! its wait condition was met; it then sees the same frames in the same
 //! order on every run. The in-process lock step (`sweep::lockstep` in
-//! `sledge-bench`) plays the same rule without bytes.
+//! `sledge-bench`) plays the same rule through this same [`Gate`], without
+//! bytes for the Pings.
 
 use std::collections::VecDeque;
 
 use sledge_protocol::{decode, Command, HostMessage};
 
-/// Ticks the device may run past the host's anchor (200 ms of device time):
-/// more than the UART needs to deliver a tick's frames (1-3 periods) and
-/// twice the host's 25-tick heartbeat, so a host that keeps up never makes
-/// the device wait; well inside the core's 1 s move watchdog.
-pub const LOCKSTEP_LEAD_TICKS: u32 = 50;
+/// Ticks the device may run past the host's anchor, and so the ticks
+/// between the one a host decided on and the one its command lands at
+/// (32 ms of device time; a real board's host answers in 2-4 ticks: the
+/// UART's 1-3 periods and the host's own turn). It must exceed the UART's
+/// delay plus [`LOCKSTEP_GRANT_EVERY_TICKS`], or a device held at the lead
+/// would wait for a Ping the host cannot send before it reads the next tick.
+pub const LOCKSTEP_LEAD_TICKS: u32 = 8;
+
+/// Ticks read between the lock-stepped host's Pings.
+pub const LOCKSTEP_GRANT_EVERY_TICKS: u32 = 2;
+
+/// Ticks between the Pings the gate hands to the core (the move watchdog's
+/// heartbeat, as a host that is not lock-stepped sends it); the others
+/// only move the anchor.
+pub const CORE_PING_EVERY_TICKS: u32 = 25;
 
 /// Host frames held until their tick (see the module doc).
 #[derive(Debug, Default)]
@@ -50,6 +67,8 @@ pub struct Gate {
     /// nonce (a host that does not know where the clock is) anchors here,
     /// so the clock never holds for good.
     floor: u32,
+    /// The anchor of the last Ping handed to the core.
+    forwarded: Option<u32>,
 }
 
 impl Gate {
@@ -63,6 +82,7 @@ impl Gate {
     pub fn restart(&mut self, tick: u32) {
         self.anchor = None;
         self.floor = tick;
+        self.forwarded = None;
         self.partial.clear();
         self.queue.clear();
     }
@@ -72,6 +92,7 @@ impl Gate {
     fn rebooted(&mut self) {
         self.anchor = self.anchor.map(|_| 0);
         self.floor = 0;
+        self.forwarded = None;
         for (at, _) in &mut self.queue {
             *at = None;
         }
@@ -103,12 +124,34 @@ impl Gate {
                     Err(_) => None,
                 };
                 if let Some(n) = ping {
-                    self.anchor = Some(self.anchor.map_or(n.max(self.floor), |a| a.max(n)));
+                    if !self.ping(n) {
+                        continue;
+                    }
                 }
             }
-            let at = self.anchor.map(|a| a.saturating_add(LOCKSTEP_LEAD_TICKS));
-            self.queue.push_back((at, frame));
+            self.enqueue(frame);
         }
+    }
+
+    /// A `Ping { nonce }` from the host: moves the anchor; returns whether
+    /// the core is to get it too (then [`Gate::enqueue`] it), one per
+    /// [`CORE_PING_EVERY_TICKS`].
+    pub fn ping(&mut self, nonce: u32) -> bool {
+        let a = self.anchor.map_or(nonce.max(self.floor), |a| a.max(nonce));
+        self.anchor = Some(a);
+        let to_core = self
+            .forwarded
+            .is_none_or(|f| a >= f.saturating_add(CORE_PING_EVERY_TICKS));
+        if to_core {
+            self.forwarded = Some(a);
+        }
+        to_core
+    }
+
+    /// A whole host frame, handed over at the anchor in force now + lead.
+    pub fn enqueue(&mut self, frame: Vec<u8>) {
+        let at = self.anchor.map(|a| a.saturating_add(LOCKSTEP_LEAD_TICKS));
+        self.queue.push_back((at, frame));
     }
 
     /// Frames due now that the core has run tick `tick`, in order.
@@ -169,7 +212,7 @@ mod tests {
     #[test]
     fn a_command_lands_lead_ticks_after_its_anchor_whenever_it_arrives() {
         let stop = frame(3, HostMessage::Command(Command::EmergencyStop));
-        for arrives_at in [0u32, 7, 49] {
+        for arrives_at in [0u32, 3, LOCKSTEP_LEAD_TICKS - 1] {
             let mut g = Gate::new();
             g.push(&ping(1, 0));
             // The clock runs to the lead and no further.
@@ -194,8 +237,10 @@ mod tests {
             }
             assert_eq!(tick, LOCKSTEP_LEAD_TICKS, "held at the lead");
             let at: Vec<u32> = handed.iter().map(|(t, _)| *t).collect();
-            assert_eq!(at, vec![LOCKSTEP_LEAD_TICKS; 3], "arrived at {arrives_at}");
-            assert_eq!(handed[2].1, stop);
+            // The second Ping only confirms the anchor: not the core's.
+            assert_eq!(at, vec![LOCKSTEP_LEAD_TICKS; 2], "arrived at {arrives_at}");
+            assert_eq!(handed[0].1, ping(1, 0));
+            assert_eq!(handed[1].1, stop);
         }
     }
 
@@ -207,15 +252,46 @@ mod tests {
         assert_eq!(g.anchor(), Some(100));
         let stop = frame(3, HostMessage::Command(Command::EmergencyStop));
         g.push(&stop);
-        assert!(g.due(120).is_empty());
-        // The core rebooted (tick 1 < 120): nothing waits for tick 150.
+        assert!(g.due(100 + LOCKSTEP_LEAD_TICKS - 1).is_empty());
+        // The core rebooted (tick 1 < 107): nothing waits for tick 108.
         let out = g.due(1);
-        assert_eq!(out.len(), 3);
+        assert_eq!(out, vec![ping(1, 100), stop]);
         g.restart(300);
         assert!(!g.started());
         // After a reconnect a Ping behind the clock anchors at the clock.
         g.push(&ping(4, 0));
         assert_eq!(g.anchor(), Some(300));
         assert!(g.may_run(300));
+    }
+
+    #[test]
+    fn the_core_gets_one_ping_per_heartbeat_and_the_rest_only_move_the_anchor() {
+        let mut g = Gate::new();
+        let mut handed = Vec::new();
+        let mut tick = 0;
+        for (seq, nonce) in (0..=60)
+            .step_by(LOCKSTEP_GRANT_EVERY_TICKS as usize)
+            .enumerate()
+        {
+            g.push(&ping(seq as u16, nonce));
+            assert_eq!(g.anchor(), Some(nonce));
+            while g.may_run(tick) {
+                tick += 1;
+                handed.extend(g.due(tick));
+            }
+            assert_eq!(tick, nonce + LOCKSTEP_LEAD_TICKS, "held at the lead");
+        }
+        let nonces: Vec<u32> = handed
+            .iter()
+            .map(|f| match decode::<HostMessage>(f).unwrap().message {
+                HostMessage::Command(Command::Ping { nonce }) => nonce,
+                m => panic!("{m:?}"),
+            })
+            .collect();
+        assert_eq!(nonces, vec![0, 26, 52]);
+        // A reconnect starts the heartbeat again.
+        g.restart(tick);
+        assert!(g.ping(0));
+        assert!(!g.ping(tick + 1));
     }
 }

@@ -228,8 +228,9 @@ fn lock_step_holds_at_the_lead_and_applies_a_command_at_its_anchor() {
         // the UART for a tick that is not granted).
         assert!((LEAD - 3..=LEAD).contains(&last), "{speed}: ran to {last}");
         assert_eq!(dev.sim_time_us(), u64::from(LEAD) * 4_000, "{speed}");
-        // A command anchored at 25, sent late: applied right after tick 75
-        // (its event carries that tick; the next Ping lets the UART send it).
+        // A command anchored at 25, sent late: applied right after tick
+        // 25 + LEAD (its event carries that tick; the next Ping lets the UART
+        // send it).
         host.send(&HostMessage::Command(Command::Ping { nonce: 25 }));
         host.send(&HostMessage::Command(Command::EmergencyStop));
         std::thread::sleep(Duration::from_millis(50));

@@ -102,6 +102,8 @@ impl LinkConfig {
     pub fn lockstep() -> Self {
         LinkConfig {
             lockstep: true,
+            // The device runs only a few ticks past the last Ping.
+            ping_every_ticks: sledge_virtual::LOCKSTEP_GRANT_EVERY_TICKS,
             ack_timeout: Duration::from_secs(2),
             silence_timeout: Duration::from_secs(5),
             ..LinkConfig::default()

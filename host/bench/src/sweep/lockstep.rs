@@ -7,19 +7,25 @@
 //!
 //! The host side is the PTY runner's own step executor (`crate::steps`):
 //! full telemetry, Reset if faulted, wait for homing, the plan's
-//! `sim_setup`, then every step with its timeout in device time; a `Ping`
-//! every 25 periods, as the link's heartbeat, feeds the move watchdog; a
+//! `sim_setup`, then every step with its timeout in device time; a
 //! timed-out step ends with an `EmergencyStop`, as over the link.
+//!
+//! Host frames go through the virtual device's own lock-step [`Gate`], as
+//! the runner's do over the PTY (`Runner::command_lockstep` and the link's
+//! heartbeats): a Ping every `LOCKSTEP_GRANT_EVERY_TICKS` telemetry ticks
+//! read, every command anchored at the tick the host has judged up to and
+//! handed to the core `LOCKSTEP_LEAD_TICKS` later. So a run here and its
+//! reproduce command over the PTY give the same frames, tick for tick.
 
 use sledge_protocol::{Command, DeviceMessage, HostMessage};
-use sledge_virtual::{SimConfig, Simulation};
+use sledge_virtual::{
+    Gate, SimConfig, Simulation, LOCKSTEP_GRANT_EVERY_TICKS, LOCKSTEP_LEAD_TICKS,
+};
 
 use crate::eval::{Reply, RunData, StepOutcome};
 use crate::plan::RunPlan;
 use crate::runner::Collector;
 
-/// Periods between heartbeats (the link pings every 25 ticks read).
-const PING_EVERY_PERIODS: u64 = 25;
 /// Periods to wait for an Ack (1 s of device time; the link retries for
 /// ~0.5 s wall at its default, a device that has not answered in a second of
 /// its own time is not going to).
@@ -39,8 +45,23 @@ pub struct Lockstep {
     decoder_for_log: sledge_protocol::Accumulator,
     /// Ask for truth frames (`with_truth`).
     truth: bool,
-    /// The device's messages of one period (reused).
+    /// The device's messages the host side has not read yet, from
+    /// `values[read..]` (answers are picked out as they arrive, as the
+    /// link task does; the runner reads the rest frame by frame).
     values: Vec<DeviceMessage>,
+    read: usize,
+    /// Host frames until the tick they reach the core at.
+    gate: Gate,
+    /// Sequence number of the next host frame (Pings take one each, as
+    /// over the link).
+    seq: u16,
+    /// The telemetry tick the last heartbeat fell due at (the link's pace).
+    heartbeat: Option<u32>,
+    /// The tick after which the last command reached the core.
+    applied: Option<u32>,
+    /// The first tick the core ran past the gate's lead: over the PTY the
+    /// device would have waited there for good.
+    overran: Option<u32>,
 }
 
 impl Lockstep {
@@ -56,6 +77,7 @@ impl Lockstep {
         Lockstep {
             sim,
             values: Vec::new(),
+            read: 0,
             col,
             answers: Vec::new(),
             rx_log: keep_bytes.then(Vec::new),
@@ -63,6 +85,11 @@ impl Lockstep {
             period_us: sledge_core::io::CONTROL_PERIOD_US,
             decoder_for_log: sledge_protocol::Accumulator::new(),
             truth: false,
+            gate: Gate::new(),
+            seq: 0,
+            heartbeat: None,
+            applied: None,
+            overran: None,
         }
     }
 
@@ -84,93 +111,215 @@ impl Lockstep {
         self.sim.time_us() as f64 * 1e-6
     }
 
+    /// One period of the device; what it sent waits to be read.
     fn period(&mut self) {
-        self.sim.step_period();
-        if self.sim.periods().is_multiple_of(PING_EVERY_PERIODS) {
-            let nonce = self.col.last_tick().unwrap_or(0);
-            self.send(HostMessage::Command(Command::Ping { nonce }));
+        let tick = self.sim.device().tick_count();
+        if self.overran.is_none() && self.gate.started() && !self.gate.may_run(tick) {
+            self.overran = Some(tick);
         }
-        let t = self.sim.time_us();
+        self.sim.step_period();
+        for f in self.gate.due(self.sim.device().tick_count()) {
+            self.sim.receive(&f);
+        }
+        self.take_output();
+    }
+
+    /// What the device sent since the last call, queued for the host side;
+    /// answers are noted at once.
+    fn take_output(&mut self) {
+        if self.read == self.values.len() {
+            self.values.clear();
+            self.read = 0;
+        }
+        let from = self.values.len();
         if self.rx_log.is_some() {
             // The raw bytes, before decoding (the recorder's /raw/rx).
             let out = self.sim.take_output();
             if !out.is_empty() {
-                self.decode(&out);
+                let t = self.sim.time_us();
+                let mut acc = std::mem::take(&mut self.decoder_for_log);
+                self.values
+                    .extend(acc.feed::<DeviceMessage>(&out).flatten().map(|f| f.message));
+                self.decoder_for_log = acc;
                 if let Some(log) = &mut self.rx_log {
                     log.push((t, out));
                 }
             }
         } else {
-            let mut values = std::mem::take(&mut self.values);
-            self.sim.take_values_into(&mut values);
-            for m in values.drain(..) {
-                self.push(m);
+            self.sim.take_values_into(&mut self.values);
+        }
+        for m in &self.values[from..] {
+            match m {
+                DeviceMessage::Ack(a) => self.answers.push((a.seq, Reply::Ack)),
+                DeviceMessage::Nack(n) => self.answers.push((n.seq, Reply::Nack(n.reason))),
+                _ => {}
             }
-            self.values = values;
         }
     }
 
-    fn decode(&mut self, bytes: &[u8]) {
-        let mut acc = std::mem::take(&mut self.decoder_for_log);
-        let msgs: Vec<_> = acc.feed::<DeviceMessage>(bytes).flatten().collect();
-        self.decoder_for_log = acc;
-        for f in msgs {
-            self.push(f.message);
+    /// Reads the next message (running periods until there is one, at
+    /// most `periods_left` of them); false if none came.
+    fn read_one(&mut self, periods_left: &mut u32) -> bool {
+        while self.read == self.values.len() {
+            if *periods_left == 0 {
+                return false;
+            }
+            *periods_left -= 1;
+            self.period();
         }
+        let m = self.values[self.read];
+        self.read += 1;
+        self.push(m);
+        true
     }
 
     fn push(&mut self, m: DeviceMessage) {
         match m {
-            DeviceMessage::Ack(a) => self.answers.push((a.seq, Reply::Ack)),
-            DeviceMessage::Nack(n) => self.answers.push((n.seq, Reply::Nack(n.reason))),
             DeviceMessage::Hello(h) if h.control_period_us > 0 => {
                 self.period_us = h.control_period_us;
+            }
+            DeviceMessage::Telemetry(t) => {
+                // The link's heartbeat: a Ping of each tick read that is
+                // LOCKSTEP_GRANT_EVERY_TICKS past the last one.
+                if self
+                    .heartbeat
+                    .is_none_or(|l| t.tick.wrapping_sub(l) >= LOCKSTEP_GRANT_EVERY_TICKS)
+                {
+                    self.heartbeat = Some(t.tick);
+                    self.ping(t.tick);
+                }
             }
             _ => {}
         }
         self.col.push(&m);
     }
 
-    fn send(&mut self, msg: HostMessage) -> u16 {
-        // Every message the plans use encodes (the protocol's size tests).
-        let seq = self.sim.send(&msg).unwrap_or(u16::MAX);
-        if let Some(log) = &mut self.tx_log {
-            let mut buf = [0u8; sledge_protocol::MAX_FRAME_LEN];
-            if let Ok(n) = sledge_protocol::encode(seq, &msg, &mut buf) {
-                log.push((self.sim.time_us(), buf[..n].to_vec()));
-            }
+    /// A Ping of `nonce`: encoded only if the gate hands it to the core.
+    fn ping(&mut self, nonce: u32) {
+        let seq = self.take_seq();
+        if self.gate.ping(nonce) {
+            self.enqueue(seq, &HostMessage::Command(Command::Ping { nonce }));
         }
+    }
+
+    fn take_seq(&mut self) -> u16 {
+        let seq = self.seq;
+        self.seq = seq.wrapping_add(1);
         seq
     }
 
-    /// Sends and waits (in device time) for its answer.
-    fn exchange(&mut self, msg: HostMessage) -> Reply {
-        let seq = self.send(msg);
-        for _ in 0..ACK_TIMEOUT_PERIODS {
-            if let Some(i) = self.answers.iter().position(|(s, _)| *s == seq) {
-                let (_, r) = self.answers.swap_remove(i);
-                self.answers.clear();
-                return r;
-            }
-            self.period();
+    fn enqueue(&mut self, seq: u16, msg: &HostMessage) {
+        let mut buf = [0u8; sledge_protocol::MAX_FRAME_LEN];
+        // Every message the plans use encodes (the protocol's size tests).
+        let Ok(n) = sledge_protocol::encode(seq, msg, &mut buf) else {
+            return;
+        };
+        if let Some(log) = &mut self.tx_log {
+            log.push((self.sim.time_us(), buf[..n].to_vec()));
         }
-        Reply::NoReply
+        self.gate.enqueue(buf[..n].to_vec());
+        if !self.gate.started() {
+            // Before the first Ping the gate hands frames over at once.
+            for f in self.gate.due(self.sim.device().tick_count()) {
+                self.sim.receive(&f);
+            }
+        }
+    }
+
+    /// The tick the host has judged up to: the last telemetry read, or
+    /// where the last command was applied if later (`Runner::now`).
+    fn now(&self) -> Option<u32> {
+        match (self.col.last_tick(), self.applied) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// Sends and waits (in device time) for its answer, as
+    /// `Runner::command_lockstep` does over the PTY: a Ping of the tick
+    /// the host has judged up to, the command right behind it, both handed
+    /// to the core `LOCKSTEP_LEAD_TICKS` later; frames are read up to that
+    /// tick and no further, whenever the answer comes.
+    fn exchange(&mut self, msg: HostMessage) -> Reply {
+        let anchor = match (self.now(), self.gate.anchor()) {
+            (Some(a), Some(b)) => a.max(b),
+            (Some(a), None) => a,
+            (None, Some(b)) => b,
+            (None, None) => 0,
+        };
+        self.ping(anchor);
+        let seq = self.take_seq();
+        self.answers.clear();
+        self.enqueue(seq, &msg);
+        let reset = matches!(msg, HostMessage::Command(Command::Reset));
+        let applied = anchor.saturating_add(LOCKSTEP_LEAD_TICKS);
+        let mut periods_left = ACK_TIMEOUT_PERIODS + LOCKSTEP_LEAD_TICKS;
+        let answer = loop {
+            let answer = self
+                .answers
+                .iter()
+                .find(|(s, _)| *s == seq)
+                .map(|(_, r)| *r);
+            let caught_up = reset || self.col.last_tick().is_some_and(|t| t >= applied);
+            match (answer, caught_up) {
+                (Some(r), true) => break Some(r),
+                (_, false) => {
+                    if !self.read_one(&mut periods_left) {
+                        break answer;
+                    }
+                }
+                (None, true) => {
+                    // The link task sees the answer; the runner reads on
+                    // only after it.
+                    if periods_left == 0 {
+                        break None;
+                    }
+                    periods_left -= 1;
+                    self.period();
+                }
+            }
+        };
+        let Some(r) = answer else {
+            return Reply::NoReply;
+        };
+        if reset {
+            // The device's ticks start again.
+            self.applied = None;
+            self.col.last_tick = None;
+        } else {
+            self.applied = Some(applied);
+        }
+        r
     }
 
     fn ticks(&self, ms: u32) -> u64 {
         (u64::from(ms) * 1000).div_ceil(u64::from(self.period_us.max(1)))
     }
 
-    /// Runs periods until `done` holds or `device_ms` have passed.
+    /// Reads frames until `done` holds or `device_ms` of device time have
+    /// passed since the tick judged up to (`Runner::pump` in lock step).
     fn pump_now(&mut self, device_ms: u32, mut done: impl FnMut(&Collector) -> bool) -> bool {
+        let start = self.now();
         let limit = self.ticks(device_ms);
-        for _ in 0..limit {
+        // A device that sends nothing at all: as long as the PTY runner's
+        // wall bound would give it at full speed, and no longer.
+        let mut periods_left = u32::try_from(limit)
+            .unwrap_or(u32::MAX)
+            .saturating_mul(3)
+            .saturating_add(750);
+        loop {
             if done(&self.col) {
                 return true;
             }
-            self.period();
+            if let (Some(s), Some(now)) = (start.or(self.col.last_tick()), self.col.last_tick()) {
+                if u64::from(now.wrapping_sub(s)) >= limit {
+                    return false;
+                }
+            }
+            if !self.read_one(&mut periods_left) {
+                return false;
+            }
         }
-        done(&self.col)
     }
 
     /// Executes `plan` from power-up and returns what was collected.
@@ -185,13 +334,22 @@ impl Lockstep {
         }
         let mut data = std::mem::take(&mut self.col.data);
         data.step_outcomes = outcomes;
-        data.bench_error = bench_error;
+        data.bench_error = bench_error.or_else(|| {
+            self.overran.map(|t| {
+                format!(
+                    "lock step: the core ran tick {t} past the host's anchor + {LOCKSTEP_LEAD_TICKS} \
+                     (over the PTY the device would have waited there for good)"
+                )
+            })
+        });
         (data, self)
     }
 
     fn run_steps(&mut self, plan: &RunPlan, outcomes: &mut Vec<StepOutcome>) -> Result<(), String> {
-        // The device's boot Hello arrives in the first period.
-        self.period();
+        // The device holds its clock until the first Ping and sends its
+        // boot Hello meanwhile, as behind the PTY.
+        self.sim.transmit_now();
+        self.take_output();
         // Nothing in it waits on anything but the simulation: done at once.
         futures::executor::block_on(crate::steps::run_steps(self, plan, outcomes))
     }
