@@ -899,25 +899,29 @@ fn closed_loop_with(
 /// Vertical (either way up) and 30 % heavier: the fast moves downwards
 /// used to coast into the end stop after `MoveFinished` (raised while still
 /// short of the slot, clamps engaged wherever the sledge then was). Since the
-/// core declares arrival only inside the slot window, they stop at the
-/// slot: no contact, rest within the limit (a contact fails:
-/// `hitting_the_end_stop_fails_and_names_the_impact_speed`). Upwards, 14 V
-/// cannot hold 0.8 m/s against gravity: travel time and oscillation fail.
+/// core declares arrival only inside the slot window, the heavier sledge and
+/// every upward move stop at the slot: no contact, rest within the limit (a
+/// contact fails: `hitting_the_end_stop_fails_and_names_the_impact_speed`).
+/// Upwards, 14 V cannot hold 0.8 m/s against gravity: travel time and
+/// oscillation fail. Downwards on the vertical player gravity pushes the
+/// sledge on while the host's clamp is on its way (8 ticks, as a board's
+/// USB serial can take): where it reaches the stop the bench must say so,
+/// as the plant's truth does.
 #[test]
 fn vertical_and_heavier_fast_moves_stay_off_the_end_stops() {
     use sledge_protocol::SimCommand;
-    let cases: [(&str, Vec<SimCommand>, Option<&str>); 3] = [
+    let cases: [(&str, Vec<SimCommand>, Option<(&str, &str)>); 3] = [
         (
             "vertical, slot 6 up",
             vec![SimCommand::SetLayoutAngle { angle_mdeg: 90_000 }],
-            Some("1->6"),
+            Some(("1->6", "6->1")),
         ),
         (
             "vertical, slot 1 up",
             vec![SimCommand::SetLayoutAngle {
                 angle_mdeg: -90_000,
             }],
-            Some("6->1"),
+            Some(("6->1", "1->6")),
         ),
         // +30 % of the total moving mass (0.57 kg).
         (
@@ -926,38 +930,59 @@ fn vertical_and_heavier_fast_moves_stay_off_the_end_stops() {
             None,
         ),
     ];
-    for (what, setup, uphill) in cases {
+    let mut downhill_contacts = 0;
+    for (what, setup, vertical) in cases {
         for controller in ["pi-anti-windup", "state-feedback"] {
             for seed in 0..2 {
                 let r = closed_loop_with(controller, &setup, seed, true);
                 let ctx = format!("{what}, {controller}, seed {seed}: {}", summary(&r));
-                // The plant itself never touched a stop either.
-                let truth = measurement(&r, "truth.end_stop_contact");
-                assert_eq!(truth.len(), 2, "{ctx}");
-                assert!(truth.iter().all(|m| m.verdict == Verdict::Pass), "{ctx}");
                 assert!(r.errors.is_empty(), "{ctx}");
-                let contacts = measurement(&r, "end_stop_contact");
-                assert_eq!(contacts.len(), 2, "{ctx}");
-                for m in contacts.iter().chain(&measurement(&r, "rest_error")) {
-                    assert_eq!(m.verdict, Verdict::Pass, "{ctx}");
+                // The bench never misses a contact the plant made (it also
+                // counts coming within its margin of the stop).
+                for label in ["1->6", "6->1"] {
+                    let tel = measurement(&r, &format!("end_stop_contact[{label}]"));
+                    let truth = measurement(&r, &format!("truth.end_stop_contact[{label}]"));
+                    assert_eq!((tel.len(), truth.len()), (1, 1), "{ctx}");
+                    if truth[0].verdict == Verdict::Fail {
+                        assert_eq!(tel[0].verdict, Verdict::Fail, "{label}: {ctx}");
+                    }
                 }
                 let failed: Vec<&str> = r.failed_measurements().map(|m| m.name.as_str()).collect();
-                match uphill {
-                    Some(label) => {
+                match vertical {
+                    Some((up, down)) => {
                         assert!(
-                            failed.contains(&format!("travel_time[{label}]").as_str()),
+                            failed.contains(&format!("travel_time[{up}]").as_str()),
                             "{ctx}"
                         );
-                        assert!(
-                            failed.iter().all(|n| n.ends_with(&format!("[{label}]"))),
-                            "{ctx}"
-                        );
+                        for m in measurement(&r, &format!("rest_error[{up}]")) {
+                            assert_eq!(m.verdict, Verdict::Pass, "{ctx}");
+                        }
+                        // Upwards the sledge touches a stop only where the
+                        // move down left it against one.
+                        let contact = |l: &str| {
+                            measurement(&r, &format!("end_stop_contact[{l}]"))[0].verdict
+                                == Verdict::Fail
+                        };
+                        assert!(!contact(up) || contact(down), "{ctx}");
+                        let stop_rows = ["end_stop_contact", "rest_error", "slot_overshoot"]
+                            .map(|n| format!("[{down}]").replace('[', &format!("{n}[")));
+                        for n in &failed {
+                            let n = n.trim_start_matches("truth.");
+                            assert!(
+                                n.ends_with(&format!("[{up}]")) || stop_rows.iter().any(|s| s == n),
+                                "{n}: {ctx}"
+                            );
+                        }
+                        downhill_contacts +=
+                            usize::from(failed.iter().any(|n| n.starts_with("end_stop")));
                     }
                     None => assert_eq!(r.verdict, Verdict::Pass, "{ctx}"),
                 }
             }
         }
     }
+    // Not every downhill move reaches the stop (so the check above sees both).
+    assert!(downhill_contacts < 8, "{downhill_contacts} of 8");
 }
 
 #[test]
