@@ -910,7 +910,9 @@ fn closed_loop_with(
 #[test]
 fn vertical_and_heavier_fast_moves_stay_off_the_end_stops() {
     use sledge_protocol::SimCommand;
-    let cases: [(&str, Vec<SimCommand>, Option<(&str, &str)>); 3] = [
+    /// The move up and the move down, on a vertical player.
+    type Vertical = Option<(&'static str, &'static str)>;
+    let cases: [(&str, Vec<SimCommand>, Vertical); 3] = [
         (
             "vertical, slot 6 up",
             vec![SimCommand::SetLayoutAngle { angle_mdeg: 90_000 }],

@@ -178,16 +178,15 @@ impl Lockstep {
             DeviceMessage::Hello(h) if h.control_period_us > 0 => {
                 self.period_us = h.control_period_us;
             }
-            DeviceMessage::Telemetry(t) => {
-                // The link's heartbeat: a Ping of each tick read that is
-                // LOCKSTEP_GRANT_EVERY_TICKS past the last one.
+            // The link's heartbeat: a Ping of each tick read that is
+            // LOCKSTEP_GRANT_EVERY_TICKS past the last one.
+            DeviceMessage::Telemetry(t)
                 if self
                     .heartbeat
-                    .is_none_or(|l| t.tick.wrapping_sub(l) >= LOCKSTEP_GRANT_EVERY_TICKS)
-                {
-                    self.heartbeat = Some(t.tick);
-                    self.ping(t.tick);
-                }
+                    .is_none_or(|l| t.tick.wrapping_sub(l) >= LOCKSTEP_GRANT_EVERY_TICKS) =>
+            {
+                self.heartbeat = Some(t.tick);
+                self.ping(t.tick);
             }
             _ => {}
         }
