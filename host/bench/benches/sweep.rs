@@ -66,7 +66,11 @@ fn main() {
     let mut results = Vec::new();
     for (name, key, kind) in [
         ("fixed-step (50 µs)", "fixed", 0u8),
-        ("exact (≤ 1 ms; at rest, creeping or cruising: ≤ 4 ms)", "exact", 1),
+        (
+            "exact (≤ 1 ms; resting, creeping, cruising: 4 ms)",
+            "exact",
+            1,
+        ),
     ] {
         if only.as_deref().is_some_and(|o| o != key) {
             continue;
