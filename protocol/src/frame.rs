@@ -136,7 +136,7 @@ pub(crate) fn ser_len<T: Serialize + 'static>(value: &T) -> usize {
 /// Bytes of `v` as a postcard varint (LEB128: 7 bits a byte).
 #[inline(always)]
 pub(crate) const fn varint_len_u32(v: u32) -> usize {
-    ((32 - (v | 1).leading_zeros() + 6) / 7) as usize
+    (32 - (v | 1).leading_zeros()).div_ceil(7) as usize
 }
 
 /// Bytes of `v` as a postcard zigzag varint.
