@@ -136,7 +136,8 @@ pub(crate) fn ser_len<T: Serialize + 'static>(value: &T) -> usize {
 /// Bytes of `v` as a postcard varint (LEB128: 7 bits a byte).
 #[inline(always)]
 pub(crate) const fn varint_len_u32(v: u32) -> usize {
-    (32 - (v | 1).leading_zeros()).div_ceil(7) as usize
+    // (v | 1) has 1..=32 significant bits: 1 + (bits - 1) / 7 bytes.
+    (1 + (31 - (v | 1).leading_zeros()) / 7) as usize
 }
 
 /// Bytes of `v` as a postcard zigzag varint.

@@ -810,8 +810,13 @@ impl Plant {
             if breaks(self.i_a) || breaks(i_end) {
                 return Segment::Event;
             }
-            let t0 = self.time_us as f64;
-            self.segment(drive, d, t0, 0);
+            // What `segment` does for a sledge that stays stuck (the same
+            // numbers), without its second friction look-up and checks.
+            self.u_v = match elec {
+                Elec::Driven(u) | Elec::Freewheel(u) => u,
+                Elec::Open => self.p.k_e_v_s_per_rad * self.v_m_s / self.p.r_m_m,
+            };
+            self.i_a = i_end;
             self.time_us += u64::from(h_us);
             return Segment::Done;
         }
