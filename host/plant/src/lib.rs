@@ -279,12 +279,37 @@ impl FrictionMap {
     /// `x_m` (inside the table), N·m: exact for the linear interpolation.
     #[inline]
     fn integral(&self, x_m: f64) -> f64 {
-        let last = self.table_n.len() - 1;
-        let f = ((x_m - self.x0_m) * self.inv_dx).max(0.0).min(last as f64);
-        let k = (f as usize).min(last.saturating_sub(1));
-        let t = f - k as f64;
-        let (a, b) = (self.table_n[k], self.table_n[(k + 1).min(last)]);
+        // A non-empty table has at least two points (`new`); u32 indices
+        // convert to and from f64 in one instruction, usize ones do not.
+        let last = (self.table_n.len() - 1) as u32;
+        let f = ((x_m - self.x0_m) * self.inv_dx)
+            .max(0.0)
+            .min(f64::from(last));
+        let k = (f as u32).min(last - 1);
+        let t = f - f64::from(k);
+        let k = k as usize;
+        let (a, b) = (self.table_n[k], self.table_n[k + 1]);
         self.cum_n_m[k] + Self::DX_M * t * (a + 0.5 * t * (b - a))
+    }
+
+    /// [`FrictionMap::mean`] from `x0_m` to `x1_m` and from there to `x2_m`.
+    fn means(&self, x0_m: f64, x1_m: f64, x2_m: f64) -> (f64, f64) {
+        if self.table_n.is_empty() {
+            return (0.0, 0.0);
+        }
+        let (g0, g1, g2) = (
+            self.integral(x0_m),
+            self.integral(x1_m),
+            self.integral(x2_m),
+        );
+        let mean = |ga: f64, gb: f64, xa: f64, xb: f64| {
+            if (xb - xa).abs() < 1e-9 {
+                self.at(0.5 * (xa + xb))
+            } else {
+                (gb - ga) / (xb - xa)
+            }
+        };
+        (mean(g0, g1, x0_m, x1_m), mean(g1, g2, x1_m, x2_m))
     }
 
     /// The mean of [`FrictionMap::at`] over the path from `xa_m` to
@@ -641,6 +666,125 @@ impl Plant {
     }
 
     /// Hold `outputs` for `duration_us` and integrate.
+    /// A control period: [`Plant::advance`] over `first_us` with `first`
+    /// (the outputs held through the compute delay), then over `then_us`
+    /// with `then`. The exact scheme takes the two as one step where
+    /// both are event-free and the second is a long segment (see
+    /// [`Plant::exact_pair`]); otherwise, and with the fixed step, it is
+    /// the two calls.
+    pub fn advance_period(
+        &mut self,
+        first: &ActuatorOutputs,
+        first_us: u32,
+        then: &ActuatorOutputs,
+        then_us: u32,
+    ) {
+        if self.p.integrator == Integrator::Exact
+            && !self.stuck
+            && self.patches.is_empty()
+            && first.clamps_engaged == then.clamps_engaged
+            && (1..EXACT_SEGMENT_US).contains(&first_us)
+            && (EXACT_SEGMENT_US + 1..=EXACT_LONG_SEGMENT_US).contains(&then_us)
+        {
+            self.clamps = first.clamps_engaged;
+            let (supply, counts) = (self.p.supply_v, self.p.pwm_period_counts);
+            let d1 = Drive::from_outputs_scaled(first, supply, counts);
+            let d2 = Drive::from_outputs_scaled(then, supply, counts);
+            let mut cache = std::mem::take(&mut self.exact);
+            let k1 = self.exact_disc(&mut cache, first_us);
+            let k2 = self.exact_disc(&mut cache, then_us);
+            let done = self.exact_pair((d1, &cache[k1].1, first_us), (d2, &cache[k2].1, then_us));
+            self.exact = cache;
+            if done {
+                return;
+            }
+        }
+        self.advance(first, first_us);
+        self.advance(then, then_us);
+    }
+
+    /// The exact scheme's two segments of a period at once: one friction
+    /// (the map's mean over the period's predicted path), one set of
+    /// checks, the edges of each part on its own curve. False, with
+    /// nothing changed, unless the bridge drives both parts, neither holds
+    /// an event, and the second stays within a long segment's bounds (as
+    /// in `advance_exact_with`).
+    fn exact_pair(&mut self, first: (Drive, &Disc, u32), then: (Drive, &Disc, u32)) -> bool {
+        let ((d1, a, a_us), (d2, b, b_us)) = (first, then);
+        let (Elec::Driven(u1), Elec::Driven(u2)) = (self.elec(d1), self.elec(d2)) else {
+            return false;
+        };
+        let dir = if self.v_m_s > 0.0 {
+            1.0
+        } else if self.v_m_s < 0.0 {
+            -1.0
+        } else {
+            return false;
+        };
+        let c = &self.coeffs;
+        let accel =
+            |i: f64, v: f64, force: f64| c.kt_over_rm * i - c.kf_over_m * v + force * c.inv_m;
+        let (lo, hi) = (self.lower_stop_m, self.upper_stop_m);
+        let (x0, v0) = (self.x_m, self.v_m_s);
+        // Each part's friction the map's mean over its own predicted path
+        // (predicted from the start; three look-ups of the cumulative
+        // table for the two).
+        let (ha, h) = (a.h_s, a.h_s + b.h_s);
+        let a0 = accel(self.i_a, v0, self.gravity_n - dir * self.p.f_coulomb_n);
+        let xa = (x0 + v0 * ha + 0.5 * a0 * ha * ha).clamp(lo, hi);
+        let xe = (x0 + v0 * h + 0.5 * a0 * h * h).clamp(lo, hi);
+        let (ma, me) = self.friction.means(x0, xa, xe);
+        let fc_a = self.p.f_coulomb_n + self.plus_fault_friction_n(ma, 0.5 * (x0 + xa));
+        let fc = self.p.f_coulomb_n + self.plus_fault_friction_n(me, 0.5 * (xa + xe));
+        let (force_a, force) = (self.gravity_n - dir * fc_a, self.gravity_n - dir * fc);
+        let row = |r: &[f64; 5], s: &[f64; 5]| {
+            r[0] * s[0] + r[1] * s[1] + r[2] * s[2] + r[3] * s[3] + r[4] * s[4]
+        };
+        let s0 = [self.i_a, v0, x0, u1, force_a];
+        let (i1, v1, x1) = (
+            row(&a.full[0], &s0),
+            row(&a.full[1], &s0),
+            row(&a.full[2], &s0),
+        );
+        if v1 * dir <= 0.0 || x1 <= lo || x1 >= hi {
+            return false;
+        }
+        let s1 = [i1, v1, x1, u2, force];
+        let (i2, v2, x2) = (
+            row(&b.full[0], &s1),
+            row(&b.full[1], &s1),
+            row(&b.full[2], &s1),
+        );
+        if v2 * dir <= 0.0 || x2 <= lo || x2 >= hi {
+            return false;
+        }
+        let travel = (x2 - x1).abs();
+        let long_ok = if v1.abs() * b.h_s <= EXACT_TRAVEL_M {
+            travel <= EXACT_TRAVEL_M
+        } else {
+            travel <= EXACT_CRUISE_TRAVEL_M && (v2 - v1).abs() <= EXACT_CRUISE_DV_M_S
+        };
+        if !long_ok {
+            return false;
+        }
+        let shape = if (v2 - v1).abs() > EXACT_STEADY_M_S {
+            Shape::Quintic(v1, v2, accel(i1, v1, force), accel(i2, v2, force))
+        } else {
+            Shape::Cubic(v1, v2)
+        };
+        let t0 = self.time_us;
+        let t1 = t0 + u64::from(a_us);
+        let t2 = t1 + u64::from(b_us);
+        self.edges_at(x0, x1, t0 as f64, t1 as f64, Shape::Cubic(v0, v1));
+        self.edges_at(x1, x2, t1 as f64, t2 as f64, shape);
+        self.u_v = u2;
+        self.i_a = i2;
+        self.v_m_s = v2;
+        self.x_m = x2;
+        self.time_us = t2;
+        true
+    }
+
     pub fn advance(&mut self, outputs: &ActuatorOutputs, duration_us: u32) {
         self.clamps = outputs.clamps_engaged;
         let drive = Drive::from_outputs_scaled(outputs, self.p.supply_v, self.p.pwm_period_counts);

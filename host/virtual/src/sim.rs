@@ -334,11 +334,12 @@ impl Simulation {
         }
         let new = self.device.tick(&self.inputs);
         let delay = self.config.compute_delay_us;
-        self.plant.advance(&self.outputs, delay);
         if self.device.burst_stepping() {
+            self.plant.advance(&self.outputs, delay);
             self.sample_burst(&new, CONTROL_PERIOD_US - delay);
         } else {
-            self.plant.advance(&new, CONTROL_PERIOD_US - delay);
+            self.plant
+                .advance_period(&self.outputs, delay, &new, CONTROL_PERIOD_US - delay);
         }
         self.outputs = new;
         self.apply_sim_commands();

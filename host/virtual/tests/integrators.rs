@@ -105,8 +105,7 @@ fn open_loop_the_same_drive_gives_the_same_trajectory() {
             max_edge_us = max_edge_us.max(ia.since_edge_us.abs_diff(ib.since_edge_us));
         }
         for p in [&mut a, &mut b] {
-            p.advance(&old_a, 200);
-            p.advance(out, CONTROL_PERIOD_US - 200);
+            p.advance_period(&old_a, 200, out, CONTROL_PERIOD_US - 200);
         }
         old_a = *out;
         sa.push(a.state());
