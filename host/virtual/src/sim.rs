@@ -652,6 +652,18 @@ impl Simulation {
         loop {
             if self.uart.line.is_empty() {
                 match self.poll_value() {
+                    // Out whole within the budget (most frames): what
+                    // queueing it and sending it below would do, without
+                    // moving the message through the line queue.
+                    Some((n, what)) if n > 0 && self.uart.budget as usize >= n => {
+                        self.uart.budget -= n as f64;
+                        match what {
+                            OnLine::Frame(Some(m)) => self.deliver(m),
+                            OnLine::Frame(None) => self.garbled = false,
+                            OnLine::Garbage { zero, tail } => self.garbage_done(zero, tail),
+                        }
+                        continue;
+                    }
                     Some(entry) => self.uart.line.push_back(entry),
                     None => {
                         // An idle line does not save up time.
