@@ -175,6 +175,11 @@ pub fn protocol_msp430() -> Result<()> {
         .env_remove("RUSTC_WRAPPER")
         .env_remove("RUSTFLAGS")
         .env_remove("CARGO_ENCODED_RUSTFLAGS")
+        // The workspace's release profile is tuned for the sweeps' host
+        // binaries (whole-program LTO); a library for the MCU gains nothing
+        // from it but a slower `core`.
+        .env("CARGO_PROFILE_RELEASE_LTO", "false")
+        .env("CARGO_PROFILE_RELEASE_CODEGEN_UNITS", "16")
         .args([
             "build",
             "-p",
