@@ -216,6 +216,8 @@ struct Judge<'a> {
     /// Where the sledge is believed to be (for naming moves).
     slot: Option<u8>,
     faulted: bool,
+    /// The plant the plan asks for (the paper's, but for its settings).
+    plant: sledge_plant::PlantParams,
 }
 
 /// Judges one run. Never panics on any data.
@@ -239,6 +241,11 @@ pub fn evaluate(plan: &RunPlan, data: &RunData, limits: &Limits) -> RunResult {
         findings: Vec::new(),
         slot: None,
         faulted: false,
+        // Settings the virtual device cannot take are not the evaluator's
+        // to report: the paper's plant then.
+        plant: crate::sweep::sim_config(plan)
+            .map(|c| c.plant)
+            .unwrap_or_default(),
     };
     if let Some(err) = &data.bench_error {
         judge.errors.push(format!("bench: {err}"));

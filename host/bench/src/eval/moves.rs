@@ -9,6 +9,7 @@ use super::{
     MAX_VIOLATIONS,
 };
 use crate::plan::{DuringAction, Step};
+use crate::sweep::feasibility::Physics;
 
 /// A sledge still moving this long after reaching the slot is judged as
 /// not settling (a fail); with less data after the slot it cannot be judged.
@@ -59,31 +60,24 @@ pub(super) fn telemetry_points(samples: &[&Telemetry]) -> Vec<Point> {
 }
 
 impl Judge<'_> {
-    /// Added mass (kg) and layout angle (rad) in effect at step `index`,
-    /// from the plan's setup and earlier simulation steps.
-    fn plant_setting(&self, index: u32) -> (f64, f64) {
-        let mut mass_kg = 0.0;
-        let mut angle_rad = 0.0;
-        let sims = self.plan.sim_setup.iter().chain(
-            self.plan
-                .steps
-                .iter()
-                .take(index as usize)
-                .filter_map(|s| match s {
-                    Step::Sim(c) => Some(c),
-                    _ => None,
-                }),
-        );
-        for c in sims {
-            match *c {
-                SimCommand::SetAddedMass { mass_g } => mass_kg = f64::from(mass_g) * 1e-3,
-                SimCommand::SetLayoutAngle { angle_mdeg } => {
-                    angle_rad = (f64::from(angle_mdeg) * 1e-3).to_radians()
-                }
-                _ => {}
-            }
-        }
-        (mass_kg, angle_rad)
+    /// The simulation commands in effect at step `index`: the plan's setup
+    /// and earlier simulation steps (added mass, layout angle).
+    fn sims_until(&self, index: u32) -> Vec<SimCommand> {
+        self.plan
+            .sim_setup
+            .iter()
+            .chain(
+                self.plan
+                    .steps
+                    .iter()
+                    .take(index as usize)
+                    .filter_map(|s| match s {
+                        Step::Sim(c) => Some(c),
+                        _ => None,
+                    }),
+            )
+            .copied()
+            .collect()
     }
 
     /// Where the move's measurements end: the next move's start (the runner
@@ -149,18 +143,17 @@ impl Judge<'_> {
                 .with_note("the slot was never reached"),
         });
 
-        // What physics allows.
-        let (mass_kg, angle_rad) = self.plant_setting(index);
+        // What physics allows this plant: the plan's plant settings (a
+        // sweep's or `--plant`'s; none for a board: the paper's plant), its
+        // setup and earlier simulation steps.
+        let phys = Physics::of(&self.plant, &self.sims_until(index));
         let distance = target_m - points.first().map_or(target_m, |p| p.position_m);
         let dir = distance.signum();
-        let gravity_n = -(sledge_core::model::M_SLEDGE_KG + mass_kg)
-            * sledge_core::model::G_M_S2
-            * angle_rad.sin()
-            * dir;
         let bound = track::travel_time_bound_s(
             (distance.abs() - tol_mm * 1e-3).max(0.0),
-            gravity_n,
-            mass_kg,
+            phys.force_per_volt_n * phys.supply_v - phys.f_coulomb_n + dir * phys.gravity_n,
+            phys.drag_n_per_m_s,
+            phys.mass_kg,
         );
         analysis.travel_time_bound_s = Some(bound);
         self.measurements.push(
@@ -172,7 +165,7 @@ impl Judge<'_> {
                 None,
             )
             .with_note(
-                "shortest time the 14 V supply allows for this distance (model, eq. 10 + 16)",
+                "shortest time the plant's supply allows for this distance (model, eq. 10 + 16)",
             ),
         );
         if let Some(t) = travel_s {

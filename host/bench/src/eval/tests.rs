@@ -896,6 +896,52 @@ fn closed_loop_with(
     evaluate(&plan, &data, &plan.limits)
 }
 
+/// The physical bound is the plan's plant's, not the paper's: a lighter,
+/// less sticky sledge on a 15 V supply, slot 1 up (short moves downhill),
+/// moves slot to slot faster than the paper's plant could. Judged against
+/// the paper's plant those moves were "below the physical bound" (a bench
+/// error on every such run of a sweep).
+#[test]
+fn the_travel_time_bound_is_that_of_the_plans_plant() {
+    use crate::plan::{plan_for, SequenceKind};
+    let mut plan = plan_for(
+        SequenceKind::ClampSpeedCheck,
+        sledge_protocol::ModeRequest::Fast,
+        "pi-anti-windup",
+        controller_preset("pi").unwrap(),
+        1,
+    )
+    .unwrap();
+    for item in [
+        "m_total=0.75",
+        "f_coulomb=0.75",
+        "layout_angle_deg=-80",
+        "supply_v=15",
+    ] {
+        plan.plant.set_text(item).unwrap();
+    }
+    let config = crate::sweep::sim_config(&plan).unwrap();
+    let (data, _) = crate::sweep::lockstep::Lockstep::new(config, false).run(&plan);
+    let r = evaluate(&plan, &data, &plan.limits);
+    assert!(r.errors.is_empty(), "{}", summary(&r));
+    // Some move came closer to the paper's plant's bound than that plant
+    // allows, and the run's own bound is below it.
+    let nominal = {
+        let mut p = plan.clone();
+        p.plant = sledge_plant::PlantOverrides::new();
+        p
+    };
+    let at_paper = evaluate(&nominal, &data, &plan.limits);
+    assert!(
+        at_paper
+            .errors
+            .iter()
+            .any(|e| e.contains("below the physical bound")),
+        "{}",
+        summary(&at_paper)
+    );
+}
+
 /// Vertical (either way up) and 30 % heavier: the fast moves downwards
 /// used to coast into the end stop after `MoveFinished` (raised while still
 /// short of the slot, clamps engaged wherever the sledge then was). Since the

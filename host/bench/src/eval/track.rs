@@ -198,22 +198,26 @@ pub fn measure(
     out
 }
 
-/// The shortest time the 14 V supply allows for `distance_m` from rest, s:
-/// full voltage all the way against the model's Coulomb and viscous friction
-/// (eq. 16; the simulated track only ever adds to them), with the armature
-/// inductance neglected (it only delays the current), so nothing the model
-/// allows is faster. `assist_n` is a constant force along the move (gravity
-/// on a tilted layout; negative uphill), `added_mass_kg` extra moving mass.
-pub fn travel_time_bound_s(distance_m: f64, assist_n: f64, added_mass_kg: f64) -> f64 {
-    use model::linear::{drag_n_per_m_s, force_per_volt_n};
+/// The shortest time the plant allows for `distance_m` from rest, s: full
+/// supply all the way against its Coulomb and viscous friction (eq. 16;
+/// the simulated track only ever adds to them), with the armature
+/// inductance neglected (it only delays the current) and no braking, so
+/// nothing the model allows is faster. `force_n`: the motor's force at
+/// standstill at full supply, less the Coulomb friction, plus any constant
+/// force along the move (gravity on a tilted layout; negative uphill);
+/// `drag_n_per_m_s`: viscous friction and back-EMF; `mass_kg`: all that moves.
+pub fn travel_time_bound_s(
+    distance_m: f64,
+    force_n: f64,
+    drag_n_per_m_s: f64,
+    mass_kg: f64,
+) -> f64 {
     let distance = distance_m.abs();
     if !(distance.is_finite() && distance > 0.0) {
         return 0.0;
     }
-    let drag = drag_n_per_m_s();
-    let mass = model::M_TOTAL_KG + added_mass_kg.max(0.0);
-    let force = force_per_volt_n() * model::SUPPLY_V - model::F_COULOMB_N + assist_n;
-    if force <= 0.0 {
+    let (force, drag, mass) = (force_n, drag_n_per_m_s, mass_kg);
+    if !(force > 0.0 && drag > 0.0 && mass > 0.0) {
         return f64::INFINITY;
     }
     let tau = mass / drag;
@@ -349,14 +353,27 @@ mod tests {
 
     #[test]
     fn bound_is_below_any_real_move_and_grows_with_distance() {
-        let b = travel_time_bound_s(0.5, 0.0, 0.0);
+        use sledge_core::model::linear;
+        let force = linear::force_per_volt_n() * model::SUPPLY_V - model::F_COULOMB_N;
+        let (drag, mass) = (linear::drag_n_per_m_s(), model::M_TOTAL_KG);
+        let b = travel_time_bound_s(0.5, force, drag, mass);
         // Full 14 V tops out near 1 m/s (τ ≈ 113 ms): 0.5 m takes about
         // 0.5/1.03 + 0.11 s.
         assert!((0.55..0.65).contains(&b), "{b}");
-        assert!(travel_time_bound_s(0.1, 0.0, 0.0) < b);
-        assert!(travel_time_bound_s(0.5, 2.5, 0.0) < b, "downhill helps");
-        assert!(travel_time_bound_s(0.5, 0.0, 0.2) > b, "mass hinders");
-        assert_eq!(travel_time_bound_s(0.0, 0.0, 0.0), 0.0);
-        assert!(travel_time_bound_s(0.5, -1e3, 0.0).is_infinite());
+        assert!(travel_time_bound_s(0.1, force, drag, mass) < b);
+        assert!(
+            travel_time_bound_s(0.5, force + 2.5, drag, mass) < b,
+            "downhill helps"
+        );
+        assert!(
+            travel_time_bound_s(0.5, force, drag, mass + 0.2) > b,
+            "mass hinders"
+        );
+        assert!(
+            travel_time_bound_s(0.5, force, drag, mass - 0.2) < b,
+            "a lighter sledge is quicker"
+        );
+        assert_eq!(travel_time_bound_s(0.0, force, drag, mass), 0.0);
+        assert!(travel_time_bound_s(0.5, force - 1e3, drag, mass).is_infinite());
     }
 }
