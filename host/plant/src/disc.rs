@@ -28,6 +28,17 @@ pub(crate) struct Disc {
     pub e_m: f64,
 }
 
+impl Disc {
+    /// Moving with the bridge driving: (i, v, x) after `h_s` from the state
+    /// `s` = [i, v, x, u, F].
+    #[inline]
+    pub fn moving(&self, s: &[f64; 5]) -> (f64, f64, f64) {
+        let row =
+            |r: &[f64; 5]| r[0] * s[0] + r[1] * s[1] + r[2] * s[2] + r[3] * s[3] + r[4] * s[4];
+        (row(&self.full[0]), row(&self.full[1]), row(&self.full[2]))
+    }
+}
+
 /// Continuous-time coefficients for a given total mass.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Coeffs {

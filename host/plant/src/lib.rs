@@ -737,24 +737,11 @@ impl Plant {
         let fc_a = self.p.f_coulomb_n + self.plus_fault_friction_n(ma, 0.5 * (x0 + xa));
         let fc = self.p.f_coulomb_n + self.plus_fault_friction_n(me, 0.5 * (xa + xe));
         let (force_a, force) = (self.gravity_n - dir * fc_a, self.gravity_n - dir * fc);
-        let row = |r: &[f64; 5], s: &[f64; 5]| {
-            r[0] * s[0] + r[1] * s[1] + r[2] * s[2] + r[3] * s[3] + r[4] * s[4]
-        };
-        let s0 = [self.i_a, v0, x0, u1, force_a];
-        let (i1, v1, x1) = (
-            row(&a.full[0], &s0),
-            row(&a.full[1], &s0),
-            row(&a.full[2], &s0),
-        );
+        let (i1, v1, x1) = a.moving(&[self.i_a, v0, x0, u1, force_a]);
         if v1 * dir <= 0.0 || x1 <= lo || x1 >= hi {
             return false;
         }
-        let s1 = [i1, v1, x1, u2, force];
-        let (i2, v2, x2) = (
-            row(&b.full[0], &s1),
-            row(&b.full[1], &s1),
-            row(&b.full[2], &s1),
-        );
+        let (i2, v2, x2) = b.moving(&[i1, v1, x1, u2, force]);
         if v2 * dir <= 0.0 || x2 <= lo || x2 >= hi {
             return false;
         }
@@ -1004,11 +991,8 @@ impl Plant {
                 )
             }
             Elec::Driven(u) | Elec::Freewheel(u) => {
-                let st = [self.i_a, self.v_m_s, x, u, force];
-                let row = |r: &[f64; 5]| {
-                    r[0] * st[0] + r[1] * st[1] + r[2] * st[2] + r[3] * st[3] + r[4] * st[4]
-                };
-                (row(&d.full[0]), row(&d.full[1]), row(&d.full[2]), u)
+                let (i1, v1, x1) = d.moving(&[self.i_a, self.v_m_s, x, u, force]);
+                (i1, v1, x1, u)
             }
         };
         if v1 * dir <= 0.0 || x1 <= self.lower_stop_m || x1 >= self.upper_stop_m {
@@ -1058,10 +1042,7 @@ impl Plant {
         let x = self.x_m;
         let fc = self.p.f_coulomb_n + self.friction.at(x);
         let force = self.gravity_n - dir * fc;
-        let s = [self.i_a, self.v_m_s, x, u, force];
-        let row =
-            |r: &[f64; 5]| r[0] * s[0] + r[1] * s[1] + r[2] * s[2] + r[3] * s[3] + r[4] * s[4];
-        let (i1, v1, x1) = (row(&d.full[0]), row(&d.full[1]), row(&d.full[2]));
+        let (i1, v1, x1) = d.moving(&[self.i_a, self.v_m_s, x, u, force]);
         if v1 * dir <= 0.0 || x1 <= self.lower_stop_m || x1 >= self.upper_stop_m {
             return false;
         }
@@ -1165,11 +1146,8 @@ impl Plant {
                 (0.0, v1, x1, true)
             }
             Elec::Driven(u) | Elec::Freewheel(u) => {
-                let s = [self.i_a, self.v_m_s, x, u, force];
-                let row = |r: &[f64; 5]| {
-                    r[0] * s[0] + r[1] * s[1] + r[2] * s[2] + r[3] * s[3] + r[4] * s[4]
-                };
-                (row(&d.full[0]), row(&d.full[1]), row(&d.full[2]), false)
+                let (i1, v1, x1) = d.moving(&[self.i_a, self.v_m_s, x, u, force]);
+                (i1, v1, x1, false)
             }
         };
 
