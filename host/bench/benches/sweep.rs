@@ -11,8 +11,8 @@
 //! `SWEEP_BENCH_RUNS=N` sets the runs per integrator (default 1,000);
 //! `SWEEP_BENCH_ONLY=fixed|exact` runs one integrator only (profiling).
 
-use sledge_bench::campaign::Campaign;
 use sledge_bench::sweep::{run_sweep, SweepOptions, SweepResult};
+use sledge_judge::campaign::Campaign;
 
 fn campaign(runs: usize, integrator: u8) -> Campaign {
     let text = format!(

@@ -34,8 +34,8 @@ use sledge_ident::identify::{BurstRise, Experiment, Sample, Segment};
 use sledge_ident::ParamFile;
 use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, SledgeState, BURST_SAMPLES};
 
-use crate::eval::RunData;
-use crate::plan::{self, During, DuringAction, RunPlan, SequenceKind, Step};
+use sledge_judge::eval::RunData;
+use sledge_judge::plan::{self, During, DuringAction, RunPlan, SequenceKind, Step};
 
 /// Open-loop voltages, mV: whole PWM counts (35 mV each at 14 V), all
 /// above the break-away of the paper's plant with 30 % margin.
@@ -690,7 +690,7 @@ pub fn segments(run: &str, data: &RunData, tags: &[Tagged]) -> Vec<Segment> {
         // `Decelerating` with no voltage (a move that reached its slot
         // first was braked, not coasting: `Approaching`/`Arrived`).
         let coast_from = match (t.experiment, o.during) {
-            (Experiment::CoastDown, Some(d)) if d.reply == crate::eval::Reply::Ack => d.tick,
+            (Experiment::CoastDown, Some(d)) if d.reply == sledge_judge::eval::Reply::Ack => d.tick,
             _ => None,
         };
         let samples: Vec<Sample> = data

@@ -3,19 +3,15 @@
 //! I/O half: [`ports`], [`link`], `record`, `runner`, `replay`, `daemon`.
 //! Judging half: `plan`, `eval`, `report`, `campaign`.
 
-pub mod campaign;
 pub mod daemon;
-pub mod eval;
 pub mod ident_cmd;
 pub mod link;
 pub mod live;
 pub mod model_cmd;
-pub mod plan;
 pub mod ports;
 pub mod record;
 pub mod replay;
 pub mod report;
 pub mod runner;
-mod steps;
 pub mod sweep;
 pub mod validate_cmd;

@@ -425,7 +425,7 @@ const CHECK_FINALISTS: usize = 4;
 pub struct CheckRun {
     pub sequence: String,
     pub seed: u64,
-    pub verdict: crate::eval::Verdict,
+    pub verdict: sledge_judge::eval::Verdict,
     /// The worst relative margin to a limit over the run's measurements
     /// other than travel time (0.1 = 10 % inside the limit; ≤ 0 = failed).
     /// Travel time is left out of the ranking (it must pass): the profile
@@ -451,7 +451,7 @@ impl Check {
             && self
                 .runs
                 .iter()
-                .all(|r| r.verdict == crate::eval::Verdict::Pass)
+                .all(|r| r.verdict == sledge_judge::eval::Verdict::Pass)
     }
     pub fn margin(&self) -> f64 {
         self.runs
@@ -463,7 +463,7 @@ impl Check {
 
 /// The relative distance of a measurement to its limits (only limits away
 /// from 0: a count that must be 0 has no scale, its verdict speaks).
-fn relative_margin(m: &crate::eval::Measurement) -> f64 {
+fn relative_margin(m: &sledge_judge::eval::Measurement) -> f64 {
     let mut out = f64::INFINITY;
     if m.name.starts_with("travel_time") {
         return out;
@@ -487,10 +487,10 @@ pub fn closed_loop_check(
     plant: &sledge_plant::PlantOverrides,
     stop_rule: Option<StopRule>,
     config: ControllerConfig,
-    sequences: &[crate::plan::SequenceKind],
+    sequences: &[sledge_judge::plan::SequenceKind],
     seeds: &[u64],
 ) -> Check {
-    use crate::plan::{plan_for, sequence_mode};
+    use sledge_judge::plan::{plan_for, sequence_mode};
     let name = match config {
         ControllerConfig::PiAntiWindup { .. } => "pi-anti-windup",
         _ => "state-feedback",
@@ -504,7 +504,7 @@ pub fn closed_loop_check(
                 return CheckRun {
                     sequence: seq.name(),
                     seed,
-                    verdict: crate::eval::Verdict::Error,
+                    verdict: sledge_judge::eval::Verdict::Error,
                     margin: f64::NEG_INFINITY,
                     figures: Vec::new(),
                     failed: vec!["no plan".into()],
@@ -518,8 +518,8 @@ pub fn closed_loop_check(
             // The clamp request after each move, delayed as over a link.
             let mut steps = Vec::with_capacity(plan.steps.len() + 4);
             for s in plan.steps.drain(..) {
-                if matches!(s, crate::plan::Step::Clamp { .. }) {
-                    steps.push(crate::plan::Step::Wait {
+                if matches!(s, sledge_judge::plan::Step::Clamp { .. }) {
+                    steps.push(sledge_judge::plan::Step::Wait {
                         ms: CHECK_HOST_LATENCY_MS,
                     });
                 }
@@ -543,7 +543,7 @@ pub fn closed_loop_check(
             let mut failed: Vec<String> = r
                 .measurements
                 .iter()
-                .filter(|m| m.verdict != crate::eval::Verdict::Pass)
+                .filter(|m| m.verdict != sledge_judge::eval::Verdict::Pass)
                 .map(|m| format!("{} = {:.3} {}", m.name, m.value, m.unit))
                 .collect();
             failed.extend(r.errors.iter().cloned());
@@ -551,7 +551,7 @@ pub fn closed_loop_check(
                 sequence: seq.name(),
                 seed,
                 verdict: r.verdict,
-                margin: if r.verdict == crate::eval::Verdict::Pass {
+                margin: if r.verdict == sledge_judge::eval::Verdict::Pass {
                     margin
                 } else {
                     margin.min(0.0)
@@ -613,8 +613,8 @@ fn choose(
     base: &Targets,
     fixed: bool,
 ) -> Result<Chosen> {
-    use crate::plan::SequenceKind;
     use rayon::prelude::*;
+    use sledge_judge::plan::SequenceKind;
     let mut grid: Vec<Targets> = vec![*base];
     if !fixed {
         for wn in SEARCH_OMEGA_N {
@@ -851,7 +851,7 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::campaign::Campaign;
+    use sledge_judge::campaign::Campaign;
 
     #[test]
     fn the_written_campaign_is_a_valid_campaign_with_the_designed_gains() {
@@ -879,9 +879,9 @@ mod tests {
             let i = p
                 .steps
                 .iter()
-                .position(|s| matches!(s, crate::plan::Step::SelectController(_)))
+                .position(|s| matches!(s, sledge_judge::plan::Step::SelectController(_)))
                 .unwrap();
-            assert_eq!(p.steps[i + 1], crate::plan::Step::SetStopRule(rule));
+            assert_eq!(p.steps[i + 1], sledge_judge::plan::Step::SetStopRule(rule));
         }
     }
 

@@ -12,144 +12,17 @@ use std::time::Duration;
 
 use tokio_util::sync::CancellationToken;
 
-use sledge_protocol::{Command, DeviceKind, DeviceMessage, Flags, Hello, HostMessage, SledgeState};
+use sledge_protocol::{Command, DeviceKind, Hello, HostMessage};
 
-use crate::eval::{Reply, RunData, StepOutcome};
 use crate::link::{Answer, Frames, LinkCounters, LinkError, LinkHandle, LinkItem, TapFn};
-use crate::plan::{RunPlan, Step};
 use crate::record::RecorderTap;
-
-/// Telemetry rate every run asks for: the full control rate.
-pub const TELEMETRY_RATE_HZ: u16 = 250;
-
-/// Device-time allowance for the sledge to come to rest before a move, ms.
-pub(crate) const SETTLE_TIMEOUT_MS: u32 = 2_000;
-
-/// Periods the position must hold to be at rest (`Limits::rest_still_s`,
-/// one period more so the evaluator sees the whole stretch).
-pub(crate) fn rest_ticks(limits: &crate::eval::Limits, period_us: u32) -> u32 {
-    let period_s = f64::from(period_us.max(1)) * 1e-6;
-    (limits.rest_still_s / period_s).round() as u32 + 1
-}
-
-/// Device-time allowance for homing after a reset, ms.
-pub(crate) const HOMING_TIMEOUT_MS: u32 = 20_000;
-
-/// Frames in, `RunData` out. One decoding rule for live and replay.
-#[derive(Debug, Default, Clone)]
-pub struct Collector {
-    pub data: RunData,
-    pub(crate) last_tick: Option<u32>,
-    /// Latest tick of any telemetry or event.
-    last_device_tick: Option<u32>,
-    last_flags: Flags,
-    last_state: Option<SledgeState>,
-}
-
-impl Collector {
-    pub fn new(hello: Option<Hello>) -> Self {
-        Collector {
-            data: RunData {
-                hello,
-                ..RunData::default()
-            },
-            ..Collector::default()
-        }
-    }
-
-    pub fn push(&mut self, msg: &DeviceMessage) {
-        match msg {
-            DeviceMessage::Telemetry(t) => {
-                self.last_tick = Some(t.tick);
-                self.last_device_tick = Some(t.tick);
-                self.last_flags = t.flags;
-                self.last_state = Some(t.state);
-                self.data.telemetry.push(*t);
-            }
-            DeviceMessage::Event(e) => {
-                self.last_device_tick = Some(e.tick);
-                self.data.events.push(*e)
-            }
-            DeviceMessage::Hello(h) => {
-                self.data.hello.get_or_insert(*h);
-            }
-            DeviceMessage::Truth(p) => self.data.truth.push(crate::eval::TruthSample {
-                tick: p.tick,
-                position_m: f64::from(p.position_um) / 1e6,
-                speed_m_s: f64::from(p.speed_um_s) / 1e6,
-                current_a: f64::from(p.current_ma) / 1e3,
-                end_stop: p.end_stop,
-            }),
-            DeviceMessage::Burst(b) => self.data.bursts.push(*b),
-            DeviceMessage::Ack(_) | DeviceMessage::Nack(_) => {}
-        }
-    }
-
-    pub fn last_tick(&self) -> Option<u32> {
-        self.last_tick
-    }
-
-    /// The sledge is not moving and its position has held for `ticks`.
-    pub fn at_rest_for(&self, ticks: u32) -> bool {
-        let idle = matches!(
-            self.last_state,
-            Some(
-                SledgeState::Idle
-                    | SledgeState::Arrived
-                    | SledgeState::Clamped
-                    | SledgeState::Fault
-            )
-        );
-        let (Some(now), Some(last)) = (self.last_tick, self.data.telemetry.last()) else {
-            return false;
-        };
-        // The evaluator's rest (`eval::track`): the final stretch within one
-        // encoder count of where the sledge is now. Anchored at the first
-        // sample instead, a sledge dithering ±1 count passed here and was
-        // not at rest for the evaluator.
-        let count_um = (sledge_core::model::metres_per_count() * 1.01e6) as i32;
-        let mut since = last.tick;
-        for x in self.data.telemetry.iter().rev().skip(1) {
-            if (x.position_um - last.position_um).abs() > count_um {
-                break;
-            }
-            since = x.tick;
-            if now.wrapping_sub(since) >= ticks {
-                break;
-            }
-        }
-        idle && now.wrapping_sub(since) >= ticks
-    }
-
-    /// Latest tick of any telemetry or event.
-    pub fn last_device_tick(&self) -> Option<u32> {
-        self.last_device_tick
-    }
-
-    /// Flags of the latest telemetry.
-    pub fn last_flags(&self) -> Flags {
-        self.last_flags
-    }
-
-    /// State in the latest telemetry.
-    pub fn state(&self) -> Option<SledgeState> {
-        self.last_state
-    }
-
-    /// The latest telemetry says homed.
-    pub fn homed(&self) -> bool {
-        self.last_flags.contains(Flags::HOMED)
-    }
-
-    /// The latest telemetry says faulted.
-    pub fn faulted(&self) -> bool {
-        self.last_flags.contains(Flags::FAULT) || self.last_state == Some(SledgeState::Fault)
-    }
-}
+use sledge_judge::collector::Collector;
+use sledge_judge::eval::{Reply, RunData, StepOutcome};
+use sledge_judge::plan::{RunPlan, Step};
 
 /// What ended a run early.
 #[derive(Debug, thiserror::Error)]
-pub(crate) enum Abort {
+pub enum Abort {
     #[error("{0}")]
     Link(#[from] LinkError),
     #[error("cancelled (Ctrl-C or client gone)")]
@@ -217,7 +90,7 @@ impl Runner {
     /// Lock step: the device tick the host's judgement has reached: the
     /// last telemetry taken, or the last command's application if later.
     fn now(&self) -> Option<u32> {
-        match (self.col.last_tick, self.applied) {
+        match (self.col.last_tick(), self.applied) {
             (Some(a), Some(b)) => Some(a.max(b)),
             (a, b) => a.or(b),
         }
@@ -228,7 +101,7 @@ impl Runner {
     }
 
     fn last_tick(&self) -> Option<u32> {
-        self.col.last_tick
+        self.col.last_tick()
     }
 
     /// One item from the link into the collector.
@@ -285,7 +158,9 @@ impl Runner {
             if done(&self.col) {
                 return Ok(true);
             }
-            if let (Some(s), Some(now)) = (start_tick.or(self.col.last_tick), self.col.last_tick) {
+            if let (Some(s), Some(now)) =
+                (start_tick.or(self.col.last_tick()), self.col.last_tick())
+            {
                 if now.wrapping_sub(s) >= limit {
                     return Ok(false);
                 }
@@ -362,7 +237,7 @@ impl Runner {
         // Frames up to the tick the device applies `msg` after, no further:
         // what the runner has judged when the answer comes must not depend
         // on when it comes (the device runs on meanwhile).
-        let caught_up = |c: &Collector| reset || c.last_tick.is_some_and(|t| t >= applied);
+        let caught_up = |c: &Collector| reset || c.last_tick().is_some_and(|t| t >= applied);
         let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
         let mut answered = None;
         loop {
@@ -392,7 +267,7 @@ impl Runner {
             if reset {
                 // The device's ticks start again.
                 self.applied = None;
-                self.col.last_tick = None;
+                self.col.device_reset();
             } else {
                 self.applied = Some(applied);
             }
@@ -480,11 +355,11 @@ impl Runner {
                 kind
             )));
         }
-        crate::steps::run_steps(self, plan, outcomes).await
+        sledge_judge::steps::run_steps(self, plan, outcomes).await
     }
 }
 
-impl crate::steps::StepHost for Runner {
+impl sledge_judge::steps::StepHost for Runner {
     type Error = Abort;
 
     fn bench_error(why: String) -> Abort {
@@ -562,7 +437,7 @@ pub struct RunSettings {
 /// One finished run.
 #[derive(Debug)]
 pub struct RunOutput {
-    pub result: crate::eval::RunResult,
+    pub result: sledge_judge::eval::RunResult,
     pub data: RunData,
     pub recording: Option<std::path::PathBuf>,
     /// Link counters for this run alone.
@@ -598,7 +473,7 @@ pub(crate) fn run_record(
     put("run_id", run_id.to_string());
     put("run_name", plan.run_name.clone());
     put("sequence", plan.sequence.name());
-    put("mode", crate::plan::mode_name(plan.mode).to_string());
+    put("mode", sledge_judge::plan::mode_name(plan.mode).to_string());
     put("repetition", plan.repetition.to_string());
     put("controller", plan.controller_name.clone());
     put(
@@ -714,7 +589,7 @@ pub async fn run_plan(
             (d, LinkCounters::default())
         }
     };
-    let result = crate::eval::evaluate(plan, &data, &plan.limits);
+    let result = sledge_judge::eval::evaluate(plan, &data, &plan.limits);
     let m = result_record(&result, &data, Some(&counters));
     rec.metadata(meta::RESULT, m);
     let (recording, record_error) = match rec.finish() {
@@ -745,7 +620,7 @@ pub async fn run_plan(
 /// The recording's `result` metadata: what `replay` reads back and checks.
 /// `counters` are the link's (none in lock step, where there is no link).
 pub(crate) fn result_record(
-    result: &crate::eval::RunResult,
+    result: &sledge_judge::eval::RunResult,
     data: &RunData,
     counters: Option<&LinkCounters>,
 ) -> std::collections::BTreeMap<String, String> {
@@ -783,8 +658,8 @@ pub(crate) fn result_record(
 mod tests {
     use super::*;
     use crate::link::{BoxTransport, Connector, LinkConfig};
-    use crate::plan::{controller_preset, plan_for, SequenceKind};
-    use sledge_protocol::{EventKind, ModeRequest};
+    use sledge_judge::plan::{controller_preset, plan_for, SequenceKind};
+    use sledge_protocol::{DeviceMessage, EventKind, ModeRequest, SledgeState};
     use sledge_virtual::{spawn_duplex, Speed, VirtualConfig};
 
     fn duplex_connector() -> Connector {
@@ -853,7 +728,7 @@ mod tests {
             &replayed.data, d,
             "replay rebuilds exactly the live RunData"
         );
-        let again = crate::eval::evaluate(&replayed.plan, &replayed.data, &plan.limits);
+        let again = sledge_judge::eval::evaluate(&replayed.plan, &replayed.data, &plan.limits);
         assert_eq!(again.verdict, out.result.verdict);
         assert_eq!(again.measurements, out.result.measurements);
     }
@@ -893,18 +768,5 @@ mod tests {
             }
         }
         assert!(stopped, "device not in Fault(EmergencyStop) after cancel");
-    }
-
-    #[test]
-    fn collector_keeps_the_first_hello_and_tracks_ticks() {
-        use sledge_protocol::{Event, EventKind};
-        let mut c = Collector::new(None);
-        c.push(&DeviceMessage::Event(Event {
-            tick: 7,
-            kind: EventKind::Homed,
-        }));
-        assert_eq!(c.last_tick(), None, "events do not move the telemetry tick");
-        assert_eq!(c.last_device_tick, Some(7));
-        assert_eq!(c.data.events.len(), 1);
     }
 }

@@ -410,7 +410,7 @@ impl Validation {
     /// The model of one run: the file's plant with what the plan did to
     /// the simulated plant (identify's added mass); a board's
     /// operator-placed mass is not recorded.
-    fn model_for(&self, plan: &crate::plan::RunPlan) -> PlantParams {
+    fn model_for(&self, plan: &sledge_judge::plan::RunPlan) -> PlantParams {
         let mut model = self.plant.clone();
         for sim in &plan.sim_setup {
             if let sledge_protocol::SimCommand::SetAddedMass { mass_g } = sim {
@@ -421,7 +421,12 @@ impl Validation {
     }
 
     /// Model against one run's telemetry.
-    pub fn drift(&self, name: &str, plan: &crate::plan::RunPlan, telemetry: &[Telemetry]) -> Drift {
+    pub fn drift(
+        &self,
+        name: &str,
+        plan: &sledge_judge::plan::RunPlan,
+        telemetry: &[Telemetry],
+    ) -> Drift {
         drift(
             name,
             telemetry,
@@ -435,7 +440,11 @@ impl Validation {
     /// a finding if the run drifts from the model beyond the threshold (a
     /// finding, not a verdict: the sledge did what it did; the model of it
     /// is what is off).
-    pub fn annotate(&self, result: &mut crate::eval::RunResult, data: &crate::eval::RunData) {
+    pub fn annotate(
+        &self,
+        result: &mut sledge_judge::eval::RunResult,
+        data: &sledge_judge::eval::RunData,
+    ) {
         let d = self.drift(&result.plan.run_name, &result.plan, &data.telemetry);
         let file = self.params.display();
         if d.driven_samples < MIN_DRIVEN_SAMPLES {

@@ -33,7 +33,7 @@ mod disc;
 mod overrides;
 mod params;
 
-pub use overrides::{OverrideError, Param, PlantOverrides, Setting};
+pub use overrides::{OverrideError, Param, PlantOverrides, Setting, DEFAULT_COMPUTE_DELAY_US};
 pub use params::{Integrator, PlantParams};
 
 /// Longest segment of the [`Integrator::Exact`] scheme, µs: at 0.8 m/s the

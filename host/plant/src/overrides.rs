@@ -19,6 +19,11 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::str::FromStr;
 
+/// Default compute time of one control step, µs: from the sample to the
+/// new outputs (a generous bound on the MSP430's fixed-point step). The
+/// base a scaled `compute_delay` setting applies to.
+pub const DEFAULT_COMPUTE_DELAY_US: u32 = 200;
+
 use serde::{Deserialize, Serialize};
 
 use crate::PlantParams;

@@ -25,8 +25,7 @@ use sledge_protocol::{
     HostMessage, BURST_SAMPLES, MAX_FRAME_LEN,
 };
 
-/// Default compute time of one control step, µs (see module docs).
-pub const DEFAULT_COMPUTE_DELAY_US: u32 = 200;
+pub use sledge_plant::DEFAULT_COMPUTE_DELAY_US;
 /// Delay of a burst's first current sample after the step reaches the
 /// motor, µs: the middle of the first PWM period, where the board's ADC
 /// strobe (TB1, mid on-time) samples at full duty.

@@ -3,7 +3,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use sledge_bench::campaign::{Campaign, MAX_RUNS};
+use sledge_judge::campaign::{Campaign, MAX_RUNS};
 
 fuzz_target!(|text: &str| {
     if let Ok(c) = Campaign::parse(text, "fuzz.toml") {

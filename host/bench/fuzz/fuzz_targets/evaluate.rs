@@ -4,8 +4,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use sledge_bench::eval::{evaluate, RunData};
-use sledge_bench::plan::RunPlan;
+use sledge_judge::eval::{evaluate, RunData};
+use sledge_judge::plan::RunPlan;
 
 fuzz_target!(|data: &[u8]| {
     if let Ok((plan, run)) = postcard::from_bytes::<(RunPlan, RunData)>(data) {

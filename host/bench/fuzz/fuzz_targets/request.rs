@@ -5,7 +5,7 @@
 
 use libfuzzer_sys::fuzz_target;
 use sledge_bench::daemon::{parse_request, Request};
-use sledge_bench::eval::{evaluate, RunData};
+use sledge_judge::eval::{evaluate, RunData};
 
 fuzz_target!(|data: &[u8]| {
     if let Ok(line) = parse_request(data) {

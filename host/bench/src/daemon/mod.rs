@@ -18,12 +18,12 @@ use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 
-use crate::eval::RunResult;
 use crate::link::{serial_connector, LinkConfig, LinkCounters, LinkHandle, DEFAULT_BAUD};
-use crate::plan::RunPlan;
 use crate::ports::PortSpec;
 use crate::record::Recorder;
 use crate::runner::{run_plan, RunSettings};
+use sledge_judge::eval::RunResult;
+use sledge_judge::plan::RunPlan;
 
 pub use socket::{default_socket, SOCKET_ENV};
 
@@ -114,7 +114,7 @@ pub enum Answer {
     Results {
         results: Vec<RunResult>,
         /// Index for index with `results`, for plots.
-        data: Vec<crate::eval::RunData>,
+        data: Vec<sledge_judge::eval::RunData>,
         /// Index for index with `results` (`None`: the recording failed).
         recordings: Vec<Option<PathBuf>>,
         /// Why the runs stopped early (a recording could not be written).

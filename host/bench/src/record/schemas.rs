@@ -14,8 +14,8 @@ use sledge_protocol::{
     SledgeState, Telemetry,
 };
 
-use crate::eval::StepOutcome;
 use crate::link::{LinkCounters, LinkEvent};
+use sledge_judge::eval::StepOutcome;
 
 pub const RAW_ENCODING: &str = "sledge-frame";
 

@@ -7,8 +7,8 @@ use sledge_plant::PlantOverrides;
 use sledge_protocol::ControllerConfig;
 
 use super::{iso8601, overall, ReportRun, Session, Tool};
-use crate::eval::{Limits, Verdict};
-use crate::plan::mode_name;
+use sledge_judge::eval::{Limits, Verdict};
+use sledge_judge::plan::mode_name;
 
 /// Version of the document layout; bumped on any incompatible change.
 pub const SCHEMA_VERSION: u32 = 1;

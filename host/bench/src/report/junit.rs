@@ -11,7 +11,7 @@ use quick_xml::events::{BytesDecl, BytesText, Event};
 use quick_xml::Writer;
 
 use super::{iso8601, problems, table, ReportRun, Session};
-use crate::eval::Verdict;
+use sledge_judge::eval::Verdict;
 
 #[derive(Debug, thiserror::Error)]
 #[error("cannot write JUnit XML: {0}")]

@@ -15,7 +15,7 @@ pub use table::{measurements_table, summary_table};
 
 use std::path::PathBuf;
 
-use crate::eval::{RunData, RunResult, Verdict};
+use sledge_judge::eval::{RunData, RunResult, Verdict};
 
 /// The program that wrote a report.
 #[derive(
@@ -134,9 +134,9 @@ pub(crate) fn problems(result: &RunResult) -> String {
 
 #[cfg(test)]
 pub(crate) mod fixtures {
-    use crate::eval::synth::{run_data, SynthConfig};
-    use crate::eval::{evaluate, Limits, RunData, RunResult};
-    use crate::plan::{builtin, controller_preset};
+    use sledge_judge::eval::synth::{run_data, SynthConfig};
+    use sledge_judge::eval::{evaluate, Limits, RunData, RunResult};
+    use sledge_judge::plan::{builtin, controller_preset};
 
     /// The three runs of [`three_results`] with a context.
     pub fn three_runs() -> Vec<super::ReportRun> {

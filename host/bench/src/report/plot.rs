@@ -11,7 +11,7 @@ use std::path::Path;
 
 use sledge_protocol::EventKind;
 
-use crate::eval::{RunData, RunResult, Verdict};
+use sledge_judge::eval::{RunData, RunResult, Verdict};
 
 const WIDTH: f64 = 1000.0;
 const HEIGHT: f64 = 420.0;
@@ -476,10 +476,10 @@ mod tests {
 
     #[test]
     fn glass_opening_is_marked_on_the_time_axis() {
-        use crate::eval::synth::{run_data, SynthConfig};
-        use crate::eval::{evaluate, Limits};
-        let c = crate::plan::controller_preset("pi").unwrap();
-        let plan = crate::plan::builtin("glass-open-during-fast", "pi", c)
+        use sledge_judge::eval::synth::{run_data, SynthConfig};
+        use sledge_judge::eval::{evaluate, Limits};
+        let c = sledge_judge::plan::controller_preset("pi").unwrap();
+        let plan = sledge_judge::plan::builtin("glass-open-during-fast", "pi", c)
             .unwrap()
             .remove(0);
         let data = run_data(&plan, SynthConfig::default());

@@ -5,8 +5,8 @@ use std::io::{IsTerminal, Write};
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::eval::RunResult;
-use crate::plan::RunPlan;
+use sledge_judge::eval::RunResult;
+use sledge_judge::plan::RunPlan;
 
 enum Sink {
     Bar(ProgressBar),

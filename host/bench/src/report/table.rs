@@ -3,8 +3,8 @@
 use comfy_table::{presets, Cell, Color, ContentArrangement, Table};
 
 use super::problems;
-use crate::eval::{Measurement, RunResult, Verdict};
-use crate::plan::mode_name;
+use sledge_judge::eval::{Measurement, RunResult, Verdict};
+use sledge_judge::plan::mode_name;
 
 fn verdict_cell(v: Verdict, color: bool) -> Cell {
     let cell = Cell::new(v.as_str().to_uppercase());

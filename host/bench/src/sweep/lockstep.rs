@@ -5,7 +5,7 @@
 //! [`RunData`] the PTY runner would have collected (up to where in a 4 ms
 //! period a host command lands), judged by the same evaluator.
 //!
-//! The host side is the PTY runner's own step executor (`crate::steps`):
+//! The host side is the PTY runner's own step executor (`sledge_judge::steps`):
 //! full telemetry, Reset if faulted, wait for homing, the plan's
 //! `sim_setup`, then every step with its timeout in device time; a
 //! timed-out step ends with an `EmergencyStop`, as over the link.
@@ -22,9 +22,9 @@ use sledge_virtual::{
     Gate, SimConfig, Simulation, LOCKSTEP_GRANT_EVERY_TICKS, LOCKSTEP_LEAD_TICKS,
 };
 
-use crate::eval::{Reply, RunData, StepOutcome};
-use crate::plan::RunPlan;
-use crate::runner::Collector;
+use sledge_judge::collector::Collector;
+use sledge_judge::eval::{Reply, RunData, StepOutcome};
+use sledge_judge::plan::RunPlan;
 
 /// Periods to wait for an Ack (1 s of device time; the link retries for
 /// ~0.5 s wall at its default, a device that has not answered in a second of
@@ -284,7 +284,7 @@ impl Lockstep {
         if reset {
             // The device's ticks start again.
             self.applied = None;
-            self.col.last_tick = None;
+            self.col.device_reset();
         } else {
             self.applied = Some(applied);
         }
@@ -350,12 +350,12 @@ impl Lockstep {
         self.sim.transmit_now();
         self.take_output();
         // Nothing in it waits on anything but the simulation: done at once.
-        futures::executor::block_on(crate::steps::run_steps(self, plan, outcomes))
+        futures::executor::block_on(sledge_judge::steps::run_steps(self, plan, outcomes))
     }
 }
 
 /// The PTY runner's steps, played period by period.
-impl crate::steps::StepHost for Lockstep {
+impl sledge_judge::steps::StepHost for Lockstep {
     type Error = String;
 
     fn bench_error(why: String) -> String {
@@ -395,8 +395,8 @@ impl crate::steps::StepHost for Lockstep {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::{evaluate, Verdict};
-    use crate::plan::{controller_preset, plan_for, SequenceKind};
+    use sledge_judge::eval::{evaluate, Verdict};
+    use sledge_judge::plan::{controller_preset, plan_for, SequenceKind};
     use sledge_protocol::ModeRequest;
 
     #[test]

@@ -11,12 +11,12 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::campaign::Campaign;
-use crate::eval::{Measurement, Verdict};
+use sledge_judge::campaign::Campaign;
+use sledge_judge::eval::{Measurement, Verdict};
 
-use super::feasibility::Bound;
 use super::{axes_of, describe, heatmap_of, plans_fingerprint, Judged, Outcome};
 use super::{SweepResult, Throughput};
+use sledge_judge::feasibility::Bound;
 
 #[derive(Debug, thiserror::Error)]
 pub enum MergeError {

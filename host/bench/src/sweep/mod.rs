@@ -7,13 +7,11 @@
 //! `sledge-bench sweep FILE` runs a campaign with a `[sweep]` table
 //! ([`spec`]) or with `[[variant]]`s; the outputs are in [`report`].
 
-pub mod feasibility;
 pub mod lockstep;
 pub mod merge;
 pub mod output;
 pub mod record;
 pub mod report;
-pub mod spec;
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
@@ -22,11 +20,12 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sledge_plant::PlantOverrides;
 
-use crate::campaign::Campaign;
-use crate::eval::{evaluate, Measurement, RunData, RunResult, Verdict};
-use crate::plan::{mode_name, RunPlan};
-use feasibility::{Bound, Physics};
 use lockstep::Lockstep;
+use sledge_judge::campaign::Campaign;
+use sledge_judge::eval::{evaluate, Measurement, RunData, RunResult, Verdict};
+use sledge_judge::feasibility::{self, Bound};
+use sledge_judge::physics::Physics;
+use sledge_judge::plan::{mode_name, RunPlan};
 
 /// A sweep run's classification.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -235,7 +234,7 @@ pub fn classify(plan: &RunPlan, r: &RunResult) -> (Outcome, Vec<Bound>) {
     let bounds = if stuck && bounds.is_empty() {
         vec![Bound {
             measurement: "break-away".into(),
-            why: feasibility::stuck_why(&phys),
+            why: sledge_judge::physics::stuck_why(&phys),
         }]
     } else {
         bounds
@@ -433,6 +432,9 @@ fn describe(index: usize, plan: &RunPlan, file: &str, axes: &[String], j: Judged
 }
 
 #[cfg(test)]
+mod closed_loop_tests;
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
@@ -462,6 +464,38 @@ f_static_n = 20
 name = "sticky"
 f_coulomb = 2
 "#;
+
+    #[test]
+    fn the_judges_plant_is_the_virtual_devices() {
+        for text in [
+            "",
+            "supply_v=10",
+            "supply=1.2",
+            "m_total=0.7,f_coulomb=1.3",
+            "slot_pitch_m=0.08,layout_angle_deg=-90",
+            "compute_delay=1.5",
+            "encoder_counts_per_rev=500",
+        ] {
+            let overrides: PlantOverrides = text.parse().unwrap();
+            let plan = RunPlan {
+                plant: overrides.clone(),
+                ..a_plan()
+            };
+            let device = sim_config(&plan).unwrap().plant;
+            let judge = sledge_judge::physics::plant_of(&overrides).unwrap();
+            assert_eq!(judge, device, "{text}");
+        }
+    }
+
+    fn a_plan() -> RunPlan {
+        sledge_judge::plan::builtin(
+            "fast-travel",
+            "pi",
+            sledge_judge::plan::controller_preset("pi").unwrap(),
+        )
+        .unwrap()
+        .remove(0)
+    }
 
     fn sweep(text: &str) -> SweepResult {
         let c = Campaign::parse(text, "feas.toml").unwrap_or_else(|e| panic!("{e}"));

@@ -8,7 +8,7 @@ use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use crate::plan::RunPlan;
+use sledge_judge::plan::RunPlan;
 
 use super::{record, report, SweepResult};
 

@@ -11,9 +11,9 @@ use bytes::Bytes;
 use sledge_protocol::{HostMessage, MAX_FRAME_LEN};
 
 use crate::link::{decode_rx, Tap};
-use crate::plan::RunPlan;
 use crate::record::{meta, run_file_name, RecordError, Recorder};
 use crate::runner::{result_record, run_record, RunSettings};
+use sledge_judge::plan::RunPlan;
 
 use super::{run_one, Outcome, SweepRun};
 

@@ -60,7 +60,7 @@ pub fn counts<'a>(runs: impl IntoIterator<Item = &'a SweepRun>) -> Counts {
 }
 
 /// How close a measurement came to its limit (1 = on it, > 1 beyond).
-fn severity(m: &crate::eval::Measurement) -> f64 {
+fn severity(m: &sledge_judge::eval::Measurement) -> f64 {
     match (m.low, m.high) {
         (_, Some(h)) if h > 0.0 => m.value / h,
         (Some(l), _) if m.value > 0.0 => l / m.value,

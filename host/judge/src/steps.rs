@@ -1,6 +1,6 @@
 //! One executor of a [`RunPlan`]'s steps for both ways a run is driven:
-//! over the link ([`crate::runner::Runner`], async, against a board or a
-//! virtual device on a port) and in process ([`crate::sweep::lockstep`],
+//! over the link (`sledge_bench::runner::Runner`, async, against a board or a
+//! virtual device on a port) and in process (`sledge_bench::sweep::lockstep`,
 //! period by period). Each supplies the few primitives of [`StepHost`];
 //! what a step waits for, in device time, and what it records is decided
 //! here once, so the two cannot drift apart.
@@ -9,14 +9,17 @@ use sledge_protocol::{
     Command, EventKind, HostMessage, SimCommand, SledgeState, BURST_CHUNK, BURST_SAMPLES,
 };
 
-use crate::eval::{DuringOutcome, Limits, Reply, StepOutcome};
-use crate::plan::{DuringAction, RunPlan, Step};
-use crate::runner::{
+use crate::collector::{
     rest_ticks, Collector, HOMING_TIMEOUT_MS, SETTLE_TIMEOUT_MS, TELEMETRY_RATE_HZ,
 };
+use crate::eval::{DuringOutcome, Reply, StepOutcome};
+use crate::limits::Limits;
+use crate::plan::{DuringAction, RunPlan, Step};
 
-/// What a transport gives the step executor.
-pub(crate) trait StepHost {
+/// What a transport gives the step executor. Its futures need not be
+/// `Send`: a run is driven on one task.
+#[allow(async_fn_in_trait)]
+pub trait StepHost {
     type Error;
     /// A bench problem that ends the run (an `error` verdict).
     fn bench_error(why: String) -> Self::Error;
@@ -52,7 +55,7 @@ fn ms_between(period_us: u32, a: u32, b: u32) -> u32 {
 }
 
 /// Brings the device to a known state: full telemetry, no fault, homed.
-pub(crate) async fn prepare<H: StepHost>(h: &mut H) -> Result<(), H::Error> {
+pub async fn prepare<H: StepHost>(h: &mut H) -> Result<(), H::Error> {
     h.command(HostMessage::Command(Command::SetTelemetryRate {
         rate_hz: TELEMETRY_RATE_HZ,
     }))
@@ -83,7 +86,7 @@ pub(crate) async fn prepare<H: StepHost>(h: &mut H) -> Result<(), H::Error> {
 /// The plan after `prepare`: its simulation setup, every step (a move
 /// from rest), the last move's rest. Outcomes are pushed as steps end; a
 /// timed-out step stops the motor and ends the run without an error.
-pub(crate) async fn run_steps<H: StepHost>(
+pub async fn run_steps<H: StepHost>(
     h: &mut H,
     plan: &RunPlan,
     outcomes: &mut Vec<StepOutcome>,
@@ -128,7 +131,7 @@ pub(crate) async fn run_steps<H: StepHost>(
 /// defines it (`rest_still_s` without an encoder count), so a move starts
 /// from rest and every move's rest is in the data. A sledge that does not
 /// settle within `SETTLE_TIMEOUT_MS` is left to the evaluator to report.
-pub(crate) async fn settle<H: StepHost>(h: &mut H, limits: &Limits) -> Result<(), H::Error> {
+pub async fn settle<H: StepHost>(h: &mut H, limits: &Limits) -> Result<(), H::Error> {
     let ticks = rest_ticks(limits, h.period_us());
     h.pump(SETTLE_TIMEOUT_MS, |c| c.at_rest_for(ticks)).await?;
     Ok(())
@@ -142,7 +145,7 @@ fn any_event_since(c: &Collector, seen: usize, ends: impl Fn(&EventKind) -> bool
 }
 
 /// One step, with its waits in device time.
-pub(crate) async fn run_step<H: StepHost>(
+pub async fn run_step<H: StepHost>(
     h: &mut H,
     index: u32,
     step: &Step,

@@ -58,12 +58,12 @@ use sledge_plant::{Param, PlantOverrides, Setting};
 use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, StopRule};
 use toml::Spanned;
 
-use crate::eval::Limits;
+use crate::limits::Limits;
 use crate::plan::{
     self, controller_preset, gains_in_range, mode_name, parse_mode, parse_sequence, RunPlan,
     SequenceKind,
 };
-use crate::sweep::spec::SweepSpec;
+use crate::sweep_spec::SweepSpec;
 
 /// Most repetitions a campaign may ask for (a typo guard, ~1 day of runs).
 pub const MAX_REPETITIONS: u32 = 10_000;

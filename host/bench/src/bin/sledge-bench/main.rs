@@ -7,16 +7,18 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+mod values;
+
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
-use sledge_bench::eval::{RunData, RunResult, StepOutcome, Verdict};
 use sledge_bench::link::{serial_connector, HostClock, LinkConfig, LinkHandle, DEFAULT_BAUD};
-use sledge_bench::plan::{self, RunPlan};
 use sledge_bench::ports::{self, PortSpec};
 use sledge_bench::report::{ReportRun, RunContext, Session};
 use sledge_bench::runner::{run_plan, RunOutput, RunSettings};
 use sledge_bench::validate_cmd::Validation;
 use sledge_bench::{daemon, record, replay, report};
+use sledge_judge::eval::{RunData, RunResult, StepOutcome, Verdict};
+use sledge_judge::plan::{self, RunPlan};
 use tokio_util::sync::CancellationToken;
 
 /// `--version`: the crate version and the git revision it was built from.
@@ -76,7 +78,7 @@ enum Cmd {
     /// built-in virtual device on a pseudo-terminal.
     Run {
         /// The built-in sequence to run.
-        #[arg(value_enum, required_unless_present = "campaign")]
+        #[arg(value_parser = values::sequence(), required_unless_present = "campaign")]
         sequence: Option<plan::BuiltinSequence>,
         /// Campaign file (TOML) instead of a sequence.
         #[arg(long, conflicts_with = "sequence")]
@@ -84,7 +86,7 @@ enum Cmd {
         #[command(flatten)]
         port: PortArgs,
         /// Controller preset (`sledge_core::presets`; aliases pi, sf, pid).
-        #[arg(long, value_enum, default_value_t = plan::Preset::PiAntiWindup)]
+        #[arg(long, value_parser = values::preset(), default_value = "pi-anti-windup")]
         controller: plan::Preset,
         /// Recordings folder.
         #[arg(long, default_value = "sledge-recordings")]
@@ -112,7 +114,7 @@ enum Cmd {
         no_daemon: bool,
         /// Run the sequence this many times (repetitions 1..=N, at most
         /// 10000; a campaign expands to at most 1000000 runs in all).
-        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=i64::from(sledge_bench::campaign::MAX_REPETITIONS)))]
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=i64::from(sledge_judge::campaign::MAX_REPETITIONS)))]
         repeat: u32,
         /// Built-in device: the emulated board, this MSP430 image (default:
         /// the one `cargo xtask firmware` built) in the emulator with the
@@ -137,7 +139,7 @@ enum Cmd {
         validate: Option<PathBuf>,
         /// Drift threshold of `--validate`, % (RMS speed error of the
         /// peak speed, time-constant error).
-        #[arg(long, default_value_t = sledge_bench::campaign::DEFAULT_DRIFT_THRESHOLD_PCT, requires = "validate")]
+        #[arg(long, default_value_t = sledge_judge::campaign::DEFAULT_DRIFT_THRESHOLD_PCT, requires = "validate")]
         validate_threshold_pct: f64,
     },
     /// Run a campaign's runs over plant variations ([sweep] or [[variant]]s)
@@ -458,7 +460,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             let validation = match (&validate, campaign.as_deref()) {
                 (Some(file), _) => Some(Validation::load(file, validate_threshold_pct, 200)?),
                 (None, Some(path)) => {
-                    match sledge_bench::campaign::Campaign::load(path)?.validate {
+                    match sledge_judge::campaign::Campaign::load(path)?.validate {
                         Some(v) => Some(
                             Validation::load(&v.params, v.threshold_pct, 200)
                                 .with_context(|| format!("[validate] of {}", path.display()))?,
@@ -566,7 +568,7 @@ fn build_plans(
 }
 
 fn campaign_plans(path: &Path) -> Result<Vec<RunPlan>> {
-    Ok(sledge_bench::campaign::Campaign::load(path)?.plans())
+    Ok(sledge_judge::campaign::Campaign::load(path)?.plans())
 }
 
 fn parse_shard(s: &str) -> std::result::Result<(usize, usize), String> {
@@ -591,7 +593,7 @@ async fn sweep_cmd(
 ) -> Result<i32> {
     use sledge_bench::sweep::{self, report as sr, Outcome};
     use std::io::IsTerminal;
-    let campaign = sledge_bench::campaign::Campaign::load(file)?;
+    let campaign = sledge_judge::campaign::Campaign::load(file)?;
     let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
     let out = out.unwrap_or_else(|| PathBuf::from("sledge-sweeps").join(&campaign.name));
     let file_arg = file.display().to_string();
@@ -679,7 +681,7 @@ async fn sweep_cmd(
 }
 
 fn check(path: &Path) -> Result<i32> {
-    let campaign = sledge_bench::campaign::Campaign::load(path)?;
+    let campaign = sledge_judge::campaign::Campaign::load(path)?;
     out(&format!("{}: ok, {}", path.display(), campaign.summary()))?;
     Ok(0)
 }
@@ -1129,7 +1131,7 @@ fn run_id(recording: &Path) -> Option<String> {
 /// cannot be read), or the sequence.
 fn suite_name(sequence: Option<&str>, campaign: Option<&Path>) -> String {
     match (campaign, sequence) {
-        (Some(path), _) => sledge_bench::campaign::Campaign::load(path)
+        (Some(path), _) => sledge_judge::campaign::Campaign::load(path)
             .map(|c| c.name)
             .unwrap_or_else(|_| {
                 path.file_stem()
@@ -1150,7 +1152,7 @@ fn error_run(plan: &RunPlan, why: &str) -> Judged {
             .collect(),
         ..RunData::default()
     };
-    let mut result = sledge_bench::eval::evaluate(plan, &data, &plan.limits);
+    let mut result = sledge_judge::eval::evaluate(plan, &data, &plan.limits);
     // Nothing ran, so nothing was measured (no "0 faults: pass" row).
     result.measurements.clear();
     (
@@ -1240,11 +1242,11 @@ async fn replay_cmd(
         eprintln!("re-streamed {n} bytes to {port}");
     }
     let limits = match limits {
-        Some(p) => sledge_bench::eval::Limits::load(p)?,
+        Some(p) => sledge_judge::eval::Limits::load(p)?,
         None => r.plan.limits,
     };
     let started = HostClock::default().now_ns();
-    let result = sledge_bench::eval::evaluate(&r.plan, &r.data, &limits);
+    let result = sledge_judge::eval::evaluate(&r.plan, &r.data, &limits);
     let reports = Reports {
         json,
         junit: None,

@@ -8,8 +8,8 @@ use super::{
     bench_caused, m_s, CruiseWindow, Judge, Measurement, MoveAnalysis, StepOutcome, Verdict,
     MAX_VIOLATIONS,
 };
+use crate::physics::Physics;
 use crate::plan::{DuringAction, Step};
-use crate::sweep::feasibility::Physics;
 
 /// A sledge still moving this long after reaching the slot is judged as
 /// not settling (a fail); with less data after the slot it cannot be judged.

@@ -18,7 +18,7 @@ use sledge_core::presets;
 use sledge_plant::PlantOverrides;
 use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, StopRule};
 
-use crate::eval::Limits;
+use crate::limits::Limits;
 
 /// Which test a plan implements; decides which measurements the evaluator takes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -175,7 +175,7 @@ pub enum PlanError {
 }
 
 /// The built-in sequences, as the CLI takes them (`sledge-bench run NAME`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BuiltinSequence {
     /// Slot 1 → 6 and back in slow mode (glass open).
     SlowTravel,
@@ -200,20 +200,43 @@ impl BuiltinSequence {
     pub fn name(self) -> &'static str {
         SEQUENCE_NAMES[self as usize]
     }
+
+    pub const ALL: [BuiltinSequence; 4] = [
+        BuiltinSequence::SlowTravel,
+        BuiltinSequence::FastTravel,
+        BuiltinSequence::ClampSpeedCheck,
+        BuiltinSequence::GlassOpenDuringFast,
+    ];
+
+    /// One line for a user choosing a sequence (the CLI's help).
+    pub fn about(self) -> &'static str {
+        match self {
+            BuiltinSequence::SlowTravel => "Slot 1 → 6 and back in slow mode (glass open)",
+            BuiltinSequence::FastTravel => "Slot 1 → 6 and back in fast mode (glass closed)",
+            BuiltinSequence::ClampSpeedCheck => {
+                "Slot by slot, clamping at each; a clamp requested mid-move must be refused"
+            }
+            BuiltinSequence::GlassOpenDuringFast => {
+                "Fast 1 → 6 with the glass opened mid-move: the sledge must drop to slow"
+            }
+        }
+    }
+
+    /// A name, exactly.
+    pub fn from_name(name: &str) -> Option<BuiltinSequence> {
+        Self::ALL.into_iter().find(|b| b.name() == name)
+    }
 }
 
 /// Controller presets (`sledge_core::presets`), by the names the CLI and
 /// campaign files take; the aliases are the short forms.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Preset {
     /// Ziegler-Nichols PID (Sec. 5.1).
-    #[value(alias = "pid", alias = "ziegler-nichols-pid")]
     ZnPid,
     /// PI with anti-windup (Sec. 5.2).
-    #[value(alias = "pi")]
     PiAntiWindup,
     /// Observer-based state feedback with integral action (Sec. 5.3).
-    #[value(alias = "sf")]
     StateFeedback,
     /// Fixed armature voltage (slow-mode level), for identification.
     OpenLoop,
@@ -235,15 +258,45 @@ impl Preset {
         }
     }
 
+    pub const ALL: [Preset; 4] = [
+        Preset::ZnPid,
+        Preset::PiAntiWindup,
+        Preset::StateFeedback,
+        Preset::OpenLoop,
+    ];
+
+    /// The short forms a user may type instead of [`Preset::name`].
+    pub fn aliases(self) -> &'static [&'static str] {
+        match self {
+            Preset::ZnPid => &["pid", "ziegler-nichols-pid"],
+            Preset::PiAntiWindup => &["pi"],
+            Preset::StateFeedback => &["sf"],
+            Preset::OpenLoop => &[],
+        }
+    }
+
+    /// One line for a user choosing a controller (the CLI's help).
+    pub fn about(self) -> &'static str {
+        match self {
+            Preset::ZnPid => "Ziegler-Nichols PID (Sec. 5.1)",
+            Preset::PiAntiWindup => "PI with anti-windup (Sec. 5.2)",
+            Preset::StateFeedback => {
+                "Observer-based state feedback with integral action (Sec. 5.3)"
+            }
+            Preset::OpenLoop => "Fixed armature voltage (slow-mode level), for identification",
+        }
+    }
+
     /// A name or alias, exactly (campaign files are case-sensitive too).
     pub fn from_name(name: &str) -> Result<Preset, PlanError> {
-        <Preset as clap::ValueEnum>::from_str(name, false)
-            .map_err(|_| PlanError::UnknownPreset(name.to_string()))
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == name || p.aliases().contains(&name))
+            .ok_or_else(|| PlanError::UnknownPreset(name.to_string()))
     }
 }
 
-/// Built-in sequence names, in [`BuiltinSequence`] order (a test holds them
-/// to clap's names of the variants).
+/// Built-in sequence names, in [`BuiltinSequence`] order.
 pub const SEQUENCE_NAMES: &[&str] = &[
     "slow-travel",
     "fast-travel",
@@ -251,8 +304,7 @@ pub const SEQUENCE_NAMES: &[&str] = &[
     "glass-open-during-fast",
 ];
 
-/// Canonical preset names, in [`Preset`] order (a test holds them to clap's
-/// names of the variants).
+/// Canonical preset names, in [`Preset`] order.
 pub const PRESET_NAMES: &[&str] = &["zn-pid", "pi-anti-windup", "state-feedback", "open-loop"];
 
 /// Maps a preset name or alias to the core's gains.
@@ -436,10 +488,10 @@ pub fn sequence_mode(sequence: SequenceKind) -> Option<ModeRequest> {
 
 /// Parses a built-in sequence name.
 pub fn parse_sequence(name: &str) -> Result<SequenceKind, PlanError> {
-    match <BuiltinSequence as clap::ValueEnum>::from_str(name, false) {
-        Ok(b) => Ok(b.kind()),
-        Err(_) if name == "campaign" => Err(PlanError::NotBuiltin(name.to_string())),
-        Err(_) => Err(PlanError::UnknownSequence(name.to_string())),
+    match BuiltinSequence::from_name(name) {
+        Some(b) => Ok(b.kind()),
+        None if name == "campaign" => Err(PlanError::NotBuiltin(name.to_string())),
+        None => Err(PlanError::UnknownSequence(name.to_string())),
     }
 }
 
@@ -630,27 +682,18 @@ mod tests {
     }
 
     #[test]
-    fn the_name_tables_are_clap_names_of_the_enums() {
-        use clap::ValueEnum;
-        let clap_names = |vs: Vec<Option<clap::builder::PossibleValue>>| -> Vec<String> {
-            vs.into_iter()
-                .map(|v| v.unwrap().get_name().to_string())
-                .collect()
-        };
-        let seqs = BuiltinSequence::value_variants();
-        assert_eq!(
-            clap_names(seqs.iter().map(|v| v.to_possible_value()).collect()),
-            SEQUENCE_NAMES
-        );
-        for b in seqs {
+    fn the_name_tables_match_the_enums() {
+        assert_eq!(SEQUENCE_NAMES.len(), BuiltinSequence::ALL.len());
+        for (i, b) in BuiltinSequence::ALL.into_iter().enumerate() {
+            assert_eq!(b as usize, i);
             assert_eq!(parse_sequence(b.name()).unwrap(), b.kind());
             assert_eq!(b.kind().name(), b.name());
         }
-        let presets = Preset::value_variants();
-        assert_eq!(
-            clap_names(presets.iter().map(|v| v.to_possible_value()).collect()),
-            PRESET_NAMES
-        );
+        assert_eq!(PRESET_NAMES.len(), Preset::ALL.len());
+        for (i, p) in Preset::ALL.into_iter().enumerate() {
+            assert_eq!(p as usize, i);
+            assert_eq!(Preset::from_name(p.name()).unwrap(), p);
+        }
         for (alias, canonical) in [
             ("pi", Preset::PiAntiWindup),
             ("sf", Preset::StateFeedback),

@@ -41,14 +41,13 @@
 
 mod clamps;
 mod data;
-mod limits;
 mod moves;
 mod timeline;
 pub mod track;
 mod truth;
 
+pub use crate::limits::{Limits, LimitsError};
 pub use data::{DuringOutcome, Reply, RunData, StepOutcome, TruthSample};
-pub use limits::{Limits, LimitsError};
 use timeline::Timeline;
 
 use serde::{Deserialize, Serialize};
@@ -243,9 +242,7 @@ pub fn evaluate(plan: &RunPlan, data: &RunData, limits: &Limits) -> RunResult {
         faulted: false,
         // Settings the virtual device cannot take are not the evaluator's
         // to report: the paper's plant then.
-        plant: crate::sweep::sim_config(plan)
-            .map(|c| c.plant)
-            .unwrap_or_default(),
+        plant: crate::physics::plant_of(&plan.plant).unwrap_or_default(),
     };
     if let Some(err) = &data.bench_error {
         judge.errors.push(format!("bench: {err}"));
