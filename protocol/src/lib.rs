@@ -20,6 +20,7 @@ mod accumulator;
 #[cfg(feature = "codec")]
 pub mod codec;
 mod frame;
+pub mod lockstep;
 pub mod message;
 pub mod samples;
 mod schema;
@@ -36,3 +37,7 @@ pub use schema::{Incompatible, SCHEMA_DESCRIPTION, SCHEMA_FINGERPRINT};
 
 /// Wire protocol version carried in every header; bump on any wire change.
 pub const PROTOCOL_VERSION: u8 = 1;
+
+/// The board's USART0 rate, baud (8N1: 10 bits per byte); the virtual
+/// device's UART model and the host's port default to it.
+pub const DEFAULT_BAUD: u32 = 115_200;

@@ -18,12 +18,12 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use bytes::Bytes;
-use sledge_bench::link::{RxAccounting, Splitter, Tap};
 use sledge_bench::record::{meta, Recorder};
 use sledge_bench::replay;
 use sledge_judge::eval::synth::{run_data, SynthConfig};
 use sledge_judge::eval::{evaluate, RunData};
 use sledge_judge::plan::{controller_preset, plan_for, RunPlan, SequenceKind, Step};
+use sledge_link::{RxAccounting, Splitter, Tap};
 use sledge_protocol::{encode, DeviceMessage, ModeRequest, MAX_FRAME_LEN};
 
 const HOUR_FRAMES: usize = 3_600 * 250;

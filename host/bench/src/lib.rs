@@ -5,10 +5,8 @@
 
 pub mod daemon;
 pub mod ident_cmd;
-pub mod link;
 pub mod live;
 pub mod model_cmd;
-pub mod ports;
 pub mod record;
 pub mod replay;
 pub mod report;

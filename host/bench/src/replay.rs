@@ -7,11 +7,11 @@ use std::time::Duration;
 
 use sledge_protocol::Hello;
 
-use crate::link::{LinkCounters, RxAccounting, Splitter};
 use crate::record::{meta, RecordError, Recording};
 use sledge_judge::collector::Collector;
 use sledge_judge::eval::{RunData, StepOutcome};
 use sledge_judge::plan::RunPlan;
+use sledge_link::{LinkCounters, RxAccounting, Splitter};
 
 /// Keys of the run and result records that replay reads.
 pub mod keys {

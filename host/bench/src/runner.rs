@@ -14,11 +14,11 @@ use tokio_util::sync::CancellationToken;
 
 use sledge_protocol::{Command, DeviceKind, Hello, HostMessage};
 
-use crate::link::{Answer, Frames, LinkCounters, LinkError, LinkHandle, LinkItem, TapFn};
 use crate::record::RecorderTap;
 use sledge_judge::collector::Collector;
 use sledge_judge::eval::{Reply, RunData, StepOutcome};
 use sledge_judge::plan::{RunPlan, Step};
+use sledge_link::{Answer, Frames, LinkCounters, LinkError, LinkHandle, LinkItem, TapFn};
 
 /// What ended a run early.
 #[derive(Debug, thiserror::Error)]
@@ -394,7 +394,7 @@ impl sledge_judge::steps::StepHost for Runner {
         if self.lockstep {
             // At a tick of the run's own making, as every command.
             let r = Runner::command(self, HostMessage::Command(Command::EmergencyStop)).await?;
-            self.link.emit(crate::link::LinkEvent::EmergencyStop {
+            self.link.emit(sledge_link::LinkEvent::EmergencyStop {
                 reason: "step timed out".into(),
                 answered: r != Reply::NoReply,
             });
@@ -441,7 +441,7 @@ pub struct RunOutput {
     pub data: RunData,
     pub recording: Option<std::path::PathBuf>,
     /// Link counters for this run alone.
-    pub counters: crate::link::LinkCounters,
+    pub counters: sledge_link::LinkCounters,
     /// Host wall clock at the start of the run, ns since the Unix epoch.
     pub started_unix_ns: u64,
     /// Wall-clock duration of the run, s.
@@ -539,7 +539,7 @@ pub async fn run_plan(
     cancel: &CancellationToken,
 ) -> Result<RunOutput, crate::record::RecordError> {
     use crate::record::{meta, Recorder};
-    let now_ns = crate::link::HostClock::default().now_ns();
+    let now_ns = sledge_link::HostClock::default().now_ns();
     let rec = Recorder::create_unique(&settings.out_dir, &plan.run_name, now_ns)?;
     if let Some(view) = &settings.live {
         rec.set_live(view.clone());
@@ -609,7 +609,7 @@ pub async fn run_plan(
         recording,
         counters,
         started_unix_ns: now_ns,
-        wall_s: crate::link::HostClock::default()
+        wall_s: sledge_link::HostClock::default()
             .now_ns()
             .saturating_sub(now_ns) as f64
             / 1e9,
@@ -657,8 +657,8 @@ pub(crate) fn result_record(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::link::{BoxTransport, Connector, LinkConfig};
     use sledge_judge::plan::{controller_preset, plan_for, SequenceKind};
+    use sledge_link::{BoxTransport, Connector, LinkConfig};
     use sledge_protocol::{DeviceMessage, EventKind, ModeRequest, SledgeState};
     use sledge_virtual::{spawn_duplex, Speed, VirtualConfig};
 

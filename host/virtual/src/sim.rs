@@ -56,8 +56,7 @@ impl BurstSource for BurstSamples {
     }
 }
 
-/// Default UART rate, baud (8N1: 10 bits per byte).
-pub const DEFAULT_BAUD: u32 = 115_200;
+pub use sledge_protocol::DEFAULT_BAUD;
 
 /// Everything a simulation is made of.
 #[derive(Debug, Clone)]

@@ -9,9 +9,9 @@ use tokio::net::UnixStream;
 
 use super::socket::{self, SocketError};
 use super::{default_socket, Answer, AnswerLine, Request, RequestLine};
-use crate::ports::PortSpec;
 use sledge_judge::eval::{RunData, RunResult};
 use sledge_judge::plan::RunPlan;
+use sledge_link::ports::PortSpec;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {

@@ -18,12 +18,12 @@ use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 
-use crate::link::{serial_connector, LinkConfig, LinkCounters, LinkHandle, DEFAULT_BAUD};
-use crate::ports::PortSpec;
 use crate::record::Recorder;
 use crate::runner::{run_plan, RunSettings};
 use sledge_judge::eval::RunResult;
 use sledge_judge::plan::RunPlan;
+use sledge_link::ports::PortSpec;
+use sledge_link::{serial_connector, LinkConfig, LinkCounters, LinkHandle, DEFAULT_BAUD};
 
 pub use socket::{default_socket, SOCKET_ENV};
 
@@ -138,7 +138,7 @@ pub enum DaemonError {
     #[error(transparent)]
     Unsafe(#[from] socket::SocketError),
     #[error(transparent)]
-    Port(#[from] crate::ports::PortError),
+    Port(#[from] sledge_link::ports::PortError),
 }
 
 /// A run request handed to a board's task.
@@ -437,7 +437,7 @@ async fn board_task(
                     tracing::warn!(%e, "daemon: continuous recording");
                 }
             }
-            let now = crate::link::HostClock::default().now_ns();
+            let now = sledge_link::HostClock::default().now_ns();
             match Recorder::create_unique(&args.out, "continuous", now) {
                 Ok(r) => {
                     if let Some(view) = &args.live_view {

@@ -14,8 +14,8 @@ use sledge_protocol::{
     SledgeState, Telemetry,
 };
 
-use crate::link::{LinkCounters, LinkEvent};
 use sledge_judge::eval::StepOutcome;
+use sledge_link::{LinkCounters, LinkEvent};
 
 pub const RAW_ENCODING: &str = "sledge-frame";
 

@@ -1,6 +1,6 @@
 use super::*;
-use crate::link::Tap;
 use bytes::Bytes;
+use sledge_link::Tap;
 use sledge_protocol::{
     decode, encode, ControllerKind, DeviceMessage, Flags, Mode, SledgeState, Telemetry,
     MAX_FRAME_LEN,

@@ -19,9 +19,9 @@ use tokio_util::sync::CancellationToken;
 use super::json::JsonType;
 use super::schemas::{self as sch, Time, RAW_ENCODING};
 use super::{topics, RecordError};
-use crate::link::{HostClock, LinkEvent, Tap};
 use crate::live::{LiveFeed, LiveView};
 use sledge_judge::eval::StepOutcome;
+use sledge_link::{HostClock, LinkEvent, Tap};
 
 /// How often chunks are closed and synced to disk.
 pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);

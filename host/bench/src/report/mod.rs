@@ -54,7 +54,7 @@ pub struct Session {
 impl Session {
     /// A session named `suite` that started at `started_unix_ns` and ends now.
     pub fn ending_now(suite: &str, started_unix_ns: u64) -> Session {
-        let now = crate::link::HostClock::default().now_ns();
+        let now = sledge_link::HostClock::default().now_ns();
         Session {
             suite: suite.into(),
             started_unix_ns,

@@ -10,10 +10,10 @@ use std::path::{Path, PathBuf};
 use bytes::Bytes;
 use sledge_protocol::{HostMessage, MAX_FRAME_LEN};
 
-use crate::link::{decode_rx, Tap};
 use crate::record::{meta, run_file_name, RecordError, Recorder};
 use crate::runner::{result_record, run_record, RunSettings};
 use sledge_judge::plan::RunPlan;
+use sledge_link::{decode_rx, Tap};
 
 use super::{run_one, Outcome, SweepRun};
 
@@ -51,7 +51,7 @@ pub fn record_run(
     campaign: Option<(String, Vec<u8>)>,
 ) -> Result<PathBuf, RecordError> {
     let (result, data, ls, _) = run_one(plan, true);
-    let now_ns = crate::link::HostClock::default().now_ns();
+    let now_ns = sledge_link::HostClock::default().now_ns();
     let path = run_file_name(dir, &plan.run_name, now_ns);
     let run_id = path
         .file_stem()

@@ -11,14 +11,14 @@ mod values;
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
-use sledge_bench::link::{serial_connector, HostClock, LinkConfig, LinkHandle, DEFAULT_BAUD};
-use sledge_bench::ports::{self, PortSpec};
 use sledge_bench::report::{ReportRun, RunContext, Session};
 use sledge_bench::runner::{run_plan, RunOutput, RunSettings};
 use sledge_bench::validate_cmd::Validation;
 use sledge_bench::{daemon, record, replay, report};
 use sledge_judge::eval::{RunData, RunResult, StepOutcome, Verdict};
 use sledge_judge::plan::{self, RunPlan};
+use sledge_link::ports::{self, PortSpec};
+use sledge_link::{serial_connector, HostClock, LinkConfig, LinkHandle, DEFAULT_BAUD};
 use tokio_util::sync::CancellationToken;
 
 /// `--version`: the crate version and the git revision it was built from.

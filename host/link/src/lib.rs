@@ -9,8 +9,15 @@
 //! in order to the one subscriber ([`Frames`], the runner). Observers (live
 //! view) get the same taps on a broadcast channel. The status (state,
 //! Hello, counters) is a `watch` that never blocks.
+//!
+//! The link knows no plan, no judge and no virtual device: [`ports`] names
+//! the serial ports, [`frames`] splits and counts the byte stream (sans-io),
+//! and the lock-step numbers come from `sledge_protocol::lockstep`.
+
+#![forbid(unsafe_code)]
 
 pub mod frames;
+pub mod ports;
 mod task;
 
 use std::future::Future;
@@ -31,7 +38,7 @@ use tokio_util::sync::CancellationToken;
 
 pub use frames::{decode_rx, LinkCounters, RxAccounting, SeqStep, SeqTracker, Splitter};
 
-use crate::ports::PortSpec;
+use ports::PortSpec;
 
 /// Any byte transport: a serial port, a PTY, or an in-process duplex.
 pub trait Transport: AsyncRead + AsyncWrite + Unpin + Send {}
@@ -41,15 +48,14 @@ pub type ConnectFuture = Pin<Box<dyn Future<Output = io::Result<BoxTransport>> +
 /// Opens the transport again; called at start and for every reconnect.
 pub type Connector = Box<dyn FnMut() -> ConnectFuture + Send>;
 
-/// Lock step: ticks a stop sent while nobody reads lets the device run on
-/// after it, so the answer leaves its UART (100 ms of device time).
-const LOCKSTEP_STOP_GRANT_TICKS: u32 = 25;
+use sledge_protocol::lockstep::{
+    CORE_PING_EVERY_TICKS, LOCKSTEP_GRANT_EVERY_TICKS, LOCKSTEP_STOP_GRANT_TICKS,
+};
 
 /// Largest single read from the transport, bytes.
 const READ_CHUNK: usize = 256;
 
-/// Default baud rate of the board's USART0 link.
-pub const DEFAULT_BAUD: u32 = 115_200;
+pub use sledge_protocol::DEFAULT_BAUD;
 
 /// A connector for a serial device; USB identities are re-resolved on each
 /// attempt so a replugged adapter with a new path is found.
@@ -57,7 +63,7 @@ pub fn serial_connector(spec: PortSpec, baud: u32) -> Connector {
     Box::new(move || {
         let spec = spec.clone();
         Box::pin(async move {
-            let path = crate::ports::resolve(&spec)
+            let path = ports::resolve(&spec)
                 .map_err(|e| io::Error::new(io::ErrorKind::NotFound, e.to_string()))?;
             let port = tokio_serial::SerialStream::open(&tokio_serial::new(&path, baud))
                 .map_err(|e| io::Error::other(format!("{path}: {e}")))?;
@@ -86,7 +92,7 @@ pub struct LinkConfig {
     /// How long to wait for `Hello` after `GetInfo`.
     pub hello_timeout: Duration,
     /// Lock step with a virtual device that follows the host's Pings
-    /// (`sledge_virtual::lockstep`): the link pings only with ticks its
+    /// (`sledge_protocol::lockstep`): the link pings only with ticks its
     /// subscriber has read (at the tick each heartbeat fell due, not
     /// whenever the task got to it), never on its own timers, and holds
     /// no silence against a device it is not granting ticks to; commands
@@ -103,7 +109,7 @@ impl LinkConfig {
         LinkConfig {
             lockstep: true,
             // The device runs only a few ticks past the last Ping.
-            ping_every_ticks: sledge_virtual::LOCKSTEP_GRANT_EVERY_TICKS,
+            ping_every_ticks: LOCKSTEP_GRANT_EVERY_TICKS,
             ack_timeout: Duration::from_secs(2),
             silence_timeout: Duration::from_secs(5),
             ..LinkConfig::default()
@@ -117,7 +123,7 @@ impl Default for LinkConfig {
             ack_timeout: Duration::from_millis(300),
             retries: 3,
             silence_timeout: Duration::from_millis(1500),
-            ping_every_ticks: 25,
+            ping_every_ticks: CORE_PING_EVERY_TICKS,
             ping_wall_floor: Duration::from_millis(100),
             reconnect_backoff_start: Duration::from_millis(50),
             reconnect_backoff_max: Duration::from_secs(1),
