@@ -6,8 +6,8 @@
 
 use std::path::PathBuf;
 
-use sledge_bench::record::Recording;
 use sledge_e2e::{recordings, runs, sledge};
+use sledge_record::Recording;
 
 fn image() -> Option<PathBuf> {
     let p = std::env::var_os("SLEDGE_FIRMWARE_DIR")

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use sledge_bench::record::Recording;
 use sledge_e2e::{bin, daemon, recordings, runs, wait_for, VirtualDevice};
+use sledge_record::Recording;
 
 fn stop(mut d: Child, socket: &Path) {
     Command::new(bin())

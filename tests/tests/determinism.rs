@@ -53,7 +53,7 @@ fn finish(child: Child, dir: &Path) -> Recorded {
     let run = &runs(&report)[0];
     let files: Vec<PathBuf> = recordings(dir);
     assert_eq!(files.len(), 1, "{files:?}");
-    let r = sledge_bench::replay::load(&files[0]).expect("replay");
+    let r = sledge_record::replay::load(&files[0]).expect("replay");
     let end_tick = r
         .data
         .step_outcomes

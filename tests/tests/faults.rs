@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use sledge_bench::record::Recording;
 use sledge_e2e::{bench_on_port, bin, recordings, runs, VirtualDevice};
+use sledge_record::Recording;
 
 struct Row {
     fault: &'static str,

@@ -261,7 +261,7 @@ fn a_damaged_recording_keeps_what_follows_the_damage() {
         .unwrap();
     assert_eq!(o.status.code(), Some(0));
     let file = recordings(&out).remove(0);
-    let good = sledge_bench::record::Recording::open(&file).unwrap();
+    let good = sledge_record::Recording::open(&file).unwrap();
     let mut bytes = std::fs::read(&file).unwrap();
     // The middle of the middle chunk (message indexes and the summary sit
     // between and after the chunks).
@@ -279,7 +279,7 @@ fn a_damaged_recording_keeps_what_follows_the_damage() {
     }
     let damaged = tmp.path().join("damaged.mcap");
     std::fs::write(&damaged, &bytes).unwrap();
-    let rec = sledge_bench::record::Recording::open(&damaged).unwrap();
+    let rec = sledge_record::Recording::open(&damaged).unwrap();
     assert!(!rec.complete);
     assert_eq!(
         rec.rx.last().map(|m| m.data.clone()),
@@ -296,7 +296,7 @@ fn a_damaged_recording_keeps_what_follows_the_damage() {
         .output()
         .unwrap();
     assert_eq!(rv.status.code(), Some(0), "{rv:?}");
-    let fixed = sledge_bench::record::Recording::open(&tmp.path().join("fixed.mcap")).unwrap();
+    let fixed = sledge_record::Recording::open(&tmp.path().join("fixed.mcap")).unwrap();
     assert!(fixed.complete);
     assert_eq!(fixed.rx.len(), rec.rx.len());
     // Replay judges what is left (the run record survived: it is first).

@@ -5,9 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
-use sledge_bench::record::Recording;
 use sledge_e2e::{foxglove_read, python_read, recordings, repo_root, sledge};
 use sledge_protocol::{decode, DeviceMessage};
+use sledge_record::Recording;
 
 /// A fresh fast-travel run at `--speed max` into `dir`; its recording.
 fn fresh_run(dir: &Path) -> PathBuf {

@@ -3,8 +3,8 @@
 
 use std::path::PathBuf;
 
-use sledge_bench::record::Recording;
 use sledge_e2e::{recordings, runs, sledge};
+use sledge_record::Recording;
 
 fn reference_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../recordings")

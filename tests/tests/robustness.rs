@@ -4,8 +4,8 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use sledge_bench::record::Recording;
 use sledge_e2e::{bench_on_port, bin, recordings, runs, sledge, VirtualDevice};
+use sledge_record::Recording;
 
 #[test]
 fn a_run_killed_with_sigkill_is_replayable_and_recoverable() {
@@ -147,7 +147,7 @@ fn garbage_and_an_unplug_mid_campaign_are_survived_and_reported() {
         if c["reconnects"] == 0 {
             // Every received byte is in /raw/rx, over-long garbage too:
             // replay recomputes the live counters from it.
-            let replayed = sledge_bench::replay::load(f).unwrap().counters;
+            let replayed = sledge_record::replay::load(f).unwrap().counters;
             let again = serde_json::to_value(replayed).unwrap();
             for k in [
                 "rx_frames",

@@ -1,8 +1,8 @@
 //! Plant variations as data, through the real binary: campaign `[plant]`
 //! parameters and `[[variant]]`s, per-run seeds, and the refusals.
 
-use sledge_bench::record::Recording;
 use sledge_e2e::{recordings, runs, sledge, VirtualDevice};
+use sledge_record::Recording;
 
 const CAMPAIGN: &str = r#"
 name = "var"

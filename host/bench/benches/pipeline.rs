@@ -18,13 +18,13 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use bytes::Bytes;
-use sledge_bench::record::{meta, Recorder};
-use sledge_bench::replay;
 use sledge_judge::eval::synth::{run_data, SynthConfig};
 use sledge_judge::eval::{evaluate, RunData};
 use sledge_judge::plan::{controller_preset, plan_for, RunPlan, SequenceKind, Step};
 use sledge_link::{RxAccounting, Splitter, Tap};
 use sledge_protocol::{encode, DeviceMessage, ModeRequest, MAX_FRAME_LEN};
+use sledge_record::replay;
+use sledge_record::{meta, Recorder};
 
 const HOUR_FRAMES: usize = 3_600 * 250;
 const ROUNDS: usize = 3;
@@ -109,7 +109,7 @@ fn baseline(stream: &[u8], path: &std::path::Path) -> Pass {
     let c0 = cpu_s();
     let t0 = Instant::now();
     let file = std::fs::File::create(path).expect("baseline file");
-    let mut w = sledge_bench::record::write_options()
+    let mut w = sledge_record::write_options()
         .create(std::io::BufWriter::with_capacity(256 * 1024, file))
         .expect("baseline writer");
     let ch = w
@@ -243,7 +243,7 @@ fn main() {
     // Replay + re-judge: read the file, re-decode /raw/rx, rebuild RunData,
     // evaluate with the same function as a live run.
     let t_open = Instant::now();
-    let opened = sledge_bench::record::Recording::open(&path).expect("open");
+    let opened = sledge_record::Recording::open(&path).expect("open");
     println!(
         "replay: opening alone (read, decompress, pick /raw/rx) {:.2} s for {} frames",
         t_open.elapsed().as_secs_f64(),

@@ -5,10 +5,7 @@
 
 pub mod daemon;
 pub mod ident_cmd;
-pub mod live;
 pub mod model_cmd;
-pub mod record;
-pub mod replay;
 pub mod report;
 pub mod runner;
 pub mod sweep;

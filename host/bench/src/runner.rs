@@ -14,11 +14,11 @@ use tokio_util::sync::CancellationToken;
 
 use sledge_protocol::{Command, DeviceKind, Hello, HostMessage};
 
-use crate::record::RecorderTap;
 use sledge_judge::collector::Collector;
 use sledge_judge::eval::{Reply, RunData, StepOutcome};
 use sledge_judge::plan::{RunPlan, Step};
 use sledge_link::{Answer, Frames, LinkCounters, LinkError, LinkHandle, LinkItem, TapFn};
+use sledge_record::RecorderTap;
 
 /// What ended a run early.
 #[derive(Debug, thiserror::Error)]
@@ -292,7 +292,7 @@ impl Runner {
                 let why = abort.to_string();
                 tracing::warn!(%why, "run aborted");
                 if let Some(r) = &self.rec {
-                    r.log(crate::record::schemas::LOG_ERROR, "runner", &why);
+                    r.log(sledge_record::schemas::LOG_ERROR, "runner", &why);
                 }
                 if !self.link.is_connected() {
                     // Stop the motor as soon as the device is back (the
@@ -407,9 +407,9 @@ impl sledge_judge::steps::StepHost for Runner {
     fn step_started(&mut self, index: u32, step: &Step) {
         if let Some(r) = &self.rec {
             r.log(
-                crate::record::schemas::LOG_INFO,
+                sledge_record::schemas::LOG_INFO,
                 "runner",
-                &format!("step {index}: {}", crate::record::schemas::json_text(step)),
+                &format!("step {index}: {}", sledge_record::schemas::json_text(step)),
             );
         }
     }
@@ -431,7 +431,7 @@ pub struct RunSettings {
     /// Campaign file (name, bytes), attached to every recording.
     pub campaign: Option<(String, Vec<u8>)>,
     /// Live view fed by each run's recorder.
-    pub live: Option<std::sync::Arc<crate::live::LiveView>>,
+    pub live: Option<std::sync::Arc<sledge_record::live::LiveView>>,
 }
 
 /// One finished run.
@@ -465,7 +465,7 @@ pub(crate) fn run_record(
     settings: &RunSettings,
     run_id: &str,
 ) -> std::collections::BTreeMap<String, String> {
-    use crate::replay::keys;
+    use sledge_record::replay::keys;
     let mut m = std::collections::BTreeMap::new();
     let mut put = |k: &str, v: String| {
         m.insert(k.to_string(), v);
@@ -481,15 +481,15 @@ pub(crate) fn run_record(
         serde_json::to_string(&plan.controller).unwrap_or_default(),
     );
     put(
-        crate::record::meta::TIME_BASE_KEY,
-        crate::record::meta::TIME_BASE.to_string(),
+        sledge_record::meta::TIME_BASE_KEY,
+        sledge_record::meta::TIME_BASE.to_string(),
     );
     put(
         "limits_json",
         serde_json::to_string(&plan.limits).unwrap_or_default(),
     );
     put(
-        crate::record::meta::PLAN_KEY,
+        sledge_record::meta::PLAN_KEY,
         serde_json::to_string(plan).unwrap_or_default(),
     );
     if let Some(h) = hello {
@@ -537,8 +537,8 @@ pub async fn run_plan(
     plan: &RunPlan,
     settings: &RunSettings,
     cancel: &CancellationToken,
-) -> Result<RunOutput, crate::record::RecordError> {
-    use crate::record::{meta, Recorder};
+) -> Result<RunOutput, sledge_record::RecordError> {
+    use sledge_record::{meta, Recorder};
     let now_ns = sledge_link::HostClock::default().now_ns();
     let rec = Recorder::create_unique(&settings.out_dir, &plan.run_name, now_ns)?;
     if let Some(view) = &settings.live {
@@ -626,16 +626,16 @@ pub(crate) fn result_record(
 ) -> std::collections::BTreeMap<String, String> {
     let mut m = std::collections::BTreeMap::new();
     m.insert(
-        crate::replay::keys::VERDICT.to_string(),
+        sledge_record::replay::keys::VERDICT.to_string(),
         result.verdict.as_str().to_string(),
     );
     m.insert(
-        crate::replay::keys::BENCH_ERROR.to_string(),
+        sledge_record::replay::keys::BENCH_ERROR.to_string(),
         data.bench_error.clone().unwrap_or_default(),
     );
     if let Some(c) = counters {
         m.insert(
-            crate::replay::keys::COUNTERS.to_string(),
+            sledge_record::replay::keys::COUNTERS.to_string(),
             serde_json::to_string(c).unwrap_or_default(),
         );
     }
@@ -648,7 +648,7 @@ pub(crate) fn result_record(
         result.failed_measurements().count().to_string(),
     );
     m.insert(
-        crate::replay::keys::RESULT.to_string(),
+        sledge_record::replay::keys::RESULT.to_string(),
         serde_json::to_string(result).unwrap_or_default(),
     );
     m
@@ -722,7 +722,7 @@ mod tests {
         assert!(out.counters.rx_frames as usize >= d.telemetry.len());
         assert!(out.counters.pings > 0);
 
-        let replayed = crate::replay::load(out.recording.as_deref().unwrap()).unwrap();
+        let replayed = sledge_record::replay::load(out.recording.as_deref().unwrap()).unwrap();
         assert_eq!(replayed.plan, plan);
         assert_eq!(
             &replayed.data, d,

@@ -480,7 +480,8 @@ pub fn validate_cmd(args: ValidateArgs) -> Result<i32> {
     let v = Validation::load(&args.params, args.threshold_pct, args.compute_delay_us)?;
     let mut drifts = Vec::new();
     for path in &args.recordings {
-        let r = crate::replay::load(path).with_context(|| format!("reading {}", path.display()))?;
+        let r = sledge_record::replay::load(path)
+            .with_context(|| format!("reading {}", path.display()))?;
         let name = path
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())

@@ -18,12 +18,12 @@ use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 
-use crate::record::Recorder;
 use crate::runner::{run_plan, RunSettings};
 use sledge_judge::eval::RunResult;
 use sledge_judge::plan::RunPlan;
 use sledge_link::ports::PortSpec;
 use sledge_link::{serial_connector, LinkConfig, LinkCounters, LinkHandle, DEFAULT_BAUD};
+use sledge_record::Recorder;
 
 pub use socket::{default_socket, SOCKET_ENV};
 
@@ -59,11 +59,11 @@ pub struct DaemonArgs {
     pub socket: Option<PathBuf>,
     /// Serve the recorded channels live over the Foxglove WebSocket
     /// protocol (Foxglove: Open connection), on ADDR (default 127.0.0.1:8765).
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = crate::live::DEFAULT_ADDR)]
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = sledge_record::live::DEFAULT_ADDR)]
     pub live: Option<std::net::SocketAddr>,
     /// The running live view (started by `run` from `live`).
     #[arg(skip)]
-    pub live_view: Option<Arc<crate::live::LiveView>>,
+    pub live_view: Option<Arc<sledge_record::live::LiveView>>,
 }
 
 /// One request line: the request and an id its answer repeats.
@@ -182,7 +182,7 @@ const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 /// Runs until `stop` arrives or SIGINT/SIGTERM.
 pub async fn run(mut args: DaemonArgs) -> Result<(), anyhow::Error> {
     if let Some(addr) = args.live {
-        let view = crate::live::LiveView::start(addr).await?;
+        let view = sledge_record::live::LiveView::start(addr).await?;
         eprintln!("live: ws://{} (Foxglove: Open connection)", view.addr());
         args.live_view = Some(view);
     }

@@ -107,7 +107,7 @@ pub struct ReportRun {
 
 /// `2026-12-17T08:57:52.872Z`.
 pub fn iso8601(unix_ns: u64) -> String {
-    crate::record::iso8601_utc(unix_ns)
+    sledge_record::iso8601_utc(unix_ns)
 }
 
 /// The worst verdict over all runs (`Pass` for none).

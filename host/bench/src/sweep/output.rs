@@ -28,7 +28,7 @@ pub enum OutputError {
     #[error("recording a worst run in {out}: {source} (nothing of this sweep was written)")]
     Record {
         out: PathBuf,
-        source: crate::record::RecordError,
+        source: sledge_record::RecordError,
     },
     #[error("moving {path} into place: {source}")]
     Commit {

@@ -10,10 +10,10 @@ use std::path::{Path, PathBuf};
 use bytes::Bytes;
 use sledge_protocol::{HostMessage, MAX_FRAME_LEN};
 
-use crate::record::{meta, run_file_name, RecordError, Recorder};
 use crate::runner::{result_record, run_record, RunSettings};
 use sledge_judge::plan::RunPlan;
 use sledge_link::{decode_rx, Tap};
+use sledge_record::{meta, run_file_name, RecordError, Recorder};
 
 use super::{run_one, Outcome, SweepRun};
 

@@ -14,11 +14,12 @@ use clap::{Parser, Subcommand};
 use sledge_bench::report::{ReportRun, RunContext, Session};
 use sledge_bench::runner::{run_plan, RunOutput, RunSettings};
 use sledge_bench::validate_cmd::Validation;
-use sledge_bench::{daemon, record, replay, report};
+use sledge_bench::{daemon, report};
 use sledge_judge::eval::{RunData, RunResult, StepOutcome, Verdict};
 use sledge_judge::plan::{self, RunPlan};
 use sledge_link::ports::{self, PortSpec};
 use sledge_link::{serial_connector, HostClock, LinkConfig, LinkHandle, DEFAULT_BAUD};
+use sledge_record::{self as record, replay};
 use tokio_util::sync::CancellationToken;
 
 /// `--version`: the crate version and the git revision it was built from.
@@ -107,7 +108,7 @@ enum Cmd {
         seed: u64,
         /// Serve the run live over the Foxglove WebSocket protocol (Foxglove:
         /// Open connection) on ADDR (default 127.0.0.1:8765); runs locally.
-        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = sledge_bench::live::DEFAULT_ADDR)]
+        #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = sledge_record::live::DEFAULT_ADDR)]
         live: Option<std::net::SocketAddr>,
         /// Open the port directly even if a daemon is running.
         #[arg(long)]
@@ -479,7 +480,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
             };
             let live = match live {
                 Some(addr) => {
-                    let view = sledge_bench::live::LiveView::start(addr).await?;
+                    let view = sledge_record::live::LiveView::start(addr).await?;
                     eprintln!("live: ws://{} (Foxglove: Open connection)", view.addr());
                     Some(view)
                 }
@@ -698,7 +699,7 @@ async fn run_local(
     out: &Path,
     built_in: BuiltIn,
     campaign: CampaignFile,
-    live: Option<std::sync::Arc<sledge_bench::live::LiveView>>,
+    live: Option<std::sync::Arc<sledge_record::live::LiveView>>,
 ) -> Result<(Vec<RunOutput>, Option<String>)> {
     let BuiltIn { speed, seed, board } = built_in;
     let cancel = CancellationToken::new();
@@ -1080,7 +1081,7 @@ async fn run_plans(
     out: &Path,
     built_in: BuiltIn,
     campaign_file: CampaignFile,
-    live: Option<std::sync::Arc<sledge_bench::live::LiveView>>,
+    live: Option<std::sync::Arc<sledge_record::live::LiveView>>,
 ) -> Result<(Vec<Judged>, Option<String>)> {
     let spec = port.spec()?;
     if spec.is_some() && built_in.board.is_some() {
@@ -1238,7 +1239,9 @@ async fn replay_cmd(
         );
     }
     if let Some(port) = to {
-        let n = replay::restream(&r.recording, &port, baud).await?;
+        let mut out = tokio_serial::SerialStream::open(&tokio_serial::new(&port, baud))
+            .with_context(|| format!("cannot open {port} to re-stream"))?;
+        let n = replay::restream(&r.recording, &mut out, &port).await?;
         eprintln!("re-streamed {n} bytes to {port}");
     }
     let limits = match limits {

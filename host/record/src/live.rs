@@ -12,7 +12,7 @@ use std::sync::Arc;
 use foxglove::websocket::Capability;
 use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
 
-use crate::record::ChannelSpec;
+use crate::ChannelSpec;
 
 /// Default address of `--live`: Foxglove's default connection string.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
@@ -49,7 +49,7 @@ impl LiveView {
         let err = |why: String| LiveError::Start { addr, why };
         let ctx = Context::new();
         let mut channels = HashMap::new();
-        for spec in crate::record::json_channel_specs().map_err(|e| err(e.to_string()))? {
+        for spec in crate::json_channel_specs().map_err(|e| err(e.to_string()))? {
             let ch = ChannelBuilder::new(spec.topic.clone())
                 .context(&ctx)
                 .message_encoding("json")

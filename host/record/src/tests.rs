@@ -158,7 +158,7 @@ fn foxglove_layout_paths_exist_in_the_schemas() {
         })
         .collect();
     let layout: serde_json::Value =
-        serde_json::from_str(include_str!("../../../../docs/foxglove-layout.json")).unwrap();
+        serde_json::from_str(include_str!("../../../docs/foxglove-layout.json")).unwrap();
     let mut paths = Vec::new();
     for (id, cfg) in layout["configById"].as_object().unwrap() {
         for p in cfg["paths"].as_array().into_iter().flatten() {

@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use sledge_protocol::Hello;
 
-use crate::record::{meta, RecordError, Recording};
+use crate::{meta, RecordError, Recording};
 use sledge_judge::collector::Collector;
 use sledge_judge::eval::{RunData, StepOutcome};
 use sledge_judge::plan::RunPlan;
@@ -32,8 +32,6 @@ pub enum ReplayError {
         key: &'static str,
         why: String,
     },
-    #[error("cannot open {port} to re-stream: {why}")]
-    Port { port: String, why: String },
     #[error("writing to {port}: {why}")]
     Write { port: String, why: String },
 }
@@ -95,7 +93,7 @@ pub fn rebuild(recording: &Recording) -> Result<(RunPlan, RunData, LinkCounters)
     }
     let mut data = col.data;
     for s in &recording.steps {
-        match crate::record::schemas::parse_step(s) {
+        match crate::schemas::parse_step(s) {
             Ok(o) => data.step_outcomes.push(o),
             Err(e) => {
                 return Err(ReplayError::BadRunRecord {
@@ -139,34 +137,28 @@ pub fn load(path: &Path) -> Result<Replayed, ReplayError> {
     })
 }
 
-/// Writes the recorded device→host bytes to `port` at the original pace
-/// (host receive times), e.g. to feed another host tool.
-pub async fn restream(recording: &Recording, port: &str, baud: u32) -> Result<u64, ReplayError> {
+/// Writes the recorded device→host bytes to `out` (a port the caller
+/// opened, named `port` in errors) at the original pace (host receive
+/// times), e.g. to feed another host tool.
+pub async fn restream<W: tokio::io::AsyncWrite + Unpin>(
+    recording: &Recording,
+    out: &mut W,
+    port: &str,
+) -> Result<u64, ReplayError> {
     use tokio::io::AsyncWriteExt;
-    let mut out =
-        tokio_serial::SerialStream::open(&tokio_serial::new(port, baud)).map_err(|e| {
-            ReplayError::Port {
-                port: port.into(),
-                why: e.to_string(),
-            }
-        })?;
+    let write_err = |e: std::io::Error| ReplayError::Write {
+        port: port.into(),
+        why: e.to_string(),
+    };
     let start = tokio::time::Instant::now();
     let t0 = recording.rx.first().map(|m| m.log_time).unwrap_or(0);
     let mut bytes = 0u64;
     for m in &recording.rx {
         let due = start + Duration::from_nanos(m.log_time.saturating_sub(t0));
         tokio::time::sleep_until(due).await;
-        out.write_all(&m.data)
-            .await
-            .map_err(|e| ReplayError::Write {
-                port: port.into(),
-                why: e.to_string(),
-            })?;
+        out.write_all(&m.data).await.map_err(write_err)?;
         bytes += m.data.len() as u64;
     }
-    out.flush().await.map_err(|e| ReplayError::Write {
-        port: port.into(),
-        why: e.to_string(),
-    })?;
+    out.flush().await.map_err(write_err)?;
     Ok(bytes)
 }

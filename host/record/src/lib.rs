@@ -2,16 +2,27 @@
 //! replay), decoded telemetry/state/events as JSON for Foxglove, link
 //! diagnostics, the speed reference and the requirement envelope, run and
 //! result metadata. Reading tolerates files cut short by a killed daemon.
+//!
+//! Modules, bottom to top: [`json`] and [`schemas`] (the message types),
+//! `channels` (what every file and the live view carry), [`live`] (the
+//! Foxglove WebSocket view), `writer` and `reader`, then [`replay`] (a file
+//! back to the judge's run data).
 
+#![forbid(unsafe_code)]
+
+mod channels;
 pub mod json;
+pub mod live;
 mod reader;
+pub mod replay;
 pub mod schemas;
 mod writer;
 
 use std::path::{Path, PathBuf};
 
+pub use channels::{json_channel_specs, ChannelSpec};
 pub use reader::{recover, Recording, RecoverReport};
-pub use writer::{json_channel_specs, ChannelSpec, Recorder, RecorderTap, FLUSH_INTERVAL};
+pub use writer::{Recorder, RecorderTap, FLUSH_INTERVAL};
 
 /// Topic names; the raw ones are what replay reads.
 pub mod topics {
