@@ -1,0 +1,12 @@
+//! One module per subcommand, each a clap `Args` struct with a `run`
+//! (the manner of probe-rs's `cmd/`).
+
+pub mod check;
+pub mod daemon;
+pub mod identify;
+pub mod ports;
+pub mod recover;
+pub mod replay;
+pub mod run;
+pub mod serve;
+pub mod sweep;

@@ -1,0 +1,45 @@
+//! `sledge-bench recover`: a recording cut short, rewritten whole.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use sledge_record::{self as record};
+
+use crate::stdout::out;
+
+/// Rewrite a recording cut short (killed daemon) as a complete indexed file.
+#[derive(clap::Args, Debug)]
+pub struct RecoverArgs {
+    /// The cut MCAP file (it is only read).
+    pub file: PathBuf,
+    /// Output file (default: FILE with `.recovered.mcap`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+impl RecoverArgs {
+    pub fn run(self) -> Result<i32> {
+        let RecoverArgs { file, out: dest } = self;
+        let dest = dest.unwrap_or_else(|| recovered_name(&file));
+        let r = record::recover(&file, &dest)?;
+        out(&format!(
+            "recovered {} messages from {} into {}{}\n",
+            r.messages,
+            file.display(),
+            r.output.display(),
+            r.cut
+                .as_deref()
+                .map(|c| format!(" (source ended: {c})"))
+                .unwrap_or_default()
+        ))?;
+        Ok(0)
+    }
+}
+
+fn recovered_name(file: &Path) -> PathBuf {
+    let stem = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "recording".into());
+    file.with_file_name(format!("{stem}.recovered.mcap"))
+}

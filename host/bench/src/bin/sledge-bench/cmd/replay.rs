@@ -1,0 +1,114 @@
+//! `sledge-bench replay`: a recording judged again from its raw frames.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use sledge_link::{HostClock, DEFAULT_BAUD};
+use sledge_record::replay;
+
+use crate::session::{finish_results, judged, run_id, Reports};
+
+/// Re-judge a recording from its raw frames.
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    /// MCAP recording (as `run` or the daemon wrote it).
+    pub file: PathBuf,
+    /// Judge against these limits (TOML) instead of the recorded ones.
+    #[arg(long)]
+    pub limits: Option<PathBuf>,
+    /// Print the result as JSON on stdout (docs/report.schema.json).
+    #[arg(long)]
+    pub json: bool,
+    /// Re-stream the device→host bytes to this port at the original pace.
+    #[arg(long)]
+    pub to: Option<String>,
+    /// Baud rate of the `--to` port.
+    #[arg(long, default_value_t = DEFAULT_BAUD)]
+    pub baud: u32,
+    /// Also print the device events with their ticks (stderr).
+    #[arg(long)]
+    pub events: bool,
+}
+
+impl ReplayArgs {
+    pub async fn run(self) -> Result<i32> {
+        let ReplayArgs {
+            file,
+            limits,
+            json,
+            to,
+            baud,
+            events,
+        } = self;
+        replay_cmd(&file, limits.as_deref(), json, to, baud, events).await
+    }
+}
+
+async fn replay_cmd(
+    file: &Path,
+    limits: Option<&Path>,
+    json: bool,
+    to: Option<String>,
+    baud: u32,
+    events: bool,
+) -> Result<i32> {
+    let r = replay::load(file)?;
+    if events {
+        for e in &r.data.events {
+            eprintln!("{:>8} {:?}", e.tick, e.kind);
+        }
+        for (i, o) in r.data.step_outcomes.iter().enumerate() {
+            eprintln!("step {i}: {:?} -> {o:?}", r.plan.steps.get(i));
+        }
+        if let Some(e) = &r.data.bench_error {
+            eprintln!("bench error: {e}");
+        }
+        eprintln!(
+            "{} (recomputed from the recorded frames)",
+            r.counters.summary()
+        );
+        let mut sent = std::collections::BTreeMap::<String, usize>::new();
+        for m in &r.recording.tx {
+            let name = match sledge_protocol::decode::<sledge_protocol::HostMessage>(&m.data) {
+                Ok(f) => format!("{:?}", f.message)
+                    .split(['(', ' ', '{'])
+                    .take(2)
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                Err(e) => format!("undecodable: {e}"),
+            };
+            *sent.entry(name).or_default() += 1;
+        }
+        eprintln!("sent: {sent:?}");
+    }
+    if let Some(why) = &r.truncated {
+        eprintln!(
+            "note: {} is cut short ({why}); judged up to its end",
+            file.display()
+        );
+    }
+    if let Some(port) = to {
+        let mut out = tokio_serial::SerialStream::open(&tokio_serial::new(&port, baud))
+            .with_context(|| format!("cannot open {port} to re-stream"))?;
+        let n = replay::restream(&r.recording, &mut out, &port).await?;
+        eprintln!("re-streamed {n} bytes to {port}");
+    }
+    let limits = match limits {
+        Some(p) => sledge_judge::eval::Limits::load(p)?,
+        None => r.plan.limits,
+    };
+    let started = HostClock::default().now_ns();
+    let result = sledge_judge::eval::evaluate(&r.plan, &r.data, &limits);
+    let reports = Reports {
+        json,
+        junit: None,
+        suite: r.plan.sequence.name(),
+        started,
+        plots: false,
+    };
+    // Judged again here: no new recording, no plot.
+    let (mut run, data) = judged((result, Some(r.data), None), None, None);
+    run.ctx.recording = Some(file.to_path_buf());
+    run.ctx.run_id = run_id(file);
+    finish_results(vec![(run, data)], &reports, None)
+}

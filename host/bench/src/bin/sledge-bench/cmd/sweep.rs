@@ -1,0 +1,160 @@
+//! `sledge-bench sweep`: a campaign over plant variations, in process on
+//! every core, or the merge of its shards.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+use crate::stdout::out;
+
+/// Run a campaign's runs over plant variations ([sweep] or [[variant]]s)
+/// in process on every core: table, JSON, per-run CSV, heat map, spread
+/// plot, worst-run MCAPs, a reproduce command per run.
+#[derive(clap::Args, Debug)]
+pub struct SweepArgs {
+    /// Campaign file (TOML) with a [sweep] table or [[variant]]s.
+    pub file: PathBuf,
+    /// Output folder (default sledge-sweeps/NAME).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the whole result as JSON on stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Worker threads (default: every core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Run only shard I of N (runs with index % N == I), e.g. 0/4.
+    #[arg(long, value_parser = parse_shard)]
+    pub shard: Option<(usize, usize)>,
+    /// MCAP recordings of the worst N runs (default: the file's `worst`).
+    #[arg(long)]
+    pub worst: Option<u32>,
+    /// Merge shards of FILE (their --out folders or sweep.json files)
+    /// instead of running: the outputs the whole sweep gives.
+    #[arg(long, num_args = 1.., value_name = "SHARD", conflicts_with = "shard")]
+    pub merge: Vec<PathBuf>,
+}
+
+impl SweepArgs {
+    pub async fn run(self) -> Result<i32> {
+        let SweepArgs {
+            file,
+            out,
+            json,
+            threads,
+            shard,
+            worst,
+            merge,
+        } = self;
+        sweep_cmd(&file, out, json, threads, shard, worst, &merge).await
+    }
+}
+
+fn parse_shard(s: &str) -> std::result::Result<(usize, usize), String> {
+    let bad = || format!("shard must be I/N with 0 <= I < N, not `{s}`");
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (i.parse().map_err(|_| bad())?, n.parse().map_err(|_| bad())?);
+    if n == 0 || i >= n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn sweep_cmd(
+    file: &Path,
+    out: Option<PathBuf>,
+    json: bool,
+    threads: usize,
+    shard: Option<(usize, usize)>,
+    worst: Option<u32>,
+    merge: &[PathBuf],
+) -> Result<i32> {
+    use sledge_bench::sweep::{self, report as sr, Outcome};
+    use std::io::IsTerminal;
+    let campaign = sledge_judge::campaign::Campaign::load(file)?;
+    let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
+    let out = out.unwrap_or_else(|| PathBuf::from("sledge-sweeps").join(&campaign.name));
+    let file_arg = file.display().to_string();
+    let result = if merge.is_empty() {
+        let opts = sweep::SweepOptions {
+            file: file_arg,
+            threads,
+            shard,
+        };
+        let total = campaign.plans().len();
+        eprintln!("sweep `{}`: {total} runs", campaign.name);
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = indicatif::ProgressBar::new(total as u64);
+            if let Ok(style) = indicatif::ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} runs, eta {eta}",
+            ) {
+                bar.set_style(style);
+            }
+            bar
+        });
+        let mut next_line = 0.1;
+        let result = tokio::task::block_in_place(|| {
+            sweep::run_sweep(&campaign, &opts, |done, total| match &bar {
+                Some(b) => b.set_position(done as u64),
+                None => {
+                    let f = done as f64 / total.max(1) as f64;
+                    if f >= next_line || done == total {
+                        eprintln!("  {done}/{total} runs");
+                        next_line = (f * 10.0).floor() / 10.0 + 0.1;
+                    }
+                }
+            })
+        })?;
+        if let Some(b) = bar {
+            b.finish_and_clear();
+        }
+        result
+    } else {
+        let r = sweep::merge::merge(&campaign, &file_arg, merge)?;
+        eprintln!(
+            "sweep `{}`: {} runs merged from {} shards",
+            campaign.name,
+            r.runs.len(),
+            merge.len()
+        );
+        r
+    };
+    let n_worst = worst.unwrap_or(result.worst) as usize;
+    let name = file
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "sweep.toml".into());
+    let written = tokio::task::block_in_place(|| {
+        sweep::output::write_all(
+            &out,
+            &result,
+            &campaign.plans(),
+            Some((name, bytes)),
+            n_worst,
+        )
+    });
+    // The result reaches stdout even when the folder could not take it.
+    // A full or closed stdout is an error, not a panic (`out`).
+    if json {
+        self::out(&format!(
+            "{}\n",
+            serde_json::to_string_pretty(&sr::to_json(&result))?
+        ))?;
+    } else {
+        self::out(&sr::table(&result))?;
+    }
+    for p in written? {
+        eprintln!("wrote {}", p.display());
+    }
+    eprintln!("{}", result.throughput.summary());
+    // Infeasible runs are the physics, not a failure of the controller.
+    let has = |o: Outcome| result.runs.iter().any(|r| r.outcome == o);
+    Ok(if has(Outcome::Error) {
+        2
+    } else if has(Outcome::Fail) {
+        1
+    } else {
+        0
+    })
+}

@@ -1,0 +1,276 @@
+//! The one run loop of the binary's commands: the port (or the built-in
+//! virtual device, started from power-up for every run), every plan run and
+//! recorded, the reason later runs did not start; or the daemon.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use sledge_bench::runner::{run_plan, RunOutput, RunSettings};
+use sledge_bench::{daemon, report};
+use sledge_judge::plan::RunPlan;
+use sledge_link::ports::PortSpec;
+use sledge_link::{serial_connector, LinkConfig, LinkHandle};
+use tokio_util::sync::CancellationToken;
+
+use crate::port::PortArgs;
+use crate::session::{judged, Judged};
+
+/// A campaign file as read: its name and bytes (recorded with every run).
+pub type CampaignFile = Option<(String, Vec<u8>)>;
+
+/// Opens the port (or starts the built-in virtual device), runs every plan,
+/// records each one. The built-in device is started again (from power-up)
+/// for every run, in lock step with this host, with the run's seed
+/// (`[plant] seed`, per repetition, else `--seed`) and plant variations.
+#[allow(clippy::too_many_arguments)]
+pub async fn run_local(
+    plans: Vec<RunPlan>,
+    spec: Option<PortSpec>,
+    baud: u32,
+    out: &Path,
+    built_in: BuiltIn,
+    campaign: CampaignFile,
+    live: Option<std::sync::Arc<sledge_record::live::LiveView>>,
+) -> Result<(Vec<RunOutput>, Option<String>)> {
+    let BuiltIn { speed, seed, board } = built_in;
+    let cancel = CancellationToken::new();
+    spawn_signal_watch(cancel.clone());
+    if let (Some(s), Some(p)) = (&spec, plans.iter().find(|p| !p.plant.is_empty())) {
+        bail!(
+            "run {} sets plant parameters ({}): those need the built-in virtual device, not {s}",
+            p.run_name,
+            p.plant
+        );
+    }
+    let mut settings = RunSettings {
+        out_dir: out.to_path_buf(),
+        port: spec.as_ref().map(|s| s.to_string()).unwrap_or_default(),
+        baud,
+        virtual_seed: None,
+        campaign,
+        live,
+    };
+    // Keeps the built-in virtual device alive while its link is used.
+    let mut device: Option<(VirtualKey, sledge_virtual::VirtualHandle)> = None;
+    let mut link: Option<LinkHandle> = None;
+    // The built-in device's PTY link lives here; removed on the way out.
+    let mut virtual_dir: Option<tempfile::TempDir> = None;
+    let mut outputs = Vec::new();
+    let mut stopped = None;
+    // Progress on stderr: stdout carries the report (or the JSON).
+    let mut progress = report::Progress::lines(plans.len(), Box::new(std::io::stderr()));
+    for mut plan in plans {
+        if cancel.is_cancelled() {
+            break;
+        }
+        let port = match &spec {
+            Some(s) => s.clone(),
+            None => {
+                let key = VirtualKey {
+                    seed: plan.plant_seed.unwrap_or(seed),
+                    plant: plan.plant.clone(),
+                };
+                // Every run from power-up (lock step): the same seed, plant
+                // and sequence give the same run, alone (`--only`) or in a
+                // campaign.
+                {
+                    // Close the old link before its device goes away.
+                    if let Some(old) = link.take() {
+                        old.shutdown();
+                        old.closed().await;
+                    }
+                    if let Some((_, old)) = device.take() {
+                        tokio::task::spawn_blocking(move || old.stop()).await??;
+                    }
+                    let handle = start_virtual(&key, speed, baud, board.clone(), &mut virtual_dir)?;
+                    device = Some((key.clone(), handle));
+                }
+                plan.plant_seed = Some(key.seed);
+                settings.virtual_seed = Some(key.seed);
+                PortSpec::Path(virtual_link_path(&mut virtual_dir)?.display().to_string())
+            }
+        };
+        settings.port = port.to_string();
+        if link.is_none() {
+            // The built-in device runs in lock step with this host: the same
+            // seed, plant and sequence give the same run at any `--speed`.
+            let cfg = if spec.is_none() && board.is_none() {
+                LinkConfig::lockstep()
+            } else {
+                LinkConfig::default()
+            };
+            let connect = LinkHandle::connect(serial_connector(port.clone(), baud), cfg);
+            link = Some(tokio::select! {
+                l = connect => l.with_context(|| format!("connecting to {port}"))?,
+                _ = cancel.cancelled() => bail!("cancelled while connecting to {port}"),
+            });
+        }
+        let Some(l) = link.as_ref() else { continue };
+        progress.start_run(&plan);
+        let out = match run_plan(l, &plan, &settings, &cancel).await {
+            Ok(o) => o,
+            Err(e) => {
+                // Nothing to record into: stop, report what was judged.
+                stopped = Some(format!("cannot record: {e}; later runs not started"));
+                break;
+            }
+        };
+        progress.finish_run(&out.result);
+        eprintln!("    {}", out.counters.summary());
+        let failed = out.record_error.clone();
+        outputs.push(out);
+        if let Some(e) = failed {
+            stopped = Some(format!("recording failed: {e}; later runs not started"));
+            break;
+        }
+    }
+    progress.finish();
+    drop(link);
+    if let Some((_, d)) = device {
+        tokio::task::spawn_blocking(move || d.stop()).await??;
+    }
+    drop(virtual_dir);
+    Ok((outputs, stopped))
+}
+
+/// The built-in device's options of `run`: speed, plant seed, and the
+/// emulated board's image (`--board`).
+pub struct BuiltIn {
+    pub speed: sledge_virtual::Speed,
+    pub seed: u64,
+    pub board: Option<Option<PathBuf>>,
+}
+
+/// What a built-in virtual device is started with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VirtualKey {
+    seed: u64,
+    plant: sledge_plant::PlantOverrides,
+}
+
+/// The PTY link path of the built-in device, in a private directory made
+/// on first use (removed when `dir` is dropped).
+pub fn virtual_link_path(dir: &mut Option<tempfile::TempDir>) -> Result<PathBuf> {
+    if dir.is_none() {
+        *dir = Some(
+            tempfile::Builder::new()
+                .prefix("sledge-bench-virtual-")
+                .tempdir()?,
+        );
+    }
+    let d = dir
+        .as_ref()
+        .map(|d| d.path().to_path_buf())
+        .unwrap_or_default();
+    Ok(d.join("virtual-tty"))
+}
+
+pub fn start_virtual(
+    key: &VirtualKey,
+    speed: sledge_virtual::Speed,
+    baud: u32,
+    board: Option<Option<PathBuf>>,
+    dir: &mut Option<tempfile::TempDir>,
+) -> Result<sledge_virtual::VirtualHandle> {
+    let args = sledge_virtual::VirtualArgs {
+        seed: key.seed,
+        speed,
+        baud,
+        plant: vec![key.plant.clone()],
+        // Lock step needs the host-compiled core (the emulated board's
+        // firmware clock is not the gate's).
+        lockstep: board.is_none(),
+        board,
+        ..Default::default()
+    };
+    let mut config = args.config()?;
+    config.link = Some(virtual_link_path(dir)?);
+    Ok(sledge_virtual::spawn_pty(config)?)
+}
+
+/// First Ctrl-C (or SIGTERM): cancel (motor off, recording finished).
+/// A second one: leave at once.
+pub fn spawn_signal_watch(cancel: CancellationToken) {
+    tokio::spawn(async move {
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+        let mut signals = 0;
+        loop {
+            let term_recv = async {
+                match term.as_mut() {
+                    Some(t) => t.recv().await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                r = tokio::signal::ctrl_c() => {
+                    if r.is_err() {
+                        return;
+                    }
+                }
+                _ = term_recv => {}
+            }
+            signals += 1;
+            if signals == 1 {
+                eprintln!(
+                    "stopping: motor off, finishing the recording (Ctrl-C again to quit now)"
+                );
+                cancel.cancel();
+            } else {
+                eprintln!("stopped: quitting without waiting");
+                std::process::exit(130);
+            }
+        }
+    });
+}
+
+/// Runs the plans on the daemon when one answers (and no live view is
+/// asked for), else locally; the reason later runs did not start, if any.
+#[allow(clippy::too_many_arguments)]
+pub async fn run_plans(
+    plans: &[RunPlan],
+    port: &PortArgs,
+    no_daemon: bool,
+    out: &Path,
+    built_in: BuiltIn,
+    campaign_file: CampaignFile,
+    live: Option<std::sync::Arc<sledge_record::live::LiveView>>,
+) -> Result<(Vec<Judged>, Option<String>)> {
+    let spec = port.spec()?;
+    if spec.is_some() && built_in.board.is_some() {
+        bail!("--board starts the emulated board; it does not go with a port");
+    }
+    // Plant variations need a built-in device per run, not the daemon's port.
+    let own_plant = plans.iter().any(|p| !p.plant.is_empty());
+    if !no_daemon && !own_plant && live.is_none() && built_in.board.is_none() {
+        if let Some((runs, stopped)) = daemon::client::try_run(plans, spec.as_ref()).await? {
+            let runs = runs
+                .into_iter()
+                .map(|(r, d, p)| judged((r, Some(d), p), None, None))
+                .collect();
+            return Ok((runs, stopped));
+        }
+    }
+    let (outputs, stopped) = run_local(
+        plans.to_vec(),
+        spec,
+        port.baud,
+        out,
+        built_in,
+        campaign_file,
+        live,
+    )
+    .await?;
+    let runs = outputs
+        .into_iter()
+        .map(|o| {
+            let (started, wall) = (o.started_unix_ns, o.wall_s);
+            judged(
+                (o.result, Some(o.data), o.recording),
+                Some(started),
+                Some(wall),
+            )
+        })
+        .collect();
+    Ok((runs, stopped))
+}

@@ -1,0 +1,171 @@
+//! What the reports of a command say about the whole session: verdicts,
+//! exit code, JUnit, JSON or tables, plots beside their recordings.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use sledge_bench::report;
+use sledge_bench::report::{ReportRun, RunContext, Session};
+use sledge_judge::eval::{RunData, RunResult, StepOutcome, Verdict};
+use sledge_judge::plan::RunPlan;
+
+use crate::stdout::out;
+
+/// One judged run: result, data (for the plot), recording.
+pub type Ran = (RunResult, Option<RunData>, Option<PathBuf>);
+
+/// What the reports of a command say about the whole session.
+pub struct Reports {
+    pub json: bool,
+    pub junit: Option<PathBuf>,
+    /// Campaign name, or the sequence.
+    pub suite: String,
+    pub started: u64,
+    /// New recordings: plot each beside its file and name both (not replay).
+    pub plots: bool,
+}
+
+/// Reports the runs; `stopped` says why later runs did not start (a bench
+/// error: exit 2 whatever the verdicts).
+pub fn finish_results(runs: Vec<Judged>, reports: &Reports, stopped: Option<&str>) -> Result<i32> {
+    let code = Verdict::worst(runs.iter().map(|(r, _)| r.result.verdict)).exit_code();
+    emit_report(runs, reports)?;
+    if let Some(why) = stopped {
+        eprintln!("error: {why}");
+        return Ok(code.max(2));
+    }
+    Ok(code)
+}
+
+/// A judged run with its context, and the data for its plot.
+pub type Judged = (ReportRun, Option<RunData>);
+
+/// `Ran` with what the reports say about it.
+pub fn judged(
+    (result, data, recording): Ran,
+    started_unix_ns: Option<u64>,
+    wall_s: Option<f64>,
+) -> Judged {
+    let ctx = RunContext {
+        run_id: recording.as_deref().and_then(run_id),
+        device_s: data
+            .as_ref()
+            .and_then(|d| RunContext::device_time_s(&result, d)),
+        recording,
+        plot: None,
+        started_unix_ns,
+        wall_s,
+    };
+    (ReportRun { result, ctx }, data)
+}
+
+pub fn run_id(recording: &Path) -> Option<String> {
+    recording
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+}
+
+/// The suite the reports name: the campaign's name (its file stem when it
+/// cannot be read), or the sequence.
+pub fn suite_name(sequence: Option<&str>, campaign: Option<&Path>) -> String {
+    match (campaign, sequence) {
+        (Some(path), _) => sledge_judge::campaign::Campaign::load(path)
+            .map(|c| c.name)
+            .unwrap_or_else(|_| {
+                path.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "campaign".into())
+            }),
+        (None, Some(seq)) => seq.to_string(),
+        (None, None) => "sledge-bench".into(),
+    }
+}
+
+/// The judged result of a plan that never ran: `error`, every step unsent.
+pub fn error_run(plan: &RunPlan, why: &str) -> Judged {
+    let data = RunData {
+        bench_error: Some(why.to_string()),
+        step_outcomes: (0..plan.steps.len() as u32)
+            .map(StepOutcome::not_sent)
+            .collect(),
+        ..RunData::default()
+    };
+    let mut result = sledge_judge::eval::evaluate(plan, &data, &plan.limits);
+    // Nothing ran, so nothing was measured (no "0 faults: pass" row).
+    result.measurements.clear();
+    (
+        ReportRun {
+            result,
+            ctx: RunContext::default(),
+        },
+        None,
+    )
+}
+
+/// A JUnit report with one error case when not even the plans could be made.
+pub fn write_junit_error(path: Option<&Path>, suite: &str, started: u64, why: &str) {
+    let Some(path) = path else { return };
+    let xml = report::junit_bench_error(suite, why, &Session::ending_now(suite, started));
+    if let Err(e) = xml.map_err(anyhow::Error::from).and_then(|x| {
+        std::fs::write(path, x).with_context(|| format!("writing {}", path.display()))
+    }) {
+        eprintln!("error: JUnit report: {e:#}");
+    }
+}
+
+/// The evaluator's report: SVG plots beside their recordings and JUnit
+/// first (they must exist even if nobody reads stdout), then tables (or
+/// JSON) on stdout.
+pub fn emit_report(runs: Vec<Judged>, reports: &Reports) -> Result<()> {
+    use std::io::IsTerminal;
+    let session = Session::ending_now(&reports.suite, reports.started);
+    let mut runs_out = Vec::with_capacity(runs.len());
+    for (mut run, data) in runs {
+        if let (true, Some(d), Some(rec)) = (reports.plots, &data, &run.ctx.recording) {
+            match write_plot_beside(rec, &run.result, d) {
+                Ok(p) => run.ctx.plot = Some(p),
+                Err(e) => eprintln!("warning: plot for {}: {e}", run.result.plan.run_name),
+            }
+        }
+        runs_out.push(run);
+    }
+    let runs = runs_out;
+    if let Some(path) = &reports.junit {
+        let xml = report::to_junit(&runs, &session)?;
+        std::fs::write(path, xml).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if reports.json {
+        out(&format!("{}\n", report::to_json_string(&runs, &session)))?;
+    } else {
+        let color = std::io::stdout().is_terminal();
+        let results: Vec<RunResult> = runs.iter().map(|r| r.result.clone()).collect();
+        for r in &results {
+            out(&format!("{}\n", report::measurements_table(r, color)))?;
+        }
+        out(&format!("{}\n", report::summary_table(&results, color)))?;
+    }
+    // Paths on stderr so stdout stays a clean report (or clean JSON).
+    for run in runs.iter().filter(|_| reports.plots) {
+        if let Some(p) = &run.ctx.recording {
+            eprintln!("recording: {}", p.display());
+        }
+    }
+    for run in &runs {
+        if let Some(p) = &run.ctx.plot {
+            eprintln!("plot: {}", p.display());
+        }
+    }
+    Ok(())
+}
+
+/// `RECORDING.svg`, created exclusively (a recording's name is unique).
+pub fn write_plot_beside(recording: &Path, r: &RunResult, d: &RunData) -> std::io::Result<PathBuf> {
+    use std::io::Write;
+    let path = recording.with_extension("svg");
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&path)?;
+    f.write_all(report::speed_plot_svg(r, d).as_bytes())?;
+    Ok(path)
+}
