@@ -120,7 +120,7 @@ impl Runner {
             None if self.frames.overflowed() => Err(Abort::Bench(
                 "the runner fell behind the link (frames dropped; the recording has them)".into(),
             )),
-            None => Err(LinkError::Lost("link closed".into()).into()),
+            None => Err(LinkError::TaskEnded.into()),
         }
     }
 
@@ -226,11 +226,7 @@ impl Runner {
             Ok(rx) => rx,
             Err(e) => return Ok(Err(e)),
         };
-        let answer = async {
-            answer
-                .await
-                .unwrap_or_else(|_| Err(LinkError::Lost("link task ended".into())))
-        };
+        let answer = async { answer.await.unwrap_or_else(|_| Err(LinkError::TaskEnded)) };
         tokio::pin!(answer);
         let reset = matches!(msg, HostMessage::Command(Command::Reset));
         let applied = anchor.saturating_add(sledge_virtual::LOCKSTEP_LEAD_TICKS);
@@ -434,9 +430,10 @@ pub struct RunSettings {
     pub live: Option<std::sync::Arc<sledge_record::live::LiveView>>,
 }
 
-/// One finished run.
-#[derive(Debug)]
-pub struct RunOutput {
+/// One finished run: what the runner hands on, the daemon sends its
+/// client, and the reports are made from.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct RunOutcome {
     pub result: sledge_judge::eval::RunResult,
     pub data: RunData,
     pub recording: Option<std::path::PathBuf>,
@@ -537,7 +534,7 @@ pub async fn run_plan(
     plan: &RunPlan,
     settings: &RunSettings,
     cancel: &CancellationToken,
-) -> Result<RunOutput, sledge_record::RecordError> {
+) -> Result<RunOutcome, sledge_record::RecordError> {
     use sledge_record::{meta, Recorder};
     let now_ns = sledge_link::HostClock::default().now_ns();
     let rec = Recorder::create_unique(&settings.out_dir, &plan.run_name, now_ns)?;
@@ -603,7 +600,7 @@ pub async fn run_plan(
             path.display()
         ));
     }
-    Ok(RunOutput {
+    Ok(RunOutcome {
         result,
         data,
         recording,

@@ -17,13 +17,6 @@ pub struct Bound {
     pub why: String,
 }
 
-/// `a->b` inside `name[a->b]`.
-fn move_of(name: &str) -> Option<(u8, u8)> {
-    let inner = name.split_once('[')?.1.strip_suffix(']')?;
-    let (a, b) = inner.split_once("->")?;
-    Some((a.trim().parse().ok()?, b.trim().parse().ok()?))
-}
-
 /// Why a move's travel time, and why its cruise speed, are beyond the
 /// physics (`None`: they are not).
 type MoveBounds = (Option<String>, Option<String>);
@@ -99,8 +92,9 @@ pub fn explain(plan: &RunPlan, r: &RunResult, phys: &Physics) -> (Vec<Bound>, bo
     // A move's bounds, worked out once for all its failed measurements.
     let mut moves: Vec<((u8, u8), MoveBounds)> = Vec::new();
     for m in r.failed_measurements() {
-        let kind = m.name.split('[').next().unwrap_or("");
-        let why = match move_of(&m.name) {
+        let id = m.id();
+        let kind = id.kind;
+        let why = match id.slots() {
             _ if stuck => Some(stuck_why(phys)),
             Some(mv) => {
                 let k = match moves.iter().position(|(x, _)| *x == mv) {

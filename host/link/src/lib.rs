@@ -138,8 +138,25 @@ impl Default for LinkConfig {
 pub enum LinkError {
     #[error("cannot open the port: {0}")]
     Open(io::Error),
+    /// The transport went away (a write failed, the device vanished).
     #[error("link lost: {0}")]
     Lost(String),
+    /// A command was given while the link was down (the last loss, if any).
+    #[error("not connected{}", .0.as_deref().map(|w| format!(": {w}")).unwrap_or_default())]
+    NotConnected(Option<String>),
+    /// The device answered `GetInfo` with a `Nack`: it is there, but it
+    /// will not identify itself (not a lost link).
+    #[error("the device refused the handshake (GetInfo: {0:?})")]
+    HandshakeRefused(NackReason),
+    /// The link came up but its status carries no `Hello` (a link bug).
+    #[error("link up without a Hello")]
+    NoHello,
+    /// The link's task is gone: the handle outlived it.
+    #[error("link task ended")]
+    TaskEnded,
+    /// The link was shut down while this waited.
+    #[error("link shut down")]
+    ShutDown,
     #[error("no frame from the device for {0:?}")]
     Silent(Duration),
     #[error("no answer to {what} (seq {seq}) after {attempts} attempts")]
@@ -171,7 +188,10 @@ impl From<sledge_protocol::Incompatible> for LinkError {
 impl LinkError {
     /// Errors after which the transport is gone and a reconnect may help.
     pub fn is_lost(&self) -> bool {
-        matches!(self, LinkError::Lost(_) | LinkError::Silent(_))
+        matches!(
+            self,
+            LinkError::Lost(_) | LinkError::Silent(_) | LinkError::NotConnected(_)
+        )
     }
 }
 
@@ -478,7 +498,7 @@ impl LinkHandle {
         match ready_rx.await {
             Ok(Ok(_)) => Ok(handle),
             Ok(Err(e)) => Err(e),
-            Err(_) => Err(LinkError::Lost("link task ended".into())),
+            Err(_) => Err(LinkError::TaskEnded),
         }
     }
 
@@ -622,8 +642,7 @@ impl LinkHandle {
             written: None,
             then_grant,
         })?;
-        rx.await
-            .unwrap_or_else(|_| Err(LinkError::Lost("link task ended".into())))
+        rx.await.unwrap_or_else(|_| Err(LinkError::TaskEnded))
     }
 
     /// The largest Ping nonce sent since the link came up (lock step: the
@@ -708,10 +727,8 @@ impl LinkHandle {
                 .map(|s| s.clone())
         };
         match tokio::time::timeout(timeout, wait).await {
-            Ok(Ok(s)) if s.is_up() => s
-                .hello
-                .ok_or_else(|| LinkError::Lost("up without a Hello".into())),
-            Ok(_) => Err(LinkError::Lost("link task ended".into())),
+            Ok(Ok(s)) if s.is_up() => s.hello.ok_or_else(|| LinkError::NoHello),
+            Ok(_) => Err(LinkError::TaskEnded),
             Err(_) => Err(LinkError::ReconnectFailed(
                 timeout,
                 self.status
@@ -735,9 +752,7 @@ impl LinkHandle {
     }
 
     fn send(&self, r: Request) -> Result<(), LinkError> {
-        self.requests
-            .send(r)
-            .map_err(|_| LinkError::Lost("link task ended".into()))
+        self.requests.send(r).map_err(|_| LinkError::TaskEnded)
     }
 }
 

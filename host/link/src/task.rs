@@ -297,10 +297,8 @@ impl LinkTask {
                 then_grant,
             } => {
                 if !matches!(self.phase, Phase::Up) {
-                    let why = self.last_error.as_deref().unwrap_or("not connected");
-                    reply
-                        .send(Err(LinkError::Lost(format!("not connected: {why}"))))
-                        .ok();
+                    let why = self.last_error.clone();
+                    reply.send(Err(LinkError::NotConnected(why))).ok();
                     return;
                 }
                 if let Some(a) = anchor {
@@ -376,7 +374,7 @@ impl LinkTask {
         let n = encode(seq, &msg, &mut buf).map_err(LinkError::Encode)?;
         let raw = Bytes::copy_from_slice(&buf[..n]);
         let Some(io) = self.io.as_mut() else {
-            return Err(LinkError::Lost("not connected".into()));
+            return Err(LinkError::NotConnected(None));
         };
         let res = tokio::time::timeout(WRITE_TIMEOUT, async {
             io.write_all(&raw).await?;
@@ -618,9 +616,7 @@ impl LinkTask {
                         hello_deadline: Some(Instant::now() + self.cfg.hello_timeout),
                     };
                 }
-                Answer::Nack(r) => {
-                    self.fail_handshake(LinkError::Lost(format!("GetInfo refused: {r:?}")))
-                }
+                Answer::Nack(r) => self.fail_handshake(LinkError::HandshakeRefused(r)),
             },
         }
     }
@@ -717,14 +713,14 @@ impl LinkTask {
         // runner that sees `Lost` and then asks `is_connected` waits for
         // the reconnect instead of sending its EmergencyStop into nothing.
         self.publish();
-        self.fail_pending(&reason);
+        self.fail_pending(|| LinkError::Lost(reason.clone()));
         self.forward(LinkItem::Lost(reason));
     }
 
-    fn fail_pending(&mut self, reason: &str) {
+    fn fail_pending(&mut self, err: impl Fn() -> LinkError) {
         for (_, p) in std::mem::take(&mut self.pending) {
             if let Waiter::Client(tx) = p.waiter {
-                tx.send(Err(LinkError::Lost(reason.to_string()))).ok();
+                tx.send(Err(err())).ok();
             }
         }
     }
@@ -858,9 +854,9 @@ impl LinkTask {
     }
 
     fn close(&mut self) {
-        self.fail_pending("link shut down");
+        self.fail_pending(|| LinkError::ShutDown);
         if let Some(r) = self.ready.take() {
-            r.send(Err(LinkError::Lost("link shut down".into()))).ok();
+            r.send(Err(LinkError::ShutDown)).ok();
         }
         self.io = None;
         self.sub = None;

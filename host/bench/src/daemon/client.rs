@@ -9,7 +9,7 @@ use tokio::net::UnixStream;
 
 use super::socket::{self, SocketError};
 use super::{default_socket, Answer, AnswerLine, Request, RequestLine};
-use sledge_judge::eval::{RunData, RunResult};
+use crate::runner::RunOutcome;
 use sledge_judge::plan::RunPlan;
 use sledge_link::ports::PortSpec;
 
@@ -26,7 +26,8 @@ pub enum ClientError {
 }
 
 /// Each run's result, data and recording, and why the runs stopped early.
-pub type RunsAndRecordings = (Vec<(RunResult, RunData, Option<PathBuf>)>, Option<String>);
+/// The daemon's runs, and why later ones did not start (if so).
+pub type Ran = (Vec<RunOutcome>, Option<String>);
 
 /// A request id no other client is likely to use.
 fn request_id() -> u64 {
@@ -112,7 +113,7 @@ pub async fn request(socket: &Path, req: Request) -> Result<Answer, ClientError>
 pub async fn try_run(
     plans: &[RunPlan],
     port: Option<&PortSpec>,
-) -> Result<Option<RunsAndRecordings>, ClientError> {
+) -> Result<Option<Ran>, ClientError> {
     let socket = default_socket();
     let Some(stream) = connect(&socket).await? else {
         return Ok(None);
@@ -122,20 +123,7 @@ pub async fn try_run(
         port: port.map(|p| p.to_string()),
     };
     match exchange(stream, &socket, req).await? {
-        Answer::Results {
-            results,
-            data,
-            recordings,
-            error,
-        } => Ok(Some((
-            results
-                .into_iter()
-                .zip(data)
-                .zip(recordings.into_iter().chain(std::iter::repeat(None)))
-                .map(|((r, d), p)| (r, d, p))
-                .collect(),
-            error,
-        ))),
+        Answer::Results { runs, error } => Ok(Some((runs, error))),
         Answer::Error { message } => Err(ClientError::Daemon(message)),
         other => Err(ClientError::Protocol(format!("{other:?}"))),
     }

@@ -18,11 +18,10 @@ use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 
-use crate::runner::{run_plan, RunSettings};
-use sledge_judge::eval::RunResult;
+use crate::runner::{run_plan, RunOutcome, RunSettings};
 use sledge_judge::plan::RunPlan;
 use sledge_link::ports::PortSpec;
-use sledge_link::{serial_connector, LinkConfig, LinkCounters, LinkHandle, DEFAULT_BAUD};
+use sledge_link::{serial_connector, LinkConfig, LinkCounters, LinkHandle};
 use sledge_record::Recorder;
 
 pub use socket::{default_socket, SOCKET_ENV};
@@ -37,33 +36,19 @@ pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(10);
 /// Clients served at once; more are answered "busy" and closed.
 pub const MAX_CLIENTS: usize = 64;
 
-#[derive(clap::Args, Debug, Clone)]
-pub struct DaemonArgs {
-    /// Serial device path; repeat for several boards.
-    #[arg(long = "port")]
-    pub ports: Vec<String>,
-    /// USB identity VID:PID[:SERIAL]; repeat for several boards.
-    #[arg(long = "device")]
-    pub devices: Vec<String>,
+/// What a daemon serves: its boards and where it records.
+#[derive(Debug, Clone)]
+pub struct DaemonConfig {
+    /// One board per port, by path or USB identity.
+    pub boards: Vec<PortSpec>,
     /// UART baud rate of every board.
-    #[arg(long, default_value_t = DEFAULT_BAUD)]
     pub baud: u32,
     /// Recordings folder.
-    #[arg(long, default_value = "sledge-recordings")]
     pub out: PathBuf,
-    /// Start a new continuous recording file after this many seconds.
-    #[arg(long, default_value_t = 600)]
-    pub rotate_s: u64,
-    /// Unix socket for requests (default: see `default_socket`).
-    #[arg(long)]
-    pub socket: Option<PathBuf>,
-    /// Serve the recorded channels live over the Foxglove WebSocket
-    /// protocol (Foxglove: Open connection), on ADDR (default 127.0.0.1:8765).
-    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = sledge_record::live::DEFAULT_ADDR)]
-    pub live: Option<std::net::SocketAddr>,
-    /// The running live view (started by `run` from `live`).
-    #[arg(skip)]
-    pub live_view: Option<Arc<sledge_record::live::LiveView>>,
+    /// A new continuous recording file after this long.
+    pub rotate: Duration,
+    /// The live view to feed, if one is running.
+    pub live: Option<Arc<sledge_record::live::LiveView>>,
 }
 
 /// One request line: the request and an id its answer repeats.
@@ -112,11 +97,7 @@ pub enum Answer {
         boards: Vec<BoardStatus>,
     },
     Results {
-        results: Vec<RunResult>,
-        /// Index for index with `results`, for plots.
-        data: Vec<sledge_judge::eval::RunData>,
-        /// Index for index with `results` (`None`: the recording failed).
-        recordings: Vec<Option<PathBuf>>,
+        runs: Vec<RunOutcome>,
         /// Why the runs stopped early (a recording could not be written).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         error: Option<String>,
@@ -179,32 +160,32 @@ impl Board {
 /// Pause after a failed `accept` (out of file descriptors): no busy loop.
 const ACCEPT_BACKOFF: Duration = Duration::from_millis(100);
 
-/// Runs until `stop` arrives or SIGINT/SIGTERM.
-pub async fn run(mut args: DaemonArgs) -> Result<(), anyhow::Error> {
-    if let Some(addr) = args.live {
-        let view = sledge_record::live::LiveView::start(addr).await?;
-        eprintln!("live: ws://{} (Foxglove: Open connection)", view.addr());
-        args.live_view = Some(view);
-    }
-    let mut specs: Vec<PortSpec> = args.ports.iter().cloned().map(PortSpec::Path).collect();
-    for d in &args.devices {
-        specs.push(PortSpec::Usb(d.parse()?));
-    }
-    if specs.is_empty() {
-        return Err(DaemonError::NoBoard.into());
-    }
-    let socket = args.socket.clone().unwrap_or_else(default_socket);
-    if socket::prepare_bind(&socket)
-        .await
-        .map_err(DaemonError::from)?
-    {
-        return Err(DaemonError::AlreadyRunning(socket).into());
+/// The daemon's socket, bound and made private (mode 0700 directory, owner
+/// checked), or why not (another daemon already listens there).
+pub async fn bind(socket: &std::path::Path) -> Result<UnixListener, DaemonError> {
+    if socket::prepare_bind(socket).await? {
+        return Err(DaemonError::AlreadyRunning(socket.to_path_buf()));
     }
     let listener =
-        UnixListener::bind(&socket).map_err(|e| DaemonError::Socket(socket.clone(), e))?;
-    socket::restrict(&socket).map_err(DaemonError::from)?;
+        UnixListener::bind(socket).map_err(|e| DaemonError::Socket(socket.to_path_buf(), e))?;
+    socket::restrict(socket)?;
+    Ok(listener)
+}
+
+/// Serves `config`'s boards to the clients of `listener` until a client
+/// asks it to `stop` or `shutdown` resolves (the caller's signals, as in
+/// mini-redis); then every run in progress is cancelled (emergency stop)
+/// and every recording finished. The socket file at `socket` is removed.
+pub async fn serve(
+    listener: UnixListener,
+    socket: PathBuf,
+    config: DaemonConfig,
+    shutdown_signal: impl std::future::Future<Output = ()>,
+) -> Result<(), DaemonError> {
+    if config.boards.is_empty() {
+        return Err(DaemonError::NoBoard);
+    }
     let me = socket::my_uid();
-    eprintln!("daemon listening on {}", socket.display());
     let shutdown = CancellationToken::new();
     let cfg = LinkConfig {
         reconnect_deadline: Duration::from_secs(5),
@@ -212,15 +193,15 @@ pub async fn run(mut args: DaemonArgs) -> Result<(), anyhow::Error> {
     };
     let mut boards = Vec::new();
     let mut board_tasks = JoinSet::new();
-    for spec in specs {
+    for spec in config.boards.clone() {
         let (jobs, rx) = mpsc::channel(4);
         let label = spec.to_string();
-        let link = LinkHandle::spawn(serial_connector(spec, args.baud), cfg.clone());
+        let link = LinkHandle::spawn(serial_connector(spec, config.baud), cfg.clone());
         let shared = Arc::new(BoardShared::default());
         board_tasks.spawn(board_task(
             label.clone(),
             link.clone(),
-            args.clone(),
+            config.clone(),
             rx,
             shared.clone(),
             shutdown.clone(),
@@ -233,12 +214,11 @@ pub async fn run(mut args: DaemonArgs) -> Result<(), anyhow::Error> {
         });
     }
     let boards = Arc::new(boards);
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     let mut clients = JoinSet::new();
+    tokio::pin!(shutdown_signal);
     loop {
         tokio::select! {
-            _ = tokio::signal::ctrl_c() => break,
-            _ = term.recv() => break,
+            _ = &mut shutdown_signal => break,
             _ = shutdown.cancelled() => break,
             Some(_) = clients.join_next() => {}
             conn = listener.accept() => match conn {
@@ -410,7 +390,7 @@ async fn serve_client(
 async fn board_task(
     label: String,
     link: LinkHandle,
-    args: DaemonArgs,
+    args: DaemonConfig,
     mut jobs: mpsc::Receiver<RunJob>,
     shared: Arc<BoardShared>,
     shutdown: CancellationToken,
@@ -422,9 +402,9 @@ async fn board_task(
         baud: args.baud,
         virtual_seed: None,
         campaign: None,
-        live: args.live_view.clone(),
+        live: args.live.clone(),
     };
-    let rotate = Duration::from_secs(args.rotate_s.max(1));
+    let rotate = args.rotate.max(Duration::from_secs(1));
     let mut status = link.watch_status();
     loop {
         // Continuous recording while the board is there, rotated by time.
@@ -440,7 +420,7 @@ async fn board_task(
             let now = sledge_link::HostClock::default().now_ns();
             match Recorder::create_unique(&args.out, "continuous", now) {
                 Ok(r) => {
-                    if let Some(view) = &args.live_view {
+                    if let Some(view) = &args.live {
                         r.set_live(view.clone());
                     }
                     let tap = r.tap();
@@ -493,9 +473,7 @@ fn set_recording(shared: &BoardShared, path: Option<PathBuf>) {
 }
 
 async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> Answer {
-    let mut results = Vec::new();
-    let mut data = Vec::new();
-    let mut recordings = Vec::new();
+    let mut runs = Vec::new();
     let mut error = None;
     for p in &job.plans {
         if job.cancel.is_cancelled() {
@@ -503,10 +481,9 @@ async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> An
         }
         match run_plan(link, p, settings, &job.cancel).await {
             Ok(o) => {
-                results.push(o.result);
-                data.push(o.data);
-                recordings.push(o.recording);
-                if let Some(e) = o.record_error {
+                let failed = o.record_error.clone();
+                runs.push(o);
+                if let Some(e) = failed {
                     error = Some(format!("recording failed: {e}; later runs not started"));
                     break;
                 }
@@ -517,12 +494,7 @@ async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> An
             }
         }
     }
-    Answer::Results {
-        results,
-        data,
-        recordings,
-        error,
-    }
+    Answer::Results { runs, error }
 }
 
 #[cfg(test)]

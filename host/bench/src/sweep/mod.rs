@@ -84,7 +84,7 @@ impl SweepRun {
     pub fn worst(&self, prefix: &str) -> Option<f64> {
         self.measurements
             .iter()
-            .filter(|m| m.name.split('[').next() == Some(prefix) && m.value.is_finite())
+            .filter(|m| m.id().kind == prefix && m.value.is_finite())
             .map(|m| m.value)
             .reduce(f64::max)
     }

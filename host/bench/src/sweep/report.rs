@@ -80,7 +80,7 @@ pub fn worst_per_limit<'a>(
             if m.low.is_none() && m.high.is_none() {
                 continue;
             }
-            let kind = m.name.split('[').next().unwrap_or(&m.name).to_string();
+            let kind = m.id().kind.to_string();
             let s = severity(m);
             if !s.is_finite() && !m.value.is_finite() {
                 continue;
@@ -566,7 +566,7 @@ pub fn spread_svg(r: &SweepResult) -> String {
             .runs
             .iter()
             .flat_map(|x| x.measurements.iter())
-            .filter(|m| m.name.split('[').next() == Some(*kind))
+            .filter(|m| m.id().kind == *kind)
             .filter_map(|m| m.high)
             .fold(f64::NAN, f64::min);
         let vmax = values

@@ -41,6 +41,7 @@
 
 mod clamps;
 mod data;
+pub mod id;
 mod moves;
 mod timeline;
 pub mod track;
@@ -120,6 +121,11 @@ impl Measurement {
             verdict: if ok { Verdict::Pass } else { Verdict::Fail },
             note: None,
         }
+    }
+
+    /// Its name's kind and label.
+    pub fn id(&self) -> id::MeasurementId<'_> {
+        id::MeasurementId::parse(&self.name)
     }
 
     fn with_note(mut self, note: impl Into<String>) -> Self {

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use sledge_bench::runner::{run_plan, RunOutput, RunSettings};
+use sledge_bench::runner::{run_plan, RunOutcome, RunSettings};
 use sledge_bench::{daemon, report};
 use sledge_judge::plan::RunPlan;
 use sledge_link::ports::PortSpec;
@@ -31,10 +31,10 @@ pub async fn run_local(
     built_in: BuiltIn,
     campaign: CampaignFile,
     live: Option<std::sync::Arc<sledge_record::live::LiveView>>,
-) -> Result<(Vec<RunOutput>, Option<String>)> {
+) -> Result<(Vec<RunOutcome>, Option<String>)> {
     let BuiltIn { speed, seed, board } = built_in;
     let cancel = CancellationToken::new();
-    spawn_signal_watch(cancel.clone());
+    crate::signals::spawn_signal_watch(cancel.clone());
     if let (Some(s), Some(p)) = (&spec, plans.iter().find(|p| !p.plant.is_empty())) {
         bail!(
             "run {} sets plant parameters ({}): those need the built-in virtual device, not {s}",
@@ -188,42 +188,6 @@ pub fn start_virtual(
     Ok(sledge_virtual::spawn_pty(config)?)
 }
 
-/// First Ctrl-C (or SIGTERM): cancel (motor off, recording finished).
-/// A second one: leave at once.
-pub fn spawn_signal_watch(cancel: CancellationToken) {
-    tokio::spawn(async move {
-        let mut term =
-            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-        let mut signals = 0;
-        loop {
-            let term_recv = async {
-                match term.as_mut() {
-                    Some(t) => t.recv().await,
-                    None => std::future::pending().await,
-                }
-            };
-            tokio::select! {
-                r = tokio::signal::ctrl_c() => {
-                    if r.is_err() {
-                        return;
-                    }
-                }
-                _ = term_recv => {}
-            }
-            signals += 1;
-            if signals == 1 {
-                eprintln!(
-                    "stopping: motor off, finishing the recording (Ctrl-C again to quit now)"
-                );
-                cancel.cancel();
-            } else {
-                eprintln!("stopped: quitting without waiting");
-                std::process::exit(130);
-            }
-        }
-    });
-}
-
 /// Runs the plans on the daemon when one answers (and no live view is
 /// asked for), else locally; the reason later runs did not start, if any.
 #[allow(clippy::too_many_arguments)]
@@ -244,10 +208,7 @@ pub async fn run_plans(
     let own_plant = plans.iter().any(|p| !p.plant.is_empty());
     if !no_daemon && !own_plant && live.is_none() && built_in.board.is_none() {
         if let Some((runs, stopped)) = daemon::client::try_run(plans, spec.as_ref()).await? {
-            let runs = runs
-                .into_iter()
-                .map(|(r, d, p)| judged((r, Some(d), p), None, None))
-                .collect();
+            let runs = runs.into_iter().map(judged).collect();
             return Ok((runs, stopped));
         }
     }
@@ -261,16 +222,6 @@ pub async fn run_plans(
         live,
     )
     .await?;
-    let runs = outputs
-        .into_iter()
-        .map(|o| {
-            let (started, wall) = (o.started_unix_ns, o.wall_s);
-            judged(
-                (o.result, Some(o.data), o.recording),
-                Some(started),
-                Some(wall),
-            )
-        })
-        .collect();
+    let runs = outputs.into_iter().map(judged).collect();
     Ok((runs, stopped))
 }

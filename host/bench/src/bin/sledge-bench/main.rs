@@ -14,6 +14,7 @@ mod help;
 mod local;
 mod port;
 mod session;
+mod signals;
 mod stdout;
 mod values;
 
@@ -43,10 +44,10 @@ enum Cmd {
     Recover(cmd::recover::RecoverArgs),
     /// Serve the virtual device on a pseudo-terminal (stdin hooks:
     /// `unplug MS`, `garbage N`, `reset`).
-    Virtual(cmd::serve::VirtualArgs),
+    Virtual(cmd::serve::ServeArgs),
     /// Stay attached to a board, record continuously, take run requests
     /// (`daemon --help`: the socket and its limits).
-    Daemon(sledge_bench::daemon::DaemonArgs),
+    Daemon(cmd::daemon::DaemonArgs),
     /// Ask a running daemon for its boards, links and recordings (JSON).
     Status,
     /// Ask a running daemon to stop (recordings are finished).
@@ -113,7 +114,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
         Cmd::Replay(a) => a.run().await,
         Cmd::Recover(a) => a.run(),
         Cmd::Virtual(a) => a.run().await,
-        Cmd::Daemon(a) => sledge_bench::daemon::run(a).await.map(|_| 0),
+        Cmd::Daemon(a) => a.run().await,
         Cmd::Status => cmd::daemon::ask(Request::Status).await,
         Cmd::Stop => cmd::daemon::ask(Request::Stop).await,
         Cmd::Design(a) => sledge_bench::model_cmd::design_cmd(a),

@@ -6,13 +6,13 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use sledge_bench::report;
 use sledge_bench::report::{ReportRun, RunContext, Session};
+use sledge_bench::runner::RunOutcome;
 use sledge_judge::eval::{RunData, RunResult, StepOutcome, Verdict};
 use sledge_judge::plan::RunPlan;
 
 use crate::stdout::out;
 
 /// One judged run: result, data (for the plot), recording.
-pub type Ran = (RunResult, Option<RunData>, Option<PathBuf>);
 
 /// What the reports of a command say about the whole session.
 pub struct Reports {
@@ -41,22 +41,33 @@ pub fn finish_results(runs: Vec<Judged>, reports: &Reports, stopped: Option<&str
 pub type Judged = (ReportRun, Option<RunData>);
 
 /// `Ran` with what the reports say about it.
-pub fn judged(
-    (result, data, recording): Ran,
-    started_unix_ns: Option<u64>,
-    wall_s: Option<f64>,
-) -> Judged {
+pub fn judged(o: RunOutcome) -> Judged {
     let ctx = RunContext {
-        run_id: recording.as_deref().and_then(run_id),
-        device_s: data
-            .as_ref()
-            .and_then(|d| RunContext::device_time_s(&result, d)),
-        recording,
+        run_id: o.recording.as_deref().and_then(run_id),
+        device_s: RunContext::device_time_s(&o.result, &o.data),
+        recording: o.recording,
         plot: None,
-        started_unix_ns,
-        wall_s,
+        started_unix_ns: Some(o.started_unix_ns),
+        wall_s: Some(o.wall_s),
     };
-    (ReportRun { result, ctx }, data)
+    (
+        ReportRun {
+            result: o.result,
+            ctx,
+        },
+        Some(o.data),
+    )
+}
+
+/// A recording judged again: no run of this process, the file its record.
+pub fn rejudged(result: RunResult, data: RunData, recording: &Path) -> Judged {
+    let ctx = RunContext {
+        run_id: run_id(recording),
+        device_s: RunContext::device_time_s(&result, &data),
+        recording: Some(recording.to_path_buf()),
+        ..RunContext::default()
+    };
+    (ReportRun { result, ctx }, Some(data))
 }
 
 pub fn run_id(recording: &Path) -> Option<String> {

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use sledge_link::{HostClock, DEFAULT_BAUD};
 use sledge_record::replay;
 
-use crate::session::{finish_results, judged, run_id, Reports};
+use crate::session::{finish_results, rejudged, Reports};
 
 /// Re-judge a recording from its raw frames.
 #[derive(clap::Args, Debug)]
@@ -107,8 +107,5 @@ async fn replay_cmd(
         plots: false,
     };
     // Judged again here: no new recording, no plot.
-    let (mut run, data) = judged((result, Some(r.data), None), None, None);
-    run.ctx.recording = Some(file.to_path_buf());
-    run.ctx.run_id = run_id(file);
-    finish_results(vec![(run, data)], &reports, None)
+    finish_results(vec![rejudged(result, r.data, file)], &reports, None)
 }

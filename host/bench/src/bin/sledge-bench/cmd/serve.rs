@@ -7,7 +7,7 @@ use anyhow::Result;
 /// Serve the virtual device on a pseudo-terminal (stdin hooks:
 /// `unplug MS`, `garbage N`, `reset`).
 #[derive(clap::Args, Debug)]
-pub struct VirtualArgs {
+pub struct ServeArgs {
     #[command(flatten)]
     pub args: sledge_virtual::VirtualArgs,
     /// The plant of this parameter file (as `identify` writes it),
@@ -16,9 +16,9 @@ pub struct VirtualArgs {
     pub params: Option<PathBuf>,
 }
 
-impl VirtualArgs {
+impl ServeArgs {
     pub async fn run(self) -> Result<i32> {
-        let VirtualArgs { mut args, params } = self;
+        let ServeArgs { mut args, params } = self;
         if let Some(file) = &params {
             args.plant
                 .insert(0, sledge_bench::model_cmd::params_overrides(file)?);

@@ -1,0 +1,54 @@
+//! Ctrl-C and SIGTERM: the same request to stop, everywhere.
+
+use tokio_util::sync::CancellationToken;
+
+/// Resolves at the first Ctrl-C or SIGTERM (the daemon's shutdown).
+pub async fn terminated() {
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+    let term_recv = async {
+        match term.as_mut() {
+            Some(t) => t.recv().await,
+            None => std::future::pending().await,
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term_recv => {}
+    }
+}
+
+/// First Ctrl-C (or SIGTERM): cancel (motor off, recording finished).
+/// A second one: leave at once.
+pub fn spawn_signal_watch(cancel: CancellationToken) {
+    tokio::spawn(async move {
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+        let mut signals = 0;
+        loop {
+            let term_recv = async {
+                match term.as_mut() {
+                    Some(t) => t.recv().await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                r = tokio::signal::ctrl_c() => {
+                    if r.is_err() {
+                        return;
+                    }
+                }
+                _ = term_recv => {}
+            }
+            signals += 1;
+            if signals == 1 {
+                eprintln!(
+                    "stopping: motor off, finishing the recording (Ctrl-C again to quit now)"
+                );
+                cancel.cancel();
+            } else {
+                eprintln!("stopped: quitting without waiting");
+                std::process::exit(130);
+            }
+        }
+    });
+}
