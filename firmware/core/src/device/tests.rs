@@ -3,8 +3,15 @@
 extern crate std;
 use std::vec::Vec;
 
+use super::outbox::TELEMETRY_QUEUE;
 use super::*;
+use crate::burst::BurstSource;
+use crate::io::SensorInputs;
 use sledge_protocol::{decode, encode, MAX_FRAME_LEN};
+use sledge_protocol::{
+    Ack, Burst, Command, DeviceMessage, Event, EventKind, HostMessage, Nack, NackReason,
+    PROTOCOL_VERSION, SCHEMA_FINGERPRINT,
+};
 use sledge_protocol::{ControllerKind, StopRule};
 
 const ID: Identity = Identity {
