@@ -12,7 +12,7 @@
 use core::arch::global_asm;
 
 use crate::reg::Reg16;
-use crate::rt;
+use crate::cpu;
 
 macro_rules! regs {
     ($($(#[$m:meta])* $name:ident = $addr:literal;)*) => {
@@ -44,11 +44,11 @@ regs! {
 /// 32 × 32 helper).
 #[inline(always)]
 pub fn mul_u16_hi(a: u16, b: u16) -> u16 {
-    let sr = rt::interrupt_disable();
+    let sr = cpu::interrupt_disable();
     MPY.write(a);
     OP2.write(b);
     let hi = RESHI.read();
-    rt::interrupt_restore(sr);
+    cpu::interrupt_restore(sr);
     hi
 }
 

@@ -4,8 +4,11 @@
 //! core and the pins.
 #![no_std]
 #![feature(abi_msp430_interrupt, asm_experimental_arch)]
+// Each unsafe operation states its own SAFETY, even inside an `unsafe fn`.
+#![deny(unsafe_op_in_unsafe_fn)]
 
 pub mod board;
+pub mod cpu;
 pub mod harness;
 pub mod hwmult;
 pub mod mspabi;

@@ -11,7 +11,7 @@ use sledge_firmware::board::{self, IrqCell, MainContext, TickShared};
 use sledge_firmware::reg::{
     INFO_BOARD_KIND, INFO_DEVICE_ID_HI, INFO_DEVICE_ID_LO, INFO_EMULATED_BOARD,
 };
-use sledge_firmware::rt;
+use sledge_firmware::{cpu, rt};
 use sledge_protocol::{DeviceKind, FaultKind, FirmwareVersion, MAX_FRAME_LEN};
 
 static DEVICE: TickShared<Device> = TickShared::new();
@@ -91,7 +91,7 @@ pub extern "C" fn main() -> ! {
     board::watchdog_start();
     // SAFETY: everything the ISRs touch is initialised, and the main
     // context is taken.
-    unsafe { rt::interrupt_enable() };
+    unsafe { cpu::interrupt_enable() };
     serve(main)
 }
 
@@ -139,7 +139,7 @@ fn serve(mut main: MainContext) -> ! {
         // byte, room in the TX ring (`board::TX_WAKE_FREE`), or the
         // oscillator fault.
         if n < rx.len() {
-            rt::sleep_until_woken();
+            cpu::sleep_until_woken();
         }
     }
 }
@@ -217,7 +217,7 @@ fn transmit(main: &mut MainContext, out: &mut Outbox) -> bool {
     }
 }
 
-// The interrupts that bring the main loop work wake it (rt::waking_isr).
+// The interrupts that bring the main loop work wake it (cpu::waking_isr).
 sledge_firmware::waking_isr!("TIMERA0", "timera0_body");
 sledge_firmware::waking_isr!("USART0RX", "usart0rx_body");
 sledge_firmware::waking_isr!("USART0TX", "usart0tx_body");
@@ -244,11 +244,11 @@ pub extern "C" fn timera0_body() -> bool {
     let inputs = board::sample();
     // SAFETY: the tick interrupt cannot re-enter (guarded above); the other
     // ISRs do not touch the device.
-    unsafe { rt::interrupt_enable() };
+    unsafe { cpu::interrupt_enable() };
     // SAFETY: tick ISR, re-entry guarded.
     let (out, stepping) = unsafe { DEVICE.in_tick(|d| (d.tick(&inputs), d.burst_stepping())) }
         .unwrap_or((ActuatorOutputs::default(), false));
-    rt::interrupt_disable();
+    cpu::interrupt_disable();
     board::apply(&out);
     if stepping {
         board::burst_arm();

@@ -21,7 +21,7 @@ use core::marker::PhantomData;
 use core::mem::MaybeUninit;
 
 use super::timer_a::tick_interrupt;
-use crate::rt;
+use crate::cpu;
 
 /// A `Copy` value shared between ISRs and the main loop.
 pub struct IrqCell<T>(UnsafeCell<T>);
@@ -38,19 +38,19 @@ impl<T: Copy> IrqCell<T> {
 
     #[inline(always)]
     pub fn get(&self) -> T {
-        let sr = rt::interrupt_disable();
+        let sr = cpu::interrupt_disable();
         // SAFETY: interrupts masked: no other access runs meanwhile.
         let v = unsafe { *self.0.get() };
-        rt::interrupt_restore(sr);
+        cpu::interrupt_restore(sr);
         v
     }
 
     #[inline(always)]
     pub fn set(&self, value: T) {
-        let sr = rt::interrupt_disable();
+        let sr = cpu::interrupt_disable();
         // SAFETY: as `get`.
         unsafe { *self.0.get() = value };
-        rt::interrupt_restore(sr);
+        cpu::interrupt_restore(sr);
     }
 
     /// Runs `f` on a copy of the value with interrupts masked and stores
@@ -58,13 +58,13 @@ impl<T: Copy> IrqCell<T> {
     /// cell inside `f` sees the old value and is overwritten, never aliased.
     #[inline(always)]
     pub fn update<R>(&self, f: impl FnOnce(&mut T) -> R) -> R {
-        let sr = rt::interrupt_disable();
+        let sr = cpu::interrupt_disable();
         // SAFETY: as `get`; the pointer is not held across `f`.
         let mut v = unsafe { *self.0.get() };
         let r = f(&mut v);
         // SAFETY: as `get`.
         unsafe { *self.0.get() = v };
-        rt::interrupt_restore(sr);
+        cpu::interrupt_restore(sr);
         r
     }
 }
@@ -92,7 +92,7 @@ impl<T> IrqRefCell<T> {
     /// handler puts the motor in its safe state and resets).
     #[inline(always)]
     pub fn with<R>(&self, f: impl FnOnce(&mut T) -> R) -> R {
-        let sr = rt::interrupt_disable();
+        let sr = cpu::interrupt_disable();
         // SAFETY: interrupts masked; the flag is only touched here.
         unsafe {
             if *self.borrowed.get() {
@@ -105,7 +105,7 @@ impl<T> IrqRefCell<T> {
         let r = f(unsafe { &mut *self.value.get() });
         // SAFETY: as above.
         unsafe { *self.borrowed.get() = false };
-        rt::interrupt_restore(sr);
+        cpu::interrupt_restore(sr);
         r
     }
 }
@@ -239,7 +239,9 @@ impl<T> TickShared<T> {
     /// the main loop cannot be inside `lock` (the tick was masked there).
     pub unsafe fn in_tick<R>(&self, f: impl FnOnce(&mut T) -> R) -> Option<R> {
         if self.ready.get() {
-            Some(f((*self.value.get()).assume_init_mut()))
+            // SAFETY: initialised (ready); the caller is the tick ISR, not
+            // re-entered, and the main loop is outside `lock`.
+            Some(f(unsafe { (*self.value.get()).assume_init_mut() }))
         } else {
             None
         }
