@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::ci::workspace_root;
+use crate::sh::{cargo, output, run_quiet, workspace_root, DEBIAN_CARGO, DEBIAN_RUSTC};
 
 const USAGE: &str = "\
 usage: cargo xtask firmware [command]
@@ -32,8 +32,6 @@ commands:
   flash [DRIVER]    program the board with mspdebug (default driver: uif)
 ";
 
-const DEBIAN_CARGO: &str = "/usr/bin/cargo";
-const DEBIAN_RUSTC: &str = "/usr/bin/rustc";
 /// Called directly: `cargo clippy` would find rustup's `cargo-clippy` in
 /// `~/.cargo/bin` first.
 const DEBIAN_CARGO_CLIPPY: &str = "/usr/bin/cargo-clippy";
@@ -124,7 +122,7 @@ fn ensure_tools() -> Result<()> {
         "firmware: missing {}; running `cargo xtask setup`",
         missing.join(", ")
     );
-    crate::ci::setup().context(
+    crate::setup::setup().context(
         "install the MSP430 toolchain: apt-get update && apt-get install -y \
          rustc-web cargo-web rust-web-src rust-web-clippy lld-16 llvm-22 mspdebug",
     )?;
@@ -136,32 +134,6 @@ fn ensure_tools() -> Result<()> {
     Ok(())
 }
 
-fn run_cmd(cmd: &mut Command) -> Result<()> {
-    let shown = format!("{cmd:?}");
-    let status = cmd
-        .status()
-        .with_context(|| format!("could not start {shown}"))?;
-    if !status.success() {
-        bail!("{shown} failed with {status}");
-    }
-    Ok(())
-}
-
-fn output(cmd: &mut Command) -> Result<String> {
-    let shown = format!("{cmd:?}");
-    let out = cmd
-        .output()
-        .with_context(|| format!("could not start {shown}"))?;
-    if !out.status.success() {
-        bail!(
-            "{shown} failed with {}: {}",
-            out.status,
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
-}
-
 /// `cargo clippy --all-targets -D warnings` on the firmware crate with
 /// Debian's toolchain (a check build: no codegen, in the images' target
 /// dir). PATH is narrowed to the system's so that `cargo-clippy` runs
@@ -170,7 +142,7 @@ pub fn clippy() -> Result<()> {
     ensure_tools()?;
     let mcu = mcu_dir();
     println!("firmware: clippy (Debian toolchain, msp430-none-elf)");
-    run_cmd(
+    run_quiet(
         Command::new(DEBIAN_CARGO_CLIPPY)
             .current_dir(&mcu)
             .args(["clippy", "--all-targets", "--target-dir"])
@@ -197,7 +169,7 @@ fn build() -> Result<PathBuf> {
     let mcu = mcu_dir();
     let target_dir = mcu.join("target");
     println!("firmware: building MSP430F149 images (Debian rustc, build-std)");
-    run_cmd(
+    run_quiet(
         Command::new(DEBIAN_CARGO)
             .current_dir(&mcu)
             .args(["build", "--release", "--target-dir"])
@@ -214,7 +186,7 @@ fn build() -> Result<PathBuf> {
     let dir = target_dir.join("msp430-none-elf").join("release");
     let elf = dir.join("sledge-firmware");
     let hex = dir.join("sledge-firmware.hex");
-    run_cmd(
+    run_quiet(
         Command::new("llvm-objcopy-22")
             .args(["-O", "ihex"])
             .arg(&elf)
@@ -309,10 +281,8 @@ fn check_budgets(dir: &Path) -> Result<()> {
 /// emulator and the plant are optimised in it (root Cargo.toml), and the
 /// build is shared with the test step.
 fn fw_sim(args: &[&str], elf_dir: &Path) -> Result<()> {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    run_cmd(
-        Command::new(cargo)
-            .current_dir(workspace_root())
+    run_quiet(
+        cargo()
             .args(["run", "--quiet", "-p", "sledge-fw-sim", "--"])
             .args(args)
             .arg(elf_dir),
@@ -325,11 +295,9 @@ fn fw_sim(args: &[&str], elf_dir: &Path) -> Result<()> {
 /// emulator and the plant are optimised in it anyway, and the test step
 /// reuses the build.
 fn emulated_budgets(elf_dir: &Path) -> Result<()> {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     println!("firmware: budgets measured by the emulator");
-    run_cmd(
-        Command::new(cargo)
-            .current_dir(workspace_root())
+    run_quiet(
+        cargo()
             .args([
                 "run",
                 "--quiet",
@@ -349,7 +317,7 @@ fn flash(dir: &Path, driver: &str) -> Result<()> {
         "firmware: programming {} with mspdebug {driver}",
         hex.display()
     );
-    run_cmd(
+    run_quiet(
         Command::new("mspdebug")
             .arg(driver)
             .arg(format!("prog {}", hex.display())),

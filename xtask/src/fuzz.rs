@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-use crate::ci::{run_cmd, workspace_root};
+use crate::sh::{cargo, run_cmd, workspace_root};
 
 /// The fuzz crates (`cargo fuzz` layout, each its own workspace) and their
 /// targets.
@@ -59,8 +59,7 @@ fn fuzz_dir() -> PathBuf {
 /// Builds every target of `krate` into `target/fuzz`; returns the binaries'
 /// directory.
 fn build(krate: &str, triple: &str) -> Result<PathBuf> {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let mut cmd = Command::new(cargo);
+    let mut cmd = cargo();
     cmd.current_dir(workspace_root().join(krate))
         .env("RUSTFLAGS", RUSTFLAGS)
         .env_remove("CARGO_ENCODED_RUSTFLAGS")

@@ -4,6 +4,8 @@
 mod ci;
 mod firmware;
 mod fuzz;
+mod setup;
+mod sh;
 
 use anyhow::{bail, Result};
 use std::process::ExitCode;
@@ -38,7 +40,7 @@ fn dispatch() -> Result<()> {
         bail!("no command given");
     };
     match cmd.as_str() {
-        "setup" => ci::setup(),
+        "setup" => setup::setup(),
         "ci" => ci::run(rest),
         "protocol-msp430" => ci::protocol_msp430(),
         "fuzz" => fuzz::run(rest),
