@@ -2,7 +2,8 @@
 
 use core::marker::PhantomData;
 
-use crate::frame::{decode_in_place, Frame, FrameError, Message, MAX_FRAME_LEN};
+use crate::frame::{decode_in_place, MAX_FRAME_LEN};
+use crate::wire::{Frame, FrameError, Message};
 
 /// Counters since construction (wrapping); the firmware can report them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

@@ -11,7 +11,8 @@ use std::marker::PhantomData;
 use bytes::{Buf, BufMut, Bytes, BytesMut};
 use tokio_util::codec::{Decoder, Encoder};
 
-use crate::frame::{decode_in_place, encode, Frame, FrameError, Message, MAX_FRAME_LEN};
+use crate::frame::{decode_in_place, encode, MAX_FRAME_LEN};
+use crate::wire::{Frame, FrameError, Message};
 
 /// Splits the byte stream at `0x00` delimiters into the exact wire bytes of
 /// each frame, delimiter included, without validating them (the recorder

@@ -23,16 +23,16 @@ mod frame;
 pub mod message;
 pub mod samples;
 mod schema;
-mod table;
+mod wire;
 
 pub use accumulator::{Accumulator, AccumulatorStats, Feed};
 pub use frame::{
-    decode, decode_in_place, encode, encode_raw, encoded_len, kind, Frame, FrameError, Header,
-    Message, CRC, CRC_LEN, HEADER_LEN, MAX_FRAME_LEN, MAX_HOST_FRAME_LEN, MAX_HOST_PAYLOAD_LEN,
-    MAX_PAYLOAD_LEN, MAX_RAW_LEN, MIN_RAW_LEN,
+    decode, decode_in_place, encode, encode_raw, encoded_len, kind, CRC, CRC_LEN, MAX_FRAME_LEN,
+    MAX_HOST_FRAME_LEN, MAX_HOST_PAYLOAD_LEN, MAX_PAYLOAD_LEN, MAX_RAW_LEN, MIN_RAW_LEN,
 };
 pub use message::*;
 pub use schema::{Incompatible, SCHEMA_DESCRIPTION, SCHEMA_FINGERPRINT};
+pub use wire::{Frame, FrameError, Header, Message, HEADER_LEN};
 
 /// Wire protocol version carried in every header; bump on any wire change.
 pub const PROTOCOL_VERSION: u8 = 1;

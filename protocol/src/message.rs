@@ -8,6 +8,9 @@ use postcard::experimental::max_size::MaxSize;
 use postcard_schema::Schema;
 use serde::{Deserialize, Serialize};
 
+/// The message table: below the frame, which takes its sizes and kinds.
+pub(crate) mod table;
+
 /// Effective speed mode of the sledge (B&O: slow with the glass open, fast closed).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize, Schema)]
 #[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
@@ -251,7 +254,7 @@ impl Telemetry {
     /// for each unit enum (variant index < 128) and each `u8`.
     #[inline]
     pub(crate) fn payload_len(&self) -> usize {
-        use crate::frame::{varint_len_i16, varint_len_i32, varint_len_u32};
+        use crate::wire::{varint_len_i16, varint_len_i32, varint_len_u32};
         varint_len_u32(self.tick)
             + varint_len_i32(self.position_um)
             + varint_len_i32(self.speed_um_s)
@@ -546,5 +549,5 @@ pub enum SimFault {
 }
 
 // `DeviceMessage` and `HostMessage` are declared once, with their header
-// kinds, in the message table (`table.rs`).
-pub use crate::table::{DeviceMessage, HostMessage};
+// kinds, in the message table (`message/table.rs`).
+pub use table::{DeviceMessage, HostMessage};

@@ -2,8 +2,8 @@
 
 use postcard_schema::key::hash::fnv1a64::hash_ty_path;
 
+use crate::message::table::kind_description;
 use crate::message::{DeviceMessage, Hello, HostMessage};
-use crate::table::kind_description;
 use crate::PROTOCOL_VERSION;
 
 /// The parts of the wire contract that are not in the Rust types: header

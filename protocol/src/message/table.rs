@@ -7,11 +7,11 @@
 //! frame sent the wrong way is an [`FrameError::UnknownKind`], never a
 //! mis-decode.
 //!
-//! [`Message`]: crate::frame::Message
-//! [`FrameError::UnknownKind`]: crate::frame::FrameError::UnknownKind
+//! [`Message`]: crate::wire::Message
+//! [`FrameError::UnknownKind`]: crate::wire::FrameError::UnknownKind
 //! [`SCHEMA_DESCRIPTION`]: crate::schema::SCHEMA_DESCRIPTION
 
-/// Generates one direction's enum and its [`crate::frame::Message`] impl.
+/// Generates one direction's enum and its [`crate::wire::Message`] impl.
 macro_rules! direction {
     (
         $(#[$meta:meta])*
@@ -23,38 +23,38 @@ macro_rules! direction {
             $($variant($ty),)+
         }
 
-        impl $crate::frame::Message for $name {
+        impl $crate::wire::Message for $name {
             fn kind(&self) -> u8 {
                 match self {
-                    $($name::$variant(_) => $crate::frame::kind::$const,)+
+                    $($name::$variant(_) => kind_table::$const,)+
                 }
             }
 
             fn is_known_kind(k: u8) -> bool {
-                matches!(k, $($crate::frame::kind::$const)|+)
+                matches!(k, $(kind_table::$const)|+)
             }
 
-            fn serialize_payload(&self, out: &mut [u8]) -> Result<usize, $crate::frame::FrameError> {
+            fn serialize_payload(&self, out: &mut [u8]) -> Result<usize, $crate::wire::FrameError> {
                 match self {
-                    $($name::$variant(m) => $crate::frame::ser(m, out),)+
+                    $($name::$variant(m) => $crate::wire::ser(m, out),)+
                 }
             }
 
             fn payload_len(&self) -> usize {
                 match self {
-                    $($name::$variant(m) => $crate::frame::ser_len(m),)+
+                    $($name::$variant(m) => ser_len(m),)+
                 }
             }
 
             fn deserialize_payload(
-                h: &$crate::frame::Header,
+                h: &$crate::wire::Header,
                 payload: &[u8],
-            ) -> Result<Self, $crate::frame::FrameError> {
+            ) -> Result<Self, $crate::wire::FrameError> {
                 match h.kind {
-                    $($crate::frame::kind::$const => {
-                        $crate::frame::de(h, payload).map($name::$variant)
+                    $(kind_table::$const => {
+                        $crate::wire::de(h, payload).map($name::$variant)
                     })+
-                    _ => Err($crate::frame::unknown(h)),
+                    _ => Err($crate::wire::unknown(h)),
                 }
             }
         }
@@ -111,7 +111,21 @@ macro_rules! wire_table {
     };
 }
 
-use crate::message::{Ack, Burst, Command, Event, Hello, Nack, PlantTruth, SimCommand, Telemetry};
+use serde::Serialize;
+
+use super::{Ack, Burst, Command, Event, Hello, Nack, PlantTruth, SimCommand, Telemetry};
+
+/// A payload's postcard length, for [`crate::wire::Message::payload_len`].
+pub(crate) fn ser_len<T: Serialize + 'static>(value: &T) -> usize {
+    // Telemetry, 250 frames a second, is counted from its fields: postcard's
+    // size pass went through serde field by field (a twentieth of a sweep
+    // run's CPU time). `Any` resolves at compile time per type.
+    if let Some(t) = (value as &dyn core::any::Any).downcast_ref::<Telemetry>() {
+        return t.payload_len();
+    }
+    // The size flavour cannot fail: it only counts.
+    postcard::experimental::serialized_size(value).unwrap_or(0)
+}
 
 wire_table! {
     /// Device → host.
