@@ -11,6 +11,7 @@
 //! * one `0x00` delimiter; idle `0x00`s between frames are ignored.
 //!
 //! Nothing here allocates or panics on input; it builds for `msp430-none-elf`.
+#![forbid(unsafe_code)]
 #![no_std]
 
 #[cfg(feature = "std")]

@@ -1,5 +1,6 @@
 //! `cargo xtask`: the project's automation, so CI and developers run the
 //! same commands (`.ci/run` is just `cargo xtask ci`).
+#![forbid(unsafe_code)]
 
 mod ci;
 mod firmware;

@@ -44,6 +44,7 @@ pub fn mul_i16_i16(a: i16, b: i16) -> i32 {
 /// Signed 16×16→32 multiply on the MSP430 hardware multiplier (see the
 /// host version for the contract).
 #[cfg(target_arch = "msp430")]
+#[allow(unsafe_code)]
 #[inline(always)]
 pub fn mul_i16_i16(a: i16, b: i16) -> i32 {
     let lo: u16;
@@ -112,6 +113,7 @@ pub fn div_u32_u16(num: u32, den: u16) -> u32 {
 /// dividend's low word shifts out through the carry into the remainder
 /// while the quotient bits shift in behind it.
 #[cfg(target_arch = "msp430")]
+#[allow(unsafe_code)]
 #[inline(never)]
 pub fn div_u32_u16(num: u32, den: u16) -> u32 {
     if den == 0 || (num >> 16) >= den as u32 {
@@ -159,6 +161,7 @@ pub fn mul_u16_u16(a: u16, b: u16) -> u32 {
 /// Unsigned 16×16→32 multiply on the F1xx hardware multiplier (MPY at
 /// 0x0130), interrupts masked as in [`mul_i16_i16`].
 #[cfg(target_arch = "msp430")]
+#[allow(unsafe_code)]
 #[inline(always)]
 pub fn mul_u16_u16(a: u16, b: u16) -> u32 {
     let lo: u16;
@@ -248,6 +251,7 @@ pub fn dot4_plus(acc: i32, a: [i16; 4], b: [i16; 4]) -> i32 {
 /// read: ~55 cycles against ~110 for four [`mul_i16_i16`] and the 32-bit
 /// adds. Interrupts are masked around the whole sequence, as there.
 #[cfg(target_arch = "msp430")]
+#[allow(unsafe_code)]
 #[inline(always)]
 pub fn dot4_plus(acc: i32, a: [i16; 4], b: [i16; 4]) -> i32 {
     let mut lo = acc as u16;
@@ -354,6 +358,7 @@ pub fn add_sat(a: i32, b: i32) -> i32 {
 /// against ~25 for LLVM's expansion of `saturating_add` (which computes
 /// the carry and overflow with compares and a 15-bit shift chain).
 #[cfg(target_arch = "msp430")]
+#[allow(unsafe_code)]
 #[inline(always)]
 pub fn add_sat(a: i32, b: i32) -> i32 {
     let mut lo = a as u16;

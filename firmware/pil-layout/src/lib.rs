@@ -2,6 +2,7 @@
 //! shared word for word with its host harness (`host/fw-sim`): both depend
 //! on this crate. All fields are `u16` arrays: no padding, little-endian on
 //! both sides.
+#![forbid(unsafe_code)]
 #![no_std]
 
 /// Control periods per batch. RAM is the limit: the device is ~0.8 KB and

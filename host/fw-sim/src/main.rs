@@ -1,5 +1,6 @@
 //! `fw-sim`: the MSP430 image's tests on mspdebug's simulated CPU, run by
 //! `cargo xtask firmware helpers|pil|cycles|ci`.
+#![forbid(unsafe_code)]
 
 mod cycles;
 mod helpers;

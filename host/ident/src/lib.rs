@@ -2,6 +2,7 @@
 //! parameter file, the sampled linear loop, controller design by pole
 //! placement (Sec. 6.2), and the fits of the identification experiments
 //! (Sec. 4).
+#![forbid(unsafe_code)]
 
 pub mod design;
 pub mod fit;

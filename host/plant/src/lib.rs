@@ -28,6 +28,7 @@
 //!
 //! Deterministic: the same parameters, seed and call sequence give the same
 //! samples bit for bit.
+#![forbid(unsafe_code)]
 
 mod disc;
 mod encoder;

@@ -7,6 +7,7 @@
 //! * [`spawn_duplex`]: the same over a `tokio::io::DuplexStream`.
 //!
 //! See `README.md` in this crate for the test hooks and the CLI.
+#![forbid(unsafe_code)]
 
 pub mod board;
 mod cli;

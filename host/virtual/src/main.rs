@@ -1,5 +1,6 @@
 //! `sledge-virtual`: the virtual device on its own, the same as
 //! `sledge-bench virtual` (which calls [`sledge_virtual::serve`]).
+#![forbid(unsafe_code)]
 
 use clap::Parser;
 
