@@ -5,6 +5,7 @@
 mod ci;
 mod firmware;
 mod fuzz;
+mod layers;
 mod setup;
 mod sh;
 
@@ -20,6 +21,7 @@ commands:
   protocol-msp430       build sledge-protocol for msp430-none-elf (Debian toolchain)
   fuzz [SECS] [TARGET]  libFuzzer on the protocol and bench targets, SECS each (default 30; stable)
   firmware ARGS...      MSP430 image, sizes, cycle budgets, PIL (see `firmware help`)
+  layers [--allow CRATE]...  import cycles and files over 1,000 lines (see `layers help`)
 ";
 
 /// Prints the error chain without anyhow's backtrace (CI sets
@@ -46,6 +48,7 @@ fn dispatch() -> Result<()> {
         "protocol-msp430" => ci::protocol_msp430(),
         "fuzz" => fuzz::run(rest),
         "firmware" => firmware::run(rest),
+        "layers" => layers::run(rest),
         "help" | "-h" | "--help" => {
             print!("{USAGE}");
             Ok(())
