@@ -18,8 +18,8 @@ pub enum FrameError {
     /// Fewer bytes than a header and a CRC.
     #[error("frame shorter than header and CRC")]
     TooShort,
-    /// Frame longer than [`MAX_FRAME_LEN`]; `len` wire bytes were discarded
-    /// up to and including the next delimiter.
+    /// Frame longer than [`MAX_FRAME_LEN`](crate::MAX_FRAME_LEN); `len` wire
+    /// bytes were discarded up to and including the next delimiter.
     #[error("oversize frame: {len} wire bytes discarded")]
     Oversize { len: usize },
     /// `expected` is computed over the received header and payload,
@@ -72,7 +72,7 @@ impl Header {
 
 /// A message set that travels in frames: one direction of the link.
 pub trait Message: Sized {
-    /// Header `kind` of this value's variant (see [`kind`]).
+    /// Header `kind` of this value's variant (see [`kind`](crate::kind)).
     fn kind(&self) -> u8;
     /// Whether `kind` names a variant of this set.
     fn is_known_kind(kind: u8) -> bool;
