@@ -11,8 +11,8 @@
 
 use core::arch::global_asm;
 
-use crate::reg::Reg16;
 use crate::cpu;
+use crate::reg::Reg16;
 
 macro_rules! regs {
     ($($(#[$m:meta])* $name:ident = $addr:literal;)*) => {
