@@ -1,9 +1,13 @@
 //! `cargo xtask`: the project's automation, so CI and developers run the
 //! same commands (`.ci/run` is just `cargo xtask ci`).
+#![forbid(unsafe_code)]
 
 mod ci;
 mod firmware;
 mod fuzz;
+mod layers;
+mod setup;
+mod sh;
 
 use anyhow::{bail, Result};
 use std::process::ExitCode;
@@ -17,6 +21,7 @@ commands:
   protocol-msp430       build sledge-protocol for msp430-none-elf (Debian toolchain)
   fuzz [SECS] [TARGET]  libFuzzer on the protocol and bench targets, SECS each (default 30; stable)
   firmware ARGS...      MSP430 image, sizes, cycle budgets, PIL (see `firmware help`)
+  layers [--allow CRATE]...  import cycles and files over 1,000 lines (see `layers help`)
 ";
 
 /// Prints the error chain without anyhow's backtrace (CI sets
@@ -38,11 +43,12 @@ fn dispatch() -> Result<()> {
         bail!("no command given");
     };
     match cmd.as_str() {
-        "setup" => ci::setup(),
+        "setup" => setup::setup(),
         "ci" => ci::run(rest),
         "protocol-msp430" => ci::protocol_msp430(),
         "fuzz" => fuzz::run(rest),
         "firmware" => firmware::run(rest),
+        "layers" => layers::run(rest),
         "help" | "-h" | "--help" => {
             print!("{USAGE}");
             Ok(())
