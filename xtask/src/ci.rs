@@ -80,6 +80,12 @@ fn firmware_ci() -> Result<()> {
     crate::firmware::run(&["ci".to_string()])
 }
 
+/// No import cycle between any crate's modules, no non-test file over
+/// 1,000 lines (`cargo xtask layers`).
+fn layers() -> Result<()> {
+    crate::layers::run(&[])
+}
+
 type StepFn = fn() -> Result<()>;
 
 /// CI steps in order; names are what `--skip` takes. The firmware step
@@ -87,6 +93,7 @@ type StepFn = fn() -> Result<()>;
 const STEPS: &[(&str, StepFn)] = &[
     ("setup", setup),
     ("fmt", fmt),
+    ("layers", layers),
     ("clippy", clippy),
     ("protocol-msp430", protocol_msp430),
     ("firmware", firmware_ci),

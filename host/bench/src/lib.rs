@@ -1,7 +1,10 @@
-//! sledge-bench: the host side of the sledge hardware-in-the-loop bench.
-//!
-//! I/O half: [`ports`], [`link`], `record`, `runner`, `replay`, `daemon`.
-//! Judging half: `plan`, `eval`, `report`, `campaign`.
+//! sledge-bench: the bench itself, on top of the judge (`sledge_judge`),
+//! the link (`sledge_link`) and the recorder (`sledge_record`): the runner
+//! over a link, the daemon, the sweeps, the reports, and identify / design
+//! / validate. The `sledge-bench` binary (`src/bin/sledge-bench`) is one
+//! `cmd/` module per subcommand on top of this.
+
+#![forbid(unsafe_code)]
 
 pub mod daemon;
 pub mod ident_cmd;

@@ -2,6 +2,8 @@
 //! device), record them as MCAP, judge them, replay and recover recordings.
 //! One module per subcommand in `cmd/`; this file parses and dispatches.
 
+#![forbid(unsafe_code)]
+
 use std::process::ExitCode;
 
 use anyhow::Result;
