@@ -4,7 +4,7 @@
 //! never a false `pass`), the motor stopped, the counters, the recording
 //! (readable by `replay`; at most about a second lost after `recover`).
 //! Prints the fault → outcome table that the README's reliability section
-//! shows (`cargo test -p sledge-e2e --test faults -- --nocapture`).
+//! shows (`cargo test -p sledge-e2e -- faults:: --nocapture`).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

@@ -1,0 +1,20 @@
+//! End-to-end tests: the real `sledge-bench` binary against the virtual
+//! device (or the emulated board) over a pseudo-terminal. One test binary
+//! with a module per area, so the workspace links it once
+//! (`cargo test -p sledge-e2e -- faults::` runs one area).
+
+mod board;
+mod cli;
+mod daemon;
+mod determinism;
+mod faults;
+mod files;
+mod formats;
+mod live;
+mod model;
+mod reference;
+mod reports;
+mod robustness;
+mod sequences;
+mod sweep;
+mod variations;
