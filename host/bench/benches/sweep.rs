@@ -41,7 +41,7 @@ fn run(runs: usize, integrator: u8) -> SweepResult {
         threads: 0,
         shard: None,
     };
-    run_sweep(&c, &opts, |_, _| {}).expect("thread pool")
+    run_sweep(&c, &c.plans(), &opts, |_, _| {}).expect("thread pool")
 }
 
 /// FNV-1a over every run's outcome and measurements: an optimisation that

@@ -779,16 +779,26 @@ impl Campaign {
     }
 
     pub fn load(path: &Path) -> Result<Campaign, CampaignError> {
+        Ok(Campaign::read(path)?.0)
+    }
+
+    /// [`Campaign::load`], with the file's bytes (what a recording keeps of
+    /// its campaign): the file is read once.
+    pub fn read(path: &Path) -> Result<(Campaign, Vec<u8>), CampaignError> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|error| CampaignError::Io {
+        let bytes = std::fs::read(path).map_err(|error| CampaignError::Io {
             path: origin.clone(),
             error,
         })?;
-        let mut c = Campaign::parse(&text, &origin)?;
+        let text = std::str::from_utf8(&bytes).map_err(|e| CampaignError::Io {
+            path: origin.clone(),
+            error: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
+        })?;
+        let mut c = Campaign::parse(text, &origin)?;
         if let (Some(v), Some(dir)) = (&mut c.validate, path.parent()) {
             v.params = dir.join(&v.params);
         }
-        Ok(c)
+        Ok((c, bytes))
     }
 
     /// How many runs [`Campaign::plans`] gives, without expanding them

@@ -24,25 +24,15 @@
 //! own reference profile and its 4 ms sampling only make things slower), so
 //! a run that misses a demand beyond them is `infeasible`, not `fail`.
 
-use sledge_core::model;
 use sledge_plant::{OverrideError, PlantOverrides, PlantParams, DEFAULT_COMPUTE_DELAY_US};
 use sledge_protocol::SimCommand;
 
-/// The plant a plan runs on: the built-in virtual device's defaults
-/// (`sledge-bench virtual` with no options, `sledge_virtual::VirtualArgs`)
-/// with the plan's plant settings on top. The same arithmetic as that
-/// construction, so the judge and the device see one plant; a test in
-/// `sledge-bench` holds the two equal.
+/// The plant a plan runs on: the built-in virtual device's
+/// ([`PlantParams::bench`]) with the plan's plant settings on top, as
+/// `sledge_virtual::SimConfig::of_plan` builds it (a test in `sledge-bench`
+/// holds the two equal).
 pub fn plant_of(overrides: &PlantOverrides) -> Result<PlantParams, OverrideError> {
-    let mut plant = PlantParams {
-        encoder_counts_per_rev: model::ENCODER_COUNTS_PER_REV,
-        initial_position_m: 2.5 * model::SLOT_PITCH_M * 1e3 * 1e-3,
-        added_mass_kg: 0.0,
-        layout_angle_deg: 0.0,
-        glass_open: false,
-        ..PlantParams::default()
-    };
-    plant.slot_pitch_m = model::SLOT_PITCH_M * 1e3 * 1e-3;
+    let mut plant = PlantParams::bench();
     let mut compute_delay_us = DEFAULT_COMPUTE_DELAY_US;
     overrides.apply(&mut plant, &mut compute_delay_us)?;
     Ok(plant)

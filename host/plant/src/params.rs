@@ -160,6 +160,23 @@ impl PlantParams {
         }
     }
 
+    /// The built-in virtual device's plant before a run's settings: what
+    /// `sledge-bench virtual` with no options builds from its defaults
+    /// (millimetre arguments, hence the `* 1e3 * 1e-3`, kept so the figures
+    /// are bit for bit those of the CLI's construction). The judge's plant
+    /// and the sweeps' devices both start here.
+    pub fn bench() -> Self {
+        Self {
+            encoder_counts_per_rev: model::ENCODER_COUNTS_PER_REV,
+            initial_position_m: 2.5 * model::SLOT_PITCH_M * 1e3 * 1e-3,
+            added_mass_kg: 0.0,
+            layout_angle_deg: 0.0,
+            glass_open: false,
+            slot_pitch_m: model::SLOT_PITCH_M * 1e3 * 1e-3,
+            ..Self::default()
+        }
+    }
+
     /// Sledge travel per encoder count, m.
     pub fn metres_per_count(&self) -> f64 {
         2.0 * std::f64::consts::PI * self.r_m_m / f64::from(self.encoder_counts_per_rev.max(1))

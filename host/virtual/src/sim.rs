@@ -107,6 +107,19 @@ impl SimConfig {
         self
     }
 
+    /// The built-in device of a run: `sledge-bench virtual`'s defaults
+    /// ([`PlantParams::bench`]), the run's seed and its plant settings.
+    pub fn of_plan(seed: u64, plant: &PlantOverrides) -> Result<Self, OverrideError> {
+        let bench = PlantParams::bench();
+        SimConfig {
+            plant: bench.clone(),
+            seed,
+            ..SimConfig::default()
+        }
+        .with_slot_pitch_m(bench.slot_pitch_m)
+        .with_overrides(plant)
+    }
+
     /// Applies plant variations (see `sledge_plant::PlantOverrides`) on top
     /// of this configuration: plant parameters, the compute delay, the slot
     /// pitch of plant and core, and whether the core follows the encoder.

@@ -13,6 +13,7 @@ use serde::Deserialize;
 
 use sledge_judge::campaign::Campaign;
 use sledge_judge::eval::{Measurement, Verdict};
+use sledge_judge::plan::RunPlan;
 
 use super::{axes_of, describe, heatmap_of, plans_fingerprint, Judged, Outcome};
 use super::{SweepResult, Throughput};
@@ -159,17 +160,18 @@ fn read_shard(path: &Path) -> Result<ShardFile, MergeError> {
     })
 }
 
-/// Merges the shards `inputs` of the sweep `campaign` (read from `file`).
+/// Merges the shards `inputs` of the sweep `campaign` (read from `file`;
+/// `plans`, its expansion).
 pub fn merge(
     campaign: &Campaign,
+    plans: &[RunPlan],
     file: &str,
     inputs: &[PathBuf],
 ) -> Result<SweepResult, MergeError> {
     if inputs.is_empty() {
         return Err(MergeError::Nothing);
     }
-    let plans = campaign.plans();
-    let ours_sha = plans_fingerprint(&plans);
+    let ours_sha = plans_fingerprint(plans);
     let axes = axes_of(campaign);
     let mut judged: BTreeMap<usize, (Judged, PathBuf)> = BTreeMap::new();
     let mut throughput = Throughput {
@@ -301,7 +303,7 @@ m_total = [0.9, 1.1]
             threads: 2,
             shard,
         };
-        run_sweep(c, &opts, |_, _| {}).unwrap()
+        run_sweep(c, &c.plans(), &opts, |_, _| {}).unwrap()
     }
 
     fn write(dir: &Path, name: &str, r: &SweepResult) -> PathBuf {
@@ -318,7 +320,7 @@ m_total = [0.9, 1.1]
         let parts: Vec<PathBuf> = (0..3)
             .map(|k| write(dir.path(), &format!("s{k}.json"), &sweep(&c, Some((k, 3)))))
             .collect();
-        let merged = merge(&c, "m.toml", &parts).unwrap();
+        let merged = merge(&c, &c.plans(), "m.toml", &parts).unwrap();
         assert_eq!(merged.merged_shards, 3);
         assert_eq!(report::to_csv(&merged), report::to_csv(&whole));
         // The table's last line is the throughput: the shards' own.
@@ -342,18 +344,29 @@ m_total = [0.9, 1.1]
         );
 
         // A shard missing, a shard twice, a shard of other runs.
-        let e = merge(&c, "m.toml", &parts[..2]).unwrap_err().to_string();
+        let e = merge(&c, &c.plans(), "m.toml", &parts[..2])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("1 of 4 runs are in no shard"), "{e}");
         let twice = [parts.clone(), vec![parts[1].clone()]].concat();
-        let e = merge(&c, "m.toml", &twice).unwrap_err().to_string();
+        let e = merge(&c, &c.plans(), "m.toml", &twice)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("is in both"), "{e}");
         let other = Campaign::parse(&TEXT.replace("seed = 7", "seed = 8"), "m.toml").unwrap();
-        let e = merge(&other, "m.toml", &parts).unwrap_err().to_string();
+        let e = merge(&other, &other.plans(), "m.toml", &parts)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("swept from other runs"), "{e}");
         let junk = dir.path().join("junk.json");
         std::fs::write(&junk, "{\"runs\": 3}").unwrap();
-        let e = merge(&c, "m.toml", &[junk]).unwrap_err().to_string();
+        let e = merge(&c, &c.plans(), "m.toml", &[junk])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("is not a sweep's sweep.json"), "{e}");
-        assert!(matches!(merge(&c, "m.toml", &[]), Err(MergeError::Nothing)));
+        assert!(matches!(
+            merge(&c, &c.plans(), "m.toml", &[]),
+            Err(MergeError::Nothing)
+        ));
     }
 }

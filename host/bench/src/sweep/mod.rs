@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use sledge_plant::PlantOverrides;
+use sledge_plant::{OverrideError, PlantOverrides};
 
 use lockstep::Lockstep;
 use sledge_judge::campaign::Campaign;
@@ -178,24 +178,29 @@ pub fn process_cpu_s() -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-/// The virtual device a plan runs on: the same construction as
-/// `sledge-bench run` uses for its built-in device (`VirtualArgs`).
-pub fn sim_config(plan: &RunPlan) -> Result<sledge_virtual::SimConfig, String> {
-    let args = sledge_virtual::VirtualArgs {
-        seed: plan.plant_seed.unwrap_or(0),
-        plant: vec![plan.plant.clone()],
-        ..Default::default()
-    };
-    args.config().map(|c| c.sim).map_err(|e| e.to_string())
+/// The virtual device a plan runs on (as `sledge-bench run` starts its
+/// built-in device; a test holds the two equal).
+pub fn sim_config(plan: &RunPlan) -> Result<sledge_virtual::SimConfig, OverrideError> {
+    sledge_virtual::SimConfig::of_plan(plan.plant_seed.unwrap_or(0), &plan.plant)
 }
 
 /// Runs `plan` in lock step and judges it; `keep_bytes` keeps the wire
 /// bytes for an MCAP.
 pub fn run_one(plan: &RunPlan, keep_bytes: bool) -> (RunResult, RunData, Option<Lockstep>, f64) {
-    match sim_config(plan) {
+    run_on(plan, sim_config(plan), keep_bytes)
+}
+
+/// [`run_one`] on the device `config` built for `plan`.
+fn run_on(
+    plan: &RunPlan,
+    config: Result<sledge_virtual::SimConfig, OverrideError>,
+    keep_bytes: bool,
+) -> (RunResult, RunData, Option<Lockstep>, f64) {
+    match config {
         Ok(config) => {
+            let plant = config.plant.clone();
             let (data, ls) = Lockstep::new(config, keep_bytes).run(plan);
-            let r = evaluate(plan, &data, &plan.limits);
+            let r = sledge_judge::eval::evaluate_on(plan, &data, &plan.limits, plant);
             let s = ls.sim_seconds();
             (r, data, Some(ls), s)
         }
@@ -209,13 +214,13 @@ pub fn run_one(plan: &RunPlan, keep_bytes: bool) -> (RunResult, RunData, Option<
     }
 }
 
-/// Judges `r` against the physics of its plant.
-pub fn classify(plan: &RunPlan, r: &RunResult) -> (Outcome, Vec<Bound>) {
-    let phys = match sim_config(plan) {
-        Ok(c) => Physics::of(&c.plant, &plan.sim_setup),
-        Err(_) => return (Outcome::Error, Vec::new()),
+/// Judges `r` against the physics of its plant (`None`: a plant the
+/// device could not be built with, an error).
+pub fn classify(plan: &RunPlan, r: &RunResult, phys: Option<&Physics>) -> (Outcome, Vec<Bound>) {
+    let Some(phys) = phys else {
+        return (Outcome::Error, Vec::new());
     };
-    let (bounds, stuck) = feasibility::explain(plan, r, &phys);
+    let (bounds, stuck) = feasibility::explain(plan, r, phys);
     let outcome = match r.verdict {
         Verdict::Pass => Outcome::Pass,
         Verdict::Error if stuck => Outcome::Infeasible,
@@ -234,7 +239,7 @@ pub fn classify(plan: &RunPlan, r: &RunResult) -> (Outcome, Vec<Bound>) {
     let bounds = if stuck && bounds.is_empty() {
         vec![Bound {
             measurement: "break-away".into(),
-            why: sledge_judge::physics::stuck_why(&phys),
+            why: sledge_judge::physics::stuck_why(phys),
         }]
     } else {
         bounds
@@ -261,17 +266,18 @@ pub fn reproduce_command(file: &str, plan: &RunPlan) -> String {
     )
 }
 
-/// Runs every plan of `campaign` (or of the shard) on the thread pool.
+/// Runs every plan of `campaign` (`all`, its expansion, made once by the
+/// caller) or of the shard on the thread pool.
 pub fn run_sweep(
     campaign: &Campaign,
+    all: &[RunPlan],
     opts: &SweepOptions,
     mut on_progress: impl FnMut(usize, usize) + Send,
 ) -> Result<SweepResult, rayon::ThreadPoolBuildError> {
-    let all = campaign.plans();
     let runs_total = all.len();
-    let plans_sha256 = plans_fingerprint(&all);
-    let plans: Vec<(usize, RunPlan)> = all
-        .into_iter()
+    let plans_sha256 = plans_fingerprint(all);
+    let plans: Vec<(usize, &RunPlan)> = all
+        .iter()
         .enumerate()
         .filter(|(i, _)| opts.shard.is_none_or(|(k, n)| i % n == k))
         .collect();
@@ -382,8 +388,15 @@ fn swept_value(o: &PlantOverrides, key: &str) -> Option<f64> {
 }
 
 fn sweep_run(index: usize, plan: &RunPlan, file: &str, axes: &[String]) -> SweepRun {
-    let (result, _data, _ls, sim_s) = run_one(plan, false);
-    let (outcome, bounds) = classify(plan, &result);
+    // The plant is built once a run: for the device, the evaluator and
+    // the physics.
+    let config = sim_config(plan);
+    let phys = config
+        .as_ref()
+        .ok()
+        .map(|c| Physics::of(&c.plant, &plan.sim_setup));
+    let (result, _data, _ls, sim_s) = run_on(plan, config, false);
+    let (outcome, bounds) = classify(plan, &result, phys.as_ref());
     let judged = Judged {
         outcome,
         verdict: result.verdict,
@@ -466,7 +479,7 @@ f_coulomb = 2
 "#;
 
     #[test]
-    fn the_judges_plant_is_the_virtual_devices() {
+    fn the_judges_plant_is_the_sweeps_and_the_clis_device() {
         for text in [
             "",
             "supply_v=10",
@@ -481,9 +494,33 @@ f_coulomb = 2
                 plant: overrides.clone(),
                 ..a_plan()
             };
-            let device = sim_config(&plan).unwrap().plant;
+            let sweep = sim_config(&plan).unwrap();
+            // What `run` starts as its built-in device (the CLI's path).
+            let cli = sledge_virtual::VirtualArgs {
+                seed: 0,
+                plant: vec![overrides.clone()],
+                ..Default::default()
+            }
+            .config()
+            .unwrap()
+            .sim;
             let judge = sledge_judge::physics::plant_of(&overrides).unwrap();
-            assert_eq!(judge, device, "{text}");
+            assert_eq!(judge, sweep.plant, "{text}");
+            assert_eq!(cli.plant, sweep.plant, "{text}");
+            assert_eq!(
+                (cli.seed, cli.compute_delay_us, cli.baud, cli.encoder_study),
+                (
+                    sweep.seed,
+                    sweep.compute_delay_us,
+                    sweep.baud,
+                    sweep.encoder_study
+                ),
+                "{text}"
+            );
+            assert_eq!(
+                cli.device.slot_pitch_um, sweep.device.slot_pitch_um,
+                "{text}"
+            );
         }
     }
 
@@ -504,7 +541,7 @@ f_coulomb = 2
             threads: 2,
             shard: None,
         };
-        run_sweep(&c, &opts, |_, _| {}).unwrap()
+        run_sweep(&c, &c.plans(), &opts, |_, _| {}).unwrap()
     }
 
     #[test]
@@ -613,7 +650,7 @@ m_total = [0.9, 1.1]
             threads: 1,
             shard: Some((1, 2)),
         };
-        let shard = run_sweep(&c, &opts, |_, _| {}).unwrap();
+        let shard = run_sweep(&c, &c.plans(), &opts, |_, _| {}).unwrap();
         let whole: Vec<_> = key(&a).into_iter().skip(1).step_by(2).collect();
         assert_eq!(key(&shard), whole);
     }

@@ -227,6 +227,20 @@ struct Judge<'a> {
 
 /// Judges one run. Never panics on any data.
 pub fn evaluate(plan: &RunPlan, data: &RunData, limits: &Limits) -> RunResult {
+    // Settings the virtual device cannot take are not the evaluator's to
+    // report: the paper's plant then.
+    let plant = crate::physics::plant_of(&plan.plant).unwrap_or_default();
+    evaluate_on(plan, data, limits, plant)
+}
+
+/// [`evaluate`] on a plant the caller already built from the plan (a
+/// sweep's device): the same verdict, without building it again.
+pub fn evaluate_on(
+    plan: &RunPlan,
+    data: &RunData,
+    limits: &Limits,
+    plant: sledge_plant::PlantParams,
+) -> RunResult {
     let tick_s = data
         .hello
         .map(|h| f64::from(h.control_period_us) / 1e6)
@@ -246,9 +260,7 @@ pub fn evaluate(plan: &RunPlan, data: &RunData, limits: &Limits) -> RunResult {
         findings: Vec::new(),
         slot: None,
         faulted: false,
-        // Settings the virtual device cannot take are not the evaluator's
-        // to report: the paper's plant then.
-        plant: crate::physics::plant_of(&plan.plant).unwrap_or_default(),
+        plant,
     };
     if let Some(err) = &data.bench_error {
         judge.errors.push(format!("bench: {err}"));

@@ -78,15 +78,17 @@ pub fn run_id(recording: &Path) -> Option<String> {
 
 /// The suite the reports name: the campaign's name (its file stem when it
 /// cannot be read), or the sequence.
-pub fn suite_name(sequence: Option<&str>, campaign: Option<&Path>) -> String {
+pub fn suite_name(
+    sequence: Option<&str>,
+    campaign: Option<&Path>,
+    loaded: Option<&sledge_judge::campaign::Campaign>,
+) -> String {
     match (campaign, sequence) {
-        (Some(path), _) => sledge_judge::campaign::Campaign::load(path)
-            .map(|c| c.name)
-            .unwrap_or_else(|_| {
-                path.file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| "campaign".into())
-            }),
+        (Some(path), _) => loaded.map(|c| c.name.clone()).unwrap_or_else(|| {
+            path.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "campaign".into())
+        }),
         (None, Some(seq)) => seq.to_string(),
         (None, None) => "sledge-bench".into(),
     }

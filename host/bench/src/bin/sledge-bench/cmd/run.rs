@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use sledge_bench::validate_cmd::Validation;
+use sledge_judge::campaign::Campaign;
 use sledge_judge::plan::{self, RunPlan};
 use sledge_link::HostClock;
 
@@ -106,12 +107,24 @@ impl RunArgs {
             live,
         } = self;
         let started = HostClock::default().now_ns();
+        // The campaign file is read and parsed once, expanded once.
+        let loaded = campaign.as_deref().map(|path| {
+            Campaign::read(path).with_context(|| format!("campaign {}", path.display()))
+        });
         let suite = suite_name(
             sequence.map(plan::BuiltinSequence::name),
             campaign.as_deref(),
+            loaded
+                .as_ref()
+                .and_then(|l| l.as_ref().ok())
+                .map(|(c, _)| c),
         );
+        let campaign_validate = loaded
+            .as_ref()
+            .and_then(|l| l.as_ref().ok())
+            .and_then(|(c, _)| c.validate.clone());
         let (mut plans, campaign_file) =
-            match build_plans(sequence, campaign.as_deref(), controller, repeat) {
+            match build_plans(sequence, campaign.as_deref(), loaded, controller, repeat) {
                 Ok(p) => p,
                 Err(e) => {
                     // No plan to name: the report holds the error alone.
@@ -144,7 +157,7 @@ impl RunArgs {
         // campaign without its comparison.
         let validation = match (&validate, campaign.as_deref()) {
             (Some(file), _) => Some(Validation::load(file, validate_threshold_pct, 200)?),
-            (None, Some(path)) => match sledge_judge::campaign::Campaign::load(path)?.validate {
+            (None, Some(path)) => match campaign_validate {
                 Some(v) => Some(
                     Validation::load(&v.params, v.threshold_pct, 200)
                         .with_context(|| format!("[validate] of {}", path.display()))?,
@@ -204,12 +217,13 @@ impl RunArgs {
 fn build_plans(
     sequence: Option<plan::BuiltinSequence>,
     campaign: Option<&Path>,
+    loaded: Option<Result<(Campaign, Vec<u8>)>>,
     controller: plan::Preset,
     repeat: u32,
 ) -> Result<(Vec<RunPlan>, CampaignFile)> {
-    if let Some(path) = campaign {
-        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        let plans = campaign_plans(path)?;
+    if let (Some(path), Some(loaded)) = (campaign, loaded) {
+        let (campaign, bytes) = loaded?;
+        let plans = campaign.plans();
         let name = path
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
@@ -227,8 +241,4 @@ fn build_plans(
         .map(|rep| plan::plan_for(sequence, mode, canonical, gains, rep))
         .collect::<Result<Vec<_>, _>>()?;
     Ok((plans, None))
-}
-
-fn campaign_plans(path: &Path) -> Result<Vec<RunPlan>> {
-    Ok(sledge_judge::campaign::Campaign::load(path)?.plans())
 }

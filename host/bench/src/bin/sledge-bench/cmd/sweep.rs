@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use crate::stdout::out;
 
@@ -72,8 +72,9 @@ async fn sweep_cmd(
 ) -> Result<i32> {
     use sledge_bench::sweep::{self, report as sr, Outcome};
     use std::io::IsTerminal;
-    let campaign = sledge_judge::campaign::Campaign::load(file)?;
-    let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
+    // Read, parsed and expanded once.
+    let (campaign, bytes) = sledge_judge::campaign::Campaign::read(file)?;
+    let plans = campaign.plans();
     let out = out.unwrap_or_else(|| PathBuf::from("sledge-sweeps").join(&campaign.name));
     let file_arg = file.display().to_string();
     let result = if merge.is_empty() {
@@ -82,7 +83,7 @@ async fn sweep_cmd(
             threads,
             shard,
         };
-        let total = campaign.plans().len();
+        let total = plans.len();
         eprintln!("sweep `{}`: {total} runs", campaign.name);
         let bar = std::io::stderr().is_terminal().then(|| {
             let bar = indicatif::ProgressBar::new(total as u64);
@@ -95,7 +96,7 @@ async fn sweep_cmd(
         });
         let mut next_line = 0.1;
         let result = tokio::task::block_in_place(|| {
-            sweep::run_sweep(&campaign, &opts, |done, total| match &bar {
+            sweep::run_sweep(&campaign, &plans, &opts, |done, total| match &bar {
                 Some(b) => b.set_position(done as u64),
                 None => {
                     let f = done as f64 / total.max(1) as f64;
@@ -111,7 +112,7 @@ async fn sweep_cmd(
         }
         result
     } else {
-        let r = sweep::merge::merge(&campaign, &file_arg, merge)?;
+        let r = sweep::merge::merge(&campaign, &plans, &file_arg, merge)?;
         eprintln!(
             "sweep `{}`: {} runs merged from {} shards",
             campaign.name,
@@ -126,13 +127,7 @@ async fn sweep_cmd(
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "sweep.toml".into());
     let written = tokio::task::block_in_place(|| {
-        sweep::output::write_all(
-            &out,
-            &result,
-            &campaign.plans(),
-            Some((name, bytes)),
-            n_worst,
-        )
+        sweep::output::write_all(&out, &result, &plans, Some((name, bytes)), n_worst)
     });
     // The result reaches stdout even when the folder could not take it.
     // A full or closed stdout is an error, not a panic (`out`).
