@@ -195,7 +195,15 @@ fn ctrl_c_through_the_daemon_stops_the_run_and_status_stays_responsive() {
     let out = dir.path().join("rec");
     let d = daemon(&dev.port(), &socket, &out, &[], Stdio::piped());
     let client = Command::new(bin())
-        .args(["run", "slow-travel", "--repeat", "3", "--json", "--out"])
+        .args([
+            "run",
+            "slow-travel",
+            "--daemon",
+            "--repeat",
+            "3",
+            "--json",
+            "--out",
+        ])
         .arg(&out)
         .env("SLEDGE_BENCH_SOCKET", &socket)
         .stdout(Stdio::piped())
@@ -226,8 +234,11 @@ fn ctrl_c_through_the_daemon_stops_the_run_and_status_stays_responsive() {
     let stdout = String::from_utf8_lossy(&done.stdout);
     let stderr = String::from_utf8_lossy(&done.stderr);
     assert!(interrupted.elapsed() < Duration::from_secs(10), "{stderr}");
-    assert_eq!(done.status.code(), Some(2), "{stdout}\n{stderr}");
+    // Its own Ctrl-C: 130, after the stop and the report (which says so).
+    assert_eq!(done.status.code(), Some(130), "{stdout}\n{stderr}");
     let report: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(report["exit_code"], 130, "{stdout}");
+    assert_eq!(report["verdict"], "error", "{stdout}");
     let r = runs(&report);
     assert_eq!(r.len(), 1, "the later repetitions are not run: {stdout}");
     assert_eq!(r[0]["verdict"], "error");
@@ -327,4 +338,110 @@ fn at_the_fd_limit_the_daemon_backs_off_and_recovers() {
         std::thread::sleep(Duration::from_millis(200));
     }
     stop(d, &socket);
+}
+
+/// R3: with a daemon attached to a board, a plain `run` (no port) still
+/// uses the built-in virtual device and writes into its own `--out`; the
+/// daemon drives its board only when asked (`--daemon`), and then the
+/// client gets its recordings in the folder it named, by absolute path.
+#[test]
+fn a_plain_run_never_goes_to_a_daemon_and_daemon_runs_honour_out() {
+    let dev = VirtualDevice::start("3", &[]);
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("d.sock");
+    let daemon_out = dir.path().join("daemon-rec");
+    let d = daemon(&dev.port(), &socket, &daemon_out, &[], Stdio::null());
+    let run = |extra: &[&str], out: &Path| {
+        Command::new(bin())
+            .args(["run", "fast-travel", "--json", "--out"])
+            .arg(out)
+            .args(extra)
+            .env("SLEDGE_BENCH_SOCKET", &socket)
+            .output()
+            .unwrap()
+    };
+    let mine = dir.path().join("mine");
+    let r = run(&[], &mine);
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert_eq!(r.status.code(), Some(0), "{stdout}");
+    let report: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let rec = runs(&report)[0]["recording"].as_str().unwrap().to_string();
+    assert!(Path::new(&rec).is_absolute(), "{rec}");
+    assert!(Path::new(&rec).starts_with(&mine), "{rec}");
+    let on_board = |dir: &Path| {
+        recordings(dir)
+            .into_iter()
+            .filter(|f| !f.to_string_lossy().contains("continuous"))
+            .count()
+    };
+    assert_eq!(
+        on_board(&daemon_out),
+        0,
+        "the daemon's board was not driven"
+    );
+
+    let asked = dir.path().join("asked");
+    let r = run(&["--daemon"], &asked);
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert_eq!(r.status.code(), Some(0), "{stdout}");
+    assert_eq!(
+        on_board(&daemon_out),
+        1,
+        "--daemon drives the daemon's board"
+    );
+    let report: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let rec = runs(&report)[0]["recording"].as_str().unwrap().to_string();
+    assert!(
+        Path::new(&rec).starts_with(&asked),
+        "copied into --out: {rec}"
+    );
+    assert!(Recording::open(Path::new(&rec)).unwrap().complete);
+    stop(d, &socket);
+}
+
+/// R1: clients queued at a daemon that is stopped (SIGTERM) before their
+/// jobs start are told so: never `pass`, never exit 0, never 0 runs judged
+/// as a success.
+#[test]
+fn queued_jobs_cancelled_by_a_stopping_daemon_are_errors_not_passes() {
+    let dev = VirtualDevice::start("4", &[]);
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("d.sock");
+    let out = dir.path().join("rec");
+    let d = daemon(&dev.port(), &socket, &out, &[], Stdio::null());
+    let clients: Vec<Child> = (0..3)
+        .map(|_| {
+            Command::new(bin())
+                .args(["run", "fast-travel", "--daemon", "--json", "--out"])
+                .arg(&out)
+                .env("SLEDGE_BENCH_SOCKET", &socket)
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(1_500));
+    let pid = d.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    for c in clients {
+        let done = c.wait_with_output().unwrap();
+        let stdout = String::from_utf8_lossy(&done.stdout);
+        let stderr = String::from_utf8_lossy(&done.stderr);
+        assert_ne!(done.status.code(), Some(0), "{stdout}\n{stderr}");
+        if let Ok(report) = serde_json::from_str::<serde_json::Value>(&stdout) {
+            assert_ne!(report["verdict"], "pass", "{stdout}");
+            assert_eq!(
+                report["exit_code"].as_i64(),
+                done.status.code().map(i64::from),
+                "{stdout}"
+            );
+        }
+    }
+    let mut d = d;
+    d.wait().unwrap();
 }

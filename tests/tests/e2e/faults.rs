@@ -144,7 +144,8 @@ fn killed_case(fault: &'static str, via_daemon: bool) -> Row {
         let d = sledge_e2e::daemon(&dev.port(), &socket, &out, &[], Stdio::null());
         daemon = Some(d);
         let client = Command::new(bin())
-            .args(["run", "slow-travel", "--json"])
+            .args(["run", "slow-travel", "--daemon", "--json", "--out"])
+            .arg(&out)
             .env("SLEDGE_BENCH_SOCKET", &socket)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())

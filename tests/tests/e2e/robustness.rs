@@ -204,7 +204,11 @@ fn ctrl_c_stops_the_motor_and_finishes_the_recording() {
     let status = Command::new("kill").args(["-INT", &pid]).status().unwrap();
     assert!(status.success());
     let out = child.wait_with_output().unwrap();
-    assert_eq!(out.status.code(), Some(2), "interrupted = error");
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "interrupted: 130 after the stop"
+    );
     let files = recordings(out_dir.path());
     assert_eq!(files.len(), 1);
     let rec = Recording::open(&files[0]).unwrap();
@@ -350,7 +354,7 @@ fn ctrl_c_during_a_reconnect_ends_the_run_at_once() {
         took < Duration::from_secs(3),
         "exit {took:?} after Ctrl-C: {stderr}"
     );
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
     assert!(stderr.contains("stopping"), "{stderr}");
     // The run is recorded and says why it stopped.
     let files = recordings(out_dir.path());

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::UnixStream;
+use tokio_util::sync::CancellationToken;
 
 use super::socket::{self, SocketError};
 use super::{default_socket, Answer, AnswerLine, Request, RequestLine};
@@ -51,13 +52,14 @@ async fn connect(socket: &Path) -> Result<Option<UnixStream>, ClientError> {
     Ok(Some(stream))
 }
 
-/// Sends one request and reads its answer. A first Ctrl-C closes our side,
-/// which cancels the request in the daemon (a run stops its motor); the
-/// answer still comes. A second Ctrl-C leaves at once.
+/// Sends one request and reads its answer. `cancel` (the caller's Ctrl-C
+/// or SIGTERM) closes our side, which cancels the request in the daemon (a
+/// run stops its motor); the answer still comes.
 async fn exchange(
     stream: UnixStream,
     socket: &Path,
     request: Request,
+    cancel: &CancellationToken,
 ) -> Result<Answer, ClientError> {
     let io = |e| ClientError::Io(socket.to_path_buf(), e);
     let (r, mut w) = stream.into_split();
@@ -70,18 +72,13 @@ async fn exchange(
     let mut lines = BufReader::new(r).lines();
     let read = lines.next_line();
     tokio::pin!(read);
-    let mut interrupted = false;
+    let mut told = false;
     let answer = loop {
         tokio::select! {
             a = &mut read => break a.map_err(io)?,
-            r = tokio::signal::ctrl_c() => {
-                r.map_err(io)?;
-                if interrupted {
-                    eprintln!("stopped: quitting without waiting for the daemon");
-                    std::process::exit(130);
-                }
-                interrupted = true;
-                eprintln!("stopping: the daemon stops the motor and finishes the recording (Ctrl-C again to quit now)");
+            _ = cancel.cancelled(), if !told => {
+                told = true;
+                eprintln!("stopping: the daemon stops the motor and finishes the recording");
                 w.shutdown().await.ok();
             }
         }
@@ -106,13 +103,28 @@ pub async fn request(socket: &Path, req: Request) -> Result<Answer, ClientError>
             std::io::Error::new(std::io::ErrorKind::NotFound, "no daemon listens here"),
         )
     })?;
-    exchange(stream, socket, req).await
+    exchange(stream, socket, req, &CancellationToken::new()).await
+}
+
+/// Whether a daemon listens on the default socket and serves `port`.
+pub async fn serves(port: &PortSpec) -> Result<bool, ClientError> {
+    let socket = default_socket();
+    let Some(stream) = connect(&socket).await? else {
+        return Ok(false);
+    };
+    let label = port.to_string();
+    match exchange(stream, &socket, Request::Status, &CancellationToken::new()).await? {
+        Answer::Status { boards } => Ok(boards.iter().any(|b| b.port == label)),
+        _ => Ok(false),
+    }
 }
 
 /// Runs `plans` through a running daemon; `Ok(None)` when none listens.
+/// `cancel` (Ctrl-C, SIGTERM) cancels them there.
 pub async fn try_run(
     plans: &[RunPlan],
     port: Option<&PortSpec>,
+    cancel: &CancellationToken,
 ) -> Result<Option<Ran>, ClientError> {
     let socket = default_socket();
     let Some(stream) = connect(&socket).await? else {
@@ -122,7 +134,7 @@ pub async fn try_run(
         plans: plans.to_vec(),
         port: port.map(|p| p.to_string()),
     };
-    match exchange(stream, &socket, req).await? {
+    match exchange(stream, &socket, req, cancel).await? {
         Answer::Results { runs, error } => Ok(Some((runs, error))),
         Answer::Error { message } => Err(ClientError::Daemon(message)),
         other => Err(ClientError::Protocol(format!("{other:?}"))),

@@ -475,8 +475,14 @@ fn set_recording(shared: &BoardShared, path: Option<PathBuf>) {
 async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> Answer {
     let mut runs = Vec::new();
     let mut error = None;
-    for p in &job.plans {
+    for (i, p) in job.plans.iter().enumerate() {
         if job.cancel.is_cancelled() {
+            // Never an empty pass: the client learns what did not run.
+            error = Some(format!(
+                "cancelled (client gone or daemon stopping): {} of {} runs not started",
+                job.plans.len() - i,
+                job.plans.len()
+            ));
             break;
         }
         match run_plan(link, p, settings, &job.cancel).await {

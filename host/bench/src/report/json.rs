@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use sledge_plant::PlantOverrides;
 use sledge_protocol::ControllerConfig;
 
-use super::{iso8601, overall, ReportRun, Session, Tool};
+use super::{iso8601, ReportRun, Session, Tool};
 use sledge_judge::eval::{Limits, Verdict};
 use sledge_judge::plan::mode_name;
 
@@ -51,10 +51,14 @@ pub struct Report {
     pub started: String,
     /// Wall-clock duration of the session, s.
     pub duration_s: f64,
-    /// The worst verdict over all runs.
+    /// The worst verdict over all runs; `error` when the session stopped
+    /// early or judged no run.
     pub verdict: VerdictJson,
-    /// Process exit code: 0 pass, 1 fail, 2 error.
+    /// Process exit code: 0 pass, 1 fail, 2 error, 130 interrupted.
     pub exit_code: i32,
+    /// Why the session ended before every planned run was judged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
     pub runs: Vec<RunJson>,
 }
 
@@ -200,7 +204,7 @@ fn run_json(run: &ReportRun) -> RunJson {
 /// The whole report.
 pub fn to_json(runs: &[ReportRun], session: &Session) -> Report {
     let results: Vec<_> = runs.iter().map(|r| r.result.clone()).collect();
-    let verdict = overall(&results);
+    let verdict = session.verdict(&results);
     Report {
         schema_version: SCHEMA_VERSION,
         tool: session.tool.clone(),
@@ -209,7 +213,8 @@ pub fn to_json(runs: &[ReportRun], session: &Session) -> Report {
         started: iso8601(session.started_unix_ns),
         duration_s: session.duration_s,
         verdict: verdict.into(),
-        exit_code: verdict.exit_code(),
+        exit_code: session.exit_code(&results),
+        error: session.stopped.clone(),
         runs: runs.iter().map(run_json).collect(),
     }
 }

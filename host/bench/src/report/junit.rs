@@ -60,6 +60,11 @@ fn run_text(run: &ReportRun) -> String {
 
 /// The report; `session.suite` names the suite (campaign or sequence).
 pub fn to_junit(runs: &[ReportRun], session: &Session) -> Result<String, JUnitError> {
+    if runs.is_empty() {
+        // No run judged is never a green build: one error case says why.
+        let why = session.stopped.as_deref().unwrap_or("no run was judged");
+        return junit_bench_error(&session.suite, why, session);
+    }
     let count = |v: Verdict| runs.iter().filter(|r| r.result.verdict == v).count();
     let (tests, failures, errors) = (runs.len(), count(Verdict::Fail), count(Verdict::Error));
     let total: f64 = runs.iter().map(run_time).sum();

@@ -49,9 +49,34 @@ pub struct Session {
     pub duration_s: f64,
     pub hostname: String,
     pub tool: Tool,
+    /// Why the session ended before every planned run was judged (a run
+    /// that could not record, a cancelled job, a signal): an error.
+    pub stopped: Option<String>,
+    /// Ctrl-C or SIGTERM ended it: exit 130 once the reports are out.
+    pub interrupted: bool,
 }
 
 impl Session {
+    /// The session's verdict: the worst run's, but never a pass when it
+    /// stopped early or judged no run at all.
+    pub fn verdict(&self, results: &[RunResult]) -> Verdict {
+        let v = overall(results);
+        if self.stopped.is_some() || results.is_empty() {
+            Verdict::worst([v, Verdict::Error])
+        } else {
+            v
+        }
+    }
+
+    /// The process's exit code for these runs (what every report says).
+    pub fn exit_code(&self, results: &[RunResult]) -> i32 {
+        if self.interrupted {
+            130
+        } else {
+            self.verdict(results).exit_code()
+        }
+    }
+
     /// A session named `suite` that started at `started_unix_ns` and ends now.
     pub fn ending_now(suite: &str, started_unix_ns: u64) -> Session {
         let now = sledge_link::HostClock::default().now_ns();
@@ -61,6 +86,8 @@ impl Session {
             duration_s: now.saturating_sub(started_unix_ns) as f64 / 1e9,
             hostname: hostname(),
             tool: Tool::this(),
+            stopped: None,
+            interrupted: false,
         }
     }
 }
@@ -166,6 +193,8 @@ pub(crate) mod fixtures {
             duration_s: 4.5,
             hostname: "bench-host".into(),
             tool: super::Tool::this(),
+            stopped: None,
+            interrupted: false,
         }
     }
 

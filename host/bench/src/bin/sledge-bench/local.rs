@@ -188,13 +188,26 @@ pub fn start_virtual(
     Ok(sledge_virtual::spawn_pty(config)?)
 }
 
-/// Runs the plans on the daemon when one answers (and no live view is
-/// asked for), else locally; the reason later runs did not start, if any.
+/// Where `run` sends its plans (R3 of the reliability round: never a
+/// board by surprise).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Route {
+    /// `--daemon`: the running daemon (its board on `--port`, else its first).
+    Daemon,
+    /// `--no-daemon`: open the port (or start the built-in device) here.
+    Local,
+    /// Neither: without a port, the built-in virtual device; with a port,
+    /// the daemon if it serves that port, else the port directly.
+    Auto,
+}
+
+/// Runs the plans where `route` says; the reason later runs did not start,
+/// if any. Recordings a daemon made are copied into `out`.
 #[allow(clippy::too_many_arguments)]
 pub async fn run_plans(
     plans: &[RunPlan],
     port: &PortArgs,
-    no_daemon: bool,
+    route: Route,
     out: &Path,
     built_in: BuiltIn,
     campaign_file: CampaignFile,
@@ -204,12 +217,40 @@ pub async fn run_plans(
     if spec.is_some() && built_in.board.is_some() {
         bail!("--board starts the emulated board; it does not go with a port");
     }
-    // Plant variations need a built-in device per run, not the daemon's port.
-    let own_plant = plans.iter().any(|p| !p.plant.is_empty());
-    if !no_daemon && !own_plant && live.is_none() && built_in.board.is_none() {
-        if let Some((runs, stopped)) = daemon::client::try_run(plans, spec.as_ref()).await? {
-            let runs = runs.into_iter().map(judged).collect();
-            return Ok((runs, stopped));
+    let via_daemon = match (route, &spec) {
+        (Route::Daemon, _) => true,
+        (Route::Auto, Some(s)) => daemon::client::serves(s).await?,
+        (Route::Auto, None) | (Route::Local, _) => false,
+    };
+    if via_daemon {
+        // Plant variations need a built-in device per run, not a board.
+        if let Some(p) = plans.iter().find(|p| !p.plant.is_empty()) {
+            bail!(
+                "run {} sets plant parameters ({}): a daemon's board cannot take them",
+                p.run_name,
+                p.plant
+            );
+        }
+        if live.is_some() || built_in.board.is_some() {
+            bail!("--live and --board run here, not through the daemon (drop --daemon)");
+        }
+        let cancel = CancellationToken::new();
+        crate::signals::spawn_signal_watch(cancel.clone());
+        match daemon::client::try_run(plans, spec.as_ref(), &cancel).await? {
+            Some((runs, stopped)) => {
+                let runs = runs
+                    .into_iter()
+                    .map(|mut o| {
+                        o.recording = o.recording.and_then(|r| into_out(&r, out));
+                        judged(o)
+                    })
+                    .collect();
+                return Ok((runs, stopped));
+            }
+            None => bail!(
+                "--daemon: no daemon listens on {}",
+                daemon::default_socket().display()
+            ),
         }
     }
     let (outputs, stopped) = run_local(
@@ -224,4 +265,38 @@ pub async fn run_plans(
     .await?;
     let runs = outputs.into_iter().map(judged).collect();
     Ok((runs, stopped))
+}
+
+/// A daemon's recording, copied into the folder the user named (`--out`),
+/// by absolute path; the daemon's own path when it is there already or the
+/// copy fails (said on stderr).
+fn into_out(recording: &Path, out: &Path) -> Option<PathBuf> {
+    let copy = || -> std::io::Result<PathBuf> {
+        std::fs::create_dir_all(out)?;
+        let out = std::fs::canonicalize(out)?;
+        let src = std::fs::canonicalize(recording)?;
+        if src.parent() == Some(out.as_path()) {
+            return Ok(src);
+        }
+        let name = src.file_name().unwrap_or_default();
+        let dest = out.join(name);
+        // Never over an existing file (nor through a symlink planted there).
+        let mut to = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&dest)?;
+        std::io::copy(&mut std::fs::File::open(&src)?, &mut to)?;
+        Ok(dest)
+    };
+    match copy() {
+        Ok(p) => Some(p),
+        Err(e) => {
+            eprintln!(
+                "warning: cannot copy the daemon's recording {} into {}: {e}",
+                recording.display(),
+                out.display()
+            );
+            Some(recording.to_path_buf())
+        }
+    }
 }

@@ -7,7 +7,7 @@ use anyhow::{Context, Result};
 use sledge_bench::report;
 use sledge_bench::report::{ReportRun, RunContext, Session};
 use sledge_bench::runner::RunOutcome;
-use sledge_judge::eval::{RunData, RunResult, StepOutcome, Verdict};
+use sledge_judge::eval::{RunData, RunResult, StepOutcome};
 use sledge_judge::plan::RunPlan;
 
 use crate::stdout::out;
@@ -28,11 +28,15 @@ pub struct Reports {
 /// Reports the runs; `stopped` says why later runs did not start (a bench
 /// error: exit 2 whatever the verdicts).
 pub fn finish_results(runs: Vec<Judged>, reports: &Reports, stopped: Option<&str>) -> Result<i32> {
-    let code = Verdict::worst(runs.iter().map(|(r, _)| r.result.verdict)).exit_code();
-    emit_report(runs, reports)?;
+    let mut session = Session::ending_now(&reports.suite, reports.started);
+    session.stopped = stopped.map(str::to_string);
+    session.interrupted = crate::signals::interrupted();
+    let results: Vec<RunResult> = runs.iter().map(|(r, _)| r.result.clone()).collect();
+    // The exit code is the one every report states.
+    let code = session.exit_code(&results);
+    emit_report(runs, reports, &session)?;
     if let Some(why) = stopped {
         eprintln!("error: {why}");
-        return Ok(code.max(2));
     }
     Ok(code)
 }
@@ -129,9 +133,8 @@ pub fn write_junit_error(path: Option<&Path>, suite: &str, started: u64, why: &s
 /// The evaluator's report: SVG plots beside their recordings and JUnit
 /// first (they must exist even if nobody reads stdout), then tables (or
 /// JSON) on stdout.
-pub fn emit_report(runs: Vec<Judged>, reports: &Reports) -> Result<()> {
+pub fn emit_report(runs: Vec<Judged>, reports: &Reports, session: &Session) -> Result<()> {
     use std::io::IsTerminal;
-    let session = Session::ending_now(&reports.suite, reports.started);
     let mut runs_out = Vec::with_capacity(runs.len());
     for (mut run, data) in runs {
         if let (true, Some(d), Some(rec)) = (reports.plots, &data, &run.ctx.recording) {
@@ -144,11 +147,11 @@ pub fn emit_report(runs: Vec<Judged>, reports: &Reports) -> Result<()> {
     }
     let runs = runs_out;
     if let Some(path) = &reports.junit {
-        let xml = report::to_junit(&runs, &session)?;
+        let xml = report::to_junit(&runs, session)?;
         std::fs::write(path, xml).with_context(|| format!("writing {}", path.display()))?;
     }
     if reports.json {
-        out(&format!("{}\n", report::to_json_string(&runs, &session)))?;
+        out(&format!("{}\n", report::to_json_string(&runs, session)))?;
     } else {
         let color = std::io::stdout().is_terminal();
         let results: Vec<RunResult> = runs.iter().map(|r| r.result.clone()).collect();

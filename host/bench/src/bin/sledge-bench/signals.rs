@@ -1,6 +1,22 @@
 //! Ctrl-C and SIGTERM: the same request to stop, everywhere.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use tokio_util::sync::CancellationToken;
+
+/// Set by the first Ctrl-C or SIGTERM: the command stops what it does,
+/// writes its reports, and exits 130.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Whether a Ctrl-C or SIGTERM asked this process to stop.
+pub fn interrupted() -> bool {
+    INTERRUPTED.load(Ordering::Relaxed)
+}
+
+/// Marks the process interrupted (the daemon client's own signal watch).
+pub fn set_interrupted() {
+    INTERRUPTED.store(true, Ordering::Relaxed);
+}
 
 /// Resolves at the first Ctrl-C or SIGTERM (the daemon's shutdown).
 pub async fn terminated() {
@@ -44,6 +60,7 @@ pub fn spawn_signal_watch(cancel: CancellationToken) {
                 eprintln!(
                     "stopping: motor off, finishing the recording (Ctrl-C again to quit now)"
                 );
+                set_interrupted();
                 cancel.cancel();
             } else {
                 eprintln!("stopped: quitting without waiting");

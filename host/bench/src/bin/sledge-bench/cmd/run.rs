@@ -9,7 +9,7 @@ use sledge_judge::campaign::Campaign;
 use sledge_judge::plan::{self, RunPlan};
 use sledge_link::HostClock;
 
-use crate::local::{run_plans, BuiltIn, CampaignFile};
+use crate::local::{run_plans, BuiltIn, CampaignFile, Route};
 use crate::port::PortArgs;
 use crate::session::{error_run, finish_results, suite_name, write_junit_error, Reports};
 use crate::values;
@@ -50,9 +50,14 @@ pub struct RunArgs {
     /// Open connection) on ADDR (default 127.0.0.1:8765); runs locally.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = sledge_record::live::DEFAULT_ADDR)]
     pub live: Option<std::net::SocketAddr>,
-    /// Open the port directly even if a daemon is running.
-    #[arg(long)]
+    /// Open the port here even if a running daemon serves it.
+    #[arg(long, conflicts_with = "daemon")]
     pub no_daemon: bool,
+    /// Send the runs to the running daemon (its board on `--port`, else
+    /// its first); recordings are copied into `--out`. Without it, a run
+    /// with no port uses the built-in virtual device, never a daemon.
+    #[arg(long)]
+    pub daemon: bool,
     /// Run the sequence this many times (repetitions 1..=N, at most
     /// 10000; a campaign expands to at most 1000000 runs in all).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=i64::from(sledge_judge::campaign::MAX_REPETITIONS)))]
@@ -97,6 +102,7 @@ impl RunArgs {
             speed,
             seed,
             no_daemon,
+            daemon,
             repeat,
             board,
             only,
@@ -106,6 +112,8 @@ impl RunArgs {
             validate_threshold_pct,
             live,
         } = self;
+        // Paths in reports and messages are absolute (R3).
+        let out = std::path::absolute(&out).with_context(|| format!("--out {}", out.display()))?;
         let started = HostClock::default().now_ns();
         // The campaign file is read and parsed once, expanded once.
         let loaded = campaign.as_deref().map(|path| {
@@ -182,16 +190,12 @@ impl RunArgs {
             None => None,
         };
         let built_in = BuiltIn { speed, seed, board };
-        let ran = run_plans(
-            &plans,
-            &port,
-            no_daemon,
-            &out,
-            built_in,
-            campaign_file,
-            live,
-        )
-        .await;
+        let route = match (daemon, no_daemon) {
+            (true, _) => Route::Daemon,
+            (false, true) => Route::Local,
+            (false, false) => Route::Auto,
+        };
+        let ran = run_plans(&plans, &port, route, &out, built_in, campaign_file, live).await;
         match ran {
             Ok((mut runs, stopped)) => {
                 if let Some(v) = &validation {
