@@ -226,7 +226,7 @@ impl Runner {
             Ok(rx) => rx,
             Err(e) => return Ok(Err(e)),
         };
-        let answer = async { answer.await.unwrap_or_else(|_| Err(LinkError::TaskEnded)) };
+        let answer = async { answer.await.unwrap_or(Err(LinkError::TaskEnded)) };
         tokio::pin!(answer);
         let reset = matches!(msg, HostMessage::Command(Command::Reset));
         let applied = anchor.saturating_add(sledge_virtual::LOCKSTEP_LEAD_TICKS);

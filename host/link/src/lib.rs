@@ -642,7 +642,7 @@ impl LinkHandle {
             written: None,
             then_grant,
         })?;
-        rx.await.unwrap_or_else(|_| Err(LinkError::TaskEnded))
+        rx.await.unwrap_or(Err(LinkError::TaskEnded))
     }
 
     /// The largest Ping nonce sent since the link came up (lock step: the
@@ -727,7 +727,7 @@ impl LinkHandle {
                 .map(|s| s.clone())
         };
         match tokio::time::timeout(timeout, wait).await {
-            Ok(Ok(s)) if s.is_up() => s.hello.ok_or_else(|| LinkError::NoHello),
+            Ok(Ok(s)) if s.is_up() => s.hello.ok_or(LinkError::NoHello),
             Ok(_) => Err(LinkError::TaskEnded),
             Err(_) => Err(LinkError::ReconnectFailed(
                 timeout,

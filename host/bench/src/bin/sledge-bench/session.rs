@@ -12,8 +12,6 @@ use sledge_judge::plan::RunPlan;
 
 use crate::stdout::out;
 
-/// One judged run: result, data (for the plot), recording.
-
 /// What the reports of a command say about the whole session.
 pub struct Reports {
     pub json: bool,
