@@ -285,8 +285,9 @@ pub fn daemon(port: &str, socket: &Path, out: &Path, extra: &[&str], stderr: Std
     child
 }
 
-/// A full disk for `cmd`: its files cannot grow past `bytes` (writes fail
-/// with EFBIG, SIGXFSZ ignored), like ENOSPC without filling a real disk.
+/// A full disk for `cmd`: its files cannot grow past `bytes`, like ENOSPC
+/// without filling a real disk. SIGXFSZ is left at its default action
+/// (death): the binary itself must survive it (R5) and see EFBIG.
 pub fn full_disk_at(cmd: &mut Command, bytes: u64) -> &mut Command {
     use std::os::unix::process::CommandExt;
     // SAFETY: between fork and exec only async-signal-safe calls.
@@ -294,7 +295,7 @@ pub fn full_disk_at(cmd: &mut Command, bytes: u64) -> &mut Command {
         cmd.pre_exec(move || {
             nix::sys::signal::signal(
                 nix::sys::signal::Signal::SIGXFSZ,
-                nix::sys::signal::SigHandler::SigIgn,
+                nix::sys::signal::SigHandler::SigDfl,
             )
             .map_err(std::io::Error::from)?;
             nix::sys::resource::setrlimit(nix::sys::resource::Resource::RLIMIT_FSIZE, bytes, bytes)

@@ -6,6 +6,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod console;
 pub mod daemon;
 pub mod ident_cmd;
 pub mod model_cmd;

@@ -806,15 +806,21 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
             "fast_approach_mm_s": stop_rule.fast_approach_mm_s,
             "fast_decel_mm_s2": stop_rule.fast_decel_mm_s2,
         });
-        println!("{}", serde_json::to_string_pretty(&j)?);
+        crate::say!("{}", serde_json::to_string_pretty(&j)?);
     } else {
-        print!("{}", report(&file, &origin, &t, &d));
-        println!("\n{}", stop_rule_text(&stop_rule));
-        println!(
+        let _ = crate::console::out(&format!("{}", report(&file, &origin, &t, &d)));
+        crate::say!("\n{}", stop_rule_text(&stop_rule));
+        crate::say!(
             "\nclosed-loop check (virtual device in lock step with the file's plant, judged by the bench's evaluator):"
         );
-        print!("{}", chosen_text("PI with anti-windup", &pi, args.fixed));
-        print!("{}", chosen_text("state feedback", &sf, args.fixed));
+        let _ = crate::console::out(&format!(
+            "{}",
+            chosen_text("PI with anti-windup", &pi, args.fixed)
+        ));
+        let _ = crate::console::out(&format!(
+            "{}",
+            chosen_text("state feedback", &sf, args.fixed)
+        ));
     }
     if let Some(out) = &args.campaign {
         let params = match &args.params {
@@ -829,7 +835,7 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
         )
         .with_context(|| format!("writing {}", out.display()))?;
         if !args.json {
-            println!("\ncampaign written to {}", out.display());
+            crate::say!("\ncampaign written to {}", out.display());
         }
     }
     let failed: Vec<&str> = [("PI", &pi), ("state feedback", &sf)]
@@ -840,7 +846,7 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
     if failed.is_empty() {
         Ok(0)
     } else {
-        eprintln!(
+        crate::note!(
             "design: {} failed the closed-loop check on the file's plant (see the report): the gains are written but not expected to pass",
             failed.join(" and ")
         );

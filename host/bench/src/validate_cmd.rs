@@ -500,7 +500,7 @@ pub fn validate_cmd(args: ValidateArgs) -> Result<i32> {
         .filter(|d| d.driven_samples < MIN_DRIVEN_SAMPLES)
         .collect();
     if args.json {
-        println!(
+        crate::say!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "params": args.params.display().to_string(),
@@ -510,14 +510,14 @@ pub fn validate_cmd(args: ValidateArgs) -> Result<i32> {
             }))?
         );
     } else {
-        println!(
+        crate::say!(
             "model {} against {} recording(s); drift threshold ±{} % (RMS speed error of the peak speed, time-constant error), over driven samples only",
             args.params.display(),
             drifts.len(),
             args.threshold_pct
         );
         for d in &drifts {
-            println!(
+            crate::say!(
                 "{}: {} samples, {} driven; RMS speed error {:.4} m/s = {:.2} % of {:.3} m/s; RMS current error {:.3} A; τ measured {}, model {} ({}): {}",
                 d.recording,
                 d.samples,
@@ -541,7 +541,7 @@ pub fn validate_cmd(args: ValidateArgs) -> Result<i32> {
     }
     let drifted = drifts.iter().filter(|d| d.finding).count();
     if drifted > 0 {
-        eprintln!(
+        crate::note!(
             "validate: {drifted} of {} recording(s) drift from the model of {} beyond ±{} %",
             drifts.len(),
             args.params.display(),
@@ -550,7 +550,7 @@ pub fn validate_cmd(args: ValidateArgs) -> Result<i32> {
         return Ok(1);
     }
     if !thin.is_empty() {
-        eprintln!(
+        crate::note!(
             "validate: nothing to compare in {}: fewer than {MIN_DRIVEN_SAMPLES} driven samples (moves with the motor driving, clear of the end stops)",
             thin.iter()
                 .map(|d| d.recording.as_str())

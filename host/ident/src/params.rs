@@ -195,9 +195,21 @@ impl ParamFile {
 
     /// Parses and checks a file's text; `path` only names it in errors.
     pub fn parse(text: &str, path: &str) -> Result<Self, ParamError> {
+        // The parser's own message quotes the offending line; a file that
+        // is not a parameter file (`/proc/self/environ`) must not have its
+        // contents put on stderr (R8): the line and column, and what was
+        // expected, only.
         let file: ParamFile = toml::from_str(text).map_err(|e| ParamError::Parse {
             path: path.to_string(),
-            message: e.to_string(),
+            message: match e.span() {
+                Some(span) => {
+                    let before = &text.as_bytes()[..span.start.min(text.len())];
+                    let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+                    let col = before.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+                    format!("line {line}, column {col}: {}", e.message())
+                }
+                None => e.message().to_string(),
+            },
         })?;
         if file.format != FORMAT {
             return Err(ParamError::Format {
@@ -211,10 +223,20 @@ impl ParamFile {
 
     pub fn load(path: &Path) -> Result<Self, ParamError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ParamError::Io {
+        let io = |source| ParamError::Io {
             path: name.clone(),
             source,
-        })?;
+        };
+        // A regular file only: not a FIFO, a device or /proc's pseudo-files
+        // of the environment (R8).
+        let meta = std::fs::metadata(path).map_err(io)?;
+        if !meta.is_file() {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "not a regular file (a parameter file as `identify` writes it)",
+            )));
+        }
+        let text = std::fs::read_to_string(path).map_err(io)?;
         Self::parse(&text, &name)
     }
 

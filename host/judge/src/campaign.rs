@@ -314,6 +314,24 @@ impl Checker<'_> {
     }
 }
 
+/// Longest name a campaign may give (it becomes part of file names).
+pub const MAX_NAME_CHARS: usize = 120;
+
+/// Why a campaign, controller or variant name is refused: names end up in
+/// run names, file names, JUnit and the console, where a control character
+/// (NUL, ESC, a newline) breaks the XML or forges terminal output.
+fn bad_name(name: &str) -> Option<String> {
+    if let Some(ch) = name.chars().find(|c| c.is_control()) {
+        return Some(format!(
+            "control character U+{:04X} in {:?} (names are printed and become file names)",
+            u32::from(ch),
+            name
+        ));
+    }
+    let n = name.chars().count();
+    (n > MAX_NAME_CHARS).then(|| format!("{n} characters; at most {MAX_NAME_CHARS}"))
+}
+
 fn kind_fields(kind: &str) -> Option<&'static [&'static str]> {
     Some(match kind {
         "open-loop" => &["voltage_mv"],
@@ -510,6 +528,8 @@ impl Campaign {
         let name = raw.name.get_ref().trim().to_string();
         if name.is_empty() {
             c.at(&raw.name, "`name` is empty");
+        } else if let Some(why) = bad_name(&name) {
+            c.at(&raw.name, format!("`name`: {why}"));
         }
         let repetitions = match &raw.repetitions {
             None => 1,
@@ -605,6 +625,10 @@ impl Campaign {
                 Ok(e) if controllers.iter().any(|n| n.name == e.name) => {
                     c.at(spec, format!("controller name `{}` used twice", e.name))
                 }
+                Ok(e) if bad_name(&e.name).is_some() => {
+                    let why = bad_name(&e.name).unwrap_or_default();
+                    c.at(spec, format!("controller name: {why}"))
+                }
                 Ok(entry) => controllers.push(entry),
                 Err(message) => c.at(spec, message),
             }
@@ -688,6 +712,10 @@ impl Campaign {
             };
             if variants.iter().any(|x| x.name == name) {
                 c.at(v, format!("variant name `{name}` used twice"));
+                continue;
+            }
+            if let Some(why) = bad_name(&name) {
+                c.at(v, format!("[[variant]] name: {why}"));
                 continue;
             }
             match overrides_of(t, &["name"]) {
@@ -989,6 +1017,27 @@ preset = "pi-anti-windup"
             Ok(c) => panic!("accepted: {c:?}"),
             Err(e) => e.to_string(),
         }
+    }
+
+    #[test]
+    fn control_characters_and_overlong_names_are_refused_with_their_line() {
+        for (text, what) in [
+            ("name = \"a\\u001b[2Jb\"", "U+001B"),
+            ("name = \"a\\nPASS\"", "U+000A"),
+            ("name = \"a\\u0000\"", "U+0000"),
+        ] {
+            let msg = problems(&MINIMAL.replace("name = \"t\"", text));
+            assert!(msg.contains(what) && msg.contains("c.toml:2:"), "{msg}");
+        }
+        let long = format!("name = \"{}\"", "x".repeat(MAX_NAME_CHARS + 1));
+        assert!(problems(&MINIMAL.replace("name = \"t\"", &long)).contains("at most"));
+        let msg = problems(&format!("{MINIMAL}[[variant]]\nname = \"v\\u0007\"\n"));
+        assert!(msg.contains("U+0007"), "{msg}");
+        let msg = problems(&MINIMAL.replace(
+            "preset = \"pi-anti-windup\"",
+            "preset = \"pi-anti-windup\"\nname = \"p\\tq\"",
+        ));
+        assert!(msg.contains("U+0009"), "{msg}");
     }
 
     #[test]

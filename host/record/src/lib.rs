@@ -143,8 +143,27 @@ impl RecordError {
 
 /// `DIR/<utc timestamp>-<run name>.mcap`, safe for any run name.
 pub fn run_file_name(dir: &Path, run_name: &str, unix_ns: u64) -> PathBuf {
-    let safe: String = run_name
+    let safe = file_component(run_name);
+    let secs = unix_ns / 1_000_000_000;
+    let (y, mo, d, h, mi, s) = civil(secs);
+    let ms = (unix_ns / 1_000_000) % 1000;
+    dir.join(format!(
+        "{y:04}{mo:02}{d:02}T{h:02}{mi:02}{s:02}.{ms:03}Z-{safe}.mcap"
+    ))
+}
+
+/// Longest name part a file or folder gets from a user's name (ext4 takes
+/// 255 bytes; the timestamp and extension need the rest).
+pub const MAX_COMPONENT_CHARS: usize = 120;
+
+/// A name (campaign, run, variant) as one safe path component: ASCII
+/// letters, digits, `-` and `_`, everything else `_` (so no separator, no
+/// leading dot, no control character), at most [`MAX_COMPONENT_CHARS`];
+/// never empty.
+pub fn file_component(name: &str) -> String {
+    let safe: String = name
         .chars()
+        .take(MAX_COMPONENT_CHARS)
         .map(|c| {
             if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
                 c
@@ -153,12 +172,11 @@ pub fn run_file_name(dir: &Path, run_name: &str, unix_ns: u64) -> PathBuf {
             }
         })
         .collect();
-    let secs = unix_ns / 1_000_000_000;
-    let (y, mo, d, h, mi, s) = civil(secs);
-    let ms = (unix_ns / 1_000_000) % 1000;
-    dir.join(format!(
-        "{y:04}{mo:02}{d:02}T{h:02}{mi:02}{s:02}.{ms:03}Z-{safe}.mcap"
-    ))
+    if safe.is_empty() {
+        "unnamed".into()
+    } else {
+        safe
+    }
 }
 
 /// ISO 8601 UTC with milliseconds: `2026-12-17T08:57:52.872Z`.

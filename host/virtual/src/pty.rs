@@ -129,8 +129,21 @@ pub(crate) enum Readiness {
     Connected { readable: bool, writable: bool },
 }
 
-/// Points `link` at `target`, replacing an existing link atomically.
+/// Points `link` at `target`, replacing an existing link atomically; a
+/// regular file, folder or anything else but a symlink at `link` is left
+/// alone and refused (R9: `--link` never deletes a user's file).
 pub(crate) fn point_link(link: &Path, target: &Path) -> Result<(), VirtualError> {
+    let in_the_way =
+        |p: &Path| std::fs::symlink_metadata(p).is_ok_and(|m| !m.file_type().is_symlink());
+    if in_the_way(link) {
+        return Err(VirtualError::Link(
+            link.to_path_buf(),
+            std::io::Error::new(
+                std::io::ErrorKind::AlreadyExists,
+                "something that is not a symlink is there; not replacing it (choose another --link path)",
+            ),
+        ));
+    }
     let tmp = link.with_file_name(format!(
         ".{}.tmp-{}",
         link.file_name()
@@ -138,7 +151,9 @@ pub(crate) fn point_link(link: &Path, target: &Path) -> Result<(), VirtualError>
             .unwrap_or("sledge"),
         std::process::id()
     ));
-    let _ = std::fs::remove_file(&tmp);
+    if !in_the_way(&tmp) {
+        let _ = std::fs::remove_file(&tmp);
+    }
     std::os::unix::fs::symlink(target, &tmp)
         .map_err(|e| VirtualError::Link(link.to_path_buf(), e))?;
     std::fs::rename(&tmp, link).map_err(|e| VirtualError::Link(link.to_path_buf(), e))

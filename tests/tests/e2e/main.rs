@@ -10,6 +10,7 @@ mod determinism;
 mod faults;
 mod files;
 mod formats;
+mod hostile;
 mod live;
 mod model;
 mod reference;

@@ -78,7 +78,7 @@ async fn exchange(
             a = &mut read => break a.map_err(io)?,
             _ = cancel.cancelled(), if !told => {
                 told = true;
-                eprintln!("stopping: the daemon stops the motor and finishes the recording");
+                crate::note!("stopping: the daemon stops the motor and finishes the recording");
                 w.shutdown().await.ok();
             }
         }

@@ -115,9 +115,20 @@ pub fn write_all(
             mcaps.push(p);
         }
     }
-    // Everything is on disk: swap it in, one sweep at a time.
+    // Everything is on disk: swap it in, one sweep at a time. The lock is
+    // opened without following a symlink planted in its place, and never
+    // truncated (R2): nothing is written outside `out`.
     let lock_path = out.join(".sweep.lock");
-    let lock = File::create(&lock_path).map_err(|source| OutputError::Create {
+    let lock = {
+        use std::os::unix::fs::OpenOptionsExt;
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .custom_flags(nix::fcntl::OFlag::O_NOFOLLOW.bits())
+            .open(&lock_path)
+    }
+    .map_err(|source| OutputError::Create {
         path: lock_path.clone(),
         source,
     })?;
@@ -137,6 +148,11 @@ pub fn write_all(
         let _ = std::fs::remove_file(out.join("heatmap.svg"));
     }
     let worst = out.join(WORST_DIR);
+    // A `worst` that is a symlink is not followed: the link goes, a real
+    // folder takes its place.
+    if std::fs::symlink_metadata(&worst).is_ok_and(|m| m.file_type().is_symlink()) {
+        let _ = std::fs::remove_file(&worst);
+    }
     if let Ok(entries) = std::fs::read_dir(&worst) {
         for e in entries.flatten() {
             if e.path().extension().is_some_and(|x| x == "mcap") {

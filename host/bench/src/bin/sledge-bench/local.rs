@@ -116,7 +116,7 @@ pub async fn run_local(
             }
         };
         progress.finish_run(&out.result);
-        eprintln!("    {}", out.counters.summary());
+        sledge_bench::note!("    {}", out.counters.summary());
         let failed = out.record_error.clone();
         outputs.push(out);
         if let Some(e) = failed {
@@ -291,7 +291,7 @@ fn into_out(recording: &Path, out: &Path) -> Option<PathBuf> {
     match copy() {
         Ok(p) => Some(p),
         Err(e) => {
-            eprintln!(
+            sledge_bench::note!(
                 "warning: cannot copy the daemon's recording {} into {}: {e}",
                 recording.display(),
                 out.display()

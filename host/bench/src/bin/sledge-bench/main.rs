@@ -89,14 +89,14 @@ fn main() -> ExitCode {
     let rt = match tokio::runtime::Runtime::new() {
         Ok(rt) => rt,
         Err(e) => {
-            eprintln!("error: cannot start the runtime: {e}");
+            sledge_bench::note!("error: cannot start the runtime: {e}");
             return ExitCode::from(2);
         }
     };
     let code = match rt.block_on(dispatch(cli.cmd)) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            sledge_bench::note!("error: {e:#}");
             2
         }
     };
@@ -107,6 +107,7 @@ fn main() -> ExitCode {
 }
 
 async fn dispatch(cmd: Cmd) -> Result<i32> {
+    signals::survive_file_size_limit();
     use sledge_bench::daemon::Request;
     match cmd {
         Cmd::Run(a) => a.run().await,
@@ -123,7 +124,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
         Cmd::Identify(a) => a.run().await,
         Cmd::Validate(a) => sledge_bench::validate_cmd::validate_cmd(a),
         Cmd::Params => {
-            print!("{}", sledge_ident::ParamFile::nominal().to_toml());
+            stdout::out(&sledge_ident::ParamFile::nominal().to_toml())?;
             Ok(0)
         }
     }

@@ -34,7 +34,7 @@ pub fn finish_results(runs: Vec<Judged>, reports: &Reports, stopped: Option<&str
     let code = session.exit_code(&results);
     emit_report(runs, reports, &session)?;
     if let Some(why) = stopped {
-        eprintln!("error: {why}");
+        sledge_bench::note!("error: {why}");
     }
     Ok(code)
 }
@@ -124,7 +124,7 @@ pub fn write_junit_error(path: Option<&Path>, suite: &str, started: u64, why: &s
     if let Err(e) = xml.map_err(anyhow::Error::from).and_then(|x| {
         std::fs::write(path, x).with_context(|| format!("writing {}", path.display()))
     }) {
-        eprintln!("error: JUnit report: {e:#}");
+        sledge_bench::note!("error: JUnit report: {e:#}");
     }
 }
 
@@ -138,7 +138,9 @@ pub fn emit_report(runs: Vec<Judged>, reports: &Reports, session: &Session) -> R
         if let (true, Some(d), Some(rec)) = (reports.plots, &data, &run.ctx.recording) {
             match write_plot_beside(rec, &run.result, d) {
                 Ok(p) => run.ctx.plot = Some(p),
-                Err(e) => eprintln!("warning: plot for {}: {e}", run.result.plan.run_name),
+                Err(e) => {
+                    sledge_bench::note!("warning: plot for {}: {e}", run.result.plan.run_name)
+                }
             }
         }
         runs_out.push(run);
@@ -161,12 +163,12 @@ pub fn emit_report(runs: Vec<Judged>, reports: &Reports, session: &Session) -> R
     // Paths on stderr so stdout stays a clean report (or clean JSON).
     for run in runs.iter().filter(|_| reports.plots) {
         if let Some(p) = &run.ctx.recording {
-            eprintln!("recording: {}", p.display());
+            sledge_bench::note!("recording: {}", p.display());
         }
     }
     for run in &runs {
         if let Some(p) = &run.ctx.plot {
-            eprintln!("plot: {}", p.display());
+            sledge_bench::note!("plot: {}", p.display());
         }
     }
     Ok(())

@@ -18,6 +18,18 @@ pub fn set_interrupted() {
     INTERRUPTED.store(true, Ordering::Relaxed);
 }
 
+/// A file-size limit (`ulimit -f`) must not kill the process with the
+/// motor running and no report (R5): SIGXFSZ is caught (tokio's handler
+/// replaces the default action, which is to die), so a write past the limit
+/// fails with EFBIG, which the recorder treats as a full disk: the run
+/// stops, the motor is stopped, what was judged is reported.
+pub fn survive_file_size_limit() {
+    let xfsz = tokio::signal::unix::SignalKind::from_raw(nix::sys::signal::Signal::SIGXFSZ as i32);
+    if let Err(e) = tokio::signal::unix::signal(xfsz) {
+        sledge_bench::note!("warning: cannot catch SIGXFSZ: {e}");
+    }
+}
+
 /// Resolves at the first Ctrl-C or SIGTERM (the daemon's shutdown).
 pub async fn terminated() {
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
@@ -57,13 +69,13 @@ pub fn spawn_signal_watch(cancel: CancellationToken) {
             }
             signals += 1;
             if signals == 1 {
-                eprintln!(
+                sledge_bench::note!(
                     "stopping: motor off, finishing the recording (Ctrl-C again to quit now)"
                 );
                 set_interrupted();
                 cancel.cancel();
             } else {
-                eprintln!("stopped: quitting without waiting");
+                sledge_bench::note!("stopped: quitting without waiting");
                 std::process::exit(130);
             }
         }

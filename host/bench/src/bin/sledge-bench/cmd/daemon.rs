@@ -55,7 +55,7 @@ impl DaemonArgs {
         let live = match self.live {
             Some(addr) => {
                 let view = sledge_record::live::LiveView::start(addr).await?;
-                eprintln!("live: ws://{} (Foxglove: Open connection)", view.addr());
+                sledge_bench::note!("live: ws://{} (Foxglove: Open connection)", view.addr());
                 Some(view)
             }
             None => None,
@@ -69,7 +69,7 @@ impl DaemonArgs {
         };
         let socket = self.socket.unwrap_or_else(daemon::default_socket);
         let listener = daemon::bind(&socket).await?;
-        eprintln!("daemon listening on {}", socket.display());
+        sledge_bench::note!("daemon listening on {}", socket.display());
         daemon::serve(listener, socket, config, crate::signals::terminated()).await?;
         Ok(0)
     }

@@ -81,10 +81,10 @@ impl IdentifyArgs {
 /// Waits for the operator (a board has no simulation command for the mass).
 fn operator(prompt: &str, yes: bool) -> Result<()> {
     if yes {
-        eprintln!("{prompt} (--yes: not waiting)");
+        sledge_bench::note!("{prompt} (--yes: not waiting)");
         return Ok(());
     }
-    eprintln!("{prompt}, then press Enter");
+    sledge_bench::note!("{prompt}, then press Enter");
     let mut line = String::new();
     if std::io::stdin().read_line(&mut line)? == 0 {
         bail!("no operator on stdin to confirm `{prompt}` (pass --yes for unattended runs)");
@@ -165,7 +165,7 @@ async fn identify_cmd(
         ident_cmd::StepDesign::for_probe(&probe, &base, added_mass_g, !board).map_err(|e| {
             anyhow::anyhow!("identify-probe: the bench cannot be identified open loop: {e}")
         })?;
-    eprintln!("identify-probe: {}", design.note);
+    sledge_bench::note!("identify-probe: {}", design.note);
     let added_mass_g = design.mass_g;
     for (plan, tags) in ident_cmd::plans(!board, &design) {
         let mass_run = plan.run_name == "identify-added-mass";
@@ -199,8 +199,8 @@ async fn identify_cmd(
     let report_path = params_out.with_extension("report.txt");
     std::fs::write(&report_path, &text)
         .with_context(|| format!("writing {}", report_path.display()))?;
-    print!("{text}");
-    println!(
+    crate::stdout::out(&text)?;
+    sledge_bench::say!(
         "parameters: {}\nreport: {}",
         params_out.display(),
         report_path.display()

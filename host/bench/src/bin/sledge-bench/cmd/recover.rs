@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Result;
+use anyhow::{bail, Result};
 use sledge_record::{self as record};
 
 use crate::stdout::out;
@@ -12,15 +12,42 @@ use crate::stdout::out;
 pub struct RecoverArgs {
     /// The cut MCAP file (it is only read).
     pub file: PathBuf,
-    /// Output file (default: FILE with `.recovered.mcap`).
+    /// Output file (default: FILE with `.recovered.mcap`); never FILE
+    /// itself, and never an existing file unless `--force`.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Replace an existing output file.
+    #[arg(long)]
+    pub force: bool,
 }
 
 impl RecoverArgs {
     pub fn run(self) -> Result<i32> {
-        let RecoverArgs { file, out: dest } = self;
+        let RecoverArgs {
+            file,
+            out: dest,
+            force,
+        } = self;
         let dest = dest.unwrap_or_else(|| recovered_name(&file));
+        // The source is only read (R15): never its own output, whatever
+        // the spelling of the path (links, `./`, `..`).
+        let same = match (std::fs::canonicalize(&file), std::fs::canonicalize(&dest)) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        };
+        if same {
+            bail!(
+                "--out {} is the recording itself; recover writes a new file and only reads {}",
+                dest.display(),
+                file.display()
+            );
+        }
+        if !force && std::fs::symlink_metadata(&dest).is_ok() {
+            bail!(
+                "{} exists; not replacing it (pass --force to)",
+                dest.display()
+            );
+        }
         let r = record::recover(&file, &dest)?;
         out(&format!(
             "recovered {} messages from {} into {}{}\n",

@@ -55,15 +55,15 @@ async fn replay_cmd(
     let r = replay::load(file)?;
     if events {
         for e in &r.data.events {
-            eprintln!("{:>8} {:?}", e.tick, e.kind);
+            sledge_bench::note!("{:>8} {:?}", e.tick, e.kind);
         }
         for (i, o) in r.data.step_outcomes.iter().enumerate() {
-            eprintln!("step {i}: {:?} -> {o:?}", r.plan.steps.get(i));
+            sledge_bench::note!("step {i}: {:?} -> {o:?}", r.plan.steps.get(i));
         }
         if let Some(e) = &r.data.bench_error {
-            eprintln!("bench error: {e}");
+            sledge_bench::note!("bench error: {e}");
         }
-        eprintln!(
+        sledge_bench::note!(
             "{} (recomputed from the recorded frames)",
             r.counters.summary()
         );
@@ -79,10 +79,10 @@ async fn replay_cmd(
             };
             *sent.entry(name).or_default() += 1;
         }
-        eprintln!("sent: {sent:?}");
+        sledge_bench::note!("sent: {sent:?}");
     }
     if let Some(why) = &r.truncated {
-        eprintln!(
+        sledge_bench::note!(
             "note: {} is cut short ({why}); judged up to its end",
             file.display()
         );
@@ -91,7 +91,7 @@ async fn replay_cmd(
         let mut out = tokio_serial::SerialStream::open(&tokio_serial::new(&port, baud))
             .with_context(|| format!("cannot open {port} to re-stream"))?;
         let n = replay::restream(&r.recording, &mut out, &port).await?;
-        eprintln!("re-streamed {n} bytes to {port}");
+        sledge_bench::note!("re-streamed {n} bytes to {port}");
     }
     let limits = match limits {
         Some(p) => sledge_judge::eval::Limits::load(p)?,

@@ -184,7 +184,7 @@ impl RunArgs {
         let live = match live {
             Some(addr) => {
                 let view = sledge_record::live::LiveView::start(addr).await?;
-                eprintln!("live: ws://{} (Foxglove: Open connection)", view.addr());
+                sledge_bench::note!("live: ws://{} (Foxglove: Open connection)", view.addr());
                 Some(view)
             }
             None => None,

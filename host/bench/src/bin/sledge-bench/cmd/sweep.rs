@@ -75,7 +75,10 @@ async fn sweep_cmd(
     // Read, parsed and expanded once.
     let (campaign, bytes) = sledge_judge::campaign::Campaign::read(file)?;
     let plans = campaign.plans();
-    let out = out.unwrap_or_else(|| PathBuf::from("sledge-sweeps").join(&campaign.name));
+    // The campaign's name becomes one safe folder name (R2): never a path.
+    let out = out.unwrap_or_else(|| {
+        PathBuf::from("sledge-sweeps").join(sledge_record::file_component(&campaign.name))
+    });
     let file_arg = file.display().to_string();
     let result = if merge.is_empty() {
         let opts = sweep::SweepOptions {
@@ -84,7 +87,7 @@ async fn sweep_cmd(
             shard,
         };
         let total = plans.len();
-        eprintln!("sweep `{}`: {total} runs", campaign.name);
+        sledge_bench::note!("sweep `{}`: {total} runs", campaign.name);
         let bar = std::io::stderr().is_terminal().then(|| {
             let bar = indicatif::ProgressBar::new(total as u64);
             if let Ok(style) = indicatif::ProgressStyle::with_template(
@@ -101,7 +104,7 @@ async fn sweep_cmd(
                 None => {
                     let f = done as f64 / total.max(1) as f64;
                     if f >= next_line || done == total {
-                        eprintln!("  {done}/{total} runs");
+                        sledge_bench::note!("  {done}/{total} runs");
                         next_line = (f * 10.0).floor() / 10.0 + 0.1;
                     }
                 }
@@ -113,7 +116,7 @@ async fn sweep_cmd(
         result
     } else {
         let r = sweep::merge::merge(&campaign, &plans, &file_arg, merge)?;
-        eprintln!(
+        sledge_bench::note!(
             "sweep `{}`: {} runs merged from {} shards",
             campaign.name,
             r.runs.len(),
@@ -140,9 +143,9 @@ async fn sweep_cmd(
         self::out(&sr::table(&result))?;
     }
     for p in written? {
-        eprintln!("wrote {}", p.display());
+        sledge_bench::note!("wrote {}", p.display());
     }
-    eprintln!("{}", result.throughput.summary());
+    sledge_bench::note!("{}", result.throughput.summary());
     // Infeasible runs are the physics, not a failure of the controller.
     let has = |o: Outcome| result.runs.iter().any(|r| r.outcome == o);
     Ok(if has(Outcome::Error) {
