@@ -7,35 +7,59 @@ use crate::io::CONTROL_PERIOD_US;
 
 use super::common::{
     q8_plus_coef, saturate, scaled_i16, uv_per_mm_s_to_q8, Coef, GainError, Output,
-    STATE_LIMIT_Q12, U_MAX_Q12,
+    EXACT_BELOW_Q12, U_MAX_Q12,
 };
 
-/// PI with anti-windup (eq. 17 and its saturated branch).
+/// The PI's state `v` is kept within ±6 × the supply (84 V): its excess
+/// over the limit is then ≤ 70 V, an `i16` in 4 mV units, and the decay of
+/// that excess (< 70 V in Q12) leaves room for the lossless saturation.
+pub(super) const V_LIMIT_Q12: i32 = 6 * U_MAX_Q12;
+// A saturated increment (≥ EXACT_BELOW) minus |v| minus the decay still
+// reaches the limit on the increment's side.
+const _: () = assert!(2 * V_LIMIT_Q12 + (V_LIMIT_Q12 - U_MAX_Q12) < EXACT_BELOW_Q12);
+const _: () = assert!((V_LIMIT_Q12 - U_MAX_Q12) >> 14 <= i16::MAX as i32);
+
+/// PI with anti-windup, eq. 17, with the branch decided on the output being
+/// computed.
 ///
-/// Inside the limits: `u(k) = u(k-1) + K_P[(1 + Ts/T_I) e(k) − e(k-1)]`.
-/// Saturated branch, **interpreted**: printed literally,
-/// `u(k+1) = [1 − Ts·K_a/((1+K_a)T_I)]·u(k) + K_P/(1+K_a)·[(1+Ts/T_I)e(k) − e(k-1)]`
-/// keeps integrating `e` (only slowed by 1/(1+K_a)) and leaks towards zero,
-/// not towards the limit, so with a large error it winds up. Fig. 14 is a
-/// back-calculation scheme, whose discretisation has the same coefficients
-/// but leaks the *excess over the limit*: we apply the decay term to
-/// `u_c(k) − u_sat(k)`. The excess then settles at `K_P·e/K_a` and vanishes
-/// as the error does, so recovery from saturation has no integrator overshoot.
+/// Eq. 17 as printed: inside the limits
+/// `u(k) = u(k-1) + K_P[(1 + Ts/T_I) e(k) − e(k-1)]`; beyond them
+/// `u(k+1) = [1 − Ts·K_a/((1+K_a)T_I)]·u(k) + K_P/(1+K_a)·[(1+Ts/T_I)e(k) − e(k-1)]`.
+/// Our reading:
+/// * the decay acts on the *excess* `d = u_c − u_sat` over the limit, not
+///   on `u` (which would leak towards 0 V and, with a large error, wind
+///   up): Fig. 14 is a back-calculation, a dead zone of slope K_a on u_c
+///   fed back into the PI;
+/// * both lines are then one law, `v(k) = v(k-1) − Ts·K_a/T_I·d(k-1) +
+///   K_P[(1 + Ts/T_I) e(k) − e(k-1)]` in `v = u_c + K_a·d`: inside, `d = 0`
+///   and `v = u_c` (the first line); beyond, `d = (v − u_sat)/(1+K_a)` and
+///   substituting gives the second line coefficient for coefficient. So
+///   which line applies is a property of the *new* u_c, and `v` tells it.
+///
+/// We keep `v`, update it with the full K_P and K_P·Ts/T_I every period,
+/// decay its excess by `Ts·K_a/((1+K_a)T_I)` per period, and output
+/// `sat(v)` (the same voltage as `sat(u_c)`). Settled at the limit, the
+/// excess of u_c is `K_P·e/K_a` (that of v `(1+K_a)` times it); when the
+/// error turns, the output leaves the rail as soon as `K_P·Δe` exceeds
+/// that, at full gain. Choosing the line from the *previous* u_c (before
+/// issue 22) gave the period that leaves the rail 1/(1+K_a) of K_P·Δe,
+/// and the velocity form never makes the rest up: at −30 % mass in slow
+/// mode the speed oscillated ~100 % about its reference.
+/// The clamp of `v` at ±84 V binds only beyond errors of
+/// `70 V·K_a/((1+K_a)K_P)` (0.28 m/s at the preset gains) and then only
+/// shortens the unwinding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PiAntiWindup {
     /// K_P, Q8 mV per Q4 unit.
     pub kp_q8: i16,
     /// K_P·Ts/T_I, Q12 mV per Q4 unit per period.
     pub ki: Coef,
-    /// K_P/(1+K_a), Q8.
-    pub kp_sat_q8: i16,
-    /// K_P·Ts/(T_I(1+K_a)), Q12.
-    pub ki_sat: Coef,
-    /// Ts·K_a/((1+K_a)·T_I), Q15 (dimensionless, < 1).
+    /// Ts·K_a/((1+K_a)·T_I), Q15 (dimensionless, < 1): the decay of the
+    /// excess over the limit per period.
     pub leak_q15: i16,
     pub(super) e1: i16,
-    /// Unsaturated controller output u_c, Q12 mV.
-    pub(super) uc_q12: i32,
+    /// `v = u_c + K_a·(u_c − u_sat)`, Q12 mV: u_c itself inside the limits.
+    pub(super) v_q12: i32,
 }
 
 impl PiAntiWindup {
@@ -71,16 +95,9 @@ impl PiAntiWindup {
         let one_plus_ka_ppm = 1_000_000 + ka_ppm as i64;
         let kp_q8 = uv_per_mm_s_to_q8(kp).ok_or(GainError::OutOfRange)?;
         let ki = Coef::from_q12(kp * 32 * ts, 125 * ti).ok_or(GainError::OutOfRange)?;
-        let kp_sat_q8 =
-            scaled_i16(kp * 2 * 1_000_000, 125 * one_plus_ka_ppm).ok_or(GainError::OutOfRange)?;
-        // The denominators reach 2^71 with T_I and K_a at the top
-        // of their u32 ranges: saturated (the quotients then round
-        // to 0, exactly). The numerators stay below 2^60.
-        let ki_sat = Coef::from_q12(
-            kp * 32 * ts * 1_000_000,
-            (125 * ti).saturating_mul(one_plus_ka_ppm),
-        )
-        .ok_or(GainError::OutOfRange)?;
+        // The denominator reaches 2^64 with T_I and K_a at the top of
+        // their u32 ranges: saturated (the quotient then rounds to 0,
+        // exactly).
         let leak_q15 = scaled_i16(
             ts * ka_ppm as i64 * 32_768,
             one_plus_ka_ppm.saturating_mul(ti),
@@ -89,11 +106,9 @@ impl PiAntiWindup {
         Ok(PiAntiWindup {
             kp_q8,
             ki,
-            kp_sat_q8,
-            ki_sat,
             leak_q15,
             e1: 0,
-            uc_q12: 0,
+            v_q12: 0,
         })
     }
 
@@ -101,11 +116,9 @@ impl PiAntiWindup {
     pub const OFF: PiAntiWindup = PiAntiWindup {
         kp_q8: 0,
         ki: Coef { raw: 0, shl: 0 },
-        kp_sat_q8: 0,
-        ki_sat: Coef { raw: 0, shl: 0 },
         leak_q15: 0,
         e1: 0,
-        uc_q12: 0,
+        v_q12: 0,
     };
 
     /// One control period, as [`Controller::step`](super::Controller::step).
@@ -117,29 +130,24 @@ impl PiAntiWindup {
     /// Forgets the dynamic state, as [`Controller::reset`](super::Controller::reset).
     pub fn reset(&mut self) {
         self.e1 = 0;
-        self.uc_q12 = 0;
+        self.v_q12 = 0;
     }
 
     /// One control period on the speed error `e` (Q4).
     #[inline(always)]
     pub(super) fn step_error(&mut self, e: i16) -> Output {
         let de = sat_i16(e as i32 - self.e1 as i32);
-        let inside = self.uc_q12 > -U_MAX_Q12 && self.uc_q12 < U_MAX_Q12;
-        // |kp·de| ≤ 2^30 ≤ Q8_SUM_MAX for any i16 gain.
-        let du = if inside {
-            q8_plus_coef(mul_i16_i16(self.kp_q8, de), self.ki, e)
-        } else {
-            let u_sat = clamp_sym_i32(self.uc_q12, U_MAX_Q12);
-            let excess_mv = sat_i16((self.uc_q12 - u_sat) >> 12);
-            // The leak is below 2^27: subtracted from a saturated
-            // increment it still drives u_c to its limit.
-            add_sat(
-                q8_plus_coef(mul_i16_i16(self.kp_sat_q8, de), self.ki_sat, e),
-                -(mul_i16_i16(self.leak_q15, excess_mv) >> 3),
-            )
-        };
-        self.uc_q12 = clamp_sym_i32(add_sat(self.uc_q12, du), STATE_LIMIT_Q12);
+        // The excess of v(k-1) over the limit, 4 mV units (≤ 70 V: fits).
+        let excess_4mv = ((self.v_q12 - clamp_sym_i32(self.v_q12, U_MAX_Q12)) >> 14) as i16;
+        // |kp·de| ≤ 2^30 ≤ Q8_SUM_MAX for any i16 gain. The decay,
+        // Q15 · 4 mV → Q12 mV, is below the excess (< 70 V): subtracted
+        // from a saturated increment it still drives v to its limit.
+        let du = add_sat(
+            q8_plus_coef(mul_i16_i16(self.kp_q8, de), self.ki, e),
+            -(mul_i16_i16(self.leak_q15, excess_4mv) >> 1),
+        );
+        self.v_q12 = clamp_sym_i32(add_sat(self.v_q12, du), V_LIMIT_Q12);
         self.e1 = e;
-        saturate(self.uc_q12)
+        saturate(self.v_q12)
     }
 }

@@ -1,6 +1,7 @@
 extern crate std;
 
 use super::common::{E_MAX, Q8_SUM_MAX, STATE_LIMIT_Q12, U_MAX_Q12};
+use super::pi::V_LIMIT_Q12;
 use super::*;
 use crate::fixed::{clamp_sym_i32, sat_i16};
 use crate::model;
@@ -73,33 +74,78 @@ fn pi_linear_branch_is_eq_17_by_hand() {
     assert_eq!(volts(&mut c, 4 * MM_S, 0), 640);
 }
 
-fn uc_mv(c: &Controller) -> i32 {
+/// The PI's state `v = u_c + K_a·(u_c − u_sat)`, mV.
+fn v_mv(c: &Controller) -> i32 {
     match c.law() {
-        Law::PiAntiWindup(p) => p.uc_q12 >> 12,
+        Law::PiAntiWindup(p) => p.v_q12 >> 12,
         _ => unreachable!(),
     }
 }
 
 #[test]
 fn pi_saturated_branch_holds_the_excess_at_kp_e_over_ka() {
-    // e = 1 m/s held, K_P = 100 mV/(mm/s), T_I = 40 ms, K_a = 10:
-    // saturated recursion u_c += K_P/(1+K_a)·Ts/T_I·e − Ts·K_a/((1+K_a)T_I)·(u_c − 14 V)
-    // has its fixed point at u_c − 14 V = K_P·e/K_a = 10 V.
+    // e = 0.25 m/s held, K_P = 100 mV/(mm/s), T_I = 40 ms, K_a = 10: the
+    // saturated line of eq. 17 has its fixed point at u_c − 14 V =
+    // K_P·e/K_a = 2.5 V, i.e. v − 14 V = (1 + K_a)·2.5 V = 27.5 V
+    // (the decay Ts·K_a/((1+K_a)T_I)·27.5 V = K_P·Ts/T_I·e per period).
     let mut c = pi(100_000, 40_000, 10_000_000);
     for _ in 0..300 {
-        let out = c.step(1_000 * MM_S, 0, 1);
+        let out = c.step(250 * MM_S, 0, 1);
         assert_eq!(out.voltage_mv, U_MAX_MV);
         assert!(out.saturated);
     }
-    let uc = uc_mv(&c);
-    assert!((uc - 24_000).abs() < 150, "{uc}");
-    // Without anti-windup (K_a = 0) the same error winds up to the state
-    // limit (4 × supply).
+    let excess_uc = (v_mv(&c) - U_MAX_MV as i32) / 11;
+    assert!((excess_uc - 2_500).abs() < 20, "{excess_uc}");
+    // Without anti-windup (K_a = 0, v = u_c) the same error winds up to
+    // the state limit (6 × supply).
     let mut w = pi(100_000, 40_000, 0);
     for _ in 0..300 {
-        w.step(1_000 * MM_S, 0, 1);
+        w.step(250 * MM_S, 0, 1);
     }
-    assert_eq!(uc_mv(&w), 4 * U_MAX_MV as i32);
+    assert_eq!(v_mv(&w), 6 * U_MAX_MV as i32);
+}
+
+/// Issue 22: at +14 V with the excess settled, an error of the other sign
+/// is answered at the full K_P (the drop K_P·Δe, less the small excess
+/// K_P·e/K_a), then the integral ramps at K_P·Ts/T_I. Choosing the branch
+/// from the previous u_c answered it at K_P/(1+K_a): 13.5 V instead of
+/// 8.8 V with the preset gains, and the difference was never made up.
+#[test]
+fn pi_answers_a_reversal_on_the_rail_at_full_gain() {
+    let cfg = crate::presets::PI_ANTI_WINDUP;
+    let ControllerConfig::PiAntiWindup {
+        kp_uv_per_mm_s,
+        ti_us,
+        ka_ppm,
+    } = cfg
+    else {
+        unreachable!()
+    };
+    // mV per mm/s, per period, dimensionless.
+    let kp = kp_uv_per_mm_s as f64 / 1e3;
+    let ki = kp * model::TS_S / (ti_us as f64 / 1e6);
+    let ka = ka_ppm as f64 / 1e6;
+    let leak = model::TS_S * ka / ((1.0 + ka) * ti_us as f64 / 1e6);
+    let mut c = Controller::new(cfg).unwrap();
+    let e1_mm_s = 20.0;
+    // K_P·e = 4.6 V, then the integral takes the output to the rail.
+    for _ in 0..400 {
+        c.step(20 * MM_S, 0, 1);
+    }
+    assert_eq!(c.step(20 * MM_S, 0, 1).voltage_mv, U_MAX_MV);
+    // v's settled excess, then one period at e = −20 mm/s.
+    let x = kp * e1_mm_s * (1.0 + ka) / ka;
+    let mut expect = U_MAX_MV as f64 + x - leak * x + kp * (-2.0 * e1_mm_s) - ki * e1_mm_s;
+    for k in 0..4 {
+        let out = c.step(-20 * MM_S, 0, 1);
+        assert!(!out.saturated, "period {k}");
+        let got = out.voltage_mv as f64;
+        assert!(
+            (got - expect).abs() < 30.0,
+            "period {k}: {got} mV, expected {expect:.0}"
+        );
+        expect -= ki * e1_mm_s;
+    }
 }
 
 /// Discrete first-order plant from the model (ZOH, L neglected), speed
@@ -301,18 +347,12 @@ fn wide_step(law: &mut Law, reference_q4: i16, measured_q4: i16, direction: i8) 
         }
         Law::PiAntiWindup(p) => {
             let de = sat_i16(e as i32 - p.e1 as i32);
-            let inside = p.uc_q12 > -U_MAX_Q12 && p.uc_q12 < U_MAX_Q12;
-            let du = if inside {
-                16 * w(p.kp_q8) * w(de) + wide_coef(p.ki) * w(e)
-            } else {
-                let u_sat = clamp_sym_i32(p.uc_q12, U_MAX_Q12);
-                let excess_mv = sat_i16((p.uc_q12 - u_sat) >> 12);
-                16 * w(p.kp_sat_q8) * w(de) + wide_coef(p.ki_sat) * w(e)
-                    - ((w(p.leak_q15) * w(excess_mv)) >> 3)
-            };
-            p.uc_q12 = clamp_wide(p.uc_q12 as i64 + du, STATE_LIMIT_Q12);
+            let excess_4mv = ((p.v_q12 - clamp_sym_i32(p.v_q12, U_MAX_Q12)) >> 14) as i16;
+            let du = 16 * w(p.kp_q8) * w(de) + wide_coef(p.ki) * w(e)
+                - ((w(p.leak_q15) * w(excess_4mv)) >> 1);
+            p.v_q12 = clamp_wide(p.v_q12 as i64 + du, V_LIMIT_Q12);
             p.e1 = e;
-            wide_saturate(p.uc_q12 as i64)
+            wide_saturate(p.v_q12 as i64)
         }
         Law::StateFeedback(s) => {
             let (i_ma, v_q4) = s.observer.estimate();
@@ -591,7 +631,6 @@ fn extreme_integral_times_do_not_overflow_the_conversion() {
     let Law::PiAntiWindup(p) = c.law() else {
         unreachable!()
     };
-    // K_P·Ts/(T_I(1 + K_a)) and Ts·K_a/((1 + K_a)T_I) round to 0,
-    // K_P/(1 + K_a) = 0.47 mV/(mm/s) = 7.4 in Q8.
-    assert_eq!((p.ki_sat, p.leak_q15, p.kp_sat_q8), (Coef::default(), 0, 7));
+    // Ts·K_a/((1 + K_a)T_I) rounds to 0.
+    assert_eq!(p.leak_q15, 0);
 }
