@@ -286,23 +286,38 @@ fn a_burst_on_the_board_samples_the_current_rise() {
     assert_eq!(bursts.len(), 2, "two chunks");
     let tau = model::L_A_H / model::R_A_OHM;
     let i_inf = 14.0 / model::R_A_OHM;
+    // The image times its samples from the instant it switches the bridge;
+    // the plant takes the new drive at the start of the emulator's next
+    // lock-step chunk (`sledge_virtual::board::CHUNK_US`), so the rise the
+    // samples follow starts up to one chunk later. The fit allows exactly
+    // that shift, one for both bursts, and no more.
+    let residual = |shift_ns: f64| -> f64 {
+        let mut worst = f64::NEG_INFINITY;
+        for x in &bursts {
+            for (k, &ma) in x.current_ma.iter().enumerate() {
+                let t = (f64::from(x.first_sample_ns) - shift_ns
+                    + f64::from(x.interval_ns) * (usize::from(x.first_index) + k) as f64)
+                    * 1e-9;
+                let want = i_inf * (1.0 - (-t.max(0.0) / tau).exp()) * 1e3;
+                // 5 µs of timing is ~7 mA early in the rise.
+                worst = worst.max((f64::from(ma) - want).abs() - (10.0 + 0.01 * want));
+            }
+        }
+        worst
+    };
+    let chunk_ns = f64::from(sledge_virtual::board::CHUNK_US) * 1e3;
+    let (shift_ns, worst) = (0..=100)
+        .map(|i| f64::from(i) * chunk_ns / 100.0)
+        .map(|s| (s, residual(s)))
+        .fold((0.0, f64::INFINITY), |b, c| if c.1 < b.1 { c } else { b });
     for x in &bursts {
         assert_eq!(x.interval_ns, 50_000);
         println!("{x:?}");
-        for (k, &ma) in x.current_ma.iter().enumerate() {
-            let t = (f64::from(x.first_sample_ns)
-                + f64::from(x.interval_ns) * (usize::from(x.first_index) + k) as f64)
-                * 1e-9;
-            let want = i_inf * (1.0 - (-t / tau).exp()) * 1e3;
-            // 5 µs of timing is ~7 mA early in the rise.
-            assert!(
-                (f64::from(ma) - want).abs() <= 10.0 + 0.01 * want,
-                "sample {} at {:.1} µs: {ma} mA, RL rise {want:.1} mA",
-                usize::from(x.first_index) + k,
-                t * 1e6
-            );
-        }
     }
+    assert!(
+        worst <= 0.0,
+        "no shift within one chunk fits the RL rise: best {shift_ns:.0} ns, {worst:.1} mA over"
+    );
     // Braked again, the ring running: the telemetry current back at 0.
     assert!(
         after.iter().rev().take(10).all(|&c| c.abs() <= 5),
