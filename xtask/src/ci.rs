@@ -204,6 +204,7 @@ mod tests {
             [
                 "setup",
                 "fmt",
+                "layers",
                 "clippy",
                 "protocol-msp430",
                 "firmware",

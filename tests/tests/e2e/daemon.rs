@@ -412,7 +412,15 @@ fn queued_jobs_cancelled_by_a_stopping_daemon_are_errors_not_passes() {
     let clients: Vec<Child> = (0..3)
         .map(|_| {
             Command::new(bin())
-                .args(["run", "fast-travel", "--daemon", "--json", "--out"])
+                .args([
+                    "run",
+                    "slow-travel",
+                    "--repeat",
+                    "2",
+                    "--daemon",
+                    "--json",
+                    "--out",
+                ])
                 .arg(&out)
                 .env("SLEDGE_BENCH_SOCKET", &socket)
                 .stdout(Stdio::piped())
@@ -428,20 +436,33 @@ fn queued_jobs_cancelled_by_a_stopping_daemon_are_errors_not_passes() {
         .status()
         .unwrap()
         .success());
+    let mut errors = 0;
     for c in clients {
         let done = c.wait_with_output().unwrap();
         let stdout = String::from_utf8_lossy(&done.stdout);
         let stderr = String::from_utf8_lossy(&done.stderr);
-        assert_ne!(done.status.code(), Some(0), "{stdout}\n{stderr}");
-        if let Ok(report) = serde_json::from_str::<serde_json::Value>(&stdout) {
-            assert_ne!(report["verdict"], "pass", "{stdout}");
+        let report: Option<serde_json::Value> = serde_json::from_str(&stdout).ok();
+        let passed = report.as_ref().is_some_and(|r| r["verdict"] == "pass");
+        if passed {
+            // Only a job that ran whole may pass.
+            let r = report.as_ref().unwrap();
+            assert_eq!(runs(r).len(), 2, "a pass with runs missing: {stdout}");
+            assert_eq!(done.status.code(), Some(0), "{stdout}");
+        } else {
+            errors += 1;
+            assert_ne!(done.status.code(), Some(0), "{stdout}\n{stderr}");
+        }
+        if let Some(r) = &report {
             assert_eq!(
-                report["exit_code"].as_i64(),
+                r["exit_code"].as_i64(),
                 done.status.code().map(i64::from),
-                "{stdout}"
+                "the report and the process agree: {stdout}"
             );
         }
     }
+    // The daemon stopped 1.5 s into the first slow job: the queued ones at
+    // least were not run.
+    assert!(errors >= 2, "{errors} clients told of their cancelled jobs");
     let mut d = d;
     d.wait().unwrap();
 }

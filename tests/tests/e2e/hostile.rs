@@ -52,7 +52,7 @@ fn a_sweep_never_writes_outside_its_folder() {
             "s.toml",
             &format!(
                 "name = \"{name}\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi\"\n\
-                 [sweep]\nseed = 1\npoints = 2\nm_total = {{ uniform = [0.9, 1.1] }}\n"
+                 [sweep]\nseed = 1\nworst = 0\n[sweep.grid]\nm_total = [0.9, 1.1]\n"
             ),
         );
         let o = Command::new(bin())
