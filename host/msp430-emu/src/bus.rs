@@ -73,4 +73,11 @@ pub trait Bus {
         let _ = (addr, write);
         true
     }
+    /// Whether the word at `addr` (even) never changes while the CPU runs
+    /// (flash without a flash controller): the CPU then keeps the decoding
+    /// of an instruction there instead of decoding it at every fetch.
+    fn immutable(&self, addr: u16) -> bool {
+        let _ = addr;
+        false
+    }
 }

@@ -8,6 +8,7 @@
 use thiserror::Error;
 
 use crate::bus::{Bus, BusError, RESET_VECTOR};
+use crate::decode::{Cache, Decoded, Mode, Op, Operand};
 
 pub const PC: usize = 0;
 pub const SP: usize = 1;
@@ -189,6 +190,8 @@ pub struct Cpu {
     /// Calls and interrupt entries nested now, and at the deepest SP.
     call_trace: Option<Box<CallTrace>>,
     sp_min_moved: bool,
+    /// Decodings of the instructions in the bus's immutable memory.
+    decoded: Cache,
 }
 
 /// A shadow call stack: (entry address, SP after the call or entry) of each
@@ -214,6 +217,7 @@ impl Cpu {
             profile: None,
             call_trace: None,
             sp_min_moved: false,
+            decoded: Cache::default(),
         }
     }
 
@@ -288,8 +292,53 @@ impl Cpu {
 
     /// Runs until `cycles >= limit`; returns the last event.
     pub fn run_until<B: Bus>(&mut self, bus: &mut B, limit: u64) -> Result<(), EmuError> {
+        let plain = self.profile.is_none() && self.call_trace.is_none();
         while self.cycles < limit {
+            if plain {
+                self.burst(bus, limit)?;
+                if self.cycles >= limit {
+                    break;
+                }
+            }
             self.step_bounded(bus, limit)?;
+        }
+        Ok(())
+    }
+
+    /// Predecoded instructions back to back while only an instruction can
+    /// change what [`Cpu::step`] would do next: awake, before the next
+    /// peripheral event (a timed access brings that forward to now), with
+    /// no interrupt request the CPU could accept, and up to an instruction
+    /// that writes SR. Each has the effects, cycles and measurements of a
+    /// step; what does not qualify is left to [`Cpu::step_bounded`].
+    #[inline(always)]
+    fn burst<B: Bus>(&mut self, bus: &mut B, limit: u64) -> Result<(), EmuError> {
+        if self.regs[SR] & CPUOFF != 0 {
+            return Ok(());
+        }
+        if let Some(irq) = bus.pending() {
+            if irq.non_maskable || self.regs[SR] & GIE != 0 {
+                return Ok(());
+            }
+        }
+        while self.cycles < self.next_event.min(limit) {
+            let pc = self.regs[PC];
+            let d = self.decoded.get(bus, self.timing, pc);
+            if d.op == Op::Slow {
+                return Ok(());
+            }
+            self.prev_gie = self.regs[SR] & GIE != 0;
+            self.run_decoded(bus, &d).map_err(|e| e.at(pc))?;
+            self.stats.instructions += 1;
+            if self.regs[SP] < self.stats.sp_min {
+                self.stats.sp_min = self.regs[SP];
+                self.stats.sp_min_pc = pc;
+                self.sp_min_moved = true;
+            }
+            if d.writes_sr {
+                self.track_gie(pc);
+                return Ok(());
+            }
         }
         Ok(())
     }
@@ -351,10 +400,12 @@ impl Cpu {
             Some(_) => bus.fetch(pc).ok(),
             None => None,
         };
-        self.execute(bus).map_err(|e| match e {
-            Fault::Bus(source) => EmuError::Bus { pc, source },
-            Fault::Opcode(word) => EmuError::InvalidOpcode { pc, word },
-        })?;
+        let d = self.decoded.get(bus, self.timing, pc);
+        match d.op {
+            Op::Slow => self.execute(bus),
+            _ => self.run_decoded(bus, &d),
+        }
+        .map_err(|e| e.at(pc))?;
         if profiled {
             if let Some(p) = self.profile.as_deref_mut() {
                 p.current.push((pc, (self.cycles - before) as u32));
@@ -442,7 +493,7 @@ impl Cpu {
 
     // ------------------------------------------------------------ memory
 
-    #[inline]
+    #[inline(always)]
     fn read<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
         if addr < 0x0200 && bus.timed(addr, false) {
             self.next_event = 0;
@@ -454,7 +505,7 @@ impl Cpu {
         })
     }
 
-    #[inline]
+    #[inline(always)]
     fn write<B: Bus>(&mut self, bus: &mut B, addr: u16, v: u16, byte: bool) -> Result<(), Fault> {
         if addr < 0x0200 && bus.timed(addr, true) {
             self.next_event = 0;
@@ -474,7 +525,7 @@ impl Cpu {
         Ok(w)
     }
 
-    #[inline]
+    #[inline(always)]
     fn set_reg(&mut self, r: usize, v: u16) {
         match r {
             PC | SP => self.regs[r] = v & !1,
@@ -527,7 +578,7 @@ impl Cpu {
         Ok((Loc::Mem(addr), v))
     }
 
-    #[inline]
+    #[inline(always)]
     fn store<B: Bus>(&mut self, bus: &mut B, loc: Loc, v: u16, byte: bool) -> Result<(), Fault> {
         match loc {
             Loc::Reg(r) => {
@@ -576,16 +627,7 @@ impl Cpu {
             if ins != 0x1300 {
                 return Err(Fault::Opcode(ins));
             }
-            let sp = self.regs[SP];
-            let sr = self.read(bus, sp, false)?;
-            let pc = self.read(bus, sp.wrapping_add(2), false)?;
-            self.regs[SR] = sr;
-            self.regs[PC] = pc & !1;
-            self.regs[SP] = sp.wrapping_add(4);
-            self.cycles += 5;
-            self.prev_gie = sr & GIE != 0;
-            self.leave_interrupt();
-            return Ok(());
+            return self.reti(bus);
         }
         let cycles = f2_cycles(self.timing, ins);
         // SWPB, SXT and CALL are word-only; their byte forms are invalid.
@@ -614,6 +656,112 @@ impl Cpu {
             }
         }
         self.cycles += cycles;
+        Ok(())
+    }
+
+    fn reti<B: Bus>(&mut self, bus: &mut B) -> Result<(), Fault> {
+        let sp = self.regs[SP];
+        let sr = self.read(bus, sp, false)?;
+        let pc = self.read(bus, sp.wrapping_add(2), false)?;
+        self.regs[SR] = sr;
+        self.regs[PC] = pc & !1;
+        self.regs[SP] = sp.wrapping_add(4);
+        self.cycles += 5;
+        self.prev_gie = sr & GIE != 0;
+        self.leave_interrupt();
+        Ok(())
+    }
+
+    // ------------------------------------------------------ predecoded
+
+    /// The value of a predecoded source operand, with its side effect
+    /// (`@Rn+` increments), and where it is (for format II).
+    #[inline(always)]
+    fn locate<B: Bus>(&mut self, bus: &mut B, o: Operand, byte: bool) -> Result<(Loc, u16), Fault> {
+        let r = usize::from(o.reg);
+        let addr = match o.mode {
+            Mode::Reg => {
+                let mask = if byte { 0xFF } else { 0xFFFF };
+                return Ok((Loc::Reg(r), self.regs[r] & mask));
+            }
+            Mode::Imm => return Ok((Loc::None, o.val)),
+            Mode::Abs => o.val,
+            Mode::Ind => self.regs[r],
+            Mode::IndInc => {
+                let a = self.regs[r];
+                self.regs[r] = a.wrapping_add(o.val);
+                a
+            }
+            Mode::Idx => self.regs[r].wrapping_add(o.val),
+        };
+        Ok((Loc::Mem(addr), self.read(bus, addr, byte)?))
+    }
+
+    /// Runs a predecoded instruction: the same operations, in the same
+    /// order, as the general decoder's path for its word.
+    #[inline(always)]
+    fn run_decoded<B: Bus>(&mut self, bus: &mut B, d: &Decoded) -> Result<(), Fault> {
+        self.regs[PC] = d.next;
+        let byte = d.byte;
+        match d.op {
+            Op::Dual => {
+                let (_, src) = self.locate(bus, d.src, byte)?;
+                let code = u16::from(d.code);
+                let (dloc, dst) = match d.dst.mode {
+                    Mode::Reg => {
+                        let r = usize::from(d.dst.reg);
+                        let mask = if byte { 0xFF } else { 0xFFFF };
+                        let v = if r == 3 { 0 } else { self.regs[r] & mask };
+                        (Loc::Reg(r), v)
+                    }
+                    mode => {
+                        let addr = match mode {
+                            Mode::Idx => self.regs[usize::from(d.dst.reg)].wrapping_add(d.dst.val),
+                            _ => d.dst.val,
+                        };
+                        let v = if code == 0x4 {
+                            0
+                        } else {
+                            self.read(bus, addr, byte)?
+                        };
+                        (Loc::Mem(addr), v)
+                    }
+                };
+                let (result, flags, write) = alu(code, src, dst, byte, self.regs[SR]);
+                self.regs[SR] = flags;
+                if write {
+                    self.store(bus, dloc, result, byte)?;
+                }
+            }
+            Op::Jump => {
+                if jump_taken(u16::from(d.code), self.regs[SR]) {
+                    self.regs[PC] = d.src.val;
+                }
+            }
+            Op::Push => {
+                let (_, val) = self.locate(bus, d.src, byte)?;
+                let sp = self.regs[SP].wrapping_sub(2);
+                self.regs[SP] = sp;
+                self.write(bus, sp, val, byte)?;
+            }
+            Op::Call => {
+                let (_, val) = self.locate(bus, d.src, false)?;
+                let sp = self.regs[SP].wrapping_sub(2);
+                self.regs[SP] = sp;
+                let ret = self.regs[PC];
+                self.write(bus, sp, ret, false)?;
+                self.regs[PC] = val & !1;
+            }
+            Op::Unary => {
+                let (loc, val) = self.locate(bus, d.src, byte)?;
+                let (r, f) = unary(u16::from(d.code), val, byte, self.regs[SR]);
+                self.regs[SR] = f;
+                self.store(bus, loc, r, byte)?;
+            }
+            Op::Reti => return self.reti(bus),
+            Op::Slow | Op::Unknown => unreachable!("not a decoding"),
+        }
+        self.cycles += u64::from(d.cycles);
         Ok(())
     }
 
@@ -659,6 +807,15 @@ impl Cpu {
 enum Fault {
     Bus(BusError),
     Opcode(u16),
+}
+
+impl Fault {
+    fn at(self, pc: u16) -> EmuError {
+        match self {
+            Fault::Bus(source) => EmuError::Bus { pc, source },
+            Fault::Opcode(word) => EmuError::InvalidOpcode { pc, word },
+        }
+    }
 }
 
 impl From<BusError> for Fault {
@@ -807,7 +964,7 @@ pub(crate) fn f2_cycles(timing: Timing, ins: u16) -> u64 {
 }
 
 /// RRC (0), SWPB (1), RRA (2), SXT (3) of `val`: (result, new SR).
-#[inline]
+#[inline(always)]
 pub(crate) fn unary(op: u16, val: u16, byte: bool, sr: u16) -> (u16, u16) {
     let msb = if byte { 0x80 } else { 0x8000 };
     match op {
@@ -844,7 +1001,7 @@ pub(crate) fn unary(op: u16, val: u16, byte: bool, sr: u16) -> (u16, u16) {
 
 /// Format-I operation `op` (0x4 MOV .. 0xF AND) of source `src` and
 /// destination `dst`: (result, new SR, whether the result is stored).
-#[inline]
+#[inline(always)]
 pub(crate) fn alu(op: u16, src: u16, dst: u16, byte: bool, sr: u16) -> (u16, u16, bool) {
     let mask: u32 = if byte { 0xFF } else { 0xFFFF };
     let msb: u32 = if byte { 0x80 } else { 0x8000 };
@@ -926,7 +1083,7 @@ pub(crate) fn alu(op: u16, src: u16, dst: u16, byte: bool, sr: u16) -> (u16, u16
 }
 
 /// Whether jump condition `cond` (bits 12..10 of the word) holds under `sr`.
-#[inline]
+#[inline(always)]
 pub(crate) fn jump_taken(cond: u16, sr: u16) -> bool {
     let n = sr & N != 0;
     let v = sr & V != 0;

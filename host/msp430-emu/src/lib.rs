@@ -9,6 +9,7 @@
 
 pub mod bus;
 pub mod cpu;
+mod decode;
 pub mod elf;
 pub mod f149;
 pub mod flat;

@@ -744,6 +744,12 @@ impl Bus for Chip {
         write || matches!(addr, IFG1 | 0x0076 | 0x012E | 0x0140..=0x015F | 0x01A8)
     }
 
+    /// Main flash: nothing on this chip writes it (no flash controller).
+    #[inline]
+    fn immutable(&self, addr: u16) -> bool {
+        addr >= FLASH_START
+    }
+
     fn acknowledge(&mut self, vector: u8, now: u64) {
         match vector {
             RESET_VECTOR => {

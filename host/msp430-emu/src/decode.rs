@@ -1,0 +1,321 @@
+//! Predecoded instructions, cached by address: the opcode fields, the
+//! extension words, the cycle count and every PC-relative address worked
+//! out once, so that the CPU's hot loop only looks them up. Only words the
+//! bus promises never change ([`Bus::immutable`], flash without a
+//! controller) are cached, so nothing needs invalidating; everything else
+//! (code in RAM, invalid opcodes, rare operand forms) is marked
+//! [`Op::Slow`] and runs through the CPU's general decoder.
+
+use crate::bus::Bus;
+use crate::cpu::{f1_cycles, f2_cycles, Timing, PC, SR};
+
+/// What a cache slot holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub(crate) enum Op {
+    /// Not looked at yet.
+    #[default]
+    Unknown,
+    /// Run by the general decoder.
+    Slow,
+    /// Format I: MOV .. AND, the opcode nibble in [`Decoded::code`].
+    Dual,
+    /// RRC, SWPB, RRA, SXT (format II codes 0..3) on `src` as a location.
+    Unary,
+    Push,
+    Call,
+    Reti,
+    /// Conditional or unconditional jump: condition in `code`, target in
+    /// `src.val`.
+    Jump,
+}
+
+/// Where an operand is, with the PC-relative forms already resolved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub(crate) enum Mode {
+    /// A register (`reg`).
+    #[default]
+    Reg,
+    /// A value known at decode time (constant generator, `#N`, or PC as a
+    /// source): `val`.
+    Imm,
+    /// Memory at a fixed address `val` (`&EDE`, `EDE`, `@PC`).
+    Abs,
+    /// `@Rn`
+    Ind,
+    /// `@Rn+`, incrementing by `val`.
+    IndInc,
+    /// `X(Rn)` with X = `val`.
+    Idx,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub(crate) struct Operand {
+    pub mode: Mode,
+    pub reg: u8,
+    pub val: u16,
+}
+
+/// One instruction, ready to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub(crate) struct Decoded {
+    pub op: Op,
+    /// Format-I opcode nibble, format-II opcode, or jump condition.
+    pub code: u8,
+    pub byte: bool,
+    pub cycles: u8,
+    /// Address of the next instruction (PC after the fetch).
+    pub next: u16,
+    /// The instruction writes SR (GIE, CPUOFF may change): the CPU's fast
+    /// loop hands back after it.
+    pub writes_sr: bool,
+    pub src: Operand,
+    pub dst: Operand,
+}
+
+const SLOW: Decoded = Decoded {
+    op: Op::Slow,
+    code: 0,
+    byte: false,
+    cycles: 0,
+    next: 0,
+    writes_sr: false,
+    src: Operand {
+        mode: Mode::Reg,
+        reg: 0,
+        val: 0,
+    },
+    dst: Operand {
+        mode: Mode::Reg,
+        reg: 0,
+        val: 0,
+    },
+};
+
+/// The cache: one slot per word address, allocated on first use.
+#[derive(Clone, Default)]
+pub(crate) struct Cache {
+    slots: Vec<Decoded>,
+    /// Whose cycle table the decodings carry.
+    timing: Option<Timing>,
+}
+
+impl std::fmt::Debug for Cache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let n = self.slots.iter().filter(|d| d.op != Op::Unknown).count();
+        write!(f, "Cache({n} decoded)")
+    }
+}
+
+impl Cache {
+    /// The decoding of the instruction at `pc` (even), decoding it first if
+    /// needed.
+    #[inline(always)]
+    pub fn get<B: Bus>(&mut self, bus: &mut B, timing: Timing, pc: u16) -> Decoded {
+        if self.timing != Some(timing) || self.slots.is_empty() {
+            self.slots = vec![Decoded::default(); 0x8000];
+            self.timing = Some(timing);
+        }
+        let i = usize::from(pc >> 1);
+        let d = self.slots[i];
+        if d.op != Op::Unknown {
+            return d;
+        }
+        let d = decode(bus, timing, pc);
+        self.slots[i] = d;
+        d
+    }
+}
+
+/// Decodes the instruction at `pc`, or [`Op::Slow`].
+pub(crate) fn decode<B: Bus>(bus: &mut B, timing: Timing, pc: u16) -> Decoded {
+    // Up to three words, all of them unchangeable and inside the address
+    // space.
+    if pc > 0xFFFA || !(0..3).all(|k| bus.immutable(pc + 2 * k)) {
+        return SLOW;
+    }
+    let Ok(ins) = bus.fetch(pc) else {
+        return SLOW;
+    };
+    let mut at = pc.wrapping_add(2);
+    let mut word = |bus: &mut B| -> Option<u16> {
+        let w = bus.fetch(at).ok()?;
+        at += 2;
+        Some(w)
+    };
+    let d = match ins >> 12 {
+        0x1 => format2(bus, timing, ins, pc, &mut word),
+        0x2 | 0x3 => {
+            let off = (((ins & 0x03FF) << 6) as i16 >> 5) as u16;
+            Some(Decoded {
+                op: Op::Jump,
+                code: ((ins >> 10) & 7) as u8,
+                cycles: 2,
+                src: Operand {
+                    mode: Mode::Imm,
+                    reg: 0,
+                    val: pc.wrapping_add(2).wrapping_add(off),
+                },
+                ..SLOW
+            })
+        }
+        0x4..=0xF => format1(bus, timing, ins, pc, &mut word),
+        _ => None,
+    };
+    match d {
+        Some(mut d) => {
+            d.next = at;
+            d
+        }
+        None => SLOW,
+    }
+}
+
+/// Source operand `a_s`/`reg` whose extension word (if any) is the next
+/// one `word` gives; `ext_at` is that word's address.
+fn source<B: Bus>(
+    bus: &mut B,
+    a_s: u16,
+    reg: usize,
+    byte: bool,
+    ext_at: u16,
+    word: &mut impl FnMut(&mut B) -> Option<u16>,
+) -> Option<Operand> {
+    let mask = if byte { 0xFF } else { 0xFFFF };
+    let op = |mode, val| Operand {
+        mode,
+        reg: reg as u8,
+        val,
+    };
+    if reg == 3 {
+        return Some(op(Mode::Imm, [0, 1, 2, 0xFFFF][a_s as usize] & mask));
+    }
+    if reg == SR && a_s >= 2 {
+        return Some(op(Mode::Imm, if a_s == 2 { 4 } else { 8 }));
+    }
+    Some(match (a_s, reg) {
+        // PC as a source reads the address of the word after the opcode.
+        (0, PC) => op(Mode::Imm, ext_at & mask),
+        (0, _) => op(Mode::Reg, 0),
+        (1, PC) => op(Mode::Abs, word(bus)?.wrapping_add(ext_at)),
+        (1, SR) => op(Mode::Abs, word(bus)?),
+        (1, _) => op(Mode::Idx, word(bus)?),
+        (2, PC) => op(Mode::Abs, ext_at),
+        (2, _) => op(Mode::Ind, 0),
+        (_, PC) => {
+            // #N: the extension word read as a byte or a word (flash: no
+            // side effect, never changes).
+            let w = word(bus)?;
+            op(Mode::Imm, w & mask)
+        }
+        (_, _) => op(Mode::IndInc, if byte && reg != 1 { 1 } else { 2 }),
+    })
+}
+
+fn format1<B: Bus>(
+    bus: &mut B,
+    timing: Timing,
+    ins: u16,
+    pc: u16,
+    word: &mut impl FnMut(&mut B) -> Option<u16>,
+) -> Option<Decoded> {
+    let sreg = ((ins >> 8) & 15) as usize;
+    let ad = (ins >> 7) & 1;
+    let byte = ins & 0x0040 != 0;
+    let a_s = (ins >> 4) & 3;
+    let dreg = (ins & 15) as usize;
+    let src_ext = u16::from(a_s == 1 && sreg != 3 || a_s == 3 && sreg == PC);
+    let src = source(bus, a_s, sreg, byte, pc.wrapping_add(2), word)?;
+    let dst = if ad == 0 {
+        Operand {
+            mode: Mode::Reg,
+            reg: dreg as u8,
+            val: 0,
+        }
+    } else {
+        let ext_at = pc.wrapping_add(2 + 2 * src_ext);
+        let x = word(bus)?;
+        match dreg {
+            PC => Operand {
+                mode: Mode::Abs,
+                reg: 0,
+                val: x.wrapping_add(ext_at),
+            },
+            SR | 3 => Operand {
+                mode: Mode::Abs,
+                reg: 0,
+                val: x,
+            },
+            _ => Operand {
+                mode: Mode::Idx,
+                reg: dreg as u8,
+                val: x,
+            },
+        }
+    };
+    Some(Decoded {
+        op: Op::Dual,
+        code: (ins >> 12) as u8,
+        byte,
+        cycles: f1_cycles(timing, ins) as u8,
+        writes_sr: ad == 0 && dreg == SR,
+        src,
+        dst,
+        ..SLOW
+    })
+}
+
+fn format2<B: Bus>(
+    bus: &mut B,
+    timing: Timing,
+    ins: u16,
+    pc: u16,
+    word: &mut impl FnMut(&mut B) -> Option<u16>,
+) -> Option<Decoded> {
+    let op = (ins >> 7) & 7;
+    let byte = ins & 0x0040 != 0;
+    let a_s = (ins >> 4) & 3;
+    let reg = (ins & 15) as usize;
+    if op == 7 || ins & 0xFC00 != 0x1000 {
+        return None;
+    }
+    if op == 6 {
+        return (ins == 0x1300).then_some(Decoded {
+            op: Op::Reti,
+            cycles: 5,
+            writes_sr: true,
+            ..SLOW
+        });
+    }
+    if byte && matches!(op, 1 | 3 | 5) {
+        return None;
+    }
+    let src = source(bus, a_s, reg, byte, pc.wrapping_add(2), word)?;
+    let kind = match op {
+        4 => Op::Push,
+        5 => Op::Call,
+        _ => {
+            // The operand is also the destination: registers other than
+            // PC, SR and the constant generator, or memory at an address
+            // the decoder can state (not @PC, not #N).
+            let ok = match (src.mode, a_s) {
+                (Mode::Reg, _) => !matches!(reg, PC | SR | 3),
+                (Mode::Abs, 1) | (Mode::Ind | Mode::IndInc | Mode::Idx, _) => true,
+                _ => false,
+            };
+            if !ok {
+                return None;
+            }
+            Op::Unary
+        }
+    };
+    Some(Decoded {
+        op: kind,
+        code: op as u8,
+        byte,
+        cycles: f2_cycles(timing, ins) as u8,
+        src,
+        ..SLOW
+    })
+}
