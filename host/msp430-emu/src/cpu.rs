@@ -10,6 +10,9 @@ use thiserror::Error;
 use crate::bus::{Bus, BusError, RESET_VECTOR};
 use crate::decode::{Cache, Decoded, Mode, Op, Operand};
 
+pub(crate) mod handlers;
+use handlers::Table;
+
 pub const PC: usize = 0;
 pub const SP: usize = 1;
 pub const SR: usize = 2;
@@ -697,72 +700,11 @@ impl Cpu {
         Ok((Loc::Mem(addr), self.read(bus, addr, byte)?))
     }
 
-    /// Runs a predecoded instruction: the same operations, in the same
-    /// order, as the general decoder's path for its word.
+    /// Runs a predecoded instruction through the handler of its shape.
     #[inline(always)]
     fn run_decoded<B: Bus>(&mut self, bus: &mut B, d: &Decoded) -> Result<(), Fault> {
-        self.regs[PC] = d.next;
-        let byte = d.byte;
-        match d.op {
-            Op::Dual => {
-                let (_, src) = self.locate(bus, d.src, byte)?;
-                let code = u16::from(d.code);
-                let (dloc, dst) = match d.dst.mode {
-                    Mode::Reg => {
-                        let r = usize::from(d.dst.reg);
-                        let mask = if byte { 0xFF } else { 0xFFFF };
-                        let v = if r == 3 { 0 } else { self.regs[r] & mask };
-                        (Loc::Reg(r), v)
-                    }
-                    mode => {
-                        let addr = match mode {
-                            Mode::Idx => self.regs[usize::from(d.dst.reg)].wrapping_add(d.dst.val),
-                            _ => d.dst.val,
-                        };
-                        let v = if code == 0x4 {
-                            0
-                        } else {
-                            self.read(bus, addr, byte)?
-                        };
-                        (Loc::Mem(addr), v)
-                    }
-                };
-                let (result, flags, write) = alu(code, src, dst, byte, self.regs[SR]);
-                self.regs[SR] = flags;
-                if write {
-                    self.store(bus, dloc, result, byte)?;
-                }
-            }
-            Op::Jump => {
-                if jump_taken(u16::from(d.code), self.regs[SR]) {
-                    self.regs[PC] = d.src.val;
-                }
-            }
-            Op::Push => {
-                let (_, val) = self.locate(bus, d.src, byte)?;
-                let sp = self.regs[SP].wrapping_sub(2);
-                self.regs[SP] = sp;
-                self.write(bus, sp, val, byte)?;
-            }
-            Op::Call => {
-                let (_, val) = self.locate(bus, d.src, false)?;
-                let sp = self.regs[SP].wrapping_sub(2);
-                self.regs[SP] = sp;
-                let ret = self.regs[PC];
-                self.write(bus, sp, ret, false)?;
-                self.regs[PC] = val & !1;
-            }
-            Op::Unary => {
-                let (loc, val) = self.locate(bus, d.src, byte)?;
-                let (r, f) = unary(u16::from(d.code), val, byte, self.regs[SR]);
-                self.regs[SR] = f;
-                self.store(bus, loc, r, byte)?;
-            }
-            Op::Reti => return self.reti(bus),
-            Op::Slow | Op::Unknown => unreachable!("not a decoding"),
-        }
-        self.cycles += u64::from(d.cycles);
-        Ok(())
+        let h = usize::from(d.handler);
+        Table::<B>::ALL[h >> 5][h & 31](self, bus, d)
     }
 
     fn format1<B: Bus>(&mut self, bus: &mut B, ins: u16) -> Result<(), Fault> {

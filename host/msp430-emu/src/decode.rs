@@ -7,6 +7,7 @@
 //! [`Op::Slow`] and runs through the CPU's general decoder.
 
 use crate::bus::Bus;
+use crate::cpu::handlers::{index, DST_ABS, DST_IDX, DST_REG};
 use crate::cpu::{f1_cycles, f2_cycles, Timing, PC, SR};
 
 /// What a cache slot holds.
@@ -70,6 +71,8 @@ pub(crate) struct Decoded {
     /// The instruction writes SR (GIE, CPUOFF may change): the CPU's fast
     /// loop hands back after it.
     pub writes_sr: bool,
+    /// Index of its handler in the CPU's table (its shape).
+    pub handler: u16,
     pub src: Operand,
     pub dst: Operand,
 }
@@ -81,6 +84,7 @@ const SLOW: Decoded = Decoded {
     cycles: 0,
     next: 0,
     writes_sr: false,
+    handler: 0,
     src: Operand {
         mode: Mode::Reg,
         reg: 0,
@@ -151,6 +155,7 @@ pub(crate) fn decode<B: Bus>(bus: &mut B, timing: Timing, pc: u16) -> Decoded {
             Some(Decoded {
                 op: Op::Jump,
                 code: ((ins >> 10) & 7) as u8,
+                handler: index(2, Mode::Reg, (ins >> 10) & 7),
                 cycles: 2,
                 src: Operand {
                     mode: Mode::Imm,
@@ -254,9 +259,15 @@ fn format1<B: Bus>(
             },
         }
     };
+    let low = match dst.mode {
+        Mode::Reg => DST_REG,
+        Mode::Abs => DST_ABS,
+        _ => DST_IDX,
+    };
     Some(Decoded {
         op: Op::Dual,
         code: (ins >> 12) as u8,
+        handler: index(ins >> 12, src.mode, low),
         byte,
         cycles: f1_cycles(timing, ins) as u8,
         writes_sr: ad == 0 && dreg == SR,
@@ -283,6 +294,7 @@ fn format2<B: Bus>(
     if op == 6 {
         return (ins == 0x1300).then_some(Decoded {
             op: Op::Reti,
+            handler: index(3, Mode::Reg, 0),
             cycles: 5,
             writes_sr: true,
             ..SLOW
@@ -292,9 +304,9 @@ fn format2<B: Bus>(
         return None;
     }
     let src = source(bus, a_s, reg, byte, pc.wrapping_add(2), word)?;
-    let kind = match op {
-        4 => Op::Push,
-        5 => Op::Call,
+    let (kind, handler) = match op {
+        4 => (Op::Push, index(1, src.mode, 0)),
+        5 => (Op::Call, index(1, src.mode, 1)),
         _ => {
             // The operand is also the destination: registers other than
             // PC, SR and the constant generator, or memory at an address
@@ -307,11 +319,12 @@ fn format2<B: Bus>(
             if !ok {
                 return None;
             }
-            Op::Unary
+            (Op::Unary, index(0, src.mode, op))
         }
     };
     Some(Decoded {
         op: kind,
+        handler,
         code: op as u8,
         byte,
         cycles: f2_cycles(timing, ins) as u8,
