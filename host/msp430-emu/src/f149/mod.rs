@@ -320,23 +320,24 @@ impl Chip {
         self.wdt_period_ps().map(|p| self.wdt.cleared_at + p)
     }
 
-    /// Earliest thing that happens by itself, ps.
+    /// Earliest thing that happens by itself, ps. Written out source by
+    /// source: this runs at every event and every timed access.
+    #[inline]
     fn next_event_ps(&self) -> Option<u64> {
         let aclk = self.clocks.aclk_ps();
-        let smclk = self.clocks.smclk_ps(self.now_ps);
-        let xt2 = self.clocks.xt2_ready_at().filter(|&r| r > self.now_ps);
-        [
-            self.inputs.front().map(|x| x.0),
-            self.timer_a.next_event(),
-            self.timer_b.next_event(),
-            self.adc.next_event(),
-            self.usart0.next_event(aclk, smclk),
-            self.wdt_expiry(),
-            xt2,
-        ]
-        .into_iter()
-        .flatten()
-        .min()
+        let mut next = self.inputs.front().map(|x| x.0);
+        let mut take = |t: Option<u64>| {
+            if let Some(t) = t {
+                next = Some(next.map_or(t, |n| n.min(t)));
+            }
+        };
+        take(self.timer_a.next_event());
+        take(self.timer_b.next_event());
+        take(self.adc.next_event());
+        take(self.usart0.next_event(aclk, None));
+        take(self.wdt_expiry());
+        take(self.clocks.xt2_ready_at().filter(|&r| r > self.now_ps));
+        next
     }
 
     /// Processes every event up to `t`; returns the next one after it.
@@ -368,17 +369,21 @@ impl Chip {
                 self.adc.trigger(at);
             }
             self.adc.advance(at);
+            // The USART only when one of its frames ends now (otherwise its
+            // advance changes nothing).
             let aclk = self.clocks.aclk_ps();
-            let smclk = self.clocks.smclk_ps(at);
-            let f = self.usart0.advance(
-                at,
-                self.me1 & URXE0 != 0,
-                self.me1 & UTXE0 != 0,
-                self.ifg1 & URXIFG0 != 0,
-                aclk,
-                smclk,
-            );
-            self.uart_flags(f);
+            if self.usart0.next_event(aclk, None).is_some_and(|u| u <= at) {
+                let smclk = self.clocks.smclk_ps(at);
+                let f = self.usart0.advance(
+                    at,
+                    self.me1 & URXE0 != 0,
+                    self.me1 & UTXE0 != 0,
+                    self.ifg1 & URXIFG0 != 0,
+                    aclk,
+                    smclk,
+                );
+                self.uart_flags(f);
+            }
             if self.wdt_expiry() == Some(at) {
                 if self.wdt.ctl & 0x10 != 0 {
                     self.ifg1 |= WDTIFG;

@@ -201,9 +201,30 @@ impl Timer {
     }
 
     /// Processes every event up to `t`.
+    #[inline]
     pub fn advance(&mut self, t: u64) -> Fired {
+        if self.next.is_none_or(|n| n > t) {
+            return Fired::default();
+        }
+        self.advance_events(t)
+    }
+
+    /// The counter's period, ps, while it counts (a value it reaches now
+    /// it reaches again one period later).
+    fn period_ps(&self) -> Option<u64> {
+        match self.tick_ps {
+            Some(tick) if self.mode() != MC_STOP => Some(u64::from(self.modulus()) * tick),
+            _ => None,
+        }
+    }
+
+    fn advance_events(&mut self, t: u64) -> Fired {
         let mut fired = Fired::default();
         while let Some(at) = self.next_event().filter(|&at| at <= t) {
+            // Every scheduled time is a time the counter reaches its value
+            // under the current base, tick and modulus (any change of them
+            // reschedules), so the next one is a period on.
+            let period = self.period_ps();
             if self.wrap_ps == Some(at) {
                 self.ctl |= TAIFG;
                 if self.kind == Kind::B {
@@ -219,9 +240,13 @@ impl Timer {
                         // The latches moved: the modulus (up mode) and the
                         // compare times with them.
                         self.reschedule(at);
+                        self.wrap_ps = self.next_reach(at, 0);
+                    } else {
+                        self.wrap_ps = period.map(|p| at + p);
                     }
+                } else {
+                    self.wrap_ps = period.map(|p| at + p);
                 }
-                self.wrap_ps = self.next_reach(at, 0);
             }
             for i in 0..self.ch.len() {
                 if self.ch[i].next_ps == Some(at) {
@@ -229,8 +254,7 @@ impl Timer {
                         self.ccr0_set_at = Some(at);
                     }
                     self.ch[i].cctl |= CCIFG;
-                    let v = self.compare_value(i);
-                    self.ch[i].next_ps = self.next_reach(at, v);
+                    self.ch[i].next_ps = period.map(|p| at + p);
                     if self.kind == Kind::B && self.output_event(i, at) {
                         fired.rose |= 1 << i;
                     }

@@ -124,7 +124,10 @@ impl Usart0 {
             .map(|&(t, _, bit)| t + bit * 10 - bit / 2);
         let tx = self.shifting.map(|(_, t)| t);
         let _ = (aclk_ps, smclk_ps);
-        [rx, tx].into_iter().flatten().min()
+        match (rx, tx) {
+            (Some(r), Some(t)) => Some(r.min(t)),
+            (r, t) => r.or(t),
+        }
     }
 
     /// Processes frames that completed by `t`; returns IFG1 changes.
