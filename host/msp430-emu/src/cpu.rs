@@ -8,7 +8,7 @@
 use thiserror::Error;
 
 use crate::bus::{Bus, BusError, RESET_VECTOR};
-use crate::decode::{Cache, Decoded, Mode, Op, Operand};
+use crate::decode::{lookup, Cache, Decoded, Mode, Op, Operand};
 
 pub(crate) mod handlers;
 use handlers::Table;
@@ -324,26 +324,43 @@ impl Cpu {
                 return Ok(());
             }
         }
-        while self.cycles < self.next_event.min(limit) {
+        if self.cycles >= self.next_event.min(limit) {
+            return Ok(());
+        }
+        // Nothing in the loop writes SR's GIE but its last instruction, so
+        // GIE before each instruction is GIE now.
+        let gie = self.regs[SR] & GIE != 0;
+        let timing = self.timing;
+        let mut cache = std::mem::take(&mut self.decoded);
+        let slots = cache.slots(timing);
+        let mut done = 0;
+        let r = loop {
             let pc = self.regs[PC];
-            let d = self.decoded.get(bus, self.timing, pc);
+            let d = lookup(slots, bus, timing, pc);
             if d.op == Op::Slow {
-                return Ok(());
+                break Ok(());
             }
-            self.prev_gie = self.regs[SR] & GIE != 0;
-            self.run_decoded(bus, &d).map_err(|e| e.at(pc))?;
-            self.stats.instructions += 1;
+            self.prev_gie = gie;
+            if let Err(e) = self.run_decoded(bus, d) {
+                break Err(e.at(pc));
+            }
+            done += 1;
             if self.regs[SP] < self.stats.sp_min {
                 self.stats.sp_min = self.regs[SP];
                 self.stats.sp_min_pc = pc;
                 self.sp_min_moved = true;
             }
-            if d.writes_sr {
+            if d.writes_sr() {
                 self.track_gie(pc);
-                return Ok(());
+                break Ok(());
             }
-        }
-        Ok(())
+            if self.cycles >= self.next_event.min(limit) {
+                break Ok(());
+            }
+        };
+        self.stats.instructions += done;
+        self.decoded = cache;
+        r
     }
 
     /// One instruction, interrupt acceptance or idle period.
@@ -403,10 +420,10 @@ impl Cpu {
             Some(_) => bus.fetch(pc).ok(),
             None => None,
         };
-        let d = self.decoded.get(bus, self.timing, pc);
+        let d = lookup(self.decoded.slots(self.timing), bus, self.timing, pc);
         match d.op {
             Op::Slow => self.execute(bus),
-            _ => self.run_decoded(bus, &d),
+            _ => self.run_decoded(bus, d),
         }
         .map_err(|e| e.at(pc))?;
         if profiled {
@@ -498,7 +515,20 @@ impl Cpu {
 
     #[inline(always)]
     fn read<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
-        if addr < 0x0200 && bus.timed(addr, false) {
+        if addr < 0x0200 {
+            return self.read_io(bus, addr, byte);
+        }
+        Ok(if byte {
+            u16::from(bus.read8(addr, self.cycles)?)
+        } else {
+            bus.read16(addr & !1, self.cycles)?
+        })
+    }
+
+    /// A peripheral read, out of line (the handlers inline only memory).
+    #[inline(never)]
+    fn read_io<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
+        if bus.timed(addr, false) {
             self.next_event = 0;
         }
         Ok(if byte {
@@ -510,7 +540,27 @@ impl Cpu {
 
     #[inline(always)]
     fn write<B: Bus>(&mut self, bus: &mut B, addr: u16, v: u16, byte: bool) -> Result<(), Fault> {
-        if addr < 0x0200 && bus.timed(addr, true) {
+        if addr < 0x0200 {
+            return self.write_io(bus, addr, v, byte);
+        }
+        if byte {
+            bus.write8(addr, v as u8, self.cycles)?;
+        } else {
+            bus.write16(addr & !1, v, self.cycles)?;
+        }
+        Ok(())
+    }
+
+    /// A peripheral write, out of line.
+    #[inline(never)]
+    fn write_io<B: Bus>(
+        &mut self,
+        bus: &mut B,
+        addr: u16,
+        v: u16,
+        byte: bool,
+    ) -> Result<(), Fault> {
+        if bus.timed(addr, true) {
             self.next_event = 0;
         }
         if byte {
@@ -702,8 +752,8 @@ impl Cpu {
 
     /// Runs a predecoded instruction through the handler of its shape.
     #[inline(always)]
-    fn run_decoded<B: Bus>(&mut self, bus: &mut B, d: &Decoded) -> Result<(), Fault> {
-        let h = usize::from(d.handler);
+    fn run_decoded<B: Bus>(&mut self, bus: &mut B, d: Decoded) -> Result<(), Fault> {
+        let h = d.handler();
         Table::<B>::ALL[h >> 5][h & 31](self, bus, d)
     }
 
@@ -745,24 +795,29 @@ impl Cpu {
     }
 }
 
-/// Internal fault, given its PC by [`Cpu::step`].
+/// Internal fault, given its PC by [`Cpu::step`]. Boxed: the handlers
+/// return it in registers.
 enum Fault {
-    Bus(BusError),
+    Bus(Box<BusError>),
     Opcode(u16),
 }
 
 impl Fault {
     fn at(self, pc: u16) -> EmuError {
         match self {
-            Fault::Bus(source) => EmuError::Bus { pc, source },
+            Fault::Bus(source) => EmuError::Bus {
+                pc,
+                source: *source,
+            },
             Fault::Opcode(word) => EmuError::InvalidOpcode { pc, word },
         }
     }
 }
 
 impl From<BusError> for Fault {
+    #[cold]
     fn from(e: BusError) -> Self {
-        Fault::Bus(e)
+        Fault::Bus(Box::new(e))
     }
 }
 

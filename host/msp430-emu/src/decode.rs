@@ -58,9 +58,9 @@ pub(crate) struct Operand {
     pub val: u16,
 }
 
-/// One instruction, ready to run.
+/// One instruction as the decoder works it out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub(crate) struct Decoded {
+pub(crate) struct Wide {
     pub op: Op,
     /// Format-I opcode nibble, format-II opcode, or jump condition.
     pub code: u8,
@@ -77,7 +77,76 @@ pub(crate) struct Decoded {
     pub dst: Operand,
 }
 
-const SLOW: Decoded = Decoded {
+/// One instruction, ready to run, in 8 bytes (the cache's working set is
+/// what the hot loop waits for): the handler index with the byte flag,
+/// the SR-write flag, the length and the cycles in one word, both
+/// registers in a byte, the source and destination words.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(C, align(8))]
+pub(crate) struct Decoded {
+    pub op: Op,
+    regs: u8,
+    info: u16,
+    /// Source value, address or index, or the jump target.
+    pub sval: u16,
+    /// Destination address or index.
+    pub dval: u16,
+}
+
+impl Decoded {
+    fn pack(pc: u16, w: &Wide) -> Self {
+        let words = w.next.wrapping_sub(pc) / 2;
+        Self {
+            op: w.op,
+            regs: w.src.reg | w.dst.reg << 4,
+            info: w.handler
+                | u16::from(w.byte) << 9
+                | u16::from(w.writes_sr) << 10
+                | (words - 1) << 11
+                | u16::from(w.cycles) << 13,
+            sval: w.src.val,
+            dval: w.dst.val,
+        }
+    }
+
+    #[inline(always)]
+    pub fn handler(&self) -> usize {
+        usize::from(self.info & 0x01FF)
+    }
+
+    #[inline(always)]
+    pub fn byte(&self) -> bool {
+        self.info & 1 << 9 != 0
+    }
+
+    #[inline(always)]
+    pub fn writes_sr(&self) -> bool {
+        self.info & 1 << 10 != 0
+    }
+
+    /// Address of the next instruction, for this one at `pc`.
+    #[inline(always)]
+    pub fn next(&self, pc: u16) -> u16 {
+        pc.wrapping_add(2 + 2 * ((self.info >> 11) & 3))
+    }
+
+    #[inline(always)]
+    pub fn cycles(&self) -> u64 {
+        u64::from(self.info >> 13)
+    }
+
+    #[inline(always)]
+    pub fn sreg(&self) -> usize {
+        usize::from(self.regs & 15)
+    }
+
+    #[inline(always)]
+    pub fn dreg(&self) -> usize {
+        usize::from(self.regs >> 4)
+    }
+}
+
+const SLOW: Wide = Wide {
     op: Op::Slow,
     code: 0,
     byte: false,
@@ -100,40 +169,73 @@ const SLOW: Decoded = Decoded {
 /// The cache: one slot per word address, allocated on first use.
 #[derive(Clone, Default)]
 pub(crate) struct Cache {
-    slots: Vec<Decoded>,
+    /// One slot per word address (indexed by a `u16` shifted right: no
+    /// bounds check).
+    slots: Option<Box<[Decoded; 0x8000]>>,
     /// Whose cycle table the decodings carry.
     timing: Option<Timing>,
 }
 
 impl std::fmt::Debug for Cache {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let n = self.slots.iter().filter(|d| d.op != Op::Unknown).count();
+        let n = self
+            .slots
+            .as_ref()
+            .map_or(0, |s| s.iter().filter(|d| d.op != Op::Unknown).count());
         write!(f, "Cache({n} decoded)")
     }
 }
 
 impl Cache {
-    /// The decoding of the instruction at `pc` (even), decoding it first if
-    /// needed.
-    #[inline(always)]
-    pub fn get<B: Bus>(&mut self, bus: &mut B, timing: Timing, pc: u16) -> Decoded {
-        if self.timing != Some(timing) || self.slots.is_empty() {
-            self.slots = vec![Decoded::default(); 0x8000];
+    /// The slots, for decodings under `timing` (emptied if they carry
+    /// another table).
+    #[inline]
+    pub fn slots(&mut self, timing: Timing) -> &mut [Decoded; 0x8000] {
+        if self.timing != Some(timing) {
+            self.slots = None;
             self.timing = Some(timing);
         }
-        let i = usize::from(pc >> 1);
-        let d = self.slots[i];
-        if d.op != Op::Unknown {
-            return d;
-        }
-        let d = decode(bus, timing, pc);
-        self.slots[i] = d;
-        d
+        self.slots.get_or_insert_with(|| {
+            vec![Decoded::default(); 0x8000]
+                .into_boxed_slice()
+                .try_into()
+                .expect("0x8000 slots")
+        })
+    }
+}
+
+/// The decoding of the instruction at `pc` (even) from `slots`, decoding
+/// it first if needed.
+#[inline(always)]
+pub(crate) fn lookup<B: Bus>(
+    slots: &mut [Decoded; 0x8000],
+    bus: &mut B,
+    timing: Timing,
+    pc: u16,
+) -> Decoded {
+    let i = usize::from(pc >> 1);
+    let d = slots[i];
+    if d.op != Op::Unknown {
+        return d;
+    }
+    let d = decode_slot(bus, timing, pc);
+    slots[i] = d;
+    d
+}
+
+#[inline(never)]
+fn decode_slot<B: Bus>(bus: &mut B, timing: Timing, pc: u16) -> Decoded {
+    match decode(bus, timing, pc) {
+        w if w.op == Op::Slow => Decoded {
+            op: Op::Slow,
+            ..Decoded::default()
+        },
+        w => Decoded::pack(pc, &w),
     }
 }
 
 /// Decodes the instruction at `pc`, or [`Op::Slow`].
-pub(crate) fn decode<B: Bus>(bus: &mut B, timing: Timing, pc: u16) -> Decoded {
+pub(crate) fn decode<B: Bus>(bus: &mut B, timing: Timing, pc: u16) -> Wide {
     // Up to three words, all of them unchangeable and inside the address
     // space.
     if pc > 0xFFFA || !(0..3).all(|k| bus.immutable(pc + 2 * k)) {
@@ -152,7 +254,7 @@ pub(crate) fn decode<B: Bus>(bus: &mut B, timing: Timing, pc: u16) -> Decoded {
         0x1 => format2(bus, timing, ins, pc, &mut word),
         0x2 | 0x3 => {
             let off = (((ins & 0x03FF) << 6) as i16 >> 5) as u16;
-            Some(Decoded {
+            Some(Wide {
                 op: Op::Jump,
                 code: ((ins >> 10) & 7) as u8,
                 handler: index(2, Mode::Reg, (ins >> 10) & 7),
@@ -224,7 +326,7 @@ fn format1<B: Bus>(
     ins: u16,
     pc: u16,
     word: &mut impl FnMut(&mut B) -> Option<u16>,
-) -> Option<Decoded> {
+) -> Option<Wide> {
     let sreg = ((ins >> 8) & 15) as usize;
     let ad = (ins >> 7) & 1;
     let byte = ins & 0x0040 != 0;
@@ -264,7 +366,7 @@ fn format1<B: Bus>(
         Mode::Abs => DST_ABS,
         _ => DST_IDX,
     };
-    Some(Decoded {
+    Some(Wide {
         op: Op::Dual,
         code: (ins >> 12) as u8,
         handler: index(ins >> 12, src.mode, low),
@@ -283,7 +385,7 @@ fn format2<B: Bus>(
     ins: u16,
     pc: u16,
     word: &mut impl FnMut(&mut B) -> Option<u16>,
-) -> Option<Decoded> {
+) -> Option<Wide> {
     let op = (ins >> 7) & 7;
     let byte = ins & 0x0040 != 0;
     let a_s = (ins >> 4) & 3;
@@ -292,7 +394,7 @@ fn format2<B: Bus>(
         return None;
     }
     if op == 6 {
-        return (ins == 0x1300).then_some(Decoded {
+        return (ins == 0x1300).then_some(Wide {
             op: Op::Reti,
             handler: index(3, Mode::Reg, 0),
             cycles: 5,
@@ -322,7 +424,7 @@ fn format2<B: Bus>(
             (Op::Unary, index(0, src.mode, op))
         }
     };
-    Some(Decoded {
+    Some(Wide {
         op: kind,
         handler,
         code: op as u8,

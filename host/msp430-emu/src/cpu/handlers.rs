@@ -10,7 +10,7 @@ use super::{alu, jump_taken, unary, Cpu, Fault, Loc, SP, SR};
 use crate::bus::Bus;
 use crate::decode::{Decoded, Mode, Operand};
 
-pub(super) type Handler<B> = fn(&mut Cpu, &mut B, &Decoded) -> Result<(), Fault>;
+pub(super) type Handler<B> = fn(&mut Cpu, &mut B, Decoded) -> Result<(), Fault>;
 
 /// Handler index of a shape: bits 8..5 the class (4..15 a format-I
 /// opcode; 0 RRC/SWPB/RRA/SXT, 1 PUSH/CALL, 2 jump, 3 RETI), bits 4..2
@@ -99,15 +99,16 @@ impl<B: Bus> Table<B> {
 }
 
 #[inline(always)]
-fn run<B: Bus, const H: u16>(cpu: &mut Cpu, bus: &mut B, d: &Decoded) -> Result<(), Fault> {
+fn run<B: Bus, const H: u16>(cpu: &mut Cpu, bus: &mut B, d: Decoded) -> Result<(), Fault> {
     let class = H >> 5;
     let low = H & 3;
     let src = Operand {
         mode: mode((H >> 2) & 7),
-        ..d.src
+        reg: d.sreg() as u8,
+        val: d.sval,
     };
-    let byte = d.byte;
-    cpu.regs[0] = d.next;
+    let byte = d.byte();
+    cpu.regs[0] = d.next(cpu.regs[0]);
     match class {
         0 => {
             let (loc, val) = cpu.locate(bus, src, byte)?;
@@ -130,22 +131,22 @@ fn run<B: Bus, const H: u16>(cpu: &mut Cpu, bus: &mut B, d: &Decoded) -> Result<
         }
         2 => {
             if jump_taken(H & 7, cpu.regs[SR]) {
-                cpu.regs[0] = d.src.val;
+                cpu.regs[0] = d.sval;
             }
         }
         3 => return cpu.reti(bus),
         _ => {
             let (_, s) = cpu.locate(bus, src, byte)?;
             let (dloc, dst) = if low == DST_REG {
-                let r = usize::from(d.dst.reg);
+                let r = d.dreg();
                 let mask = if byte { 0xFF } else { 0xFFFF };
                 let v = if r == 3 { 0 } else { cpu.regs[r] & mask };
                 (Loc::Reg(r), v)
             } else {
                 let addr = if low == DST_IDX {
-                    cpu.regs[usize::from(d.dst.reg)].wrapping_add(d.dst.val)
+                    cpu.regs[d.dreg()].wrapping_add(d.dval)
                 } else {
-                    d.dst.val
+                    d.dval
                 };
                 let v = if class == 0x4 {
                     0
@@ -161,6 +162,6 @@ fn run<B: Bus, const H: u16>(cpu: &mut Cpu, bus: &mut B, d: &Decoded) -> Result<
             }
         }
     }
-    cpu.cycles += u64::from(d.cycles);
+    cpu.cycles += d.cycles();
     Ok(())
 }

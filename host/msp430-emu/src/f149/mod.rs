@@ -628,11 +628,18 @@ impl Chip {
         }
     }
 
+    #[inline(always)]
     fn mem_check(addr: u16, write: bool) -> Result<(), BusError> {
         let ok = RAM.contains(&addr) || (!write && addr >= INFO.start);
         if ok {
             return Ok(());
         }
+        Self::mem_error(addr, write)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn mem_error(addr: u16, write: bool) -> Result<(), BusError> {
         if write && addr >= INFO.start {
             return Err(BusError::FlashWrite { addr });
         }
@@ -640,13 +647,12 @@ impl Chip {
     }
 }
 
-impl Bus for Chip {
-    #[inline]
-    fn read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError> {
-        if addr >= 0x0200 {
-            Self::mem_check(addr, false)?;
-            return Ok(self.mem[usize::from(addr)]);
-        }
+impl Chip {
+    // The peripheral halves of the bus accesses, out of line: the CPU's
+    // handlers inline only the memory halves.
+
+    #[inline(never)]
+    fn periph_read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError> {
         let t = self.ps_at(now);
         if addr >= 0x0100 {
             if addr & 1 != 0 {
@@ -663,13 +669,8 @@ impl Bus for Chip {
         self.io_read8(addr, t)
     }
 
-    #[inline]
-    fn read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError> {
-        if addr >= 0x0200 {
-            Self::mem_check(addr, false)?;
-            let a = usize::from(addr);
-            return Ok(u16::from_le_bytes([self.mem[a], self.mem[a + 1]]));
-        }
+    #[inline(never)]
+    fn periph_read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError> {
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -682,13 +683,8 @@ impl Bus for Chip {
         self.io_read16(addr, t)
     }
 
-    #[inline]
-    fn write8(&mut self, addr: u16, value: u8, now: u64) -> Result<(), BusError> {
-        if addr >= 0x0200 {
-            Self::mem_check(addr, true)?;
-            self.mem[usize::from(addr)] = value;
-            return Ok(());
-        }
+    #[inline(never)]
+    fn periph_write8(&mut self, addr: u16, value: u8, now: u64) -> Result<(), BusError> {
         if addr >= 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -701,14 +697,8 @@ impl Bus for Chip {
         self.io_write8(addr, value, t)
     }
 
-    #[inline]
-    fn write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError> {
-        if addr >= 0x0200 {
-            Self::mem_check(addr, true)?;
-            let a = usize::from(addr);
-            self.mem[a..a + 2].copy_from_slice(&value.to_le_bytes());
-            return Ok(());
-        }
+    #[inline(never)]
+    fn periph_write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError> {
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -719,6 +709,48 @@ impl Bus for Chip {
         }
         let t = self.ps_at(now);
         self.io_write16(addr, value, t)
+    }
+}
+
+impl Bus for Chip {
+    #[inline]
+    fn read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError> {
+        if addr >= 0x0200 {
+            Self::mem_check(addr, false)?;
+            return Ok(self.mem[usize::from(addr)]);
+        }
+        self.periph_read8(addr, now)
+    }
+
+    #[inline]
+    fn read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError> {
+        if addr >= 0x0200 {
+            Self::mem_check(addr, false)?;
+            let a = usize::from(addr);
+            return Ok(u16::from_le_bytes([self.mem[a], self.mem[a + 1]]));
+        }
+        self.periph_read16(addr, now)
+    }
+
+    #[inline]
+    fn write8(&mut self, addr: u16, value: u8, now: u64) -> Result<(), BusError> {
+        if addr >= 0x0200 {
+            Self::mem_check(addr, true)?;
+            self.mem[usize::from(addr)] = value;
+            return Ok(());
+        }
+        self.periph_write8(addr, value, now)
+    }
+
+    #[inline]
+    fn write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError> {
+        if addr >= 0x0200 {
+            Self::mem_check(addr, true)?;
+            let a = usize::from(addr);
+            self.mem[a..a + 2].copy_from_slice(&value.to_le_bytes());
+            return Ok(());
+        }
+        self.periph_write16(addr, value, now)
     }
 
     #[inline]

@@ -269,7 +269,13 @@ impl Timer {
     /// others, channel 0's): returns whether an output rose.
     fn output_event(&mut self, i: usize, _at: u64) -> bool {
         let mut rose = false;
-        for (k, c) in self.ch.iter_mut().enumerate() {
+        // Only channel 0's compare acts on the other channels' outputs.
+        let (first, last) = if i == 0 {
+            (0, self.ch.len())
+        } else {
+            (i, i + 1)
+        };
+        for (k, c) in self.ch.iter_mut().enumerate().take(last).skip(first) {
             let mode = (c.cctl >> 5) & 7;
             let before = c.cctl & OUT != 0;
             let after = if k == i {
