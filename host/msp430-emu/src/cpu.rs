@@ -8,7 +8,7 @@
 use thiserror::Error;
 
 use crate::bus::{Bus, BusError, RESET_VECTOR};
-use crate::decode::{lookup, Cache, Decoded, Mode, Op, Operand};
+use crate::decode::{lookup, Cache, Decoded, Mode, Operand};
 
 pub(crate) mod handlers;
 use handlers::Table;
@@ -195,6 +195,8 @@ pub struct Cpu {
     sp_min_moved: bool,
     /// Decodings of the instructions in the bus's immutable memory.
     decoded: Cache,
+    /// GIE as `track_gie` last saw it.
+    tracked_gie: bool,
 }
 
 /// A shadow call stack: (entry address, SP after the call or entry) of each
@@ -221,6 +223,7 @@ impl Cpu {
             call_trace: None,
             sp_min_moved: false,
             decoded: Cache::default(),
+            tracked_gie: false,
         }
     }
 
@@ -276,6 +279,7 @@ impl Cpu {
         self.frames.clear();
         self.gie_off_since = None;
         self.gie_armed = false;
+        self.tracked_gie = false;
         self.next_event = 0;
         self.regs[PC] = bus
             .fetch(0xFFFE)
@@ -298,7 +302,7 @@ impl Cpu {
         let plain = self.profile.is_none() && self.call_trace.is_none();
         while self.cycles < limit {
             if plain {
-                self.burst(bus, limit)?;
+                self.run_fast(bus, limit)?;
                 if self.cycles >= limit {
                     break;
                 }
@@ -308,39 +312,50 @@ impl Cpu {
         Ok(())
     }
 
-    /// Predecoded instructions back to back while only an instruction can
-    /// change what [`Cpu::step`] would do next: awake, before the next
-    /// peripheral event (a timed access brings that forward to now), with
-    /// no interrupt request the CPU could accept, and up to an instruction
-    /// that writes SR. Each has the effects, cycles and measurements of a
-    /// step; what does not qualify is left to [`Cpu::step_bounded`].
-    #[inline(always)]
-    fn burst<B: Bus>(&mut self, bus: &mut B, limit: u64) -> Result<(), EmuError> {
-        if self.regs[SR] & CPUOFF != 0 {
-            return Ok(());
-        }
-        if let Some(irq) = bus.pending() {
-            if irq.non_maskable || self.regs[SR] & GIE != 0 {
-                return Ok(());
-            }
-        }
-        if self.cycles >= self.next_event.min(limit) {
-            return Ok(());
-        }
-        // Nothing in the loop writes SR's GIE but its last instruction, so
-        // GIE before each instruction is GIE now.
-        let gie = self.regs[SR] & GIE != 0;
+    /// [`Cpu::step_bounded`] over and over in one loop, with predecoded
+    /// instructions, the peripheral events and the low-power idling
+    /// inline: the same decisions in the same order, each with the
+    /// effects, cycles and measurements of a step. Hands back to
+    /// `step_bounded` for what it does not do itself (a reset request, an
+    /// instruction the cache does not hold) and at `limit`.
+    #[inline]
+    fn run_fast<B: Bus>(&mut self, bus: &mut B, limit: u64) -> Result<(), EmuError> {
         let timing = self.timing;
         let mut cache = std::mem::take(&mut self.decoded);
         let slots = cache.slots(timing);
         let mut done = 0;
         let r = loop {
-            let pc = self.regs[PC];
-            let d = lookup(slots, bus, timing, pc);
-            if d.op == Op::Slow {
+            if self.cycles >= limit {
                 break Ok(());
             }
-            self.prev_gie = gie;
+            if self.cycles >= self.next_event {
+                self.next_event = bus.advance(self.cycles);
+            }
+            if let Some(irq) = bus.pending() {
+                if irq.vector == RESET_VECTOR {
+                    break Ok(());
+                }
+                let gie = match timing {
+                    Timing::Slau049 => self.prev_gie && self.regs[SR] & GIE != 0,
+                    Timing::Mspdebug => self.regs[SR] & GIE != 0,
+                };
+                if irq.non_maskable || gie {
+                    if let Err(e) = self.enter_interrupt(bus, irq.vector) {
+                        break Err(e);
+                    }
+                    continue;
+                }
+            }
+            if self.regs[SR] & CPUOFF != 0 {
+                self.idle(bus, limit);
+                continue;
+            }
+            let pc = self.regs[PC];
+            let d = lookup(slots, bus, timing, pc);
+            if d.is_slow() {
+                break Ok(());
+            }
+            self.prev_gie = self.regs[SR] & GIE != 0;
             if let Err(e) = self.run_decoded(bus, d) {
                 break Err(e.at(pc));
             }
@@ -350,17 +365,34 @@ impl Cpu {
                 self.stats.sp_min_pc = pc;
                 self.sp_min_moved = true;
             }
-            if d.writes_sr() {
+            // `track_gie` does nothing while GIE stays what it last saw.
+            if (self.regs[SR] & GIE != 0) != self.tracked_gie {
                 self.track_gie(pc);
-                break Ok(());
-            }
-            if self.cycles >= self.next_event.min(limit) {
-                break Ok(());
             }
         };
         self.stats.instructions += done;
         self.decoded = cache;
         r
+    }
+
+    /// The CPU is off: MCLK's cycles pass until the next peripheral event
+    /// (or `limit`).
+    #[inline]
+    fn idle<B: Bus>(&mut self, bus: &mut B, limit: u64) {
+        // An interrupt already requested (masked only by the EINT
+        // latency of the `bis #GIE|CPUOFF` that slept) wakes the CPU
+        // at once: no skipping ahead to the next peripheral event.
+        let wake_now = bus
+            .pending()
+            .is_some_and(|i| i.non_maskable || self.regs[SR] & GIE != 0);
+        let target = if wake_now {
+            self.cycles + 1
+        } else {
+            self.next_event.min(limit).max(self.cycles + 1)
+        };
+        self.stats.sleep_cycles += target - self.cycles;
+        self.cycles = target;
+        self.prev_gie = self.regs[SR] & GIE != 0;
     }
 
     /// One instruction, interrupt acceptance or idle period.
@@ -393,20 +425,7 @@ impl Cpu {
             }
         }
         if self.regs[SR] & CPUOFF != 0 {
-            // An interrupt already requested (masked only by the EINT
-            // latency of the `bis #GIE|CPUOFF` that slept) wakes the CPU
-            // at once: no skipping ahead to the next peripheral event.
-            let wake_now = bus
-                .pending()
-                .is_some_and(|i| i.non_maskable || self.regs[SR] & GIE != 0);
-            let target = if wake_now {
-                self.cycles + 1
-            } else {
-                self.next_event.min(limit).max(self.cycles + 1)
-            };
-            self.stats.sleep_cycles += target - self.cycles;
-            self.cycles = target;
-            self.prev_gie = self.regs[SR] & GIE != 0;
+            self.idle(bus, limit);
             return Ok(Event::Idle);
         }
         let pc = self.regs[PC];
@@ -421,9 +440,10 @@ impl Cpu {
             None => None,
         };
         let d = lookup(self.decoded.slots(self.timing), bus, self.timing, pc);
-        match d.op {
-            Op::Slow => self.execute(bus),
-            _ => self.run_decoded(bus, d),
+        if d.is_slow() {
+            self.execute(bus)
+        } else {
+            self.run_decoded(bus, d)
         }
         .map_err(|e| e.at(pc))?;
         if profiled {
@@ -455,6 +475,7 @@ impl Cpu {
     #[inline]
     fn track_gie(&mut self, pc: u16) {
         let gie = self.regs[SR] & GIE != 0;
+        self.tracked_gie = gie;
         if gie {
             self.gie_armed = true;
             if let Some((since, at)) = self.gie_off_since.take() {

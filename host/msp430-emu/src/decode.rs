@@ -68,81 +68,89 @@ pub(crate) struct Wide {
     pub cycles: u8,
     /// Address of the next instruction (PC after the fetch).
     pub next: u16,
-    /// The instruction writes SR (GIE, CPUOFF may change): the CPU's fast
-    /// loop hands back after it.
-    pub writes_sr: bool,
     /// Index of its handler in the CPU's table (its shape).
     pub handler: u16,
     pub src: Operand,
     pub dst: Operand,
 }
 
-/// One instruction, ready to run, in 8 bytes (the cache's working set is
-/// what the hot loop waits for): the handler index with the byte flag,
-/// the SR-write flag, the length and the cycles in one word, both
-/// registers in a byte, the source and destination words.
+/// One instruction, ready to run, in one 64-bit word (the cache's working
+/// set is what the hot loop waits for, and a word travels in a register):
+/// bits 0..8 the [`Op`], 8..12 the source and 12..16 the destination
+/// register, 16..25 the handler index, 25 the byte flag, 27..29 the length in words less one, 29..32 the cycles, 32..48 the
+/// source value, address, index or jump target, 48..64 the destination
+/// address or index.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-#[repr(C, align(8))]
-pub(crate) struct Decoded {
-    pub op: Op,
-    regs: u8,
-    info: u16,
-    /// Source value, address or index, or the jump target.
-    pub sval: u16,
-    /// Destination address or index.
-    pub dval: u16,
-}
+#[repr(transparent)]
+pub(crate) struct Decoded(u64);
 
 impl Decoded {
+    const SLOW: Self = Self(Op::Slow as u64);
+
     fn pack(pc: u16, w: &Wide) -> Self {
-        let words = w.next.wrapping_sub(pc) / 2;
-        Self {
-            op: w.op,
-            regs: w.src.reg | w.dst.reg << 4,
-            info: w.handler
-                | u16::from(w.byte) << 9
-                | u16::from(w.writes_sr) << 10
-                | (words - 1) << 11
-                | u16::from(w.cycles) << 13,
-            sval: w.src.val,
-            dval: w.dst.val,
-        }
+        let words = u64::from(w.next.wrapping_sub(pc) / 2);
+        Self(
+            w.op as u64
+                | u64::from(w.src.reg) << 8
+                | u64::from(w.dst.reg) << 12
+                | u64::from(w.handler) << 16
+                | u64::from(w.byte) << 25
+                | (words - 1) << 27
+                | u64::from(w.cycles) << 29
+                | u64::from(w.src.val) << 32
+                | u64::from(w.dst.val) << 48,
+        )
     }
 
     #[inline(always)]
-    pub fn handler(&self) -> usize {
-        usize::from(self.info & 0x01FF)
+    pub fn is_unknown(self) -> bool {
+        self.0 as u8 == Op::Unknown as u8
     }
 
     #[inline(always)]
-    pub fn byte(&self) -> bool {
-        self.info & 1 << 9 != 0
+    pub fn is_slow(self) -> bool {
+        self.0 as u8 == Op::Slow as u8
     }
 
     #[inline(always)]
-    pub fn writes_sr(&self) -> bool {
-        self.info & 1 << 10 != 0
+    pub fn handler(self) -> usize {
+        (self.0 >> 16) as usize & 0x01FF
+    }
+
+    #[inline(always)]
+    pub fn byte(self) -> bool {
+        self.0 & 1 << 25 != 0
     }
 
     /// Address of the next instruction, for this one at `pc`.
     #[inline(always)]
-    pub fn next(&self, pc: u16) -> u16 {
-        pc.wrapping_add(2 + 2 * ((self.info >> 11) & 3))
+    pub fn next(self, pc: u16) -> u16 {
+        pc.wrapping_add(2 + 2 * ((self.0 >> 27) as u16 & 3))
     }
 
     #[inline(always)]
-    pub fn cycles(&self) -> u64 {
-        u64::from(self.info >> 13)
+    pub fn cycles(self) -> u64 {
+        (self.0 >> 29) & 7
     }
 
     #[inline(always)]
-    pub fn sreg(&self) -> usize {
-        usize::from(self.regs & 15)
+    pub fn sreg(self) -> usize {
+        (self.0 >> 8) as usize & 15
     }
 
     #[inline(always)]
-    pub fn dreg(&self) -> usize {
-        usize::from(self.regs >> 4)
+    pub fn dreg(self) -> usize {
+        (self.0 >> 12) as usize & 15
+    }
+
+    #[inline(always)]
+    pub fn sval(self) -> u16 {
+        (self.0 >> 32) as u16
+    }
+
+    #[inline(always)]
+    pub fn dval(self) -> u16 {
+        (self.0 >> 48) as u16
     }
 }
 
@@ -152,7 +160,6 @@ const SLOW: Wide = Wide {
     byte: false,
     cycles: 0,
     next: 0,
-    writes_sr: false,
     handler: 0,
     src: Operand {
         mode: Mode::Reg,
@@ -181,7 +188,7 @@ impl std::fmt::Debug for Cache {
         let n = self
             .slots
             .as_ref()
-            .map_or(0, |s| s.iter().filter(|d| d.op != Op::Unknown).count());
+            .map_or(0, |s| s.iter().filter(|d| !d.is_unknown()).count());
         write!(f, "Cache({n} decoded)")
     }
 }
@@ -215,7 +222,7 @@ pub(crate) fn lookup<B: Bus>(
 ) -> Decoded {
     let i = usize::from(pc >> 1);
     let d = slots[i];
-    if d.op != Op::Unknown {
+    if !d.is_unknown() {
         return d;
     }
     let d = decode_slot(bus, timing, pc);
@@ -226,10 +233,7 @@ pub(crate) fn lookup<B: Bus>(
 #[inline(never)]
 fn decode_slot<B: Bus>(bus: &mut B, timing: Timing, pc: u16) -> Decoded {
     match decode(bus, timing, pc) {
-        w if w.op == Op::Slow => Decoded {
-            op: Op::Slow,
-            ..Decoded::default()
-        },
+        w if w.op == Op::Slow => Decoded::SLOW,
         w => Decoded::pack(pc, &w),
     }
 }
@@ -372,7 +376,6 @@ fn format1<B: Bus>(
         handler: index(ins >> 12, src.mode, low),
         byte,
         cycles: f1_cycles(timing, ins) as u8,
-        writes_sr: ad == 0 && dreg == SR,
         src,
         dst,
         ..SLOW
@@ -398,7 +401,6 @@ fn format2<B: Bus>(
             op: Op::Reti,
             handler: index(3, Mode::Reg, 0),
             cycles: 5,
-            writes_sr: true,
             ..SLOW
         });
     }

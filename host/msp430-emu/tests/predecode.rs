@@ -1,8 +1,9 @@
 //! The predecoded path (instructions in immutable memory, run back to back
 //! by `Cpu::run_until`) against the general decoder, one `Cpu::step` at a
 //! time: random programs of every format, addressing mode and register
-//! from random register and memory states give the same registers,
-//! cycles, measurements, memory and errors.
+//! from random register and memory states, with an interrupt request at a
+//! random cycle and the low-power modes, give the same registers, cycles,
+//! measurements, memory and errors.
 
 use msp430_emu::cpu::{PC, SP, SR};
 use msp430_emu::flat::FlatBus;
@@ -16,6 +17,10 @@ const ORG: u16 = 0x4000;
 struct RomBus {
     flat: FlatBus,
     rom: bool,
+    /// Interrupt request (vector 5) from this cycle until accepted.
+    irq_at: u64,
+    raised: bool,
+    taken: bool,
 }
 
 impl Bus for RomBus {
@@ -41,9 +46,25 @@ impl Bus for RomBus {
         self.flat.fetch(a)
     }
     fn pending(&self) -> Option<Irq> {
-        None
+        self.raised.then_some(Irq {
+            vector: 5,
+            non_maskable: false,
+        })
     }
-    fn acknowledge(&mut self, _v: u8, _n: u64) {}
+    fn acknowledge(&mut self, _v: u8, _n: u64) {
+        self.raised = false;
+        self.taken = true;
+    }
+    fn advance(&mut self, now: u64) -> u64 {
+        if now >= self.irq_at && !self.taken {
+            self.raised = true;
+        }
+        if now < self.irq_at {
+            self.irq_at
+        } else {
+            u64::MAX
+        }
+    }
     fn immutable(&self, a: u16) -> bool {
         self.rom && a >= ORG
     }
@@ -68,16 +89,17 @@ fn word() -> impl Strategy<Value = u16> {
     ]
 }
 
-fn state() -> impl Strategy<Value = (Vec<u16>, [u16; 16], Vec<u8>)> {
+fn state() -> impl Strategy<Value = (Vec<u16>, [u16; 16], Vec<u8>, u64)> {
     (
         proptest::collection::vec(word(), 24),
         proptest::array::uniform16(any::<u16>()),
         // RAM-like contents of 0x0200..0x0600 (pointers land here often).
         proptest::collection::vec(any::<u8>(), 0x400),
+        0u64..80,
     )
 }
 
-fn machine(code: &[u16], regs: [u16; 16], ram: &[u8], rom: bool) -> (Cpu, RomBus) {
+fn machine(code: &[u16], regs: [u16; 16], ram: &[u8], irq_at: u64, rom: bool) -> (Cpu, RomBus) {
     let mut flat = FlatBus::default();
     for (i, w) in code.iter().enumerate() {
         let a = usize::from(ORG) + 2 * i;
@@ -85,12 +107,20 @@ fn machine(code: &[u16], regs: [u16; 16], ram: &[u8], rom: bool) -> (Cpu, RomBus
     }
     flat.mem[0x0200..0x0600].copy_from_slice(ram);
     flat.mem[0xFFFE..].copy_from_slice(&ORG.to_le_bytes());
-    let mut bus = RomBus { flat, rom };
+    // Vector 5 into the program.
+    flat.mem[0xFFEA..0xFFEC].copy_from_slice(&(ORG + 16).to_le_bytes());
+    let mut bus = RomBus {
+        flat,
+        rom,
+        irq_at,
+        raised: false,
+        taken: false,
+    };
     let mut cpu = Cpu::new(Timing::Slau049);
     cpu.reset(&mut bus).unwrap();
     cpu.regs = regs;
     // Registers that point into RAM half the time, PC at the program,
-    // SP in RAM, SR without the low-power bits (they would only idle).
+    // SP in RAM, SR with GIE and CPUOFF but not the other low-power bits.
     for (reg, &r) in cpu.regs.iter_mut().zip(&regs).skip(4) {
         if r & 1 == 0 {
             *reg = 0x0200 + r % 0x0400;
@@ -98,7 +128,7 @@ fn machine(code: &[u16], regs: [u16; 16], ram: &[u8], rom: bool) -> (Cpu, RomBus
     }
     cpu.regs[PC] = ORG;
     cpu.regs[SP] = 0x0300 + ((regs[SP] % 0x0200) & !1);
-    cpu.regs[SR] = regs[SR] & 0x010F;
+    cpu.regs[SR] = regs[SR] & 0x011F;
     (cpu, bus)
 }
 
@@ -106,13 +136,13 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(3000))]
 
     #[test]
-    fn predecoded_runs_match_the_general_decoder((code, regs, ram) in state(), timing in 0..2u8) {
+    fn predecoded_runs_match_the_general_decoder((code, regs, ram, irq_at) in state(), timing in 0..2u8) {
         let timing = if timing == 0 { Timing::Slau049 } else { Timing::Mspdebug };
-        let (mut fast, mut fast_bus) = machine(&code, regs, &ram, true);
-        let (mut slow, mut slow_bus) = machine(&code, regs, &ram, false);
+        let (mut fast, mut fast_bus) = machine(&code, regs, &ram, irq_at, true);
+        let (mut slow, mut slow_bus) = machine(&code, regs, &ram, irq_at, false);
         fast.timing = timing;
         slow.timing = timing;
-        let limit = 60;
+        let limit = 100;
         let a = fast.run_until(&mut fast_bus, limit);
         let mut b = Ok(());
         while slow.cycles < limit {
@@ -125,6 +155,7 @@ proptest! {
         prop_assert_eq!(fast.regs, slow.regs);
         prop_assert_eq!(fast.cycles, slow.cycles);
         prop_assert_eq!(&fast.stats, &slow.stats);
+        prop_assert_eq!(fast.stats.isr, slow.stats.isr);
         prop_assert!(fast_bus.flat.mem == slow_bus.flat.mem, "memory differs");
     }
 }

@@ -105,7 +105,7 @@ fn run<B: Bus, const H: u16>(cpu: &mut Cpu, bus: &mut B, d: Decoded) -> Result<(
     let src = Operand {
         mode: mode((H >> 2) & 7),
         reg: d.sreg() as u8,
-        val: d.sval,
+        val: d.sval(),
     };
     let byte = d.byte();
     cpu.regs[0] = d.next(cpu.regs[0]);
@@ -131,7 +131,7 @@ fn run<B: Bus, const H: u16>(cpu: &mut Cpu, bus: &mut B, d: Decoded) -> Result<(
         }
         2 => {
             if jump_taken(H & 7, cpu.regs[SR]) {
-                cpu.regs[0] = d.sval;
+                cpu.regs[0] = d.sval();
             }
         }
         3 => return cpu.reti(bus),
@@ -144,9 +144,9 @@ fn run<B: Bus, const H: u16>(cpu: &mut Cpu, bus: &mut B, d: Decoded) -> Result<(
                 (Loc::Reg(r), v)
             } else {
                 let addr = if low == DST_IDX {
-                    cpu.regs[d.dreg()].wrapping_add(d.dval)
+                    cpu.regs[d.dreg()].wrapping_add(d.dval())
                 } else {
-                    d.dval
+                    d.dval()
                 };
                 let v = if class == 0x4 {
                     0
