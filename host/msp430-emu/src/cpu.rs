@@ -324,11 +324,15 @@ impl Cpu {
         let mut cache = std::mem::take(&mut self.decoded);
         let slots = cache.slots(timing);
         let mut done = 0;
+        // `prev_gie` and GIE as `track_gie` last saw it, in registers (only
+        // an instruction that changes GIE, RETI among them, changes them).
+        let mut prev_gie = self.prev_gie;
+        let mut tracked = self.tracked_gie;
         let r = loop {
-            if self.cycles >= limit {
-                break Ok(());
-            }
-            if self.cycles >= self.next_event {
+            if self.cycles >= self.next_event.min(limit) {
+                if self.cycles >= limit {
+                    break Ok(());
+                }
                 self.next_event = bus.advance(self.cycles);
             }
             if let Some(irq) = bus.pending() {
@@ -336,18 +340,22 @@ impl Cpu {
                     break Ok(());
                 }
                 let gie = match timing {
-                    Timing::Slau049 => self.prev_gie && self.regs[SR] & GIE != 0,
+                    Timing::Slau049 => prev_gie && self.regs[SR] & GIE != 0,
                     Timing::Mspdebug => self.regs[SR] & GIE != 0,
                 };
                 if irq.non_maskable || gie {
                     if let Err(e) = self.enter_interrupt(bus, irq.vector) {
                         break Err(e);
                     }
+                    prev_gie = self.prev_gie;
+                    tracked = self.tracked_gie;
                     continue;
                 }
             }
-            if self.regs[SR] & CPUOFF != 0 {
+            let sr = self.regs[SR];
+            if sr & CPUOFF != 0 {
                 self.idle(bus, limit);
+                prev_gie = self.prev_gie;
                 continue;
             }
             let pc = self.regs[PC];
@@ -355,7 +363,8 @@ impl Cpu {
             if d.is_slow() {
                 break Ok(());
             }
-            self.prev_gie = self.regs[SR] & GIE != 0;
+            prev_gie = sr & GIE != 0;
+            self.prev_gie = prev_gie;
             if let Err(e) = self.run_decoded(bus, d) {
                 break Err(e.at(pc));
             }
@@ -366,10 +375,13 @@ impl Cpu {
                 self.sp_min_moved = true;
             }
             // `track_gie` does nothing while GIE stays what it last saw.
-            if (self.regs[SR] & GIE != 0) != self.tracked_gie {
+            if (self.regs[SR] & GIE != 0) != tracked {
                 self.track_gie(pc);
+                tracked = self.tracked_gie;
+                prev_gie = self.prev_gie;
             }
         };
+        self.prev_gie = prev_gie;
         self.stats.instructions += done;
         self.decoded = cache;
         r

@@ -85,6 +85,8 @@ fn word() -> impl Strategy<Value = u16> {
             | r),
         // Jumps, short ones mostly.
         (0u16..8, -8i16..8).prop_map(|(c, off)| 0x2000 | c << 10 | (off as u16 & 0x03FF)),
+        // RETI, EINT, DINT, and BIS #GIE|CPUOFF, SR (sleep).
+        prop_oneof![Just(0x1300u16), Just(0xD232), Just(0xC232), Just(0xD032)],
         any::<u16>(),
     ]
 }
