@@ -85,13 +85,17 @@ impl Usart0 {
         }
     }
 
-    /// Length of each bit of a frame, in BRCLK cycles: UBR plus the
+    /// Length of bit `i` of a frame, in BRCLK cycles: UBR plus the
     /// modulation bit for that bit position (start bit = UMCTL bit 0).
-    fn bit_cycles(&self) -> Vec<u64> {
+    /// Computed per bit, not collected: this runs for every byte.
+    fn bit_cycles(&self, i: u32) -> u64 {
         let ubr = u64::from(u16::from_le_bytes([self.br0, self.br1]));
-        (0..self.bits())
-            .map(|i| ubr + u64::from((self.mctl >> (i % 8)) & 1))
-            .collect()
+        ubr + u64::from((self.mctl >> (i % 8)) & 1)
+    }
+
+    /// Length of a whole frame, in BRCLK cycles.
+    fn frame_cycles(&self) -> u64 {
+        (0..self.bits()).map(|i| self.bit_cycles(i)).sum()
     }
 
     pub fn check_config(&self) -> Result<(), BusError> {
@@ -187,10 +191,10 @@ impl Usart0 {
     /// bits, from the start edge) fall inside the sender's bits.
     fn samples_inside_bits(&self, brclk_ps: u64, sender_bit_ps: u64) -> bool {
         let mut at = 0u64;
-        for (i, &c) in self.bit_cycles().iter().enumerate() {
-            let len = c * brclk_ps;
+        for i in 0..self.bits() {
+            let len = self.bit_cycles(i) * brclk_ps;
             let sample = at + len / 2;
-            let i = i as u64;
+            let i = u64::from(i);
             if sample < i * sender_bit_ps || sample >= (i + 1) * sender_bit_ps {
                 return false;
             }
@@ -206,7 +210,7 @@ impl Usart0 {
             self.last_shifted = b;
             return;
         };
-        let len: u64 = self.bit_cycles().iter().sum::<u64>() * br;
+        let len: u64 = self.frame_cycles() * br;
         self.shifting = Some((b, t + br + len));
         self.last_shifted = b;
         self.tctl &= !TXEPT;
