@@ -688,7 +688,7 @@ impl Cpu {
                 Ok(())
             }
             0x4..=0xF => self.format1(bus, ins),
-            _ => Err(Fault::Opcode(ins)),
+            _ => Err(Fault::opcode(ins)),
         }
     }
 
@@ -706,19 +706,19 @@ impl Cpu {
         let a_s = (ins >> 4) & 3;
         let reg = (ins & 15) as usize;
         if op == 7 || ins & 0xFC00 != 0x1000 {
-            return Err(Fault::Opcode(ins));
+            return Err(Fault::opcode(ins));
         }
         if op == 6 {
             // RETI
             if ins != 0x1300 {
-                return Err(Fault::Opcode(ins));
+                return Err(Fault::opcode(ins));
             }
             return self.reti(bus);
         }
         let cycles = f2_cycles(self.timing, ins);
         // SWPB, SXT and CALL are word-only; their byte forms are invalid.
         if byte && matches!(op, 1 | 3 | 5) {
-            return Err(Fault::Opcode(ins));
+            return Err(Fault::opcode(ins));
         }
         let (loc, val) = self.operand(bus, a_s, reg, byte, true)?;
         match op {
@@ -828,21 +828,25 @@ impl Cpu {
     }
 }
 
-/// Internal fault, given its PC by [`Cpu::step`]. Boxed: the handlers
-/// return it in registers.
-enum Fault {
-    Bus(Box<BusError>),
+/// Internal fault, given its PC by [`Cpu::step`]. One box: a handler's
+/// `Result<(), Fault>` is a nullable pointer, returned in a register.
+struct Fault(Box<FaultKind>);
+
+enum FaultKind {
+    Bus(BusError),
     Opcode(u16),
 }
 
 impl Fault {
+    #[cold]
+    fn opcode(word: u16) -> Self {
+        Fault(Box::new(FaultKind::Opcode(word)))
+    }
+
     fn at(self, pc: u16) -> EmuError {
-        match self {
-            Fault::Bus(source) => EmuError::Bus {
-                pc,
-                source: *source,
-            },
-            Fault::Opcode(word) => EmuError::InvalidOpcode { pc, word },
+        match *self.0 {
+            FaultKind::Bus(source) => EmuError::Bus { pc, source },
+            FaultKind::Opcode(word) => EmuError::InvalidOpcode { pc, word },
         }
     }
 }
@@ -850,7 +854,7 @@ impl Fault {
 impl From<BusError> for Fault {
     #[cold]
     fn from(e: BusError) -> Self {
-        Fault::Bus(Box::new(e))
+        Fault(Box::new(FaultKind::Bus(e)))
     }
 }
 
