@@ -8,6 +8,10 @@
 use thiserror::Error;
 
 use crate::bus::{Bus, BusError, RESET_VECTOR};
+use crate::decode::{lookup, Cache, Decoded, Mode, Operand};
+
+pub(crate) mod handlers;
+use handlers::Table;
 
 pub const PC: usize = 0;
 pub const SP: usize = 1;
@@ -189,6 +193,10 @@ pub struct Cpu {
     /// Calls and interrupt entries nested now, and at the deepest SP.
     call_trace: Option<Box<CallTrace>>,
     sp_min_moved: bool,
+    /// Decodings of the instructions in the bus's immutable memory.
+    decoded: Cache,
+    /// GIE as `track_gie` last saw it.
+    tracked_gie: bool,
 }
 
 /// A shadow call stack: (entry address, SP after the call or entry) of each
@@ -214,6 +222,8 @@ impl Cpu {
             profile: None,
             call_trace: None,
             sp_min_moved: false,
+            decoded: Cache::default(),
+            tracked_gie: false,
         }
     }
 
@@ -269,6 +279,7 @@ impl Cpu {
         self.frames.clear();
         self.gie_off_since = None;
         self.gie_armed = false;
+        self.tracked_gie = false;
         self.next_event = 0;
         self.regs[PC] = bus
             .fetch(0xFFFE)
@@ -288,10 +299,112 @@ impl Cpu {
 
     /// Runs until `cycles >= limit`; returns the last event.
     pub fn run_until<B: Bus>(&mut self, bus: &mut B, limit: u64) -> Result<(), EmuError> {
+        let plain = self.profile.is_none() && self.call_trace.is_none();
         while self.cycles < limit {
+            if plain {
+                self.run_fast(bus, limit)?;
+                if self.cycles >= limit {
+                    break;
+                }
+            }
             self.step_bounded(bus, limit)?;
         }
         Ok(())
+    }
+
+    /// [`Cpu::step_bounded`] over and over in one loop, with predecoded
+    /// instructions, the peripheral events and the low-power idling
+    /// inline: the same decisions in the same order, each with the
+    /// effects, cycles and measurements of a step. Hands back to
+    /// `step_bounded` for what it does not do itself (a reset request, an
+    /// instruction the cache does not hold) and at `limit`.
+    #[inline]
+    fn run_fast<B: Bus>(&mut self, bus: &mut B, limit: u64) -> Result<(), EmuError> {
+        let timing = self.timing;
+        let mut cache = std::mem::take(&mut self.decoded);
+        let slots = cache.slots(timing);
+        let mut done = 0;
+        // `prev_gie` and GIE as `track_gie` last saw it, in registers (only
+        // an instruction that changes GIE, RETI among them, changes them).
+        let mut prev_gie = self.prev_gie;
+        let mut tracked = self.tracked_gie;
+        let r = loop {
+            if self.cycles >= self.next_event.min(limit) {
+                if self.cycles >= limit {
+                    break Ok(());
+                }
+                self.next_event = bus.advance(self.cycles);
+            }
+            if let Some(irq) = bus.pending() {
+                if irq.vector == RESET_VECTOR {
+                    break Ok(());
+                }
+                let gie = match timing {
+                    Timing::Slau049 => prev_gie && self.regs[SR] & GIE != 0,
+                    Timing::Mspdebug => self.regs[SR] & GIE != 0,
+                };
+                if irq.non_maskable || gie {
+                    if let Err(e) = self.enter_interrupt(bus, irq.vector) {
+                        break Err(e);
+                    }
+                    prev_gie = self.prev_gie;
+                    tracked = self.tracked_gie;
+                    continue;
+                }
+            }
+            let sr = self.regs[SR];
+            if sr & CPUOFF != 0 {
+                self.idle(bus, limit);
+                prev_gie = self.prev_gie;
+                continue;
+            }
+            let pc = self.regs[PC];
+            let d = lookup(slots, bus, timing, pc);
+            if d.is_slow() {
+                break Ok(());
+            }
+            prev_gie = sr & GIE != 0;
+            self.prev_gie = prev_gie;
+            if let Err(e) = self.run_decoded(bus, d) {
+                break Err(e.at(pc));
+            }
+            done += 1;
+            if self.regs[SP] < self.stats.sp_min {
+                self.stats.sp_min = self.regs[SP];
+                self.stats.sp_min_pc = pc;
+                self.sp_min_moved = true;
+            }
+            // `track_gie` does nothing while GIE stays what it last saw.
+            if (self.regs[SR] & GIE != 0) != tracked {
+                self.track_gie(pc);
+                tracked = self.tracked_gie;
+                prev_gie = self.prev_gie;
+            }
+        };
+        self.prev_gie = prev_gie;
+        self.stats.instructions += done;
+        self.decoded = cache;
+        r
+    }
+
+    /// The CPU is off: MCLK's cycles pass until the next peripheral event
+    /// (or `limit`).
+    #[inline]
+    fn idle<B: Bus>(&mut self, bus: &mut B, limit: u64) {
+        // An interrupt already requested (masked only by the EINT
+        // latency of the `bis #GIE|CPUOFF` that slept) wakes the CPU
+        // at once: no skipping ahead to the next peripheral event.
+        let wake_now = bus
+            .pending()
+            .is_some_and(|i| i.non_maskable || self.regs[SR] & GIE != 0);
+        let target = if wake_now {
+            self.cycles + 1
+        } else {
+            self.next_event.min(limit).max(self.cycles + 1)
+        };
+        self.stats.sleep_cycles += target - self.cycles;
+        self.cycles = target;
+        self.prev_gie = self.regs[SR] & GIE != 0;
     }
 
     /// One instruction, interrupt acceptance or idle period.
@@ -324,20 +437,7 @@ impl Cpu {
             }
         }
         if self.regs[SR] & CPUOFF != 0 {
-            // An interrupt already requested (masked only by the EINT
-            // latency of the `bis #GIE|CPUOFF` that slept) wakes the CPU
-            // at once: no skipping ahead to the next peripheral event.
-            let wake_now = bus
-                .pending()
-                .is_some_and(|i| i.non_maskable || self.regs[SR] & GIE != 0);
-            let target = if wake_now {
-                self.cycles + 1
-            } else {
-                self.next_event.min(limit).max(self.cycles + 1)
-            };
-            self.stats.sleep_cycles += target - self.cycles;
-            self.cycles = target;
-            self.prev_gie = self.regs[SR] & GIE != 0;
+            self.idle(bus, limit);
             return Ok(Event::Idle);
         }
         let pc = self.regs[PC];
@@ -351,10 +451,13 @@ impl Cpu {
             Some(_) => bus.fetch(pc).ok(),
             None => None,
         };
-        self.execute(bus).map_err(|e| match e {
-            Fault::Bus(source) => EmuError::Bus { pc, source },
-            Fault::Opcode(word) => EmuError::InvalidOpcode { pc, word },
-        })?;
+        let d = lookup(self.decoded.slots(self.timing), bus, self.timing, pc);
+        if d.is_slow() {
+            self.execute(bus)
+        } else {
+            self.run_decoded(bus, d)
+        }
+        .map_err(|e| e.at(pc))?;
         if profiled {
             if let Some(p) = self.profile.as_deref_mut() {
                 p.current.push((pc, (self.cycles - before) as u32));
@@ -384,6 +487,7 @@ impl Cpu {
     #[inline]
     fn track_gie(&mut self, pc: u16) {
         let gie = self.regs[SR] & GIE != 0;
+        self.tracked_gie = gie;
         if gie {
             self.gie_armed = true;
             if let Some((since, at)) = self.gie_off_since.take() {
@@ -442,9 +546,22 @@ impl Cpu {
 
     // ------------------------------------------------------------ memory
 
-    #[inline]
+    #[inline(always)]
     fn read<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
-        if addr < 0x0200 && bus.timed(addr, false) {
+        if addr < 0x0200 {
+            return self.read_io(bus, addr, byte);
+        }
+        Ok(if byte {
+            u16::from(bus.read8(addr, self.cycles)?)
+        } else {
+            bus.read16(addr & !1, self.cycles)?
+        })
+    }
+
+    /// A peripheral read, out of line (the handlers inline only memory).
+    #[inline(never)]
+    fn read_io<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
+        if bus.timed(addr, false) {
             self.next_event = 0;
         }
         Ok(if byte {
@@ -454,9 +571,29 @@ impl Cpu {
         })
     }
 
-    #[inline]
+    #[inline(always)]
     fn write<B: Bus>(&mut self, bus: &mut B, addr: u16, v: u16, byte: bool) -> Result<(), Fault> {
-        if addr < 0x0200 && bus.timed(addr, true) {
+        if addr < 0x0200 {
+            return self.write_io(bus, addr, v, byte);
+        }
+        if byte {
+            bus.write8(addr, v as u8, self.cycles)?;
+        } else {
+            bus.write16(addr & !1, v, self.cycles)?;
+        }
+        Ok(())
+    }
+
+    /// A peripheral write, out of line.
+    #[inline(never)]
+    fn write_io<B: Bus>(
+        &mut self,
+        bus: &mut B,
+        addr: u16,
+        v: u16,
+        byte: bool,
+    ) -> Result<(), Fault> {
+        if bus.timed(addr, true) {
             self.next_event = 0;
         }
         if byte {
@@ -474,7 +611,7 @@ impl Cpu {
         Ok(w)
     }
 
-    #[inline]
+    #[inline(always)]
     fn set_reg(&mut self, r: usize, v: u16) {
         match r {
             PC | SP => self.regs[r] = v & !1,
@@ -484,19 +621,6 @@ impl Cpu {
     }
 
     // ---------------------------------------------------------- operands
-
-    fn src_class(a_s: u16, reg: usize) -> SrcClass {
-        if reg == 3 || (reg == SR && a_s >= 2) {
-            return SrcClass::Reg;
-        }
-        match a_s {
-            0 => SrcClass::Reg,
-            1 => SrcClass::Idx,
-            2 => SrcClass::Ind,
-            _ if reg == PC => SrcClass::Imm,
-            _ => SrcClass::IndInc,
-        }
-    }
 
     /// Decodes a source (or format-II) operand: where it is and its value.
     #[inline]
@@ -540,7 +664,7 @@ impl Cpu {
         Ok((Loc::Mem(addr), v))
     }
 
-    #[inline]
+    #[inline(always)]
     fn store<B: Bus>(&mut self, bus: &mut B, loc: Loc, v: u16, byte: bool) -> Result<(), Fault> {
         match loc {
             Loc::Reg(r) => {
@@ -564,25 +688,12 @@ impl Cpu {
                 Ok(())
             }
             0x4..=0xF => self.format1(bus, ins),
-            _ => Err(Fault::Opcode(ins)),
+            _ => Err(Fault::opcode(ins)),
         }
     }
 
     fn jump(&mut self, ins: u16) {
-        let sr = self.regs[SR];
-        let n = sr & N != 0;
-        let v = sr & V != 0;
-        let take = match (ins >> 10) & 7 {
-            0 => sr & Z == 0,
-            1 => sr & Z != 0,
-            2 => sr & C == 0,
-            3 => sr & C != 0,
-            4 => n,
-            5 => n == v,
-            6 => n != v,
-            _ => true,
-        };
-        if take {
+        if jump_taken(ins >> 10, self.regs[SR]) {
             let off = (((ins & 0x03FF) << 6) as i16 >> 5) as u16;
             self.regs[PC] = self.regs[PC].wrapping_add(off);
         }
@@ -595,98 +706,26 @@ impl Cpu {
         let a_s = (ins >> 4) & 3;
         let reg = (ins & 15) as usize;
         if op == 7 || ins & 0xFC00 != 0x1000 {
-            return Err(Fault::Opcode(ins));
+            return Err(Fault::opcode(ins));
         }
-        let class = Self::src_class(a_s, reg);
         if op == 6 {
             // RETI
             if ins != 0x1300 {
-                return Err(Fault::Opcode(ins));
+                return Err(Fault::opcode(ins));
             }
-            let sp = self.regs[SP];
-            let sr = self.read(bus, sp, false)?;
-            let pc = self.read(bus, sp.wrapping_add(2), false)?;
-            self.regs[SR] = sr;
-            self.regs[PC] = pc & !1;
-            self.regs[SP] = sp.wrapping_add(4);
-            self.cycles += 5;
-            self.prev_gie = sr & GIE != 0;
-            self.leave_interrupt();
-            return Ok(());
+            return self.reti(bus);
         }
-        let md = self.timing == Timing::Mspdebug;
-        let cycles = match op {
-            4 if md => match a_s {
-                0 => 3,
-                2 => 4,
-                3 if reg == PC => 4,
-                _ => 5,
-            },
-            4 => match class {
-                SrcClass::Reg => 3,
-                SrcClass::Ind | SrcClass::Imm => 4,
-                SrcClass::IndInc | SrcClass::Idx => 5,
-            },
-            5 if md => match a_s {
-                0 | 2 => 4,
-                _ => 5,
-            },
-            5 => match class {
-                SrcClass::Reg | SrcClass::Ind => 4,
-                _ => 5,
-            },
-            _ if md => match a_s {
-                0 => 1,
-                1 => 4,
-                _ => 3,
-            },
-            _ => match class {
-                SrcClass::Reg => 1,
-                SrcClass::Idx => 4,
-                _ => 3,
-            },
-        };
+        let cycles = f2_cycles(self.timing, ins);
         // SWPB, SXT and CALL are word-only; their byte forms are invalid.
         if byte && matches!(op, 1 | 3 | 5) {
-            return Err(Fault::Opcode(ins));
+            return Err(Fault::opcode(ins));
         }
         let (loc, val) = self.operand(bus, a_s, reg, byte, true)?;
-        let msb = if byte { 0x80 } else { 0x8000 };
-        let sr = self.regs[SR];
         match op {
-            0 | 2 => {
-                // RRC, RRA
-                let top = if op == 0 {
-                    if sr & C != 0 {
-                        msb
-                    } else {
-                        0
-                    }
-                } else {
-                    val & msb
-                };
-                let r = (val >> 1) & !msb | top;
-                let mut f = sr & !ARITH;
-                if val & 1 != 0 {
-                    f |= C;
-                }
-                f |= nz(r, byte);
+            0..=3 => {
+                let (r, f) = unary(op, val, byte, self.regs[SR]);
                 self.regs[SR] = f;
-                self.store(bus, loc, r, byte)?;
-            }
-            1 => {
-                let r = val.rotate_left(8);
-                self.store(bus, loc, r, false)?;
-            }
-            3 => {
-                let r = val as u8 as i8 as i16 as u16;
-                let mut f = sr & !ARITH;
-                f |= nz(r, false);
-                if r != 0 {
-                    f |= C;
-                }
-                self.regs[SR] = f;
-                self.store(bus, loc, r, false)?;
+                self.store(bus, loc, r, byte && op != 1 && op != 3)?;
             }
             4 => {
                 let sp = self.regs[SP].wrapping_sub(2);
@@ -706,6 +745,51 @@ impl Cpu {
         Ok(())
     }
 
+    fn reti<B: Bus>(&mut self, bus: &mut B) -> Result<(), Fault> {
+        let sp = self.regs[SP];
+        let sr = self.read(bus, sp, false)?;
+        let pc = self.read(bus, sp.wrapping_add(2), false)?;
+        self.regs[SR] = sr;
+        self.regs[PC] = pc & !1;
+        self.regs[SP] = sp.wrapping_add(4);
+        self.cycles += 5;
+        self.prev_gie = sr & GIE != 0;
+        self.leave_interrupt();
+        Ok(())
+    }
+
+    // ------------------------------------------------------ predecoded
+
+    /// The value of a predecoded source operand, with its side effect
+    /// (`@Rn+` increments), and where it is (for format II).
+    #[inline(always)]
+    fn locate<B: Bus>(&mut self, bus: &mut B, o: Operand, byte: bool) -> Result<(Loc, u16), Fault> {
+        let r = usize::from(o.reg);
+        let addr = match o.mode {
+            Mode::Reg => {
+                let mask = if byte { 0xFF } else { 0xFFFF };
+                return Ok((Loc::Reg(r), self.regs[r] & mask));
+            }
+            Mode::Imm => return Ok((Loc::None, o.val)),
+            Mode::Abs => o.val,
+            Mode::Ind => self.regs[r],
+            Mode::IndInc => {
+                let a = self.regs[r];
+                self.regs[r] = a.wrapping_add(o.val);
+                a
+            }
+            Mode::Idx => self.regs[r].wrapping_add(o.val),
+        };
+        Ok((Loc::Mem(addr), self.read(bus, addr, byte)?))
+    }
+
+    /// Runs a predecoded instruction through the handler of its shape.
+    #[inline(always)]
+    fn run_decoded<B: Bus>(&mut self, bus: &mut B, d: Decoded) -> Result<(), Fault> {
+        let h = d.handler();
+        Table::<B>::ALL[h >> 5][h & 31](self, bus, d)
+    }
+
     fn format1<B: Bus>(&mut self, bus: &mut B, ins: u16) -> Result<(), Fault> {
         let op = ins >> 12;
         let sreg = ((ins >> 8) & 15) as usize;
@@ -713,39 +797,7 @@ impl Cpu {
         let byte = ins & 0x0040 != 0;
         let a_s = (ins >> 4) & 3;
         let dreg = (ins & 15) as usize;
-        let class = Self::src_class(a_s, sreg);
-        let dst_pc = ad == 0 && dreg == PC;
-        let cycles = if self.timing == Timing::Mspdebug {
-            if dst_pc {
-                if a_s == 0 || a_s == 2 {
-                    2
-                } else {
-                    3
-                }
-            } else {
-                let s = match a_s {
-                    0 => 1,
-                    1 => 3,
-                    _ => 2,
-                };
-                s + 3 * ad as u64
-            }
-        } else {
-            let col = if ad == 1 {
-                2
-            } else if dst_pc {
-                1
-            } else {
-                0
-            };
-            let row: [u64; 3] = match class {
-                SrcClass::Reg => [1, 2, 4],
-                SrcClass::Ind => [2, 2, 5],
-                SrcClass::IndInc | SrcClass::Imm => [2, 3, 5],
-                SrcClass::Idx => [3, 3, 6],
-            };
-            row[col]
-        };
+        let cycles = f1_cycles(self.timing, ins);
         let (_, src) = self.operand(bus, a_s, sreg, byte, true)?;
         let (dloc, dst) = if ad == 0 {
             let mask = if byte { 0xFF } else { 0xFFFF };
@@ -766,84 +818,7 @@ impl Cpu {
             };
             (Loc::Mem(addr), v)
         };
-        let mask: u32 = if byte { 0xFF } else { 0xFFFF };
-        let msb: u32 = if byte { 0x80 } else { 0x8000 };
-        let sr = self.regs[SR];
-        let carry = u32::from(sr & C != 0);
-        let (s, d) = (u32::from(src), u32::from(dst));
-        let arith = |s: u32, cin: u32| -> (u16, u16) {
-            let r = s + d + cin;
-            let mut f = sr & !ARITH;
-            if r & mask == 0 {
-                f |= Z;
-            }
-            if r & msb != 0 {
-                f |= N;
-            }
-            if r > mask {
-                f |= C;
-            }
-            if (s ^ r) & (d ^ r) & msb != 0 {
-                f |= V;
-            }
-            ((r & mask) as u16, f)
-        };
-        let logic = |r: u32, v: bool| -> u16 {
-            let mut f = sr & !ARITH;
-            if r & mask == 0 {
-                f |= Z;
-            } else {
-                f |= C;
-            }
-            if r & msb != 0 {
-                f |= N;
-            }
-            if v {
-                f |= V;
-            }
-            f
-        };
-        let (result, flags, write) = match op {
-            0x4 => (src, sr, true),
-            0x5 => {
-                let (r, f) = arith(s, 0);
-                (r, f, true)
-            }
-            0x6 => {
-                let (r, f) = arith(s, carry);
-                (r, f, true)
-            }
-            0x7 => {
-                let (r, f) = arith(!s & mask, carry);
-                (r, f, true)
-            }
-            0x8 => {
-                let (r, f) = arith(!s & mask, 1);
-                (r, f, true)
-            }
-            0x9 => {
-                let (r, f) = arith(!s & mask, 1);
-                (r, f, false)
-            }
-            0xA => {
-                let (r, f) = dadd(s, d, carry, byte, sr);
-                (r, f, true)
-            }
-            0xB => {
-                let r = s & d;
-                (r as u16, logic(r, false), false)
-            }
-            0xC => ((d & !s) as u16, sr, true),
-            0xD => ((d | s) as u16, sr, true),
-            0xE => {
-                let r = s ^ d;
-                (r as u16, logic(r, s & d & msb != 0), true)
-            }
-            _ => {
-                let r = s & d;
-                (r as u16, logic(r, false), true)
-            }
-        };
+        let (result, flags, write) = alu(op, src, dst, byte, self.regs[SR]);
         self.regs[SR] = flags;
         if write {
             self.store(bus, dloc, result, byte)?;
@@ -853,15 +828,33 @@ impl Cpu {
     }
 }
 
-/// Internal fault, given its PC by [`Cpu::step`].
-enum Fault {
+/// Internal fault, given its PC by [`Cpu::step`]. One box: a handler's
+/// `Result<(), Fault>` is a nullable pointer, returned in a register.
+struct Fault(Box<FaultKind>);
+
+enum FaultKind {
     Bus(BusError),
     Opcode(u16),
 }
 
+impl Fault {
+    #[cold]
+    fn opcode(word: u16) -> Self {
+        Fault(Box::new(FaultKind::Opcode(word)))
+    }
+
+    fn at(self, pc: u16) -> EmuError {
+        match *self.0 {
+            FaultKind::Bus(source) => EmuError::Bus { pc, source },
+            FaultKind::Opcode(word) => EmuError::InvalidOpcode { pc, word },
+        }
+    }
+}
+
 impl From<BusError> for Fault {
+    #[cold]
     fn from(e: BusError) -> Self {
-        Fault::Bus(e)
+        Fault(Box::new(FaultKind::Bus(e)))
     }
 }
 
@@ -908,4 +901,234 @@ fn dadd(s: u32, d: u32, cin: u32, byte: bool, sr: u16) -> (u16, u16) {
         f |= C;
     }
     ((r & mask) as u16, f)
+}
+
+/// Addressing-mode class of source operand `a_s`/`reg`, for the cycle tables.
+fn src_class(a_s: u16, reg: usize) -> SrcClass {
+    if reg == 3 || (reg == SR && a_s >= 2) {
+        return SrcClass::Reg;
+    }
+    match a_s {
+        0 => SrcClass::Reg,
+        1 => SrcClass::Idx,
+        2 => SrcClass::Ind,
+        _ if reg == PC => SrcClass::Imm,
+        _ => SrcClass::IndInc,
+    }
+}
+
+/// Cycles of format-I instruction `ins` (SLAU049 table 3-16, or mspdebug's).
+pub(crate) fn f1_cycles(timing: Timing, ins: u16) -> u64 {
+    let sreg = ((ins >> 8) & 15) as usize;
+    let ad = (ins >> 7) & 1;
+    let a_s = (ins >> 4) & 3;
+    let dreg = (ins & 15) as usize;
+    let dst_pc = ad == 0 && dreg == PC;
+    if timing == Timing::Mspdebug {
+        if dst_pc {
+            if a_s == 0 || a_s == 2 {
+                2
+            } else {
+                3
+            }
+        } else {
+            let s = match a_s {
+                0 => 1,
+                1 => 3,
+                _ => 2,
+            };
+            s + 3 * ad as u64
+        }
+    } else {
+        let col = if ad == 1 {
+            2
+        } else if dst_pc {
+            1
+        } else {
+            0
+        };
+        let row: [u64; 3] = match src_class(a_s, sreg) {
+            SrcClass::Reg => [1, 2, 4],
+            SrcClass::Ind => [2, 2, 5],
+            SrcClass::IndInc | SrcClass::Imm => [2, 3, 5],
+            SrcClass::Idx => [3, 3, 6],
+        };
+        row[col]
+    }
+}
+
+/// Cycles of format-II instruction `ins` other than RETI (table 3-15).
+pub(crate) fn f2_cycles(timing: Timing, ins: u16) -> u64 {
+    let op = (ins >> 7) & 7;
+    let a_s = (ins >> 4) & 3;
+    let reg = (ins & 15) as usize;
+    let class = src_class(a_s, reg);
+    let md = timing == Timing::Mspdebug;
+    match op {
+        4 if md => match a_s {
+            0 => 3,
+            2 => 4,
+            3 if reg == PC => 4,
+            _ => 5,
+        },
+        4 => match class {
+            SrcClass::Reg => 3,
+            SrcClass::Ind | SrcClass::Imm => 4,
+            SrcClass::IndInc | SrcClass::Idx => 5,
+        },
+        5 if md => match a_s {
+            0 | 2 => 4,
+            _ => 5,
+        },
+        5 => match class {
+            SrcClass::Reg | SrcClass::Ind => 4,
+            _ => 5,
+        },
+        _ if md => match a_s {
+            0 => 1,
+            1 => 4,
+            _ => 3,
+        },
+        _ => match class {
+            SrcClass::Reg => 1,
+            SrcClass::Idx => 4,
+            _ => 3,
+        },
+    }
+}
+
+/// RRC (0), SWPB (1), RRA (2), SXT (3) of `val`: (result, new SR).
+#[inline(always)]
+pub(crate) fn unary(op: u16, val: u16, byte: bool, sr: u16) -> (u16, u16) {
+    let msb = if byte { 0x80 } else { 0x8000 };
+    match op {
+        0 | 2 => {
+            let top = if op == 0 {
+                if sr & C != 0 {
+                    msb
+                } else {
+                    0
+                }
+            } else {
+                val & msb
+            };
+            let r = (val >> 1) & !msb | top;
+            let mut f = sr & !ARITH;
+            if val & 1 != 0 {
+                f |= C;
+            }
+            f |= nz(r, byte);
+            (r, f)
+        }
+        1 => (val.rotate_left(8), sr),
+        _ => {
+            let r = val as u8 as i8 as i16 as u16;
+            let mut f = sr & !ARITH;
+            f |= nz(r, false);
+            if r != 0 {
+                f |= C;
+            }
+            (r, f)
+        }
+    }
+}
+
+/// Format-I operation `op` (0x4 MOV .. 0xF AND) of source `src` and
+/// destination `dst`: (result, new SR, whether the result is stored).
+#[inline(always)]
+pub(crate) fn alu(op: u16, src: u16, dst: u16, byte: bool, sr: u16) -> (u16, u16, bool) {
+    let mask: u32 = if byte { 0xFF } else { 0xFFFF };
+    let msb: u32 = if byte { 0x80 } else { 0x8000 };
+    let carry = u32::from(sr & C != 0);
+    let (s, d) = (u32::from(src), u32::from(dst));
+    let arith = |s: u32, cin: u32| -> (u16, u16) {
+        let r = s + d + cin;
+        let mut f = sr & !ARITH;
+        if r & mask == 0 {
+            f |= Z;
+        }
+        if r & msb != 0 {
+            f |= N;
+        }
+        if r > mask {
+            f |= C;
+        }
+        if (s ^ r) & (d ^ r) & msb != 0 {
+            f |= V;
+        }
+        ((r & mask) as u16, f)
+    };
+    let logic = |r: u32, v: bool| -> u16 {
+        let mut f = sr & !ARITH;
+        if r & mask == 0 {
+            f |= Z;
+        } else {
+            f |= C;
+        }
+        if r & msb != 0 {
+            f |= N;
+        }
+        if v {
+            f |= V;
+        }
+        f
+    };
+    match op {
+        0x4 => (src, sr, true),
+        0x5 => {
+            let (r, f) = arith(s, 0);
+            (r, f, true)
+        }
+        0x6 => {
+            let (r, f) = arith(s, carry);
+            (r, f, true)
+        }
+        0x7 => {
+            let (r, f) = arith(!s & mask, carry);
+            (r, f, true)
+        }
+        0x8 => {
+            let (r, f) = arith(!s & mask, 1);
+            (r, f, true)
+        }
+        0x9 => {
+            let (r, f) = arith(!s & mask, 1);
+            (r, f, false)
+        }
+        0xA => {
+            let (r, f) = dadd(s, d, carry, byte, sr);
+            (r, f, true)
+        }
+        0xB => {
+            let r = s & d;
+            (r as u16, logic(r, false), false)
+        }
+        0xC => ((d & !s) as u16, sr, true),
+        0xD => ((d | s) as u16, sr, true),
+        0xE => {
+            let r = s ^ d;
+            (r as u16, logic(r, s & d & msb != 0), true)
+        }
+        _ => {
+            let r = s & d;
+            (r as u16, logic(r, false), true)
+        }
+    }
+}
+
+/// Whether jump condition `cond` (bits 12..10 of the word) holds under `sr`.
+#[inline(always)]
+pub(crate) fn jump_taken(cond: u16, sr: u16) -> bool {
+    let n = sr & N != 0;
+    let v = sr & V != 0;
+    match cond & 7 {
+        0 => sr & Z == 0,
+        1 => sr & Z != 0,
+        2 => sr & C == 0,
+        3 => sr & C != 0,
+        4 => n,
+        5 => n == v,
+        6 => n != v,
+        _ => true,
+    }
 }

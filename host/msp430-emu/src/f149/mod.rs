@@ -320,23 +320,24 @@ impl Chip {
         self.wdt_period_ps().map(|p| self.wdt.cleared_at + p)
     }
 
-    /// Earliest thing that happens by itself, ps.
+    /// Earliest thing that happens by itself, ps. Written out source by
+    /// source: this runs at every event and every timed access.
+    #[inline]
     fn next_event_ps(&self) -> Option<u64> {
         let aclk = self.clocks.aclk_ps();
-        let smclk = self.clocks.smclk_ps(self.now_ps);
-        let xt2 = self.clocks.xt2_ready_at().filter(|&r| r > self.now_ps);
-        [
-            self.inputs.front().map(|x| x.0),
-            self.timer_a.next_event(),
-            self.timer_b.next_event(),
-            self.adc.next_event(),
-            self.usart0.next_event(aclk, smclk),
-            self.wdt_expiry(),
-            xt2,
-        ]
-        .into_iter()
-        .flatten()
-        .min()
+        let mut next = self.inputs.front().map(|x| x.0);
+        let mut take = |t: Option<u64>| {
+            if let Some(t) = t {
+                next = Some(next.map_or(t, |n| n.min(t)));
+            }
+        };
+        take(self.timer_a.next_event());
+        take(self.timer_b.next_event());
+        take(self.adc.next_event());
+        take(self.usart0.next_event(aclk, None));
+        take(self.wdt_expiry());
+        take(self.clocks.xt2_ready_at().filter(|&r| r > self.now_ps));
+        next
     }
 
     /// Processes every event up to `t`; returns the next one after it.
@@ -368,17 +369,21 @@ impl Chip {
                 self.adc.trigger(at);
             }
             self.adc.advance(at);
+            // The USART only when one of its frames ends now (otherwise its
+            // advance changes nothing).
             let aclk = self.clocks.aclk_ps();
-            let smclk = self.clocks.smclk_ps(at);
-            let f = self.usart0.advance(
-                at,
-                self.me1 & URXE0 != 0,
-                self.me1 & UTXE0 != 0,
-                self.ifg1 & URXIFG0 != 0,
-                aclk,
-                smclk,
-            );
-            self.uart_flags(f);
+            if self.usart0.next_event(aclk, None).is_some_and(|u| u <= at) {
+                let smclk = self.clocks.smclk_ps(at);
+                let f = self.usart0.advance(
+                    at,
+                    self.me1 & URXE0 != 0,
+                    self.me1 & UTXE0 != 0,
+                    self.ifg1 & URXIFG0 != 0,
+                    aclk,
+                    smclk,
+                );
+                self.uart_flags(f);
+            }
             if self.wdt_expiry() == Some(at) {
                 if self.wdt.ctl & 0x10 != 0 {
                     self.ifg1 |= WDTIFG;
@@ -623,11 +628,18 @@ impl Chip {
         }
     }
 
+    #[inline(always)]
     fn mem_check(addr: u16, write: bool) -> Result<(), BusError> {
         let ok = RAM.contains(&addr) || (!write && addr >= INFO.start);
         if ok {
             return Ok(());
         }
+        Self::mem_error(addr, write)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn mem_error(addr: u16, write: bool) -> Result<(), BusError> {
         if write && addr >= INFO.start {
             return Err(BusError::FlashWrite { addr });
         }
@@ -635,13 +647,12 @@ impl Chip {
     }
 }
 
-impl Bus for Chip {
-    #[inline]
-    fn read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError> {
-        if addr >= 0x0200 {
-            Self::mem_check(addr, false)?;
-            return Ok(self.mem[usize::from(addr)]);
-        }
+impl Chip {
+    // The peripheral halves of the bus accesses, out of line: the CPU's
+    // handlers inline only the memory halves.
+
+    #[inline(never)]
+    fn periph_read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError> {
         let t = self.ps_at(now);
         if addr >= 0x0100 {
             if addr & 1 != 0 {
@@ -658,13 +669,8 @@ impl Bus for Chip {
         self.io_read8(addr, t)
     }
 
-    #[inline]
-    fn read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError> {
-        if addr >= 0x0200 {
-            Self::mem_check(addr, false)?;
-            let a = usize::from(addr);
-            return Ok(u16::from_le_bytes([self.mem[a], self.mem[a + 1]]));
-        }
+    #[inline(never)]
+    fn periph_read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError> {
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -677,13 +683,8 @@ impl Bus for Chip {
         self.io_read16(addr, t)
     }
 
-    #[inline]
-    fn write8(&mut self, addr: u16, value: u8, now: u64) -> Result<(), BusError> {
-        if addr >= 0x0200 {
-            Self::mem_check(addr, true)?;
-            self.mem[usize::from(addr)] = value;
-            return Ok(());
-        }
+    #[inline(never)]
+    fn periph_write8(&mut self, addr: u16, value: u8, now: u64) -> Result<(), BusError> {
         if addr >= 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -696,14 +697,8 @@ impl Bus for Chip {
         self.io_write8(addr, value, t)
     }
 
-    #[inline]
-    fn write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError> {
-        if addr >= 0x0200 {
-            Self::mem_check(addr, true)?;
-            let a = usize::from(addr);
-            self.mem[a..a + 2].copy_from_slice(&value.to_le_bytes());
-            return Ok(());
-        }
+    #[inline(never)]
+    fn periph_write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError> {
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -714,6 +709,48 @@ impl Bus for Chip {
         }
         let t = self.ps_at(now);
         self.io_write16(addr, value, t)
+    }
+}
+
+impl Bus for Chip {
+    #[inline]
+    fn read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError> {
+        if addr >= 0x0200 {
+            Self::mem_check(addr, false)?;
+            return Ok(self.mem[usize::from(addr)]);
+        }
+        self.periph_read8(addr, now)
+    }
+
+    #[inline]
+    fn read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError> {
+        if addr >= 0x0200 {
+            Self::mem_check(addr, false)?;
+            let a = usize::from(addr);
+            return Ok(u16::from_le_bytes([self.mem[a], self.mem[a + 1]]));
+        }
+        self.periph_read16(addr, now)
+    }
+
+    #[inline]
+    fn write8(&mut self, addr: u16, value: u8, now: u64) -> Result<(), BusError> {
+        if addr >= 0x0200 {
+            Self::mem_check(addr, true)?;
+            self.mem[usize::from(addr)] = value;
+            return Ok(());
+        }
+        self.periph_write8(addr, value, now)
+    }
+
+    #[inline]
+    fn write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError> {
+        if addr >= 0x0200 {
+            Self::mem_check(addr, true)?;
+            let a = usize::from(addr);
+            self.mem[a..a + 2].copy_from_slice(&value.to_le_bytes());
+            return Ok(());
+        }
+        self.periph_write16(addr, value, now)
     }
 
     #[inline]
@@ -742,6 +779,12 @@ impl Bus for Chip {
             return false;
         }
         write || matches!(addr, IFG1 | 0x0076 | 0x012E | 0x0140..=0x015F | 0x01A8)
+    }
+
+    /// Main flash: nothing on this chip writes it (no flash controller).
+    #[inline]
+    fn immutable(&self, addr: u16) -> bool {
+        addr >= FLASH_START
     }
 
     fn acknowledge(&mut self, vector: u8, now: u64) {
