@@ -9,7 +9,6 @@
 
 pub mod bus;
 pub mod cpu;
-mod decode;
 pub mod elf;
 pub mod f149;
 pub mod flat;

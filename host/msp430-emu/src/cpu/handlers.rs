@@ -6,24 +6,12 @@
 
 use std::marker::PhantomData;
 
-use super::{alu, jump_taken, unary, Cpu, Fault, Loc, SP, SR};
+use super::decode::{Decoded, Mode, Operand, DST_IDX, DST_REG};
+use super::ops::{alu, jump_taken, unary};
+use super::{Cpu, Fault, Loc, SP, SR};
 use crate::bus::Bus;
-use crate::decode::{Decoded, Mode, Operand};
 
 pub(super) type Handler<B> = fn(&mut Cpu, &mut B, Decoded) -> Result<(), Fault>;
-
-/// Handler index of a shape: bits 8..5 the class (4..15 a format-I
-/// opcode; 0 RRC/SWPB/RRA/SXT, 1 PUSH/CALL, 2 jump, 3 RETI), bits 4..2
-/// the source mode, bits 1..0 the destination mode (format I), the
-/// format-II operation, or (class 2) bits 2..0 the jump condition.
-pub(crate) const fn index(class: u16, src: Mode, low: u16) -> u16 {
-    class << 5 | (src as u16) << 2 | low
-}
-
-/// Destination modes of format I, as the low bits of the index.
-pub(crate) const DST_REG: u16 = 0;
-pub(crate) const DST_ABS: u16 = 1;
-pub(crate) const DST_IDX: u16 = 2;
 
 const fn mode(m: u16) -> Mode {
     match m {

@@ -6,9 +6,22 @@
 //! (code in RAM, invalid opcodes, rare operand forms) is marked
 //! [`Op::Slow`] and runs through the CPU's general decoder.
 
+use super::ops::{f1_cycles, f2_cycles};
+use super::{Timing, PC, SR};
 use crate::bus::Bus;
-use crate::cpu::handlers::{index, DST_ABS, DST_IDX, DST_REG};
-use crate::cpu::{f1_cycles, f2_cycles, Timing, PC, SR};
+
+/// Handler index of a shape: bits 8..5 the class (4..15 a format-I
+/// opcode; 0 RRC/SWPB/RRA/SXT, 1 PUSH/CALL, 2 jump, 3 RETI), bits 4..2
+/// the source mode, bits 1..0 the destination mode (format I), the
+/// format-II operation, or (class 2) bits 2..0 the jump condition.
+pub(crate) const fn index(class: u16, src: Mode, low: u16) -> u16 {
+    class << 5 | (src as u16) << 2 | low
+}
+
+/// Destination modes of format I, as the low bits of the index.
+pub(crate) const DST_REG: u16 = 0;
+pub(crate) const DST_ABS: u16 = 1;
+pub(crate) const DST_IDX: u16 = 2;
 
 /// What a cache slot holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
