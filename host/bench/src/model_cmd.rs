@@ -808,19 +808,13 @@ pub fn design_cmd(args: DesignArgs) -> Result<i32> {
         });
         crate::say!("{}", serde_json::to_string_pretty(&j)?);
     } else {
-        let _ = crate::console::out(&format!("{}", report(&file, &origin, &t, &d)));
+        let _ = crate::console::out(&report(&file, &origin, &t, &d));
         crate::say!("\n{}", stop_rule_text(&stop_rule));
         crate::say!(
             "\nclosed-loop check (virtual device in lock step with the file's plant, judged by the bench's evaluator):"
         );
-        let _ = crate::console::out(&format!(
-            "{}",
-            chosen_text("PI with anti-windup", &pi, args.fixed)
-        ));
-        let _ = crate::console::out(&format!(
-            "{}",
-            chosen_text("state feedback", &sf, args.fixed)
-        ));
+        let _ = crate::console::out(&chosen_text("PI with anti-windup", &pi, args.fixed));
+        let _ = crate::console::out(&chosen_text("state feedback", &sf, args.fixed));
     }
     if let Some(out) = &args.campaign {
         let params = match &args.params {
