@@ -94,22 +94,39 @@ fn the_travel_time_bound_is_that_of_the_plans_plant() {
     let (data, _) = Lockstep::new(config, false).run(&plan);
     let r = evaluate(&plan, &data, &plan.limits);
     assert!(r.errors.is_empty(), "{}", summary(&r));
-    // Some move came closer to the paper's plant's bound than that plant
-    // allows, and the run's own bound is below it.
+    // Every move's bound is the run's own plant's: on this lighter, less
+    // sticky, higher-supply sledge, slot 1 up, it is below the paper's
+    // plant's going down (away from slot 1) and above it going up. (With the PI that recovered at 1/(1+K_a) of its
+    // gain, a move even came in under the paper's bound, which judged
+    // against that plant was a bench error.)
     let nominal = {
         let mut p = plan.clone();
         p.plant = sledge_plant::PlantOverrides::new();
         p
     };
     let at_paper = evaluate(&nominal, &data, &plan.limits);
-    assert!(
-        at_paper
-            .errors
+    let bounds = |r: &RunResult| -> Vec<(String, f64)> {
+        r.measurements
             .iter()
-            .any(|e| e.contains("below the physical bound")),
-        "{}",
-        summary(&at_paper)
+            .filter(|m| m.id().kind == "travel_time_bound")
+            .map(|m| (m.name.clone(), m.value))
+            .collect()
+    };
+    let (ours, paper) = (bounds(&r), bounds(&at_paper));
+    assert!(
+        !ours.is_empty() && ours.len() == paper.len(),
+        "{ours:?} {paper:?}"
     );
+    for ((name, b), (_, p)) in ours.iter().zip(&paper) {
+        let Some((from, to)) = sledge_judge::eval::id::MeasurementId::parse(name).slots() else {
+            panic!("{name}: not a move");
+        };
+        let uphill = to < from;
+        assert!(
+            if uphill { b > p } else { b < p },
+            "{name}: the run's plant's bound {b} s, the paper's {p} s"
+        );
+    }
 }
 
 /// Vertical (either way up) and 30 % heavier: the fast moves downwards
