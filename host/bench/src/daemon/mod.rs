@@ -381,8 +381,30 @@ async fn serve_client(
             }
         }
     };
-    w.write_all(encode_answer(id, answer).as_bytes()).await?;
-    w.flush().await
+    write_answer(&mut w, &encode_answer(id, answer), ANSWER_TIMEOUT).await
+}
+
+/// A client must take its answer within this time (R18: one that never
+/// reads does not hold its slot forever).
+pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Writes one answer line within `limit`; a client that does not read it
+/// in time is dropped with an error.
+async fn write_answer<W: tokio::io::AsyncWrite + Unpin>(
+    w: &mut W,
+    line: &str,
+    limit: Duration,
+) -> std::io::Result<()> {
+    let write = async {
+        w.write_all(line.as_bytes()).await?;
+        w.flush().await
+    };
+    tokio::time::timeout(limit, write).await.map_err(|_| {
+        std::io::Error::new(
+            std::io::ErrorKind::TimedOut,
+            format!("the client did not take its answer within {limit:?}"),
+        )
+    })?
 }
 
 /// One board: record continuously between runs (files rotated by time),
@@ -506,6 +528,29 @@ async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> An
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[tokio::test]
+    async fn an_answer_nobody_reads_times_out_instead_of_holding_the_slot() {
+        // A 64-byte pipe whose reader never reads: the write blocks.
+        let (_reader, mut writer) = tokio::io::duplex(64);
+        let line = "x".repeat(4096);
+        let started = std::time::Instant::now();
+        let r = write_answer(&mut writer, &line, Duration::from_millis(200)).await;
+        let e = r.expect_err("a write nobody reads must not succeed");
+        assert_eq!(e.kind(), std::io::ErrorKind::TimedOut);
+        assert!(started.elapsed() < Duration::from_secs(5));
+        // A reader that reads gets the whole line.
+        let (mut reader, mut writer) = tokio::io::duplex(64);
+        let read = tokio::spawn(async move {
+            let mut got = Vec::new();
+            reader.read_to_end(&mut got).await.map(|_| got)
+        });
+        write_answer(&mut writer, &line, Duration::from_secs(5))
+            .await
+            .unwrap();
+        drop(writer);
+        assert_eq!(read.await.unwrap().unwrap().len(), line.len());
+    }
 
     type Served = tokio::task::JoinHandle<Result<(), std::io::Error>>;
 
