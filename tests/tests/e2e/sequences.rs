@@ -90,15 +90,15 @@ case!(fast_travel_sf, "fast-travel", "state-feedback", "pass");
 // `host/virtual/tests/paper_results.rs`. In slow mode the cycle is not
 // clipped and ZN fails (4.1-4.5 s, ~72 % oscillation): `slow_travel_zn_pid`.
 case!(fast_travel_zn_pid, "fast-travel", "zn-pid", "pass");
-// PI fails, and rightly: in the last, fast 1 -> 6 (seed 0) its braking
-// undershoots, the sledge stops 4 mm before slot 6 and backs off ~0.9 mm
-// (`reversals[1->6]`) before creeping on: the stop-and-reverse the
-// evaluator judges since it measures the whole move, not only cruise.
+// PI passes since its anti-windup recovers at full gain (eq. 17 decided on
+// the new output): before, in the last fast 1 -> 6 (seed 0), the output
+// pinned at the rail answered the braking at 1/(1+K_a) of K_P, the sledge
+// stopped 4 mm before slot 6 and backed off ~0.9 mm (`reversals[1->6]`).
 case!(
     clamp_speed_check_pi,
     "clamp-speed-check",
     "pi-anti-windup",
-    "fail"
+    "pass"
 );
 case!(
     clamp_speed_check_sf,

@@ -96,9 +96,9 @@ fn the_travel_time_bound_is_that_of_the_plans_plant() {
     assert!(r.errors.is_empty(), "{}", summary(&r));
     // Every move's bound is the run's own plant's: on this lighter, less
     // sticky, higher-supply sledge, slot 1 up, it is below the paper's
-    // plant's going down (away from slot 1) and above it going up. (A move can come in under the paper's bound: judged
-    // against that plant it would be a bench error. Whether one does depends
-    // on the controller, so the test holds the bounds themselves.)
+    // plant's going down (away from slot 1) and above it going up. (With the PI that recovered at 1/(1+K_a) of its
+    // gain, a move even came in under the paper's bound, which judged
+    // against that plant was a bench error.)
     let nominal = {
         let mut p = plan.clone();
         p.plant = sledge_plant::PlantOverrides::new();
