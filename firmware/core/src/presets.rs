@@ -18,9 +18,11 @@ const TS_S: f64 = model::TS_S;
 /// computed it, i.e. the classic PI zero on the plant pole that "root
 /// locus tuning of the P part" suggests. K_P = 2.09 V/(rad/s) = 230 V/(m/s).
 /// K_a ("trial and error", done here in the closed-loop bench) = 10: the
-/// excess over the limit settles at K_P·e/K_a and unwinds with the error;
-/// K_a = 1 overshoots more after the fast-mode rise, K_a = 100 leaves the
-/// saturated branch too slowly after the slow-mode breakaway.
+/// excess over the limit settles at K_P·e/K_a and unwinds with the error.
+/// Re-checked with the branch decided on the new output (issue 22;
+/// 5 masses × 3 Coulomb frictions ±30 %, 4 seeds, horizontal): K_a = 10
+/// and 100 pass the same runs (fast 52/60, slow 48/60), K_a = 1 fewer in
+/// fast mode (48/60). (With the old branch rule K_a = 1 had looked best.)
 pub const PI_ANTI_WINDUP: ControllerConfig = ControllerConfig::PiAntiWindup {
     kp_uv_per_mm_s: const_i32(2.09 / R_M_M * UV_PER_MM_S_PER_V_PER_M_S),
     ti_us: const_i32(2.09 * TS_S / 0.243 * 1e6) as u32,
