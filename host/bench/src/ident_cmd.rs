@@ -23,7 +23,7 @@
 //!    that refuses them leaves L_a at the base file's value);
 //! 4. `identify-coast-down` (level benches only: downhill a steep bench's
 //!    sledge would not stop): open loop at 14 V from slot 1 towards 5 and
-//!    from 6 towards 2, twice each, the bridge switched off
+//!    from 6 towards 2, four times each, the bridge switched off
 //!    (`Command::Coast`) [`COAST_AFTER_MS`] into the move: the sledge
 //!    coasts to rest between the slots (§4.3.1's free coast-down). A
 //!    `Coast` that comes too late only lets the move end as the steps do,
@@ -60,7 +60,7 @@ pub const COAST_VOLTAGE_MV: i16 = 14_000;
 /// the room before the end stop.
 pub const COAST_AFTER_MS: u32 = 150;
 /// Coasts per direction.
-pub const COASTS: usize = 2;
+pub const COASTS: usize = 4;
 
 /// Wait after an open-loop arrival: the braking and the rest, ms.
 const BRAKE_WAIT_MS: u32 = 600;

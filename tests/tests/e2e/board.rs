@@ -137,10 +137,16 @@ fn identify_on_the_emulated_board() {
     let dir = tempfile::tempdir().unwrap();
     let params = dir.path().join("board.toml");
     let rec = dir.path().join("rec");
+    // At 4× real time: the coast-down's `Coast` is timed by the host, and
+    // the free-running emulator at `max` (~30×) can finish a move before
+    // a loaded machine's answer arrives (no coast, no fit), where a board's
+    // few ms of latency never would.
     let out = sledge(&[
         "identify",
         "--board",
         elf.to_str().unwrap(),
+        "--speed",
+        "4",
         "--params-out",
         params.to_str().unwrap(),
         "--out",

@@ -228,7 +228,9 @@ fn json_without_run_figures(path: &Path) -> serde_json::Value {
 #[test]
 fn shards_merge_into_exactly_the_whole_sweep() {
     let dir = tempfile::tempdir().unwrap();
-    let file = small_sweep(dir.path(), 11);
+    // Seed 15: a pass, a fail (9 V, 1.1 kg: 1.19 s where the bound allows
+    // 0.8) and an infeasible run, so the merge has every outcome to keep.
+    let file = small_sweep(dir.path(), 15);
     let at = |name: &str| dir.path().join(name).display().to_string();
     let whole = sledge(&["sweep", &file, "--out", &at("whole")]);
     assert_eq!(whole.code, 1, "a fail among the runs: {}", whole.stderr);
@@ -468,15 +470,15 @@ fn reproduce_commands_use_the_sweeps_exact_integrator() {
     assert_eq!(exact.len(), 4);
     assert!(exact.iter().all(|r| r["plant"]["integrator_kind"] == 1.0));
     assert!(fixed.iter().all(|r| r["plant"]["integrator_kind"] == 0.0));
+    // The integrators give different measurements on every plant (a
+    // verdict may agree), so a reproduced run equal to the sweep's, value
+    // for value, proves its command carried the sweep's integrator.
     let differ = exact
         .iter()
         .zip(&fixed)
-        .filter(|(e, f)| e["verdict"] != f["verdict"])
+        .filter(|(e, f)| e["measurements"] != f["measurements"])
         .count();
-    assert!(
-        differ >= 1,
-        "no near-limit plant in the shard any more (the integrators agree on all): pick another"
-    );
+    assert_eq!(differ, exact.len(), "the integrators agree on a plant");
     for r in &exact {
         let cmd = r["reproduce"].as_str().unwrap();
         let mut args: Vec<&str> = cmd.split_whitespace().skip(1).collect();
