@@ -221,6 +221,9 @@ struct Judge<'a> {
     /// Where the sledge is believed to be (for naming moves).
     slot: Option<u8>,
     faulted: bool,
+    /// Steps whose sledge never arrived (a fail, which explains why the
+    /// runner stopped after them).
+    never_arrived: Vec<u32>,
     /// The plant the plan asks for (the paper's, but for its settings).
     plant: sledge_plant::PlantParams,
 }
@@ -260,6 +263,7 @@ pub fn evaluate_on(
         findings: Vec::new(),
         slot: None,
         faulted: false,
+        never_arrived: Vec::new(),
         plant,
     };
     if let Some(err) = &data.bench_error {
@@ -326,10 +330,18 @@ impl<'a> Judge<'a> {
             if outcome.reply == Reply::NotSent {
                 // The runner stopped here; say so once, unless an earlier
                 // error, a fault or the bench error already explains it.
-                if data.bench_error.is_none() && self.errors.is_empty() && !self.faulted {
-                    let previous = index
-                        .checked_sub(1)
-                        .and_then(|i| outcomes[i].map(|o| (i, o.timed_out)));
+                let previous = index
+                    .checked_sub(1)
+                    .and_then(|i| outcomes[i].map(|o| (i, o.timed_out)));
+                if matches!(previous, Some((i, true)) if self.never_arrived.contains(&(i as u32)))
+                {
+                    // The sledge's own fail explains it.
+                    self.notes.push(format!(
+                        "step {index} ({}) and later: not run (the sledge never arrived in step {} and the runner stopped)",
+                        step_name(step),
+                        index - 1
+                    ));
+                } else if data.bench_error.is_none() && self.errors.is_empty() && !self.faulted {
                     let why = match previous {
                         Some((i, true)) => format!(
                             " (step {i} ({}) timed out and the runner stopped)",

@@ -80,6 +80,51 @@ impl Judge<'_> {
             .collect()
     }
 
+    /// The firmware's `MoveFinished`, reported beside the measurements and
+    /// cross-checked against them; never judged.
+    fn claims(
+        &mut self,
+        label: &str,
+        claim: Claim,
+        travel_s: Option<f64>,
+        reached: Option<track::Crossing>,
+    ) {
+        self.measurements.push(
+            Measurement::check(
+                format!("claimed_travel_time[{label}]"),
+                claim.travel_s,
+                "s",
+                None,
+                None,
+            )
+            .with_note("the firmware's MoveFinished (raised when it brakes to coast onto the slot); not judged"),
+        );
+        self.measurements.push(
+            Measurement::check(
+                format!("claimed_arrival_speed[{label}]"),
+                claim.arrival_m_s,
+                "m/s",
+                None,
+                None,
+            )
+            .with_note("the firmware's MoveFinished speed estimate; not judged"),
+        );
+        if let (Some(t), Some(c)) = (travel_s, reached) {
+            let dt = t - claim.travel_s;
+            let dv = c.speed_m_s - claim.arrival_m_s;
+            if dt.abs() > self.limits.claim_time_margin_s
+                || dv.abs() > self.limits.claim_speed_margin_m_s
+            {
+                self.findings.push(format!(
+                    "move {label}: the firmware claims {:.3} s at {:.3} m/s (tick {}), the telemetry shows {t:.3} s at {:.3} m/s (margins {} s, {} m/s)",
+                    claim.travel_s, claim.arrival_m_s, claim.tick, c.speed_m_s,
+                    self.limits.claim_time_margin_s, self.limits.claim_speed_margin_m_s
+                ));
+            }
+        }
+
+    }
+
     /// Where the move's measurements end: the next move's start (the runner
     /// starts it only once the sledge is at rest) or the end of the data.
     fn move_window_end(&self, start_tick: u32) -> u32 {
@@ -100,7 +145,7 @@ impl Judge<'_> {
         to_slot: u8,
         start_tick: u32,
         slow: bool,
-        claim: Claim,
+        claim: Option<Claim>,
         analysis: &mut MoveAnalysis,
     ) {
         let geometry = Geometry::with_pitch_um(self.slot_pitch_um);
@@ -177,38 +222,35 @@ impl Judge<'_> {
         }
 
         // The firmware's claim, beside the measurement.
-        self.measurements.push(
-            Measurement::check(
-                format!("claimed_travel_time[{label}]"),
-                claim.travel_s,
-                "s",
-                None,
-                None,
-            )
-            .with_note("the firmware's MoveFinished (raised when it brakes to coast onto the slot); not judged"),
-        );
-        self.measurements.push(
-            Measurement::check(
-                format!("claimed_arrival_speed[{label}]"),
-                claim.arrival_m_s,
-                "m/s",
-                None,
-                None,
-            )
-            .with_note("the firmware's MoveFinished speed estimate; not judged"),
-        );
-        if let (Some(t), Some(c)) = (travel_s, m.slot_reached) {
-            let dt = t - claim.travel_s;
-            let dv = c.speed_m_s - claim.arrival_m_s;
-            if dt.abs() > self.limits.claim_time_margin_s
-                || dv.abs() > self.limits.claim_speed_margin_m_s
-            {
-                self.findings.push(format!(
-                    "move {label}: the firmware claims {:.3} s at {:.3} m/s (tick {}), the telemetry shows {t:.3} s at {:.3} m/s (margins {} s, {} m/s)",
-                    claim.travel_s, claim.arrival_m_s, claim.tick, c.speed_m_s,
-                    self.limits.claim_time_margin_s, self.limits.claim_speed_margin_m_s
-                ));
-            }
+        match claim {
+            Some(claim) => self.claims(label, claim, travel_s, m.slot_reached),
+            None => self.findings.push(format!(
+                "move {label}: the firmware never claimed it (no MoveFinished); judged from the telemetry alone"
+            )),
+        }
+        if m.slot_reached.is_none() {
+            // The sledge never arrived: a fail of the sledge, with where it
+            // ended up.
+            let last = points.last();
+            let why = match (last, m.rest) {
+                (Some(_), Some(r)) if !m.rest_too_short => format!(
+                    "never arrived: at rest {:+.2} mm from slot {to_slot} (+ = past it){}",
+                    (r.position_m - target_m) * 1e3 * dir,
+                    if m.end_stop.is_some() { ", against an end stop" } else { "" },
+                ),
+                (Some(p), _) => format!(
+                    "never arrived: still moving at {:.3} m/s, {:+.2} mm from slot {to_slot}, when the data ends (tick {})",
+                    p.speed_m_s.abs(),
+                    (p.position_m - target_m) * 1e3 * dir,
+                    p.tick
+                ),
+                (None, _) => "never arrived: no telemetry".into(),
+            };
+            self.measurements.push(
+                Measurement::check(format!("move_completed[{label}]"), 0.0, "bool", Some(1.0), None)
+                    .with_note(why),
+            );
+            self.never_arrived.push(index);
         }
 
         // Rest.
@@ -257,7 +299,9 @@ impl Judge<'_> {
                     (Some(c), Some(last)) => (f64::from(last.tick) - c.tick) * self.tick_s,
                     _ => 0.0,
                 };
-                if watched_s >= HUNTING_WATCH_S {
+                if m.slot_reached.is_none() {
+                    // Never arrived: `move_completed` says where it was.
+                } else if watched_s >= HUNTING_WATCH_S {
                     self.measurements.push(
                         Measurement::check(format!("settled[{label}]"), 0.0, "bool", Some(1.0), None)
                             .with_note(format!(
@@ -443,13 +487,34 @@ impl Judge<'_> {
                     .with_note("device faulted during the move"),
                 );
             } else {
-                let why = if outcome.timed_out {
-                    " (timed out)"
-                } else {
-                    ""
-                };
-                self.errors
-                    .push(format!("move {label}: no MoveFinished event{why}"));
+                // No claim of arrival: what the sledge did decides, up to
+                // the next move or the end of the step.
+                let end = self
+                    .move_window_end(start_event.tick)
+                    .min(outcome.end_tick.unwrap_or(u32::MAX));
+                let samples = timeline.telemetry_in(start_event.tick, end);
+                let slow = start_mode == Mode::Slow
+                    || timeline
+                        .events_in(start_event.tick, end)
+                        .iter()
+                        .any(|e| e.kind == EventKind::ModeChanged { mode: Mode::Slow });
+                let last = samples.last().map_or(start_event.tick, |t| t.tick);
+                if self.telemetry_complete(&label, samples, start_event.tick, last) {
+                    self.measured(
+                        index,
+                        &label,
+                        to_slot,
+                        start_event.tick,
+                        slow,
+                        None,
+                        &mut analysis,
+                    );
+                    if outcome.timed_out {
+                        self.notes.push(format!(
+                            "move {label}: the step timed out; the motor was stopped and the move judged as it is"
+                        ));
+                    }
+                }
             }
             self.moves.push(analysis);
             return;
@@ -461,11 +526,11 @@ impl Judge<'_> {
             || window_events
                 .iter()
                 .any(|e| e.kind == EventKind::ModeChanged { mode: Mode::Slow });
-        let claim = Claim {
+        let claim = Some(Claim {
             tick: finish_tick,
             travel_s: f64::from(claimed_ms) * 1e-3,
             arrival_m_s: m_s(arrival_um_s).abs(),
-        };
+        });
         let samples = timeline.telemetry_in(start_event.tick, finish_tick);
         if !self.telemetry_complete(&label, samples, start_event.tick, finish_tick) {
             self.moves.push(analysis);

@@ -41,6 +41,9 @@ pub struct SynthConfig {
     pub back_off_m: f64,
     /// `MoveFinished` claims a travel time this much shorter than the move took, ms.
     pub claim_early_ms: u32,
+    /// The first judged move comes to rest this far before its slot (m)
+    /// and never finishes: its step times out and the runner stops.
+    pub stop_short_first_m: f64,
 }
 
 impl Default for SynthConfig {
@@ -57,6 +60,7 @@ impl Default for SynthConfig {
             coast_past_m: 0.0,
             back_off_m: 0.0,
             claim_early_ms: 0,
+            stop_short_first_m: 0.0,
         }
     }
 }
@@ -111,6 +115,8 @@ struct Device {
     judged_moves: u32,
     /// Rest position relative to the slot held, m.
     offset_m: f64,
+    /// The last move never finished (`stop_short_first_m`).
+    stuck: bool,
 }
 
 impl Device {
@@ -205,7 +211,8 @@ impl Device {
             }
         }
         let dir = if target > from { 1.0 } else { -1.0 };
-        let goal = slot_position_m(target);
+        let short = judged && self.judged_moves == 1 && self.cfg.stop_short_first_m > 0.0;
+        let goal = slot_position_m(target) - if short { dir * self.cfg.stop_short_first_m } else { 0.0 };
         let mut pos = slot_position_m(from);
         let mut speed = 0.0_f64; // reference magnitude
         let approach = self.cfg.arrival_speed_m_s;
@@ -342,6 +349,12 @@ impl Device {
                 break;
             }
         }
+        if short {
+            // At rest short of the slot, no claim: the step times out.
+            self.offset_m = goal - slot_position_m(from);
+            self.stuck = true;
+            return outcome;
+        }
         // Coasting past the slot, at most to the end stop.
         let stop_m = (slot_position_m(model::SLOT_COUNT) + model::END_STOP_OVERTRAVEL_M)
             .min(slot_position_m(target) + self.cfg.coast_past_m * dir)
@@ -384,6 +397,7 @@ pub fn run_data_from(plan: &RunPlan, cfg: SynthConfig, start_tick: u32) -> RunDa
         events: Vec::new(),
         judged_moves: 0,
         offset_m: 0.0,
+        stuck: false,
     };
     for cmd in &plan.sim_setup {
         if let SimCommand::SetGlass { open } = cmd {
@@ -427,9 +441,23 @@ pub fn run_data_from(plan: &RunPlan, cfg: SynthConfig, start_tick: u32) -> RunDa
             reply: Reply::Ack,
             start_tick: Some(start),
             end_tick: Some(dev.tick - 1),
-            timed_out: false,
+            timed_out: dev.stuck,
             during,
         });
+        if dev.stuck {
+            // The runner stops after a timed-out step.
+            for later in index + 1..plan.steps.len() {
+                outcomes.push(StepOutcome {
+                    step: later as u32,
+                    reply: Reply::NotSent,
+                    start_tick: None,
+                    end_tick: None,
+                    timed_out: false,
+                    during: None,
+                });
+            }
+            break;
+        }
     }
     dev.idle(REST_MS, clamped);
     RunData {

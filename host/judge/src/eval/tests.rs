@@ -144,7 +144,7 @@ fn arrival_speed_limit_is_0_3_m_s() {
 }
 
 #[test]
-fn missing_move_finished_is_a_bench_error() {
+fn a_move_without_move_finished_is_judged_from_the_telemetry() {
     let r = judge(
         "slow-travel",
         SynthConfig {
@@ -152,12 +152,35 @@ fn missing_move_finished_is_a_bench_error() {
             ..SynthConfig::default()
         },
     );
-    assert_eq!(r.verdict, Verdict::Error, "{}", summary(&r));
+    // The sledge arrived; only the claim is missing: a finding, not an error.
+    assert_eq!(r.verdict, Verdict::Pass, "{}", summary(&r));
     assert!(
-        r.errors.iter().any(|e| e.contains("no MoveFinished")),
+        r.findings.iter().any(|f| f.contains("no MoveFinished")),
         "{:?}",
-        r.errors
+        r.findings
     );
+    assert!(!measurement(&r, "travel_time").is_empty());
+}
+
+#[test]
+fn a_sledge_that_never_arrives_fails_with_where_it_stopped() {
+    let r = judge(
+        "fast-travel",
+        SynthConfig {
+            stop_short_first_m: 0.02,
+            ..SynthConfig::default()
+        },
+    );
+    assert_eq!(r.verdict, Verdict::Fail, "{}", summary(&r));
+    assert!(r.errors.is_empty(), "{:?}", r.errors);
+    let done = measurement(&r, "move_completed");
+    assert_eq!(done.len(), 1, "{}", summary(&r));
+    assert_eq!(done[0].verdict, Verdict::Fail);
+    let note = done[0].note.as_deref().unwrap_or("");
+    assert!(note.contains("never arrived: at rest -20.00 mm"), "{note}");
+    let travel = measurement(&r, "travel_time");
+    assert_eq!(travel[0].verdict, Verdict::Fail, "{}", summary(&r));
+    assert!(r.notes.iter().any(|n| n.contains("never arrived")), "{:?}", r.notes);
 }
 
 #[test]

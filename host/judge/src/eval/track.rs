@@ -162,11 +162,21 @@ pub fn measure(
     // Overshoot past the slot centre.
     out.overshoot_m = points.iter().map(error).fold(0.0, f64::max);
 
-    // End stops.
+    // End stops: an arrival at a stop. A move that starts against one (the
+    // last move ended there, and reported it) has a contact only once it
+    // has left it and comes back, so a later impact is never hidden behind
+    // the resting start.
+    let against = |p: &Point| {
+        p.position_m <= geometry.stop_low_m + rules.stop_margin_m
+            || p.position_m >= geometry.stop_high_m - rules.stop_margin_m
+    };
+    let mut resting_on_stop = points.first().is_some_and(against);
     for (i, p) in points.iter().enumerate() {
-        let low = p.position_m <= geometry.stop_low_m + rules.stop_margin_m;
-        let high = p.position_m >= geometry.stop_high_m - rules.stop_margin_m;
-        if low || high {
+        if resting_on_stop {
+            resting_on_stop = against(p);
+            continue;
+        }
+        if against(p) {
             let before = if i > 0 {
                 points[i - 1].speed_m_s.abs()
             } else {
@@ -329,6 +339,38 @@ mod tests {
         assert!(m.overshoot_m > 2.9e-3);
         let low = straight(0.1, -0.003, 0.2, 30);
         assert!(measure(&low, 0.0, &geometry(), &rules()).end_stop.is_some());
+    }
+
+    #[test]
+    fn a_move_that_starts_on_a_stop_reports_its_own_later_impact() {
+        // The last move ended against the low stop (-3 mm); this one leaves
+        // it towards slot 2, slides back and hits it again at 0.055 m/s.
+        let mut pts = vec![
+            Point {
+                tick: 0,
+                position_m: -0.003,
+                speed_m_s: 0.0,
+            },
+            Point {
+                tick: 1,
+                position_m: -0.003,
+                speed_m_s: 0.0,
+            },
+        ];
+        let away = straight(-0.003, 0.01, 0.05, 0);
+        let back = straight(0.01, -0.003, 0.055, 1);
+        for p in away.iter().chain(&back) {
+            let tick = pts.last().unwrap().tick + 1;
+            pts.push(Point { tick, ..*p });
+        }
+        let m = measure(&pts, 0.1, &geometry(), &rules());
+        let c = m.end_stop.expect("the impact after leaving the stop");
+        assert!(c.tick > 1 + away.len() as u32, "{c:?}");
+        assert!((c.impact_speed_m_s - 0.055).abs() < 1e-12, "{c:?}");
+        // Resting on the stop throughout is no new contact.
+        assert!(measure(&pts[..2], 0.1, &geometry(), &rules())
+            .end_stop
+            .is_none());
     }
 
     #[test]

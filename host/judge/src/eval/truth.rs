@@ -105,13 +105,22 @@ impl Judge<'_> {
             None,
             Some(self.limits.rest_error_max_mm),
         ));
-        self.measurements.push(Measurement::check(
+        let contact = Measurement::check(
             format!("truth.end_stop_contact[{label}]"),
             f64::from(u8::from(m.end_stop.is_some())),
             "count",
             None,
             Some(0.0),
-        ));
+        );
+        self.measurements.push(match m.end_stop {
+            Some(c) => contact.with_note(format!(
+                "the plant's sledge against the end stop at {:.2} mm, tick {}, impact speed {:.3} m/s",
+                c.position_m * 1e3,
+                c.tick,
+                c.impact_speed_m_s
+            )),
+            None => contact,
+        });
 
         // How good the telemetry's estimates were during the move.
         let tel = self.timeline.telemetry_in(start_tick, end_tick);
