@@ -40,12 +40,25 @@ fn impossible_move(plan: &RunPlan, r: &RunResult, phys: &Physics, (a, b): (u8, u
             r.limits.slow_travel_max_s
         });
     let dist = f64::from(a.abs_diff(b)) * phys.slot_pitch_m;
-    let travel = match phys.min_travel_s(dist, d, arrival) {
+    let band = measured("oscillation")
+        .and_then(|m| m.high)
+        .unwrap_or(r.limits.oscillation_max_percent);
+    // Slow mode may not cruise above its band: its bound is the profile's.
+    let slow_cap = (!fast).then(|| demands::SLOW_SPEED_M_S * (1.0 + band / 100.0));
+    let min_travel = match slow_cap {
+        Some(cap) => phys.min_travel_capped_s(dist, d, arrival, cap),
+        None => phys.min_travel_s(dist, d, arrival),
+    };
+    let how = match slow_cap {
+        Some(cap) => format!("full supply both ways, at most {cap:.3} m/s between"),
+        None => "full supply both ways".into(),
+    };
+    let travel = match min_travel {
         None => Some(format!(
             "{label} is impossible: the motor cannot drive the sledge that way, or not arrive below {arrival} m/s"
         )),
         Some(t) if t > travel_limit => Some(format!(
-            "{label}: minimum travel time {t:.3} s (full supply both ways) > limit {travel_limit} s"
+            "{label}: minimum travel time {t:.3} s ({how}) > limit {travel_limit} s"
         )),
         _ => None,
     };
@@ -62,17 +75,33 @@ fn impossible_move(plan: &RunPlan, r: &RunResult, phys: &Physics, (a, b): (u8, u
     } else {
         demands::SLOW_SPEED_M_S
     };
-    let band = measured("oscillation")
-        .and_then(|m| m.high)
-        .unwrap_or(r.limits.oscillation_max_percent);
     let top = phys.top_speed_m_s(d);
     let floor = reference * (1.0 - band / 100.0);
-    let speed = (top < floor).then(|| {
-        format!(
+    // The band is judged from the first cruise window's settle on: full
+    // supply from rest must reach its floor by then.
+    let judged_after_s = r
+        .moves
+        .iter()
+        .filter(|x| x.from_slot == a && x.to_slot == b)
+        .filter_map(|x| {
+            let start = x.started_tick?;
+            let w = x.cruise.iter().map(|c| c.judged_from_tick).min()?;
+            Some(f64::from(w.saturating_sub(start)) * sledge_core::model::TS_S)
+        })
+        .fold(f64::INFINITY, f64::min);
+    let speed = if top < floor {
+        Some(format!(
             "{label}: top speed {top:.3} m/s at {} V < {floor:.3} m/s (cruise {reference} m/s − {band} %)",
             phys.supply_v
-        )
-    });
+        ))
+    } else {
+        match phys.time_to_speed_s(floor, d) {
+            Some(t) if judged_after_s.is_finite() && t > judged_after_s => Some(format!(
+                "{label}: full supply from rest needs {t:.3} s to reach {floor:.3} m/s (cruise {reference} m/s − {band} %), the band is judged from {judged_after_s:.3} s (top speed {top:.3} m/s)"
+            )),
+            _ => None,
+        }
+    };
     (travel, speed)
 }
 
@@ -167,6 +196,38 @@ mod tests {
         );
         assert!(weak.top_speed_m_s(1.0) < 0.72);
         assert!(weak.min_travel_s(0.5, 1.0, 0.3).unwrap() > demands::FAST_TRAVEL_MAX_S);
+    }
+
+    #[test]
+    fn slow_mode_bound_holds_the_speed_to_its_band() {
+        let phys = Physics::of(&PlantParams::default(), &[]);
+        let free = phys.min_travel_s(0.5, 1.0, 0.3).unwrap();
+        let cap = demands::SLOW_SPEED_M_S * 1.1;
+        let slow = phys.min_travel_capped_s(0.5, 1.0, 0.3, cap).unwrap();
+        // Most of the way at the cap: about 0.5 m / 0.176 m/s.
+        assert!(slow > 2.5 * free, "{slow} vs {free}");
+        assert!((0.5 / cap..0.5 / cap + 0.2).contains(&slow), "{slow}");
+        // A cap above the top speed is no cap.
+        assert_eq!(phys.min_travel_capped_s(0.5, 1.0, 0.3, 5.0), Some(free));
+        // A short move never reaches even the slow cap when the cap is high.
+        let short = phys.min_travel_capped_s(0.002, 1.0, 0.3, 0.9).unwrap();
+        assert_eq!(short, phys.min_travel_s(0.002, 1.0, 0.3).unwrap());
+    }
+
+    #[test]
+    fn reaching_the_band_takes_longer_uphill() {
+        let level = Physics::of(&PlantParams::default(), &[]);
+        let tilted = Physics::of(
+            &PlantParams::default(),
+            &[SimCommand::SetLayoutAngle { angle_mdeg: 30_000 }],
+        );
+        let floor = demands::FAST_SPEED_M_S * 0.9;
+        let flat = level.time_to_speed_s(floor, 1.0).unwrap();
+        let up = tilted.time_to_speed_s(floor, 1.0).unwrap();
+        assert!(up > 2.0 * flat, "{up} vs {flat}");
+        // Downhill is quicker; beyond the top speed, never.
+        assert!(tilted.time_to_speed_s(floor, -1.0).unwrap() < flat);
+        assert_eq!(level.time_to_speed_s(5.0, 1.0), None);
     }
 
     #[test]

@@ -96,6 +96,52 @@ impl Physics {
         (f / self.drag_n_per_m_s).max(0.0)
     }
 
+    /// Time from rest at full supply in direction `d` until the speed
+    /// reaches `speed_m_s`, s (`None`: it never does). The cruise band can
+    /// be above the top speed's reach in the time a profile allows.
+    pub fn time_to_speed_s(&self, speed_m_s: f64, d: f64) -> Option<f64> {
+        let top = self.top_speed_m_s(d);
+        if !self.breaks_away(d) || speed_m_s >= top {
+            return None;
+        }
+        let tau = self.mass_kg / self.drag_n_per_m_s;
+        Some(tau * (top / (top - speed_m_s.max(0.0))).ln())
+    }
+
+    /// [`Self::min_travel_s`] with the speed held at most `cap_m_s`
+    /// (slow mode's band top: a move may not cruise faster), s.
+    pub fn min_travel_capped_s(
+        &self,
+        distance_m: f64,
+        d: f64,
+        arrival_m_s: f64,
+        cap_m_s: f64,
+    ) -> Option<f64> {
+        let free = self.min_travel_s(distance_m, d, arrival_m_s)?;
+        let Some(t_up) = self.time_to_speed_s(cap_m_s, d) else {
+            return Some(free);
+        };
+        let (m, b) = (self.mass_kg, self.drag_n_per_m_s);
+        let tau = m / b;
+        let s_inf = self.top_speed_m_s(d);
+        let x_up = s_inf * (t_up - tau * (1.0 - (-t_up / tau).exp()));
+        let a_brake = self.force_per_volt_n * self.supply_v + self.f_coulomb_n - self.along(d);
+        let (t_down, x_down) = if cap_m_s <= arrival_m_s {
+            (0.0, 0.0)
+        } else {
+            let r = ((a_brake + b * cap_m_s) / (a_brake + b * arrival_m_s)).ln();
+            (
+                m / b * r,
+                m / b * ((cap_m_s - arrival_m_s) - a_brake / b * r),
+            )
+        };
+        if x_up + x_down >= distance_m {
+            // The cap is never reached: as without it.
+            return Some(free);
+        }
+        Some((t_up + t_down + (distance_m - x_up - x_down) / cap_m_s).max(free))
+    }
+
     /// Shortest time to travel `distance_m` in direction `d` from rest,
     /// arriving no faster than `arrival_m_s`; `None` if impossible.
     pub fn min_travel_s(&self, distance_m: f64, d: f64, arrival_m_s: f64) -> Option<f64> {

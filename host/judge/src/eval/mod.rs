@@ -333,8 +333,7 @@ impl<'a> Judge<'a> {
                 let previous = index
                     .checked_sub(1)
                     .and_then(|i| outcomes[i].map(|o| (i, o.timed_out)));
-                if matches!(previous, Some((i, true)) if self.never_arrived.contains(&(i as u32)))
-                {
+                if matches!(previous, Some((i, true)) if self.never_arrived.contains(&(i as u32))) {
                     // The sledge's own fail explains it.
                     self.notes.push(format!(
                         "step {index} ({}) and later: not run (the sledge never arrived in step {} and the runner stopped)",

@@ -122,7 +122,6 @@ impl Judge<'_> {
                 ));
             }
         }
-
     }
 
     /// Where the move's measurements end: the next move's start (the runner
@@ -247,8 +246,14 @@ impl Judge<'_> {
                 (None, _) => "never arrived: no telemetry".into(),
             };
             self.measurements.push(
-                Measurement::check(format!("move_completed[{label}]"), 0.0, "bool", Some(1.0), None)
-                    .with_note(why),
+                Measurement::check(
+                    format!("move_completed[{label}]"),
+                    0.0,
+                    "bool",
+                    Some(1.0),
+                    None,
+                )
+                .with_note(why),
             );
             self.never_arrived.push(index);
         }

@@ -212,7 +212,12 @@ impl Device {
         }
         let dir = if target > from { 1.0 } else { -1.0 };
         let short = judged && self.judged_moves == 1 && self.cfg.stop_short_first_m > 0.0;
-        let goal = slot_position_m(target) - if short { dir * self.cfg.stop_short_first_m } else { 0.0 };
+        let goal = slot_position_m(target)
+            - if short {
+                dir * self.cfg.stop_short_first_m
+            } else {
+                0.0
+            };
         let mut pos = slot_position_m(from);
         let mut speed = 0.0_f64; // reference magnitude
         let approach = self.cfg.arrival_speed_m_s;

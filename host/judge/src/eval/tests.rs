@@ -180,7 +180,11 @@ fn a_sledge_that_never_arrives_fails_with_where_it_stopped() {
     assert!(note.contains("never arrived: at rest -20.00 mm"), "{note}");
     let travel = measurement(&r, "travel_time");
     assert_eq!(travel[0].verdict, Verdict::Fail, "{}", summary(&r));
-    assert!(r.notes.iter().any(|n| n.contains("never arrived")), "{:?}", r.notes);
+    assert!(
+        r.notes.iter().any(|n| n.contains("never arrived")),
+        "{:?}",
+        r.notes
+    );
 }
 
 #[test]
