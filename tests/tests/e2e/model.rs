@@ -199,7 +199,7 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     assert!(
         out.stdout
             .contains("free coast-down M a = −K_f v − F_c (§4.3.1)")
-            && out.stdout.contains("over 4 coast(s)"),
+            && out.stdout.contains("over 8 coast(s)"),
         "{}",
         out.stdout
     );

@@ -62,10 +62,15 @@ impl Judge<'_> {
             reversal_m: 2.0 * count_m(),
         };
         let m = track::measure(&points, target_m, &geometry, &rules);
-        // The plant says when it is on a stop.
+        // The plant says when it is on a stop: an arrival there, not the
+        // stop the last move left it on.
         let mut m = m;
         if m.end_stop.is_none() {
-            if let Some((i, t)) = truth.iter().enumerate().find(|(_, t)| t.end_stop) {
+            let off = truth
+                .iter()
+                .position(|t| !t.end_stop)
+                .unwrap_or(truth.len());
+            if let Some((i, t)) = truth.iter().enumerate().skip(off).find(|(_, t)| t.end_stop) {
                 let before = if i > 0 {
                     truth[i - 1].speed_m_s.abs()
                 } else {
