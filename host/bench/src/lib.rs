@@ -11,6 +11,7 @@ pub mod daemon;
 pub mod ident_cmd;
 pub mod model_cmd;
 pub mod report;
+pub mod robust;
 pub mod runner;
 pub mod sweep;
 pub mod validate_cmd;

@@ -30,6 +30,12 @@ pub struct DesignArgs {
     /// Write a campaign (fast and slow travel with both designed controllers) here.
     #[arg(long)]
     pub campaign: Option<PathBuf>,
+    /// Choose the gains for the worst case over this sweep campaign's
+    /// plants (both laws; checked on 10 plant seeds of every point); with
+    /// `--campaign`, write a sweep of the same plants with the paper's
+    /// presets and the chosen controllers.
+    #[arg(long, value_name = "SWEEP.toml", conflicts_with = "fixed")]
+    pub robust: Option<PathBuf>,
     /// PI: natural frequency of the placed pair, rad/s.
     #[arg(long, default_value_t = Targets::default().pi_omega_n_rad_s)]
     pub pi_wn: f64,
@@ -153,7 +159,7 @@ fn margins_text(m: &Margins) -> String {
     )
 }
 
-fn config_lines(c: &ControllerConfig) -> Vec<(&'static str, i64)> {
+pub(crate) fn config_lines(c: &ControllerConfig) -> Vec<(&'static str, i64)> {
     match *c {
         ControllerConfig::PiAntiWindup {
             kp_uv_per_mm_s,
@@ -398,7 +404,7 @@ const SEARCH_FACTOR: [f64; 4] = [1.0, 1.5, 2.0, 3.0];
 
 /// Which of the two laws.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Law {
+pub(crate) enum Law {
     Pi,
     StateFeedback,
 }
@@ -577,14 +583,14 @@ pub struct Chosen {
     pub check: Check,
 }
 
-fn law_targets(law: Law, t: &Targets) -> (f64, f64, f64) {
+pub(crate) fn law_targets(law: Law, t: &Targets) -> (f64, f64, f64) {
     match law {
         Law::Pi => (t.pi_omega_n_rad_s, t.pi_zeta, t.pi_kp_factor),
         Law::StateFeedback => (t.sf_omega_n_rad_s, t.sf_zeta, t.sf_kv_factor),
     }
 }
 
-fn with_law_targets(law: Law, base: &Targets, wn: f64, zeta: f64, f: f64) -> Targets {
+pub(crate) fn with_law_targets(law: Law, base: &Targets, wn: f64, zeta: f64, f: f64) -> Targets {
     let mut t = *base;
     match law {
         Law::Pi => {
@@ -601,20 +607,15 @@ fn with_law_targets(law: Law, base: &Targets, wn: f64, zeta: f64, f: f64) -> Tar
     t
 }
 
-/// Places every target of the grid (or only `base` if `fixed`), keeps the
-/// stable ones with margins, checks them in closed loop on `plant` (fast
-/// travel; slow travel too for the winner) and returns the one with the
-/// largest worst-case margin to the limits.
-fn choose(
+/// Places every target of the grid (or only `base` if `fixed`) and keeps
+/// the stable ones with margins (all placed ones if `fixed`): how many were
+/// placed, and those kept.
+pub(crate) fn candidates(
     law: Law,
     plant: &Plant,
-    overrides: &sledge_plant::PlantOverrides,
-    stop_rule: Option<StopRule>,
     base: &Targets,
     fixed: bool,
-) -> Result<Chosen> {
-    use rayon::prelude::*;
-    use sledge_judge::plan::SequenceKind;
+) -> Result<(usize, Vec<(Targets, Design)>)> {
     let mut grid: Vec<Targets> = vec![*base];
     if !fixed {
         for wn in SEARCH_OMEGA_N {
@@ -647,6 +648,24 @@ fn choose(
                     && d.margins.phase_margin_deg >= MIN_PHASE_MARGIN_DEG)
         })
         .collect();
+    Ok((n_placed, kept))
+}
+
+/// Places every target of the grid (or only `base` if `fixed`), keeps the
+/// stable ones with margins, checks them in closed loop on `plant` (fast
+/// travel; slow travel too for the winner) and returns the one with the
+/// largest worst-case margin to the limits.
+fn choose(
+    law: Law,
+    plant: &Plant,
+    overrides: &sledge_plant::PlantOverrides,
+    stop_rule: Option<StopRule>,
+    base: &Targets,
+    fixed: bool,
+) -> Result<Chosen> {
+    use rayon::prelude::*;
+    use sledge_judge::plan::SequenceKind;
+    let (n_placed, kept) = candidates(law, plant, base, fixed)?;
     let n_kept = kept.len();
     let rank = |a: &Check, b: &Check| {
         (a.passed(), a.margin())
@@ -772,6 +791,15 @@ fn check_json(c: &Chosen) -> serde_json::Value {
 }
 
 pub fn design_cmd(args: DesignArgs) -> Result<i32> {
+    if let Some(sweep) = &args.robust {
+        return crate::robust::run(
+            sweep,
+            args.params.as_deref(),
+            &args.targets(),
+            args.campaign.as_ref(),
+            args.json,
+        );
+    }
     let (file, origin) = match &args.params {
         Some(p) => (ParamFile::load(p)?, p.display().to_string()),
         None => (ParamFile::nominal(), "the paper's values".to_string()),

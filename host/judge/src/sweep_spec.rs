@@ -15,6 +15,9 @@
 //! f_coulomb = { uniform = [0.7, 1.3] }
 //! k_viscous = { normal = [1.0, 0.1] }    # mean, σ; truncated at ±3σ
 //! supply_v = { values = [12, 13, 14] }   # one of these, uniformly
+//!
+//! [sweep.same]                   # follow another swept key's value
+//! k_e = "k_t"                    # a motor change: K_e = K_t (SI)
 //! ```
 //!
 //! Keys are `sledge_plant::PlantOverrides` keys (with unit: absolute,
@@ -114,6 +117,9 @@ pub struct SweepSpec {
     pub samples: u32,
     pub grid: Vec<(Axis, Vec<f64>)>,
     pub random: Vec<(Axis, Dist)>,
+    /// (follower, leader): the follower takes the leader's value at every
+    /// point (a new motor changes K_t and K_e together).
+    pub same: Vec<(Axis, Axis)>,
     /// Keys of the heat map's x and y axes.
     pub heatmap: Option<(String, String)>,
     pub worst: u32,
@@ -180,6 +186,12 @@ impl SweepSpec {
             let v = round_sig(dist.draw(&mut rng), 6);
             let _ = o.set(axis.param, axis.setting(v));
         }
+        for (follower, leader) in &self.same {
+            if let Some(v) = o.get(leader.param) {
+                // Validated in `parse`: the same form, the leader swept.
+                let _ = o.set(follower.param, v);
+            }
+        }
         o
     }
 
@@ -196,9 +208,11 @@ impl SweepSpec {
             samples: 1,
             grid: Vec::new(),
             random: Vec::new(),
+            same: Vec::new(),
             heatmap: None,
             worst: 0,
         };
+        let mut same_keys: Vec<(String, toml::Value)> = Vec::new();
         for (k, v) in t {
             match (k.as_str(), v) {
                 ("seed", toml::Value::Integer(s)) if *s >= 0 => spec.seed = *s as u64,
@@ -240,6 +254,9 @@ impl SweepSpec {
                         }
                     }
                 }
+                ("same", toml::Value::Table(t)) => {
+                    same_keys.extend(t.iter().map(|(k, v)| (k.clone(), v.clone())))
+                }
                 // Known settings out of range: say the range, not "unknown".
                 ("samples", v) => problems.push(format!(
                     "[sweep] samples = {v}: must be a whole number 1..={MAX_POINTS} (points on one machine; split bigger sweeps with --shard, docs/sweeps.md)"
@@ -248,11 +265,40 @@ impl SweepSpec {
                     "[sweep] worst = {v}: must be a whole number 0..=1000"
                 )),
                 (other, v) => problems.push(format!(
-                    "[sweep] `{other}` = {v} is not a sweep setting (seed ≥ 0, samples ≥ 1, heatmap = [x, y], worst 0..=1000, [sweep.grid], [sweep.random])"
+                    "[sweep] `{other}` = {v} is not a sweep setting (seed ≥ 0, samples ≥ 1, heatmap = [x, y], worst 0..=1000, [sweep.grid], [sweep.random], [sweep.same])"
                 )),
             }
         }
-        let axes = spec.axes();
+        for (key, v) in &same_keys {
+            let leader = match v {
+                toml::Value::String(l) => l,
+                _ => {
+                    problems.push(format!(
+                        "[sweep.same] `{key}`: give the key it follows, e.g. k_e = \"k_t\""
+                    ));
+                    continue;
+                }
+            };
+            match (axis(key), axis(leader)) {
+                (Ok(f), Ok(l)) => match spec.axes().into_iter().find(|a| a.param == l.param) {
+                    Some(swept) if swept.absolute == l.absolute && f.absolute == l.absolute => {
+                        spec.same.push((f, swept))
+                    }
+                    Some(_) => problems.push(format!(
+                        "[sweep.same] `{key}` = \"{leader}\": both must be factors or both absolute, as `{leader}` is swept"
+                    )),
+                    None => problems.push(format!(
+                        "[sweep.same] `{key}` follows `{leader}`, which is not in [sweep.grid] or [sweep.random]"
+                    )),
+                },
+                (Err(e), _) | (_, Err(e)) => problems.push(e),
+            }
+        }
+        let axes: Vec<Axis> = spec
+            .axes()
+            .into_iter()
+            .chain(spec.same.iter().map(|(f, _)| *f))
+            .collect();
         for (i, a) in axes.iter().enumerate() {
             if axes[..i].iter().any(|b| b.param == a.param) {
                 problems.push(format!("[sweep] `{}` is swept twice", a.key()));
@@ -405,6 +451,26 @@ mod tests {
         assert!(draws.windows(2).any(|w| w[0] != w[1]));
         assert_ne!(s.run_seed(0, 1), s.run_seed(0, 2));
         assert_ne!(s.run_seed(0, 1), s.run_seed(1, 1));
+    }
+
+    #[test]
+    fn a_follower_takes_its_leaders_value_at_every_point() {
+        let s = parse(
+            "samples = 5\n[grid]\nk_t = [0.85, 1.15]\n[random]\nr_a = { uniform = [0.85, 1.2] }\n[same]\nk_e = \"k_t\"\n",
+        )
+        .unwrap();
+        for k in 0..s.points() {
+            let o = s.point(k);
+            assert_eq!(o.get(Param::KE), o.get(Param::KT), "{k}");
+            assert!(o.get(Param::KE).is_some());
+        }
+        let e = |t: &str| parse(t).unwrap_err().join("\n");
+        assert!(e("[grid]\nk_t = [1]\n[same]\nk_e = \"r_a\"\n").contains("not in [sweep.grid]"));
+        assert!(e("[grid]\nk_t = [1]\n[same]\nk_e = 2\n").contains("give the key"));
+        assert!(e("[grid]\nk_t = [1]\n[same]\nk_t = \"k_t\"\n").contains("swept twice"));
+        assert!(
+            e("[grid]\nk_t = [1]\n[same]\nk_e_v_s_per_rad = \"k_t\"\n").contains("both must be")
+        );
     }
 
     #[test]

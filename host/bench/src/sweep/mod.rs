@@ -388,6 +388,12 @@ fn swept_value(o: &PlantOverrides, key: &str) -> Option<f64> {
 }
 
 fn sweep_run(index: usize, plan: &RunPlan, file: &str, axes: &[String]) -> SweepRun {
+    describe(index, plan, file, axes, judge_plan(plan))
+}
+
+/// Runs `plan` in process and judges it, physics included: what a sweep
+/// records of one run.
+pub fn judge_plan(plan: &RunPlan) -> Judged {
     // The plant is built once a run: for the device, the evaluator and
     // the physics.
     let config = sim_config(plan);
@@ -397,15 +403,14 @@ fn sweep_run(index: usize, plan: &RunPlan, file: &str, axes: &[String]) -> Sweep
         .map(|c| Physics::of(&c.plant, &plan.sim_setup));
     let (result, _data, _ls, sim_s) = run_on(plan, config, false);
     let (outcome, bounds) = classify(plan, &result, phys.as_ref());
-    let judged = Judged {
+    Judged {
         outcome,
         verdict: result.verdict,
         bounds,
         measurements: result.measurements,
         errors: result.errors,
         sim_s,
-    };
-    describe(index, plan, file, axes, judged)
+    }
 }
 
 /// What a run's judgement adds to its plan: all a shard's file must keep.
