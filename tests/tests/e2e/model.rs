@@ -622,3 +622,75 @@ fn runs_are_validated_against_a_parameter_file() {
     );
     assert_eq!(sledge_e2e::recordings(&rec).len(), before, "nothing ran");
 }
+
+/// `design --robust`: the gains are judged over a sweep's plants, checked on
+/// ten plant seeds of each, and written as a sweep of the same plants with
+/// the paper's presets beside them.
+#[test]
+fn robust_design_judges_over_the_sweep_and_writes_its_campaign() {
+    let dir = tempfile::tempdir().unwrap();
+    let sweep = dir.path().join("two.toml");
+    std::fs::write(
+        &sweep,
+        "name = \"two\"\nsequences = [\"fast-travel\", \"slow-travel\"]\n[[controller]]\npreset = \"pi-anti-windup\"\n\
+         [sweep]\nseed = 5\n[sweep.grid]\nm_total = [0.9, 1.1]\n",
+    )
+    .unwrap();
+    let written = dir.path().join("robust.toml");
+    let out = sledge(&[
+        "design",
+        "--robust",
+        sweep.to_str().unwrap(),
+        "--campaign",
+        written.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(out.code <= 1, "{}", out.stderr);
+    let json = out.json();
+    let laws = json.as_array().unwrap();
+    assert_eq!(laws.len(), 2, "{json}");
+    let mut short = false;
+    for law in laws {
+        let groups = law["check"].as_array().unwrap();
+        assert_eq!(groups.len(), 2, "fast and slow: {law}");
+        for g in groups {
+            let n: u64 = ["pass", "fail", "infeasible", "error"]
+                .iter()
+                .map(|k| g[k].as_u64().unwrap())
+                .sum();
+            // 2 plants × 10 seeds per mode.
+            assert_eq!(n, 20, "{g}");
+            short |= g["pass_rate_of_feasible"].as_f64().unwrap() < 0.95;
+        }
+    }
+    // The exit code says whether every group reached 95 %.
+    assert_eq!(out.code, i32::from(short), "{}", out.stderr);
+    let check = sledge(&["check", written.to_str().unwrap()]);
+    assert_eq!(check.code, 0, "{}{}", check.stdout, check.stderr);
+    for name in [
+        "zn-pid",
+        "pi-anti-windup",
+        "state-feedback",
+        "robust-pi",
+        "robust-sf",
+    ] {
+        assert!(check.stdout.contains(name), "{name}: {}", check.stdout);
+    }
+    // Without a [sweep] table there is nothing to be robust over.
+    let plain = dir.path().join("plain.toml");
+    std::fs::write(
+        &plain,
+        "name = \"plain\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"zn-pid\"\n",
+    )
+    .unwrap();
+    let no = sledge(&["design", "--robust", plain.to_str().unwrap()]);
+    assert_eq!(no.code, 2, "{}", no.stderr);
+    assert!(no.stderr.contains("has no [sweep] table"), "{}", no.stderr);
+    let missing = sledge(&["design", "--robust", "/nonexistent/s.toml"]);
+    assert_eq!(missing.code, 2, "{}", missing.stderr);
+    assert!(
+        missing.stderr.contains("/nonexistent/s.toml"),
+        "{}",
+        missing.stderr
+    );
+}
