@@ -6,7 +6,8 @@ use std::time::{Duration, Instant};
 
 use sledge_judge::eval::synth::{run_data, SynthConfig};
 use sledge_judge::eval::{evaluate, Limits};
-use sledge_judge::plan::{controller_preset, plan_for, SequenceKind, Step};
+use sledge_judge::plan::{controller_preset, SequenceKind, Step};
+use sledge_judge::sequences::plan_for;
 use sledge_protocol::ModeRequest;
 
 const HOUR_SAMPLES: usize = 3_600 * 250;

@@ -35,7 +35,7 @@ use sledge_ident::ParamFile;
 use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, SledgeState, BURST_SAMPLES};
 
 use sledge_judge::eval::RunData;
-use sledge_judge::plan::{self, During, DuringAction, RunPlan, SequenceKind, Step};
+use sledge_judge::plan::{During, DuringAction, RunPlan, SequenceKind, Step};
 
 /// Open-loop voltages, mV: whole PWM counts (35 mV each at 14 V), all
 /// above the break-away of the paper's plant with 30 % margin.
@@ -84,7 +84,7 @@ pub struct Tagged {
 
 fn base_plan(name: &str) -> RunPlan {
     // A built-in plan for the shape of the record; the steps are replaced.
-    let mut p = plan::plan_for(
+    let mut p = sledge_judge::sequences::plan_for(
         SequenceKind::SlotPair { from: 1, to: 5 },
         ModeRequest::Slow,
         "identify",

@@ -496,17 +496,18 @@ pub fn closed_loop_check(
     sequences: &[sledge_judge::plan::SequenceKind],
     seeds: &[u64],
 ) -> Check {
-    use sledge_judge::plan::{plan_for, sequence_mode};
+    use sledge_judge::plan::sequence_mode;
+    use sledge_judge::sequences::plan_for;
     let name = match config {
         ControllerConfig::PiAntiWindup { .. } => "pi-anti-windup",
         _ => "state-feedback",
     };
     let runs = sequences
         .iter()
-        .flat_map(|&seq| seeds.iter().map(move |&seed| (seq, seed)))
+        .flat_map(|seq| seeds.iter().map(move |&seed| (seq.clone(), seed)))
         .map(|(seq, seed)| {
-            let mode = sequence_mode(seq).unwrap_or(sledge_protocol::ModeRequest::Fast);
-            let Ok(mut plan) = plan_for(seq, mode, name, config, 1) else {
+            let mode = sequence_mode(&seq).unwrap_or(sledge_protocol::ModeRequest::Fast);
+            let Ok(mut plan) = plan_for(seq.clone(), mode, name, config, 1) else {
                 return CheckRun {
                     sequence: seq.name(),
                     seed,

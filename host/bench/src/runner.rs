@@ -386,6 +386,26 @@ impl sledge_judge::steps::StepHost for Runner {
         self.link.hello().map(|h| h.device_kind) == Some(DeviceKind::Virtual)
     }
 
+    async fn pause(&mut self, prompt: &str) -> Result<bool, Abort> {
+        use std::io::IsTerminal as _;
+        if !std::io::stdin().is_terminal() {
+            crate::note!("pause (no operator at a terminal; going on): {prompt}");
+            return Ok(false);
+        }
+        crate::note!("{prompt}\n  (press Enter to go on)");
+        let mut line = tokio::task::spawn_blocking(|| {
+            let mut s = String::new();
+            std::io::stdin().read_line(&mut s).map(|_| ())
+        });
+        // The device streams on meanwhile: keep taking its frames.
+        loop {
+            tokio::select! {
+                done = &mut line => return Ok(matches!(done, Ok(Ok(())))),
+                r = Runner::pump(self, 100, |_| false) => { r?; }
+            }
+        }
+    }
+
     async fn stop_after_timeout(&mut self) -> Result<(), Abort> {
         if self.lockstep {
             // At a tick of the run's own making, as every command.
@@ -654,7 +674,8 @@ pub(crate) fn result_record(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sledge_judge::plan::{controller_preset, plan_for, SequenceKind};
+    use sledge_judge::plan::{controller_preset, SequenceKind};
+    use sledge_judge::sequences::plan_for;
     use sledge_link::{BoxTransport, Connector, LinkConfig};
     use sledge_protocol::{DeviceMessage, EventKind, ModeRequest, SledgeState};
     use sledge_virtual::{spawn_duplex, Speed, VirtualConfig};

@@ -63,6 +63,7 @@ use crate::plan::{
     self, controller_preset, gains_in_range, mode_name, parse_mode, parse_sequence, RunPlan,
     SequenceKind,
 };
+use crate::sequences::{self, SequenceDef};
 use crate::sweep_spec::SweepSpec;
 
 /// Most repetitions a campaign may ask for (a typo guard, ~1 day of runs).
@@ -103,6 +104,20 @@ struct RawCampaign {
     sweep: Option<Spanned<toml::Table>>,
     #[serde(default)]
     validate: Option<Spanned<RawValidate>>,
+    #[serde(default, rename = "sequence")]
+    defined: Vec<Spanned<RawSequence>>,
+}
+
+/// A `[[sequence]]` table as written (`crate::sequences` reads its steps).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSequence {
+    name: Spanned<String>,
+    #[serde(default)]
+    mode: Option<String>,
+    #[serde(default)]
+    glass: Option<String>,
+    steps: Vec<Spanned<toml::Table>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -239,6 +254,9 @@ pub struct Campaign {
     pub sweep: Option<SweepSpec>,
     /// `[validate]`, if given.
     pub validate: Option<ValidateSpec>,
+    /// `[[sequence]]` tables: written sequences, run where `sequences`
+    /// names them.
+    pub defined: Vec<SequenceDef>,
 }
 
 /// One problem in a campaign file, with its line when known.
@@ -548,8 +566,76 @@ impl Campaign {
             },
         };
 
+        let mut defined: Vec<SequenceDef> = Vec::new();
+        // Names whose definition has problems (already reported).
+        let mut broken: Vec<String> = Vec::new();
+        for d in &raw.defined {
+            let r = d.get_ref();
+            let name = r.name.get_ref();
+            if let Some(why) = bad_name(name) {
+                c.at(&r.name, format!("sequence name: {why}"));
+                continue;
+            }
+            if parse_sequence(name).is_ok() || name == "campaign" {
+                c.at(
+                    &r.name,
+                    format!("sequence `{name}` is a built-in sequence's name: choose another"),
+                );
+                continue;
+            }
+            if defined.iter().any(|x| x.name == *name) {
+                c.at(&r.name, format!("sequence `{name}` defined twice"));
+                continue;
+            }
+            let mut t = toml::Table::new();
+            if let Some(m) = &r.mode {
+                t.insert("mode".into(), toml::Value::String(m.clone()));
+            }
+            if let Some(g) = &r.glass {
+                t.insert("glass".into(), toml::Value::String(g.clone()));
+            }
+            t.insert(
+                "steps".into(),
+                toml::Value::Array(
+                    r.steps
+                        .iter()
+                        .map(|s| toml::Value::Table(s.get_ref().clone()))
+                        .collect(),
+                ),
+            );
+            match sequences::parse_def(name, &t) {
+                Ok(mut def) => {
+                    for (k, (_, line)) in def.steps.iter_mut().enumerate() {
+                        *line = r.steps.get(k).map(|s| c.line_of(s));
+                    }
+                    defined.push(def);
+                }
+                Err(problems) => {
+                    broken.push(name.clone());
+                    for (step, message) in problems {
+                        match step.and_then(|i| r.steps.get(i)) {
+                            Some(s) => c.at(s, format!("sequence `{name}`: {message}")),
+                            None => c.at(&r.name, format!("sequence `{name}`: {message}")),
+                        }
+                    }
+                }
+            }
+        }
+
         let mut sequences = Vec::new();
         for s in &raw.sequences {
+            if broken.contains(s.get_ref()) {
+                continue;
+            }
+            if defined.iter().any(|d| d.name == *s.get_ref()) {
+                let seq = SequenceKind::Defined(s.get_ref().clone());
+                if sequences.contains(&seq) {
+                    c.at(s, format!("sequence `{}` listed twice", s.get_ref()));
+                } else {
+                    sequences.push(seq);
+                }
+                continue;
+            }
             match parse_sequence(s.get_ref()) {
                 Ok(seq) if sequences.contains(&seq) => {
                     c.at(s, format!("sequence `{}` listed twice", s.get_ref()))
@@ -637,6 +723,29 @@ impl Campaign {
             c.general(
                 "no controller: add a [[controller]] table (e.g. preset = \"pi-anti-windup\")",
             );
+        }
+        for d in &defined {
+            if !sequences.contains(&SequenceKind::Defined(d.name.clone())) {
+                c.general(format!(
+                    "sequence `{}` is defined but not listed in `sequences`, so it would never run",
+                    d.name
+                ));
+            }
+            for (step, line) in &d.steps {
+                if let sequences::DefStep::Controller(name) = step {
+                    if !controllers.iter().any(|k| k.name == *name)
+                        && controller_preset(name).is_err()
+                    {
+                        c.problems.push(Problem {
+                            line: *line,
+                            message: format!(
+                                "sequence `{}`: controller `{name}` is neither a preset nor a [[controller]] name",
+                                d.name
+                            ),
+                        });
+                    }
+                }
+            }
         }
         if raw.sequences.is_empty() && raw.slot_pairs.is_empty() {
             c.general("empty campaign: give `sequences` and/or `slot_pairs`");
@@ -803,6 +912,7 @@ impl Campaign {
             plant,
             variants,
             sweep,
+            defined,
         })
     }
 
@@ -847,8 +957,12 @@ impl Campaign {
     /// Every run of the campaign, in execution order.
     pub fn plans(&self) -> Vec<RunPlan> {
         let mut work: Vec<(SequenceKind, ModeRequest)> = Vec::new();
-        for &seq in &self.sequences {
-            work.push((seq, plan::sequence_mode(seq).unwrap_or(ModeRequest::Slow)));
+        for seq in &self.sequences {
+            let mode = match seq {
+                SequenceKind::Defined(name) => self.def(name).map_or(ModeRequest::Fast, |d| d.mode),
+                _ => plan::sequence_mode(seq).unwrap_or(ModeRequest::Slow),
+            };
+            work.push((seq.clone(), mode));
         }
         for &(from, to) in &self.slot_pairs {
             for &mode in &self.modes {
@@ -878,11 +992,12 @@ impl Campaign {
         let mut plans = Vec::new();
         for ctl in &self.controllers {
             let (name, config) = (&ctl.name, &ctl.config);
-            for &(seq, mode) in &work {
+            for (seq, mode) in &work {
+                let mode = *mode;
                 for (k, variant) in variants.iter().enumerate() {
                     for rep in 1..=self.repetitions {
                         // Validated in `parse`: slots in range and distinct.
-                        let Ok(mut p) = plan::plan_for(seq, mode, name, *config, rep) else {
+                        let Ok(mut p) = self.plan_for(seq, mode, name, *config, rep) else {
                             continue;
                         };
                         if let Some(rule) = ctl.stop_rule {
@@ -918,6 +1033,37 @@ impl Campaign {
             }
         }
         plans
+    }
+
+    fn def(&self, name: &str) -> Option<&SequenceDef> {
+        self.defined.iter().find(|d| d.name == name)
+    }
+
+    /// One run's plan: a built-in sequence, or a written one with its
+    /// controller steps resolved against presets and this campaign.
+    fn plan_for(
+        &self,
+        seq: &SequenceKind,
+        mode: ModeRequest,
+        name: &str,
+        config: ControllerConfig,
+        rep: u32,
+    ) -> Result<RunPlan, String> {
+        let SequenceKind::Defined(def_name) = seq else {
+            return sequences::plan_for(seq.clone(), mode, name, config, rep)
+                .map_err(|e| e.to_string());
+        };
+        let def = self
+            .def(def_name)
+            .ok_or_else(|| format!("no sequence `{def_name}`"))?;
+        let x = def.expand(config, |n| {
+            self.controllers
+                .iter()
+                .find(|c| c.name == n)
+                .map(|c| c.config)
+                .or_else(|| controller_preset(n).ok())
+        })?;
+        Ok(sequences::plan_of(seq.clone(), mode, name, config, rep, x))
     }
 
     /// What `sledge-bench check` prints for a valid file.
@@ -1017,6 +1163,78 @@ preset = "pi-anti-windup"
             Ok(c) => panic!("accepted: {c:?}"),
             Err(e) => e.to_string(),
         }
+    }
+
+    const WRITTEN: &str = r#"name = "w"
+sequences = ["fast-travel", "hop"]
+
+[[controller]]
+preset = "pi-anti-windup"
+
+[[controller]]
+name = "soft"
+kind = "open-loop"
+voltage_mv = 3000
+
+[[sequence]]
+name = "hop"
+mode = "slow"
+steps = [
+  { move_to = 3, judged = false },
+  { move_to = 4 },
+  { controller = "state-feedback" },
+  { move_to = 3 },
+  { expect = "travel_time[4->3]", max = 2.0 },
+]
+"#;
+
+    #[test]
+    fn a_written_sequence_expands_into_plans_with_its_steps() {
+        let c = Campaign::parse(WRITTEN, "w.toml").unwrap();
+        assert_eq!(c.run_count(), 4);
+        let plans = c.plans();
+        let hop: Vec<&RunPlan> = plans
+            .iter()
+            .filter(|p| p.sequence == SequenceKind::Defined("hop".into()))
+            .collect();
+        assert_eq!(hop.len(), 2);
+        assert_eq!(hop[0].mode, ModeRequest::Slow);
+        assert_eq!(hop[0].run_name, "w/hop-slow-pi-anti-windup-r1");
+        assert_eq!(hop[0].expects.len(), 1);
+        let sf = crate::plan::controller_preset("state-feedback").unwrap();
+        assert!(hop[0]
+            .steps
+            .contains(&crate::plan::Step::SelectController(sf)));
+        // The built-in sequence next to it is unchanged.
+        let fast = plans
+            .iter()
+            .find(|p| p.sequence == SequenceKind::FastTravel)
+            .unwrap();
+        assert!(fast.expects.is_empty());
+    }
+
+    #[test]
+    fn a_malformed_written_sequence_names_the_line_of_its_step() {
+        let msg = problems(&WRITTEN.replace("{ move_to = 4 }", "{ move_to = 9 }"));
+        assert!(
+            msg.contains("c.toml:17:") && msg.contains("move_to = 9"),
+            "{msg}"
+        );
+        assert!(
+            !msg.contains("unknown sequence"),
+            "one problem, said once: {msg}"
+        );
+        let msg = problems(&WRITTEN.replace("\"state-feedback\" }", "\"nobody\" }"));
+        assert!(
+            msg.contains("c.toml:18:") && msg.contains("`nobody`"),
+            "{msg}"
+        );
+        let msg = problems(&WRITTEN.replace("\"fast-travel\", \"hop\"", "\"fast-travel\""));
+        assert!(msg.contains("defined but not listed"), "{msg}");
+        let msg = problems(&WRITTEN.replace("name = \"hop\"", "name = \"fast-travel\""));
+        assert!(msg.contains("built-in sequence's name"), "{msg}");
+        let msg = problems(&WRITTEN.replace("mode = \"slow\"", "speed = 3"));
+        assert!(msg.contains("speed"), "{msg}");
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! file. Modules, bottom to top (each uses only those above it here):
 //! - [`limits`]: B&O's requirements and the bench's tolerances;
 //! - [`plan`]: a run as a list of steps;
+//! - [`sequences`]: built-in and written sequences as steps;
 //! - [`sweep_spec`]: a campaign's `[sweep]` table;
 //! - [`campaign`]: a campaign file, expanded into plans;
 //! - [`physics`]: what a plant allows any controller;
@@ -21,5 +22,6 @@ pub mod feasibility;
 pub mod limits;
 pub mod physics;
 pub mod plan;
+pub mod sequences;
 pub mod steps;
 pub mod sweep_spec;

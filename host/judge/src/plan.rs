@@ -21,7 +21,7 @@ use sledge_protocol::{ControllerConfig, ModeRequest, SimCommand, StopRule};
 use crate::limits::Limits;
 
 /// Which test a plan implements; decides which measurements the evaluator takes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SequenceKind {
     /// Slot 1 → 6 and back in slow mode.
@@ -36,6 +36,8 @@ pub enum SequenceKind {
     GlassOpenDuringFast,
     /// One slot pair there and back, as expanded from a campaign.
     SlotPair { from: u8, to: u8 },
+    /// A campaign's `[[sequence]]` of this name ([`crate::sequence_def`]).
+    Defined(String),
 }
 
 impl SequenceKind {
@@ -47,6 +49,7 @@ impl SequenceKind {
             SequenceKind::ClampSpeedCheck => "clamp-speed-check".into(),
             SequenceKind::GlassOpenDuringFast => "glass-open-during-fast".into(),
             SequenceKind::SlotPair { from, to } => format!("slot-pair-{from}-{to}"),
+            SequenceKind::Defined(name) => name.clone(),
         }
     }
 }
@@ -113,6 +116,14 @@ pub enum Step {
     CaptureBurst {
         voltage_mv: i16,
     },
+    /// Wait until the sledge is at rest as the evaluator defines it (or
+    /// the settle timeout).
+    WaitAtRest,
+    /// Show the operator `RunPlan::prompts[prompt]` and wait for them (a
+    /// run without a terminal goes on, with a note).
+    Pause {
+        prompt: u16,
+    },
 }
 
 /// One run: a sequence with one controller, one mode, one repetition.
@@ -140,6 +151,12 @@ pub struct RunPlan {
     pub requires_virtual: bool,
     /// The limits this run is judged against (replay may override them).
     pub limits: Limits,
+    /// A written sequence's `expect` steps, judged after the run.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub expects: Vec<Expect>,
+    /// A written sequence's `pause` texts.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub prompts: Vec<String>,
 }
 
 impl RunPlan {
@@ -355,134 +372,13 @@ pub const CLAMP_TIMEOUT_MS: u32 = 1_000;
 /// roughly a tenth of a second and arrives after at most 0.8 s).
 pub const MID_MOVE_MS: u32 = 300;
 
-fn check_slot(slot: u8) -> Result<u8, PlanError> {
-    if (1..=model::SLOT_COUNT).contains(&slot) {
-        Ok(slot)
-    } else {
-        Err(PlanError::SlotOutOfRange { slot })
-    }
-}
-
-fn judged_move(slot: u8, mode: ModeRequest) -> Step {
-    Step::MoveTo {
-        slot,
-        timeout_ms: move_timeout_ms(mode),
-        judged: true,
-        during: None,
-    }
-}
-
-fn positioning_move(slot: u8) -> Step {
-    Step::MoveTo {
-        slot,
-        timeout_ms: move_timeout_ms(ModeRequest::Slow),
-        judged: false,
-        during: None,
-    }
-}
-
-fn clamp_and_release() -> [Step; 2] {
-    [
-        Step::Clamp {
-            expect: ClampExpectation::Engage,
-            timeout_ms: CLAMP_TIMEOUT_MS,
-        },
-        Step::Release,
-    ]
-}
-
-fn header(mode: ModeRequest, controller: ControllerConfig) -> Vec<Step> {
-    vec![Step::SetMode(mode), Step::SelectController(controller)]
-}
-
-/// Move `from` → `to` → `from`, both judged, clamping at each end.
-pub fn slot_pair_steps(
-    from: u8,
-    to: u8,
-    mode: ModeRequest,
-    controller: ControllerConfig,
-) -> Result<Vec<Step>, PlanError> {
-    check_slot(from)?;
-    check_slot(to)?;
-    if from == to {
-        return Err(PlanError::EmptyMove { from, to });
-    }
-    let mut steps = header(mode, controller);
-    steps.push(positioning_move(from));
-    steps.push(judged_move(to, mode));
-    steps.extend(clamp_and_release());
-    steps.push(judged_move(from, mode));
-    steps.extend(clamp_and_release());
-    Ok(steps)
-}
-
-/// Slot 1 → 2 → … → 6 → 1 in fast mode, clamping at every slot, then a fast
-/// 1 → 6 with a clamp request in mid-move that must be refused.
-fn clamp_speed_steps(controller: ControllerConfig) -> Vec<Step> {
-    let mode = ModeRequest::Fast;
-    let mut steps = header(mode, controller);
-    steps.push(positioning_move(1));
-    for slot in 2..=model::SLOT_COUNT {
-        steps.push(judged_move(slot, mode));
-        steps.extend(clamp_and_release());
-    }
-    steps.push(judged_move(1, mode));
-    steps.extend(clamp_and_release());
-    steps.push(Step::MoveTo {
-        slot: model::SLOT_COUNT,
-        timeout_ms: move_timeout_ms(mode),
-        judged: true,
-        during: Some(During {
-            after_ms: MID_MOVE_MS,
-            action: DuringAction::Clamp,
-        }),
-    });
-    steps.extend(clamp_and_release());
-    steps
-}
-
-fn glass_steps(controller: ControllerConfig) -> Vec<Step> {
-    // Auto: the effective mode follows the glass sensor, as in the product.
-    let mode = ModeRequest::Auto;
-    let mut steps = header(mode, controller);
-    steps.push(positioning_move(1));
-    steps.push(Step::MoveTo {
-        slot: model::SLOT_COUNT,
-        timeout_ms: move_timeout_ms(ModeRequest::Slow),
-        judged: true,
-        during: Some(During {
-            after_ms: MID_MOVE_MS,
-            action: DuringAction::Sim(SimCommand::SetGlass { open: true }),
-        }),
-    });
-    steps.extend(clamp_and_release());
-    // Leave the plant as found for the next run.
-    steps.push(Step::Sim(SimCommand::SetGlass { open: false }));
-    steps
-}
-
-/// Builds the steps of a sequence.
-pub fn sequence_steps(
-    sequence: SequenceKind,
-    mode: ModeRequest,
-    controller: ControllerConfig,
-) -> Result<Vec<Step>, PlanError> {
-    match sequence {
-        SequenceKind::SlowTravel => slot_pair_steps(1, model::SLOT_COUNT, mode, controller),
-        SequenceKind::FastTravel => slot_pair_steps(1, model::SLOT_COUNT, mode, controller),
-        SequenceKind::ClampSpeedCheck => Ok(clamp_speed_steps(controller)),
-        SequenceKind::GlassOpenDuringFast => Ok(glass_steps(controller)),
-        SequenceKind::SlotPair { from, to } => slot_pair_steps(from, to, mode, controller),
-    }
-}
-
 /// The mode a built-in sequence runs in.
-pub fn sequence_mode(sequence: SequenceKind) -> Option<ModeRequest> {
+pub fn sequence_mode(sequence: &SequenceKind) -> Option<ModeRequest> {
     match sequence {
         SequenceKind::SlowTravel => Some(ModeRequest::Slow),
         SequenceKind::FastTravel | SequenceKind::ClampSpeedCheck => Some(ModeRequest::Fast),
         SequenceKind::GlassOpenDuringFast => Some(ModeRequest::Auto),
-        SequenceKind::SlotPair { .. } => None,
+        SequenceKind::SlotPair { .. } | SequenceKind::Defined(_) => None,
     }
 }
 
@@ -495,166 +391,17 @@ pub fn parse_sequence(name: &str) -> Result<SequenceKind, PlanError> {
     }
 }
 
-/// Builds the plan for one built-in sequence with default limits.
-pub fn plan_for(
-    sequence: SequenceKind,
-    mode: ModeRequest,
-    controller_name: &str,
-    controller: ControllerConfig,
-    repetition: u32,
-) -> Result<RunPlan, PlanError> {
-    let steps = sequence_steps(sequence, mode, controller)?;
-    let requires_virtual = steps.iter().any(|s| {
-        matches!(
-            s,
-            Step::Sim(_)
-                | Step::MoveTo {
-                    during: Some(During {
-                        action: DuringAction::Sim(_),
-                        ..
-                    }),
-                    ..
-                }
-        )
-    });
-    let sim_setup = match sequence {
-        // Start closed so Auto means fast.
-        SequenceKind::GlassOpenDuringFast => vec![SimCommand::SetGlass { open: false }],
-        _ => Vec::new(),
-    };
-    Ok(RunPlan {
-        run_name: format!(
-            "{}-{}-{}-r{}",
-            sequence.name(),
-            mode_name(mode),
-            controller_name,
-            repetition
-        ),
-        sequence,
-        mode,
-        controller_name: controller_name.to_string(),
-        controller,
-        requires_virtual: requires_virtual || !sim_setup.is_empty(),
-        sim_setup,
-        steps,
-        repetition,
-        plant_seed: None,
-        plant: PlantOverrides::default(),
-        limits: Limits::default(),
-    })
-}
-
-/// Plans for a built-in sequence by name (`campaign` needs a file: see
-/// [`crate::campaign`]).
-pub fn builtin(
-    name: &str,
-    controller_name: &str,
-    controller: ControllerConfig,
-) -> Result<Vec<RunPlan>, PlanError> {
-    let sequence = parse_sequence(name)?;
-    let mode = sequence_mode(sequence).unwrap_or(ModeRequest::Slow);
-    Ok(vec![plan_for(
-        sequence,
-        mode,
-        controller_name,
-        controller,
-        1,
-    )?])
+/// A measurement a written sequence expects within its own limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Expect {
+    pub measurement: String,
+    pub min: Option<f64>,
+    pub max: Option<f64>,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn pi() -> ControllerConfig {
-        controller_preset("pi-anti-windup").unwrap()
-    }
-
-    fn judged_slots(plan: &RunPlan) -> Vec<u8> {
-        plan.steps
-            .iter()
-            .filter_map(|s| match s {
-                Step::MoveTo {
-                    slot, judged: true, ..
-                } => Some(*slot),
-                _ => None,
-            })
-            .collect()
-    }
-
-    #[test]
-    fn travel_sequences_go_one_to_six_and_back() {
-        for (name, mode) in [
-            ("slow-travel", ModeRequest::Slow),
-            ("fast-travel", ModeRequest::Fast),
-        ] {
-            let plans = builtin(name, "pi-anti-windup", pi()).unwrap();
-            assert_eq!(plans.len(), 1);
-            let plan = &plans[0];
-            assert_eq!(plan.mode, mode);
-            assert_eq!(plan.steps[0], Step::SetMode(mode));
-            assert_eq!(plan.steps[1], Step::SelectController(pi()));
-            assert_eq!(judged_slots(plan), vec![6, 1]);
-            assert!(!plan.requires_virtual);
-        }
-    }
-
-    #[test]
-    fn clamp_check_visits_every_slot_and_clamps_mid_move() {
-        let plan = &builtin("clamp-speed-check", "pi", pi()).unwrap()[0];
-        assert_eq!(judged_slots(plan), vec![2, 3, 4, 5, 6, 1, 6]);
-        let mid = plan
-            .steps
-            .iter()
-            .filter(|s| {
-                matches!(
-                    s,
-                    Step::MoveTo {
-                        during: Some(During {
-                            action: DuringAction::Clamp,
-                            ..
-                        }),
-                        ..
-                    }
-                )
-            })
-            .count();
-        assert_eq!(mid, 1);
-        assert!(!plan.requires_virtual);
-    }
-
-    #[test]
-    fn glass_sequence_needs_the_virtual_device() {
-        let plan = &builtin("glass-open-during-fast", "pi", pi()).unwrap()[0];
-        assert!(plan.requires_virtual);
-        assert_eq!(plan.mode, ModeRequest::Auto);
-        assert_eq!(plan.sim_setup, vec![SimCommand::SetGlass { open: false }]);
-    }
-
-    #[test]
-    fn bad_names_and_slots_are_errors() {
-        assert!(matches!(
-            builtin("warp-speed", "pi", pi()),
-            Err(PlanError::UnknownSequence(_))
-        ));
-        assert!(matches!(
-            builtin("campaign", "pi", pi()),
-            Err(PlanError::NotBuiltin(_))
-        ));
-        assert_eq!(
-            slot_pair_steps(0, 3, ModeRequest::Slow, pi()),
-            Err(PlanError::SlotOutOfRange { slot: 0 })
-        );
-        assert_eq!(
-            slot_pair_steps(2, 7, ModeRequest::Slow, pi()),
-            Err(PlanError::SlotOutOfRange { slot: 7 })
-        );
-        assert_eq!(
-            slot_pair_steps(3, 3, ModeRequest::Slow, pi()),
-            Err(PlanError::EmptyMove { from: 3, to: 3 })
-        );
-        assert!(controller_preset("bang-bang").is_err());
-    }
 
     #[test]
     fn presets_are_the_cores_and_in_range() {
@@ -669,16 +416,6 @@ mod tests {
         assert!(!gains_in_range(ControllerConfig::OpenLoop {
             voltage_mv: 20_000
         }));
-    }
-
-    #[test]
-    fn plans_round_trip_through_json() {
-        let plan = builtin("glass-open-during-fast", "pi", pi())
-            .unwrap()
-            .remove(0);
-        let text = serde_json::to_string(&plan).unwrap();
-        let back: RunPlan = serde_json::from_str(&text).unwrap();
-        assert_eq!(back, plan);
     }
 
     #[test]

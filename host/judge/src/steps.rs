@@ -44,6 +44,12 @@ pub trait StepHost {
     fn step_started(&mut self, _index: u32, _step: &Step) {}
     /// Step finished (the recorder writes its outcome).
     fn step_done(&mut self, _outcome: &StepOutcome) {}
+    /// Shows the operator `prompt` and waits for them, taking frames
+    /// meanwhile; whether anyone answered. No operator (in process, no
+    /// terminal): goes on at once.
+    async fn pause(&mut self, _prompt: &str) -> Result<bool, Self::Error> {
+        Ok(false)
+    }
 }
 
 /// A burst's frames follow its step within two control periods and the
@@ -111,7 +117,38 @@ pub async fn run_steps<H: StepHost>(
             settle(h, &plan.limits).await?;
         }
         h.step_started(i as u32, step);
-        let o = run_step(h, i as u32, step).await?;
+        let o = match step {
+            Step::WaitAtRest => {
+                let start_tick = h.collector().last_tick();
+                settle(h, &plan.limits).await?;
+                StepOutcome {
+                    step: i as u32,
+                    reply: Reply::Ack,
+                    start_tick,
+                    end_tick: h.collector().last_tick(),
+                    timed_out: false,
+                    during: None,
+                }
+            }
+            Step::Pause { prompt } => {
+                let start_tick = h.collector().last_tick();
+                let text = plan
+                    .prompts
+                    .get(usize::from(*prompt))
+                    .map_or("(no text)", String::as_str);
+                // Unanswered (no operator) is no failure: the host says so.
+                let _answered = h.pause(text).await?;
+                StepOutcome {
+                    step: i as u32,
+                    reply: Reply::Ack,
+                    start_tick,
+                    end_tick: h.collector().last_tick(),
+                    timed_out: false,
+                    during: None,
+                }
+            }
+            _ => run_step(h, i as u32, step).await?,
+        };
         h.step_done(&o);
         let (timed_out, reply) = (o.timed_out, o.reply);
         outcomes.push(o);
@@ -191,6 +228,8 @@ pub async fn run_step<H: StepHost>(
             h.pump(ms, |_| false).await?;
             out.reply = Reply::Ack;
         }
+        // Run by `run_steps`, which has the plan's limits and prompts.
+        Step::WaitAtRest | Step::Pause { .. } => out.reply = Reply::Ack,
         Step::Clamp { timeout_ms, .. } => {
             let seen = h.collector().data.events.len();
             out.reply = h.command(HostMessage::Command(Command::Clamp)).await?;

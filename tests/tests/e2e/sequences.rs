@@ -132,3 +132,81 @@ case!(
     "zn-pid",
     "fail"
 );
+
+/// A campaign's own `[[sequence]]`: run live over the PTY, judged (its
+/// `expect` beside the bench's measurements), replayed identically; a
+/// pause without a terminal goes on with a note; `check` names the line of
+/// a malformed step.
+#[test]
+fn a_written_sequence_runs_is_judged_and_its_errors_name_their_line() {
+    let _one_at_a_time = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let text = "name = \"written\"\nsequences = [\"hop\"]\n\n[[controller]]\npreset = \"state-feedback\"\n\n\
+                [[sequence]]\nname = \"hop\"\nmode = \"fast\"\nsteps = [\n  { move_to = 3, judged = false },\n  \
+                { move_to = 5 },\n  { clamp = \"engage\" },\n  { release = true },\n  { pause = \"look at the pickup\" },\n  \
+                { wait_until = \"at-rest\" },\n  { move_to = 3 },\n  { expect = \"travel_time[5->3]\", max = 0.8 },\n  \
+                { expect = \"travel_time[3->5]\", max = 0.01 },\n]\n";
+    let file = dir.path().join("written.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = dir.path().join("rec");
+    let run = sledge(&[
+        "run",
+        "--campaign",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    let report = run.json();
+    let r = &runs(&report)[0];
+    assert_eq!(
+        r["run_name"], "written/hop-fast-state-feedback-r1",
+        "{report}"
+    );
+    let m = |name: &str| {
+        r["measurements"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|m| m["name"] == name)
+            .unwrap_or_else(|| panic!("{name}: {r}"))
+            .clone()
+    };
+    // Both moves judged by the bench; the sequence's own limits beside them:
+    // 0.8 s passes, 0.01 s cannot.
+    assert_eq!(m("travel_time[3->5]")["verdict"], "pass", "{r}");
+    assert_eq!(m("expect[travel_time[5->3]]")["verdict"], "pass", "{r}");
+    assert_eq!(m("expect[travel_time[3->5]]")["verdict"], "fail", "{r}");
+    assert_eq!(
+        m("expect[travel_time[3->5]]")["value"],
+        m("travel_time[3->5]")["value"]
+    );
+    assert_eq!(r["verdict"], "fail");
+    assert_eq!(run.code, 1, "{}", run.stderr);
+    assert!(
+        run.stderr
+            .contains("pause (no operator at a terminal; going on): look at the pickup"),
+        "{}",
+        run.stderr
+    );
+    let files = recordings(&out);
+    let replay = sledge(&["replay", files[0].to_str().unwrap(), "--json"]);
+    assert_eq!(runs(&replay.json())[0]["measurements"], r["measurements"]);
+
+    // A malformed step: `check` names its line (12) and the problem.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        text.replace("{ move_to = 5 }", "{ move_to = 5, speed = 1 }"),
+    )
+    .unwrap();
+    let check = sledge(&["check", bad.to_str().unwrap()]);
+    assert_eq!(check.code, 2, "{}{}", check.stdout, check.stderr);
+    assert!(
+        check.stderr.contains("bad.toml:12:") && check.stderr.contains("`speed` does not belong"),
+        "{}",
+        check.stderr
+    );
+    let good = sledge(&["check", file.to_str().unwrap()]);
+    assert_eq!(good.code, 0, "{}{}", good.stdout, good.stderr);
+}

@@ -163,7 +163,8 @@ pub(crate) fn problems(result: &RunResult) -> String {
 pub(crate) mod fixtures {
     use sledge_judge::eval::synth::{run_data, SynthConfig};
     use sledge_judge::eval::{evaluate, Limits, RunData, RunResult};
-    use sledge_judge::plan::{builtin, controller_preset};
+    use sledge_judge::plan::controller_preset;
+    use sledge_judge::sequences::builtin;
 
     /// The three runs of [`three_results`] with a context.
     pub fn three_runs() -> Vec<super::ReportRun> {

@@ -479,7 +479,7 @@ mod tests {
         use sledge_judge::eval::synth::{run_data, SynthConfig};
         use sledge_judge::eval::{evaluate, Limits};
         let c = sledge_judge::plan::controller_preset("pi").unwrap();
-        let plan = sledge_judge::plan::builtin("glass-open-during-fast", "pi", c)
+        let plan = sledge_judge::sequences::builtin("glass-open-during-fast", "pi", c)
             .unwrap()
             .remove(0);
         let data = run_data(&plan, SynthConfig::default());

@@ -6,7 +6,8 @@ use super::sim_config;
 use sledge_judge::eval::synth::{run_data, SynthConfig};
 use sledge_judge::eval::*;
 use sledge_judge::limits::Limits;
-use sledge_judge::plan::{builtin, controller_preset, RunPlan};
+use sledge_judge::plan::{controller_preset, RunPlan};
+use sledge_judge::sequences::builtin;
 #[allow(unused_imports)]
 use sledge_protocol::{Event, EventKind, FaultKind, NackReason, SledgeState};
 
@@ -46,7 +47,8 @@ fn closed_loop_with(
     seed: u64,
     truth: bool,
 ) -> RunResult {
-    use sledge_judge::plan::{plan_for, SequenceKind};
+    use sledge_judge::plan::SequenceKind;
+    use sledge_judge::sequences::plan_for;
     let mut plan = plan_for(
         SequenceKind::FastTravel,
         sledge_protocol::ModeRequest::Fast,
@@ -73,7 +75,8 @@ fn closed_loop_with(
 /// error on every such run of a sweep).
 #[test]
 fn the_travel_time_bound_is_that_of_the_plans_plant() {
-    use sledge_judge::plan::{plan_for, SequenceKind};
+    use sledge_judge::plan::SequenceKind;
+    use sledge_judge::sequences::plan_for;
     let mut plan = plan_for(
         SequenceKind::ClampSpeedCheck,
         sledge_protocol::ModeRequest::Fast,
@@ -293,7 +296,8 @@ fn telemetry_that_contradicts_the_truth_is_a_finding() {
 /// device that homed elsewhere fails `truth.homed_at_end_stop`.
 #[test]
 fn homing_is_judged_against_the_plant_and_finds_the_stop_uphill() {
-    use sledge_judge::plan::{plan_for, SequenceKind};
+    use sledge_judge::plan::SequenceKind;
+    use sledge_judge::sequences::plan_for;
     let plan = plan_for(
         SequenceKind::FastTravel,
         sledge_protocol::ModeRequest::Fast,

@@ -396,7 +396,8 @@ impl sledge_judge::steps::StepHost for Lockstep {
 mod tests {
     use super::*;
     use sledge_judge::eval::{evaluate, Verdict};
-    use sledge_judge::plan::{controller_preset, plan_for, SequenceKind};
+    use sledge_judge::plan::{controller_preset, SequenceKind};
+    use sledge_judge::sequences::plan_for;
     use sledge_protocol::ModeRequest;
 
     #[test]

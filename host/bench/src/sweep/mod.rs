@@ -530,7 +530,7 @@ f_coulomb = 2
     }
 
     fn a_plan() -> RunPlan {
-        sledge_judge::plan::builtin(
+        sledge_judge::sequences::builtin(
             "fast-travel",
             "pi",
             sledge_judge::plan::controller_preset("pi").unwrap(),

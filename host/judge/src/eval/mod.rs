@@ -277,6 +277,7 @@ pub fn evaluate_on(
     judge.faults(first_step_tick.unwrap_or(0));
     judge.clamp_engagements();
     judge.homing_truth();
+    judge.expects();
 
     let mut verdict = Verdict::worst(judge.measurements.iter().map(|m| m.verdict));
     if !judge.errors.is_empty() {
@@ -300,6 +301,24 @@ pub fn evaluate_on(
 }
 
 impl<'a> Judge<'a> {
+    /// A written sequence's `expect` steps: each named measurement against
+    /// its own limits, as `expect[NAME]` (one the run lacks fails).
+    fn expects(&mut self) {
+        for e in &self.plan.expects {
+            let name = format!("expect[{}]", e.measurement);
+            let found = self.measurements.iter().find(|m| m.name == e.measurement);
+            let m = match found {
+                Some(m) => Measurement::check(name, m.value, &m.unit, e.min, e.max)
+                    .with_note("the sequence's own limits"),
+                None => Measurement::check(name, f64::NAN, "", e.min, e.max).with_note(format!(
+                    "the run has no measurement `{}` (names as in the report, e.g. travel_time[1->6])",
+                    e.measurement
+                )),
+            };
+            self.measurements.push(m);
+        }
+    }
+
     fn steps(&mut self, data: &RunData) {
         let plan = self.plan;
         let mut outcomes: Vec<Option<&StepOutcome>> = vec![None; plan.steps.len()];
@@ -423,7 +442,7 @@ impl<'a> Judge<'a> {
                     self.reply_error(index, step, outcome.reply);
                 }
             }
-            Step::Wait { .. } => {}
+            Step::Wait { .. } | Step::WaitAtRest | Step::Pause { .. } => {}
             Step::MoveTo { slot, judged, .. } => {
                 let from_slot = self.slot;
                 if self.reply_error(index, step, outcome.reply) {
@@ -491,6 +510,8 @@ fn step_name(step: &Step) -> String {
         Step::Release => "release".to_string(),
         Step::Wait { ms } => format!("wait {ms} ms"),
         Step::CaptureBurst { voltage_mv } => format!("current burst at {voltage_mv} mV"),
+        Step::WaitAtRest => "wait until at rest".to_string(),
+        Step::Pause { .. } => "pause for the operator".to_string(),
     }
 }
 

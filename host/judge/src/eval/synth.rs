@@ -439,6 +439,7 @@ pub fn run_data_from(plan: &RunPlan, cfg: SynthConfig, start_tick: u32) -> RunDa
                 clamped = false;
             }
             Step::Wait { ms } => dev.idle(ms, clamped),
+            Step::WaitAtRest | Step::Pause { .. } => {}
         }
         dev.idle(8, clamped);
         outcomes.push(StepOutcome {

@@ -1,6 +1,7 @@
 use super::synth::{run_data, SynthConfig};
 use super::*;
-use crate::plan::{builtin, controller_preset};
+use crate::plan::controller_preset;
+use crate::sequences::builtin;
 use sledge_protocol::{Event, EventKind, FaultKind, NackReason, SledgeState};
 
 fn plan(name: &str) -> RunPlan {

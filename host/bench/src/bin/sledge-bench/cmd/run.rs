@@ -240,9 +240,9 @@ fn build_plans(
     let gains = controller.config();
     let canonical = controller.name();
     let sequence = seq.kind();
-    let mode = plan::sequence_mode(sequence).unwrap_or(sledge_protocol::ModeRequest::Slow);
+    let mode = plan::sequence_mode(&sequence).unwrap_or(sledge_protocol::ModeRequest::Slow);
     let plans = (1..=repeat)
-        .map(|rep| plan::plan_for(sequence, mode, canonical, gains, rep))
+        .map(|rep| sledge_judge::sequences::plan_for(sequence.clone(), mode, canonical, gains, rep))
         .collect::<Result<Vec<_>, _>>()?;
     Ok((plans, None))
 }
