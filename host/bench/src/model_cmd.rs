@@ -70,7 +70,8 @@ pub struct DesignArgs {
 }
 
 impl DesignArgs {
-    fn targets(&self) -> Targets {
+    /// The placement targets the options give.
+    pub fn targets(&self) -> Targets {
         Targets {
             pi_omega_n_rad_s: self.pi_wn,
             pi_zeta: self.pi_zeta,
@@ -792,15 +793,6 @@ fn check_json(c: &Chosen) -> serde_json::Value {
 }
 
 pub fn design_cmd(args: DesignArgs) -> Result<i32> {
-    if let Some(sweep) = &args.robust {
-        return crate::robust::run(
-            sweep,
-            args.params.as_deref(),
-            &args.targets(),
-            args.campaign.as_ref(),
-            args.json,
-        );
-    }
     let (file, origin) = match &args.params {
         Some(p) => (ParamFile::load(p)?, p.display().to_string()),
         None => (ParamFile::nominal(), "the paper's values".to_string()),

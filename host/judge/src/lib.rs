@@ -6,6 +6,7 @@
 //! - [`plan`]: a run as a list of steps;
 //! - [`sequences`]: built-in and written sequences as steps;
 //! - [`sweep_spec`]: a campaign's `[sweep]` table;
+//! - `controller_spec`: a campaign's `[[controller]]` table;
 //! - [`campaign`]: a campaign file, expanded into plans;
 //! - [`physics`]: what a plant allows any controller;
 //! - [`eval`]: the evaluator, from recorded data to a verdict;
@@ -17,6 +18,7 @@
 
 pub mod campaign;
 pub mod collector;
+mod controller_spec;
 pub mod eval;
 pub mod feasibility;
 pub mod limits;

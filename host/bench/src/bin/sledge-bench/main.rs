@@ -120,7 +120,16 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
         Cmd::Daemon(a) => a.run().await,
         Cmd::Status => cmd::daemon::ask(Request::Status).await,
         Cmd::Stop => cmd::daemon::ask(Request::Stop).await,
-        Cmd::Design(a) => sledge_bench::model_cmd::design_cmd(a),
+        Cmd::Design(a) => match &a.robust {
+            Some(sweep) => sledge_bench::robust::run(
+                sweep,
+                a.params.as_deref(),
+                &a.targets(),
+                a.campaign.as_ref(),
+                a.json,
+            ),
+            None => sledge_bench::model_cmd::design_cmd(a),
+        },
         Cmd::Identify(a) => a.run().await,
         Cmd::Validate(a) => sledge_bench::validate_cmd::validate_cmd(a),
         Cmd::Params => {
