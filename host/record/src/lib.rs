@@ -21,7 +21,7 @@ mod writer;
 use std::path::{Path, PathBuf};
 
 pub use channels::{json_channel_specs, ChannelSpec};
-pub use reader::{recover, Recording, RecoverReport};
+pub use reader::{recover, recover_until, Recording, RecoverReport, Stop};
 pub use writer::{Recorder, RecorderTap, FLUSH_INTERVAL};
 
 /// Topic names; the raw ones are what replay reads.
@@ -122,6 +122,8 @@ pub enum RecordError {
     NotMcap { path: PathBuf, why: String },
     #[error("{path}: no run record (metadata `run` with the plan) found")]
     NoRunRecord { path: PathBuf },
+    #[error("interrupted")]
+    Interrupted,
 }
 
 /// The MCAP error with its I/O cause ("No space left on device").

@@ -71,20 +71,149 @@ struct Walked {
     complete: bool,
     /// Damaged or cut records, in file order.
     damage: Vec<String>,
+    /// Reads the damage scans made (a count, for the tests: the scan of
+    /// 50 MB of zeros is a few dozen block reads, not one read per byte).
+    #[cfg_attr(not(test), allow(dead_code))]
+    scan_reads: u64,
+}
+
+/// Asked to stop (Ctrl-C of `recover`).
+#[derive(Debug, Default)]
+pub struct Stop(std::sync::atomic::AtomicBool);
+
+impl Stop {
+    pub fn set(&self) {
+        self.0.store(true, std::sync::atomic::Ordering::Relaxed);
+    }
+    pub fn is_set(&self) -> bool {
+        self.0.load(std::sync::atomic::Ordering::Relaxed)
+    }
 }
 
 fn known_opcode(op: u8) -> bool {
     (mcap::records::op::HEADER..=mcap::records::op::DATA_END).contains(&op)
 }
 
+/// Block the damage scan reads at a time.
+const SCAN_BLOCK: usize = 1 << 20;
+
+/// Most bytes of data (holes of a sparse file are skipped for free) one
+/// damaged region is scanned for an intact chunk before the walk gives up
+/// (R14: the work is bounded whatever the file's size). The bench's chunks
+/// are about a second or 1 MiB, so a real recording resyncs within one.
+const MAX_SCAN: u64 = 1 << 30;
+
+/// Bytes of a chunk record's start that [`chunk_header_plausible`] needs:
+/// opcode, length, start and end time, uncompressed size, crc, the
+/// compression's length, at most 4 bytes of it, the records' length.
+const CHUNK_HEAD: usize = 1 + 8 + 8 + 8 + 8 + 4 + 4 + 4 + 8;
+
+/// The start of a chunk record at `at` (its first bytes in `h`) looks
+/// right: its header fields add up to the record's length and name a known
+/// compression. Cheap, so a `0x06` byte in damage costs next to nothing.
+fn chunk_header_plausible(h: &[u8], at: u64, size: u64) -> bool {
+    const FIXED: usize = CHUNK_HEAD - 4 - 8;
+    if h.len() < FIXED + 8 {
+        return false;
+    }
+    let u64_at = |i: usize| u64::from_le_bytes(h[i..i + 8].try_into().unwrap_or([0; 8]));
+    let len = u64_at(1);
+    let (start, end) = (u64_at(9), u64_at(17));
+    let clen = u32::from_le_bytes(h[37..41].try_into().unwrap_or([0; 4])) as usize;
+    if len > MAX_RECORD || len > size.saturating_sub(at + 9) || start > end || clen > 4 {
+        return false;
+    }
+    if h.len() < FIXED + clen + 8 {
+        return false;
+    }
+    if !matches!(&h[FIXED..FIXED + clen], b"" | b"zstd" | b"lz4") {
+        return false;
+    }
+    let records_len = u64_at(FIXED + clen);
+    records_len.checked_add((FIXED - 9 + clen + 8) as u64) == Some(len)
+}
+
+/// Where, at or after `from`, the next byte that may start an intact
+/// chunk is: holes are skipped with `SEEK_DATA`, data is searched a block
+/// at a time for the chunk opcode (memchr), and a candidate must have a
+/// plausible chunk header. `None` if there is none before `size`, or the
+/// scan gave up after [`MAX_SCAN`] bytes of data (reported in `out`).
+fn next_chunk(
+    f: &std::fs::File,
+    mut from: u64,
+    size: u64,
+    out: &mut Walked,
+    stop: &Stop,
+) -> Option<u64> {
+    use std::os::fd::AsRawFd;
+    let begin = from;
+    let mut scanned = 0u64;
+    let mut block = vec![0u8; SCAN_BLOCK];
+    while from < size {
+        if stop.is_set() {
+            return None;
+        }
+        // A hole reads as zeros and holds no record: jump to the next data.
+        match nix::unistd::lseek(
+            f.as_raw_fd(),
+            i64::try_from(from).unwrap_or(i64::MAX),
+            nix::unistd::Whence::SeekData,
+        ) {
+            Ok(d) => from = from.max(u64::try_from(d).unwrap_or(from)),
+            // Nothing but a hole up to the end.
+            Err(nix::errno::Errno::ENXIO) => return None,
+            // SEEK_DATA not supported here: scan everything.
+            Err(_) => {}
+        }
+        if from >= size {
+            return None;
+        }
+        if scanned >= MAX_SCAN {
+            out.damage.push(format!(
+                "no intact chunk in {} MiB of damage after byte {begin}; stopped scanning at byte {from}",
+                scanned >> 20
+            ));
+            return None;
+        }
+        let n = (size - from).min(SCAN_BLOCK as u64) as usize;
+        out.scan_reads += 1;
+        let got = match read_some_at(f, from, &mut block[..n]) {
+            Ok(0) | Err(_) => return None,
+            Ok(got) => got,
+        };
+        let mut i = 0;
+        while let Some(j) = memchr::memchr(mcap::records::op::CHUNK, &block[i..got]) {
+            let at = from + (i + j) as u64;
+            let k = i + j;
+            let plausible = if got - k >= CHUNK_HEAD || from + got as u64 >= size {
+                chunk_header_plausible(&block[k..got.min(k + CHUNK_HEAD)], at, size)
+            } else {
+                // The header runs past this block: read it on its own.
+                let mut h = [0u8; CHUNK_HEAD];
+                let n = (size - at).min(CHUNK_HEAD as u64) as usize;
+                read_at(f, at, &mut h[..n]).is_ok() && chunk_header_plausible(&h[..n], at, size)
+            };
+            if plausible {
+                return Some(at);
+            }
+            i += j + 1;
+        }
+        from += got as u64;
+        scanned += got as u64;
+    }
+    None
+}
+
 /// Streams the top-level records of `f` (after the magic) and hands every
 /// record inside them (chunks decompressed, their CRC checked first) to
 /// `visit`. A damaged record is reported and skipped; if its length field
-/// is what was damaged, the walk resyncs at the next record that reads
-/// back intact. Memory: one top-level record at a time.
+/// is what was damaged, the walk resyncs at the next chunk that reads
+/// back intact, found by [`next_chunk`] (fast on zeros, holes and junk).
+/// Memory: one top-level record at a time.
 fn walk(
     f: &mut std::fs::File,
     size: u64,
+    stop: &Stop,
     mut visit: impl FnMut(u8, &[u8]),
 ) -> Result<Walked, RecordError> {
     use mcap::records::op;
@@ -94,6 +223,9 @@ fn walk(
     let mut footer = false;
     let mut resyncing = false;
     while offset < size {
+        if stop.is_set() {
+            return Err(RecordError::Interrupted);
+        }
         let left = size - offset;
         let mut head = [0u8; 9];
         if left < 9 || read_at(f, offset, &mut head).is_err() {
@@ -159,16 +291,32 @@ fn walk(
                     .push(format!("damaged record header at byte {offset}"));
                 resyncing = true;
             }
-            offset += 1;
+            match next_chunk(f, offset + 1, size, &mut out, stop) {
+                Some(at) => offset = at,
+                None => {
+                    if stop.is_set() {
+                        return Err(RecordError::Interrupted);
+                    }
+                    break;
+                }
+            }
         }
     }
     Ok(out)
 }
 
-fn read_at(f: &mut std::fs::File, offset: u64, buf: &mut [u8]) -> std::io::Result<()> {
-    use std::io::{Seek, SeekFrom};
-    f.seek(SeekFrom::Start(offset))?;
-    f.read_exact(buf)
+fn read_at(f: &std::fs::File, offset: u64, buf: &mut [u8]) -> std::io::Result<()> {
+    std::os::unix::fs::FileExt::read_exact_at(f, buf, offset)
+}
+
+/// One `pread`, retried on EINTR: may return fewer bytes than asked.
+fn read_some_at(f: &std::fs::File, offset: u64, buf: &mut [u8]) -> std::io::Result<usize> {
+    loop {
+        match std::os::unix::fs::FileExt::read_at(f, buf, offset) {
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            r => return r,
+        }
+    }
 }
 
 /// The records in one top-level record (the inner ones of a chunk).
@@ -212,6 +360,14 @@ enum Wanted {
     Steps,
 }
 
+/// The damage-scan reads a walk over `path` makes (tests of R14).
+#[cfg(test)]
+pub(crate) fn scan_reads(path: &Path) -> (u64, Vec<String>) {
+    let (mut f, size) = open_regular(path).unwrap();
+    let w = walk(&mut f, size, &Stop::default(), |_, _| {}).unwrap();
+    (w.scan_reads, w.damage)
+}
+
 impl Recording {
     /// Reads the raw channels and the metadata, streaming the file. A
     /// file without its summary is read up to its end; damaged chunks are
@@ -224,59 +380,64 @@ impl Recording {
             ..Recording::default()
         };
         let mut wanted: HashMap<u16, Wanted> = HashMap::new();
-        let walked = walk(&mut f, size, |opcode, data| match opcode {
-            op::CHANNEL => {
-                if let Ok(Record::Channel(c)) = mcap::parse_record(opcode, data) {
-                    let w = match c.topic.as_str() {
-                        topics::RAW_RX => Some(Wanted::Rx),
-                        topics::RAW_TX => Some(Wanted::Tx),
-                        topics::STEPS => Some(Wanted::Steps),
-                        _ => None,
-                    };
-                    if let Some(w) = w {
-                        wanted.insert(c.id, w);
+        let walked = walk(
+            &mut f,
+            size,
+            &Stop::default(),
+            |opcode, data| match opcode {
+                op::CHANNEL => {
+                    if let Ok(Record::Channel(c)) = mcap::parse_record(opcode, data) {
+                        let w = match c.topic.as_str() {
+                            topics::RAW_RX => Some(Wanted::Rx),
+                            topics::RAW_TX => Some(Wanted::Tx),
+                            topics::STEPS => Some(Wanted::Steps),
+                            _ => None,
+                        };
+                        if let Some(w) = w {
+                            wanted.insert(c.id, w);
+                        }
                     }
                 }
-            }
-            op::MESSAGE => {
-                // channel_id: u16 LE is the first field; look before parsing.
-                let Some(id) = data.get(..2).map(|b| u16::from_le_bytes([b[0], b[1]])) else {
-                    return;
-                };
-                let Some(w) = wanted.get(&id).copied() else {
-                    return;
-                };
-                if let Ok(Record::Message { header, data }) = mcap::parse_record(opcode, data) {
-                    let raw = RawMsg {
-                        log_time: header.log_time,
-                        publish_time: header.publish_time,
-                        sequence: header.sequence,
-                        data: data.into_owned(),
+                op::MESSAGE => {
+                    // channel_id: u16 LE is the first field; look before parsing.
+                    let Some(id) = data.get(..2).map(|b| u16::from_le_bytes([b[0], b[1]])) else {
+                        return;
                     };
-                    match w {
-                        Wanted::Rx => rec.rx.push(raw),
-                        Wanted::Tx => rec.tx.push(raw),
-                        Wanted::Steps => rec.steps.push(raw.data),
+                    let Some(w) = wanted.get(&id).copied() else {
+                        return;
+                    };
+                    if let Ok(Record::Message { header, data }) = mcap::parse_record(opcode, data) {
+                        let raw = RawMsg {
+                            log_time: header.log_time,
+                            publish_time: header.publish_time,
+                            sequence: header.sequence,
+                            data: data.into_owned(),
+                        };
+                        match w {
+                            Wanted::Rx => rec.rx.push(raw),
+                            Wanted::Tx => rec.tx.push(raw),
+                            Wanted::Steps => rec.steps.push(raw.data),
+                        }
                     }
                 }
-            }
-            op::METADATA => {
-                if let Ok(Record::Metadata(Metadata { name, metadata })) =
-                    mcap::parse_record(opcode, data)
-                {
-                    rec.metadata.insert(name, metadata);
+                op::METADATA => {
+                    if let Ok(Record::Metadata(Metadata { name, metadata })) =
+                        mcap::parse_record(opcode, data)
+                    {
+                        rec.metadata.insert(name, metadata);
+                    }
                 }
-            }
-            op::ATTACHMENT => {
-                if let Ok(Record::Attachment { header, data, .. }) =
-                    mcap::parse_record(opcode, data)
-                {
-                    rec.attachments
-                        .push((header.name, header.media_type, data.into_owned()));
+                op::ATTACHMENT => {
+                    if let Ok(Record::Attachment { header, data, .. }) =
+                        mcap::parse_record(opcode, data)
+                    {
+                        rec.attachments
+                            .push((header.name, header.media_type, data.into_owned()));
+                    }
                 }
-            }
-            _ => {}
-        })?;
+                _ => {}
+            },
+        )?;
         rec.complete = walked.complete;
         if !walked.complete {
             rec.truncated = Some(if walked.damage.is_empty() {
@@ -314,6 +475,13 @@ pub struct RecoverReport {
 /// Rewrites what is readable in `src` as a complete indexed MCAP at `out`
 /// (streaming; damaged chunks are skipped). Fails if nothing is readable.
 pub fn recover(src: &Path, out: &Path) -> Result<RecoverReport, RecordError> {
+    recover_until(src, out, &Stop::default())
+}
+
+/// [`recover`] that gives up when `stop` is set (Ctrl-C): the partial
+/// `.mcap.part` is removed on every error, an interruption included, so
+/// only a SIGKILL can leave one behind.
+pub fn recover_until(src: &Path, out: &Path, stop: &Stop) -> Result<RecoverReport, RecordError> {
     let (mut f, size) = open_regular(src)?;
     let tmp = out.with_extension("mcap.part");
     let file = std::fs::OpenOptions::new()
@@ -331,7 +499,7 @@ pub fn recover(src: &Path, out: &Path) -> Result<RecoverReport, RecordError> {
         let mut attachments: Vec<(String, String, Vec<u8>)> = Vec::new();
         let mut messages = 0u64;
         let mut write_error: Option<RecordError> = None;
-        let walked = walk(&mut f, size, |opcode, data| {
+        let walked = walk(&mut f, size, stop, |opcode, data| {
             if write_error.is_some() {
                 return;
             }
@@ -458,10 +626,13 @@ pub fn recover(src: &Path, out: &Path) -> Result<RecoverReport, RecordError> {
         })
     })();
     match result {
-        Ok(r) => {
-            std::fs::rename(&tmp, out).map_err(|e| RecordError::io(out, e))?;
-            Ok(r)
-        }
+        Ok(r) => match std::fs::rename(&tmp, out) {
+            Ok(()) => Ok(r),
+            Err(e) => {
+                std::fs::remove_file(&tmp).ok();
+                Err(RecordError::io(out, e))
+            }
+        },
         Err(e) => {
             std::fs::remove_file(&tmp).ok();
             Err(e)

@@ -310,3 +310,110 @@ fn recover_refuses_a_file_with_nothing_in_it_and_non_regular_files() {
         assert!(err.to_string().contains("not a regular file"), "{err}");
     }
 }
+
+/// `(start, end)` log times of every chunk in a complete file.
+fn chunk_spans(buf: &[u8]) -> Vec<(u64, u64)> {
+    chunk_offsets(buf)
+        .into_iter()
+        .map(|at| {
+            let u = |i: usize| u64::from_le_bytes(buf[at + i..at + i + 8].try_into().unwrap());
+            (u(9), u(17))
+        })
+        .collect()
+}
+
+/// R6: a run written faster than real time (as at `--speed max`, where a
+/// whole run takes less than a second of wall time) is still cut into
+/// chunks of at most a second of device time, so a file cut anywhere
+/// loses at most the last second.
+#[test]
+fn chunks_span_at_most_a_second_of_device_time_at_any_speed() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("fast.mcap");
+    // 3000 frames x 4 ms = 12 s of device time, written at once.
+    let sent = write_run(&path, 3000);
+    let full = std::fs::read(&path).unwrap();
+    let spans = chunk_spans(&full);
+    assert!(spans.len() >= 12, "{} chunks for 12 s", spans.len());
+    for (s, e) in &spans {
+        assert!(
+            e - s < super::writer::CHUNK_SPAN_NS,
+            "chunk spans {} ns",
+            e - s
+        );
+    }
+    // Cut in the middle of the last chunk (a crash, a full disk): all but
+    // that last second is kept.
+    let last = *chunk_offsets(&full).last().unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &full[..last + 100]).unwrap();
+    let out = dir.path().join("cut.recovered.mcap");
+    recover(&cut, &out).unwrap();
+    let rec = Recording::open(&out).unwrap();
+    assert!(
+        rec.rx.len() + 250 >= sent.len(),
+        "kept {} of {} frames",
+        rec.rx.len(),
+        sent.len()
+    );
+}
+
+/// R14: zeros, holes and junk full of chunk opcodes are skipped in blocks,
+/// not a byte at a time (the count of reads is the complexity; the speed
+/// is in the README).
+#[test]
+fn the_damage_scan_reads_blocks_not_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let magic = b"\x89MCAP0\r\n";
+    // 50 MB of zeros, written (not a hole).
+    let zeros = dir.path().join("zeros.mcap");
+    let mut buf = magic.to_vec();
+    buf.resize(magic.len() + 50_000_000, 0);
+    std::fs::write(&zeros, &buf).unwrap();
+    let (reads, damage) = super::reader::scan_reads(&zeros);
+    assert!(reads <= 50, "{reads} reads for 50 MB");
+    assert_eq!(damage.len(), 1, "{damage:?}");
+    // A sparse 20 GB file: the hole is skipped without reading it.
+    let sparse = dir.path().join("sparse.mcap");
+    std::fs::write(&sparse, magic).unwrap();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&sparse)
+        .unwrap()
+        .set_len(20 << 30)
+        .unwrap();
+    let (reads, _) = super::reader::scan_reads(&sparse);
+    assert!(reads <= 1, "{reads} reads for a 20 GB hole");
+    // 8 MB of chunk opcodes: every byte a candidate, checked in the block.
+    let junk = dir.path().join("junk.mcap");
+    let mut buf = magic.to_vec();
+    buf.resize(magic.len() + 8_000_000, mcap::records::op::CHUNK);
+    std::fs::write(&junk, &buf).unwrap();
+    let (reads, _) = super::reader::scan_reads(&junk);
+    assert!(reads <= 8 + 8, "{reads} reads for 8 MB of 0x06");
+    // And a real file after the damage is still found.
+    let good = dir.path().join("good.mcap");
+    let sent = write_chunked(&good, 2000);
+    let mut buf = magic.to_vec();
+    buf.resize(magic.len() + 3_000_000, 0);
+    buf.extend_from_slice(&std::fs::read(&good).unwrap()[magic.len()..]);
+    let mixed = dir.path().join("mixed.mcap");
+    std::fs::write(&mixed, &buf).unwrap();
+    let rec = Recording::open(&mixed).unwrap();
+    assert_eq!(rec.rx.len(), sent.len(), "{:?}", rec.truncated);
+}
+
+/// R14: an interrupted `recover` removes its `.mcap.part`.
+#[test]
+fn an_interrupted_recover_leaves_no_part_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("run.mcap");
+    write_run(&src, 500);
+    let out = dir.path().join("out.mcap");
+    let stop = Stop::default();
+    stop.set();
+    let err = recover_until(&src, &out, &stop).unwrap_err();
+    assert!(matches!(err, RecordError::Interrupted), "{err}");
+    assert!(!out.exists());
+    assert!(!dir.path().join("out.mcap.part").exists());
+}

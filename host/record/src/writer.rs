@@ -26,6 +26,13 @@ use sledge_link::{HostClock, LinkEvent, Tap};
 /// How often chunks are closed and synced to disk.
 pub const FLUSH_INTERVAL: Duration = Duration::from_secs(1);
 
+/// Longest span of device time (log time) one chunk covers (R6): at
+/// `--speed max` a whole run takes less than [`FLUSH_INTERVAL`] of wall
+/// time, and a run in one open chunk left `recover` nothing after a crash
+/// or a full disk. A chunk is closed (and handed to the kernel, no fsync)
+/// once it spans this much, besides the size limit and the wall-clock sync.
+pub const CHUNK_SPAN_NS: u64 = 1_000_000_000;
+
 /// Device control period assumed until a `Hello` says otherwise, µs.
 const DEFAULT_PERIOD_US: u32 = 4_000;
 
@@ -353,6 +360,8 @@ struct Out {
     /// Last log time per channel id: log times never go back on a channel.
     last_log: Vec<u64>,
     buf: Vec<u8>,
+    /// Log time of the first message of the open chunk, if one is open.
+    chunk_start: Option<u64>,
 }
 
 impl Out {
@@ -373,6 +382,16 @@ impl Out {
         }
         let log_time = log_time.max(self.last_log[i]);
         self.last_log[i] = log_time;
+        match self.chunk_start {
+            // A message a second of device time after the chunk's first
+            // starts a new chunk; the closed one reaches the file now.
+            Some(t0) if log_time.saturating_sub(t0) >= CHUNK_SPAN_NS => {
+                w.flush()?;
+                self.chunk_start = Some(log_time);
+            }
+            Some(_) => {}
+            None => self.chunk_start = Some(log_time),
+        }
         if let Some(live) = self.live.as_mut() {
             live.log(channel_id, log_time, data);
         }
@@ -439,6 +458,7 @@ impl WriterState {
                 writer: Some(w),
                 last_log: Vec::new(),
                 buf: Vec::with_capacity(1024),
+                chunk_start: None,
             },
             file,
             path,
@@ -518,6 +538,7 @@ impl WriterState {
 
     fn flush(&mut self) -> Result<(), RecordError> {
         self.last_flush = Instant::now();
+        self.out.chunk_start = None;
         if let Some(w) = self.out.writer.as_mut() {
             w.flush()?;
             self.file

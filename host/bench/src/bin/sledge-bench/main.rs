@@ -115,7 +115,7 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
         Cmd::Ports(a) => a.run(),
         Cmd::Check(a) => a.run(),
         Cmd::Replay(a) => a.run().await,
-        Cmd::Recover(a) => a.run(),
+        Cmd::Recover(a) => a.run().await,
         Cmd::Virtual(a) => a.run().await,
         Cmd::Daemon(a) => a.run().await,
         Cmd::Status => cmd::daemon::ask(Request::Status).await,

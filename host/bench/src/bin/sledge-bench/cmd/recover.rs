@@ -22,7 +22,7 @@ pub struct RecoverArgs {
 }
 
 impl RecoverArgs {
-    pub fn run(self) -> Result<i32> {
+    pub async fn run(self) -> Result<i32> {
         let RecoverArgs {
             file,
             out: dest,
@@ -48,7 +48,41 @@ impl RecoverArgs {
                 dest.display()
             );
         }
-        let r = record::recover(&file, &dest)?;
+        // Ctrl-C or SIGTERM (any number of them) asks the walk to stop;
+        // the `.mcap.part` is removed and the exit is 130 (R14).
+        let stop = std::sync::Arc::new(record::Stop::default());
+        // Handlers installed before the `.part` exists (at creation, not
+        // at the task's first poll).
+        use tokio::signal::unix::{signal, SignalKind};
+        let mut int = signal(SignalKind::interrupt())?;
+        let mut term = signal(SignalKind::terminate())?;
+        let watch = {
+            let stop = stop.clone();
+            tokio::spawn(async move {
+                loop {
+                    tokio::select! {
+                        _ = int.recv() => {}
+                        _ = term.recv() => {}
+                    }
+                    stop.set();
+                }
+            })
+        };
+        let r = {
+            let (stop, file, dest) = (stop.clone(), file.clone(), dest.clone());
+            tokio::task::spawn_blocking(move || record::recover_until(&file, &dest, &stop)).await
+        };
+        watch.abort();
+        let r = match r? {
+            Err(record::RecordError::Interrupted) => {
+                sledge_bench::note!(
+                    "recover interrupted: {} not written (nothing left behind)",
+                    dest.display()
+                );
+                return Ok(130);
+            }
+            r => r?,
+        };
         out(&format!(
             "recovered {} messages from {} into {}{}\n",
             r.messages,
