@@ -225,3 +225,187 @@ fn a_closed_stdout_or_stderr_never_panics() {
     let xml = std::fs::read_to_string(&junit).unwrap();
     assert!(xml.contains("tests=\"2\""), "{xml}");
 }
+
+/// R6: at `--speed max` (a whole run in less than a second of wall time)
+/// the disk fills (a 150 KiB file size limit): `recover` keeps all but the
+/// last second of device time, not 0 messages.
+#[test]
+fn a_run_at_max_speed_cut_by_a_full_disk_keeps_all_but_the_last_second() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rec");
+    let mut c = Command::new(bin());
+    c.args(["run", "fast-travel", "--speed", "max", "--json", "--out"])
+        .arg(&out)
+        .env("SLEDGE_BENCH_SOCKET", "/nonexistent/s.sock");
+    let o = sledge_e2e::full_disk_at(&mut c, 150 * 1024)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stdout}\n{stderr}");
+    let report: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let device_s = sledge_e2e::runs(&report)[0]["device_time_s"]
+        .as_f64()
+        .unwrap_or(0.0);
+    let file = sledge_e2e::recordings(&out).remove(0);
+    let fixed = dir.path().join("fixed.mcap");
+    let r = sledge(&[
+        "recover",
+        file.to_str().unwrap(),
+        "--out",
+        fixed.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let rec = sledge_record::Recording::open(&fixed).unwrap();
+    assert!(!rec.rx.is_empty(), "recover kept nothing: {}", r.stdout);
+    // Lost: the bytes after the last whole record (the open chunk). At
+    // the rate the kept chunks were written, that is at most about a
+    // second of device time (a whole run before the fix).
+    let (span_s, kept_bytes, lost_bytes) = cut_file_chunks(&file);
+    assert!(span_s > 0.5, "kept {span_s:.2} s of a {device_s:.2} s run");
+    let per_s = kept_bytes as f64 / span_s;
+    assert!(
+        (lost_bytes as f64) < 1.5 * per_s,
+        "lost {lost_bytes} bytes after {span_s:.2} s kept ({per_s:.0} bytes per device second)"
+    );
+}
+
+/// In a cut file: device seconds covered by the whole chunks with
+/// messages (their headers' start and end times), their bytes, and the
+/// bytes after the last whole record.
+fn cut_file_chunks(file: &Path) -> (f64, u64, u64) {
+    let buf = std::fs::read(file).unwrap();
+    let (mut at, mut first, mut last, mut bytes) = (8usize, None, 0u64, 0u64);
+    while at + 9 <= buf.len() {
+        let len = u64::from_le_bytes(buf[at + 1..at + 9].try_into().unwrap());
+        let end = (at as u64).saturating_add(9).saturating_add(len);
+        if end > buf.len() as u64 {
+            break;
+        }
+        if buf[at] == mcap::records::op::CHUNK {
+            let u = |i: usize| u64::from_le_bytes(buf[at + i..at + i + 8].try_into().unwrap());
+            if u(9) > 0 {
+                first.get_or_insert(u(9));
+                last = last.max(u(17));
+                bytes += 9 + len;
+            }
+        }
+        at = end as usize;
+    }
+    (
+        last.saturating_sub(first.unwrap_or(last)) as f64 * 1e-9,
+        bytes,
+        (buf.len() - at) as u64,
+    )
+}
+
+/// R14: 50 MB of zeros after the magic, and a sparse 20 GB file, are
+/// scanned at once and refused with the damage named (44 s and a hang
+/// before). The bound is a hang guard, not a speed target (the README
+/// has the measured speed).
+#[test]
+fn zeroed_and_sparse_recordings_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let zeros = dir.path().join("z.mcap");
+    let mut buf = b"\x89MCAP0\r\n".to_vec();
+    buf.resize(buf.len() + 50_000_000, 0);
+    std::fs::write(&zeros, &buf).unwrap();
+    drop(buf);
+    let sparse = dir.path().join("s.mcap");
+    std::fs::write(&sparse, b"\x89MCAP0\r\n").unwrap();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&sparse)
+        .unwrap()
+        .set_len(20 << 30)
+        .unwrap();
+    for f in [&zeros, &sparse] {
+        for cmd in ["replay", "recover"] {
+            let started = std::time::Instant::now();
+            let mut child = Command::new(bin())
+                .args([cmd, f.to_str().unwrap()])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            let code = loop {
+                if let Some(s) = child.try_wait().unwrap() {
+                    break s.code();
+                }
+                if started.elapsed() > std::time::Duration::from_secs(30) {
+                    child.kill().ok();
+                    panic!("{cmd} {}: still scanning after 30 s", f.display());
+                }
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            };
+            let mut err = String::new();
+            std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+            assert_eq!(code, Some(2), "{cmd} {}: {err}", f.display());
+            assert!(
+                err.contains("no run record") || err.contains("nothing to recover"),
+                "{err}"
+            );
+        }
+    }
+    assert!(!dir.path().join("z.recovered.mcap.part").exists());
+    assert!(!dir.path().join("s.recovered.mcap.part").exists());
+}
+
+/// R14: Ctrl-C (or SIGTERM) during `recover` exits 130 and leaves no
+/// `.mcap.part`. The source: a reference recording's chunks repeated, cut
+/// (no summary), so the recover runs long enough to be interrupted.
+#[test]
+fn an_interrupted_recover_leaves_no_part_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let one = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../recordings/fast-travel-zn-pid.mcap"),
+    )
+    .unwrap();
+    // magic, header record, then the data section's records up to DATA_END.
+    let rec_end =
+        |at: usize| at + 9 + u64::from_le_bytes(one[at + 1..at + 9].try_into().unwrap()) as usize;
+    let header_end = rec_end(8);
+    let mut data_end = header_end;
+    while one[data_end] != mcap::records::op::DATA_END {
+        data_end = rec_end(data_end);
+    }
+    let mut big = one[..header_end].to_vec();
+    for _ in 0..300 {
+        big.extend_from_slice(&one[header_end..data_end]);
+    }
+    let src = dir.path().join("big.mcap");
+    std::fs::write(&src, &big).unwrap();
+    for sig in [
+        nix::sys::signal::Signal::SIGINT,
+        nix::sys::signal::Signal::SIGTERM,
+    ] {
+        let out = dir.path().join("out.mcap");
+        let part = dir.path().join("out.mcap.part");
+        let mut child = Command::new(bin())
+            .args([
+                "recover",
+                src.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let started = std::time::Instant::now();
+        while !part.exists() {
+            assert!(
+                started.elapsed() < std::time::Duration::from_secs(20),
+                "no .part appeared"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), sig).unwrap();
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(130), "{sig}: {err}");
+        assert!(!part.exists(), "{sig}: the .part is left behind");
+        assert!(!out.exists(), "{sig}");
+        assert!(err.contains("interrupted"), "{err}");
+    }
+}
