@@ -21,7 +21,7 @@ mod writer;
 use std::path::{Path, PathBuf};
 
 pub use channels::{json_channel_specs, ChannelSpec};
-pub use reader::{recover, recover_until, Recording, RecoverReport, Stop};
+pub use reader::{recover, recover_until, LinkMark, Recording, RecoverReport, Stop};
 pub use writer::{Recorder, RecorderTap, FLUSH_INTERVAL};
 
 /// Topic names; the raw ones are what replay reads.

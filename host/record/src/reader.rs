@@ -28,6 +28,8 @@ pub struct Recording {
     pub tx: Vec<RawMsg>,
     /// `/steps` messages (JSON), in order.
     pub steps: Vec<Vec<u8>>,
+    /// `/link` events, each where it happened among the raw frames.
+    pub link: Vec<LinkMark>,
     /// Metadata records by name (a later record with the same name wins).
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// (name, media type, bytes)
@@ -36,6 +38,15 @@ pub struct Recording {
     pub complete: bool,
     /// Why reading stopped early, for a file cut short.
     pub truncated: Option<String>,
+}
+
+/// A `/link` message (JSON) and how many `/raw/rx` and `/raw/tx` messages
+/// came before it in the file (the order the link task saw them in).
+#[derive(Debug, Clone, Default)]
+pub struct LinkMark {
+    pub rx_before: usize,
+    pub tx_before: usize,
+    pub data: Vec<u8>,
 }
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
@@ -358,6 +369,7 @@ enum Wanted {
     Rx,
     Tx,
     Steps,
+    Link,
 }
 
 /// The damage-scan reads a walk over `path` makes (tests of R14).
@@ -391,6 +403,7 @@ impl Recording {
                             topics::RAW_RX => Some(Wanted::Rx),
                             topics::RAW_TX => Some(Wanted::Tx),
                             topics::STEPS => Some(Wanted::Steps),
+                            topics::LINK => Some(Wanted::Link),
                             _ => None,
                         };
                         if let Some(w) = w {
@@ -417,6 +430,11 @@ impl Recording {
                             Wanted::Rx => rec.rx.push(raw),
                             Wanted::Tx => rec.tx.push(raw),
                             Wanted::Steps => rec.steps.push(raw.data),
+                            Wanted::Link => rec.link.push(LinkMark {
+                                rx_before: rec.rx.len(),
+                                tx_before: rec.tx.len(),
+                                data: raw.data,
+                            }),
                         }
                     }
                 }

@@ -79,18 +79,7 @@ pub fn rebuild(recording: &Recording) -> Result<(RunPlan, RunData, LinkCounters)
         })?;
     let hello: Option<Hello> = field(recording, run, keys::HELLO)?;
     let mut col = Collector::new(hello);
-    // The recorded bytes are split again, as the live link split them
-    // (good frames, damaged frames and the pieces of over-long runs).
-    let mut acc = RxAccounting::default();
-    let mut split = Splitter::new();
-    for raw in &recording.rx {
-        split.extend(&raw.data);
-        while let Some(item) = split.next_frame() {
-            if let Ok((_, frame)) = acc.account(item) {
-                col.push(&frame.message);
-            }
-        }
-    }
+    let (_, counters) = recount(recording, |frame| col.push(frame));
     let mut data = col.data;
     for s in &recording.steps {
         match crate::schemas::parse_step(s) {
@@ -115,7 +104,73 @@ pub fn rebuild(recording: &Recording) -> Result<(RunPlan, RunData, LinkCounters)
         data.step_outcomes
             .push(StepOutcome::not_sent(data.step_outcomes.len() as u32));
     }
-    Ok((plan, data, acc.counters))
+    Ok((plan, data, counters))
+}
+
+/// The live link's counters, recomputed from the recording (R19): the
+/// recorded bytes are split again, as the live link split them (good
+/// frames, damaged frames and the pieces of over-long runs), the sent
+/// frames counted, and the `/link` events, in their place among the
+/// frames, do what they did live: a loss ends the half frame and restarts
+/// the sequence numbering (the frames the device did not send while
+/// unplugged are not "lost"), a reconnect, a device reset (told by the
+/// link's own rules: an unexpected `Hello`, the tick going back) and a
+/// retry are counted. Every good device frame goes to `frame`, in order.
+/// The second value: the `/link` events that could not be read.
+pub fn recount(
+    recording: &Recording,
+    mut frame: impl FnMut(&sledge_protocol::DeviceMessage),
+) -> (usize, LinkCounters) {
+    let mut acc = RxAccounting::default();
+    let mut split = Splitter::new();
+    let mut unread = 0;
+    let mut marks = recording.link.iter().peekable();
+    let mut apply = |acc: &mut RxAccounting, split: &mut Splitter, data: &[u8]| {
+        let kind = serde_json::from_slice::<serde_json::Value>(data)
+            .ok()
+            .and_then(|v| v["event"]["event"].as_str().map(str::to_owned));
+        match kind.as_deref() {
+            Some("lost") => {
+                if let Some(err) = split.finish() {
+                    acc.account(Err(err)).ok();
+                }
+                *split = Splitter::new();
+                acc.seq.restart();
+            }
+            Some("reconnected") => acc.counters.reconnects += 1,
+            Some("device_reset") => acc.counters.device_resets += 1,
+            Some("retry") => acc.counters.retries += 1,
+            Some(_) => {}
+            None => unread += 1,
+        }
+    };
+    for (i, raw) in recording.rx.iter().enumerate() {
+        while let Some(m) = marks.next_if(|m| m.rx_before <= i) {
+            apply(&mut acc, &mut split, &m.data);
+        }
+        split.extend(&raw.data);
+        while let Some(item) = split.next_frame() {
+            if let Ok((_, f)) = acc.account(item) {
+                frame(&f.message);
+            }
+        }
+    }
+    for m in marks {
+        apply(&mut acc, &mut split, &m.data);
+    }
+    for m in &recording.tx {
+        acc.counters.tx_frames += 1;
+        acc.counters.tx_bytes += m.data.len() as u64;
+        if let Ok(f) = sledge_protocol::decode::<sledge_protocol::HostMessage>(&m.data) {
+            if matches!(
+                f.message,
+                sledge_protocol::HostMessage::Command(sledge_protocol::Command::Ping { .. })
+            ) {
+                acc.counters.pings += 1;
+            }
+        }
+    }
+    (unread, acc.counters)
 }
 
 /// Opens and rebuilds a recording (complete or cut short).

@@ -62,6 +62,43 @@ fn short(c: &serde_json::Value) -> String {
     )
 }
 
+/// R19: `replay --events` recomputes the live link counters (the result
+/// record's) from the recording: after an unplug (no "lost" frames for
+/// the time the device was away), a reset (counted), garbage, a silence.
+fn replay_recomputes(fault: &str, file: &Path, live: &serde_json::Value) {
+    let rp = Command::new(bin())
+        .args(["replay", file.to_str().unwrap(), "--events"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&rp.stderr);
+    let line = err
+        .lines()
+        .find(|l| l.contains("(recomputed from the recorded frames)"))
+        .unwrap_or_else(|| panic!("{fault}: no recomputed counters: {err}"));
+    let numbers: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter(|w| !w.is_empty())
+        .map(|w| w.parse().unwrap())
+        .collect();
+    let keys = [
+        "rx_frames",
+        "rx_bytes",
+        "tx_frames",
+        "crc_errors",
+        "framing_errors",
+        "lost_frames",
+        "resyncs",
+        "retries",
+        "reconnects",
+        "device_resets",
+    ];
+    let want: Vec<u64> = keys.iter().map(|k| live[*k].as_u64().unwrap()).collect();
+    assert_eq!(
+        numbers, want,
+        "{fault}: replay's counters ({line}) are not the live ones ({live})"
+    );
+}
+
 /// Waits for `child`, at most `limit`.
 fn wait(child: Child, limit: Duration) -> std::process::Output {
     let id = child.id();
@@ -114,9 +151,10 @@ fn live_case(
         r[0]["verdict"],
         "{fault}: replay"
     );
+    let c = counters(&rec);
+    replay_recomputes(fault, &files[0], &c);
     let tx = decode_tx(&rec);
     let stopped = tx.iter().any(|m| m.contains("EmergencyStop"));
-    let c = counters(&rec);
     let row = Row {
         fault,
         verdict,
