@@ -409,3 +409,113 @@ fn an_interrupted_recover_leaves_no_part_file() {
         assert!(err.contains("interrupted"), "{err}");
     }
 }
+
+/// R20: another local user made `$TMPDIR/sledge-bench-<uid>` first (or it
+/// is open to others). The daemon says so and listens in
+/// `~/.cache/sledge-bench/` instead, its clients find it there, and a plain
+/// `run` (with or without a port) never fails because of it. Needs root
+/// (to give the directory to another uid); skipped otherwise.
+#[test]
+fn a_socket_directory_taken_by_another_user_is_said_and_avoided() {
+    let me = nix::unistd::geteuid().as_raw();
+    if me != 0 {
+        eprintln!("skipped: needs root to chown a directory to another uid");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let tmp = dir.path().join("tmp");
+    let home = dir.path().join("home");
+    std::fs::create_dir_all(&home).unwrap();
+    let taken = tmp.join(format!("sledge-bench-{me}"));
+    std::fs::create_dir_all(&taken).unwrap();
+    std::os::unix::fs::chown(&taken, Some(65534), Some(65534)).unwrap();
+    let env = |c: &mut Command| {
+        c.env("TMPDIR", &tmp)
+            .env("HOME", &home)
+            .env_remove("XDG_RUNTIME_DIR")
+            .env_remove("SLEDGE_BENCH_SOCKET");
+    };
+    // A plain run (the built-in device): never touches the socket.
+    let out = dir.path().join("rec");
+    let mut c = Command::new(bin());
+    c.args(["run", "fast-travel", "--json", "--out"]).arg(&out);
+    env(&mut c);
+    let o = c.output().unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // The daemon: told, then listening in the fallback.
+    let dev = sledge_e2e::VirtualDevice::start("max", &[]);
+    let mut d = Command::new(bin());
+    d.args(["daemon", "--port", &dev.port(), "--out"])
+        .arg(dir.path().join("drec"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    env(&mut d);
+    let mut daemon = d.spawn().unwrap();
+    let sock = home.join(".cache/sledge-bench/sledge-bench.sock");
+    sledge_e2e::wait_for(&sock, "the daemon's socket in the fallback");
+    let mode = std::os::unix::fs::PermissionsExt::mode(
+        &std::fs::metadata(sock.parent().unwrap())
+            .unwrap()
+            .permissions(),
+    );
+    assert_eq!(mode & 0o777, 0o700, "the fallback is private");
+    // A client finds it there (and says why).
+    let mut s = Command::new(bin());
+    s.arg("status");
+    env(&mut s);
+    let o = s.output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("owned by uid 65534") && err.contains(".cache/sledge-bench"),
+        "{err}"
+    );
+    // A run on the daemon's port goes to the daemon (R3), through the fallback.
+    let mut r = Command::new(bin());
+    r.args([
+        "run",
+        "fast-travel",
+        "--json",
+        "--port",
+        &dev.port(),
+        "--out",
+    ])
+    .arg(&out);
+    env(&mut r);
+    let o = r.output().unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(daemon.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .unwrap();
+    let o = daemon.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("owned by uid 65534"), "{err}");
+    assert!(
+        std::fs::read_dir(&taken).unwrap().next().is_none(),
+        "nothing written into the other user's directory"
+    );
+    // Open to others (mode 0777, ours): the same, with the mode said.
+    std::os::unix::fs::chown(&taken, Some(me), Some(me)).unwrap();
+    std::fs::set_permissions(&taken, std::os::unix::fs::PermissionsExt::from_mode(0o777)).unwrap();
+    let mut s = Command::new(bin());
+    s.arg("status");
+    env(&mut s);
+    let o = s.output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("mode 777") && err.contains(".cache/sledge-bench"),
+        "{err}"
+    );
+}

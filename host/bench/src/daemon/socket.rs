@@ -54,20 +54,64 @@ pub fn my_uid() -> u32 {
 /// The socket path: `$SLEDGE_BENCH_SOCKET`, else
 /// `$XDG_RUNTIME_DIR/sledge-bench.sock`, else
 /// `$TMPDIR/sledge-bench-<uid>/sledge-bench.sock` (a private directory the
-/// daemon creates with mode 0700 and both ends check).
+/// daemon creates with mode 0700 and both ends check). When another user
+/// made that directory first, or its mode lets others in (R20), it is
+/// said once on stderr and `~/.cache/sledge-bench/` is used instead, by the
+/// daemon and its clients alike.
 pub fn default_socket() -> PathBuf {
     if let Some(p) = std::env::var_os(SOCKET_ENV) {
         return PathBuf::from(p);
     }
     match std::env::var_os("XDG_RUNTIME_DIR") {
         Some(d) if !d.is_empty() => PathBuf::from(d).join(SOCKET_NAME),
-        _ => private_dir().join(SOCKET_NAME),
+        _ => socket_dir().join(SOCKET_NAME),
     }
 }
 
 /// `$TMPDIR/sledge-bench-<uid>`.
 pub fn private_dir() -> PathBuf {
     std::env::temp_dir().join(format!("sledge-bench-{}", my_uid()))
+}
+
+/// `$HOME/.cache/sledge-bench`: where the socket goes when the private
+/// directory in `$TMPDIR` is taken (an absolute `$HOME` only).
+pub fn fallback_dir() -> Option<PathBuf> {
+    let home = PathBuf::from(std::env::var_os("HOME")?);
+    home.is_absolute()
+        .then(|| home.join(".cache").join("sledge-bench"))
+}
+
+/// Why [`private_dir`] cannot hold the socket (someone else's, a symlink or
+/// file, open to others), if it exists and cannot.
+pub fn private_dir_problem() -> Option<SocketError> {
+    let dir = private_dir();
+    match fs::symlink_metadata(&dir) {
+        Err(e) if e.kind() == io::ErrorKind::NotFound => None,
+        Err(e) => Some(io_err(&dir)(e)),
+        Ok(_) => check_dir(&dir).err(),
+    }
+}
+
+/// The directory of the default socket: the private one, or the fallback
+/// when the private one is unfit (said once per process).
+fn socket_dir() -> PathBuf {
+    static TOLD: std::sync::Once = std::sync::Once::new();
+    let Some(problem) = private_dir_problem() else {
+        return private_dir();
+    };
+    match fallback_dir() {
+        Some(f) => {
+            TOLD.call_once(|| {
+                crate::note!(
+                    "warning: {problem}\nusing {} for the daemon socket instead",
+                    f.display()
+                )
+            });
+            f
+        }
+        // No home to go to: the daemon reports the problem when it binds.
+        None => private_dir(),
+    }
 }
 
 /// `path` (whose metadata is `m`) belongs to this user.
@@ -112,7 +156,10 @@ pub async fn prepare_bind(path: &Path) -> Result<bool, SocketError> {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    if dir == private_dir() {
+    if dir == private_dir() || Some(&dir) == fallback_dir().as_ref() {
+        if let Some(parent) = dir.parent() {
+            fs::create_dir_all(parent).map_err(io_err(parent))?;
+        }
         match fs::DirBuilder::new().mode(0o700).create(&dir) {
             Ok(()) => {}
             Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {}

@@ -219,7 +219,15 @@ pub async fn run_plans(
     }
     let via_daemon = match (route, &spec) {
         (Route::Daemon, _) => true,
-        (Route::Auto, Some(s)) => daemon::client::serves(s).await?,
+        // Asking is a courtesy: a socket that cannot be trusted (another
+        // user's, R20) is said and the run goes on here, never fails.
+        (Route::Auto, Some(s)) => match daemon::client::serves(s).await {
+            Ok(serves) => serves,
+            Err(e) => {
+                sledge_bench::note!("warning: not asking a daemon ({e}); running here");
+                false
+            }
+        },
         (Route::Auto, None) | (Route::Local, _) => false,
     };
     if via_daemon {
