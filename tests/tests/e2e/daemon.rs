@@ -82,22 +82,41 @@ fn without_xdg_runtime_dir_the_socket_is_in_a_private_directory() {
     assert!(!open.exists());
 
     // A private directory someone made world-writable (or a symlink in
-    // its place) is refused too, by the daemon and by the client.
+    // its place) is never used: said, and the daemon and the client meet
+    // in `~/.cache/sledge-bench/` instead (R20).
     std::fs::remove_dir_all(&private).unwrap();
     std::os::unix::fs::symlink(tmp.path(), &private).unwrap();
-    for args in [
-        &["daemon", "--port", "/dev/nonexistent-board"][..],
-        &["status"][..],
-    ] {
-        let r = Command::new(bin())
-            .args(args)
-            .env_remove("XDG_RUNTIME_DIR")
-            .env_remove("SLEDGE_BENCH_SOCKET")
-            .env("TMPDIR", tmp.path())
-            .output()
-            .unwrap();
-        assert_eq!(r.status.code(), Some(2), "{args:?}: {r:?}");
-    }
+    let home = tmp.path().join("home");
+    let fallback = home.join(".cache/sledge-bench/sledge-bench.sock");
+    let mut d = Command::new(bin())
+        .args(["daemon", "--port", "/dev/nonexistent-board", "--out"])
+        .arg(&out)
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("SLEDGE_BENCH_SOCKET")
+        .env("TMPDIR", tmp.path())
+        .env("HOME", &home)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for(&fallback, "fallback socket");
+    let r = Command::new(bin())
+        .arg("status")
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("SLEDGE_BENCH_SOCKET")
+        .env("TMPDIR", tmp.path())
+        .env("HOME", &home)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert_eq!(r.status.code(), Some(0), "{err}");
+    assert!(err.contains("not a directory"), "{err}");
+    d.kill().ok();
+    d.wait().ok();
+    assert!(
+        !tmp.path().join("sledge-bench.sock").exists(),
+        "never through the symlink"
+    );
 }
 
 /// `daemon --socket PATH` deletes only a stale socket of its own user.
