@@ -519,3 +519,75 @@ fn a_socket_directory_taken_by_another_user_is_said_and_avoided() {
         "{err}"
     );
 }
+
+/// R17: 64 clients each sending a 64 MiB request line at once: the
+/// daemon's request buffers share one budget (256 MiB), the clients past
+/// it are told "busy", and the daemon's peak memory stays near the budget
+/// (3.35 GB before).
+#[test]
+fn many_large_requests_stay_within_the_daemon_budget() {
+    use std::io::{BufRead, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("d.sock");
+    let mut daemon = sledge_e2e::daemon(
+        "/dev/nonexistent-board",
+        &socket,
+        &dir.path().join("rec"),
+        &[],
+        Stdio::null(),
+    );
+    let chunk: std::sync::Arc<Vec<u8>> = std::sync::Arc::new(vec![b' '; 1 << 20]);
+    let clients: Vec<_> = (0..64)
+        .map(|_| {
+            let (socket, chunk) = (socket.clone(), chunk.clone());
+            std::thread::spawn(move || {
+                let mut s = std::os::unix::net::UnixStream::connect(&socket).unwrap();
+                let reader = s.try_clone().unwrap();
+                for _ in 0..63 {
+                    if s.write_all(&chunk).is_err() {
+                        break;
+                    }
+                }
+                let mut line = String::new();
+                std::io::BufReader::new(reader).read_line(&mut line).ok();
+                line
+            })
+        })
+        .collect();
+    // The answers come once the line ends (never: no newline) or is
+    // refused; the refused ones answer at once.
+    let answers: Vec<String> = clients
+        .into_iter()
+        .map(|c| {
+            let _ = c.is_finished();
+            c
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .filter_map(|c| {
+            // A client within the budget waits for its line's end: give it
+            // the request timeout (10 s), after which it is dropped.
+            c.join().ok()
+        })
+        .collect();
+    let busy = answers.iter().filter(|a| a.contains("busy")).count();
+    let status = std::fs::read_to_string(format!("/proc/{}/status", daemon.id())).unwrap();
+    let peak_kb: u64 = status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|v| v.parse().ok())
+        .unwrap();
+    daemon.kill().ok();
+    daemon.wait().ok();
+    eprintln!(
+        "daemon peak {} MB, {busy} of 64 clients told busy",
+        peak_kb / 1024
+    );
+    assert!(busy >= 32, "{busy} busy: {answers:?}");
+    assert!(
+        peak_kb < 700 * 1024,
+        "daemon peak {} MB with a 256 MiB budget",
+        peak_kb / 1024
+    );
+}

@@ -36,6 +36,28 @@ pub const REQUEST_TIMEOUT: Duration = Duration::from_secs(10);
 /// Clients served at once; more are answered "busy" and closed.
 pub const MAX_CLIENTS: usize = 64;
 
+/// Bytes all request buffers together may hold (R17): 64 clients × 64 MiB
+/// took the daemon to 3.35 GB. A request that would grow past what is left
+/// is refused "busy" at once, its buffer freed; the limit of one request
+/// stays [`MAX_REQUEST_BYTES`].
+pub const REQUEST_BUDGET_BYTES: usize = 256 << 20;
+
+/// The daemon's budget for request buffers, shared by its clients.
+#[derive(Debug, Clone)]
+pub struct RequestBudget(Arc<tokio::sync::Semaphore>);
+
+impl RequestBudget {
+    pub fn new(bytes: usize) -> Self {
+        RequestBudget(Arc::new(tokio::sync::Semaphore::new(bytes)))
+    }
+
+    /// `bytes` more, if the budget has them.
+    fn take(&self, bytes: usize) -> Option<tokio::sync::OwnedSemaphorePermit> {
+        let n = u32::try_from(bytes).ok()?;
+        self.0.clone().try_acquire_many_owned(n).ok()
+    }
+}
+
 /// What a daemon serves: its boards and where it records.
 #[derive(Debug, Clone)]
 pub struct DaemonConfig {
@@ -214,6 +236,7 @@ pub async fn serve(
         });
     }
     let boards = Arc::new(boards);
+    let budget = RequestBudget::new(REQUEST_BUDGET_BYTES);
     let mut clients = JoinSet::new();
     tokio::pin!(shutdown_signal);
     loop {
@@ -239,8 +262,9 @@ pub async fn serve(
                     }
                     let boards = boards.clone();
                     let shutdown = shutdown.clone();
+                    let budget = budget.clone();
                     clients.spawn(async move {
-                        if let Err(e) = serve_client(stream, &boards, shutdown).await {
+                        if let Err(e) = serve_client(stream, &boards, shutdown, &budget).await {
                             tracing::warn!(%e, "daemon client");
                         }
                     });
@@ -279,25 +303,67 @@ fn encode_answer(id: u64, answer: Answer) -> String {
 }
 
 /// Reads one request line: at most [`MAX_REQUEST_BYTES`], within
-/// [`REQUEST_TIMEOUT`].
+/// [`REQUEST_TIMEOUT`], its buffer (capacity) taken from `budget` as it
+/// grows and given back once the line is parsed.
 async fn read_request<R: tokio::io::AsyncBufRead + Unpin>(
     reader: &mut R,
+    budget: &RequestBudget,
 ) -> Result<Option<RequestLine>, String> {
-    let mut buf = Vec::new();
-    let mut limited = (&mut *reader).take(MAX_REQUEST_BYTES + 1);
-    let read = limited.read_until(b'\n', &mut buf);
+    let limit = MAX_REQUEST_BYTES as usize;
+    let mut buf: Vec<u8> = Vec::new();
+    let mut held = Vec::new();
+    let mut held_bytes = 0usize;
+    let read = async {
+        loop {
+            let chunk = reader
+                .fill_buf()
+                .await
+                .map_err(|e| format!("reading the request: {e}"))?;
+            if chunk.is_empty() {
+                return Ok(());
+            }
+            let (take, done) = match chunk.iter().position(|&b| b == b'\n') {
+                Some(i) => (i + 1, true),
+                None => (chunk.len(), false),
+            };
+            let need = buf.len() + take;
+            if need > limit {
+                return Err(format!(
+                    "request longer than {MAX_REQUEST_BYTES} bytes; refused"
+                ));
+            }
+            if need > held_bytes {
+                // Doubling, as a Vec grows, within the one-request limit.
+                let cap = need.max(held_bytes * 2).clamp(64 << 10, limit);
+                match budget.take(cap - held_bytes) {
+                    Some(p) => held.push(p),
+                    None => {
+                        return Err(format!(
+                            "daemon busy: request buffers are at their budget ({} MiB); try again",
+                            REQUEST_BUDGET_BYTES >> 20
+                        ))
+                    }
+                }
+                buf.reserve_exact(cap - buf.len());
+                held_bytes = cap;
+            }
+            buf.extend_from_slice(&chunk[..take]);
+            reader.consume(take);
+            if done {
+                return Ok(());
+            }
+        }
+    };
     match tokio::time::timeout(REQUEST_TIMEOUT, read).await {
         Err(_) => return Err(format!("no request within {REQUEST_TIMEOUT:?}")),
-        Ok(Err(e)) => return Err(format!("reading the request: {e}")),
-        Ok(Ok(0)) => return Ok(None),
-        Ok(Ok(_)) => {}
+        Ok(Err(e)) => return Err(e),
+        Ok(Ok(())) if buf.is_empty() => return Ok(None),
+        Ok(Ok(())) => {}
     }
-    if buf.len() as u64 > MAX_REQUEST_BYTES {
-        return Err(format!(
-            "request longer than {MAX_REQUEST_BYTES} bytes; refused"
-        ));
-    }
-    parse_request(&buf).map(Some)
+    let parsed = parse_request(&buf).map(Some);
+    drop(buf);
+    drop(held);
+    parsed
 }
 
 /// The daemon's request parser (also a fuzz target).
@@ -309,10 +375,11 @@ async fn serve_client(
     stream: UnixStream,
     boards: &[Board],
     shutdown: CancellationToken,
+    budget: &RequestBudget,
 ) -> std::io::Result<()> {
     let (r, mut w) = stream.into_split();
     let mut reader = BufReader::new(r);
-    let (id, request) = match read_request(&mut reader).await {
+    let (id, request) = match read_request(&mut reader, budget).await {
         Ok(None) => return Ok(()),
         Ok(Some(RequestLine { id, request })) => (id, Ok(request)),
         Err(message) => (0, Err(message)),
@@ -529,6 +596,34 @@ async fn run_jobs(link: &LinkHandle, job: &RunJob, settings: &RunSettings) -> An
 mod tests {
     use super::*;
 
+    /// R17: request buffers share one budget; a request that would grow
+    /// past it is refused at once, and a finished one gives its share back.
+    #[tokio::test]
+    async fn request_buffers_share_one_budget() {
+        let budget = RequestBudget::new(1 << 20);
+        let (mut a_w, a_r) = tokio::io::duplex(1 << 16);
+        let first = {
+            let budget = budget.clone();
+            tokio::spawn(async move { read_request(&mut BufReader::new(a_r), &budget).await })
+        };
+        // 700 KiB of an unfinished line: the first client holds most of it.
+        a_w.write_all(&vec![b' '; 700 << 10]).await.unwrap();
+        let (mut b_w, b_r) = tokio::io::duplex(1 << 16);
+        let second = tokio::spawn(async move {
+            b_w.write_all(&vec![b' '; 700 << 10]).await.ok();
+            b_w
+        });
+        let err = read_request(&mut BufReader::new(b_r), &budget)
+            .await
+            .unwrap_err();
+        assert!(err.contains("busy"), "{err}");
+        drop(second);
+        drop(a_w);
+        let r = first.await.unwrap();
+        assert!(r.unwrap_err().contains("malformed"));
+        assert_eq!(budget.0.available_permits(), 1 << 20, "all given back");
+    }
+
     #[tokio::test]
     async fn an_answer_nobody_reads_times_out_instead_of_holding_the_slot() {
         // A 64-byte pipe whose reader never reads: the write blocks.
@@ -561,7 +656,15 @@ mod tests {
         let shutdown = CancellationToken::new();
         let boards: Vec<Board> = Vec::new();
         let token = shutdown.clone();
-        let serve = tokio::spawn(async move { serve_client(server, &boards, token).await });
+        let serve = tokio::spawn(async move {
+            serve_client(
+                server,
+                &boards,
+                token,
+                &RequestBudget::new(REQUEST_BUDGET_BYTES),
+            )
+            .await
+        });
         (client, serve, shutdown)
     }
 
