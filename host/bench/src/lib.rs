@@ -6,6 +6,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod budget;
 pub mod console;
 pub mod daemon;
 pub mod ident_cmd;

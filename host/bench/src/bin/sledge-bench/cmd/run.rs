@@ -227,6 +227,8 @@ fn build_plans(
 ) -> Result<(Vec<RunPlan>, CampaignFile)> {
     if let (Some(path), Some(loaded)) = (campaign, loaded) {
         let (campaign, bytes) = loaded?;
+        // Refused before its plans are made when they would not fit (R7).
+        sledge_bench::budget::check(&campaign)?;
         let plans = campaign.plans();
         let name = path
             .file_name()

@@ -74,6 +74,8 @@ async fn sweep_cmd(
     use std::io::IsTerminal;
     // Read, parsed and expanded once.
     let (campaign, bytes) = sledge_judge::campaign::Campaign::read(file)?;
+    // Refused before its plans are made when they would not fit (R7).
+    sledge_bench::budget::check(&campaign)?;
     let plans = campaign.plans();
     // The campaign's name becomes one safe folder name (R2): never a path.
     let out = out.unwrap_or_else(|| {
