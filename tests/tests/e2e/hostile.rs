@@ -591,3 +591,74 @@ fn many_large_requests_stay_within_the_daemon_budget() {
         peak_kb / 1024
     );
 }
+
+/// R7: a small campaign within the run limit (100 variants × 11 plant keys
+/// × 10,000 repetitions = 1,000,000 runs) whose plans would take about a
+/// gigabyte: under `ulimit -v 2000000`, `check`, `run` and `sweep` refuse
+/// it with exit 2 and the figures, before making the plans (no abort, 134).
+#[test]
+fn a_campaign_over_the_memory_budget_is_refused_before_expanding() {
+    use std::os::unix::process::CommandExt;
+    let dir = tempfile::tempdir().unwrap();
+    let keys = [
+        "r_a",
+        "l_a",
+        "k_t",
+        "k_e",
+        "r_m",
+        "m_sledge",
+        "f_static",
+        "f_coulomb",
+        "supply",
+        "diode_drop",
+        "g",
+    ];
+    let mut text = String::from(
+        "name = \"big\"\nrepetitions = 10000\nsequences = [\"fast-travel\"]\n\
+         [[controller]]\npreset = \"pi\"\n",
+    );
+    for v in 0..100 {
+        text += &format!("[[variant]]\nname = \"v{v}\"\n");
+        for k in keys {
+            text += &format!("{k} = {}\n", 1.0 + 0.001 * f64::from(v));
+        }
+    }
+    let f = campaign(dir.path(), "big.toml", &text);
+    for args in [
+        &["check", f.to_str().unwrap()][..],
+        &["run", "--campaign", f.to_str().unwrap(), "--json"],
+        &["sweep", f.to_str().unwrap()],
+    ] {
+        let mut c = Command::new(bin());
+        c.args(args)
+            .current_dir(dir.path())
+            .env("SLEDGE_BENCH_SOCKET", "/nonexistent/s.sock")
+            .env_remove("SLEDGE_MEMORY_BUDGET_MB");
+        // SAFETY: only setrlimit between fork and exec.
+        unsafe {
+            c.pre_exec(|| {
+                nix::sys::resource::setrlimit(
+                    nix::sys::resource::Resource::RLIMIT_AS,
+                    2_000_000 * 1024,
+                    2_000_000 * 1024,
+                )
+                .map_err(std::io::Error::from)
+            });
+        }
+        let o = c.output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains("1000000 runs") && err.contains("budget of 512 MiB"),
+            "{args:?}: {err}"
+        );
+    }
+    // A larger budget, asked for: `check` passes, without making the plans.
+    let o = Command::new(bin())
+        .args(["check", f.to_str().unwrap()])
+        .env("SLEDGE_MEMORY_BUDGET_MB", "4096")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("1000000 runs"));
+}
