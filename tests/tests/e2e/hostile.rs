@@ -381,7 +381,7 @@ fn an_interrupted_recover_leaves_no_part_file() {
     ] {
         let out = dir.path().join("out.mcap");
         let part = dir.path().join("out.mcap.part");
-        let mut child = Command::new(bin())
+        let child = Command::new(bin())
             .args([
                 "recover",
                 src.to_str().unwrap(),
@@ -455,7 +455,7 @@ fn a_socket_directory_taken_by_another_user_is_said_and_avoided() {
         .stdout(Stdio::null())
         .stderr(Stdio::piped());
     env(&mut d);
-    let mut daemon = d.spawn().unwrap();
+    let daemon = d.spawn().unwrap();
     let sock = home.join(".cache/sledge-bench/sledge-bench.sock");
     sledge_e2e::wait_for(&sock, "the daemon's socket in the fallback");
     let mode = std::os::unix::fs::PermissionsExt::mode(
@@ -554,22 +554,10 @@ fn many_large_requests_stay_within_the_daemon_budget() {
             })
         })
         .collect();
-    // The answers come once the line ends (never: no newline) or is
-    // refused; the refused ones answer at once.
-    let answers: Vec<String> = clients
-        .into_iter()
-        .map(|c| {
-            let _ = c.is_finished();
-            c
-        })
-        .collect::<Vec<_>>()
-        .into_iter()
-        .filter_map(|c| {
-            // A client within the budget waits for its line's end: give it
-            // the request timeout (10 s), after which it is dropped.
-            c.join().ok()
-        })
-        .collect();
+    // The refused ones are answered at once; the ones within the budget
+    // wait for their line's end (never: no newline) until the request
+    // timeout (10 s) drops them.
+    let answers: Vec<String> = clients.into_iter().filter_map(|c| c.join().ok()).collect();
     let busy = answers.iter().filter(|a| a.contains("busy")).count();
     let status = std::fs::read_to_string(format!("/proc/{}/status", daemon.id())).unwrap();
     let peak_kb: u64 = status
