@@ -511,16 +511,21 @@ impl Campaign {
         }
 
         let mut controllers: Vec<CampaignController> = Vec::new();
+        // Names seen: a set, so 100k controllers check in linear time (R16).
+        let mut names = std::collections::HashSet::new();
         for spec in &raw.controllers {
             match spec.get_ref().controller() {
-                Ok(e) if controllers.iter().any(|n| n.name == e.name) => {
+                Ok(e) if names.contains(&e.name) => {
                     c.at(spec, format!("controller name `{}` used twice", e.name))
                 }
                 Ok(e) if bad_name(&e.name).is_some() => {
                     let why = bad_name(&e.name).unwrap_or_default();
                     c.at(spec, format!("controller name: {why}"))
                 }
-                Ok(entry) => controllers.push(entry),
+                Ok(entry) => {
+                    names.insert(entry.name.clone());
+                    controllers.push(entry)
+                }
                 Err(message) => c.at(spec, message),
             }
         }
@@ -538,9 +543,7 @@ impl Campaign {
             }
             for (step, line) in &d.steps {
                 if let sequences::DefStep::Controller(name) = step {
-                    if !controllers.iter().any(|k| k.name == *name)
-                        && controller_preset(name).is_err()
-                    {
+                    if !names.contains(name) && controller_preset(name).is_err() {
                         c.problems.push(Problem {
                             line: *line,
                             message: format!(
