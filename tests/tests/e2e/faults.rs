@@ -3,7 +3,7 @@
 //! survive. For each: the verdict (`error` where the bench could not judge,
 //! never a false `pass`), the motor stopped, the counters, the recording
 //! (readable by `replay`; at most about a second lost after `recover`).
-//! Prints the fault → outcome table that the README's reliability section
+//! Prints the fault → outcome table that docs/reliability.md
 //! shows (`cargo test -p sledge-e2e -- faults:: --nocapture`).
 
 use std::path::{Path, PathBuf};
