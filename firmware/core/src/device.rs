@@ -50,9 +50,10 @@ use crate::controller::{Controller, PiAntiWindup, U_MAX_MV};
 use crate::estimator::SpeedEstimator;
 use crate::fixed::{const_i16, const_i32, mul_i16_i16, speed_q4_to_um_s};
 use crate::io::{ActuatorOutputs, CONTROL_PERIOD_US, PWM_PERIOD_COUNTS};
+use crate::load::{LoadEstimate, LoadProbe};
 use crate::model::{self, demands};
 use crate::presets;
-use crate::profile::{self, Profile};
+use crate::profile::{self, Braking, Profile};
 use outbox::{Outgoing, RaisedQueue, TelemetryQueue, CONTROL_QUEUE};
 
 /// Who we are, reported in `Hello`.
@@ -89,6 +90,10 @@ pub struct DeviceConfig {
     /// hands the samples to [`Device::poll_transmit_from`]. Off by default:
     /// the command is then refused with `NotSupported`.
     pub burst_capture: bool,
+    /// The stand's gravity and friction, if the host knows them: homing
+    /// then skips its probe. `None` (default): homing measures them
+    /// ([`crate::load`]).
+    pub load: Option<LoadEstimate>,
 }
 
 impl Default for DeviceConfig {
@@ -100,6 +105,7 @@ impl Default for DeviceConfig {
             watchdog_ms: 1_000,
             telemetry_rate_hz: CONTROL_RATE_HZ,
             burst_capture: false,
+            load: None,
         }
     }
 }
@@ -136,6 +142,15 @@ const HOMING_STILL_TICKS: u16 = 25;
 /// counts as at the stop. Once moving, 9 V carries it uphill up to 50°, and
 /// beyond that it never broke away at 9 V. 1 mm (the slot window).
 const HOMING_MOVED_COUNTS: u16 = const_i32(1e-3 / model::metres_per_count()) as u16;
+/// Homing's load probe ([`crate::load`]): from the stop it creeps this far
+/// towards slot 6 (30 mm) and back, at the homing speed and the full
+/// supply (uphill at 90° the creep needs 10 V, the break-away 12 V) ...
+const PROBE_OUT_COUNTS: i32 = const_i32(0.03 / model::metres_per_count());
+/// ... measuring after this many periods of each creep (120 ms: the
+/// break-away and the PI's settling) ...
+const PROBE_SETTLE_TICKS: u16 = 30;
+/// ... and, on the way back, until this close to the stop (3 mm).
+const PROBE_STOP_MARGIN_COUNTS: i32 = const_i32(0.003 / model::metres_per_count());
 /// Within this of a slot the sledge is at it (the slot window; also
 /// [`Device::slot_at_position`]'s): 1 mm.
 const SLOT_WINDOW_COUNTS: i32 = const_i32(1e-3 / model::metres_per_count());
@@ -200,6 +215,20 @@ struct Move {
     stopping: bool,
     /// `Command::Coast`: the bridge is off until the sledge stops.
     coasting: bool,
+    /// Braking and stop rule of this move's direction, slow and fast
+    /// (the glass may drop a move to slow), see [`Braking`].
+    braking: [Braking; 2],
+}
+
+/// Homing's phases: find the stop, then the load probe out and back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum HomingPhase {
+    /// Creep towards slot 1 until the encoder stops (the end stop).
+    Seek,
+    /// Creep towards slot 6 for `PROBE_OUT_COUNTS`, measuring.
+    Out,
+    /// Creep back to the stop, measuring; at the stop homing is done.
+    Back,
 }
 
 /// Everything the firmware decides.
@@ -256,6 +285,17 @@ pub struct Device {
     /// [`HOMING_MOVED_COUNTS`]), and whether it pushes at the full supply.
     homing_moved_counts: u16,
     homing_push: bool,
+    homing_phase: HomingPhase,
+    /// Periods since the probe's phase began.
+    probe_ticks: u16,
+    /// The creeps of the last homing.
+    probe: LoadProbe,
+    /// Voltage that cancels gravity ([`LoadEstimate::gravity_voltage_mv`]),
+    /// formed at each move start: a move starts from it, and it holds the
+    /// sledge while it coasts onto a slot and until the clamps engage.
+    hold_mv: i16,
+    /// A host's `SetStopRule` is in force: the fast stop rule is its.
+    stop_rule_set: bool,
     /// A command is running (`handle`): what it raises goes onto the
     /// control queue at once, behind its answer's place.
     deferring: bool,
@@ -340,6 +380,11 @@ impl Device {
             over_current_ticks: 0,
             homing_moved_counts: 0,
             homing_push: false,
+            homing_phase: HomingPhase::Seek,
+            probe_ticks: 0,
+            probe: LoadProbe::EMPTY,
+            hold_mv: 0,
+            stop_rule_set: false,
             deferring: false,
             raised: RaisedQueue::EMPTY,
             finished: (0, 0, 0),
@@ -387,6 +432,14 @@ impl Device {
     }
     pub fn link_stats(&self) -> LinkStats {
         self.stats
+    }
+    /// The stand the next move uses: the host's, else what the last homing
+    /// measured, else the paper's horizontal player.
+    pub fn load(&self) -> LoadEstimate {
+        match self.config.load {
+            Some(l) => l,
+            None => self.probe.estimate().unwrap_or(LoadEstimate::NOMINAL),
+        }
     }
     /// Slot the sledge holds (0 = between slots / unknown).
     pub fn slot_held(&self) -> u8 {
@@ -456,5 +509,7 @@ const _: () = assert!(
 );
 const _: () = assert!(PWM_PERIOD_COUNTS == 400, "duty_permille assumes 400 counts");
 
+#[cfg(test)]
+mod load_tests;
 #[cfg(test)]
 mod tests;

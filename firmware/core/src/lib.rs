@@ -17,6 +17,7 @@ pub mod device;
 pub mod estimator;
 pub mod fixed;
 pub mod io;
+pub mod load;
 pub mod model;
 pub mod observer;
 pub mod presets;

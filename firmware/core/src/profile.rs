@@ -38,6 +38,8 @@ pub struct ProfileParams {
     pub accel_limit_q4: i16,
     /// Speed decrease per tick while braking (a_dec·Ts).
     pub decel_step_q4: i16,
+    /// a_dec, mm/s²: the most any direction brakes at ([`Braking`]).
+    pub decel_mm_s2: u16,
     /// `2·a_dec` per count in Q4² units: bound = v_app² + c·(r − d_app).
     pub decel_c_q4sq_per_count: i32,
     pub approach_counts: i32,
@@ -94,6 +96,95 @@ impl Approach {
     }
 }
 
+/// How one move brakes and when it lets the sledge coast onto the slot:
+/// per direction, because gravity helps one way and hinders the other
+/// (eq. 6). Formed when the move starts (divisions: never in the tick)
+/// from the compiled profile, its end and the resistance homing measured
+/// ([`crate::load`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Braking {
+    /// `2·a_dec` per count in Q4² units (see [`ProfileParams`]).
+    pub decel_c_q4sq_per_count: i32,
+    /// `2·a_stop` per count in Q4² units (see [`Approach`]).
+    pub stop_c_q4sq_per_count: i32,
+    /// Distance beyond the approach from which braking from cruise starts.
+    pub brake_reach_counts: i32,
+    /// a_dec·Ts, Q4 per tick.
+    pub decel_step_q4: i16,
+}
+
+/// The share of the deceleration −14 V achieves (at the approach speed)
+/// that the reference asks for: the rest lets the loop catch up. 0.72 of
+/// the horizontal paper plant's 21.4 m/s² is just above the compiled
+/// 15 m/s² (which stays the cap), so a horizontal player brakes as before;
+/// downhill at 90° it is 12.2 m/s², where −14 V gives 17 m/s².
+const BRAKE_SHARE_Q12: i32 = const_i32(0.72 * 4_096.0);
+/// Slowest stop deceleration the stop rule assumes, mm/s²: a coast that
+/// slow (friction about cancelled by residual gravity) fires the rule
+/// early; the sledge then stops short and approaches again.
+const STOP_DECEL_MIN_MM_S2: i32 = 500;
+/// Slowest braking the reference is given, mm/s² (its distance must fit
+/// 16 bits: 0.8 m/s from 2 m/s² is 160 mm, 2,800 counts).
+const DECEL_MIN_MM_S2: i32 = 2_000;
+/// 1/M_t, mm/s² per mN in Q12 (eq. 8's total moving mass).
+const ACCEL_PER_MN_Q12: i32 = const_i32(4_096.0 / model::M_TOTAL_KG);
+/// Speed drag (EMF + viscous, motor shorted or driven), mN per Q4 speed
+/// unit in Q16.
+const DRAG_PER_Q4_Q16: i32 = const_i32(linear::drag_n_per_m_s() * 4_096.0);
+/// Force of the full reverse supply at standstill, mN.
+const SUPPLY_FORCE_MN: i32 = const_i32(linear::force_per_volt_n() * model::SUPPLY_V * 1e3);
+
+impl Braking {
+    /// The compiled braking and `e`'s stop rule (the paper's horizontal
+    /// player).
+    pub const fn compiled(p: &ProfileParams, e: &Approach) -> Braking {
+        Braking {
+            decel_c_q4sq_per_count: p.decel_c_q4sq_per_count,
+            stop_c_q4sq_per_count: e.stop_c_q4sq_per_count,
+            brake_reach_counts: p.brake_reach_counts,
+            decel_step_q4: p.decel_step_q4,
+        }
+    }
+
+    /// For a move whose motion is resisted by `resistance_mn` while driven
+    /// and `coast_resistance_mn` while coasting (see
+    /// [`crate::load::LoadEstimate`]). The braking is `BRAKE_SHARE` of what
+    /// −14 V achieves, at most the compiled rate; the stop rule is the
+    /// model's `a_stop = (F + drag·v_app/2)/M_t` with the measured force,
+    /// unless `keep_stop_rule` (a host's `SetStopRule` wins).
+    pub fn for_load(
+        p: &ProfileParams,
+        e: &Approach,
+        resistance_mn: i32,
+        coast_resistance_mn: i32,
+        keep_stop_rule: bool,
+    ) -> Braking {
+        let mut b = Braking::compiled(p, e);
+        let app = e.approach_q4.max(0) as i32;
+        if !keep_stop_rule {
+            let f = coast_resistance_mn + ((app * DRAG_PER_Q4_Q16) >> 17);
+            let a =
+                ((f.clamp(0, 20_000) * ACCEL_PER_MN_Q12) >> 12).clamp(STOP_DECEL_MIN_MM_S2, 30_000);
+            b.stop_c_q4sq_per_count = mm_s2_to_c(a);
+        }
+        let f = SUPPLY_FORCE_MN + resistance_mn + ((app * DRAG_PER_Q4_Q16) >> 16);
+        let avail = (f.clamp(0, 30_000) * ACCEL_PER_MN_Q12) >> 12;
+        let a = ((avail * BRAKE_SHARE_Q12) >> 12).max(DECEL_MIN_MM_S2);
+        if a < p.decel_mm_s2 as i32 {
+            b.decel_c_q4sq_per_count = mm_s2_to_c(a);
+            b.decel_step_q4 = ((a * 64 + 500) / 1_000) as i16;
+            let v = p.cruise_q4 as i32;
+            b.brake_reach_counts = v * v / b.decel_c_q4sq_per_count + 1;
+        }
+        b
+    }
+}
+
+/// `2·a` per count in Q4² units for `a` in mm/s² (≤ 30,000).
+fn mm_s2_to_c(a_mm_s2: i32) -> i32 {
+    ((a_mm_s2 as u32 * STOP_C_PER_MM_S2_Q8) >> 8) as i32
+}
+
 // In range the rule's values keep `Profile::step`'s products inside their
 // types: coast_max (375 mm/s) in i16 Q4, the stop constant below
 // i32::MAX / 2_048 (the 16×32-bit product with r ≤ 2,048).
@@ -120,6 +211,7 @@ const fn params(
         accel_alpha_q15: const_i16(alpha * 32_768.0),
         accel_limit_q4: const_i16(linear::steady_speed_m_s(accel_voltage_v) * Q4_PER_M_S),
         decel_step_q4: const_i16(decel_m_s2 * TS_S * Q4_PER_M_S),
+        decel_mm_s2: const_i32(decel_m_s2 * 1e3) as u16,
         decel_c_q4sq_per_count: const_i32(
             2.0 * decel_m_s2 * model::metres_per_count() * Q4_PER_M_S * Q4_PER_M_S,
         ),
@@ -244,16 +336,17 @@ impl Profile {
     }
 
     /// `Stop`: the reference falls by one braking step per tick to zero.
-    pub fn brake(&mut self, p: &ProfileParams) -> i16 {
+    pub fn brake(&mut self, b: &Braking) -> i16 {
         self.phase = Phase::Decelerating;
-        self.v_q4 = (self.v_q4 as i32 - p.decel_step_q4 as i32).max(0) as i16;
+        self.v_q4 = (self.v_q4 as i32 - b.decel_step_q4 as i32).max(0) as i16;
         self.v_q4
     }
 
     /// Advances one tick; `remaining_counts` is the distance still to go in
     /// the direction of travel (≤ 0 once the slot is reached or passed),
     /// `speed_q4` the measured speed along it; `e` is the end of the move
-    /// (`p.end` or the device's settable copy). Returns the reference
+    /// (`p.end` or the device's settable copy), `b` the braking and stop
+    /// rule of this move's direction ([`Braking`]). Returns the reference
     /// magnitude (Q4, ≥ 0); `Phase::Arrived` means: brake now, the sledge
     /// coasts to the slot.
     // Inlined into its one caller (`Device::step_move`): passed, the fifth
@@ -263,6 +356,7 @@ impl Profile {
         &mut self,
         p: &ProfileParams,
         e: &Approach,
+        b: &Braking,
         remaining_counts: i32,
         speed_q4: i16,
     ) -> i16 {
@@ -280,7 +374,7 @@ impl Profile {
             && remaining_counts > 0
             && remaining_counts <= 2_048
             // v² only when the cheap tests pass.
-            && mul_u16_u32(remaining_counts as u16, e.stop_c_q4sq_per_count as u32) as i32
+            && mul_u16_u32(remaining_counts as u16, b.stop_c_q4sq_per_count as u32) as i32
                 <= mul_i16_i16(v, v);
         if remaining_counts <= 0 || coasts_there {
             self.phase = Phase::Arrived;
@@ -315,16 +409,16 @@ impl Profile {
         let over = remaining_counts - p.approach_counts;
         // Beyond this distance the braking bound cannot bite (v ≤ cruise):
         // skip the multiply, which also keeps c·over inside i32.
-        let bound = if over >= p.brake_reach_counts {
+        let bound = if over >= b.brake_reach_counts {
             i32::MAX
         } else {
-            // 0 < over < brake_reach_counts (a few hundred): 16 bits.
-            e.approach_sq_q4sq + mul_u16_u32(over as u16, p.decel_c_q4sq_per_count as u32) as i32
+            // 0 < over < brake_reach_counts (< 2^15): 16 bits.
+            e.approach_sq_q4sq + mul_u16_u32(over as u16, b.decel_c_q4sq_per_count as u32) as i32
         };
         // v > approach > 0 before each step, so `v − step` cannot overflow.
         let mut n = 0;
         while n < 4 && v > e.approach_q4 && mul_i16_i16(v, v) > bound {
-            v = (v - p.decel_step_q4).max(e.approach_q4);
+            v = (v - b.decel_step_q4).max(e.approach_q4);
             n += 1;
         }
         if v < before_braking || self.phase == Phase::Decelerating {
@@ -362,7 +456,9 @@ mod tests {
         let mut peak: f64 = 0.0;
         for _ in 0..10_000 {
             let remaining = (target - pos).floor() as i32;
-            let v = prof.step(p, e, remaining, (last_v * Q4_PER_M_S) as i16) as f64 / Q4_PER_M_S;
+            let b = Braking::compiled(p, e);
+            let v =
+                prof.step(p, e, &b, remaining, (last_v * Q4_PER_M_S) as i16) as f64 / Q4_PER_M_S;
             if prof.phase() == Phase::Arrived {
                 return (t, last_v, peak);
             }
@@ -426,7 +522,7 @@ mod tests {
             (1..2_048)
                 .find(|&r| {
                     let mut prof = Profile::new();
-                    prof.step(&FAST, e, r, v);
+                    prof.step(&FAST, e, &Braking::compiled(&FAST, e), r, v);
                     prof.phase() != Phase::Arrived
                 })
                 .unwrap()
@@ -461,7 +557,8 @@ mod tests {
         let mut pos = 0.0f64;
         while prof.phase() != Phase::Arrived {
             let r = target - pos as i32;
-            let v = prof.step(&FAST, &FAST.end, r, 0) as f64;
+            let b = Braking::compiled(&FAST, &FAST.end);
+            let v = prof.step(&FAST, &FAST.end, &b, r, 0) as f64;
             if prof.phase() == Phase::Decelerating {
                 let c = FAST.decel_c_q4sq_per_count as f64;
                 let app = FAST.end.approach_q4 as f64;
@@ -473,6 +570,40 @@ mod tests {
             }
             pos += v / Q4_PER_M_S * TS_S / mpc;
         }
+    }
+
+    #[test]
+    fn braking_follows_the_direction_and_keeps_the_horizontal_player() {
+        let f_c = (model::F_COULOMB_N * 1e3) as i32;
+        // Horizontal, nominal: exactly the compiled braking and a stop rule
+        // within rounding of the compiled one.
+        for p in [&SLOW, &FAST] {
+            let b = Braking::for_load(p, &p.end, f_c, f_c, false);
+            let c = Braking::compiled(p, &p.end);
+            assert_eq!(b.decel_c_q4sq_per_count, c.decel_c_q4sq_per_count);
+            assert_eq!(b.decel_step_q4, c.decel_step_q4);
+            let rel = b.stop_c_q4sq_per_count as f64 / c.stop_c_q4sq_per_count as f64 - 1.0;
+            assert!(rel.abs() < 0.01, "{rel}");
+        }
+        // Downhill at 90° (gravity 2.45 N helps the motion): softer braking,
+        // the slow profile's 1.6 m/s² untouched.
+        let g = (model::M_SLEDGE_KG * model::G_M_S2 * 1e3) as i32;
+        let down = Braking::for_load(&FAST, &FAST.end, f_c - g, f_c, false);
+        let a = down.decel_step_q4 as f64 / 64.0;
+        assert!((11.0..13.5).contains(&a), "{a} m/s²");
+        let slow_down = Braking::for_load(&SLOW, &SLOW.end, f_c - g, f_c, false);
+        assert_eq!(slow_down.decel_step_q4, SLOW.decel_step_q4);
+        // A coast that gravity about cancels: the slowest stop rule.
+        let weak = Braking::for_load(&FAST, &FAST.end, 0, -2_000, false);
+        assert_eq!(weak.stop_c_q4sq_per_count, mm_s2_to_c(STOP_DECEL_MIN_MM_S2));
+        // A host's stop rule wins.
+        let e = Approach::from_rule(150, 9_000);
+        let kept = Braking::for_load(&FAST, &e, f_c - g, f_c - g, true);
+        assert_eq!(kept.stop_c_q4sq_per_count, e.stop_c_q4sq_per_count);
+        // The braking reach fits the 16-bit product at the slowest rate.
+        let slowest = Braking::for_load(&FAST, &FAST.end, -30_000, 0, false);
+        assert!(slowest.brake_reach_counts < 32_768);
+        assert_eq!(slowest.decel_c_q4sq_per_count, mm_s2_to_c(DECEL_MIN_MM_S2));
     }
 
     /// Time-optimal 1 → 6 on the model (L_a neglected, Coulomb friction):

@@ -127,6 +127,30 @@ impl Controller {
         }
     }
 
+    /// Forgets the dynamic state and starts from `voltage_mv` (the
+    /// feed-forward of gravity, [`crate::load`]): the integrating state
+    /// holds it, so the first output is that voltage plus the law's
+    /// response, and the integral action need not build it up. 0 V is
+    /// [`Self::reset`].
+    pub fn reset_to(&mut self, voltage_mv: i16) {
+        let q12 = (voltage_mv as i32) << 12;
+        match &mut self.law {
+            Law::OpenLoop { .. } => {}
+            Law::Pid(p) => {
+                p.reset();
+                p.u_q12 = q12;
+            }
+            Law::PiAntiWindup(p) => {
+                p.reset();
+                p.v_q12 = q12;
+            }
+            Law::StateFeedback(s) => {
+                s.reset();
+                s.w_q12 = q12;
+            }
+        }
+    }
+
     /// One control period. `direction` (±1) gives the sign of the open-loop
     /// voltage; closed loops use the signed reference.
     pub fn step(&mut self, reference_q4: i16, measured_q4: i16, direction: i8) -> Output {

@@ -9,14 +9,14 @@ use sledge_protocol::{
 
 use super::outbox::Outgoing;
 use super::{
-    telemetry_divider_ok, watchdog_ticks, Device, LastAnswer, Move, CLAMP_SPEED_LIMIT_Q4,
-    COAST_STOPPED_Q4,
+    telemetry_divider_ok, watchdog_ticks, Device, HomingPhase, LastAnswer, Move,
+    CLAMP_SPEED_LIMIT_Q4, COAST_STOPPED_Q4,
 };
 use crate::burst::{BurstState, Phase as BurstPhase};
 use crate::controller::Controller;
 use crate::fixed::speed_q4_to_um_s;
 use crate::model;
-use crate::profile::{self, Profile};
+use crate::profile::{self, Braking, Profile};
 
 impl Device {
     // ----- the link -----
@@ -187,6 +187,7 @@ impl Device {
                 self.controller = c;
                 self.config.controller = cfg;
                 self.fast_end = profile::FAST.end;
+                self.stop_rule_set = false;
                 Ok(())
             }
             Command::SetStopRule(rule) => {
@@ -198,6 +199,7 @@ impl Device {
                 }
                 self.fast_end =
                     profile::Approach::from_rule(rule.fast_approach_mm_s, rule.fast_decel_mm_s2);
+                self.stop_rule_set = true;
                 Ok(())
             }
             Command::SetTelemetryRate { rate_hz } => {
@@ -301,6 +303,25 @@ impl Device {
         } else {
             -1
         };
+        // What homing learned (or the host set): this direction's braking
+        // and stop rules, and gravity's voltage to start from (the
+        // integral part of the law then need not build it up).
+        let load = self.load();
+        let (push, coast) = (
+            load.resistance_mn(direction),
+            load.coast_resistance_mn(direction),
+        );
+        let braking = [
+            Braking::for_load(&profile::SLOW, &profile::SLOW.end, push, coast, false),
+            Braking::for_load(
+                &profile::FAST,
+                &self.fast_end,
+                push,
+                coast,
+                self.stop_rule_set,
+            ),
+        ];
+        self.hold_mv = load.gravity_voltage_mv();
         let m = Move {
             from_slot: self.slot_held,
             to_slot: slot,
@@ -310,10 +331,11 @@ impl Device {
             start_tick: self.tick,
             stopping: false,
             coasting: false,
+            braking,
         };
         self.mv = Some(m);
         self.profile = Profile::new();
-        self.controller.reset();
+        self.controller.reset_to(self.hold_mv);
         self.stall_ticks = 0;
         self.state = SledgeState::Accelerating;
         self.slot_held = 0;
@@ -363,6 +385,9 @@ impl Device {
         self.over_current_ticks = 0;
         self.homing_moved_counts = 0;
         self.homing_push = false;
+        self.homing_phase = HomingPhase::Seek;
+        self.probe_ticks = 0;
+        self.hold_mv = 0;
         self.homing_controller.reset();
         self.controller.reset();
     }

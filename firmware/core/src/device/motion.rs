@@ -5,14 +5,16 @@ use sledge_protocol::{FaultKind, Mode, SledgeState};
 
 use super::outbox::Raised;
 use super::{
-    Device, HomingMode, COAST_STOPPED_Q4, HOME_STOP_COUNTS, HOMING_MOVED_COUNTS, HOMING_SPEED_Q4,
-    HOMING_STILL_TICKS, HOMING_VOLTAGE_MV, PWM_PER_MV_Q15, SLOT_WINDOW_COUNTS, STALL_VOLTAGE_MV,
+    Device, HomingMode, HomingPhase, COAST_STOPPED_Q4, HOME_STOP_COUNTS, HOMING_MOVED_COUNTS,
+    HOMING_SPEED_Q4, HOMING_STILL_TICKS, HOMING_VOLTAGE_MV, PROBE_OUT_COUNTS, PROBE_SETTLE_TICKS,
+    PROBE_STOP_MARGIN_COUNTS, PWM_PER_MV_Q15, SLOT_WINDOW_COUNTS, STALL_VOLTAGE_MV,
     TRACK_MARGIN_COUNTS,
 };
 use crate::burst::Phase as BurstPhase;
 use crate::controller::U_MAX_MV;
 use crate::fixed::{clamp_sym_i32, mul_i16_i16, shr15_to_i16, speed_q4_to_um_s};
 use crate::io::{ActuatorOutputs, SensorInputs, CONTROL_PERIOD_US, PWM_PERIOD_COUNTS};
+use crate::load::LoadProbe;
 use crate::profile::{self, Phase};
 
 impl Device {
@@ -36,6 +38,12 @@ impl Device {
             | SledgeState::Cruising
             | SledgeState::Decelerating
             | SledgeState::Approaching => self.step_move(),
+            SledgeState::Arrived if !self.clamps && self.burst.phase == BurstPhase::Off => {
+                // On the slot until the clamps engage: gravity cancelled
+                // (0 V, brake, on a level player).
+                self.reference_q4 = 0;
+                self.coast_output()
+            }
             SledgeState::Idle | SledgeState::Arrived | SledgeState::Clamped => {
                 self.reference_q4 = 0;
                 self.step_burst()
@@ -114,12 +122,22 @@ impl Device {
                     .min(HOMING_MOVED_COUNTS);
             }
         }
+        if self.homing_phase != HomingPhase::Seek {
+            return self.step_probe(delta);
+        }
         if self.still_ticks >= HOMING_STILL_TICKS {
             if !self.homing_push && self.homing_moved_counts < HOMING_MOVED_COUNTS {
                 self.homing_push = true;
                 self.still_ticks = 0;
-            } else {
+            } else if self.config.load.is_some() {
+                // The host knows the stand: no probe.
                 self.finish_homing();
+                return (0, true);
+            } else {
+                // At the stop: reference here, then the load probe.
+                self.reference_at_stop();
+                self.probe = LoadProbe::EMPTY;
+                self.begin_probe(HomingPhase::Out);
                 return (0, true);
             }
         }
@@ -141,6 +159,59 @@ impl Device {
         (v, false)
     }
 
+    fn begin_probe(&mut self, phase: HomingPhase) {
+        self.homing_phase = phase;
+        self.probe_ticks = 0;
+        self.still_ticks = 0;
+        self.homing_controller.reset();
+    }
+
+    /// The load probe ([`crate::load`]): from the stop out towards slot 6
+    /// and back at the homing speed, summing the steady periods (the last
+    /// period's voltage with this period's counts, which it moved). Ends
+    /// back at the stop, so homing reports `Homed` there as ever. A
+    /// blocked creep (no count for `HOMING_STILL_TICKS`) turns back or
+    /// ends homing; the estimate then falls back to the model.
+    fn step_probe(&mut self, delta: i32) -> (i16, bool) {
+        self.probe_ticks = self.probe_ticks.saturating_add(1);
+        let from_stop = self.position_counts + HOME_STOP_COUNTS;
+        let steady = self.probe_ticks > PROBE_SETTLE_TICKS;
+        let dir: i16 = if self.homing_phase == HomingPhase::Out {
+            if from_stop >= PROBE_OUT_COUNTS || self.still_ticks >= HOMING_STILL_TICKS {
+                self.begin_probe(HomingPhase::Back);
+                return (0, true);
+            }
+            if steady {
+                self.probe.out.add(self.last_voltage_mv, delta);
+            }
+            1
+        } else {
+            if self.still_ticks >= HOMING_STILL_TICKS {
+                self.finish_homing();
+                return (0, true);
+            }
+            if steady && from_stop > PROBE_STOP_MARGIN_COUNTS {
+                self.probe.back.add(self.last_voltage_mv, delta);
+            }
+            -1
+        };
+        let r = dir * HOMING_SPEED_Q4;
+        self.reference_q4 = r;
+        let out = self.homing_controller.step(r, self.speed_q4);
+        self.saturated = out.saturated;
+        (out.voltage_mv, false)
+    }
+
+    /// The position is `-HOME_STOP_COUNTS` here (at the slot-1 end stop).
+    fn reference_at_stop(&mut self) {
+        let at = -HOME_STOP_COUNTS;
+        self.origin_count = self
+            .origin_count
+            .wrapping_add(self.position_counts)
+            .wrapping_sub(at);
+        self.position_counts = at;
+    }
+
     fn finish_homing(&mut self) {
         // The end stop sits `END_STOP_OVERTRAVEL_M` before slot 1.
         let at = if self.config.homing == HomingMode::EndStop {
@@ -158,6 +229,7 @@ impl Device {
         self.still_ticks = 0;
         self.homing_moved_counts = 0;
         self.homing_push = false;
+        self.homing_phase = HomingPhase::Seek;
         self.state = SledgeState::Idle;
         self.reference_q4 = 0;
         self.raise(Raised::Homed);
@@ -177,9 +249,10 @@ impl Device {
         } else {
             self.position_counts - m.target_counts
         };
+        let braking = &m.braking[(m.mode == Mode::Fast) as usize];
         let magnitude = if m.stopping {
             self.state = SledgeState::Decelerating;
-            self.profile.brake(params)
+            self.profile.brake(braking)
         } else {
             let along = if m.direction > 0 {
                 self.speed_q4
@@ -190,7 +263,7 @@ impl Device {
                 Mode::Slow => &profile::SLOW.end,
                 Mode::Fast => &self.fast_end,
             };
-            self.profile.step(params, end, remaining, along)
+            self.profile.step(params, end, braking, remaining, along)
         };
         if m.stopping && magnitude == 0 {
             self.mv = None;
@@ -208,11 +281,11 @@ impl Device {
             if remaining > SLOT_WINDOW_COUNTS {
                 if self.speed_q4.unsigned_abs() <= COAST_STOPPED_Q4 as u16 {
                     self.profile.resume_approach();
-                    self.controller.reset();
+                    self.controller.reset_to(self.hold_mv);
                 }
                 self.state = SledgeState::Approaching;
                 self.reference_q4 = 0;
-                return (0, true);
+                return self.coast_output();
             }
             self.mv = None;
             self.state = SledgeState::Arrived;
@@ -225,7 +298,7 @@ impl Device {
                 speed_q4_to_um_s(self.speed_q4),
             );
             self.raise(Raised::MoveFinished);
-            return (0, true);
+            return self.coast_output();
         }
         if !m.stopping {
             self.state = match self.profile.phase() {
@@ -244,6 +317,14 @@ impl Device {
         let out = self.controller.step(reference, self.speed_q4, m.direction);
         self.saturated = out.saturated;
         (out.voltage_mv, false)
+    }
+
+    /// Coasting onto a slot and resting on it: the voltage that cancels
+    /// gravity, so the sledge stops as on a level player (the stop rule's
+    /// assumption) and stays (a shorted motor lets it creep downhill); on a
+    /// level player 0 V with the motor shorted (brake), as ever.
+    fn coast_output(&self) -> (i16, bool) {
+        (self.hold_mv, self.hold_mv == 0)
     }
 
     /// A move after `Command::Coast`: bridge off (pwm 0, not braked) until

@@ -247,9 +247,21 @@ fn assume_slot1_homing_reports_homed_and_idle() {
     assert_eq!(dev.slot_held(), 1);
 }
 
+/// End-stop homing without the load probe (the host set the load): the
+/// seek for the stop alone.
+fn seek_only() -> Device {
+    Device::with_config(
+        ID,
+        DeviceConfig {
+            load: Some(LoadEstimate::NOMINAL),
+            ..DeviceConfig::default()
+        },
+    )
+}
+
 #[test]
 fn end_stop_homing_drives_towards_slot1_and_references_at_the_stop() {
-    let mut dev = Device::new(ID);
+    let mut dev = seek_only();
     // The sledge starts 30 mm from the stop at slot 1 (count 1000 here).
     let mut count = 1_500i32;
     let stop = 1_000;
@@ -297,7 +309,7 @@ fn end_stop_homing_drives_towards_slot1_and_references_at_the_stop() {
 /// with slot 1 up); returns where it homed, the ticks it took and the
 /// strongest drive.
 fn home_against_stiction(break_away_counts: u16) -> (i32, u32, u16) {
-    let mut dev = Device::new(ID);
+    let mut dev = seek_only();
     let (mut count, stop) = (1_500i32, 1_000);
     let (mut since, mut ticks, mut strongest, mut moving) = (0u16, 0u32, 0u16, false);
     while dev.state() == SledgeState::Homing && ticks < 5_000 {
