@@ -16,6 +16,8 @@ usage: cargo xtask firmware [command]
 
 commands:
   build (default)   build the images, write the Intel HEX, print flash/RAM use
+                    (fails above the chip, or above 48 KB of flash for the
+                    production image)
   helpers           run the __mspabi_* helper vectors on the simulated CPU
   pil               processor-in-the-loop: MSP430 core vs host core, bit for bit
   cycles            cycles of the control steps, telemetry encoding and tick
@@ -52,6 +54,11 @@ const TOOLS: &[&str] = &[
 
 /// F149 main flash 0x1100..0xFFDF (the vectors 0xFFE0..0xFFFF are separate).
 pub const FLASH_BYTES: u64 = 0xEEE0;
+/// The production image's flash budget (issue 22): 48 KB of the chip's
+/// 59.7 KB, so the firmware keeps room to grow and for a bootloader.
+pub const PRODUCTION_FLASH_BUDGET_BYTES: u64 = 48 * 1_024;
+/// The image the budget applies to (the test images carry test code).
+const PRODUCTION_IMAGE: &str = "sledge-firmware";
 /// F149 RAM 0x0200..0x09FF.
 pub const RAM_BYTES: u64 = 0x0800;
 /// Images in `firmware/mcu/src/bin`.
@@ -268,11 +275,20 @@ fn check_budgets(dir: &Path) -> Result<()> {
         if use_.flash > FLASH_BYTES {
             bail!("{image}: flash {} B exceeds {FLASH_BYTES} B", use_.flash);
         }
+        if *image == PRODUCTION_IMAGE && use_.flash > PRODUCTION_FLASH_BUDGET_BYTES {
+            bail!(
+                "{image}: flash {} B exceeds the budget of {PRODUCTION_FLASH_BUDGET_BYTES} B",
+                use_.flash
+            );
+        }
         if use_.ram > RAM_BYTES {
             bail!("{image}: static RAM {} B exceeds {RAM_BYTES} B", use_.ram);
         }
     }
-    println!("firmware: flash and static RAM within the F149's budget");
+    println!(
+        "firmware: flash and static RAM within the F149's budget, \
+         {PRODUCTION_IMAGE} within {PRODUCTION_FLASH_BUDGET_BYTES} B of flash"
+    );
     Ok(())
 }
 

@@ -215,9 +215,6 @@ struct Move {
     stopping: bool,
     /// `Command::Coast`: the bridge is off until the sledge stops.
     coasting: bool,
-    /// Braking and stop rule of this move's direction, slow and fast
-    /// (the glass may drop a move to slow), see [`Braking`].
-    braking: [Braking; 2],
 }
 
 /// Homing's phases: find the stop, then the load probe out and back.
@@ -292,10 +289,17 @@ pub struct Device {
     probe: LoadProbe,
     /// Voltage that cancels gravity ([`LoadEstimate::gravity_voltage_mv`]),
     /// formed at each move start: a move starts from it, and it holds the
-    /// sledge while it coasts onto a slot and until the clamps engage.
+    /// sledge on its slot until the clamps engage.
     hold_mv: i16,
+    /// The move's voltage while it coasts onto the slot
+    /// ([`LoadEstimate::coast_voltage_mv`]: `hold_mv` downhill, else 0).
+    coast_mv: i16,
     /// A host's `SetStopRule` is in force: the fast stop rule is its.
     stop_rule_set: bool,
+    /// Braking and stop rule of the move's direction, slow and fast (the
+    /// glass may drop a move to slow), formed at its start; beside the
+    /// move, not in it, so the tick's copy of the move stays small.
+    braking: [Braking; 2],
     /// A command is running (`handle`): what it raises goes onto the
     /// control queue at once, behind its answer's place.
     deferring: bool,
@@ -384,7 +388,12 @@ impl Device {
             probe_ticks: 0,
             probe: LoadProbe::EMPTY,
             hold_mv: 0,
+            coast_mv: 0,
             stop_rule_set: false,
+            braking: [
+                Braking::compiled(&profile::SLOW, &profile::SLOW.end),
+                Braking::compiled(&profile::FAST, &profile::FAST.end),
+            ],
             deferring: false,
             raised: RaisedQueue::EMPTY,
             finished: (0, 0, 0),

@@ -81,14 +81,26 @@ impl LoadEstimate {
         self.coulomb_force_mn as i32 - dir as i32 * self.gravity_force_mn as i32
     }
 
-    /// The same while the sledge coasts onto a slot: beyond the deadband
-    /// the device cancels gravity then ([`Self::gravity_voltage_mv`]), so
-    /// only the friction resists; inside it gravity still counts.
+    /// The same while the sledge coasts onto a slot, with
+    /// [`Self::coast_voltage_mv`] applied: downhill only the friction
+    /// resists (gravity cancelled), uphill gravity helps stop.
     pub fn coast_resistance_mn(&self, dir: i8) -> i32 {
-        if self.gravity_voltage_mv() == 0 {
+        if self.coast_voltage_mv(dir) == 0 {
             self.resistance_mn(dir)
         } else {
             self.coulomb_force_mn as i32
+        }
+    }
+
+    /// Voltage while coasting onto a slot in direction `dir`: downhill
+    /// (beyond the deadband) gravity's cancelling voltage, since a shorted
+    /// motor lets gravity run the sledge past the slot; uphill 0 V (the
+    /// motor shorted), where gravity brakes too.
+    pub fn coast_voltage_mv(&self, dir: i8) -> i16 {
+        if dir as i32 * self.gravity_force_mn as i32 > 0 {
+            self.gravity_voltage_mv()
+        } else {
+            0
         }
     }
 
@@ -113,8 +125,8 @@ impl LoadEstimate {
 pub struct Creep {
     /// Sum of the commanded voltages, mV.
     sum_mv: i32,
-    /// Encoder counts travelled (signed).
-    counts: i32,
+    /// Encoder counts travelled (signed; a creep is a few hundred).
+    counts: i16,
     ticks: u16,
 }
 
@@ -131,7 +143,8 @@ impl Creep {
     pub fn add(&mut self, voltage_mv: i16, delta_counts: i32) {
         if self.ticks < u16::MAX {
             self.sum_mv = self.sum_mv.saturating_add(voltage_mv as i32);
-            self.counts = self.counts.saturating_add(delta_counts);
+            let d = delta_counts.clamp(i16::MIN as i32, i16::MAX as i32) as i16;
+            self.counts = self.counts.saturating_add(d);
             self.ticks += 1;
         }
     }
@@ -149,9 +162,9 @@ impl Creep {
         }
         let n = self.ticks as i32;
         let mean_mv = self.sum_mv / n;
-        // Q4 mm/s: counts · nm / (ticks · µs) · 16; |counts| ≤ 2^15 on
-        // this track keeps the product in i32.
-        let counts = self.counts.clamp(-32_767, 32_767);
+        // Q4 mm/s: counts · nm / (ticks · µs) · 16; |counts| < 2^15
+        // keeps the product in i32.
+        let counts = self.counts.max(-i16::MAX) as i32;
         let v_q4 = counts * NM_PER_COUNT / (n * TS_US / 16);
         // Along the motion: a downhill creep whose gravity beats the
         // friction brakes (u against v), its resistance is negative.
@@ -185,8 +198,8 @@ impl LoadProbe {
         }
         // up = F_c − G, down = F_c + G.
         Ok(LoadEstimate {
-            gravity_force_mn: ((down - up) / 2) as i16,
-            coulomb_force_mn: ((down + up) / 2) as i16,
+            gravity_force_mn: ((down - up) >> 1) as i16,
+            coulomb_force_mn: ((down + up) >> 1) as i16,
         })
     }
 }
@@ -272,7 +285,10 @@ mod tests {
         };
         let u = vertical.gravity_voltage_mv() as f64 * 1e-3;
         assert!((u * linear::force_per_volt_n() - 2.452).abs() < 0.01, "{u}");
-        assert_eq!(vertical.coast_resistance_mn(1), 2_980);
+        // Slot 6 up: towards slot 1 is downhill, gravity cancelled.
+        assert_eq!(vertical.coast_voltage_mv(1), 0);
+        assert_eq!(vertical.coast_voltage_mv(-1), vertical.gravity_voltage_mv());
+        assert_eq!(vertical.coast_resistance_mn(1), 2_980 + 2_452);
         assert_eq!(vertical.coast_resistance_mn(-1), 2_980);
         assert_eq!(vertical.resistance_mn(1), 2_980 + 2_452);
         assert_eq!(vertical.resistance_mn(-1), 2_980 - 2_452);

@@ -107,8 +107,10 @@ pub struct Braking {
     pub decel_c_q4sq_per_count: i32,
     /// `2·a_stop` per count in Q4² units (see [`Approach`]).
     pub stop_c_q4sq_per_count: i32,
-    /// Distance beyond the approach from which braking from cruise starts.
-    pub brake_reach_counts: i32,
+    /// Distance beyond the approach from which braking from cruise starts
+    /// (< 2^15, asserted for the compiled profiles, bounded by
+    /// `DECEL_MIN_MM_S2` for the others).
+    pub brake_reach_counts: i16,
     /// a_dec·Ts, Q4 per tick.
     pub decel_step_q4: i16,
 }
@@ -141,7 +143,7 @@ impl Braking {
         Braking {
             decel_c_q4sq_per_count: p.decel_c_q4sq_per_count,
             stop_c_q4sq_per_count: e.stop_c_q4sq_per_count,
-            brake_reach_counts: p.brake_reach_counts,
+            brake_reach_counts: p.brake_reach_counts as i16,
             decel_step_q4: p.decel_step_q4,
         }
     }
@@ -174,7 +176,7 @@ impl Braking {
             b.decel_c_q4sq_per_count = mm_s2_to_c(a);
             b.decel_step_q4 = ((a * 64 + 500) / 1_000) as i16;
             let v = p.cruise_q4 as i32;
-            b.brake_reach_counts = v * v / b.decel_c_q4sq_per_count + 1;
+            b.brake_reach_counts = (v * v / b.decel_c_q4sq_per_count + 1) as i16;
         }
         b
     }
@@ -409,7 +411,7 @@ impl Profile {
         let over = remaining_counts - p.approach_counts;
         // Beyond this distance the braking bound cannot bite (v ≤ cruise):
         // skip the multiply, which also keeps c·over inside i32.
-        let bound = if over >= b.brake_reach_counts {
+        let bound = if over >= b.brake_reach_counts as i32 {
             i32::MAX
         } else {
             // 0 < over < brake_reach_counts (< 2^15): 16 bits.
@@ -602,7 +604,9 @@ mod tests {
         assert_eq!(kept.stop_c_q4sq_per_count, e.stop_c_q4sq_per_count);
         // The braking reach fits the 16-bit product at the slowest rate.
         let slowest = Braking::for_load(&FAST, &FAST.end, -30_000, 0, false);
-        assert!(slowest.brake_reach_counts < 32_768);
+        let v = FAST.cruise_q4 as i32;
+        assert!(v * v / slowest.decel_c_q4sq_per_count < i16::MAX as i32);
+        assert!(slowest.brake_reach_counts > 0);
         assert_eq!(slowest.decel_c_q4sq_per_count, mm_s2_to_c(DECEL_MIN_MM_S2));
     }
 

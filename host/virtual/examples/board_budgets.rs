@@ -42,8 +42,9 @@ const RAM_END: u16 = 0x0A00;
 /// (period, message) of the script; pings every 100 ms come on top.
 fn script() -> Vec<(u32, HostMessage)> {
     let c = HostMessage::Command;
-    // Homing takes ~3.3 s (ends near period 830): the campaign starts
-    // after it. Fast moves take ~0.73 s (~185 periods), slow ~4.2 s
+    // Homing takes ~4.3 s with its load probe (ends near period 1,060):
+    // the campaign starts after it (`HOMING_PERIODS` on every period
+    // below). Fast moves take ~0.73 s (~185 periods), slow ~4.2 s
     // (~1,060), a fast one the glass slows ~2.6 s.
     let mut s = vec![
         (900, c(Command::SelectController(presets::PI_ANTI_WINDUP))),
@@ -89,11 +90,17 @@ fn script() -> Vec<(u32, HostMessage)> {
             s.push((at, c(Command::Ping { nonce: 7_000 + k })));
         }
     }
+    for (p, _) in &mut s {
+        *p += HOMING_PERIODS;
+    }
     s.sort_by_key(|(p, _)| *p);
     s
 }
 
-const PERIODS: u32 = 6_100;
+/// Where the script's periods start: homing (with the load probe) is over.
+const HOMING_PERIODS: u32 = 300;
+
+const PERIODS: u32 = 6_100 + HOMING_PERIODS;
 /// The period of the clamp request during a fast move.
 const CLAMP_AT_SPEED: u32 = 3_640;
 
@@ -168,7 +175,7 @@ fn main() {
             next += 1;
         }
         for m in msgs {
-            if p == CLAMP_AT_SPEED && m == HostMessage::Command(Command::Clamp) {
+            if p == CLAMP_AT_SPEED + HOMING_PERIODS && m == HostMessage::Command(Command::Clamp) {
                 clamp_seq = Some(seq);
             }
             let mut buf = [0u8; MAX_FRAME_LEN];

@@ -311,7 +311,7 @@ impl Device {
             load.resistance_mn(direction),
             load.coast_resistance_mn(direction),
         );
-        let braking = [
+        self.braking = [
             Braking::for_load(&profile::SLOW, &profile::SLOW.end, push, coast, false),
             Braking::for_load(
                 &profile::FAST,
@@ -322,6 +322,7 @@ impl Device {
             ),
         ];
         self.hold_mv = load.gravity_voltage_mv();
+        self.coast_mv = load.coast_voltage_mv(direction);
         let m = Move {
             from_slot: self.slot_held,
             to_slot: slot,
@@ -331,7 +332,6 @@ impl Device {
             start_tick: self.tick,
             stopping: false,
             coasting: false,
-            braking,
         };
         self.mv = Some(m);
         self.profile = Profile::new();
@@ -388,6 +388,7 @@ impl Device {
         self.homing_phase = HomingPhase::Seek;
         self.probe_ticks = 0;
         self.hold_mv = 0;
+        self.coast_mv = 0;
         self.homing_controller.reset();
         self.controller.reset();
     }

@@ -227,11 +227,11 @@ fn the_vertical_player_stops_downhill_on_the_slot_and_holds_it() {
                 }
                 let what = std::format!("{deg}° F_c {f_c} {controller:?} → {slot}");
                 assert_eq!(dev.state(), SledgeState::Arrived, "{what}");
-                assert_eq!(plant.impact_m_s, 0.0, "{what}: end stop hit");
                 // Coasts onto the slot, then is held there for a second
                 // without clamps.
                 step(&mut dev, &mut plant, 50);
                 assert_eq!(plant.v_m_s, 0.0, "{what}: still moving");
+                assert_eq!(plant.impact_m_s, 0.0, "{what}: end stop hit");
                 let at = plant.x_m;
                 step(&mut dev, &mut plant, 250);
                 let slot_m = (slot - 1) as f64 * model::SLOT_PITCH_M;

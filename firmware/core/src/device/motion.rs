@@ -249,7 +249,7 @@ impl Device {
         } else {
             self.position_counts - m.target_counts
         };
-        let braking = &m.braking[(m.mode == Mode::Fast) as usize];
+        let braking = &self.braking[(m.mode == Mode::Fast) as usize];
         let magnitude = if m.stopping {
             self.state = SledgeState::Decelerating;
             self.profile.brake(braking)
@@ -319,12 +319,18 @@ impl Device {
         (out.voltage_mv, false)
     }
 
-    /// Coasting onto a slot and resting on it: the voltage that cancels
-    /// gravity, so the sledge stops as on a level player (the stop rule's
-    /// assumption) and stays (a shorted motor lets it creep downhill); on a
+    /// Coasting onto a slot and resting on it: while it moves, the move's
+    /// coast voltage (downhill gravity cancelled, so it stops as the stop
+    /// rule assumed; uphill the motor shorted), at rest the voltage that
+    /// cancels gravity (a shorted motor would let it creep downhill); on a
     /// level player 0 V with the motor shorted (brake), as ever.
     fn coast_output(&self) -> (i16, bool) {
-        (self.hold_mv, self.hold_mv == 0)
+        let mv = if self.speed_q4.unsigned_abs() > COAST_STOPPED_Q4 as u16 {
+            self.coast_mv
+        } else {
+            self.hold_mv
+        };
+        (mv, mv == 0)
     }
 
     /// A move after `Command::Coast`: bridge off (pwm 0, not braked) until
