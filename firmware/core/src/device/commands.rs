@@ -280,6 +280,30 @@ impl Device {
         Ok(())
     }
 
+    /// What homing learned (or the host set), for a move in `direction`:
+    /// its braking and stop rules, gravity's voltage to start from (the
+    /// integral part of the law then need not build it up), to coast and
+    /// to hold with. Apart from `handle` (never inlined): its frame would
+    /// otherwise sit under every command's deepest call.
+    #[inline(never)]
+    fn prepare_for_load(&mut self, direction: i8) {
+        let load = self.load();
+        let (push, coast) = (
+            load.resistance_mn(direction),
+            load.coast_resistance_mn(direction),
+        );
+        self.braking[0] = Braking::for_load(&profile::SLOW, &profile::SLOW.end, push, coast, false);
+        self.braking[1] = Braking::for_load(
+            &profile::FAST,
+            &self.fast_end,
+            push,
+            coast,
+            self.stop_rule_set,
+        );
+        self.hold_mv = load.gravity_voltage_mv();
+        self.coast_mv = load.coast_voltage_mv(direction);
+    }
+
     fn start_move(&mut self, slot: u8) -> Result<(), NackReason> {
         if slot == 0 || slot > model::SLOT_COUNT {
             return Err(NackReason::SlotOutOfRange { slot });
@@ -303,26 +327,7 @@ impl Device {
         } else {
             -1
         };
-        // What homing learned (or the host set): this direction's braking
-        // and stop rules, and gravity's voltage to start from (the
-        // integral part of the law then need not build it up).
-        let load = self.load();
-        let (push, coast) = (
-            load.resistance_mn(direction),
-            load.coast_resistance_mn(direction),
-        );
-        self.braking = [
-            Braking::for_load(&profile::SLOW, &profile::SLOW.end, push, coast, false),
-            Braking::for_load(
-                &profile::FAST,
-                &self.fast_end,
-                push,
-                coast,
-                self.stop_rule_set,
-            ),
-        ];
-        self.hold_mv = load.gravity_voltage_mv();
-        self.coast_mv = load.coast_voltage_mv(direction);
+        self.prepare_for_load(direction);
         let m = Move {
             from_slot: self.slot_held,
             to_slot: slot,
