@@ -292,7 +292,7 @@ pub struct Device {
     /// sledge on its slot until the clamps engage.
     hold_mv: i16,
     /// The move's voltage while it coasts onto the slot
-    /// ([`LoadEstimate::coast_voltage_mv`]: `hold_mv` downhill, else 0).
+    /// ([`crate::load::Along::coast_mv`]: `hold_mv` downhill, else 0).
     coast_mv: i16,
     /// A host's `SetStopRule` is in force: the fast stop rule is its.
     stop_rule_set: bool,

@@ -74,33 +74,18 @@ impl LoadEstimate {
         coulomb_force_mn: const_i16(model::F_COULOMB_N * 1e3),
     };
 
-    /// Force resisting motion in direction `dir` (±1) while the motor
-    /// drives: the friction minus gravity's pull along it, mN (what
-    /// braking has on its side).
-    pub fn resistance_mn(&self, dir: i8) -> i32 {
-        self.coulomb_force_mn as i32 - dir as i32 * self.gravity_force_mn as i32
-    }
-
-    /// The same while the sledge coasts onto a slot, with
-    /// [`Self::coast_voltage_mv`] applied: downhill only the friction
-    /// resists (gravity cancelled), uphill gravity helps stop.
-    pub fn coast_resistance_mn(&self, dir: i8) -> i32 {
-        if self.coast_voltage_mv(dir) == 0 {
-            self.resistance_mn(dir)
-        } else {
-            self.coulomb_force_mn as i32
-        }
-    }
-
-    /// Voltage while coasting onto a slot in direction `dir`: downhill
-    /// (beyond the deadband) gravity's cancelling voltage, since a shorted
-    /// motor lets gravity run the sledge past the slot; uphill 0 V (the
-    /// motor shorted), where gravity brakes too.
-    pub fn coast_voltage_mv(&self, dir: i8) -> i16 {
-        if dir as i32 * self.gravity_force_mn as i32 > 0 {
-            self.gravity_voltage_mv()
-        } else {
-            0
+    /// What a move in direction `dir` (±1) works with (see [`Along`]).
+    pub fn along(&self, dir: i8) -> Along {
+        let g_along = dir as i32 * self.gravity_force_mn as i32;
+        let f_c = self.coulomb_force_mn as i32;
+        let hold_mv = self.gravity_voltage_mv();
+        // Downhill beyond the deadband: gravity cancelled while coasting.
+        let coast_mv = if g_along > 0 { hold_mv } else { 0 };
+        Along {
+            resistance_mn: f_c - g_along,
+            coast_resistance_mn: if coast_mv != 0 { f_c } else { f_c - g_along },
+            hold_mv,
+            coast_mv,
         }
     }
 
@@ -118,6 +103,25 @@ impl LoadEstimate {
             model::SUPPLY_V as i32 * 1_000,
         ) as i16
     }
+}
+
+/// The stand as one direction of travel sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Along {
+    /// Force resisting the motion while the motor drives: the friction
+    /// minus gravity's pull along it, mN (what braking has on its side).
+    pub resistance_mn: i32,
+    /// The same while the sledge coasts onto a slot with `coast_mv`
+    /// applied: downhill only the friction (gravity cancelled), uphill
+    /// gravity helps stop.
+    pub coast_resistance_mn: i32,
+    /// [`LoadEstimate::gravity_voltage_mv`]: the feed-forward a move starts
+    /// from, and what holds the sledge on its slot.
+    pub hold_mv: i16,
+    /// While coasting onto the slot: downhill (beyond the deadband) the
+    /// gravity voltage, since a shorted motor lets gravity run the sledge
+    /// past the slot; uphill 0 V (the motor shorted), gravity brakes too.
+    pub coast_mv: i16,
 }
 
 /// One creep of homing: the sums of the steady periods.
@@ -139,7 +143,6 @@ impl Creep {
 
     /// One steady period: its voltage and its encoder counts. Additions
     /// only (this runs in the tick); saturates after 2 minutes.
-    #[inline(always)]
     pub fn add(&mut self, voltage_mv: i16, delta_counts: i32) {
         if self.ticks < u16::MAX {
             self.sum_mv = self.sum_mv.saturating_add(voltage_mv as i32);
@@ -277,8 +280,9 @@ mod tests {
             ..LoadEstimate::NOMINAL
         };
         assert_eq!(flat.gravity_voltage_mv(), 0);
-        assert_eq!(flat.coast_resistance_mn(1), 2_980 - 200);
-        assert_eq!(flat.coast_resistance_mn(-1), 2_980 + 200);
+        assert_eq!(flat.along(1).coast_resistance_mn, 2_980 - 200);
+        assert_eq!(flat.along(-1).coast_resistance_mn, 2_980 + 200);
+        assert_eq!(flat.along(-1).coast_mv, 0);
         let vertical = LoadEstimate {
             gravity_force_mn: -2_452,
             ..LoadEstimate::NOMINAL
@@ -286,11 +290,13 @@ mod tests {
         let u = vertical.gravity_voltage_mv() as f64 * 1e-3;
         assert!((u * linear::force_per_volt_n() - 2.452).abs() < 0.01, "{u}");
         // Slot 6 up: towards slot 1 is downhill, gravity cancelled.
-        assert_eq!(vertical.coast_voltage_mv(1), 0);
-        assert_eq!(vertical.coast_voltage_mv(-1), vertical.gravity_voltage_mv());
-        assert_eq!(vertical.coast_resistance_mn(1), 2_980 + 2_452);
-        assert_eq!(vertical.coast_resistance_mn(-1), 2_980);
-        assert_eq!(vertical.resistance_mn(1), 2_980 + 2_452);
-        assert_eq!(vertical.resistance_mn(-1), 2_980 - 2_452);
+        let (up, down) = (vertical.along(1), vertical.along(-1));
+        assert_eq!(up.coast_mv, 0);
+        assert_eq!(down.coast_mv, vertical.gravity_voltage_mv());
+        assert_eq!(up.hold_mv, down.coast_mv);
+        assert_eq!(up.coast_resistance_mn, 2_980 + 2_452);
+        assert_eq!(down.coast_resistance_mn, 2_980);
+        assert_eq!(up.resistance_mn, 2_980 + 2_452);
+        assert_eq!(down.resistance_mn, 2_980 - 2_452);
     }
 }

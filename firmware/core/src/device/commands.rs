@@ -287,11 +287,8 @@ impl Device {
     /// otherwise sit under every command's deepest call.
     #[inline(never)]
     fn prepare_for_load(&mut self, direction: i8) {
-        let load = self.load();
-        let (push, coast) = (
-            load.resistance_mn(direction),
-            load.coast_resistance_mn(direction),
-        );
+        let a = self.load().along(direction);
+        let (push, coast) = (a.resistance_mn, a.coast_resistance_mn);
         self.braking[0] = Braking::for_load(&profile::SLOW, &profile::SLOW.end, push, coast, false);
         self.braking[1] = Braking::for_load(
             &profile::FAST,
@@ -300,8 +297,8 @@ impl Device {
             coast,
             self.stop_rule_set,
         );
-        self.hold_mv = load.gravity_voltage_mv();
-        self.coast_mv = load.coast_voltage_mv(direction);
+        self.hold_mv = a.hold_mv;
+        self.coast_mv = a.coast_mv;
     }
 
     fn start_move(&mut self, slot: u8) -> Result<(), NackReason> {

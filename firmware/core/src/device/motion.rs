@@ -122,38 +122,50 @@ impl Device {
                     .min(HOMING_MOVED_COUNTS);
             }
         }
-        if self.homing_phase != HomingPhase::Seek {
-            return self.step_probe(delta);
-        }
-        if self.still_ticks >= HOMING_STILL_TICKS {
-            if !self.homing_push && self.homing_moved_counts < HOMING_MOVED_COUNTS {
-                self.homing_push = true;
-                self.still_ticks = 0;
-            } else if self.config.load.is_some() {
-                // The host knows the stand: no probe.
-                self.finish_homing();
-                return (0, true);
-            } else {
-                // At the stop: reference here, then the load probe.
-                self.reference_at_stop();
-                self.probe = LoadProbe::EMPTY;
-                self.begin_probe(HomingPhase::Out);
-                return (0, true);
+        // Direction of the creep and its voltage limit; one PI call below
+        // for all phases (each inlined copy of the law is ~500 B of flash).
+        let (dir, limit_mv) = if self.homing_phase == HomingPhase::Seek {
+            if self.still_ticks >= HOMING_STILL_TICKS {
+                if !self.homing_push && self.homing_moved_counts < HOMING_MOVED_COUNTS {
+                    self.homing_push = true;
+                    self.still_ticks = 0;
+                } else if self.config.load.is_some() {
+                    // The host knows the stand: no probe.
+                    self.finish_homing();
+                    return (0, true);
+                } else {
+                    // At the stop: reference here, then the load probe.
+                    self.reference_at_stop();
+                    self.probe = LoadProbe::EMPTY;
+                    self.begin_probe(HomingPhase::Out);
+                    return (0, true);
+                }
             }
-        }
+            let limit = if self.homing_push {
+                U_MAX_MV
+            } else {
+                HOMING_VOLTAGE_MV
+            };
+            (-1, limit)
+        } else {
+            match self.step_probe(delta) {
+                Some(dir) => (dir, U_MAX_MV),
+                None => return (0, true),
+            }
+        };
         // Travelled more than the track without meeting the stop.
         let track = self.slot_counts[self.slot_counts.len() - 1] + 2 * TRACK_MARGIN_COUNTS;
         if self.position_counts < -track {
             self.enter_fault(FaultKind::OutOfTrack);
             return (0, true);
         }
-        self.reference_q4 = -HOMING_SPEED_Q4;
-        let out = self.homing_controller.step(-HOMING_SPEED_Q4, self.speed_q4);
-        let limit_mv = if self.homing_push {
-            U_MAX_MV
+        let r = if dir < 0 {
+            -HOMING_SPEED_Q4
         } else {
-            HOMING_VOLTAGE_MV
+            HOMING_SPEED_Q4
         };
+        self.reference_q4 = r;
+        let out = self.homing_controller.step(r, self.speed_q4);
         let v = clamp_sym_i32(out.voltage_mv as i32, limit_mv as i32) as i16;
         self.saturated = out.saturated || v != out.voltage_mv;
         (v, false)
@@ -171,35 +183,30 @@ impl Device {
     /// period's voltage with this period's counts, which it moved). Ends
     /// back at the stop, so homing reports `Homed` there as ever. A
     /// blocked creep (no count for `HOMING_STILL_TICKS`) turns back or
-    /// ends homing; the estimate then falls back to the model.
-    fn step_probe(&mut self, delta: i32) -> (i16, bool) {
+    /// ends homing; the estimate then falls back to the model. Returns
+    /// the creep's direction, `None` in the period a phase ends.
+    fn step_probe(&mut self, delta: i32) -> Option<i8> {
         self.probe_ticks = self.probe_ticks.saturating_add(1);
         let from_stop = self.position_counts + HOME_STOP_COUNTS;
         let steady = self.probe_ticks > PROBE_SETTLE_TICKS;
-        let dir: i16 = if self.homing_phase == HomingPhase::Out {
-            if from_stop >= PROBE_OUT_COUNTS || self.still_ticks >= HOMING_STILL_TICKS {
+        let out = self.homing_phase == HomingPhase::Out;
+        if self.still_ticks >= HOMING_STILL_TICKS || (out && from_stop >= PROBE_OUT_COUNTS) {
+            if out {
                 self.begin_probe(HomingPhase::Back);
-                return (0, true);
-            }
-            if steady {
-                self.probe.out.add(self.last_voltage_mv, delta);
-            }
-            1
-        } else {
-            if self.still_ticks >= HOMING_STILL_TICKS {
+            } else {
                 self.finish_homing();
-                return (0, true);
             }
-            if steady && from_stop > PROBE_STOP_MARGIN_COUNTS {
-                self.probe.back.add(self.last_voltage_mv, delta);
-            }
-            -1
-        };
-        let r = dir * HOMING_SPEED_Q4;
-        self.reference_q4 = r;
-        let out = self.homing_controller.step(r, self.speed_q4);
-        self.saturated = out.saturated;
-        (out.voltage_mv, false)
+            return None;
+        }
+        if steady && (out || from_stop > PROBE_STOP_MARGIN_COUNTS) {
+            let creep = if out {
+                &mut self.probe.out
+            } else {
+                &mut self.probe.back
+            };
+            creep.add(self.last_voltage_mv, delta);
+        }
+        Some(if out { 1 } else { -1 })
     }
 
     /// The position is `-HOME_STOP_COUNTS` here (at the slot-1 end stop).
