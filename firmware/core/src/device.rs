@@ -13,6 +13,18 @@
 //! position is taken as slot 1 (documented assumption, B&O parks the sledge
 //! there).
 //!
+//! The stand: a board does not know whether the player stands level or
+//! vertically. After finding the stop, end-stop homing creeps 30 mm towards
+//! slot 6 and back to the stop (~0.9 s), and the drive each way gives the
+//! gravity force and the friction ([`crate::load`]); `Homed` is raised back
+//! at the stop. Each move then brakes and applies its stop rule for its
+//! direction ([`profile::Braking`]), starts from gravity's voltage, coasts
+//! onto the slot with gravity cancelled when that is downhill, and holds
+//! the slot with that voltage until the clamps engage. A level player
+//! (gravity below [`crate::load::GRAVITY_DEADBAND_MN`]) moves as before. A
+//! host that knows the stand sets `DeviceConfig::load` (homing then skips
+//! the probe).
+//!
 //! Mode: glass open ⇒ slow, whatever the host asked (safety wins over an
 //! explicit `Fast`); glass closed ⇒ the request (`Auto` ⇒ fast). A drop to
 //! slow takes effect at once during a move (the reference steps down to the
@@ -20,8 +32,9 @@
 //! fast applies from the next move, so a move never speeds up half-way.
 //!
 //! Arrival: once the sledge is within its coasting distance of the slot at
-//! about the approach speed, the motor is shorted (brake) and it coasts onto
-//! the slot; `MoveFinished` reports the speed at that moment.
+//! about the approach speed, the motor is shorted (brake; downhill on a
+//! tilted player gravity's voltage instead) and it coasts onto the slot;
+//! `MoveFinished` reports the speed at that moment.
 //!
 //! Coast (`Command::Coast`, for the free coast-down of Sec. 4.3.1): the
 //! bridge is switched off (pwm 0 without brake: every switch open) for the

@@ -634,3 +634,30 @@ fn extreme_integral_times_do_not_overflow_the_conversion() {
     // Ts·K_a/((1 + K_a)T_I) rounds to 0.
     assert_eq!(p.leak_q15, 0);
 }
+
+#[test]
+fn reset_to_starts_every_law_from_the_feed_forward() {
+    // At zero error the first output is the preloaded voltage (gravity's,
+    // `crate::load`), and the PI's and PID's integral holds it (the state
+    // feedback's observer, which knows no gravity, expects the sledge to
+    // move under it: at rest its speed estimate pulls the output down).
+    for cfg in [
+        crate::presets::PI_ANTI_WINDUP,
+        crate::presets::STATE_FEEDBACK,
+        crate::presets::ZIEGLER_NICHOLS_PID,
+    ] {
+        let mut c = Controller::new(cfg).unwrap();
+        c.reset_to(4_200);
+        let first = c.step(0, 0, 1).voltage_mv;
+        assert!((first - 4_200).abs() <= 1, "{cfg:?}: {first}");
+        for _ in 0..20 {
+            c.step(0, 0, 1);
+        }
+        let later = c.step(0, 0, 1).voltage_mv;
+        if !matches!(cfg, ControllerConfig::StateFeedback { .. }) {
+            assert!((later - 4_200).abs() <= 50, "{cfg:?}: {later}");
+        }
+        c.reset_to(0);
+        assert_eq!(c.step(0, 0, 1).voltage_mv, 0, "{cfg:?}");
+    }
+}
