@@ -122,6 +122,7 @@ fn homed(angle_deg: f64, f_c_n: f64, controller: ControllerConfig) -> (Device, S
         DeviceConfig {
             controller,
             watchdog_ms: 0,
+            burst_capture: true,
             ..DeviceConfig::default()
         },
     );
@@ -250,4 +251,24 @@ fn the_vertical_player_stops_downhill_on_the_slot_and_holds_it() {
             }
         }
     }
+}
+
+#[test]
+fn a_burst_on_a_held_slot_steps_from_a_braked_period() {
+    let (mut dev, mut plant) = homed(90.0, model::F_COULOMB_N, presets::PI_ANTI_WINDUP);
+    command(&mut dev, 2, Command::MoveTo { slot: 3 });
+    step(&mut dev, &mut plant, 400);
+    assert_eq!(dev.state(), SledgeState::Arrived);
+    let hold = dev.tick(&plant.sample());
+    assert!(
+        hold.pwm_counts > 0 && !hold.brake,
+        "{hold:?}: holds against gravity"
+    );
+    command(&mut dev, 3, Command::CaptureBurst { voltage_mv: 6_000 });
+    let first = dev.tick(&plant.sample());
+    assert!(first.brake && first.pwm_counts == 0, "{first:?}");
+    assert!(!dev.burst_stepping());
+    let step_out = dev.tick(&plant.sample());
+    assert!(dev.burst_stepping());
+    assert!(step_out.pwm_counts > 0, "{step_out:?}");
 }

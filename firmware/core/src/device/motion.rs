@@ -80,6 +80,10 @@ impl Device {
     /// At rest: braked, or the one period of a burst's voltage step.
     fn step_burst(&mut self) -> (i16, bool) {
         match self.burst.phase {
+            // Holding the slot against gravity, current flows: one braked
+            // period first, so the step rises from zero current (L_a/R_a
+            // is 0.9 ms).
+            BurstPhase::Requested if self.last_voltage_mv != 0 => (0, true),
             BurstPhase::Requested => {
                 self.burst.phase = BurstPhase::Stepping;
                 self.burst.tick = self.tick;
