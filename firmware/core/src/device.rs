@@ -313,6 +313,9 @@ pub struct Device {
     /// glass may drop a move to slow), formed at its start; beside the
     /// move, not in it, so the tick's copy of the move stays small.
     braking: [Braking; 2],
+    /// The end of the move in fast mode: `fast_end`, or downhill on a
+    /// tilted player the slower [`profile::DOWNHILL_APPROACH_MM_S`].
+    move_fast_end: profile::Approach,
     /// A command is running (`handle`): what it raises goes onto the
     /// control queue at once, behind its answer's place.
     deferring: bool,
@@ -407,6 +410,7 @@ impl Device {
                 Braking::compiled(&profile::SLOW, &profile::SLOW.end),
                 Braking::compiled(&profile::FAST, &profile::FAST.end),
             ],
+            move_fast_end: profile::FAST.end,
             deferring: false,
             raised: RaisedQueue::EMPTY,
             finished: (0, 0, 0),

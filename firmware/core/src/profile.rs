@@ -115,6 +115,13 @@ pub struct Braking {
     pub decel_step_q4: i16,
 }
 
+/// Fast mode's approach speed downhill on a tilted player, mm/s: the coast
+/// onto the slot has only the friction against it there (gravity
+/// cancelled), ~4.5 m/s² at −30 % friction, and the firmware does not know
+/// the mass: from 0.2 m/s that coast is 4-6 mm, from 0.12 m/s 1.6-2.2 mm
+/// (the end stop is 3 mm beyond the slot). Costs ~7 ms of travel.
+pub const DOWNHILL_APPROACH_MM_S: u16 = 120;
+
 /// The share of the deceleration −14 V achieves (at the approach speed)
 /// that the reference asks for: the rest lets the loop catch up. 0.72 of
 /// the horizontal paper plant's 21.4 m/s² is just above the compiled

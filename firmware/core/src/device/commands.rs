@@ -289,10 +289,18 @@ impl Device {
     fn prepare_for_load(&mut self, direction: i8) {
         let a = self.load().along(direction);
         let (push, coast) = (a.resistance_mn, a.coast_resistance_mn);
+        // Downhill the coast is long (only the friction stops it, and the
+        // mass is the model's): approach slower, so it is short whatever
+        // the mass. A host's stop rule is kept as set.
+        self.move_fast_end = if a.coast_mv != 0 && !self.stop_rule_set {
+            profile::Approach::from_rule(profile::DOWNHILL_APPROACH_MM_S, 0)
+        } else {
+            self.fast_end
+        };
         self.braking[0] = Braking::for_load(&profile::SLOW, &profile::SLOW.end, push, coast, false);
         self.braking[1] = Braking::for_load(
             &profile::FAST,
-            &self.fast_end,
+            &self.move_fast_end,
             push,
             coast,
             self.stop_rule_set,

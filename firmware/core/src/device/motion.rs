@@ -272,7 +272,7 @@ impl Device {
             };
             let end = match m.mode {
                 Mode::Slow => &profile::SLOW.end,
-                Mode::Fast => &self.fast_end,
+                Mode::Fast => &self.move_fast_end,
             };
             self.profile.step(params, end, braking, remaining, along)
         };
