@@ -13,6 +13,18 @@
 //! position is taken as slot 1 (documented assumption, B&O parks the sledge
 //! there).
 //!
+//! The stand: a board does not know whether the player stands level or
+//! vertically. After finding the stop, end-stop homing creeps 30 mm towards
+//! slot 6 and back to the stop (~0.9 s), and the drive each way gives the
+//! gravity force and the friction ([`crate::load`]); `Homed` is raised back
+//! at the stop. Each move then brakes and applies its stop rule for its
+//! direction ([`profile::Braking`]), starts from gravity's voltage, coasts
+//! onto the slot with gravity cancelled when that is downhill, and holds
+//! the slot with that voltage until the clamps engage. A level player
+//! (gravity below [`crate::load::GRAVITY_DEADBAND_MN`]) moves as before. A
+//! host that knows the stand sets `DeviceConfig::load` (homing then skips
+//! the probe).
+//!
 //! Mode: glass open ⇒ slow, whatever the host asked (safety wins over an
 //! explicit `Fast`); glass closed ⇒ the request (`Auto` ⇒ fast). A drop to
 //! slow takes effect at once during a move (the reference steps down to the
@@ -20,8 +32,9 @@
 //! fast applies from the next move, so a move never speeds up half-way.
 //!
 //! Arrival: once the sledge is within its coasting distance of the slot at
-//! about the approach speed, the motor is shorted (brake) and it coasts onto
-//! the slot; `MoveFinished` reports the speed at that moment.
+//! about the approach speed, the motor is shorted (brake; downhill on a
+//! tilted player gravity's voltage instead) and it coasts onto the slot;
+//! `MoveFinished` reports the speed at that moment.
 //!
 //! Coast (`Command::Coast`, for the free coast-down of Sec. 4.3.1): the
 //! bridge is switched off (pwm 0 without brake: every switch open) for the
@@ -50,9 +63,10 @@ use crate::controller::{Controller, PiAntiWindup, U_MAX_MV};
 use crate::estimator::SpeedEstimator;
 use crate::fixed::{const_i16, const_i32, mul_i16_i16, speed_q4_to_um_s};
 use crate::io::{ActuatorOutputs, CONTROL_PERIOD_US, PWM_PERIOD_COUNTS};
+use crate::load::{LoadEstimate, LoadProbe};
 use crate::model::{self, demands};
 use crate::presets;
-use crate::profile::{self, Profile};
+use crate::profile::{self, Braking, Profile};
 use outbox::{Outgoing, RaisedQueue, TelemetryQueue, CONTROL_QUEUE};
 
 /// Who we are, reported in `Hello`.
@@ -89,6 +103,10 @@ pub struct DeviceConfig {
     /// hands the samples to [`Device::poll_transmit_from`]. Off by default:
     /// the command is then refused with `NotSupported`.
     pub burst_capture: bool,
+    /// The stand's gravity and friction, if the host knows them: homing
+    /// then skips its probe. `None` (default): homing measures them
+    /// ([`crate::load`]).
+    pub load: Option<LoadEstimate>,
 }
 
 impl Default for DeviceConfig {
@@ -100,6 +118,7 @@ impl Default for DeviceConfig {
             watchdog_ms: 1_000,
             telemetry_rate_hz: CONTROL_RATE_HZ,
             burst_capture: false,
+            load: None,
         }
     }
 }
@@ -136,6 +155,15 @@ const HOMING_STILL_TICKS: u16 = 25;
 /// counts as at the stop. Once moving, 9 V carries it uphill up to 50°, and
 /// beyond that it never broke away at 9 V. 1 mm (the slot window).
 const HOMING_MOVED_COUNTS: u16 = const_i32(1e-3 / model::metres_per_count()) as u16;
+/// Homing's load probe ([`crate::load`]): from the stop it creeps this far
+/// towards slot 6 (30 mm) and back, at the homing speed and the full
+/// supply (uphill at 90° the creep needs 10 V, the break-away 12 V) ...
+const PROBE_OUT_COUNTS: i32 = const_i32(0.03 / model::metres_per_count());
+/// ... measuring after this many periods of each creep (120 ms: the
+/// break-away and the PI's settling) ...
+const PROBE_SETTLE_TICKS: u16 = 30;
+/// ... and, on the way back, until this close to the stop (3 mm).
+const PROBE_STOP_MARGIN_COUNTS: i32 = const_i32(0.003 / model::metres_per_count());
 /// Within this of a slot the sledge is at it (the slot window; also
 /// [`Device::slot_at_position`]'s): 1 mm.
 const SLOT_WINDOW_COUNTS: i32 = const_i32(1e-3 / model::metres_per_count());
@@ -202,6 +230,17 @@ struct Move {
     coasting: bool,
 }
 
+/// Homing's phases: find the stop, then the load probe out and back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum HomingPhase {
+    /// Creep towards slot 1 until the encoder stops (the end stop).
+    Seek,
+    /// Creep towards slot 6 for `PROBE_OUT_COUNTS`, measuring.
+    Out,
+    /// Creep back to the stop, measuring; at the stop homing is done.
+    Back,
+}
+
 /// Everything the firmware decides.
 pub struct Device {
     identity: Identity,
@@ -256,6 +295,27 @@ pub struct Device {
     /// [`HOMING_MOVED_COUNTS`]), and whether it pushes at the full supply.
     homing_moved_counts: u16,
     homing_push: bool,
+    homing_phase: HomingPhase,
+    /// Periods since the probe's phase began.
+    probe_ticks: u16,
+    /// The creeps of the last homing.
+    probe: LoadProbe,
+    /// Voltage that cancels gravity ([`LoadEstimate::gravity_voltage_mv`]),
+    /// formed at each move start: a move starts from it, and it holds the
+    /// sledge on its slot until the clamps engage.
+    hold_mv: i16,
+    /// The move's voltage while it coasts onto the slot
+    /// ([`crate::load::Along::coast_mv`]: `hold_mv` downhill, else 0).
+    coast_mv: i16,
+    /// A host's `SetStopRule` is in force: the fast stop rule is its.
+    stop_rule_set: bool,
+    /// Braking and stop rule of the move's direction, slow and fast (the
+    /// glass may drop a move to slow), formed at its start; beside the
+    /// move, not in it, so the tick's copy of the move stays small.
+    braking: [Braking; 2],
+    /// The end of the move in fast mode: `fast_end`, or downhill on a
+    /// tilted player the slower [`profile::DOWNHILL_APPROACH_MM_S`].
+    move_fast_end: profile::Approach,
     /// A command is running (`handle`): what it raises goes onto the
     /// control queue at once, behind its answer's place.
     deferring: bool,
@@ -340,6 +400,17 @@ impl Device {
             over_current_ticks: 0,
             homing_moved_counts: 0,
             homing_push: false,
+            homing_phase: HomingPhase::Seek,
+            probe_ticks: 0,
+            probe: LoadProbe::EMPTY,
+            hold_mv: 0,
+            coast_mv: 0,
+            stop_rule_set: false,
+            braking: [
+                Braking::compiled(&profile::SLOW, &profile::SLOW.end),
+                Braking::compiled(&profile::FAST, &profile::FAST.end),
+            ],
+            move_fast_end: profile::FAST.end,
             deferring: false,
             raised: RaisedQueue::EMPTY,
             finished: (0, 0, 0),
@@ -387,6 +458,14 @@ impl Device {
     }
     pub fn link_stats(&self) -> LinkStats {
         self.stats
+    }
+    /// The stand the next move uses: the host's, else what the last homing
+    /// measured, else the paper's horizontal player.
+    pub fn load(&self) -> LoadEstimate {
+        match self.config.load {
+            Some(l) => l,
+            None => self.probe.estimate().unwrap_or(LoadEstimate::NOMINAL),
+        }
     }
     /// Slot the sledge holds (0 = between slots / unknown).
     pub fn slot_held(&self) -> u8 {
@@ -456,5 +535,7 @@ const _: () = assert!(
 );
 const _: () = assert!(PWM_PERIOD_COUNTS == 400, "duty_permille assumes 400 counts");
 
+#[cfg(test)]
+mod load_tests;
 #[cfg(test)]
 mod tests;

@@ -9,14 +9,14 @@ use sledge_protocol::{
 
 use super::outbox::Outgoing;
 use super::{
-    telemetry_divider_ok, watchdog_ticks, Device, LastAnswer, Move, CLAMP_SPEED_LIMIT_Q4,
-    COAST_STOPPED_Q4,
+    telemetry_divider_ok, watchdog_ticks, Device, HomingPhase, LastAnswer, Move,
+    CLAMP_SPEED_LIMIT_Q4, COAST_STOPPED_Q4,
 };
 use crate::burst::{BurstState, Phase as BurstPhase};
 use crate::controller::Controller;
 use crate::fixed::speed_q4_to_um_s;
 use crate::model;
-use crate::profile::{self, Profile};
+use crate::profile::{self, Braking, Profile};
 
 impl Device {
     // ----- the link -----
@@ -187,6 +187,7 @@ impl Device {
                 self.controller = c;
                 self.config.controller = cfg;
                 self.fast_end = profile::FAST.end;
+                self.stop_rule_set = false;
                 Ok(())
             }
             Command::SetStopRule(rule) => {
@@ -198,6 +199,7 @@ impl Device {
                 }
                 self.fast_end =
                     profile::Approach::from_rule(rule.fast_approach_mm_s, rule.fast_decel_mm_s2);
+                self.stop_rule_set = true;
                 Ok(())
             }
             Command::SetTelemetryRate { rate_hz } => {
@@ -278,6 +280,35 @@ impl Device {
         Ok(())
     }
 
+    /// What homing learned (or the host set), for a move in `direction`:
+    /// its braking and stop rules, gravity's voltage to start from (the
+    /// integral part of the law then need not build it up), to coast and
+    /// to hold with. Apart from `handle` (never inlined): its frame would
+    /// otherwise sit under every command's deepest call.
+    #[inline(never)]
+    fn prepare_for_load(&mut self, direction: i8) {
+        let a = self.load().along(direction);
+        let (push, coast) = (a.resistance_mn, a.coast_resistance_mn);
+        // Downhill the coast is long (only the friction stops it, and the
+        // mass is the model's): approach slower, so it is short whatever
+        // the mass. A host's stop rule is kept as set.
+        self.move_fast_end = if a.coast_mv != 0 && !self.stop_rule_set {
+            profile::Approach::from_rule(profile::DOWNHILL_APPROACH_MM_S, 0)
+        } else {
+            self.fast_end
+        };
+        self.braking[0] = Braking::for_load(&profile::SLOW, &profile::SLOW.end, push, coast, false);
+        self.braking[1] = Braking::for_load(
+            &profile::FAST,
+            &self.move_fast_end,
+            push,
+            coast,
+            self.stop_rule_set,
+        );
+        self.hold_mv = a.hold_mv;
+        self.coast_mv = a.coast_mv;
+    }
+
     fn start_move(&mut self, slot: u8) -> Result<(), NackReason> {
         if slot == 0 || slot > model::SLOT_COUNT {
             return Err(NackReason::SlotOutOfRange { slot });
@@ -301,6 +332,7 @@ impl Device {
         } else {
             -1
         };
+        self.prepare_for_load(direction);
         let m = Move {
             from_slot: self.slot_held,
             to_slot: slot,
@@ -313,7 +345,7 @@ impl Device {
         };
         self.mv = Some(m);
         self.profile = Profile::new();
-        self.controller.reset();
+        self.controller.reset_to(self.hold_mv);
         self.stall_ticks = 0;
         self.state = SledgeState::Accelerating;
         self.slot_held = 0;
@@ -363,6 +395,10 @@ impl Device {
         self.over_current_ticks = 0;
         self.homing_moved_counts = 0;
         self.homing_push = false;
+        self.homing_phase = HomingPhase::Seek;
+        self.probe_ticks = 0;
+        self.hold_mv = 0;
+        self.coast_mv = 0;
         self.homing_controller.reset();
         self.controller.reset();
     }

@@ -5,14 +5,16 @@ use sledge_protocol::{FaultKind, Mode, SledgeState};
 
 use super::outbox::Raised;
 use super::{
-    Device, HomingMode, COAST_STOPPED_Q4, HOME_STOP_COUNTS, HOMING_MOVED_COUNTS, HOMING_SPEED_Q4,
-    HOMING_STILL_TICKS, HOMING_VOLTAGE_MV, PWM_PER_MV_Q15, SLOT_WINDOW_COUNTS, STALL_VOLTAGE_MV,
+    Device, HomingMode, HomingPhase, COAST_STOPPED_Q4, HOME_STOP_COUNTS, HOMING_MOVED_COUNTS,
+    HOMING_SPEED_Q4, HOMING_STILL_TICKS, HOMING_VOLTAGE_MV, PROBE_OUT_COUNTS, PROBE_SETTLE_TICKS,
+    PROBE_STOP_MARGIN_COUNTS, PWM_PER_MV_Q15, SLOT_WINDOW_COUNTS, STALL_VOLTAGE_MV,
     TRACK_MARGIN_COUNTS,
 };
 use crate::burst::Phase as BurstPhase;
 use crate::controller::U_MAX_MV;
 use crate::fixed::{clamp_sym_i32, mul_i16_i16, shr15_to_i16, speed_q4_to_um_s};
 use crate::io::{ActuatorOutputs, SensorInputs, CONTROL_PERIOD_US, PWM_PERIOD_COUNTS};
+use crate::load::LoadProbe;
 use crate::profile::{self, Phase};
 
 impl Device {
@@ -36,6 +38,12 @@ impl Device {
             | SledgeState::Cruising
             | SledgeState::Decelerating
             | SledgeState::Approaching => self.step_move(),
+            SledgeState::Arrived if !self.clamps && self.burst.phase == BurstPhase::Off => {
+                // On the slot until the clamps engage: gravity cancelled
+                // (0 V, brake, on a level player).
+                self.reference_q4 = 0;
+                self.coast_output()
+            }
             SledgeState::Idle | SledgeState::Arrived | SledgeState::Clamped => {
                 self.reference_q4 = 0;
                 self.step_burst()
@@ -72,6 +80,10 @@ impl Device {
     /// At rest: braked, or the one period of a burst's voltage step.
     fn step_burst(&mut self) -> (i16, bool) {
         match self.burst.phase {
+            // Holding the slot against gravity, current flows: one braked
+            // period first, so the step rises from zero current (L_a/R_a
+            // is 0.9 ms).
+            BurstPhase::Requested if self.last_voltage_mv != 0 => (0, true),
             BurstPhase::Requested => {
                 self.burst.phase = BurstPhase::Stepping;
                 self.burst.tick = self.tick;
@@ -114,31 +126,101 @@ impl Device {
                     .min(HOMING_MOVED_COUNTS);
             }
         }
-        if self.still_ticks >= HOMING_STILL_TICKS {
-            if !self.homing_push && self.homing_moved_counts < HOMING_MOVED_COUNTS {
-                self.homing_push = true;
-                self.still_ticks = 0;
-            } else {
-                self.finish_homing();
-                return (0, true);
+        // Direction of the creep and its voltage limit; one PI call below
+        // for all phases (each inlined copy of the law is ~500 B of flash).
+        let (dir, limit_mv) = if self.homing_phase == HomingPhase::Seek {
+            if self.still_ticks >= HOMING_STILL_TICKS {
+                if !self.homing_push && self.homing_moved_counts < HOMING_MOVED_COUNTS {
+                    self.homing_push = true;
+                    self.still_ticks = 0;
+                } else if self.config.load.is_some() {
+                    // The host knows the stand: no probe.
+                    self.finish_homing();
+                    return (0, true);
+                } else {
+                    // At the stop: reference here, then the load probe.
+                    self.reference_at_stop();
+                    self.probe = LoadProbe::EMPTY;
+                    self.begin_probe(HomingPhase::Out);
+                    return (0, true);
+                }
             }
-        }
+            let limit = if self.homing_push {
+                U_MAX_MV
+            } else {
+                HOMING_VOLTAGE_MV
+            };
+            (-1, limit)
+        } else {
+            match self.step_probe(delta) {
+                Some(dir) => (dir, U_MAX_MV),
+                None => return (0, true),
+            }
+        };
         // Travelled more than the track without meeting the stop.
         let track = self.slot_counts[self.slot_counts.len() - 1] + 2 * TRACK_MARGIN_COUNTS;
         if self.position_counts < -track {
             self.enter_fault(FaultKind::OutOfTrack);
             return (0, true);
         }
-        self.reference_q4 = -HOMING_SPEED_Q4;
-        let out = self.homing_controller.step(-HOMING_SPEED_Q4, self.speed_q4);
-        let limit_mv = if self.homing_push {
-            U_MAX_MV
+        let r = if dir < 0 {
+            -HOMING_SPEED_Q4
         } else {
-            HOMING_VOLTAGE_MV
+            HOMING_SPEED_Q4
         };
+        self.reference_q4 = r;
+        let out = self.homing_controller.step(r, self.speed_q4);
         let v = clamp_sym_i32(out.voltage_mv as i32, limit_mv as i32) as i16;
         self.saturated = out.saturated || v != out.voltage_mv;
         (v, false)
+    }
+
+    fn begin_probe(&mut self, phase: HomingPhase) {
+        self.homing_phase = phase;
+        self.probe_ticks = 0;
+        self.still_ticks = 0;
+        self.homing_controller.reset();
+    }
+
+    /// The load probe ([`crate::load`]): from the stop out towards slot 6
+    /// and back at the homing speed, summing the steady periods (the last
+    /// period's voltage with this period's counts, which it moved). Ends
+    /// back at the stop, so homing reports `Homed` there as ever. A
+    /// blocked creep (no count for `HOMING_STILL_TICKS`) turns back or
+    /// ends homing; the estimate then falls back to the model. Returns
+    /// the creep's direction, `None` in the period a phase ends.
+    fn step_probe(&mut self, delta: i32) -> Option<i8> {
+        self.probe_ticks = self.probe_ticks.saturating_add(1);
+        let from_stop = self.position_counts + HOME_STOP_COUNTS;
+        let steady = self.probe_ticks > PROBE_SETTLE_TICKS;
+        let out = self.homing_phase == HomingPhase::Out;
+        if self.still_ticks >= HOMING_STILL_TICKS || (out && from_stop >= PROBE_OUT_COUNTS) {
+            if out {
+                self.begin_probe(HomingPhase::Back);
+            } else {
+                self.finish_homing();
+            }
+            return None;
+        }
+        if steady && (out || from_stop > PROBE_STOP_MARGIN_COUNTS) {
+            let creep = if out {
+                &mut self.probe.out
+            } else {
+                &mut self.probe.back
+            };
+            creep.add(self.last_voltage_mv, delta);
+        }
+        Some(if out { 1 } else { -1 })
+    }
+
+    /// The position is `-HOME_STOP_COUNTS` here (at the slot-1 end stop).
+    fn reference_at_stop(&mut self) {
+        let at = -HOME_STOP_COUNTS;
+        self.origin_count = self
+            .origin_count
+            .wrapping_add(self.position_counts)
+            .wrapping_sub(at);
+        self.position_counts = at;
     }
 
     fn finish_homing(&mut self) {
@@ -158,6 +240,7 @@ impl Device {
         self.still_ticks = 0;
         self.homing_moved_counts = 0;
         self.homing_push = false;
+        self.homing_phase = HomingPhase::Seek;
         self.state = SledgeState::Idle;
         self.reference_q4 = 0;
         self.raise(Raised::Homed);
@@ -177,9 +260,10 @@ impl Device {
         } else {
             self.position_counts - m.target_counts
         };
+        let braking = &self.braking[(m.mode == Mode::Fast) as usize];
         let magnitude = if m.stopping {
             self.state = SledgeState::Decelerating;
-            self.profile.brake(params)
+            self.profile.brake(braking)
         } else {
             let along = if m.direction > 0 {
                 self.speed_q4
@@ -188,9 +272,9 @@ impl Device {
             };
             let end = match m.mode {
                 Mode::Slow => &profile::SLOW.end,
-                Mode::Fast => &self.fast_end,
+                Mode::Fast => &self.move_fast_end,
             };
-            self.profile.step(params, end, remaining, along)
+            self.profile.step(params, end, braking, remaining, along)
         };
         if m.stopping && magnitude == 0 {
             self.mv = None;
@@ -208,11 +292,11 @@ impl Device {
             if remaining > SLOT_WINDOW_COUNTS {
                 if self.speed_q4.unsigned_abs() <= COAST_STOPPED_Q4 as u16 {
                     self.profile.resume_approach();
-                    self.controller.reset();
+                    self.controller.reset_to(self.hold_mv);
                 }
                 self.state = SledgeState::Approaching;
                 self.reference_q4 = 0;
-                return (0, true);
+                return self.coast_output();
             }
             self.mv = None;
             self.state = SledgeState::Arrived;
@@ -225,7 +309,7 @@ impl Device {
                 speed_q4_to_um_s(self.speed_q4),
             );
             self.raise(Raised::MoveFinished);
-            return (0, true);
+            return self.coast_output();
         }
         if !m.stopping {
             self.state = match self.profile.phase() {
@@ -244,6 +328,20 @@ impl Device {
         let out = self.controller.step(reference, self.speed_q4, m.direction);
         self.saturated = out.saturated;
         (out.voltage_mv, false)
+    }
+
+    /// Coasting onto a slot and resting on it: while it moves, the move's
+    /// coast voltage (downhill gravity cancelled, so it stops as the stop
+    /// rule assumed; uphill the motor shorted), at rest the voltage that
+    /// cancels gravity (a shorted motor would let it creep downhill); on a
+    /// level player 0 V with the motor shorted (brake), as ever.
+    fn coast_output(&self) -> (i16, bool) {
+        let mv = if self.speed_q4.unsigned_abs() > COAST_STOPPED_Q4 as u16 {
+            self.coast_mv
+        } else {
+            self.hold_mv
+        };
+        (mv, mv == 0)
     }
 
     /// A move after `Command::Coast`: bridge off (pwm 0, not braked) until
