@@ -95,8 +95,9 @@ fn open_loop_the_same_drive_gives_the_same_trajectory() {
     for out in &outputs {
         let (ia, ib) = (a.sample(), b.sample());
         // Edge times compare where the sledge moves: crawling at 1 mm/s, a
-        // 0.1 µm difference in position is 100 µs on the capture timer.
-        let moving = a.state().speed_m_s.abs() > 0.01;
+        // 0.1 µm difference in position is 100 µs on the capture timer; at
+        // 0.05 m/s the ~1 µm the integrators may differ by is 20 µs.
+        let moving = a.state().speed_m_s.abs() > 0.05;
         if moving
             && ia.since_edge_us != u16::MAX
             && ib.since_edge_us != u16::MAX
@@ -120,7 +121,7 @@ fn open_loop_the_same_drive_gives_the_same_trajectory() {
         d.x_m < 1e-4 && d.v_m_s < 2e-3 && d.i_a < 5e-3 && d.count <= 2,
         "too far"
     );
-    assert!(max_edge_us <= 5, "edge times differ by {max_edge_us} us");
+    assert!(max_edge_us <= 20, "edge times differ by {max_edge_us} us");
 }
 
 #[test]

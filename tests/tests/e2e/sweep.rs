@@ -228,9 +228,9 @@ fn json_without_run_figures(path: &Path) -> serde_json::Value {
 #[test]
 fn shards_merge_into_exactly_the_whole_sweep() {
     let dir = tempfile::tempdir().unwrap();
-    // Seed 15: a pass, a fail (9 V, 1.1 kg: 1.19 s where the bound allows
-    // 0.8) and an infeasible run, so the merge has every outcome to keep.
-    let file = small_sweep(dir.path(), 15);
+    // Seed 18: two passes, a fail (9 V, heavier: slower than the bound
+    // allows) and an infeasible run, so the merge has every outcome to keep.
+    let file = small_sweep(dir.path(), 18);
     let at = |name: &str| dir.path().join(name).display().to_string();
     let whole = sledge(&["sweep", &file, "--out", &at("whole")]);
     assert_eq!(whole.code, 1, "a fail among the runs: {}", whole.stderr);
