@@ -29,7 +29,9 @@ commands:
                     budgets (fails on any miss)
   clippy            lint the firmware crate (all images) with Debian's clippy
                     for msp430, warnings are errors (CI's clippy step runs it)
-  flash [DRIVER]    program the board with mspdebug (default driver: uif)
+  flash [DRIVER]    program the board with mspdebug over JTAG (-j; default
+                    driver: uif; rf2500 is Spy-Bi-Wire only and refused);
+                    `sledge-bench flash` also checks the board's build id
 ";
 
 /// Called directly: `cargo clippy` would find rustup's `cargo-clippy` in
@@ -312,14 +314,24 @@ fn emulated_budgets(elf_dir: &Path) -> Result<()> {
 }
 
 fn flash(dir: &Path, driver: &str) -> Result<()> {
+    // The F149 speaks 4-wire JTAG only; mspdebug's FET drivers default to
+    // Spy-Bi-Wire unless given -j (mspdebug ui/main.c, fet_core.c).
+    if driver == "rf2500" {
+        bail!(
+            "rf2500 (eZ430, LaunchPad) is Spy-Bi-Wire only and cannot program the \
+             MSP430F149 (JTAG only): use uif, olimex, olimex-iso, olimex-iso-mk2 or tilib"
+        );
+    }
     let hex = dir.join("sledge-firmware.hex");
     println!(
-        "firmware: programming {} with mspdebug {driver}",
+        "firmware: programming {} with mspdebug -j {driver}",
         hex.display()
     );
     run_quiet(
         Command::new("mspdebug")
+            .arg("-j")
             .arg(driver)
-            .arg(format!("prog {}", hex.display())),
+            .arg(format!("prog {}", hex.display()))
+            .arg(format!("verify {}", hex.display())),
     )
 }

@@ -8,8 +8,10 @@
 
 pub mod console;
 pub mod daemon;
+pub mod flash;
 pub mod ident_cmd;
 pub mod model_cmd;
+pub mod probe;
 pub mod report;
 pub mod runner;
 pub mod sweep;

@@ -446,6 +446,9 @@ pub struct RunOutcome {
     /// Writing the recording failed (disk full...): the run stopped at
     /// once; what it judged is in `result`. Later runs should not start.
     pub record_error: Option<String>,
+    /// The device it ran on, as its `Hello` and the port say.
+    #[serde(default)]
+    pub device: Option<crate::report::DeviceIdentity>,
 }
 
 /// Host version and git revision, for the run record.
@@ -600,7 +603,17 @@ pub async fn run_plan(
             path.display()
         ));
     }
+    let mut device =
+        crate::report::DeviceIdentity::on_port(data.hello.as_ref(), &settings.port, settings.baud);
+    if let Some(d) = device.as_mut().filter(|d| d.is_simulated()) {
+        d.plant = Some(crate::report::PlantSettings {
+            seed: settings.virtual_seed.or(plan.plant_seed),
+            speed: None,
+            overrides: plan.plant.clone(),
+        });
+    }
     Ok(RunOutcome {
+        device,
         result,
         data,
         recording,

@@ -16,6 +16,7 @@
 
 #![forbid(unsafe_code)]
 
+pub mod diagnose;
 pub mod frames;
 pub mod ports;
 mod task;
@@ -57,12 +58,22 @@ const READ_CHUNK: usize = 256;
 
 pub use sledge_protocol::DEFAULT_BAUD;
 
-/// A connector for a serial device; USB identities are re-resolved on each
-/// attempt so a replugged adapter with a new path is found.
+/// A connector for a serial device (or a `tcp://` remote port); USB
+/// identities are re-resolved on each attempt so a replugged adapter with a
+/// new path is found.
 pub fn serial_connector(spec: PortSpec, baud: u32) -> Connector {
     Box::new(move || {
         let spec = spec.clone();
         Box::pin(async move {
+            if let PortSpec::Tcp(addr) = &spec {
+                // A remote port: raw bytes over TCP; a closed connection
+                // is a lost link, reconnected like an unplugged adapter.
+                let s = tokio::net::TcpStream::connect(addr.as_str())
+                    .await
+                    .map_err(|e| io::Error::new(e.kind(), format!("tcp://{addr}: {e}")))?;
+                s.set_nodelay(true).ok();
+                return Ok(Box::new(s) as BoxTransport);
+            }
             let path = ports::resolve(&spec)
                 .map_err(|e| io::Error::new(io::ErrorKind::NotFound, e.to_string()))?;
             let port = tokio_serial::SerialStream::open(&tokio_serial::new(&path, baud))
@@ -164,6 +175,13 @@ pub enum LinkError {
         what: String,
         seq: u16,
         attempts: u32,
+    },
+    /// The port never answered the handshake's `GetInfo`; what it sent
+    /// meanwhile says why (silent, text, another baud rate, garbage).
+    #[error("no answer to GetInfo after {attempts} attempts: {diagnosis}")]
+    NoHandshake {
+        attempts: u32,
+        diagnosis: diagnose::PortDiagnosis,
     },
     #[error("timed out after {0:?} waiting for {1}")]
     Timeout(Duration, &'static str),

@@ -12,6 +12,31 @@ pub enum PortSpec {
     Path(String),
     /// `VID:PID[:SERIAL]`, hex VID/PID as `lsusb` prints them.
     Usb(UsbId),
+    /// `tcp://HOST:PORT`: a serial port exported as raw TCP (ser2net's
+    /// `raw` mode, labgrid's `NetworkSerialPort`); `HOST:PORT` here.
+    Tcp(String),
+}
+
+impl PortSpec {
+    /// `--port`'s value: `tcp://HOST:PORT` is a remote port, anything else
+    /// a device path. RFC 2217 (`rfc2217://`, telnet with serial
+    /// control) is refused: export the port as raw TCP instead.
+    pub fn parse(s: &str) -> Result<PortSpec, PortError> {
+        if let Some(addr) = s.strip_prefix("tcp://") {
+            let addr = addr.trim_end_matches('/');
+            let ok = addr
+                .rsplit_once(':')
+                .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok_and(|p| p > 0));
+            if !ok {
+                return Err(PortError::BadAddress(s.to_string()));
+            }
+            return Ok(PortSpec::Tcp(addr.to_string()));
+        }
+        if s.starts_with("rfc2217://") || s.starts_with("telnet://") {
+            return Err(PortError::Rfc2217(s.to_string()));
+        }
+        Ok(PortSpec::Path(s.to_string()))
+    }
 }
 
 impl fmt::Display for PortSpec {
@@ -19,6 +44,7 @@ impl fmt::Display for PortSpec {
         match self {
             PortSpec::Path(p) => f.write_str(p),
             PortSpec::Usb(id) => write!(f, "{id}"),
+            PortSpec::Tcp(addr) => write!(f, "tcp://{addr}"),
         }
     }
 }
@@ -45,6 +71,14 @@ impl fmt::Display for UsbId {
 pub enum PortError {
     #[error("device identity {0:?} is not VID:PID[:SERIAL] with hex VID and PID")]
     BadIdentity(String),
+    #[error("{0:?} is not tcp://HOST:PORT")]
+    BadAddress(String),
+    #[error(
+        "{0}: RFC 2217 is not supported; export the port as raw TCP (ser2net: \
+         `accepter: tcp,PORT` with `connector: serialdev,...` and no `telnet`; \
+         labgrid's NetworkSerialPort does) and give tcp://HOST:PORT"
+    )]
+    Rfc2217(String),
     #[error("cannot list serial ports: {0}")]
     List(String),
     #[error("no serial port matches {0}")]
@@ -92,6 +126,9 @@ pub struct PortEntry {
     pub serial: Option<String>,
     pub manufacturer: Option<String>,
     pub product: Option<String>,
+    /// Its stable names in `/dev/serial/by-id` (udev), which survive a
+    /// replug into another socket.
+    pub by_id: Vec<String>,
 }
 
 impl PortEntry {
@@ -122,7 +159,9 @@ pub fn list() -> Result<Vec<PortEntry>, PortError> {
                 serial: None,
                 manufacturer: None,
                 product: None,
+                by_id: Vec::new(),
             };
+            e.by_id = by_id_names(std::path::Path::new(BY_ID_DIR), &e.path);
             match p.port_type {
                 serialport::SerialPortType::UsbPort(u) => {
                     e.kind = "usb";
@@ -139,6 +178,37 @@ pub fn list() -> Result<Vec<PortEntry>, PortError> {
             e
         })
         .collect())
+}
+
+/// Where udev puts the stable names of serial ports.
+pub const BY_ID_DIR: &str = "/dev/serial/by-id";
+
+/// The names in `dir` (a `/dev/serial/by-id`) that link to `path`.
+pub fn by_id_names(dir: &std::path::Path, path: &str) -> Vec<String> {
+    let Ok(target) = std::fs::canonicalize(path) else {
+        return Vec::new();
+    };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut names: Vec<String> = entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| std::fs::canonicalize(p).is_ok_and(|t| t == target))
+        .map(|p| p.display().to_string())
+        .collect();
+    names.sort();
+    names
+}
+
+/// The listed port `path` names (directly, or through a symlink such as a
+/// by-id name): its USB identity, for reports.
+pub fn entry_of(path: &str, ports: &[PortEntry]) -> Option<PortEntry> {
+    let target = std::fs::canonicalize(path).ok()?;
+    ports
+        .iter()
+        .find(|p| std::fs::canonicalize(&p.path).is_ok_and(|t| t == target))
+        .cloned()
 }
 
 /// Picks the one port matching `id`; refuses to guess between several.
@@ -167,6 +237,7 @@ pub fn resolve(spec: &PortSpec) -> Result<String, PortError> {
     match spec {
         PortSpec::Path(p) => Ok(p.clone()),
         PortSpec::Usb(id) => find_usb(id, &list()?),
+        PortSpec::Tcp(addr) => Ok(format!("tcp://{addr}")),
     }
 }
 
@@ -187,6 +258,9 @@ pub fn render_table(ports: &[PortEntry]) -> String {
             "{:<24} {:<10} {:<28} {}\n",
             p.path, p.kind, id, desc
         ));
+        for name in &p.by_id {
+            out.push_str(&format!("  by-id: {name}\n"));
+        }
     }
     out
 }
@@ -204,7 +278,50 @@ mod tests {
             serial: sn.map(str::to_string),
             manufacturer: None,
             product: None,
+            by_id: Vec::new(),
         }
+    }
+
+    #[test]
+    fn tcp_ports_and_refused_rfc2217() {
+        assert_eq!(
+            PortSpec::parse("tcp://127.0.0.1:4001").unwrap(),
+            PortSpec::Tcp("127.0.0.1:4001".into())
+        );
+        assert_eq!(
+            PortSpec::parse("tcp://lab-host:3002").unwrap().to_string(),
+            "tcp://lab-host:3002"
+        );
+        assert_eq!(
+            PortSpec::parse("/dev/ttyUSB0").unwrap(),
+            PortSpec::Path("/dev/ttyUSB0".into())
+        );
+        for bad in ["tcp://host", "tcp://:80", "tcp://h:0", "tcp://h:99999"] {
+            assert!(
+                matches!(PortSpec::parse(bad), Err(PortError::BadAddress(_))),
+                "{bad}"
+            );
+        }
+        assert!(matches!(
+            PortSpec::parse("rfc2217://h:1"),
+            Err(PortError::Rfc2217(_))
+        ));
+    }
+
+    #[test]
+    fn by_id_names_follow_symlinks() {
+        let dir = std::env::temp_dir().join(format!("sledge-by-id-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let dev = dir.join("ttyFAKE0");
+        std::fs::write(&dev, b"").unwrap();
+        let ids = dir.join("by-id");
+        std::fs::create_dir_all(&ids).unwrap();
+        std::os::unix::fs::symlink(&dev, ids.join("usb-FTDI_FT232R_A1-if00-port0")).unwrap();
+        let names = by_id_names(&ids, dev.to_str().unwrap());
+        assert_eq!(names.len(), 1, "{names:?}");
+        assert!(names[0].ends_with("usb-FTDI_FT232R_A1-if00-port0"));
+        assert!(by_id_names(&ids, "/nonexistent").is_empty());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

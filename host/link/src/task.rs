@@ -88,6 +88,10 @@ pub(super) struct LinkTask {
     last_error: Option<String>,
     /// Largest Ping nonce sent on this connection (shared with handles).
     last_nonce: Arc<AtomicU64>,
+    /// What the port sent during this connection's handshake (the
+    /// diagnosis when it never answers).
+    hs_rx: crate::diagnose::HandshakeRx,
+    hs_started: Instant,
 }
 
 /// Resolves when the subscriber has read far enough for a heartbeat.
@@ -145,6 +149,8 @@ impl LinkTask {
             attempts: 0,
             last_error: None,
             last_nonce,
+            hs_rx: Default::default(),
+            hs_started: now,
         }
     }
 
@@ -181,6 +187,9 @@ impl LinkTask {
                 Wake::Request(r) => self.request(r).await,
                 Wake::Read(Ok(0)) => self.lost("end of stream".into()),
                 Wake::Read(Ok(n)) => {
+                    if matches!(self.phase, Phase::Handshake { .. }) {
+                        self.hs_rx.feed(&chunk[..n.min(READ_CHUNK)]);
+                    }
                     self.split.extend(&chunk[..n.min(READ_CHUNK)]);
                     self.process();
                 }
@@ -490,6 +499,7 @@ impl LinkTask {
             match self.acc.account(item) {
                 Ok((raw, frame)) => {
                     self.last_rx_at = Instant::now();
+                    self.hs_rx.good_frames += 1;
                     self.tap(Tap::Rx {
                         host_time_ns,
                         raw: raw.clone(),
@@ -774,10 +784,16 @@ impl LinkTask {
             let Some(p) = self.pending.remove(&seq) else {
                 return;
             };
-            let e = LinkError::NoAnswer {
-                what: format!("{:?}", p.msg),
-                seq,
-                attempts: p.attempts,
+            let e = match p.waiter {
+                Waiter::Handshake => LinkError::NoHandshake {
+                    attempts: p.attempts,
+                    diagnosis: crate::diagnose::diagnose(&self.hs_rx, self.hs_started.elapsed()),
+                },
+                Waiter::Client(_) => LinkError::NoAnswer {
+                    what: format!("{:?}", p.msg),
+                    seq,
+                    attempts: p.attempts,
+                },
             };
             match p.waiter {
                 Waiter::Client(tx) => {
@@ -812,6 +828,8 @@ impl LinkTask {
         match opened {
             Ok(io) => {
                 self.io = Some(io);
+                self.hs_rx = Default::default();
+                self.hs_started = Instant::now();
                 self.split = Splitter::new();
                 self.acc.seq.restart();
                 // A fresh connection: a lock-stepped device waits for the

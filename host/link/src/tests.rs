@@ -215,7 +215,7 @@ async fn no_answer_is_a_bounded_error() {
         ..fast_cfg()
     };
     match LinkHandle::connect(connector(script, seen.clone(), opens), cfg).await {
-        Err(LinkError::NoAnswer { attempts, .. }) => assert_eq!(attempts, 3),
+        Err(LinkError::NoHandshake { attempts, .. }) => assert_eq!(attempts, 3),
         Err(other) => panic!("{other}"),
         Ok(_) => panic!("connected to a mute device"),
     }

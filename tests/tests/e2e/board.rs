@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use sledge_e2e::{recordings, runs, sledge};
 use sledge_record::Recording;
 
-fn image() -> Option<PathBuf> {
+pub(crate) fn image() -> Option<PathBuf> {
     let p = std::env::var_os("SLEDGE_FIRMWARE_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| {
@@ -31,7 +31,7 @@ fn image() -> Option<PathBuf> {
 }
 
 /// One live run at a time: the emulator wants a core of its own.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+pub(crate) static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn run_on_board(sequence: &str) {
     run_on_board_with(sequence, "pi-anti-windup");

@@ -6,12 +6,12 @@ use serde::{Deserialize, Serialize};
 use sledge_plant::PlantOverrides;
 use sledge_protocol::ControllerConfig;
 
-use super::{iso8601, ReportRun, Session, Tool};
+use super::{iso8601, DeviceIdentity, ReportRun, Session, Tool};
 use sledge_judge::eval::{Limits, Verdict};
 use sledge_judge::plan::mode_name;
 
 /// Version of the document layout; bumped on any incompatible change.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Where the schema of [`Report`] is shipped, relative to the repository.
 pub const SCHEMA_PATH: &str = "docs/report.schema.json";
@@ -59,6 +59,12 @@ pub struct Report {
     /// Why the session ended before every planned run was judged.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// The device every run was judged on, when they share one (kind,
+    /// firmware, board id and port alike; the plant may differ per run,
+    /// see each run's `device`). Absent when the runs differ or none
+    /// reached a device.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device: Option<DeviceIdentity>,
     pub runs: Vec<RunJson>,
 }
 
@@ -74,6 +80,10 @@ pub struct RunJson {
     pub controller: String,
     pub controller_config: ControllerConfig,
     pub repetition: u32,
+    /// The device the run was judged on: kind, firmware build id and
+    /// version, board id, protocol, port and USB identity, plant; absent
+    /// when it never said `Hello`.
+    pub device: Option<DeviceIdentity>,
     /// Seed of the virtual plant's noise, if the device is virtual.
     pub plant_seed: Option<u64>,
     /// Plant parameter variations of the run (`sledge_plant::PlantOverrides`:
@@ -154,6 +164,7 @@ fn run_json(run: &ReportRun) -> RunJson {
         controller: r.plan.controller_name.clone(),
         controller_config: r.plan.controller,
         repetition: r.plan.repetition,
+        device: c.device.clone(),
         plant_seed: r.plan.plant_seed,
         plant: r.plan.plant.clone(),
         verdict: r.verdict.into(),
@@ -201,6 +212,18 @@ fn run_json(run: &ReportRun) -> RunJson {
     }
 }
 
+/// The device all runs share, without the plant (which may vary by run).
+fn common_device(runs: &[ReportRun]) -> Option<DeviceIdentity> {
+    let strip = |d: &DeviceIdentity| DeviceIdentity {
+        plant: None,
+        ..d.clone()
+    };
+    let first = strip(runs.first()?.ctx.device.as_ref()?);
+    runs.iter()
+        .all(|r| r.ctx.device.as_ref().map(strip).as_ref() == Some(&first))
+        .then_some(first)
+}
+
 /// The whole report.
 pub fn to_json(runs: &[ReportRun], session: &Session) -> Report {
     let results: Vec<_> = runs.iter().map(|r| r.result.clone()).collect();
@@ -215,6 +238,7 @@ pub fn to_json(runs: &[ReportRun], session: &Session) -> Report {
         verdict: verdict.into(),
         exit_code: session.exit_code(&results),
         error: session.stopped.clone(),
+        device: common_device(runs),
         runs: runs.iter().map(run_json).collect(),
     }
 }
@@ -273,6 +297,12 @@ mod tests {
         );
         assert_eq!(list[0]["recording"], "rec/pass.mcap");
         assert_eq!(list[0]["started"], "2026-12-17T08:00:00.000Z");
+        // What was tested, per run and for the session.
+        assert_eq!(list[0]["device"]["kind"], "emulated-board");
+        assert_eq!(list[0]["device"]["firmware_build_id"], "1a2b3c4d");
+        assert_eq!(list[0]["device"]["plant"]["seed"], 7);
+        assert_eq!(doc["device"]["board_id"], "000000f1");
+        assert_eq!(doc["device"]["plant"], Value::Null);
         // Typed readers get the document back.
         let back: Report = serde_json::from_value(doc).unwrap();
         assert_eq!(back.runs.len(), 3);

@@ -10,7 +10,7 @@ use std::io;
 use quick_xml::events::{BytesDecl, BytesText, Event};
 use quick_xml::Writer;
 
-use super::{iso8601, problems, table, ReportRun, Session};
+use super::{devices, iso8601, merged_properties, problems, table, ReportRun, Session};
 use sledge_judge::eval::Verdict;
 
 #[derive(Debug, thiserror::Error)]
@@ -31,6 +31,9 @@ fn run_time(run: &ReportRun) -> f64 {
 fn run_text(run: &ReportRun) -> String {
     let r = &run.result;
     let mut text = format!("{}: {}\n", r.plan.run_name, r.verdict.as_str());
+    if let Some(d) = &run.ctx.device {
+        text.push_str(&format!("device: {}\n", d.summary()));
+    }
     let p = problems(r);
     if !p.is_empty() {
         text.push_str(&p);
@@ -102,6 +105,12 @@ pub fn to_junit(runs: &[ReportRun], session: &Session) -> Result<String, JUnitEr
                         ] {
                             w.create_element("property")
                                 .with_attributes([("name", k), ("value", v)])
+                                .write_empty()?;
+                        }
+                        // What was tested (values that differ by run joined).
+                        for (k, v) in merged_properties(&devices(runs)) {
+                            w.create_element("property")
+                                .with_attributes([("name", k.as_str()), ("value", v.as_str())])
                                 .write_empty()?;
                         }
                         Ok(())
@@ -241,6 +250,19 @@ mod tests {
         assert_eq!(xml.matches(" time=\"").count(), 2 + 3, "{xml}");
         assert!(
             !xml.contains("<properties>\n      <property name=\"travel"),
+            "{xml}"
+        );
+        // What was tested, as suite properties.
+        for p in [
+            r#"<property name="device_kind" value="emulated-board"/>"#,
+            r#"<property name="firmware_build_id" value="1a2b3c4d"/>"#,
+            r#"<property name="board_id" value="000000f1"/>"#,
+            r#"<property name="plant_seed" value="7"/>"#,
+        ] {
+            assert!(xml.contains(p), "{p} in {xml}");
+        }
+        assert!(
+            xml.contains("device: emulated-board, firmware 0.1.0"),
             "{xml}"
         );
         assert_eq!(seconds(6.12345), "6.123");

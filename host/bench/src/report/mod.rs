@@ -1,17 +1,21 @@
 //! Reports of judged runs: terminal table with progress, JSON, JUnit XML,
 //! SVG speed plots, and the process exit code.
 
+mod identity;
 mod json;
 mod junit;
 mod plot;
 mod progress;
 mod table;
 
+pub use identity::{
+    kind_name, merged_properties, usb_of, DeviceIdentity, PlantSettings, UsbIdentity,
+};
 pub use json::{report_schema, to_json, to_json_string, Report, SCHEMA_PATH, SCHEMA_VERSION};
 pub use junit::{junit_bench_error, to_junit, JUnitError};
 pub use plot::{plot_file_name, speed_plot_svg, write_plot};
 pub use progress::Progress;
-pub use table::{measurements_table, summary_table};
+pub use table::{device_header, measurements_table, summary_table};
 
 use std::path::PathBuf;
 
@@ -114,6 +118,8 @@ pub struct RunContext {
     pub wall_s: Option<f64>,
     /// Device time covered by the telemetry, s.
     pub device_s: Option<f64>,
+    /// The device the run was judged on (none if it never said `Hello`).
+    pub device: Option<DeviceIdentity>,
 }
 
 impl RunContext {
@@ -130,6 +136,11 @@ impl RunContext {
 pub struct ReportRun {
     pub result: RunResult,
     pub ctx: RunContext,
+}
+
+/// The devices of the runs (those that said `Hello`).
+pub fn devices(runs: &[ReportRun]) -> Vec<&DeviceIdentity> {
+    runs.iter().filter_map(|r| r.ctx.device.as_ref()).collect()
 }
 
 /// `2026-12-17T08:57:52.872Z`.
@@ -179,6 +190,7 @@ pub(crate) mod fixtures {
                     started_unix_ns: Some(1_797_494_400_000_000_000),
                     wall_s: Some(1.5),
                     device_s: super::RunContext::device_time_s(&result, &data),
+                    device: Some(super::identity::tests::emulated()),
                 },
                 result,
             })

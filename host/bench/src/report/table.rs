@@ -2,7 +2,7 @@
 
 use comfy_table::{presets, Cell, Color, ContentArrangement, Table};
 
-use super::problems;
+use super::{problems, ReportRun};
 use sledge_judge::eval::{Measurement, RunResult, Verdict};
 use sledge_judge::plan::mode_name;
 
@@ -81,6 +81,31 @@ pub fn summary_table(results: &[RunResult], color: bool) -> String {
     format!("{table}\n{pass} passed, {fail} failed, {error} errors\n")
 }
 
+/// What was tested, above the tables: `device: ...` once when every run
+/// had the same device, else one line per run.
+pub fn device_header(runs: &[ReportRun]) -> String {
+    let lines: Vec<(String, String)> = runs
+        .iter()
+        .map(|r| {
+            let d = r.ctx.device.as_ref().map_or_else(
+                || "unknown (no Hello)".to_string(),
+                super::DeviceIdentity::summary,
+            );
+            (r.result.plan.run_name.clone(), d)
+        })
+        .collect();
+    match lines.first() {
+        None => String::new(),
+        Some((_, first)) if lines.iter().all(|(_, d)| d == first) => {
+            format!("device: {first}\n")
+        }
+        Some(_) => lines
+            .iter()
+            .map(|(run, d)| format!("device ({run}): {d}\n"))
+            .collect(),
+    }
+}
+
 fn limit(m: &Measurement, v: Option<f64>) -> String {
     match v {
         Some(v) if m.unit == "bool" => format!("{v:.0}"),
@@ -145,6 +170,21 @@ mod tests {
         assert!(text.contains("1 passed, 1 failed, 1 errors"), "{text}");
         // No ANSI escapes without colour.
         assert!(!text.contains('\u{1b}'));
+    }
+
+    #[test]
+    fn header_names_the_device_once_or_per_run() {
+        let mut runs = crate::report::fixtures::three_runs();
+        let text = device_header(&runs);
+        assert!(
+            text.starts_with("device: emulated-board, firmware 0.1.0 build 1a2b3c4d"),
+            "{text}"
+        );
+        assert_eq!(text.lines().count(), 1, "{text}");
+        runs[1].ctx.device = None;
+        let text = device_header(&runs);
+        assert_eq!(text.lines().count(), 3, "{text}");
+        assert!(text.contains("unknown (no Hello)"), "{text}");
     }
 
     #[test]

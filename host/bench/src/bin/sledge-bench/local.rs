@@ -107,7 +107,7 @@ pub async fn run_local(
         }
         let Some(l) = link.as_ref() else { continue };
         progress.start_run(&plan);
-        let out = match run_plan(l, &plan, &settings, &cancel).await {
+        let mut out = match run_plan(l, &plan, &settings, &cancel).await {
             Ok(o) => o,
             Err(e) => {
                 // Nothing to record into: stop, report what was judged.
@@ -115,6 +115,24 @@ pub async fn run_local(
                 break;
             }
         };
+        if spec.is_none() {
+            // The built-in device: its image and plant pacing too.
+            if let Some(d) = out.device.as_mut() {
+                d.image = board.as_ref().map(|b| {
+                    let p = b
+                        .clone()
+                        .unwrap_or_else(sledge_virtual::board::default_image);
+                    std::fs::canonicalize(&p)
+                        .or_else(|_| std::path::absolute(&p))
+                        .unwrap_or(p)
+                        .display()
+                        .to_string()
+                });
+                if let Some(p) = d.plant.as_mut() {
+                    p.speed = Some(speed.to_string());
+                }
+            }
+        }
         progress.finish_run(&out.result);
         sledge_bench::note!("    {}", out.counters.summary());
         let failed = out.record_error.clone();

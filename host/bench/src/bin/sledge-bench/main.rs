@@ -36,8 +36,12 @@ enum Cmd {
     /// in process on every core: table, JSON, per-run CSV, heat map, spread
     /// plot, worst-run MCAPs, a reproduce command per run.
     Sweep(cmd::sweep::SweepArgs),
-    /// List serial ports with their USB identities.
+    /// List serial ports with their USB identities and by-id names;
+    /// `--probe` says which answers as a sledge board.
     Ports(cmd::ports::PortsArgs),
+    /// Program the board with mspdebug over JTAG (`--dry-run` prints the
+    /// commands), then check its build id against the image's.
+    Flash(cmd::flash::FlashArgs),
     /// Validate a campaign file.
     Check(cmd::check::CheckArgs),
     /// Re-judge a recording from its raw frames.
@@ -112,7 +116,8 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
     match cmd {
         Cmd::Run(a) => a.run().await,
         Cmd::Sweep(a) => a.run().await,
-        Cmd::Ports(a) => a.run(),
+        Cmd::Ports(a) => a.run().await,
+        Cmd::Flash(a) => a.run().await,
         Cmd::Check(a) => a.run(),
         Cmd::Replay(a) => a.run().await,
         Cmd::Recover(a) => a.run(),

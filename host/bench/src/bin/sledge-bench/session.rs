@@ -51,6 +51,7 @@ pub fn judged(o: RunOutcome) -> Judged {
         plot: None,
         started_unix_ns: Some(o.started_unix_ns),
         wall_s: Some(o.wall_s),
+        device: o.device,
     };
     (
         ReportRun {
@@ -67,6 +68,7 @@ pub fn rejudged(result: RunResult, data: RunData, recording: &Path) -> Judged {
         run_id: run_id(recording),
         device_s: RunContext::device_time_s(&result, &data),
         recording: Some(recording.to_path_buf()),
+        device: data.hello.as_ref().map(report::DeviceIdentity::from_hello),
         ..RunContext::default()
     };
     (ReportRun { result, ctx }, Some(data))
@@ -154,6 +156,7 @@ pub fn emit_report(runs: Vec<Judged>, reports: &Reports, session: &Session) -> R
         out(&format!("{}\n", report::to_json_string(&runs, session)))?;
     } else {
         let color = std::io::stdout().is_terminal();
+        out(&report::device_header(&runs))?;
         let results: Vec<RunResult> = runs.iter().map(|r| r.result.clone()).collect();
         for r in &results {
             out(&format!("{}\n", report::measurements_table(r, color)))?;

@@ -3,6 +3,7 @@
 
 pub mod check;
 pub mod daemon;
+pub mod flash;
 pub mod identify;
 pub mod ports;
 pub mod recover;
