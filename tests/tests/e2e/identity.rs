@@ -3,7 +3,7 @@
 //! the table's header name the device kind, the firmware's build id and
 //! version, the board id, the protocol, the port and the plant.
 
-use sledge_e2e::{junit_xsd_check, runs, sledge};
+use sledge_e2e::{json_schema_check, junit_xsd_check, repo_root, runs, sledge};
 
 use crate::board::{image, SERIAL};
 
@@ -37,6 +37,11 @@ fn board_run_names_the_emulated_board_and_the_image_build_id() {
     ]);
     let doc = out.json();
     assert_eq!(doc["schema_version"], 2, "{}", out.stdout);
+    // The document with its device is valid against the shipped schema.
+    let json = dir.path().join("report.json");
+    std::fs::write(&json, &out.stdout).unwrap();
+    let checked = json_schema_check(&repo_root().join("docs/report.schema.json"), &[json]);
+    assert_eq!(checked[0]["valid"], true, "{}", checked[0]);
     let r = runs(&doc);
     assert_eq!(r.len(), 1);
     let d = &r[0]["device"];

@@ -62,7 +62,7 @@ fn pass_fail_and_bench_error_runs_give_valid_junit_and_json() {
     assert!(pass.xml.contains("hostname=\""));
     assert!(pass.xml.contains("<system-out>"));
     let doc = &pass.json;
-    assert_eq!(doc["schema_version"], 1);
+    assert_eq!(doc["schema_version"], 2);
     assert_eq!(doc["verdict"], "pass");
     assert_eq!(doc["tool"]["name"], "sledge-bench");
     assert_ne!(doc["tool"]["git_revision"], "");
