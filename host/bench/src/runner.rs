@@ -590,6 +590,9 @@ pub async fn run_plan(
         }
     };
     let result = sledge_judge::eval::evaluate(plan, &data, &plan.limits);
+    for v in verdicts(&result) {
+        rec.verdict(v);
+    }
     let m = result_record(&result, &data, Some(&counters));
     rec.metadata(meta::RESULT, m);
     let (recording, record_error) = match rec.finish() {
@@ -625,6 +628,39 @@ pub async fn run_plan(
             / 1e9,
         record_error,
     })
+}
+
+/// What `/verdicts` gets: each measurement, then the run's verdict (with
+/// its errors or failed measurements as the note).
+pub fn verdicts(result: &sledge_judge::eval::RunResult) -> Vec<sledge_record::schemas::Verdict> {
+    use sledge_record::schemas::Verdict;
+    let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
+    let mut out: Vec<Verdict> = result
+        .measurements
+        .iter()
+        .map(|m| Verdict {
+            kind: "measurement".into(),
+            name: m.name.clone(),
+            value: finite(m.value),
+            value_text: format!("{}", m.value),
+            unit: m.unit.clone(),
+            low: m.low.map_or(0.0, finite),
+            has_low: m.low.is_some_and(f64::is_finite),
+            high: m.high.map_or(0.0, finite),
+            has_high: m.high.is_some_and(f64::is_finite),
+            verdict: m.verdict.as_str().to_string(),
+            note: m.note.clone().unwrap_or_default(),
+        })
+        .collect();
+    out.push(Verdict {
+        kind: "run".into(),
+        name: result.plan.run_name.clone(),
+        value_text: result.verdict.as_str().to_string(),
+        verdict: result.verdict.as_str().to_string(),
+        note: crate::report::problems(result),
+        ..Verdict::default()
+    });
+    out
 }
 
 /// The recording's `result` metadata: what `replay` reads back and checks.

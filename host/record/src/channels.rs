@@ -73,6 +73,7 @@ pub(crate) struct Channels {
     pub(crate) steps: Typed<sch::StepMsg>,
     pub(crate) truth: Typed<sch::TruthMsg>,
     pub(crate) burst: Typed<sch::BurstSampleMsg>,
+    pub(crate) verdicts: Typed<sch::VerdictMsg>,
 }
 
 impl Channels {
@@ -106,6 +107,7 @@ impl Channels {
             steps: Typed::add(w, specs, topics::STEPS, "sledge.StepOutcome")?,
             truth: Typed::add(w, specs, topics::PLANT_TRUTH, "sledge.PlantTruth")?,
             burst: Typed::add(w, specs, topics::BURST, "sledge.BurstSample")?,
+            verdicts: Typed::add(w, specs, topics::VERDICTS, "sledge.Verdict")?,
         })
     }
 }

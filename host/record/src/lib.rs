@@ -40,6 +40,8 @@ pub mod topics {
     pub const PLANT_TRUTH: &str = "/plant/truth";
     /// Current bursts (`Command::CaptureBurst`), one message per sample.
     pub const BURST: &str = "/burst";
+    /// Each measurement's value, limits and verdict, then the run's.
+    pub const VERDICTS: &str = "/verdicts";
 }
 
 /// Default zstd level of the chunks; `SLEDGE_MCAP_ZSTD_LEVEL` overrides it

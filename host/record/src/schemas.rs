@@ -295,6 +295,42 @@ pub struct StepMsg {
     pub outcome: StepOutcome,
 }
 
+/// What `/verdicts` says about one measurement (or, `kind` = `run`, the
+/// run): plain fields only (no nulls), so Foxglove's Table and Raw Messages
+/// panels and its message paths take every one.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Verdict {
+    /// `measurement`, or `run` for the run's verdict (the last message).
+    pub kind: String,
+    pub name: String,
+    /// The measured value (0 when it is not a finite number; see `value_text`).
+    pub value: f64,
+    /// The value as text (`NaN`, `inf` too).
+    pub value_text: String,
+    pub unit: String,
+    /// Lowest passing value (inclusive), when `has_low`.
+    pub low: f64,
+    pub has_low: bool,
+    /// Highest passing value (inclusive), when `has_high`.
+    pub high: f64,
+    pub has_high: bool,
+    /// `pass`, `fail` or `error`.
+    pub verdict: String,
+    pub note: String,
+}
+
+/// `/verdicts`: a [`Verdict`], stamped with the device time at which the
+/// run was judged (after its last frame).
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+pub struct VerdictMsg {
+    /// Device time of the last frame received when it was decided.
+    pub timestamp: Time,
+    /// Host wall clock when it was decided.
+    pub host_time: Time,
+    #[serde(flatten)]
+    pub verdict: Verdict,
+}
+
 /// `/events`: `foxglove.Log`, with the fields of Foxglove's own schema.
 #[derive(Debug, Clone, Serialize, JsonSchema)]
 #[schemars(description = "A log message")]

@@ -164,6 +164,9 @@ fn foxglove_layout_paths_exist_in_the_schemas() {
         for p in cfg["paths"].as_array().into_iter().flatten() {
             paths.push((id.clone(), p["value"].as_str().unwrap().to_string()));
         }
+        if let Some(t) = cfg["topicPath"].as_str() {
+            assert!(schemas.contains_key(t), "{id}: no topic {t}");
+        }
         if let Some(t) = cfg["topicToRender"].as_str() {
             assert!(schemas.contains_key(t), "{id}: no topic {t}");
             assert_eq!(schemas[t]["title"], "foxglove.Log");

@@ -72,6 +72,11 @@ enum Item {
         host_time_ns: u64,
         outcome: StepOutcome,
     },
+    /// One measurement's (or the run's) verdict, for `/verdicts`.
+    Verdict {
+        host_time_ns: u64,
+        verdict: sch::Verdict,
+    },
     Finish(mpsc::Sender<Result<PathBuf, RecordError>>),
 }
 
@@ -255,6 +260,17 @@ impl Recorder {
         self.tap().log(level, name, message)
     }
 
+    /// A verdict on `/verdicts`, stamped with the device time of the last
+    /// frame received (a run is judged after its last frame).
+    pub fn verdict(&self, verdict: crate::schemas::Verdict) {
+        self.tx
+            .send(Item::Verdict {
+                host_time_ns: self.clock.now_ns(),
+                verdict,
+            })
+            .ok();
+    }
+
     /// Serves everything written from now on on `view` too.
     pub fn set_live(&self, view: Arc<LiveView>) {
         self.tx.send(Item::Live(view)).ok();
@@ -419,6 +435,7 @@ struct WriterState {
     last_flush: Instant,
     error: Option<RecordError>,
     telemetry_seen: u32,
+    verdicts_seq: u32,
     failure: Arc<Failure>,
 }
 
@@ -448,6 +465,7 @@ impl WriterState {
             last_flush: Instant::now(),
             error: None,
             telemetry_seen: 0,
+            verdicts_seq: 0,
             failure,
         })
     }
@@ -690,6 +708,20 @@ impl WriterState {
                     outcome,
                 };
                 self.out.json(&self.ch.steps, seq, t, host_time_ns, &m)?;
+            }
+            Item::Verdict {
+                host_time_ns,
+                verdict,
+            } => {
+                let t = self.clock.now();
+                let m = sch::VerdictMsg {
+                    timestamp: Time::from_ns(t),
+                    host_time: Time::from_ns(host_time_ns),
+                    verdict,
+                };
+                let seq = self.verdicts_seq;
+                self.verdicts_seq += 1;
+                self.out.json(&self.ch.verdicts, seq, t, host_time_ns, &m)?;
             }
             // Handled in `run`.
             Item::Finish(_) => {}

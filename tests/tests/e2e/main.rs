@@ -23,3 +23,4 @@ mod robustness;
 mod sequences;
 mod sweep;
 mod variations;
+mod verdicts;
