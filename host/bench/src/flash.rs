@@ -20,6 +20,9 @@ pub struct Driver {
     pub jtag: bool,
     /// It is reached through a tty (`-d DEVICE`), not only USB.
     pub tty: bool,
+    /// The chip's ROM bootstrap loader over a serial port (no JTAG
+    /// adapter: the bench's USB-serial adapter, DTR on RST, RTS on TCK).
+    pub bsl: bool,
 }
 
 /// mspdebug's drivers for programming adapters (`mspdebug --help`).
@@ -29,42 +32,57 @@ pub const DRIVERS: &[Driver] = &[
         what: "TI MSP-FET430UIF",
         jtag: true,
         tty: true,
+        bsl: false,
     },
     Driver {
         name: "olimex",
         what: "Olimex MSP430-JTAG-TINY",
         jtag: true,
         tty: true,
+        bsl: false,
     },
     Driver {
         name: "olimex-v1",
         what: "Olimex MSP430-JTAG-TINY (V1)",
         jtag: true,
         tty: true,
+        bsl: false,
     },
     Driver {
         name: "olimex-iso",
         what: "Olimex MSP430-JTAG-ISO",
         jtag: true,
         tty: true,
+        bsl: false,
     },
     Driver {
         name: "olimex-iso-mk2",
         what: "Olimex MSP430-JTAG-ISO-MK2",
         jtag: true,
         tty: true,
+        bsl: false,
     },
     Driver {
         name: "tilib",
         what: "TI MSP430.DLL (MSP-FET, eZ-FET) via libmsp430.so",
         jtag: true,
         tty: true,
+        bsl: false,
     },
     Driver {
         name: "rf2500",
         what: "eZ430-RF2500 / LaunchPad eZ430 (Spy-Bi-Wire only)",
         jtag: false,
         tty: false,
+        bsl: false,
+    },
+    Driver {
+        name: "rom-bsl",
+        what: "the F149's ROM bootstrap loader over the serial adapter (9600 8E1, mspdebug's \
+               entry sequence DR,r,R,r,d,R on DTR = RST and RTS = TCK, mass erase, password)",
+        jtag: false,
+        tty: true,
+        bsl: true,
     },
 ];
 
@@ -79,6 +97,10 @@ pub enum FlashError {
     UnknownDriver(String, String),
     #[error("driver {0} is reached over USB only; drop --programmer {1}")]
     NoTty(String, String),
+    #[error(
+        "driver rom-bsl needs the serial port wired to the BSL (--programmer TTY or --port PATH)"
+    )]
+    BslNeedsTty,
     #[error("{0}: no such image (build it with `cargo xtask firmware build`)")]
     NoImage(PathBuf),
     #[error("{path}: not an MSP430 ELF image: {why}")]
@@ -90,7 +112,7 @@ pub enum FlashError {
 fn jtag_names() -> String {
     DRIVERS
         .iter()
-        .filter(|d| d.jtag)
+        .filter(|d| d.jtag || d.bsl)
         .map(|d| d.name)
         .collect::<Vec<_>>()
         .join(", ")
@@ -102,7 +124,7 @@ pub fn driver(name: &str) -> Result<&'static Driver, FlashError> {
         .iter()
         .find(|d| d.name == name)
         .ok_or_else(|| FlashError::UnknownDriver(name.to_string(), jtag_names()))?;
-    if !d.jtag {
+    if !d.jtag && !d.bsl {
         return Err(FlashError::SpyBiWireOnly(
             name.to_string(),
             d.what,
@@ -145,7 +167,15 @@ pub fn mspdebug_commands(
     programmer: Option<&str>,
     elf: &Path,
 ) -> Result<Vec<Invocation>, FlashError> {
-    let mut args = vec!["-j".to_string()];
+    // The BSL is no JTAG: no -j, and only over a tty.
+    let mut args = if driver.bsl {
+        if programmer.is_none() {
+            return Err(FlashError::BslNeedsTty);
+        }
+        Vec::new()
+    } else {
+        vec!["-j".to_string()]
+    };
     if let Some(tty) = programmer {
         if !driver.tty {
             return Err(FlashError::NoTty(driver.name.into(), tty.into()));
@@ -206,6 +236,20 @@ mod tests {
         assert_eq!(
             c[0].shell(),
             "mspdebug -j -d /dev/ttyUSB3 uif 'prog a b' 'verify a b'"
+        );
+    }
+
+    #[test]
+    fn the_rom_bsl_goes_over_the_serial_port_without_dash_j() {
+        let d = driver("rom-bsl").unwrap();
+        let c = mspdebug_commands("mspdebug", d, Some("/dev/ttyUSB0"), Path::new("/fw/i")).unwrap();
+        assert_eq!(
+            c[0].shell(),
+            "mspdebug -d /dev/ttyUSB0 rom-bsl 'prog /fw/i' 'verify /fw/i'"
+        );
+        assert_eq!(
+            mspdebug_commands("mspdebug", d, None, Path::new("/fw/i")),
+            Err(FlashError::BslNeedsTty)
         );
     }
 

@@ -55,6 +55,25 @@ fn dry_run_shows_jtag_commands_with_dash_j() {
             "{driver}: {stdout}"
         );
     }
+    // The ROM BSL: over the bench's serial port, no -j.
+    let (code, stdout, stderr) = flash(
+        &[
+            "--dry-run",
+            "--driver",
+            "rom-bsl",
+            "--port",
+            "/dev/ttyUSB0",
+            elf,
+        ],
+        &[],
+    );
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(
+        stdout.contains(&format!("mspdebug -d /dev/ttyUSB0 rom-bsl 'prog {elf}'")),
+        "{stdout}"
+    );
+    let (code, _, stderr) = flash(&["--dry-run", "--driver", "rom-bsl", elf], &[]);
+    assert_eq!(code, Some(2), "{stderr}");
     let (code, _, stderr) = flash(&["--dry-run", "--driver", "rf2500", elf], &[]);
     assert_eq!(code, Some(2));
     assert!(

@@ -45,7 +45,11 @@ pub struct DaemonArgs {
 impl DaemonArgs {
     /// Runs until a client asks it to stop, or Ctrl-C / SIGTERM.
     pub async fn run(self) -> Result<i32> {
-        let mut boards: Vec<PortSpec> = self.ports.into_iter().map(PortSpec::Path).collect();
+        let mut boards: Vec<PortSpec> = self
+            .ports
+            .iter()
+            .map(|p| PortSpec::parse(p))
+            .collect::<Result<_, _>>()?;
         for d in &self.devices {
             boards.push(PortSpec::Usb(d.parse()?));
         }

@@ -17,8 +17,9 @@ pub struct FlashArgs {
     /// The image (default: the one `cargo xtask firmware build` wrote).
     pub elf: Option<PathBuf>,
     /// mspdebug driver of the JTAG adapter: uif (MSP-FET430UIF), olimex,
-    /// olimex-v1, olimex-iso, olimex-iso-mk2, tilib. rf2500 is
-    /// Spy-Bi-Wire only and cannot program an F149.
+    /// olimex-v1, olimex-iso, olimex-iso-mk2, tilib; or rom-bsl, the
+    /// chip's ROM bootstrap loader through the serial port (`--port`).
+    /// rf2500 is Spy-Bi-Wire only and cannot program an F149.
     #[arg(long, default_value = "uif")]
     pub driver: String,
     /// The adapter's tty (mspdebug -d), when it is not found over USB.
@@ -44,9 +45,14 @@ impl FlashArgs {
             .unwrap_or_else(sledge_virtual::board::default_image);
         let elf = std::path::absolute(&elf).unwrap_or(elf);
         let driver = flash::driver(&self.driver)?;
-        let cmds =
-            flash::mspdebug_commands(&self.mspdebug, driver, self.programmer.as_deref(), &elf)?;
         let spec = self.port.spec()?;
+        // The BSL is reached through the bench's own serial port.
+        let programmer = match (&self.programmer, &spec) {
+            (Some(p), _) => Some(p.clone()),
+            (None, Some(sledge_link::ports::PortSpec::Path(p))) if driver.bsl => Some(p.clone()),
+            _ => None,
+        };
+        let cmds = flash::mspdebug_commands(&self.mspdebug, driver, programmer.as_deref(), &elf)?;
         if self.dry_run {
             let id = flash::elf_build_id(&elf)
                 .map(|b| format!("{b:08x}"))
