@@ -58,6 +58,9 @@ const READ_CHUNK: usize = 256;
 
 pub use sledge_protocol::DEFAULT_BAUD;
 
+/// How long one connection attempt to a `tcp://` port may take.
+pub const TCP_CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
+
 /// A connector for a serial device (or a `tcp://` remote port); USB
 /// identities are re-resolved on each attempt so a replugged adapter with a
 /// new path is found.
@@ -68,9 +71,20 @@ pub fn serial_connector(spec: PortSpec, baud: u32) -> Connector {
             if let PortSpec::Tcp(addr) = &spec {
                 // A remote port: raw bytes over TCP; a closed connection
                 // is a lost link, reconnected like an unplugged adapter.
-                let s = tokio::net::TcpStream::connect(addr.as_str())
-                    .await
-                    .map_err(|e| io::Error::new(e.kind(), format!("tcp://{addr}: {e}")))?;
+                // A black-holed host would otherwise hold the attempt for
+                // the OS's SYN timeout (minutes).
+                let s = tokio::time::timeout(
+                    TCP_CONNECT_TIMEOUT,
+                    tokio::net::TcpStream::connect(addr.as_str()),
+                )
+                .await
+                .map_err(|_| {
+                    io::Error::new(
+                        io::ErrorKind::TimedOut,
+                        format!("tcp://{addr}: no connection in {TCP_CONNECT_TIMEOUT:?}"),
+                    )
+                })?
+                .map_err(|e| io::Error::new(e.kind(), format!("tcp://{addr}: {e}")))?;
                 s.set_nodelay(true).ok();
                 return Ok(Box::new(s) as BoxTransport);
             }

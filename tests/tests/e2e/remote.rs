@@ -139,6 +139,9 @@ fn a_dropped_tcp_connection_is_reconnected() {
         serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}\n{stderr}"));
     let r = runs(&doc);
     assert_eq!(r.len(), 3, "{stdout}");
+    for run in &r {
+        println!("{}: {} {}", run["run_name"], run["verdict"], run["errors"]);
+    }
     assert!(
         bridge.accepted.load(Ordering::SeqCst) >= 2,
         "no reconnect: {stderr}"
@@ -149,4 +152,31 @@ fn a_dropped_tcp_connection_is_reconnected() {
         r.iter().any(|run| run["verdict"] != "pass"),
         "a run cut mid-way passed: {stdout}"
     );
+}
+
+/// Nothing listening, and RFC 2217: clear errors, exit 2.
+#[test]
+fn a_closed_tcp_port_and_rfc2217_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    // A port that was just free: nothing listens there.
+    let addr = TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let port = format!("tcp://{addr}");
+    let out = bench_on_port(&["run", "fast-travel"], &port, dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&port) && stderr.contains("refused"),
+        "{stderr}"
+    );
+    let out = bench_on_port(&["run", "fast-travel"], "rfc2217://lab:4001", dir.path())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("RFC 2217 is not supported"), "{stderr}");
 }
