@@ -137,4 +137,11 @@ fn virtual_run_names_the_device_and_its_plant() {
     assert_eq!(r[0]["device"]["kind"], "virtual");
     assert_eq!(r[0]["device"]["plant"]["seed"], 5);
     assert_eq!(r[0]["device"]["plant"]["speed"], "max");
+    // `replay` names the device from the recorded Hello and run record.
+    let again = sledge(&["replay", r[0]["recording"].as_str().unwrap(), "--json"]);
+    let d = &runs(&again.json())[0]["device"];
+    assert_eq!(d["kind"], "virtual", "{}", again.stderr);
+    assert_eq!(d["board_id"], r[0]["device"]["board_id"]);
+    assert_eq!(d["firmware_build_id"], r[0]["device"]["firmware_build_id"]);
+    assert_eq!(d["port"], r[0]["device"]["port"]);
 }

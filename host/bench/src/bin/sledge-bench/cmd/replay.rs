@@ -107,5 +107,12 @@ async fn replay_cmd(
         plots: false,
     };
     // Judged again here: no new recording, no plot.
-    finish_results(vec![rejudged(result, r.data, file)], &reports, None)
+    let run = r.recording.metadata.get(sledge_record::meta::RUN);
+    let mut judged = rejudged(result, r.data, file);
+    // The port the recording was made on, as its run record says.
+    if let (Some(d), Some(run)) = (judged.0.ctx.device.as_mut(), run) {
+        d.port = run.get("port").filter(|p| !p.is_empty()).cloned();
+        d.baud = run.get("baud").and_then(|b| b.parse().ok());
+    }
+    finish_results(vec![judged], &reports, None)
 }
