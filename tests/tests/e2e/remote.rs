@@ -180,3 +180,39 @@ fn a_closed_tcp_port_and_rfc2217_are_clear_errors() {
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("RFC 2217 is not supported"), "{stderr}");
 }
+
+/// The daemon on a remote port: it attaches through the bridge, runs a
+/// client's request, and the report names the remote port and the device.
+#[test]
+fn the_daemon_serves_a_tcp_port_and_names_it_in_the_report() {
+    let dev = VirtualDevice::start("3", &[]);
+    let bridge = Bridge::start(&dev.link);
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("daemon.sock");
+    let rec = dir.path().join("rec");
+    let port = format!("tcp://{}", bridge.addr);
+    let mut daemon = sledge_e2e::daemon(&port, &socket, &rec, &[], std::process::Stdio::inherit());
+    let run = std::process::Command::new(sledge_e2e::bin())
+        .args(["run", "fast-travel", "--daemon", "--json", "--out"])
+        .arg(dir.path().join("out"))
+        .env("SLEDGE_BENCH_SOCKET", &socket)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let stop = std::process::Command::new(sledge_e2e::bin())
+        .arg("stop")
+        .env("SLEDGE_BENCH_SOCKET", &socket)
+        .status()
+        .unwrap();
+    assert!(stop.success());
+    daemon.wait().unwrap();
+    let doc: serde_json::Value =
+        serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("{e}: {stdout}\n{stderr}"));
+    let r = runs(&doc);
+    assert_eq!(r.len(), 1, "{stdout}");
+    assert_eq!(r[0]["verdict"], "pass", "{stdout}\n{stderr}");
+    assert_eq!(r[0]["device"]["port"], port.as_str(), "{}", r[0]["device"]);
+    assert_eq!(r[0]["device"]["kind"], "virtual");
+    assert_eq!(doc["device"]["port"], port.as_str());
+}
