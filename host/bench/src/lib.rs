@@ -9,8 +9,10 @@
 pub mod budget;
 pub mod console;
 pub mod daemon;
+pub mod flash;
 pub mod ident_cmd;
 pub mod model_cmd;
+pub mod probe;
 pub mod report;
 pub mod robust;
 pub mod runner;

@@ -466,6 +466,9 @@ pub struct RunOutcome {
     /// Writing the recording failed (disk full...): the run stopped at
     /// once; what it judged is in `result`. Later runs should not start.
     pub record_error: Option<String>,
+    /// The device it ran on, as its `Hello` and the port say.
+    #[serde(default)]
+    pub device: Option<crate::report::DeviceIdentity>,
 }
 
 /// Host version and git revision, for the run record.
@@ -607,6 +610,9 @@ pub async fn run_plan(
         }
     };
     let result = sledge_judge::eval::evaluate(plan, &data, &plan.limits);
+    for v in verdicts(&result) {
+        rec.verdict(v);
+    }
     let m = result_record(&result, &data, Some(&counters));
     rec.metadata(meta::RESULT, m);
     let (recording, record_error) = match rec.finish() {
@@ -620,7 +626,17 @@ pub async fn run_plan(
             path.display()
         ));
     }
+    let mut device =
+        crate::report::DeviceIdentity::on_port(data.hello.as_ref(), &settings.port, settings.baud);
+    if let Some(d) = device.as_mut().filter(|d| d.is_simulated()) {
+        d.plant = Some(crate::report::PlantSettings {
+            seed: settings.virtual_seed.or(plan.plant_seed),
+            speed: None,
+            overrides: plan.plant.clone(),
+        });
+    }
     Ok(RunOutcome {
+        device,
         result,
         data,
         recording,
@@ -632,6 +648,39 @@ pub async fn run_plan(
             / 1e9,
         record_error,
     })
+}
+
+/// What `/verdicts` gets: each measurement, then the run's verdict (with
+/// its errors or failed measurements as the note).
+pub fn verdicts(result: &sledge_judge::eval::RunResult) -> Vec<sledge_record::schemas::Verdict> {
+    use sledge_record::schemas::Verdict;
+    let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
+    let mut out: Vec<Verdict> = result
+        .measurements
+        .iter()
+        .map(|m| Verdict {
+            kind: "measurement".into(),
+            name: m.name.clone(),
+            value: finite(m.value),
+            value_text: format!("{}", m.value),
+            unit: m.unit.clone(),
+            low: m.low.map_or(0.0, finite),
+            has_low: m.low.is_some_and(f64::is_finite),
+            high: m.high.map_or(0.0, finite),
+            has_high: m.high.is_some_and(f64::is_finite),
+            verdict: m.verdict.as_str().to_string(),
+            note: m.note.clone().unwrap_or_default(),
+        })
+        .collect();
+    out.push(Verdict {
+        kind: "run".into(),
+        name: result.plan.run_name.clone(),
+        value_text: result.verdict.as_str().to_string(),
+        verdict: result.verdict.as_str().to_string(),
+        note: crate::report::problems(result),
+        ..Verdict::default()
+    });
+    out
 }
 
 /// The recording's `result` metadata: what `replay` reads back and checks.
