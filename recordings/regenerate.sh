@@ -6,13 +6,20 @@
 # About 2.6 MB in total (each run records its homing and the plant truth).
 #
 #   recordings/regenerate.sh            # from the repository root
+#   SLEDGE_BIN=target/debug/sledge-bench recordings/regenerate.sh
+#                                       # an existing build (the same runs:
+#                                       # lock step does not depend on it)
 #
 # Verdicts are whatever the current firmware core gives; the replay tests
 # check that replaying each file reproduces the verdict recorded in it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -p sledge-bench --bin sledge-bench
-bin=target/release/sledge-bench
+if [ -n "${SLEDGE_BIN:-}" ]; then
+  bin=$SLEDGE_BIN
+else
+  cargo build --release -p sledge-bench --bin sledge-bench
+  bin=target/release/sledge-bench
+fi
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 runs=(
