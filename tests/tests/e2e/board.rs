@@ -213,3 +213,89 @@ fn identify_on_the_emulated_board() {
     );
     assert!(!dir.path().join("x.toml").exists() && !dir.path().join("y.toml").exists());
 }
+
+/// Issue 22's last check: the controllers `design --robust` chose for the
+/// product sweep, on the MSP430 image itself (the emulated board), pass
+/// every run the physics allows: the nominal plant and four corners, fast
+/// and slow, horizontal; slow travel on the vertical player either end up.
+/// Which runs the physics rules out comes from the sweep of the same file
+/// on the host core (`infeasible`, with its bound): those may fail, never
+/// with a bench error.
+#[test]
+fn the_robust_controllers_pass_on_the_emulated_board_wherever_feasible() {
+    let Some(elf) = image() else { return };
+    let _one = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    // The board campaigns carry the robust controllers of the product sweep.
+    let product =
+        std::fs::read_to_string(root.join("campaigns/sweep-product-robust.toml")).unwrap();
+    let gains = |text: &str| -> Vec<String> {
+        let start = text.find("name = \"robust-pi\"").expect("robust-pi");
+        text[start..]
+            .lines()
+            .take_while(|l| !l.starts_with("[sweep") && !l.starts_with("[[variant"))
+            .filter(|l| !l.trim().is_empty())
+            .map(str::to_string)
+            .collect()
+    };
+    let mut runs_checked = 0;
+    for name in ["board-robust.toml", "board-robust-vertical.toml"] {
+        let file = root.join("campaigns").join(name);
+        let text = std::fs::read_to_string(&file).unwrap();
+        assert_eq!(
+            gains(&text),
+            gains(&product),
+            "{name}: copy the controllers of sweep-product-robust.toml"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let f = file.to_str().unwrap();
+        let swept = sledge(&[
+            "sweep",
+            f,
+            "--json",
+            "--out",
+            dir.path().join("s").to_str().unwrap(),
+        ]);
+        assert!(swept.code <= 1, "{}", swept.stderr);
+        let outcome: std::collections::HashMap<String, String> = swept.json()["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                (
+                    r["run_name"].as_str().unwrap().to_string(),
+                    r["outcome"].as_str().unwrap().to_string(),
+                )
+            })
+            .collect();
+        let board = sledge(&[
+            "run",
+            "--campaign",
+            f,
+            "--board",
+            elf.to_str().unwrap(),
+            "--json",
+            "--out",
+            dir.path().join("b").to_str().unwrap(),
+        ]);
+        let report = board.json();
+        let ran = runs(&report);
+        assert_eq!(ran.len(), outcome.len(), "{}", board.stderr);
+        for r in &ran {
+            let run = r["run_name"].as_str().unwrap();
+            let feasible = outcome.get(run).map(String::as_str) != Some("infeasible");
+            let verdict = r["verdict"].as_str().unwrap();
+            if feasible {
+                assert_eq!(verdict, "pass", "{run} on the board: {r}");
+                runs_checked += 1;
+            } else {
+                assert_eq!(
+                    verdict, "fail",
+                    "{run}: an infeasible run fails, not errors: {r}"
+                );
+            }
+        }
+    }
+    // Most of the 28 runs are feasible: the test cannot pass by skipping them.
+    assert!(runs_checked >= 24, "{runs_checked}");
+}
