@@ -101,8 +101,8 @@ pub struct VirtualArgs {
     pub ideal: bool,
     /// Plant variation KEY=VALUE[,KEY=VALUE…], repeatable, applied after the
     /// options above: a key with its unit is absolute (`m_total_kg=0.4`),
-    /// without it a factor (`m_total=0.7` = −30 %). Every parameter of
-    /// `host/plant/src/params.rs` and `compute_delay_us`;
+    /// without it a factor (`m_total=0.7` = −30 %). Every plant parameter
+    /// (an unknown key's error lists them) and `compute_delay_us`;
     /// `encoder_counts_per_rev` changes plant and core (resolution study),
     /// `plant_encoder_counts_per_rev` the plant alone (mismatch test).
     #[arg(long = "plant", value_name = "KEY=VALUE,…")]

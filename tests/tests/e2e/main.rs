@@ -5,6 +5,7 @@
 
 mod board;
 mod cli;
+mod console;
 mod daemon;
 mod determinism;
 mod faults;

@@ -11,7 +11,7 @@ pub use json::{report_schema, to_json, to_json_string, Report, SCHEMA_PATH, SCHE
 pub use junit::{junit_bench_error, to_junit, JUnitError};
 pub use plot::{plot_file_name, speed_plot_svg, write_plot};
 pub use progress::Progress;
-pub use table::{measurements_table, summary_table};
+pub use table::{counts_line, failed_measurements_table, measurements_table, summary_table};
 
 use std::path::PathBuf;
 

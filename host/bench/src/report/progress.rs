@@ -20,23 +20,43 @@ pub struct Progress {
 }
 
 impl Progress {
-    /// A bar if stdout is a terminal, plain lines on stdout otherwise.
+    /// A bar (drawn on stderr) if stdout is a terminal, plain lines on
+    /// stdout otherwise.
     pub fn stdout(total: usize) -> Progress {
         if std::io::stdout().is_terminal() {
-            let bar = ProgressBar::new(total as u64);
-            if let Ok(style) = ProgressStyle::with_template(
-                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}",
-            ) {
-                bar.set_style(style);
-            }
-            Progress {
-                sink: Sink::Bar(bar),
-                total,
-                done: 0,
-            }
+            Progress::bar(total)
         } else {
             Progress::lines(total, Box::new(std::io::stdout()))
         }
+    }
+
+    /// A bar if stderr is a terminal, plain lines on stderr otherwise.
+    pub fn stderr(total: usize) -> Progress {
+        if std::io::stderr().is_terminal() {
+            Progress::bar(total)
+        } else {
+            Progress::lines(total, Box::new(std::io::stderr()))
+        }
+    }
+
+    fn bar(total: usize) -> Progress {
+        let bar = ProgressBar::new(total as u64);
+        if let Ok(style) =
+            ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} {msg}")
+        {
+            bar.set_style(style);
+        }
+        Progress {
+            sink: Sink::Bar(bar),
+            total,
+            done: 0,
+        }
+    }
+
+    /// Whether this is a bar (a run's start is its message) or lines (a
+    /// start line is one line more per run).
+    pub fn is_bar(&self) -> bool {
+        matches!(self.sink, Sink::Bar(_))
     }
 
     /// Plain lines into `out`.

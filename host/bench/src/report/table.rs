@@ -31,20 +31,36 @@ fn figure(v: Option<f64>, decimals: usize) -> String {
     v.map_or_else(|| "-".to_string(), |v| format!("{v:.decimals$}"))
 }
 
-fn new_table(color: bool) -> Table {
+fn new_table() -> Table {
     let mut table = Table::new();
     table
         .load_style(presets::UTF8_FULL_CONDENSED)
         .set_content_arrangement(ContentArrangement::Dynamic);
-    if !color {
-        table.force_no_tty();
-    }
     table
+}
+
+/// The console's width, words unbroken, colour as asked.
+fn fit(table: &mut Table, color: bool) {
+    crate::console::fit_table_to(table, crate::console::width(), color);
+}
+
+/// `P passed, F failed, E errors`.
+pub fn counts_line(results: &[RunResult]) -> String {
+    let pass = results
+        .iter()
+        .filter(|r| r.verdict == Verdict::Pass)
+        .count();
+    let fail = results
+        .iter()
+        .filter(|r| r.verdict == Verdict::Fail)
+        .count();
+    let error = results.len() - pass - fail;
+    format!("{pass} passed, {fail} failed, {error} errors")
 }
 
 /// One row per run with its worst figures; `color` for a terminal.
 pub fn summary_table(results: &[RunResult], color: bool) -> String {
-    let mut table = new_table(color);
+    let mut table = new_table();
     table.set_header(vec![
         "run",
         "controller",
@@ -69,16 +85,8 @@ pub fn summary_table(results: &[RunResult], color: bool) -> String {
             Cell::new(problems(r)),
         ]);
     }
-    let pass = results
-        .iter()
-        .filter(|r| r.verdict == Verdict::Pass)
-        .count();
-    let fail = results
-        .iter()
-        .filter(|r| r.verdict == Verdict::Fail)
-        .count();
-    let error = results.len() - pass - fail;
-    format!("{table}\n{pass} passed, {fail} failed, {error} errors\n")
+    fit(&mut table, color);
+    format!("{table}\n{}\n", counts_line(results))
 }
 
 fn limit(m: &Measurement, v: Option<f64>) -> String {
@@ -91,7 +99,16 @@ fn limit(m: &Measurement, v: Option<f64>) -> String {
 
 /// Every measurement of one run with its limits.
 pub fn measurements_table(result: &RunResult, color: bool) -> String {
-    let mut table = new_table(color);
+    measurements(result, color, false)
+}
+
+/// The measurements of one run that did not pass (the others counted).
+pub fn failed_measurements_table(result: &RunResult, color: bool) -> String {
+    measurements(result, color, true)
+}
+
+fn measurements(result: &RunResult, color: bool, failed_only: bool) -> String {
+    let mut table = new_table();
     table.set_header(vec![
         "measurement",
         "value",
@@ -101,7 +118,8 @@ pub fn measurements_table(result: &RunResult, color: bool) -> String {
         "verdict",
         "note",
     ]);
-    for m in &result.measurements {
+    let shown = |m: &&Measurement| !failed_only || m.verdict != Verdict::Pass;
+    for m in result.measurements.iter().filter(shown) {
         table.add_row(vec![
             Cell::new(&m.name),
             Cell::new(format!("{:.4}", m.value)),
@@ -112,19 +130,24 @@ pub fn measurements_table(result: &RunResult, color: bool) -> String {
             Cell::new(m.note.as_deref().unwrap_or("")),
         ]);
     }
-    let mut out = format!(
-        "{}: {}\n{table}\n",
-        result.plan.run_name,
-        result.verdict.as_str()
-    );
+    fit(&mut table, color);
+    let hidden = result.measurements.len() - table.row_count();
+    let mut out = format!("{}: {}\n", result.plan.run_name, result.verdict.as_str());
+    if table.row_count() > 0 {
+        out += &format!("{table}\n");
+    }
+    if hidden > 0 {
+        out += &format!("({hidden} passing measurements not shown; --verbose shows them)\n");
+    }
+    let width = crate::console::width();
     for e in &result.errors {
-        out += &format!("error: {e}\n");
+        out += &crate::console::wrap(&format!("error: {e}"), width, 2);
     }
     for f in &result.findings {
-        out += &format!("finding: {f}\n");
+        out += &crate::console::wrap(&format!("finding: {f}"), width, 2);
     }
     for n in &result.notes {
-        out += &format!("note: {n}\n");
+        out += &crate::console::wrap(&format!("note: {n}"), width, 2);
     }
     out
 }

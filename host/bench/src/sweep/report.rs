@@ -146,6 +146,12 @@ fn new_table() -> Table {
     t
 }
 
+/// The console's width (100 columns off a terminal), words unbroken.
+fn fitted(mut t: Table) -> Table {
+    crate::console::fit_table(&mut t);
+    t
+}
+
 /// The summary printed at the end of a sweep.
 pub fn table(r: &SweepResult) -> String {
     let mut out = String::new();
@@ -177,6 +183,7 @@ pub fn table(r: &SweepResult) -> String {
             ),
         ]);
     }
+    let t = fitted(t);
     let _ = writeln!(out, "sweep `{}`\n{t}", r.name);
     for ((controller, mode), runs) in &groups {
         let mut w = new_table();
@@ -197,7 +204,8 @@ pub fn table(r: &SweepResult) -> String {
                 limit.map_or("-".into(), |l| format!("{l}")),
                 run.outcome.as_str().into(),
                 run.run_name.clone(),
-                run.plant.to_text(),
+                // Breaks between parameters, not inside one.
+                run.plant.to_text().replace(',', ", "),
             ]);
         }
         let mut b = new_table();
@@ -205,6 +213,7 @@ pub fn table(r: &SweepResult) -> String {
         for (key, pass, fail) in boundaries(r, runs) {
             b.add_row([key, range(pass), range(fail)]);
         }
+        let (w, b) = (fitted(w), fitted(b));
         let _ = writeln!(out, "{controller} / {mode}: worst per limit\n{w}\n{b}");
     }
     let infeasible: Vec<&SweepRun> = r
@@ -214,14 +223,14 @@ pub fn table(r: &SweepResult) -> String {
         .collect();
     if let Some(first) = infeasible.first() {
         let why = first.bounds.first().map_or("", |b| b.why.as_str());
-        let _ = writeln!(
-            out,
+        let line = format!(
             "{} infeasible run(s): the physics rules out a demand (e.g. {}: {why})",
             infeasible.len(),
             first.run_name
         );
+        out += &crate::console::wrap(&line, crate::console::width(), 2);
     }
-    let _ = writeln!(out, "{}", r.throughput.summary());
+    out += &crate::console::wrap(&r.throughput.summary(), crate::console::width(), 2);
     out
 }
 

@@ -57,8 +57,18 @@ pub async fn run_local(
     let mut virtual_dir: Option<tempfile::TempDir> = None;
     let mut outputs = Vec::new();
     let mut stopped = None;
-    // Progress on stderr: stdout carries the report (or the JSON).
-    let mut progress = report::Progress::lines(plans.len(), Box::new(std::io::stderr()));
+    // Progress on stderr: stdout carries the report (or the JSON). A bar
+    // on a terminal (a line per run above it), else a line per run as it
+    // ends; `-q` none.
+    // The bar's cursor codes go where colour codes may (not with NO_COLOR).
+    let mut progress = if sledge_bench::console::quiet() {
+        report::Progress::lines(plans.len(), Box::new(std::io::sink()))
+    } else if sledge_bench::console::color_stderr() {
+        report::Progress::stderr(plans.len())
+    } else {
+        report::Progress::lines(plans.len(), Box::new(std::io::stderr()))
+    };
+    let verbose = sledge_bench::console::verbose();
     for mut plan in plans {
         if cancel.is_cancelled() {
             break;
@@ -106,7 +116,10 @@ pub async fn run_local(
             });
         }
         let Some(l) = link.as_ref() else { continue };
-        progress.start_run(&plan);
+        if progress.is_bar() || verbose {
+            progress.start_run(&plan);
+        }
+        tracing::info!(run = %plan.run_name, port = %settings.port, "run started");
         let out = match run_plan(l, &plan, &settings, &cancel).await {
             Ok(o) => o,
             Err(e) => {
@@ -116,7 +129,15 @@ pub async fn run_local(
             }
         };
         progress.finish_run(&out.result);
-        sledge_bench::note!("    {}", out.counters.summary());
+        tracing::info!(
+            run = %plan.run_name,
+            verdict = out.result.verdict.as_str(),
+            link = %out.counters.summary(),
+            "run judged"
+        );
+        if verbose {
+            sledge_bench::note!("    {}", out.counters.summary());
+        }
         let failed = out.record_error.clone();
         outputs.push(out);
         if let Some(e) = failed {

@@ -7,11 +7,14 @@
 use std::process::ExitCode;
 
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+use sledge_bench::console::{self, ColorChoice, Verbosity};
 
 #[cfg(test)]
 mod cli_tests;
 mod cmd;
+mod errors;
+mod firmware;
 mod help;
 mod local;
 mod port;
@@ -23,6 +26,17 @@ mod values;
 #[derive(Parser)]
 #[command(name = "sledge-bench", version = help::VERSION, about, after_help = help::ENVIRONMENT)]
 struct Cli {
+    /// Colour codes: on a terminal unless NO_COLOR is set (`auto`),
+    /// `always` or `never`.
+    #[arg(long, value_enum, value_name = "WHEN", default_value_t = ColorChoice::Auto, global = true)]
+    color: ColorChoice,
+    /// Only the summary: no progress, no tables, no paths.
+    #[arg(long, short, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    /// Every run's measurement table and link counters, every recording's
+    /// path.
+    #[arg(long, short, global = true)]
+    verbose: bool,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -66,26 +80,59 @@ enum Cmd {
     /// compare (Fig. 12): RMS speed error, time-constant error, overlay
     /// plot; a drift above the threshold is a finding (exit 1).
     Validate(sledge_bench::validate_cmd::ValidateArgs),
-    /// Print the paper's parameter file (TOML, `sledge_core::model`), the
-    /// starting point for `design --params` and `virtual --params`.
+    /// Print the paper's parameter file (TOML), the starting point for
+    /// `design --params` and `virtual --params`.
     Params,
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell).
+    Completions(cmd::completions::CompletionsArgs),
+    /// Print the manual page (roff), or write one per command.
+    Man(cmd::man::ManArgs),
+}
+
+impl Cmd {
+    /// The board options of the commands that talk to one.
+    fn port_args(&mut self) -> Option<&mut port::PortArgs> {
+        match self {
+            Cmd::Run(a) => Some(&mut a.port),
+            Cmd::Identify(a) => Some(&mut a.port),
+            _ => None,
+        }
+    }
 }
 
 /// Exit codes, mapped in one place: 0 every run passed, 1 a run failed a
 /// requirement, 2 the bench could not judge or the input was bad (clap's
 /// usage errors are 2 too), 130 interrupted.
 fn main() -> ExitCode {
-    use std::io::IsTerminal;
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        // Colour codes only for a person at a terminal, not in CI logs.
-        .with_ansi(std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none())
-        .init();
-    let cli = Cli::parse();
+    let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    // `--json`: bad input is an error document on stdout too.
+    let json = args.iter().any(|a| a == "--json");
+    let early_color = early_color_choice(&args);
+    let cli = match parse(&args, early_color) {
+        Ok(cli) => cli,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            let usage = !matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+            );
+            if usage && json {
+                json_error(&e.to_string());
+            }
+            e.exit()
+        }
+    };
+    let verbosity = if cli.quiet {
+        Verbosity::Quiet
+    } else if cli.verbose {
+        Verbosity::Verbose
+    } else {
+        Verbosity::Normal
+    };
+    console::configure(cli.color, verbosity);
+    init_log();
     let rt = match tokio::runtime::Runtime::new() {
         Ok(rt) => rt,
         Err(e) => {
@@ -96,7 +143,11 @@ fn main() -> ExitCode {
     let code = match rt.block_on(dispatch(cli.cmd)) {
         Ok(code) => code,
         Err(e) => {
-            sledge_bench::note!("error: {e:#}");
+            let why = errors::text(&e);
+            sledge_bench::note!("error: {why}");
+            if json && !console::wrote_stdout() {
+                json_error(&why);
+            }
             2
         }
     };
@@ -104,6 +155,78 @@ fn main() -> ExitCode {
     // process alive past its verdict.
     rt.shutdown_background();
     ExitCode::from(u8::try_from(code).unwrap_or(2))
+}
+
+/// The command line, with `--port`/`--device` given on it preferred over
+/// `SLEDGE_PORT`/`SLEDGE_DEVICE` (clap counts the environment as given).
+fn parse(args: &[std::ffi::OsString], color: ColorChoice) -> Result<Cli, clap::Error> {
+    let cmd = Cli::command().color(match color {
+        ColorChoice::Always => clap::ColorChoice::Always,
+        ColorChoice::Never => clap::ColorChoice::Never,
+        ColorChoice::Auto => clap::ColorChoice::Auto,
+    });
+    let matches = cmd.try_get_matches_from(args)?;
+    let mut cli = Cli::from_arg_matches(&matches)?;
+    if let (Some(port), Some((_, sub))) = (cli.cmd.port_args(), matches.subcommand()) {
+        port.sources_from(sub)?;
+    }
+    Ok(cli)
+}
+
+/// `--color` before clap has parsed it (for clap's own messages), and
+/// `NO_COLOR`.
+fn early_color_choice(args: &[std::ffi::OsString]) -> ColorChoice {
+    let mut choice = ColorChoice::Auto;
+    let mut it = args.iter().filter_map(|a| a.to_str());
+    while let Some(a) = it.next() {
+        let v = match a.strip_prefix("--color") {
+            Some("") => it.next(),
+            Some(rest) => rest.strip_prefix('='),
+            None => None,
+        };
+        choice = match v {
+            Some("always") => ColorChoice::Always,
+            Some("never") => ColorChoice::Never,
+            Some("auto") => ColorChoice::Auto,
+            _ => choice,
+        };
+    }
+    let no_color = std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty());
+    if choice == ColorChoice::Auto && no_color {
+        ColorChoice::Never
+    } else {
+        choice
+    }
+}
+
+/// The log on stderr: `RUST_LOG` (e.g. `sledge_bench=info`), default
+/// `warn`; a filter that does not parse is said, not silently dropped.
+fn init_log() {
+    let (filter, bad) = match std::env::var("RUST_LOG") {
+        Ok(s) if !s.trim().is_empty() => match tracing_subscriber::EnvFilter::try_new(&s) {
+            Ok(f) => (f, None),
+            Err(e) => (tracing_subscriber::EnvFilter::new("warn"), Some((s, e))),
+        },
+        _ => (tracing_subscriber::EnvFilter::new("warn"), None),
+    };
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        // Colour codes only for a person at a terminal, not in CI logs.
+        .with_ansi(console::color_stderr())
+        .init();
+    if let Some((s, e)) = bad {
+        sledge_bench::note!("warning: RUST_LOG={s} is not a filter ({e}); logging warnings only");
+    }
+}
+
+/// The `--json` report of a session that judged nothing: `error` says why.
+fn json_error(why: &str) {
+    use sledge_bench::report;
+    let started = sledge_link::HostClock::default().now_ns();
+    let mut session = report::Session::ending_now("sledge-bench", started);
+    session.stopped = Some(why.trim_end().to_string());
+    let _ = console::out(&format!("{}\n", report::to_json_string(&[], &session)));
 }
 
 async fn dispatch(cmd: Cmd) -> Result<i32> {
@@ -123,6 +246,8 @@ async fn dispatch(cmd: Cmd) -> Result<i32> {
         Cmd::Design(a) => sledge_bench::model_cmd::design_cmd(a),
         Cmd::Identify(a) => a.run().await,
         Cmd::Validate(a) => sledge_bench::validate_cmd::validate_cmd(a),
+        Cmd::Completions(a) => a.run(Cli::command()),
+        Cmd::Man(a) => a.run(Cli::command()),
         Cmd::Params => {
             stdout::out(&sledge_ident::ParamFile::nominal().to_toml())?;
             Ok(0)

@@ -4,10 +4,11 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use sledge_bench::console::{self, Verbosity};
 use sledge_bench::report;
 use sledge_bench::report::{ReportRun, RunContext, Session};
 use sledge_bench::runner::RunOutcome;
-use sledge_judge::eval::{RunData, RunResult, StepOutcome};
+use sledge_judge::eval::{RunData, RunResult, StepOutcome, Verdict};
 use sledge_judge::plan::RunPlan;
 
 use crate::stdout::out;
@@ -132,7 +133,6 @@ pub fn write_junit_error(path: Option<&Path>, suite: &str, started: u64, why: &s
 /// first (they must exist even if nobody reads stdout), then tables (or
 /// JSON) on stdout.
 pub fn emit_report(runs: Vec<Judged>, reports: &Reports, session: &Session) -> Result<()> {
-    use std::io::IsTerminal;
     let mut runs_out = Vec::with_capacity(runs.len());
     for (mut run, data) in runs {
         if let (true, Some(d), Some(rec)) = (reports.plots, &data, &run.ctx.recording) {
@@ -153,25 +153,101 @@ pub fn emit_report(runs: Vec<Judged>, reports: &Reports, session: &Session) -> R
     if reports.json {
         out(&format!("{}\n", report::to_json_string(&runs, session)))?;
     } else {
-        let color = std::io::stdout().is_terminal();
         let results: Vec<RunResult> = runs.iter().map(|r| r.result.clone()).collect();
-        for r in &results {
-            out(&format!("{}\n", report::measurements_table(r, color)))?;
-        }
-        out(&format!("{}\n", report::summary_table(&results, color)))?;
+        out(&text_report(
+            &results,
+            console::verbosity(),
+            console::color_stdout(),
+        ))?;
     }
-    // Paths on stderr so stdout stays a clean report (or clean JSON).
-    for run in runs.iter().filter(|_| reports.plots) {
-        if let Some(p) = &run.ctx.recording {
-            sledge_bench::note!("recording: {}", p.display());
+    // Paths on stderr so stdout stays a clean report (or clean JSON): every
+    // one for a single run or with --verbose, else where they all went.
+    let many = runs.len() > 1;
+    if console::quiet() {
+    } else if many && !console::verbose() {
+        let recorded = runs.iter().filter(|r| r.ctx.recording.is_some()).count();
+        let folder = runs
+            .iter()
+            .find_map(|r| r.ctx.recording.as_deref().and_then(Path::parent));
+        if let (true, Some(dir)) = (reports.plots && recorded > 0, folder) {
+            sledge_bench::note!(
+                "{recorded} recordings and their plots in {} (--verbose names each)",
+                dir.display()
+            );
         }
-    }
-    for run in &runs {
-        if let Some(p) = &run.ctx.plot {
-            sledge_bench::note!("plot: {}", p.display());
+    } else {
+        for run in runs.iter().filter(|_| reports.plots) {
+            if let Some(p) = &run.ctx.recording {
+                sledge_bench::note!("recording: {}", p.display());
+            }
+        }
+        for run in &runs {
+            if let Some(p) = &run.ctx.plot {
+                sledge_bench::note!("plot: {}", p.display());
+            }
         }
     }
     Ok(())
+}
+
+/// Campaign runs that did not pass whose failed measurements are tabled by
+/// default; the others get a line each.
+const FAILURE_TABLES: usize = 3;
+
+/// What stdout says about judged runs. One run: its measurement table and
+/// the counts. Several (a campaign): the failed measurements of the first
+/// runs that did not pass, a line for each later one, and the counts (each
+/// run has had its line on stderr as it finished). `-q`: the counts;
+/// `--verbose`: every table and the summary table (a row per run). Nothing judged: nothing (the error says why,
+/// not "0 passed, 0 failed, 0 errors").
+pub fn text_report(results: &[RunResult], verbosity: Verbosity, color: bool) -> String {
+    let mut text = String::new();
+    if results.is_empty() {
+        return text;
+    }
+    let many = results.len() > 1;
+    match verbosity {
+        Verbosity::Quiet => {}
+        Verbosity::Verbose => {
+            for r in results {
+                text += &format!("{}\n", report::measurements_table(r, color));
+            }
+        }
+        Verbosity::Normal if !many => {
+            text += &format!("{}\n", report::measurements_table(&results[0], color));
+        }
+        Verbosity::Normal => {
+            let failed: Vec<&RunResult> = results
+                .iter()
+                .filter(|r| r.verdict != Verdict::Pass)
+                .collect();
+            for r in failed.iter().take(FAILURE_TABLES) {
+                text += &format!("{}\n", report::failed_measurements_table(r, color));
+            }
+            if failed.len() > FAILURE_TABLES {
+                text += &format!(
+                    "{} more runs did not pass (--verbose shows their tables):\n",
+                    failed.len() - FAILURE_TABLES
+                );
+                for r in &failed[FAILURE_TABLES..] {
+                    let n = r.failed_measurements().count();
+                    let why = match (r.errors.first(), n) {
+                        (Some(e), _) => e.clone(),
+                        (None, 1) => "1 measurement failed".into(),
+                        (None, n) => format!("{n} measurements failed"),
+                    };
+                    text += &format!("  {}: {} ({why})\n", r.plan.run_name, r.verdict.as_str());
+                }
+                text += "\n";
+            }
+        }
+    }
+    if verbosity == Verbosity::Verbose {
+        text += &format!("{}\n", report::summary_table(results, color));
+    } else {
+        text += &format!("{}\n", report::counts_line(results));
+    }
+    text
 }
 
 /// `RECORDING.svg`, created exclusively (a recording's name is unique).

@@ -23,7 +23,7 @@ pub struct DaemonArgs {
     #[arg(long, default_value_t = DEFAULT_BAUD)]
     pub baud: u32,
     /// Recordings folder.
-    #[arg(long, default_value = "sledge-recordings")]
+    #[arg(long, env = "SLEDGE_OUT", default_value = "sledge-recordings")]
     pub out: PathBuf,
     /// Start a new continuous recording file after this many seconds.
     #[arg(long, default_value_t = 600)]

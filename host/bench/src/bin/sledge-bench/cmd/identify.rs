@@ -31,7 +31,7 @@ pub struct IdentifyArgs {
     #[arg(long)]
     pub yes: bool,
     /// Recordings folder.
-    #[arg(long, default_value = "sledge-recordings")]
+    #[arg(long, env = "SLEDGE_OUT", default_value = "sledge-recordings")]
     pub out: PathBuf,
     /// Built-in virtual device: plant variations (`KEY=VALUE,…`, as `virtual --plant`).
     #[arg(long = "plant", value_name = "KEY=VALUE,…")]
@@ -43,7 +43,8 @@ pub struct IdentifyArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Built-in device: the emulated board, this MSP430 image (default:
-    /// the one `cargo xtask firmware` built) in the emulator with the
+    /// SLEDGE_FIRMWARE, else the workspace's `cargo xtask firmware` build
+    /// from the current directory up, else next to this binary) in the emulator with the
     /// plant (`--plant`) on its pins: identify's board path (the
     /// image's protocol, timing and ADC) without a board.
     #[arg(long, value_name = "ELF")]
@@ -64,6 +65,12 @@ impl IdentifyArgs {
             seed,
             board,
         } = self;
+        let board = crate::firmware::resolve(board)?;
+        let port = if board.is_some() {
+            port.without_env()
+        } else {
+            port
+        };
         identify_cmd(
             port,
             &params_out,

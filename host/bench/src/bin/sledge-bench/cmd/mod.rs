@@ -2,8 +2,10 @@
 //! (the manner of probe-rs's `cmd/`).
 
 pub mod check;
+pub mod completions;
 pub mod daemon;
 pub mod identify;
+pub mod man;
 pub mod ports;
 pub mod recover;
 pub mod replay;

@@ -26,11 +26,11 @@ pub struct RunArgs {
     pub campaign: Option<PathBuf>,
     #[command(flatten)]
     pub port: PortArgs,
-    /// Controller preset (`sledge_core::presets`; aliases pi, sf, pid).
+    /// Controller preset (aliases pi, sf, pid).
     #[arg(long, value_parser = values::preset(), default_value = "pi-anti-windup")]
     pub controller: plan::Preset,
     /// Recordings folder.
-    #[arg(long, default_value = "sledge-recordings")]
+    #[arg(long, env = "SLEDGE_OUT", default_value = "sledge-recordings")]
     pub out: PathBuf,
     /// Print the results as JSON on stdout.
     #[arg(long)]
@@ -40,7 +40,7 @@ pub struct RunArgs {
     pub junit: Option<PathBuf>,
     /// Built-in virtual device: simulated seconds per wall second, or
     /// `max` (as fast as the host keeps up, paced by its heartbeat so the
-    /// move watchdog is fed; see host/virtual/README.md).
+    /// move watchdog is fed).
     #[arg(long, default_value = "max")]
     pub speed: sledge_virtual::Speed,
     /// Built-in virtual device: plant noise seed.
@@ -63,7 +63,8 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=i64::from(sledge_judge::campaign::MAX_REPETITIONS)))]
     pub repeat: u32,
     /// Built-in device: the emulated board, this MSP430 image (default:
-    /// the one `cargo xtask firmware` built) in the emulator with the
+    /// SLEDGE_FIRMWARE, else the workspace's `cargo xtask firmware` build
+    /// from the current directory up, else next to this binary) in the emulator with the
     /// plant on its pins, instead of the host-compiled core.
     #[arg(long, value_name = "ELF")]
     pub board: Option<Option<PathBuf>>,
@@ -112,6 +113,13 @@ impl RunArgs {
             validate_threshold_pct,
             live,
         } = self;
+        let board = crate::firmware::resolve(board)?;
+        // `--board` runs the emulated board, not SLEDGE_PORT's.
+        let port = if board.is_some() {
+            port.without_env()
+        } else {
+            port
+        };
         // Paths in reports and messages are absolute (R3).
         let out = std::path::absolute(&out).with_context(|| format!("--out {}", out.display()))?;
         let started = HostClock::default().now_ns();
@@ -136,7 +144,7 @@ impl RunArgs {
                 Ok(p) => p,
                 Err(e) => {
                     // No plan to name: the report holds the error alone.
-                    write_junit_error(junit.as_deref(), &suite, started, &format!("{e:#}"));
+                    write_junit_error(junit.as_deref(), &suite, started, &crate::errors::text(&e));
                     return Err(e);
                 }
             };
@@ -210,7 +218,7 @@ impl RunArgs {
             Err(e) => {
                 // The bench failed before judging: still a report, one
                 // error per planned run, so CI shows what did not run.
-                let why = format!("{e:#}");
+                let why = crate::errors::text(&e);
                 let runs = plans.iter().map(|p| error_run(p, &why)).collect();
                 finish_results(runs, &reports, Some(&why))
             }

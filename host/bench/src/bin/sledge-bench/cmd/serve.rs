@@ -19,6 +19,7 @@ pub struct ServeArgs {
 impl ServeArgs {
     pub async fn run(self) -> Result<i32> {
         let ServeArgs { mut args, params } = self;
+        args.board = crate::firmware::resolve(args.board)?;
         if let Some(file) = &params {
             args.plant
                 .insert(0, sledge_bench::model_cmd::params_overrides(file)?);

@@ -87,8 +87,12 @@ async fn sweep_cmd(
             shard,
         };
         let total = plans.len();
-        sledge_bench::note!("sweep `{}`: {total} runs", campaign.name);
-        let bar = std::io::stderr().is_terminal().then(|| {
+        let quiet = sledge_bench::console::quiet();
+        if !quiet {
+            sledge_bench::note!("sweep `{}`: {total} runs", campaign.name);
+        }
+        let terminal = std::io::stderr().is_terminal() && sledge_bench::console::color_stderr();
+        let bar = (terminal && !quiet).then(|| {
             let bar = indicatif::ProgressBar::new(total as u64);
             if let Ok(style) = indicatif::ProgressStyle::with_template(
                 "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} runs, eta {eta}",
@@ -101,6 +105,7 @@ async fn sweep_cmd(
         let result = tokio::task::block_in_place(|| {
             sweep::run_sweep(&campaign, &plans, &opts, |done, total| match &bar {
                 Some(b) => b.set_position(done as u64),
+                None if quiet => {}
                 None => {
                     let f = done as f64 / total.max(1) as f64;
                     if f >= next_line || done == total {
@@ -142,10 +147,13 @@ async fn sweep_cmd(
     } else {
         self::out(&sr::table(&result))?;
     }
-    for p in written? {
-        sledge_bench::note!("wrote {}", p.display());
+    let written = written?;
+    if !sledge_bench::console::quiet() {
+        for p in written {
+            sledge_bench::note!("wrote {}", p.display());
+        }
+        sledge_bench::note!("{}", result.throughput.summary());
     }
-    sledge_bench::note!("{}", result.throughput.summary());
     // Infeasible runs are the physics, not a failure of the controller.
     let has = |o: Outcome| result.runs.iter().any(|r| r.outcome == o);
     Ok(if has(Outcome::Error) {
