@@ -6,6 +6,7 @@ mod ci;
 mod firmware;
 mod fuzz;
 mod layers;
+mod msrv;
 mod setup;
 mod sh;
 
@@ -17,11 +18,12 @@ usage: cargo xtask <command> [args]
 
 commands:
   setup                 install the Debian packages the build needs (as root)
-  ci [--skip STEP]...   setup, fmt, clippy, protocol MSP430 check, firmware ci, tests, fuzz
+  ci [--skip STEP]...   setup, fmt, layers, msrv, clippy, protocol MSP430 check, firmware ci, tests, fuzz
   protocol-msp430       build sledge-protocol for msp430-none-elf (Debian toolchain)
   fuzz [SECS] [TARGET]  libFuzzer on the protocol and bench targets, SECS each (default 30; stable)
   firmware ARGS...      MSP430 image, sizes, cycle budgets, PIL (see `firmware help`)
   layers [--allow CRATE]...  import cycles and files over 1,000 lines (see `layers help`)
+  msrv                  every member declares the rust-version, no locked dependency needs newer
 ";
 
 /// Prints the error chain without anyhow's backtrace (CI sets
@@ -49,6 +51,7 @@ fn dispatch() -> Result<()> {
         "fuzz" => fuzz::run(rest),
         "firmware" => firmware::run(rest),
         "layers" => layers::run(rest),
+        "msrv" => msrv::run(),
         "help" | "-h" | "--help" => {
             print!("{USAGE}");
             Ok(())

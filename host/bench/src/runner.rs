@@ -405,7 +405,7 @@ impl sledge_judge::steps::StepHost for Runner {
             r.log(
                 sledge_record::schemas::LOG_INFO,
                 "runner",
-                &format!("step {index}: {}", sledge_record::schemas::json_text(step)),
+                &format!("step {index}: {}", sledge_record::schemas::plain_text(step)),
             );
         }
     }

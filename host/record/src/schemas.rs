@@ -352,3 +352,69 @@ pub fn parse_step(data: &[u8]) -> Result<StepOutcome, serde_json::Error> {
 pub fn json_text<T: Serialize>(v: &T) -> String {
     serde_json::to_string(v).unwrap_or_default()
 }
+
+/// A value as a person reads it in a log line: an enum's variant by name,
+/// its fields as `key=value` (`MoveStarted from_slot=1 to_slot=6
+/// mode=Fast`), strings unquoted; never `Debug`, never quoted JSON.
+pub fn plain_text<T: Serialize>(v: &T) -> String {
+    serde_json::to_value(v).map_or_else(|_| String::new(), |v| plain(&v))
+}
+
+fn plain(v: &serde_json::Value) -> String {
+    use serde_json::Value;
+    let fields = |m: &serde_json::Map<String, Value>| {
+        m.iter()
+            .map(|(k, v)| match v {
+                Value::Object(_) => format!("{k}=({})", plain(v)),
+                _ => format!("{k}={}", plain(v)),
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    match v {
+        Value::Null => "-".into(),
+        Value::Bool(b) => b.to_string(),
+        Value::Number(n) => n.to_string(),
+        Value::String(s) => s.clone(),
+        Value::Array(a) => format!("[{}]", a.iter().map(plain).collect::<Vec<_>>().join(", ")),
+        Value::Object(m) => match m.iter().next() {
+            // An externally tagged enum variant: its name, then its fields.
+            Some((k, inner)) if m.len() == 1 && k.starts_with(char::is_uppercase) => match inner {
+                Value::Object(f) if f.is_empty() => k.clone(),
+                Value::Object(f) => format!("{k} {}", fields(f)),
+                other => format!("{k} {}", plain(other)),
+            },
+            _ => fields(m),
+        },
+    }
+}
+
+#[cfg(test)]
+mod plain_text_tests {
+    use super::plain_text;
+    use sledge_protocol::{EventKind, FaultKind, Mode};
+
+    #[test]
+    fn events_read_as_plain_text() {
+        assert_eq!(plain_text(&EventKind::Homed), "Homed");
+        let started = EventKind::MoveStarted {
+            from_slot: 1,
+            to_slot: 6,
+            mode: Mode::Fast,
+        };
+        let text = plain_text(&started);
+        assert!(text.starts_with("MoveStarted "), "{text}");
+        assert!(
+            text.contains("from_slot=1") && text.contains("to_slot=6"),
+            "{text}"
+        );
+        assert!(!text.contains('"') && !text.contains('{'), "{text}");
+        let fault = plain_text(&EventKind::Fault {
+            kind: FaultKind::Stall,
+        });
+        assert!(
+            fault.starts_with("Fault kind=") && !fault.contains('"'),
+            "{fault}"
+        );
+    }
+}

@@ -578,18 +578,18 @@ impl WriterState {
                             Time::from_ns(t),
                             sch::event_level(&e),
                             "device",
-                            sch::json_text(&e.kind),
+                            sch::plain_text(&e.kind),
                         );
                         self.out.json(&self.ch.events, seq, t, host_time_ns, &m)?;
                     }
                     Some(DeviceMessage::Hello(h)) => {
                         self.clock.period_us = h.control_period_us.max(1);
                         self.clock.reanchor();
-                        let text = format!("Hello {}", sch::json_text(&h));
+                        let text = format!("Hello {}", sch::plain_text(&h));
                         self.log(t, sch::LOG_INFO, "device", text)?;
                     }
                     Some(DeviceMessage::Nack(n)) => {
-                        let text = format!("Nack of seq {}: {}", n.seq, sch::json_text(&n.reason));
+                        let text = format!("Nack of seq {}: {}", n.seq, sch::plain_text(&n.reason));
                         self.log(t, sch::LOG_WARNING, "device", text)?;
                     }
                     Some(DeviceMessage::Truth(p)) => {

@@ -8,6 +8,7 @@ mod cli;
 mod console;
 mod daemon;
 mod determinism;
+mod events;
 mod faults;
 mod files;
 mod formats;
