@@ -219,7 +219,8 @@ fn tables_fit_100_columns_off_a_terminal_or_columns_without_breaking_words() {
         &[],
     );
     assert_eq!(s.code, Some(0), "{}{}", s.stdout, s.stderr);
-    for line in s.stdout.lines() {
+    // Every table line (the throughput line is a line of text).
+    for line in s.stdout.lines().filter(|l| !l.contains("× real time")) {
         assert!(line.chars().count() <= 100, "{line:?}\n{}", s.stdout);
     }
     assert!(

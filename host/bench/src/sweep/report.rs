@@ -230,7 +230,8 @@ pub fn table(r: &SweepResult) -> String {
         );
         out += &crate::console::wrap(&line, crate::console::width(), 2);
     }
-    out += &crate::console::wrap(&r.throughput.summary(), crate::console::width(), 2);
+    // One line (a merge's shards' throughput is not the whole sweep's).
+    let _ = writeln!(out, "{}", r.throughput.summary());
     out
 }
 

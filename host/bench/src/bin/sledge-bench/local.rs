@@ -259,6 +259,14 @@ pub async fn run_plans(
         crate::signals::spawn_signal_watch(cancel.clone());
         match daemon::client::try_run(plans, spec.as_ref(), &cancel).await? {
             Some((runs, stopped)) => {
+                // The daemon answers at the end: each run's line then.
+                if !sledge_bench::console::quiet() {
+                    let mut lines =
+                        report::Progress::lines(plans.len(), Box::new(std::io::stderr()));
+                    for r in &runs {
+                        lines.finish_run(&r.result);
+                    }
+                }
                 let runs = runs
                     .into_iter()
                     .map(|mut o| {

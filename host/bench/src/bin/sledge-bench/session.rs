@@ -164,6 +164,7 @@ pub fn emit_report(runs: Vec<Judged>, reports: &Reports, session: &Session) -> R
     // one for a single run or with --verbose, else where they all went.
     let many = runs.len() > 1;
     if console::quiet() {
+        // The counts alone.
     } else if many && !console::verbose() {
         let recorded = runs.iter().filter(|r| r.ctx.recording.is_some()).count();
         let folder = runs
@@ -198,8 +199,9 @@ const FAILURE_TABLES: usize = 3;
 /// the counts. Several (a campaign): the failed measurements of the first
 /// runs that did not pass, a line for each later one, and the counts (each
 /// run has had its line on stderr as it finished). `-q`: the counts;
-/// `--verbose`: every table and the summary table (a row per run). Nothing judged: nothing (the error says why,
-/// not "0 passed, 0 failed, 0 errors").
+/// `--verbose`: every table and the summary table (a row per run).
+/// Nothing judged: nothing (the error says why, not "0 passed, 0 failed,
+/// 0 errors").
 pub fn text_report(results: &[RunResult], verbosity: Verbosity, color: bool) -> String {
     let mut text = String::new();
     if results.is_empty() {
