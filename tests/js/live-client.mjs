@@ -77,8 +77,9 @@ function attach(c) {
 function connect() {
   return new Promise((resolve) => {
     // The Foxglove SDK server speaks `foxglove.sdk.v1` (the same v1 messages
-    // as the reference client's `foxglove.websocket.v1`), as Foxglove does.
-    const ws = new WebSocket(url, ["foxglove.sdk.v1"]);
+    // as the reference client's `foxglove.websocket.v1`), as Foxglove does;
+    // LIVE_SUBPROTOCOL offers another (the bench takes both).
+    const ws = new WebSocket(url, [process.env.LIVE_SUBPROTOCOL ?? "foxglove.sdk.v1"]);
     const client = new FoxgloveClient({ ws });
     attach(client);
     let opened = false;

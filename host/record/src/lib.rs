@@ -13,6 +13,7 @@
 mod channels;
 pub mod json;
 pub mod live;
+mod live_front;
 mod reader;
 pub mod replay;
 pub mod schemas;

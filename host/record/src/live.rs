@@ -33,6 +33,14 @@ pub struct LiveView {
     addr: SocketAddr,
     /// Keeps the channels' context alive.
     _ctx: Arc<Context>,
+    /// The front on `addr` (`live_front`), ended with the view.
+    front: tokio::task::AbortHandle,
+}
+
+impl Drop for LiveView {
+    fn drop(&mut self) {
+        self.front.abort();
+    }
 }
 
 impl std::fmt::Debug for LiveView {
@@ -62,20 +70,41 @@ impl LiveView {
                 .map_err(|e| err(e.to_string()))?;
             channels.insert(spec.topic, ch);
         }
+        // The user's address is the front's (it also takes clients that
+        // offer only `foxglove.websocket.v1`); the server is behind it on
+        // loopback.
+        let front = tokio::net::TcpListener::bind(addr)
+            .await
+            .map_err(|e| err(e.to_string()))?;
+        let public = front.local_addr().map_err(|e| err(e.to_string()))?;
+        let loopback = if addr.is_ipv6() {
+            std::net::Ipv6Addr::LOCALHOST.to_string()
+        } else {
+            std::net::Ipv4Addr::LOCALHOST.to_string()
+        };
         let server = WebSocketServer::new()
             .name(format!("sledge-bench {}", env!("CARGO_PKG_VERSION")))
-            .bind(addr.ip().to_string(), addr.port())
+            .bind(loopback, 0)
             .capabilities([Capability::Time])
             .context(&ctx)
             .start()
             .await
             .map_err(|e| err(e.to_string()))?;
-        let addr = SocketAddr::new(addr.ip(), server.port());
+        let behind = SocketAddr::new(
+            if addr.is_ipv6() {
+                std::net::Ipv6Addr::LOCALHOST.into()
+            } else {
+                std::net::Ipv4Addr::LOCALHOST.into()
+            },
+            server.port(),
+        );
+        let front = tokio::spawn(crate::live_front::serve(front, behind)).abort_handle();
         Ok(Arc::new(LiveView {
             server,
             channels,
-            addr,
+            addr: public,
             _ctx: ctx,
+            front,
         }))
     }
 

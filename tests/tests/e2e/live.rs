@@ -17,10 +17,22 @@ fn free_port() -> u16 {
 
 #[test]
 fn run_streams_telemetry_to_a_foxglove_websocket_client() {
+    streams_to("foxglove.sdk.v1");
+}
+
+/// A client of the reference protocol library offers only its own name
+/// for the v1 messages: it gets the telemetry too, and the run's stderr
+/// has no ERROR line for it.
+#[test]
+fn a_client_that_speaks_only_foxglove_websocket_v1_gets_telemetry() {
+    streams_to("foxglove.websocket.v1");
+}
+
+fn streams_to(subprotocol: &str) {
     let dir = tempfile::tempdir().unwrap();
     let port = free_port();
     let addr = format!("127.0.0.1:{port}");
-    let mut run = Command::new(bin())
+    let run = Command::new(bin())
         .args([
             "run",
             "fast-travel",
@@ -41,10 +53,14 @@ fn run_streams_telemetry_to_a_foxglove_websocket_client() {
         .arg(repo_root().join("tests/js/live-client.mjs"))
         .arg(format!("ws://{addr}"))
         .args(["30", "/telemetry", "/events", "/state"])
+        .env("LIVE_SUBPROTOCOL", subprotocol)
         .current_dir(repo_root().join("tests/js"))
         .output()
         .expect("node (run `cargo xtask setup`)");
-    let status = run.wait().expect("sledge-bench run");
+    let run_out = run.wait_with_output().expect("sledge-bench run");
+    let status = run_out.status;
+    let run_err = String::from_utf8_lossy(&run_out.stderr);
+    assert!(!run_err.contains("ERROR"), "{subprotocol}: {run_err}");
     let stdout = String::from_utf8_lossy(&client.stdout);
     let summary: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| {
         panic!(
