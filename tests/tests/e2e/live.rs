@@ -120,3 +120,26 @@ fn a_live_address_in_use_is_a_clear_error() {
     assert!(out.stderr.contains("live view on"), "{}", out.stderr);
     assert!(!out.stderr.contains("panicked"), "{}", out.stderr);
 }
+
+/// `--live` at the default `--speed max` says the run will be over before
+/// anyone watches it.
+#[test]
+fn live_at_max_speed_warns() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = sledge_e2e::sledge(&[
+        "run",
+        "fast-travel",
+        "-q",
+        "--no-daemon",
+        "--live",
+        "127.0.0.1:0",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert_eq!(out.code, 0, "{}", out.stderr);
+    assert!(
+        out.stderr.contains("--live at --speed max") && out.stderr.contains("--speed 1"),
+        "{}",
+        out.stderr
+    );
+}

@@ -189,6 +189,12 @@ impl RunArgs {
             started,
             plots: true,
         };
+        if live.is_some() && speed == sledge_virtual::Speed::Max && port.spec()?.is_none() {
+            sledge_bench::note!(
+                "warning: --live at --speed max: the built-in device's run is over in a \
+                 fraction of a second; --speed 1 shows it in real time"
+            );
+        }
         let live = match live {
             Some(addr) => {
                 let view = sledge_record::live::LiveView::start(addr).await?;
