@@ -136,7 +136,7 @@ fn pick_width(terminal: Option<u16>, columns: Option<u16>) -> u16 {
 const MAX_WORD: usize = 40;
 
 /// A column too wide for the table gives way down to this many characters.
-const MIN_SHRUNK: usize = 12;
+const MIN_SHRUNK: usize = 6;
 
 /// Fits `table` to [`width`] without breaking words: every column at least
 /// as wide as its longest word (up to 40 characters), unless the words

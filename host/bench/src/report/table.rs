@@ -161,8 +161,18 @@ mod tests {
     fn summary_lists_every_run_with_its_verdict() {
         let runs: Vec<RunResult> = three_results().into_iter().map(|r| r.0).collect();
         let text = summary_table(&runs, false);
+        // The run column read top to bottom (a name too long for the
+        // console's width continues on the row's next line).
+        let names: String = text
+            .lines()
+            .filter_map(|l| l.split('┆').next())
+            .map(|c| c.trim_start_matches('│').trim())
+            .collect();
         for r in &runs {
-            assert!(text.contains(&r.plan.run_name), "{text}");
+            assert!(names.contains(&r.plan.run_name), "{text}");
+        }
+        for line in text.lines() {
+            assert!(line.chars().count() <= 100, "{line:?}\n{text}");
         }
         assert!(text.contains("PASS") && text.contains("FAIL") && text.contains("ERROR"));
         assert!(text.contains("1 passed, 1 failed, 1 errors"), "{text}");
