@@ -425,7 +425,7 @@ impl sledge_judge::steps::StepHost for Runner {
             r.log(
                 sledge_record::schemas::LOG_INFO,
                 "runner",
-                &format!("step {index}: {}", sledge_record::schemas::json_text(step)),
+                &format!("step {index}: {}", sledge_record::schemas::plain_text(step)),
             );
         }
     }
@@ -469,14 +469,6 @@ pub struct RunOutcome {
     /// The device it ran on, as its `Hello` and the port say.
     #[serde(default)]
     pub device: Option<crate::report::DeviceIdentity>,
-}
-
-/// Host version and git revision, for the run record.
-pub fn host_version() -> (String, String) {
-    (
-        env!("CARGO_PKG_VERSION").to_string(),
-        env!("SLEDGE_GIT_REV").to_string(),
-    )
 }
 
 pub(crate) fn run_record(
@@ -528,7 +520,7 @@ pub(crate) fn run_record(
     }
     put("port", settings.port.clone());
     put("baud", settings.baud.to_string());
-    let (version, rev) = host_version();
+    let (version, rev) = crate::report::host_version();
     put("host_version", version);
     put("host_git_revision", rev);
     put(

@@ -5,9 +5,11 @@
 
 mod board;
 mod cli;
+mod console;
 mod daemon;
 mod determinism;
 mod diagnostics;
+mod events;
 mod faults;
 mod files;
 mod flash;

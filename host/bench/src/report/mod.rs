@@ -15,9 +15,19 @@ pub use json::{report_schema, to_json, to_json_string, Report, SCHEMA_PATH, SCHE
 pub use junit::{junit_bench_error, to_junit, JUnitError};
 pub use plot::{plot_file_name, speed_plot_svg, write_plot};
 pub use progress::Progress;
-pub use table::{device_header, measurements_table, summary_table};
+pub use table::{
+    counts_line, device_header, failed_measurements_table, measurements_table, summary_table,
+};
 
 use std::path::PathBuf;
+
+/// Host version and git revision, for reports and the run record.
+pub fn host_version() -> (String, String) {
+    (
+        env!("CARGO_PKG_VERSION").to_string(),
+        env!("SLEDGE_GIT_REV").to_string(),
+    )
+}
 
 use sledge_judge::eval::{RunData, RunResult, Verdict};
 
@@ -34,7 +44,7 @@ pub struct Tool {
 
 impl Tool {
     pub fn this() -> Tool {
-        let (version, git_revision) = crate::runner::host_version();
+        let (version, git_revision) = host_version();
         Tool {
             name: "sledge-bench".into(),
             version,

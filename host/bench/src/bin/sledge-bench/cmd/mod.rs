@@ -2,9 +2,11 @@
 //! (the manner of probe-rs's `cmd/`).
 
 pub mod check;
+pub mod completions;
 pub mod daemon;
 pub mod flash;
 pub mod identify;
+pub mod man;
 pub mod ports;
 pub mod recover;
 pub mod replay;
