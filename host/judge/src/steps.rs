@@ -117,35 +117,20 @@ pub async fn run_steps<H: StepHost>(
             settle(h, &plan.limits).await?;
         }
         h.step_started(i as u32, step);
+        let start_tick = h.collector().last_tick();
         let o = match step {
             Step::WaitAtRest => {
-                let start_tick = h.collector().last_tick();
                 settle(h, &plan.limits).await?;
-                StepOutcome {
-                    step: i as u32,
-                    reply: Reply::Ack,
-                    start_tick,
-                    end_tick: h.collector().last_tick(),
-                    timed_out: false,
-                    during: None,
-                }
+                host_step(i as u32, start_tick, h.collector().last_tick())
             }
             Step::Pause { prompt } => {
-                let start_tick = h.collector().last_tick();
                 let text = plan
                     .prompts
                     .get(usize::from(*prompt))
                     .map_or("(no text)", String::as_str);
                 // Unanswered (no operator) is no failure: the host says so.
                 let _answered = h.pause(text).await?;
-                StepOutcome {
-                    step: i as u32,
-                    reply: Reply::Ack,
-                    start_tick,
-                    end_tick: h.collector().last_tick(),
-                    timed_out: false,
-                    during: None,
-                }
+                host_step(i as u32, start_tick, h.collector().last_tick())
             }
             _ => run_step(h, i as u32, step).await?,
         };
@@ -162,6 +147,18 @@ pub async fn run_steps<H: StepHost>(
     }
     // The last move's rest belongs to the run too.
     settle(h, &plan.limits).await
+}
+
+/// The outcome of a step the host does itself (no command to the device).
+fn host_step(step: u32, start_tick: Option<u32>, end_tick: Option<u32>) -> StepOutcome {
+    StepOutcome {
+        step,
+        reply: Reply::Ack,
+        start_tick,
+        end_tick,
+        timed_out: false,
+        during: None,
+    }
 }
 
 /// Waits, in device time, until the sledge is at rest as the evaluator

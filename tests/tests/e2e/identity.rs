@@ -103,7 +103,12 @@ fn virtual_run_names_the_device_and_its_plant() {
         "--junit",
         junit.to_str().unwrap(),
     ]);
-    let first = out.stdout.lines().next().unwrap_or_default();
+    // The header: its first line and the indented lines it wraps onto.
+    let mut header = out.stdout.lines();
+    let mut first = header.next().unwrap_or_default().to_string();
+    for l in header.take_while(|l| l.starts_with("  ")) {
+        first += l;
+    }
     assert!(
         first.starts_with("device: virtual, firmware "),
         "{}\n{}",

@@ -102,16 +102,27 @@ pub fn device_header(runs: &[ReportRun]) -> String {
             (r.result.plan.run_name.clone(), d)
         })
         .collect();
-    match lines.first() {
-        None => String::new(),
-        Some((_, first)) if lines.iter().all(|(_, d)| d == first) => {
-            format!("device: {first}\n")
+    let mut distinct: Vec<&str> = Vec::new();
+    for (_, d) in &lines {
+        if !distinct.contains(&d.as_str()) {
+            distinct.push(d);
         }
-        Some(_) => lines
-            .iter()
-            .map(|(run, d)| format!("device ({run}): {d}\n"))
-            .collect(),
     }
+    // One line however many runs: the device, and how many others (a
+    // campaign's runs differ in their seed and plant; --json lists each).
+    let text = match distinct.as_slice() {
+        [] => return String::new(),
+        [one] => format!("device: {one}"),
+        [first, rest @ ..] => format!(
+            "device: {first} (and {} other setting(s) over {} runs; --json names each run's)",
+            rest.len(),
+            lines.len()
+        ),
+    };
+    format!(
+        "{}\n",
+        crate::console::wrap(&text, crate::console::width(), 2).trim_end()
+    )
 }
 
 fn limit(m: &Measurement, v: Option<f64>) -> String {
@@ -206,18 +217,28 @@ mod tests {
     }
 
     #[test]
-    fn header_names_the_device_once_or_per_run() {
+    fn header_names_the_device_in_one_line_however_many_runs() {
         let mut runs = crate::report::fixtures::three_runs();
         let text = device_header(&runs);
         assert!(
             text.starts_with("device: emulated-board, firmware 0.1.0 build 1a2b3c4d"),
             "{text}"
         );
-        assert_eq!(text.lines().count(), 1, "{text}");
+        // One entry, wrapped to the width: continuation lines indented.
+        assert!(text.lines().skip(1).all(|l| l.starts_with("  ")), "{text}");
         runs[1].ctx.device = None;
         let text = device_header(&runs);
-        assert_eq!(text.lines().count(), 3, "{text}");
-        assert!(text.contains("unknown (no Hello)"), "{text}");
+        let words = text.split_whitespace().collect::<Vec<_>>().join(" ");
+        assert!(
+            words.contains("and 1 other setting(s) over 3 runs"),
+            "{text}"
+        );
+        for line in text.lines() {
+            assert!(
+                line.chars().count() <= usize::from(crate::console::width()),
+                "{text}"
+            );
+        }
     }
 
     #[test]

@@ -21,6 +21,18 @@ const HUNTING_WATCH_S: f64 = 1.0;
 /// the mechanical response to a step of −14 V).
 pub(super) const BRAKING_LAG_TICKS: usize = 3;
 
+/// A move that did not complete: a fail of the sledge, with why.
+fn not_completed(label: &str, why: impl Into<String>) -> Measurement {
+    Measurement::check(
+        format!("move_completed[{label}]"),
+        0.0,
+        "bool",
+        Some(1.0),
+        None,
+    )
+    .with_note(why)
+}
+
 /// The firmware's own account of a move (`MoveFinished`).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Claim {
@@ -245,16 +257,7 @@ impl Judge<'_> {
                 ),
                 (None, _) => "never arrived: no telemetry".into(),
             };
-            self.measurements.push(
-                Measurement::check(
-                    format!("move_completed[{label}]"),
-                    0.0,
-                    "bool",
-                    Some(1.0),
-                    None,
-                )
-                .with_note(why),
-            );
+            self.measurements.push(not_completed(label, why));
             self.never_arrived.push(index);
         }
 
@@ -481,16 +484,8 @@ impl Judge<'_> {
                     "move {label}: stopped by a {kind:?} fault the bench caused"
                 ));
             } else if self.faulted {
-                self.measurements.push(
-                    Measurement::check(
-                        format!("move_completed[{label}]"),
-                        0.0,
-                        "bool",
-                        Some(1.0),
-                        None,
-                    )
-                    .with_note("device faulted during the move"),
-                );
+                self.measurements
+                    .push(not_completed(&label, "device faulted during the move"));
             } else {
                 // No claim of arrival: what the sledge did decides, up to
                 // the next move or the end of the step.
