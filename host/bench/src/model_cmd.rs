@@ -160,8 +160,18 @@ fn margins_text(m: &Margins) -> String {
     )
 }
 
-pub(crate) fn config_lines(c: &ControllerConfig) -> Vec<(&'static str, i64)> {
+pub fn config_lines(c: &ControllerConfig) -> Vec<(&'static str, i64)> {
     match *c {
+        ControllerConfig::OpenLoop { voltage_mv } => vec![("voltage_mv", voltage_mv.into())],
+        ControllerConfig::Pid {
+            kp_uv_per_mm_s,
+            ti_us,
+            td_us,
+        } => vec![
+            ("kp_uv_per_mm_s", kp_uv_per_mm_s.into()),
+            ("ti_us", ti_us.into()),
+            ("td_us", td_us.into()),
+        ],
         ControllerConfig::PiAntiWindup {
             kp_uv_per_mm_s,
             ti_us,
@@ -184,7 +194,16 @@ pub(crate) fn config_lines(c: &ControllerConfig) -> Vec<(&'static str, i64)> {
             ("l_current_ua_per_mm_s", l_current_ua_per_mm_s.into()),
             ("l_speed_ppm", l_speed_ppm.into()),
         ],
-        _ => Vec::new(),
+    }
+}
+
+/// A controller's `kind` as a campaign file writes it.
+pub fn config_kind(c: &ControllerConfig) -> &'static str {
+    match c {
+        ControllerConfig::OpenLoop { .. } => "open-loop",
+        ControllerConfig::Pid { .. } => "pid",
+        ControllerConfig::PiAntiWindup { .. } => "pi-anti-windup",
+        ControllerConfig::StateFeedback { .. } => "state-feedback",
     }
 }
 

@@ -36,35 +36,11 @@ impl CheckArgs {
 
 /// The controller's kind and gains as a campaign file writes them.
 pub fn gains(config: &ControllerConfig) -> String {
-    match *config {
-        ControllerConfig::OpenLoop { voltage_mv } => {
-            format!("open-loop, voltage_mv = {voltage_mv}")
-        }
-        ControllerConfig::Pid {
-            kp_uv_per_mm_s,
-            ti_us,
-            td_us,
-        } => format!("pid, kp_uv_per_mm_s = {kp_uv_per_mm_s}, ti_us = {ti_us}, td_us = {td_us}"),
-        ControllerConfig::PiAntiWindup {
-            kp_uv_per_mm_s,
-            ti_us,
-            ka_ppm,
-        } => format!(
-            "pi-anti-windup, kp_uv_per_mm_s = {kp_uv_per_mm_s}, ti_us = {ti_us}, ka_ppm = {ka_ppm}"
-        ),
-        ControllerConfig::StateFeedback {
-            k_current_mv_per_a,
-            k_speed_uv_per_mm_s,
-            k_integral_uv_per_mm,
-            l_current_ua_per_mm_s,
-            l_speed_ppm,
-        } => format!(
-            "state-feedback, k_current_mv_per_a = {k_current_mv_per_a}, \
-             k_speed_uv_per_mm_s = {k_speed_uv_per_mm_s}, \
-             k_integral_uv_per_mm = {k_integral_uv_per_mm}, \
-             l_current_ua_per_mm_s = {l_current_ua_per_mm_s}, l_speed_ppm = {l_speed_ppm}"
-        ),
+    let mut s = sledge_bench::model_cmd::config_kind(config).to_string();
+    for (k, v) in sledge_bench::model_cmd::config_lines(config) {
+        let _ = write!(s, ", {k} = {v}");
     }
+    s
 }
 
 fn controller_line(c: &CampaignController) -> String {
