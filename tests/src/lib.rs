@@ -130,9 +130,15 @@ pub fn bench_on_port(args: &[&str], port: &str, out: &Path) -> Command {
 
 /// Runs `sledge-bench ARGS` to completion.
 pub fn sledge(args: &[&str]) -> Output {
+    sledge_env(args, &[])
+}
+
+/// [`sledge`] with `vars` set on top of the test's environment.
+pub fn sledge_env(args: &[&str], vars: &[(&str, &str)]) -> Output {
     let out = Command::new(bin())
         .args(args)
         .env("SLEDGE_BENCH_SOCKET", "/nonexistent/sledge-bench-e2e.sock")
+        .envs(vars.iter().copied())
         .output()
         .expect("running sledge-bench");
     Output {

@@ -10,6 +10,13 @@
 //! and how many verdicts the two integrators agree on.
 //! `SWEEP_BENCH_RUNS=N` sets the runs per integrator (default 1,000);
 //! `SWEEP_BENCH_ONLY=fixed|exact` runs one integrator only (profiling).
+//! Memory (R7): the heap's peak during each sweep and what its result
+//! holds, per run (a counting allocator), beside what the expanded plans
+//! alone would take (the budget's estimate): the plans are made run by
+//! run, only the results are held.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use sledge_bench::sweep::{run_sweep, SweepOptions, SweepResult};
 use sledge_judge::campaign::Campaign;
@@ -34,6 +41,40 @@ f_coulomb = {{ uniform = [0.7, 1.3] }}
     Campaign::parse(&text, "bench.toml").expect("bench campaign")
 }
 
+/// The system allocator, counting the bytes in use and their peak.
+struct Counting;
+
+static IN_USE: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: every call is forwarded to `System` unchanged; only counters are added.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc(layout) };
+        if !p.is_null() {
+            let now = IN_USE.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
+            PEAK.fetch_max(now, Ordering::Relaxed);
+        }
+        p
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) };
+        IN_USE.fetch_sub(layout.size(), Ordering::Relaxed);
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let p = unsafe { System.realloc(ptr, layout, new_size) };
+        if !p.is_null() {
+            IN_USE.fetch_sub(layout.size(), Ordering::Relaxed);
+            let now = IN_USE.fetch_add(new_size, Ordering::Relaxed) + new_size;
+            PEAK.fetch_max(now, Ordering::Relaxed);
+        }
+        p
+    }
+}
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
 fn run(runs: usize, integrator: u8) -> SweepResult {
     let c = campaign(runs, integrator);
     let opts = SweepOptions {
@@ -41,7 +82,7 @@ fn run(runs: usize, integrator: u8) -> SweepResult {
         threads: 0,
         shard: None,
     };
-    run_sweep(&c, &c.plans(), &opts, |_, _| {}).expect("thread pool")
+    run_sweep(&c, &opts, |_, _| {}).expect("thread pool")
 }
 
 /// FNV-1a over every run's outcome and measurements: an optimisation that
@@ -75,7 +116,10 @@ fn main() {
         if only.as_deref().is_some_and(|o| o != key) {
             continue;
         }
+        let before = IN_USE.load(Ordering::Relaxed);
+        PEAK.store(before, Ordering::Relaxed);
         let r = run(runs, kind);
+        let (held, peak) = (IN_USE.load(Ordering::Relaxed), PEAK.load(Ordering::Relaxed));
         let t = r.throughput;
         let per_run_wall = t.wall_s / t.runs.max(1) as f64;
         println!("sweep, {name}:");
@@ -94,6 +138,23 @@ fn main() {
         println!(
             "  digest of every run's outcome and measurements: {:016x} (same code, same digest)",
             digest(&r)
+        );
+        let plans_per_run = sledge_bench::budget::estimate(&campaign(runs, kind)).per_run;
+        let json_per_run = r
+            .runs
+            .iter()
+            .map(|x| serde_json::to_vec(x).map_or(0, |v| v.len()))
+            .sum::<usize>() as f64
+            / 1024.0
+            / r.runs.len().max(1) as f64;
+        let per_run = |b: usize| b.saturating_sub(before) as f64 / 1024.0 / t.runs.max(1) as f64;
+        println!(
+            "  heap: peak {:.1} MiB during the sweep, {:.2} KB per run at the peak, {:.2} KB per run held in the result ({:.2} KB as JSON); the expanded plans alone would be {:.2} KB per run more",
+            peak.saturating_sub(before) as f64 / 1048576.0,
+            per_run(peak),
+            per_run(held),
+            json_per_run,
+            plans_per_run as f64 / 1024.0
         );
         results.push(r);
     }

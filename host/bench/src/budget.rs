@@ -103,7 +103,21 @@ pub fn estimate(c: &Campaign) -> Estimate {
 
 /// `Ok` with the estimate when `c`'s plans fit the budget.
 pub fn check(c: &Campaign) -> Result<Estimate, BudgetError> {
-    let e = estimate(c);
+    within(c, estimate(c))
+}
+
+/// `Ok` when a sweep of `c` fits the budget: it makes its plans run by
+/// run but holds every run's result, `result_per_run` bytes each
+/// (`sweep::result_bytes_per_run`), not the plans.
+pub fn check_sweep(c: &Campaign, result_per_run: u64) -> Result<Estimate, BudgetError> {
+    let e = Estimate {
+        per_run: result_per_run,
+        ..estimate(c)
+    };
+    within(c, e)
+}
+
+fn within(c: &Campaign, e: Estimate) -> Result<Estimate, BudgetError> {
     let budget = budget_bytes();
     if e.bytes() > budget {
         return Err(BudgetError::OverBudget {

@@ -132,10 +132,11 @@ pub fn score(sweep: &Campaign, ctl: &CampaignController, seeds: u32) -> Score {
     let mut c = sweep.clone();
     c.controllers = vec![ctl.clone()];
     c.repetitions = seeds.max(1);
-    let plans = c.plans();
-    let judged: Vec<_> = plans
-        .par_iter()
-        .map(|p| (judge_plan(p), p.mode, orientation(p), p.run_name.clone()))
+    // Each worker makes its plan from the index (R7).
+    let judged: Vec<_> = (0..c.run_count())
+        .into_par_iter()
+        .filter_map(|i| c.plan_at(i))
+        .map(|p| (judge_plan(&p), p.mode, orientation(&p), p.run_name))
         .collect();
     let mut s = Score {
         margin: f64::INFINITY,

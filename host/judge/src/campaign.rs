@@ -762,8 +762,28 @@ impl Campaign {
         )
     }
 
-    /// Every run of the campaign, in execution order.
+    /// Every run of the campaign, in execution order. Large campaigns are
+    /// better walked with [`Campaign::plan_iter`] or [`Campaign::plan_at`]:
+    /// this holds them all at once (R7).
     pub fn plans(&self) -> Vec<RunPlan> {
+        self.plan_iter().collect()
+    }
+
+    /// Every run of the campaign, in execution order, made one at a time.
+    pub fn plan_iter(&self) -> impl Iterator<Item = RunPlan> + '_ {
+        let work = self.work();
+        (0..self.run_count()).filter_map(move |i| self.plan_in(&work, i))
+    }
+
+    /// Run `index` of [`Campaign::plans`], made alone: a sweep or a merge
+    /// walks a campaign of a million runs without holding its plans.
+    pub fn plan_at(&self, index: u64) -> Option<RunPlan> {
+        self.plan_in(&self.work(), index)
+    }
+
+    /// What each controller runs: the sequences, then every slot pair in
+    /// every mode.
+    fn work(&self) -> Vec<(SequenceKind, ModeRequest)> {
         let mut work: Vec<(SequenceKind, ModeRequest)> = Vec::new();
         for seq in &self.sequences {
             let mode = match seq {
@@ -777,70 +797,85 @@ impl Campaign {
                 work.push((SequenceKind::SlotPair { from, to }, mode));
             }
         }
-        let setup = self.plant.sim_setup();
-        let base = Variant {
-            name: String::new(),
-            overrides: PlantOverrides::default(),
-        };
-        let swept: Vec<Variant>;
-        let variants = if let Some(s) = &self.sweep {
-            let width = s.points().saturating_sub(1).to_string().len();
-            swept = (0..s.points())
-                .map(|k| Variant {
+        work
+    }
+
+    /// The plants a run can have: the sweep's points, the variants, or
+    /// the campaign's plant alone.
+    fn variant_count(&self) -> u64 {
+        match &self.sweep {
+            Some(s) => s.points(),
+            None => self.variants.len().max(1) as u64,
+        }
+    }
+
+    fn variant_at(&self, k: u64) -> Option<std::borrow::Cow<'_, Variant>> {
+        use std::borrow::Cow;
+        match &self.sweep {
+            Some(s) => {
+                let width = s.points().saturating_sub(1).to_string().len();
+                Some(Cow::Owned(Variant {
                     name: format!("p{k:0width$}"),
                     overrides: s.point(k),
-                })
-                .collect();
-            &swept[..]
-        } else if self.variants.is_empty() {
-            std::slice::from_ref(&base)
-        } else {
-            &self.variants[..]
-        };
-        let mut plans = Vec::new();
-        for ctl in &self.controllers {
-            let (name, config) = (&ctl.name, &ctl.config);
-            for (seq, mode) in &work {
-                let mode = *mode;
-                for (k, variant) in variants.iter().enumerate() {
-                    for rep in 1..=self.repetitions {
-                        // Validated in `parse`: slots in range and distinct.
-                        let Ok(mut p) = self.plan_for(seq, mode, name, *config, rep) else {
-                            continue;
-                        };
-                        if let Some(rule) = ctl.stop_rule {
-                            p.set_stop_rule(rule);
-                        }
-                        // Plant settings first, then what the sequence itself needs.
-                        let mut sim = setup.clone();
-                        sim.append(&mut p.sim_setup);
-                        p.plant = self.plant.overrides.merged(&variant.overrides);
-                        if self.sweep.is_some() && p.plant.get(Param::Integrator).is_none() {
-                            // Sweeps integrate exactly unless told otherwise;
-                            // in the plan, so `run --campaign --only` (the
-                            // reproduce command over the PTY) does too.
-                            let _ = p
-                                .plant
-                                .set(Param::Integrator, Setting::Absolute(SWEEP_INTEGRATOR));
-                        }
-                        p.requires_virtual |= !sim.is_empty() || !p.plant.is_empty();
-                        p.sim_setup = sim;
-                        p.plant_seed = match &self.sweep {
-                            Some(s) => Some(s.run_seed(k as u64, rep)),
-                            None => self.plant.seed.map(|s| s.wrapping_add(u64::from(rep - 1))),
-                        };
-                        p.limits = self.limits;
-                        p.run_name = if variant.name.is_empty() {
-                            format!("{}/{}", self.name, p.run_name)
-                        } else {
-                            format!("{}/{}/{}", self.name, variant.name, p.run_name)
-                        };
-                        plans.push(p);
-                    }
-                }
+                }))
             }
+            None if self.variants.is_empty() => Some(Cow::Owned(Variant {
+                name: String::new(),
+                overrides: PlantOverrides::default(),
+            })),
+            None => self
+                .variants
+                .get(usize::try_from(k).ok()?)
+                .map(Cow::Borrowed),
         }
-        plans
+    }
+
+    /// Run `index`, in the order controller, work, plant, repetition.
+    fn plan_in(&self, work: &[(SequenceKind, ModeRequest)], index: u64) -> Option<RunPlan> {
+        let reps = u64::from(self.repetitions);
+        let plants = self.variant_count();
+        if reps == 0 || plants == 0 || work.is_empty() || index >= self.run_count() {
+            return None;
+        }
+        let rep = u32::try_from(index % reps).ok()? + 1;
+        let rest = index / reps;
+        let k = rest % plants;
+        let rest = rest / plants;
+        let (seq, mode) = &work[usize::try_from(rest % work.len() as u64).ok()?];
+        let ctl = self
+            .controllers
+            .get(usize::try_from(rest / work.len() as u64).ok()?)?;
+        let variant = self.variant_at(k)?;
+        // Validated in `parse`: slots in range and distinct.
+        let mut p = self.plan_for(seq, *mode, &ctl.name, ctl.config, rep).ok()?;
+        if let Some(rule) = ctl.stop_rule {
+            p.set_stop_rule(rule);
+        }
+        // Plant settings first, then what the sequence itself needs.
+        let mut sim = self.plant.sim_setup();
+        sim.append(&mut p.sim_setup);
+        p.plant = self.plant.overrides.merged(&variant.overrides);
+        if self.sweep.is_some() && p.plant.get(Param::Integrator).is_none() {
+            // Sweeps integrate exactly unless told otherwise; in the plan,
+            // so `run --campaign --only` (the reproduce command over the
+            // PTY) does too.
+            let _ = p
+                .plant
+                .set(Param::Integrator, Setting::Absolute(SWEEP_INTEGRATOR));
+        }
+        p.requires_virtual |= !sim.is_empty() || !p.plant.is_empty();
+        p.sim_setup = sim;
+        p.plant_seed = match &self.sweep {
+            Some(s) => Some(s.run_seed(k, rep)),
+            None => self.plant.seed.map(|s| s.wrapping_add(u64::from(rep - 1))),
+        };
+        p.limits = self.limits;
+        p.run_name = if variant.name.is_empty() {
+            format!("{}/{}", self.name, p.run_name)
+        } else {
+            format!("{}/{}/{}", self.name, variant.name, p.run_name)
+        };
+        Some(p)
     }
 
     fn def(&self, name: &str) -> Option<&SequenceDef> {
@@ -876,11 +911,10 @@ impl Campaign {
 
     /// What `sledge-bench check` prints for a valid file.
     pub fn summary(&self) -> String {
-        let plans = self.plans();
         let mut out = format!(
             "campaign `{}`: {} runs ({} controller(s) × {} sequence(s) + {} slot pair(s) × {} mode(s), × {} repetition(s))\n",
             self.name,
-            plans.len(),
+            self.run_count(),
             self.controllers.len(),
             self.sequences.len(),
             self.slot_pairs.len(),
@@ -902,7 +936,13 @@ impl Campaign {
             let modes: Vec<&str> = self.modes.iter().map(|m| mode_name(*m)).collect();
             out += &format!("  modes: {}\n", modes.join(", "));
         }
-        if plans.iter().any(|p| p.requires_virtual) {
+        // Controllers and repetitions don't change it: the first of each.
+        let (work, reps) = (self.work(), u64::from(self.repetitions));
+        let firsts = work.len() as u64 * self.variant_count();
+        if (0..firsts).any(|j| {
+            self.plan_in(&work, j * reps)
+                .is_some_and(|p| p.requires_virtual)
+        }) {
             out += "  needs the virtual device (plant settings or simulated glass)\n";
         }
         out
@@ -919,6 +959,40 @@ sequences = ["fast-travel"]
 [[controller]]
 preset = "pi-anti-windup"
 "#;
+
+    /// Every index names the run `plans()` has there, made alone (a sweep
+    /// walks the campaign that way, R7): controllers outermost, then the
+    /// sequences and slot pairs, the plants, and repetitions innermost.
+    #[test]
+    fn a_run_made_alone_is_the_run_at_its_index() {
+        let text = "name = \"mix\"\nrepetitions = 3\nsequences = [\"fast-travel\", \"clamp-speed-check\"]\n\
+             slot_pairs = [[1, 6], [4, 2]]\nmodes = [\"slow\", \"fast\"]\n\
+             [[controller]]\npreset = \"pi\"\n[[controller]]\nname = \"sf\"\npreset = \"state-feedback\"\n\
+             [[variant]]\nname = \"heavy\"\nm_total = 1.2\n[[variant]]\nname = \"light\"\nm_total = 0.8\n";
+        let sweep = format!(
+            "repetitions = 2\n{MINIMAL}[sweep]\nsamples = 5\n[sweep.random]\nm_total = {{ uniform = [0.9, 1.1] }}\n"
+        );
+        for (text, runs) in [(text.to_string(), 2 * 6 * 2 * 3), (sweep, 5 * 2)] {
+            let c = Campaign::parse(&text, "t.toml").unwrap();
+            let all = c.plans();
+            assert_eq!(all.len(), runs);
+            assert_eq!(c.run_count(), runs as u64);
+            for (i, p) in all.iter().enumerate() {
+                assert_eq!(c.plan_at(i as u64).as_ref(), Some(p), "run {i}");
+            }
+            assert_eq!(c.plan_at(runs as u64), None);
+            assert_eq!(c.plan_at(u64::MAX), None);
+            let names: std::collections::HashSet<&str> =
+                all.iter().map(|p| p.run_name.as_str()).collect();
+            assert_eq!(names.len(), runs, "run names are unique");
+            // Repetitions vary fastest, the controller slowest.
+            assert_eq!((all[0].repetition, all[1].repetition), (1, 2));
+            assert_eq!(
+                all[0].controller_name != all[runs - 1].controller_name,
+                c.controllers.len() > 1
+            );
+        }
+    }
 
     #[test]
     fn the_total_number_of_runs_is_bounded_before_expanding() {

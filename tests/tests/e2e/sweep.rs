@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use sledge_e2e::{bin, sledge};
+use sledge_e2e::{bin, sledge, sledge_env};
 
 fn example() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -496,5 +496,209 @@ fn reproduce_commands_use_the_sweeps_exact_integrator() {
             r["run_name"], again.stderr
         );
         assert_same_measurements(r, p);
+    }
+}
+
+/// `--shard auto` under each job engine's own variables (Kubernetes,
+/// Slurm from 1, GitLab from 1): the shards merge into exactly the
+/// unsplit sweep; a missing engine or a wrong count is refused.
+#[test]
+fn shards_from_each_job_engine_merge_into_the_whole_sweep() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = small_sweep(dir.path(), 18);
+    let at = |name: &str| dir.path().join(name).display().to_string();
+    let whole = sledge(&["sweep", &file, "--out", &at("whole"), "--worst", "0"]);
+    assert!(whole.code <= 1, "{}", whole.stderr);
+    // Only the engine under test: the test's own environment may be a CI job.
+    const ENGINE_VARS: [&str; 7] = [
+        "JOB_COMPLETION_INDEX",
+        "SLURM_ARRAY_TASK_ID",
+        "SLURM_ARRAY_TASK_MIN",
+        "SLURM_ARRAY_TASK_COUNT",
+        "SLURM_ARRAY_TASK_STEP",
+        "CI_NODE_INDEX",
+        "CI_NODE_TOTAL",
+    ];
+    let shard = |spec: &str, vars: &[(&str, String)], out: &str| {
+        let mut c = std::process::Command::new(bin());
+        c.args([
+            "sweep", &file, "--shard", spec, "--worst", "0", "--out", out,
+        ])
+        .env("SLEDGE_BENCH_SOCKET", "/nonexistent/e2e.sock");
+        for v in ENGINE_VARS {
+            c.env_remove(v);
+        }
+        c.envs(vars.iter().map(|(k, v)| (*k, v.as_str())));
+        let o = c.output().unwrap();
+        (
+            o.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    type Vars = Vec<(&'static str, String)>;
+    /// Name, `--shard`, shards, each shard's variables, the index variable.
+    type Engine = (
+        &'static str,
+        &'static str,
+        usize,
+        Box<dyn Fn(usize) -> Vars>,
+        &'static str,
+    );
+    let engines: [Engine; 3] = [
+        (
+            "kubernetes",
+            "auto/2",
+            2,
+            Box::new(|k| vec![("JOB_COMPLETION_INDEX", k.to_string())]),
+            "JOB_COMPLETION_INDEX",
+        ),
+        (
+            "slurm",
+            "auto",
+            3,
+            // --array=1-3
+            Box::new(|k| {
+                vec![
+                    ("SLURM_ARRAY_TASK_ID", (k + 1).to_string()),
+                    ("SLURM_ARRAY_TASK_MIN", "1".into()),
+                    ("SLURM_ARRAY_TASK_COUNT", "3".into()),
+                ]
+            }),
+            "SLURM_ARRAY_TASK_ID",
+        ),
+        (
+            "gitlab",
+            "auto",
+            4,
+            Box::new(|k| {
+                vec![
+                    ("CI_NODE_INDEX", (k + 1).to_string()),
+                    ("CI_NODE_TOTAL", "4".into()),
+                ]
+            }),
+            "CI_NODE_INDEX",
+        ),
+    ];
+    for (engine, spec, n, vars, var) in &engines {
+        let mut parts = Vec::new();
+        for k in 0..*n {
+            let out = at(&format!("{engine}-{k}"));
+            let (code, stderr) = shard(spec, &vars(k), &out);
+            assert!(code <= 1, "{engine} {k}: {stderr}");
+            assert!(
+                stderr.contains(&format!("shard {k}/{n}")) && stderr.contains(var),
+                "{engine} {k}: {stderr}"
+            );
+            let json: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(format!("{out}/sweep.json")).unwrap(),
+            )
+            .unwrap();
+            assert_eq!(json["shard"]["index"], k as u64, "{engine}");
+            parts.push(out);
+        }
+        let mut args = vec!["sweep", file.as_str(), "--worst", "0", "--out"];
+        let merged_dir = at(&format!("{engine}-merged"));
+        args.push(&merged_dir);
+        args.push("--merge");
+        args.extend(parts.iter().map(String::as_str));
+        let merged = sledge(&args);
+        assert_eq!(merged.code, whole.code, "{engine}: {}", merged.stderr);
+        assert_eq!(
+            std::fs::read(format!("{merged_dir}/runs.csv")).unwrap(),
+            std::fs::read(dir.path().join("whole/runs.csv")).unwrap(),
+            "{engine}"
+        );
+        assert_eq!(
+            json_without_run_figures(Path::new(&format!("{merged_dir}/sweep.json"))),
+            json_without_run_figures(&dir.path().join("whole/sweep.json")),
+            "{engine}"
+        );
+    }
+    // No engine, a count that is not the engine's, an index past the end.
+    let (code, stderr) = shard("auto", &[], &at("none"));
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("JOB_COMPLETION_INDEX") && stderr.contains("--shard I/N"),
+        "{stderr}"
+    );
+    let (code, stderr) = shard(
+        "auto/3",
+        &[
+            ("SLURM_ARRAY_TASK_ID", "0".into()),
+            ("SLURM_ARRAY_TASK_COUNT", "2".into()),
+        ],
+        &at("mismatch"),
+    );
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("not 3"), "{stderr}");
+    let (code, stderr) = shard(
+        "auto/2",
+        &[("JOB_COMPLETION_INDEX", "2".into())],
+        &at("past"),
+    );
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("out of range"), "{stderr}");
+    for d in ["none", "mismatch", "past"] {
+        assert!(
+            !dir.path().join(d).exists(),
+            "nothing written for a refused shard"
+        );
+    }
+    // `sledge_env` sets variables on top: an engine's variables don't change I/N.
+    let fixed = sledge_env(
+        &[
+            "sweep",
+            &file,
+            "--shard",
+            "1/2",
+            "--worst",
+            "0",
+            "--out",
+            &at("fixed"),
+            "--json",
+        ],
+        &[("CI_NODE_INDEX", "1"), ("CI_NODE_TOTAL", "2")],
+    );
+    assert!(fixed.code <= 1, "{}", fixed.stderr);
+    assert_eq!(fixed.json()["shard"]["index"], 1);
+}
+
+/// The shipped job manifests agree with themselves and with the bench:
+/// the Indexed Job's count is its `completions`, the campaign they name
+/// exists, the Slurm script is valid shell, and each uses `--shard auto`.
+#[test]
+fn the_shipped_cluster_manifests_are_consistent() {
+    let root = sledge_e2e::repo_root();
+    let read = |f: &str| std::fs::read_to_string(root.join("docs/cluster").join(f)).unwrap();
+    let value = |text: &str, key: &str| -> String {
+        let at = text.find(key).unwrap_or_else(|| panic!("no `{key}`"));
+        text[at + key.len()..]
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || "-_./".contains(*c))
+            .collect()
+    };
+    let k8s = read("sweep-indexed-job.yaml");
+    assert_eq!(value(&k8s, "completions: "), value(&k8s, "--shard auto/"));
+    assert_eq!(value(&k8s, "completionMode: "), "Indexed");
+    let slurm = read("sweep-array.sbatch");
+    assert!(slurm.contains("--shard auto "), "{slurm}");
+    assert_eq!(value(&slurm, "#SBATCH --array="), "0-7");
+    let sh = std::process::Command::new("bash")
+        .arg("-n")
+        .arg(root.join("docs/cluster/sweep-array.sbatch"))
+        .output()
+        .unwrap();
+    assert!(
+        sh.status.success(),
+        "{}",
+        String::from_utf8_lossy(&sh.stderr)
+    );
+    let gitlab = read("gitlab-ci-sweep.yml");
+    assert!(gitlab.contains("--shard auto ") && gitlab.contains("parallel: "));
+    for text in [&k8s, &slurm, &gitlab] {
+        let campaign = value(text, "sledge-bench sweep ");
+        assert!(root.join(&campaign).is_file(), "{campaign}");
+        let check = sledge(&["check", root.join(&campaign).to_str().unwrap()]);
+        assert_eq!(check.code, 0, "{}", check.stderr);
     }
 }

@@ -13,7 +13,6 @@ use serde::Deserialize;
 
 use sledge_judge::campaign::Campaign;
 use sledge_judge::eval::{Measurement, Verdict};
-use sledge_judge::plan::RunPlan;
 
 use super::{axes_of, describe, heatmap_of, plans_fingerprint, Judged, Outcome};
 use super::{SweepResult, Throughput};
@@ -160,18 +159,18 @@ fn read_shard(path: &Path) -> Result<ShardFile, MergeError> {
     })
 }
 
-/// Merges the shards `inputs` of the sweep `campaign` (read from `file`;
-/// `plans`, its expansion).
+/// Merges the shards `inputs` of the sweep `campaign` (read from `file`).
+/// Its plans are made one at a time, as the runs are checked (R7).
 pub fn merge(
     campaign: &Campaign,
-    plans: &[RunPlan],
     file: &str,
     inputs: &[PathBuf],
 ) -> Result<SweepResult, MergeError> {
     if inputs.is_empty() {
         return Err(MergeError::Nothing);
     }
-    let ours_sha = plans_fingerprint(plans);
+    let total = usize::try_from(campaign.run_count()).unwrap_or(usize::MAX);
+    let ours_sha = plans_fingerprint(campaign.plan_iter());
     let axes = axes_of(campaign);
     let mut judged: BTreeMap<usize, (Judged, PathBuf)> = BTreeMap::new();
     let mut throughput = Throughput {
@@ -188,13 +187,13 @@ pub fn merge(
         let Some(c) = shard.campaign else {
             return Err(MergeError::Old { path });
         };
-        if c.plans_sha256 != ours_sha || c.runs != plans.len() {
+        if c.plans_sha256 != ours_sha || c.runs != total {
             return Err(MergeError::OtherRuns {
                 path,
                 file: file.to_string(),
                 theirs: c.runs,
                 theirs_sha: c.plans_sha256,
-                ours: plans.len(),
+                ours: total,
                 ours_sha: ours_sha.clone(),
             });
         }
@@ -209,12 +208,12 @@ pub fn merge(
         throughput.wall_s = throughput.wall_s.max(shard.throughput.wall_s);
         throughput.cpu_s += shard.throughput.cpu_s;
         for run in shard.runs {
-            let Some(plan) = plans.get(run.index) else {
+            let Some(plan) = campaign.plan_at(run.index as u64) else {
                 return Err(MergeError::Mismatch {
                     path,
                     index: run.index,
                     theirs: run.run_name,
-                    ours: format!("out of range (the campaign has {} runs)", plans.len()),
+                    ours: format!("out of range (the campaign has {total} runs)"),
                     file: file.to_string(),
                 });
             };
@@ -251,20 +250,25 @@ pub fn merge(
             judged.insert(run.index, (j, path.clone()));
         }
     }
-    if judged.len() != plans.len() {
-        let missing: Vec<usize> = (0..plans.len())
-            .filter(|i| !judged.contains_key(i))
-            .collect();
+    if judged.len() != total {
+        let missing: Vec<usize> = (0..total).filter(|i| !judged.contains_key(i)).collect();
         return Err(MergeError::Missing {
             missing: missing.len(),
-            total: plans.len(),
-            first: format!("{} `{}`", missing[0], plans[missing[0]].run_name),
+            total,
+            first: format!(
+                "{} `{}`",
+                missing[0],
+                campaign
+                    .plan_at(missing[0] as u64)
+                    .map(|p| p.run_name)
+                    .unwrap_or_default()
+            ),
             shards: shards.join(", "),
         });
     }
     let runs = judged
         .into_iter()
-        .map(|(i, (j, _))| describe(i, &plans[i], file, &axes, j))
+        .filter_map(|(i, (j, _))| Some(describe(i, &campaign.plan_at(i as u64)?, file, &axes, j)))
         .collect();
     Ok(SweepResult {
         name: campaign.name.clone(),
@@ -273,7 +277,7 @@ pub fn merge(
         heatmap: heatmap_of(campaign, &axes),
         worst: campaign.sweep.as_ref().map_or(0, |s| s.worst),
         axes,
-        runs_total: plans.len(),
+        runs_total: total,
         shard: None,
         plans_sha256: ours_sha,
         merged_shards: inputs.len(),
@@ -303,7 +307,7 @@ m_total = [0.9, 1.1]
             threads: 2,
             shard,
         };
-        run_sweep(c, &c.plans(), &opts, |_, _| {}).unwrap()
+        run_sweep(c, &opts, |_, _| {}).unwrap()
     }
 
     fn write(dir: &Path, name: &str, r: &SweepResult) -> PathBuf {
@@ -320,7 +324,7 @@ m_total = [0.9, 1.1]
         let parts: Vec<PathBuf> = (0..3)
             .map(|k| write(dir.path(), &format!("s{k}.json"), &sweep(&c, Some((k, 3)))))
             .collect();
-        let merged = merge(&c, &c.plans(), "m.toml", &parts).unwrap();
+        let merged = merge(&c, "m.toml", &parts).unwrap();
         assert_eq!(merged.merged_shards, 3);
         assert_eq!(report::to_csv(&merged), report::to_csv(&whole));
         // The table's last line is the throughput: the shards' own.
@@ -344,29 +348,18 @@ m_total = [0.9, 1.1]
         );
 
         // A shard missing, a shard twice, a shard of other runs.
-        let e = merge(&c, &c.plans(), "m.toml", &parts[..2])
-            .unwrap_err()
-            .to_string();
+        let e = merge(&c, "m.toml", &parts[..2]).unwrap_err().to_string();
         assert!(e.contains("1 of 4 runs are in no shard"), "{e}");
         let twice = [parts.clone(), vec![parts[1].clone()]].concat();
-        let e = merge(&c, &c.plans(), "m.toml", &twice)
-            .unwrap_err()
-            .to_string();
+        let e = merge(&c, "m.toml", &twice).unwrap_err().to_string();
         assert!(e.contains("is in both"), "{e}");
         let other = Campaign::parse(&TEXT.replace("seed = 7", "seed = 8"), "m.toml").unwrap();
-        let e = merge(&other, &other.plans(), "m.toml", &parts)
-            .unwrap_err()
-            .to_string();
+        let e = merge(&other, "m.toml", &parts).unwrap_err().to_string();
         assert!(e.contains("swept from other runs"), "{e}");
         let junk = dir.path().join("junk.json");
         std::fs::write(&junk, "{\"runs\": 3}").unwrap();
-        let e = merge(&c, &c.plans(), "m.toml", &[junk])
-            .unwrap_err()
-            .to_string();
+        let e = merge(&c, "m.toml", &[junk]).unwrap_err().to_string();
         assert!(e.contains("is not a sweep's sweep.json"), "{e}");
-        assert!(matches!(
-            merge(&c, &c.plans(), "m.toml", &[]),
-            Err(MergeError::Nothing)
-        ));
+        assert!(matches!(merge(&c, "m.toml", &[]), Err(MergeError::Nothing)));
     }
 }

@@ -12,6 +12,7 @@ pub mod merge;
 pub mod output;
 pub mod record;
 pub mod report;
+pub mod shard;
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
@@ -156,12 +157,16 @@ pub struct SweepResult {
 /// SHA-256 (hex) of a campaign's run list: the same for the same runs,
 /// whatever the file's comments or layout, different when any plan,
 /// plant, seed or limit differs.
-pub fn plans_fingerprint(plans: &[RunPlan]) -> String {
+/// Takes the plans one at a time: a campaign's are made as they are
+/// hashed, never held together (R7).
+pub fn plans_fingerprint<P: std::borrow::Borrow<RunPlan>>(
+    plans: impl IntoIterator<Item = P>,
+) -> String {
     use sha2::{Digest, Sha256};
     let mut h = Sha256::new();
     for p in plans {
         // A plan always serializes (plain data); an error would hash as empty.
-        h.update(serde_json::to_vec(p).unwrap_or_default());
+        h.update(serde_json::to_vec(p.borrow()).unwrap_or_default());
         h.update([0u8]);
     }
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
@@ -266,20 +271,19 @@ pub fn reproduce_command(file: &str, plan: &RunPlan) -> String {
     )
 }
 
-/// Runs every plan of `campaign` (`all`, its expansion, made once by the
-/// caller) or of the shard on the thread pool.
+/// Runs every plan of `campaign` or of the shard on the thread pool. Each
+/// worker makes its run's plan from the index when it starts it: the
+/// campaign's plans are never all in memory (R7), only the results.
 pub fn run_sweep(
     campaign: &Campaign,
-    all: &[RunPlan],
     opts: &SweepOptions,
     mut on_progress: impl FnMut(usize, usize) + Send,
 ) -> Result<SweepResult, rayon::ThreadPoolBuildError> {
-    let runs_total = all.len();
-    let plans_sha256 = plans_fingerprint(all);
-    let plans: Vec<(usize, &RunPlan)> = all
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| opts.shard.is_none_or(|(k, n)| i % n == k))
+    // `parse` bounds a campaign to MAX_RUNS, far below usize::MAX.
+    let runs_total = usize::try_from(campaign.run_count()).unwrap_or(usize::MAX);
+    let plans_sha256 = plans_fingerprint(campaign.plan_iter());
+    let plans: Vec<usize> = (0..runs_total)
+        .filter(|i| opts.shard.is_none_or(|(k, n)| i % n == k))
         .collect();
     let axes = axes_of(campaign);
     let pool = rayon::ThreadPoolBuilder::new()
@@ -312,10 +316,11 @@ pub fn run_sweep(
         let runs = pool.install(|| {
             plans
                 .par_iter()
-                .map(|(index, plan)| {
-                    let run = sweep_run(*index, plan, &opts.file, &axes);
+                .filter_map(|&index| {
+                    let plan = campaign.plan_at(index as u64)?;
+                    let run = sweep_run(index, &plan, &opts.file, &axes);
                     done.fetch_add(1, Ordering::Relaxed);
-                    run
+                    Some(run)
                 })
                 .collect()
         });
@@ -385,6 +390,25 @@ fn swept_value(o: &PlantOverrides, key: &str) -> Option<f64> {
     match o.get(p)? {
         sledge_plant::Setting::Absolute(v) | sledge_plant::Setting::Scale(v) => Some(v),
     }
+}
+
+/// What a sweep of `c` holds per run, bytes: the largest of its sampled
+/// plans run and judged, its record's JSON × 7/4 (in memory against JSON:
+/// 7.13 / 4.79 KB in `benches/sweep.rs`, with a margin; `tests/sweep_memory.rs` holds a
+/// sweep to it), plus the reproduce command's file name.
+pub fn result_bytes_per_run(c: &Campaign, file: &str) -> u64 {
+    let sample = crate::budget::sample_plans(c);
+    fn json_len(v: &impl Serialize) -> u64 {
+        serde_json::to_vec(v).map_or(0, |v| v.len() as u64)
+    }
+    let Some(plan) = sample.iter().max_by_key(|p| json_len(*p)) else {
+        return 0;
+    };
+    let run = sweep_run(0, plan, file, &axes_of(c));
+    json_len(&run) * 7 / 4
+        + file.len() as u64
+        // Controller names differ in length; the longest counts, twice (name and run name).
+        + 2 * c.controllers.iter().map(|k| k.name.len() as u64).max().unwrap_or(0)
 }
 
 fn sweep_run(index: usize, plan: &RunPlan, file: &str, axes: &[String]) -> SweepRun {
@@ -546,7 +570,7 @@ f_coulomb = 2
             threads: 2,
             shard: None,
         };
-        run_sweep(&c, &c.plans(), &opts, |_, _| {}).unwrap()
+        run_sweep(&c, &opts, |_, _| {}).unwrap()
     }
 
     #[test]
@@ -655,7 +679,7 @@ m_total = [0.9, 1.1]
             threads: 1,
             shard: Some((1, 2)),
         };
-        let shard = run_sweep(&c, &c.plans(), &opts, |_, _| {}).unwrap();
+        let shard = run_sweep(&c, &opts, |_, _| {}).unwrap();
         let whole: Vec<_> = key(&a).into_iter().skip(1).step_by(2).collect();
         assert_eq!(key(&shard), whole);
     }

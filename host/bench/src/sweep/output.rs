@@ -8,7 +8,7 @@ use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use sledge_judge::plan::RunPlan;
+use sledge_judge::campaign::Campaign;
 
 use super::{record, report, SweepResult};
 
@@ -65,12 +65,12 @@ fn write_synced(path: &Path, text: &[u8]) -> std::io::Result<()> {
 }
 
 /// Writes `result`'s table, JSON, plots and the MCAPs of its `n_worst`
-/// worst runs (made again from `plans`, with `campaign` attached) into
-/// `out`; returns the files as they end up there.
+/// worst runs (made again from `plans`' run at their index, with
+/// `campaign` attached) into `out`; returns the files as they end up there.
 pub fn write_all(
     out: &Path,
     result: &SweepResult,
-    plans: &[RunPlan],
+    plans: &Campaign,
     campaign: Option<(String, Vec<u8>)>,
     n_worst: usize,
 ) -> Result<Vec<PathBuf>, OutputError> {
@@ -106,12 +106,16 @@ pub fn write_all(
         let dir = staging.path().join(WORST_DIR);
         create(&dir)?;
         for run in record::worst_runs(&result.runs, n_worst) {
-            let p = record::record_run(&dir, &plans[run.index], campaign.clone()).map_err(
-                |source| OutputError::Record {
+            // The result's indices are the campaign's own.
+            let Some(plan) = plans.plan_at(run.index as u64) else {
+                continue;
+            };
+            let p = record::record_run(&dir, &plan, campaign.clone()).map_err(|source| {
+                OutputError::Record {
                     out: out.to_path_buf(),
                     source,
-                },
-            )?;
+                }
+            })?;
             mcaps.push(p);
         }
     }

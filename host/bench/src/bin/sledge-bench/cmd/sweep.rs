@@ -5,6 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 
+use sledge_bench::sweep::shard::ShardSpec;
+
 use crate::stdout::out;
 
 /// Run a campaign's runs over plant variations ([sweep] or [[variant]]s)
@@ -23,9 +25,11 @@ pub struct SweepArgs {
     /// Worker threads (default: every core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Run only shard I of N (runs with index % N == I), e.g. 0/4.
-    #[arg(long, value_parser = parse_shard)]
-    pub shard: Option<(usize, usize)>,
+    /// Run only shard I of N (runs with index % N == I, counted from 0),
+    /// e.g. 0/4; `auto` (or `auto/N`) takes it from the job engine:
+    /// Kubernetes Indexed Job, Slurm job array or GitLab parallel jobs.
+    #[arg(long, value_parser = clap::value_parser!(ShardSpec), value_name = "I/N|auto[/N]")]
+    pub shard: Option<ShardSpec>,
     /// MCAP recordings of the worst N runs (default: the file's `worst`).
     #[arg(long)]
     pub worst: Option<u32>,
@@ -46,18 +50,17 @@ impl SweepArgs {
             worst,
             merge,
         } = self;
+        let shard = match shard.map(ShardSpec::resolve).transpose()? {
+            Some(s) => {
+                if s.from.is_some() && !sledge_bench::console::quiet() {
+                    sledge_bench::note!("{s}");
+                }
+                Some((s.index, s.count))
+            }
+            None => None,
+        };
         sweep_cmd(&file, out, json, threads, shard, worst, &merge).await
     }
-}
-
-fn parse_shard(s: &str) -> std::result::Result<(usize, usize), String> {
-    let bad = || format!("shard must be I/N with 0 <= I < N, not `{s}`");
-    let (i, n) = s.split_once('/').ok_or_else(bad)?;
-    let (i, n): (usize, usize) = (i.parse().map_err(|_| bad())?, n.parse().map_err(|_| bad())?);
-    if n == 0 || i >= n {
-        return Err(bad());
-    }
-    Ok((i, n))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -75,20 +78,22 @@ async fn sweep_cmd(
     // Read, parsed and expanded once.
     let (campaign, bytes) = sledge_judge::campaign::Campaign::read(file)?;
     // Refused before its plans are made when they would not fit (R7).
-    sledge_bench::budget::check(&campaign)?;
-    let plans = campaign.plans();
+    // Its plans are made run by run, but its results are held (R7): refused
+    // before it starts when they would not fit.
+    let file_arg = file.display().to_string();
+    let per_run = tokio::task::block_in_place(|| sweep::result_bytes_per_run(&campaign, &file_arg));
+    sledge_bench::budget::check_sweep(&campaign, per_run)?;
     // The campaign's name becomes one safe folder name (R2): never a path.
     let out = out.unwrap_or_else(|| {
         PathBuf::from("sledge-sweeps").join(sledge_record::file_component(&campaign.name))
     });
-    let file_arg = file.display().to_string();
     let result = if merge.is_empty() {
         let opts = sweep::SweepOptions {
             file: file_arg,
             threads,
             shard,
         };
-        let total = plans.len();
+        let total = usize::try_from(campaign.run_count())?;
         let quiet = sledge_bench::console::quiet();
         if !quiet {
             sledge_bench::note!("sweep `{}`: {total} runs", campaign.name);
@@ -105,7 +110,7 @@ async fn sweep_cmd(
         });
         let mut next_line = 0.1;
         let result = tokio::task::block_in_place(|| {
-            sweep::run_sweep(&campaign, &plans, &opts, |done, total| match &bar {
+            sweep::run_sweep(&campaign, &opts, |done, total| match &bar {
                 Some(b) => b.set_position(done as u64),
                 None if quiet => {}
                 None => {
@@ -122,7 +127,7 @@ async fn sweep_cmd(
         }
         result
     } else {
-        let r = sweep::merge::merge(&campaign, &plans, &file_arg, merge)?;
+        let r = sweep::merge::merge(&campaign, &file_arg, merge)?;
         sledge_bench::note!(
             "sweep `{}`: {} runs merged from {} shards",
             campaign.name,
@@ -137,7 +142,7 @@ async fn sweep_cmd(
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "sweep.toml".into());
     let written = tokio::task::block_in_place(|| {
-        sweep::output::write_all(&out, &result, &plans, Some((name, bytes)), n_worst)
+        sweep::output::write_all(&out, &result, &campaign, Some((name, bytes)), n_worst)
     });
     // The result reaches stdout even when the folder could not take it.
     // A full or closed stdout is an error, not a panic (`out`).
