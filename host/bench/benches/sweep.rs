@@ -81,6 +81,7 @@ fn run(runs: usize, integrator: u8) -> SweepResult {
         file: "bench.toml".into(),
         threads: 0,
         shard: None,
+        ..Default::default()
     };
     run_sweep(&c, &opts, |_, _| {}).expect("thread pool")
 }

@@ -67,6 +67,7 @@ fn a_sweep_holds_its_results_not_its_plans() {
         file: "memory.toml".into(),
         threads: 2,
         shard: None,
+        ..Default::default()
     };
     let before = IN_USE.load(Ordering::Relaxed);
     PEAK.store(before, Ordering::Relaxed);

@@ -299,3 +299,114 @@ fn the_robust_controllers_pass_on_the_emulated_board_wherever_feasible() {
     // Most of the 28 runs are feasible: the test cannot pass by skipping them.
     assert!(runs_checked >= 24, "{runs_checked}");
 }
+
+/// `sweep --board --compare`: the runs on the image, the host core beside
+/// them, every difference listed with its reason; a run's reproduce command
+/// runs it again on the emulated board over the PTY, to the same outcome;
+/// shards of the image do not merge with shards of the core.
+#[test]
+fn a_sweep_on_the_image_compares_with_the_core_and_reproduces_over_the_pty() {
+    let Some(elf) = image() else { return };
+    let _one = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("small.toml");
+    std::fs::write(
+        &file,
+        "name = \"small\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi-anti-windup\"\n\
+         [sweep]\nseed = 5\nworst = 0\n[sweep.grid]\nm_total = [0.8, 1.2]\nsupply_v = [10, 14]\n",
+    )
+    .unwrap();
+    let (file, elf) = (file.to_str().unwrap(), elf.to_str().unwrap());
+    let at = |n: &str| dir.path().join(n).display().to_string();
+    let out = sledge(&[
+        "sweep",
+        file,
+        "--board",
+        elf,
+        "--compare",
+        "--json",
+        "--out",
+        &at("board"),
+    ]);
+    assert!(out.code <= 1, "{}", out.stderr);
+    let j = out.json();
+    assert_eq!(j["board"], elf);
+    let runs = j["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 4);
+    let cmp = &j["compare"];
+    assert_eq!(cmp["runs"], 4);
+    let differ = runs
+        .iter()
+        .filter(|r| r["outcome"] != r["core"]["outcome"])
+        .count();
+    assert_eq!(cmp["agree"], 4 - differ as u64);
+    let listed = cmp["differences"].as_array().unwrap();
+    assert_eq!(listed.len(), differ);
+    for d in listed {
+        assert!(!d["reason"].as_str().unwrap().is_empty(), "{d}");
+    }
+    for r in runs {
+        assert!(r["core"]["measurements"]
+            .as_array()
+            .is_some_and(|m| !m.is_empty()));
+        assert!(r["errors"].as_array().unwrap().is_empty(), "{r}");
+    }
+    // The table says where it ran and how many agree.
+    let table = sledge(&[
+        "sweep",
+        file,
+        "--board",
+        elf,
+        "--compare",
+        "--out",
+        &at("t"),
+    ]);
+    assert!(
+        table.stdout.contains("on the emulated board"),
+        "{}",
+        table.stdout
+    );
+    assert!(
+        table.stdout.contains("image vs host core: "),
+        "{}",
+        table.stdout
+    );
+
+    // A run again over the PTY, on the emulated board: the same outcome.
+    let run = &runs[0];
+    let cmd = run["reproduce"].as_str().unwrap();
+    assert!(cmd.contains(&format!("--board {elf}")), "{cmd}");
+    let args: Vec<&str> = cmd.split_whitespace().skip(1).collect();
+    let mut args = args;
+    let rec = at("rerun");
+    args.extend(["--json", "--out", &rec]);
+    let again = sledge(&args);
+    let verdict = sledge_e2e::runs(&again.json())[0]["verdict"].clone();
+    assert_eq!(verdict, run["verdict"], "{cmd}\n{}", again.stderr);
+
+    // Shards of the image and of the core do not merge into one sweep.
+    let b0 = sledge(&[
+        "sweep",
+        file,
+        "--board",
+        elf,
+        "--shard",
+        "0/2",
+        "--out",
+        &at("b0"),
+    ]);
+    assert!(b0.code <= 1, "{}", b0.stderr);
+    let c1 = sledge(&["sweep", file, "--shard", "1/2", "--out", &at("c1")]);
+    assert!(c1.code <= 1, "{}", c1.stderr);
+    let mixed = sledge(&[
+        "sweep",
+        file,
+        "--merge",
+        &at("b0"),
+        &at("c1"),
+        "--out",
+        &at("m"),
+    ]);
+    assert_eq!(mixed.code, 2, "{}", mixed.stderr);
+    assert!(mixed.stderr.contains("same device"), "{}", mixed.stderr);
+}

@@ -31,9 +31,57 @@ use sledge_judge::plan::RunPlan;
 /// its own time is not going to).
 const ACK_TIMEOUT_PERIODS: u32 = 250;
 
+/// What the host side drives period by period: the host-compiled core
+/// with its plant ([`Simulation`]), or the emulated board
+/// (`super::board::Board`).
+pub trait Device {
+    /// One control period; an error is the device failing (the emulator
+    /// stopping), which ends the run.
+    fn step_period(&mut self) -> Result<(), String>;
+    /// The core's tick, as the lock-step gate counts it.
+    fn core_tick(&self) -> u32;
+    /// Host bytes, onto the device's line.
+    fn receive(&mut self, bytes: &[u8]);
+    /// The device's bytes since the last call.
+    fn take_output(&mut self) -> Vec<u8>;
+    /// The device's frames since the last call, decoded.
+    fn take_values_into(&mut self, into: &mut Vec<DeviceMessage>);
+    /// Device time, µs.
+    fn time_us(&self) -> u64;
+    /// Before the host's first Ping: send what is queued (the boot Hello).
+    fn transmit_now(&mut self);
+}
+
+impl Device for Simulation {
+    fn step_period(&mut self) -> Result<(), String> {
+        Simulation::step_period(self);
+        Ok(())
+    }
+    fn core_tick(&self) -> u32 {
+        self.device().tick_count()
+    }
+    fn receive(&mut self, bytes: &[u8]) {
+        Simulation::receive(self, bytes);
+    }
+    fn take_output(&mut self) -> Vec<u8> {
+        Simulation::take_output(self)
+    }
+    fn take_values_into(&mut self, into: &mut Vec<DeviceMessage>) {
+        Simulation::take_values_into(self, into);
+    }
+    fn time_us(&self) -> u64 {
+        Simulation::time_us(self)
+    }
+    fn transmit_now(&mut self) {
+        Simulation::transmit_now(self);
+    }
+}
+
 /// What the host side needs per run, and the bytes it saw (for MCAP).
-pub struct Lockstep {
-    sim: Simulation,
+pub struct Lockstep<D: Device = Simulation> {
+    sim: D,
+    /// The device failed (the emulated board's CPU stopped): the run ends.
+    fault: Option<String>,
     col: Collector,
     /// `(seq, reply)` of answers not yet claimed.
     answers: Vec<(u16, Reply)>,
@@ -64,18 +112,30 @@ pub struct Lockstep {
     overran: Option<u32>,
 }
 
-impl Lockstep {
+impl Lockstep<Simulation> {
     pub fn new(config: SimConfig, keep_bytes: bool) -> Self {
         let mut sim = Simulation::new(config);
         // Without a recording nothing needs the bytes: the frames arrive as
         // values, at the same device times.
         sim.set_frame_values(!keep_bytes);
+        Lockstep::on(sim, keep_bytes)
+    }
+
+    pub fn simulation(&self) -> &Simulation {
+        &self.sim
+    }
+}
+
+impl<D: Device> Lockstep<D> {
+    /// The host side of a run on `sim`; `keep_bytes` logs the wire bytes.
+    pub fn on(sim: D, keep_bytes: bool) -> Self {
         let mut col = Collector::new(None);
         // A fast travel from power-up is ~1,300 periods of telemetry: room
         // for it at once instead of a dozen copies as the vector grows.
         col.data.telemetry.reserve(2_048);
         Lockstep {
             sim,
+            fault: None,
             values: Vec::new(),
             read: 0,
             col,
@@ -102,7 +162,8 @@ impl Lockstep {
         self
     }
 
-    pub fn simulation(&self) -> &Simulation {
+    /// The device.
+    pub fn device(&self) -> &D {
         &self.sim
     }
 
@@ -113,12 +174,18 @@ impl Lockstep {
 
     /// One period of the device; what it sent waits to be read.
     fn period(&mut self) {
-        let tick = self.sim.device().tick_count();
+        if self.fault.is_some() {
+            return;
+        }
+        let tick = self.sim.core_tick();
         if self.overran.is_none() && self.gate.started() && !self.gate.may_run(tick) {
             self.overran = Some(tick);
         }
-        self.sim.step_period();
-        for f in self.gate.due(self.sim.device().tick_count()) {
+        if let Err(e) = self.sim.step_period() {
+            self.fault = Some(e);
+            return;
+        }
+        for f in self.gate.due(self.sim.core_tick()) {
             self.sim.receive(&f);
         }
         self.take_output();
@@ -161,7 +228,7 @@ impl Lockstep {
     /// most `periods_left` of them); false if none came.
     fn read_one(&mut self, periods_left: &mut u32) -> bool {
         while self.read == self.values.len() {
-            if *periods_left == 0 {
+            if *periods_left == 0 || self.fault.is_some() {
                 return false;
             }
             *periods_left -= 1;
@@ -219,7 +286,7 @@ impl Lockstep {
         self.gate.enqueue(buf[..n].to_vec());
         if !self.gate.started() {
             // Before the first Ping the gate hands frames over at once.
-            for f in self.gate.due(self.sim.device().tick_count()) {
+            for f in self.gate.due(self.sim.core_tick()) {
                 self.sim.receive(&f);
             }
         }
@@ -270,7 +337,7 @@ impl Lockstep {
                 (None, true) => {
                     // The link task sees the answer; the runner reads on
                     // only after it.
-                    if periods_left == 0 {
+                    if periods_left == 0 || self.fault.is_some() {
                         break None;
                     }
                     periods_left -= 1;
@@ -322,9 +389,13 @@ impl Lockstep {
     }
 
     /// Executes `plan` from power-up and returns what was collected.
-    pub fn run(mut self, plan: &RunPlan) -> (RunData, Lockstep) {
+    pub fn run(mut self, plan: &RunPlan) -> (RunData, Self) {
         let mut outcomes: Vec<StepOutcome> = Vec::with_capacity(plan.steps.len());
         let bench_error = self.run_steps(plan, &mut outcomes).err();
+        let bench_error = match self.fault.take() {
+            Some(f) => Some(format!("the device stopped: {f}")),
+            None => bench_error,
+        };
         if bench_error.is_some() {
             self.exchange(HostMessage::Command(Command::EmergencyStop));
         }
@@ -355,7 +426,7 @@ impl Lockstep {
 }
 
 /// The PTY runner's steps, played period by period.
-impl sledge_judge::steps::StepHost for Lockstep {
+impl<D: Device> sledge_judge::steps::StepHost for Lockstep<D> {
     type Error = String;
 
     fn bench_error(why: String) -> String {

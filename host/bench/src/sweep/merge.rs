@@ -14,6 +14,7 @@ use serde::Deserialize;
 use sledge_judge::campaign::Campaign;
 use sledge_judge::eval::{Measurement, Verdict};
 
+use super::compare::CoreSide;
 use super::{axes_of, describe, heatmap_of, plans_fingerprint, Judged, Outcome};
 use super::{SweepResult, Throughput};
 use sledge_judge::feasibility::Bound;
@@ -60,6 +61,12 @@ pub enum MergeError {
         first: PathBuf,
         second: PathBuf,
     },
+    #[error("{path}: ran on {theirs}, the other shards on {ours}: shards merge only with shards of the same device")]
+    OtherDevice {
+        path: PathBuf,
+        theirs: String,
+        ours: String,
+    },
     #[error(
         "{missing} of {total} runs are in no shard given (the first: {first}); shards: {shards}"
     )]
@@ -75,6 +82,9 @@ pub enum MergeError {
 #[derive(Deserialize)]
 struct ShardFile {
     campaign: Option<ShardCampaign>,
+    /// The image a `sweep --board` ran on.
+    #[serde(default)]
+    board: Option<PathBuf>,
     shard: Option<ShardOf>,
     throughput: ShardThroughput,
     runs: Vec<ShardRun>,
@@ -111,6 +121,28 @@ struct ShardRun {
     errors: Vec<String>,
     measurements: Vec<ShardMeasurement>,
     simulated_s: f64,
+    /// `sweep --board --compare`: the host core's side.
+    #[serde(default)]
+    core: Option<ShardCore>,
+}
+
+#[derive(Deserialize)]
+struct ShardCore {
+    outcome: Outcome,
+    verdict: Verdict,
+    measurements: Vec<ShardMeasurement>,
+    errors: Vec<String>,
+}
+
+impl From<ShardCore> for CoreSide {
+    fn from(c: ShardCore) -> Self {
+        CoreSide {
+            outcome: c.outcome,
+            verdict: c.verdict,
+            measurements: c.measurements.into_iter().map(Measurement::from).collect(),
+            errors: c.errors,
+        }
+    }
 }
 
 /// A measurement as `report::to_json` writes it (`value` null when not finite).
@@ -172,7 +204,9 @@ pub fn merge(
     let total = usize::try_from(campaign.run_count()).unwrap_or(usize::MAX);
     let ours_sha = plans_fingerprint(campaign.plan_iter());
     let axes = axes_of(campaign);
-    let mut judged: BTreeMap<usize, (Judged, PathBuf)> = BTreeMap::new();
+    let mut judged: BTreeMap<usize, (Judged, Option<CoreSide>, PathBuf)> = BTreeMap::new();
+    // Every shard ran on the same device: the first one's.
+    let mut board: Option<Option<PathBuf>> = None;
     let mut throughput = Throughput {
         runs: 0,
         threads: 0,
@@ -187,6 +221,23 @@ pub fn merge(
         let Some(c) = shard.campaign else {
             return Err(MergeError::Old { path });
         };
+        match &board {
+            None => board = Some(shard.board.clone()),
+            Some(b) if *b != shard.board => {
+                let name = |b: &Option<PathBuf>| {
+                    b.as_ref().map_or_else(
+                        || "the host-compiled core".to_string(),
+                        |p| format!("the image {}", p.display()),
+                    )
+                };
+                return Err(MergeError::OtherDevice {
+                    path,
+                    theirs: name(&shard.board),
+                    ours: name(b),
+                });
+            }
+            Some(_) => {}
+        }
         if c.plans_sha256 != ours_sha || c.runs != total {
             return Err(MergeError::OtherRuns {
                 path,
@@ -227,7 +278,7 @@ pub fn merge(
                     file: file.to_string(),
                 });
             }
-            if let Some((_, first)) = judged.get(&run.index) {
+            if let Some((_, _, first)) = judged.get(&run.index) {
                 return Err(MergeError::Twice {
                     index: run.index,
                     name: run.run_name,
@@ -247,7 +298,7 @@ pub fn merge(
                 errors: run.errors,
                 sim_s: run.simulated_s,
             };
-            judged.insert(run.index, (j, path.clone()));
+            judged.insert(run.index, (j, run.core.map(CoreSide::from), path.clone()));
         }
     }
     if judged.len() != total {
@@ -266,9 +317,15 @@ pub fn merge(
             shards: shards.join(", "),
         });
     }
+    let board = board.flatten();
     let runs = judged
         .into_iter()
-        .filter_map(|(i, (j, _))| Some(describe(i, &campaign.plan_at(i as u64)?, file, &axes, j)))
+        .filter_map(|(i, (j, core, _))| {
+            let plan = campaign.plan_at(i as u64)?;
+            let mut run = describe(i, &plan, file, &axes, j, board.as_deref());
+            run.core = core;
+            Some(run)
+        })
         .collect();
     Ok(SweepResult {
         name: campaign.name.clone(),
@@ -281,6 +338,7 @@ pub fn merge(
         shard: None,
         plans_sha256: ours_sha,
         merged_shards: inputs.len(),
+        board,
     })
 }
 
@@ -306,6 +364,7 @@ m_total = [0.9, 1.1]
             file: "m.toml".into(),
             threads: 2,
             shard,
+            ..Default::default()
         };
         run_sweep(c, &opts, |_, _| {}).unwrap()
     }

@@ -7,6 +7,8 @@
 //! `sledge-bench sweep FILE` runs a campaign with a `[sweep]` table
 //! ([`spec`]) or with `[[variant]]`s; the outputs are in [`report`].
 
+pub mod board;
+pub mod compare;
 pub mod lockstep;
 pub mod merge;
 pub mod output;
@@ -14,6 +16,7 @@ pub mod record;
 pub mod report;
 pub mod shard;
 
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
@@ -78,6 +81,8 @@ pub struct SweepRun {
     pub sim_s: f64,
     /// The one command that reproduces it on the virtual device over the PTY.
     pub reproduce: String,
+    /// `sweep --board --compare`: the same run on the host-compiled core.
+    pub core: Option<compare::CoreSide>,
 }
 
 impl SweepRun {
@@ -92,7 +97,7 @@ impl SweepRun {
 }
 
 /// What the sweep needs besides the campaign.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct SweepOptions {
     /// The campaign file as given on the command line (for reproduce commands).
     pub file: String,
@@ -100,6 +105,10 @@ pub struct SweepOptions {
     pub threads: usize,
     /// Run only indices `i` with `i % n == shard` (`(shard, n)`).
     pub shard: Option<(usize, usize)>,
+    /// Run on this MSP430 image, emulated, instead of the host-compiled core.
+    pub board: Option<PathBuf>,
+    /// With `board`: run each on the host-compiled core too, side by side.
+    pub compare_core: bool,
 }
 
 /// Throughput of one sweep.
@@ -152,6 +161,8 @@ pub struct SweepResult {
     pub plans_sha256: String,
     /// How many shard results were merged into this one (0: run here).
     pub merged_shards: usize,
+    /// The image the runs ran on (`sweep --board`); `None`: the host core.
+    pub board: Option<PathBuf>,
 }
 
 /// SHA-256 (hex) of a campaign's run list: the same for the same runs,
@@ -262,10 +273,14 @@ fn shell_quote(s: &str) -> String {
     }
 }
 
-/// The command that reruns `plan` of `file` over the PTY.
-pub fn reproduce_command(file: &str, plan: &RunPlan) -> String {
+/// The command that reruns `plan` of `file` over the PTY (on the emulated
+/// `board` when the sweep ran there).
+pub fn reproduce_command(file: &str, plan: &RunPlan, board: Option<&Path>) -> String {
+    let board = board.map_or_else(String::new, |b| {
+        format!("--board {} ", shell_quote(&b.display().to_string()))
+    });
     format!(
-        "sledge-bench run --campaign {} --only {}",
+        "sledge-bench run {board}--campaign {} --only {}",
         shell_quote(file),
         shell_quote(&plan.run_name)
     )
@@ -318,7 +333,23 @@ pub fn run_sweep(
                 .par_iter()
                 .filter_map(|&index| {
                     let plan = campaign.plan_at(index as u64)?;
-                    let run = sweep_run(index, &plan, &opts.file, &axes);
+                    let run = match &opts.board {
+                        None => sweep_run(index, &plan, &opts.file, &axes),
+                        Some(elf) => {
+                            let mut run = describe(
+                                index,
+                                &plan,
+                                &opts.file,
+                                &axes,
+                                judge_plan_on_board(&plan, elf),
+                                Some(elf),
+                            );
+                            if opts.compare_core {
+                                run.core = Some(compare::CoreSide::of(judge_plan(&plan)));
+                            }
+                            run
+                        }
+                    };
                     done.fetch_add(1, Ordering::Relaxed);
                     Some(run)
                 })
@@ -346,6 +377,7 @@ pub fn run_sweep(
         shard: opts.shard,
         plans_sha256,
         merged_shards: 0,
+        board: opts.board.clone(),
     })
 }
 
@@ -412,7 +444,52 @@ pub fn result_bytes_per_run(c: &Campaign, file: &str) -> u64 {
 }
 
 fn sweep_run(index: usize, plan: &RunPlan, file: &str, axes: &[String]) -> SweepRun {
-    describe(index, plan, file, axes, judge_plan(plan))
+    describe(index, plan, file, axes, judge_plan(plan), None)
+}
+
+/// [`judge_plan`] on the MSP430 image `elf`, emulated with the same plant:
+/// the same host side, evaluator and physics.
+pub fn judge_plan_on_board(plan: &RunPlan, elf: &Path) -> Judged {
+    let config = sim_config(plan);
+    let phys = config
+        .as_ref()
+        .ok()
+        .map(|c| Physics::of(&c.plant, &plan.sim_setup));
+    let (result, sim_s) = match config {
+        Ok(config) => {
+            let plant = config.plant.clone();
+            match board::Board::new(config, elf, false) {
+                Ok(b) => {
+                    let (data, ls) = Lockstep::on(b, false).run(plan);
+                    let r = sledge_judge::eval::evaluate_on(plan, &data, &plan.limits, plant);
+                    (r, ls.sim_seconds())
+                }
+                Err(e) => {
+                    let data = RunData {
+                        bench_error: Some(format!("emulated board: {e}")),
+                        ..RunData::default()
+                    };
+                    (evaluate(plan, &data, &plan.limits), 0.0)
+                }
+            }
+        }
+        Err(e) => {
+            let data = RunData {
+                bench_error: Some(format!("plant: {e}")),
+                ..RunData::default()
+            };
+            (evaluate(plan, &data, &plan.limits), 0.0)
+        }
+    };
+    let (outcome, bounds) = classify(plan, &result, phys.as_ref());
+    Judged {
+        outcome,
+        verdict: result.verdict,
+        bounds,
+        measurements: result.measurements,
+        errors: result.errors,
+        sim_s,
+    }
 }
 
 /// Runs `plan` in process and judges it, physics included: what a sweep
@@ -449,7 +526,14 @@ pub struct Judged {
 }
 
 /// The report's view of run `index` (`plan`) of the campaign `file`.
-fn describe(index: usize, plan: &RunPlan, file: &str, axes: &[String], j: Judged) -> SweepRun {
+fn describe(
+    index: usize,
+    plan: &RunPlan,
+    file: &str,
+    axes: &[String],
+    j: Judged,
+    board: Option<&Path>,
+) -> SweepRun {
     SweepRun {
         index,
         run_name: plan.run_name.clone(),
@@ -469,7 +553,8 @@ fn describe(index: usize, plan: &RunPlan, file: &str, axes: &[String], j: Judged
         measurements: j.measurements,
         errors: j.errors,
         sim_s: j.sim_s,
-        reproduce: reproduce_command(file, plan),
+        reproduce: reproduce_command(file, plan, board),
+        core: None,
     }
 }
 
@@ -569,6 +654,7 @@ f_coulomb = 2
             file: "feas.toml".into(),
             threads: 2,
             shard: None,
+            ..Default::default()
         };
         run_sweep(&c, &opts, |_, _| {}).unwrap()
     }
@@ -678,6 +764,7 @@ m_total = [0.9, 1.1]
             file: "hm.toml".into(),
             threads: 1,
             shard: Some((1, 2)),
+            ..Default::default()
         };
         let shard = run_sweep(&c, &opts, |_, _| {}).unwrap();
         let whole: Vec<_> = key(&a).into_iter().skip(1).step_by(2).collect();

@@ -185,6 +185,27 @@ pub fn table(r: &SweepResult) -> String {
     }
     let t = fitted(t);
     let _ = writeln!(out, "sweep `{}`\n{t}", r.name);
+    if let Some(elf) = &r.board {
+        let _ = writeln!(out, "on the emulated board, image {}", elf.display());
+    }
+    if let Some((agree, of)) = super::compare::agreement(r) {
+        let _ = writeln!(
+            out,
+            "image vs host core: {agree} of {of} runs agree ({:.1} %)",
+            100.0 * agree as f64 / of.max(1) as f64
+        );
+        for d in super::compare::differences(r) {
+            let _ = writeln!(
+                out,
+                "  {} `{}`: image {}, core {}: {}",
+                d.index,
+                d.run_name,
+                d.board.as_str(),
+                d.core.as_str(),
+                d.reason
+            );
+        }
+    }
     for ((controller, mode), runs) in &groups {
         let mut w = new_table();
         w.set_header([
@@ -307,7 +328,25 @@ pub fn to_json(r: &SweepResult) -> Value {
             })).collect::<Vec<_>>(),
             "simulated_s": x.sim_s,
             "reproduce": x.reproduce,
+            "core": x.core.as_ref().map(|c| json!({
+                "outcome": c.outcome,
+                "verdict": c.verdict.as_str(),
+                "errors": c.errors,
+                "measurements": c.measurements.iter().map(|m| json!({
+                    "name": m.name, "value": number(m.value), "unit": m.unit,
+                    "low": m.low, "high": m.high, "verdict": m.verdict.as_str(),
+                    "note": m.note,
+                })).collect::<Vec<_>>(),
+            })),
         })).collect::<Vec<_>>(),
+        // `sweep --board`: the image the runs ran on; with `--compare`,
+        // how many agree with the host core and every run that does not.
+        "board": r.board,
+        "compare": super::compare::agreement(r).map(|(agree, of)| json!({
+            "agree": agree,
+            "runs": of,
+            "differences": super::compare::differences(r),
+        })),
     })
 }
 

@@ -30,6 +30,16 @@ pub struct SweepArgs {
     /// Kubernetes Indexed Job, Slurm job array or GitLab parallel jobs.
     #[arg(long, value_parser = clap::value_parser!(ShardSpec), value_name = "I/N|auto[/N]")]
     pub shard: Option<ShardSpec>,
+    /// Run on the shipped MSP430 image, emulated with the plant on its pins
+    /// (default image: SLEDGE_FIRMWARE, else the workspace's `cargo xtask
+    /// firmware` build, else next to this binary), instead of the
+    /// host-compiled core: one emulator per thread.
+    #[arg(long, value_name = "ELF")]
+    pub board: Option<Option<PathBuf>>,
+    /// With --board: run every run on the host-compiled core too, and list
+    /// each run whose outcome differs, with the reason.
+    #[arg(long, requires = "board")]
+    pub compare: bool,
     /// MCAP recordings of the worst N runs (default: the file's `worst`).
     #[arg(long)]
     pub worst: Option<u32>,
@@ -49,7 +59,13 @@ impl SweepArgs {
             shard,
             worst,
             merge,
+            board,
+            compare,
         } = self;
+        let board = crate::firmware::resolve(board)?.flatten();
+        if board.is_some() && !merge.is_empty() {
+            anyhow::bail!("--merge takes the device from the shards: give it without --board");
+        }
         let shard = match shard.map(ShardSpec::resolve).transpose()? {
             Some(s) => {
                 if s.from.is_some() && !sledge_bench::console::quiet() {
@@ -59,8 +75,15 @@ impl SweepArgs {
             }
             None => None,
         };
-        sweep_cmd(&file, out, json, threads, shard, worst, &merge).await
+        let device = Device { board, compare };
+        sweep_cmd(&file, out, json, threads, shard, worst, &merge, device).await
     }
+}
+
+/// Where the runs run: the host core, or the image (and the core beside it).
+struct Device {
+    board: Option<PathBuf>,
+    compare: bool,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -72,6 +95,7 @@ async fn sweep_cmd(
     shard: Option<(usize, usize)>,
     worst: Option<u32>,
     merge: &[PathBuf],
+    device: Device,
 ) -> Result<i32> {
     use sledge_bench::sweep::{self, report as sr, Outcome};
     use std::io::IsTerminal;
@@ -92,6 +116,8 @@ async fn sweep_cmd(
             file: file_arg,
             threads,
             shard,
+            board: device.board,
+            compare_core: device.compare,
         };
         let total = usize::try_from(campaign.run_count())?;
         let quiet = sledge_bench::console::quiet();
