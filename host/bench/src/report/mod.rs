@@ -1,9 +1,11 @@
 //! Reports of judged runs: terminal table with progress, JSON, JUnit XML,
 //! SVG speed plots, and the process exit code.
 
+pub(crate) mod chart;
 mod identity;
 mod json;
 mod junit;
+mod marks;
 mod plot;
 mod progress;
 mod table;

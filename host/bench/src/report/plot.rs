@@ -1,106 +1,108 @@
-//! Speed against time as a small hand-written SVG: measured speed, the
-//! reference, the ± oscillation band over each judged cruise window, the
-//! arrival/clamp speed lines, and the violations.
+//! One run's plot (SVG, through plotters): position, speed, current and
+//! voltage against time, on numeric axes with units. The speed panel has
+//! the reference, the ± oscillation band over each judged cruise window,
+//! the arrival/clamp speed limits, the slot crossings and rests, and the
+//! events; every failure is marked at its tick ([`super::marks`]) and
+//! named in its panel's legend.
 //!
-//! Hand-written rather than plotters: no font or bitmap stack to build, and
-//! the element classes (`speed`, `reference`, `band`, `violation`,
-//! `arrival`) make the output testable.
+//! Element groups carry classes (`position`, `speed`, `reference`, `band`,
+//! `arrival`, `current`, `voltage`, `event`, `legend`, `violation …`), so
+//! the output is testable.
 
-use std::fmt::Write as _;
 use std::path::Path;
 
-use sledge_protocol::EventKind;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use sledge_protocol::{EventKind, Telemetry};
 
 use sledge_judge::eval::{RunData, RunResult, Verdict};
 
-const WIDTH: f64 = 1000.0;
-const HEIGHT: f64 = 420.0;
-const LEFT: f64 = 70.0;
-const RIGHT: f64 = 20.0;
-const TOP: f64 = 40.0;
-const BOTTOM: f64 = 50.0;
+use super::chart::{self, decimate, Axis, Figure, Svg, Tags, Ticked};
+use super::marks::{marks, Mark, MarkKind, Panel};
 
-struct Axes {
+const WIDTH: u32 = 1000;
+const HEIGHT: u32 = 1040;
+const HEADER: u32 = 56;
+const COLUMNS: u32 = 900;
+
+type Chart<'a> = ChartContext<'a, Svg, Cartesian2d<Ticked, Ticked>>;
+type Draw = Result<(), DrawingAreaErrorKind<std::io::Error>>;
+
+/// The telemetry shown and its time axis.
+struct View<'a> {
+    result: &'a RunResult,
+    telemetry: Vec<&'a Telemetry>,
     t0: u32,
-    t_span_s: f64,
     tick_s: f64,
-    v_min: f64,
-    v_max: f64,
+    time: Axis,
 }
 
-impl Axes {
-    fn x(&self, tick: u32) -> f64 {
-        let t = f64::from(tick.saturating_sub(self.t0)) * self.tick_s;
-        LEFT + t / self.t_span_s * (WIDTH - LEFT - RIGHT)
+impl View<'_> {
+    fn t(&self, tick: u32) -> f64 {
+        f64::from(tick.wrapping_sub(self.t0)) * self.tick_s
     }
-    fn y(&self, v_m_s: f64) -> f64 {
-        let f = (v_m_s - self.v_min) / (self.v_max - self.v_min);
-        HEIGHT - BOTTOM - f * (HEIGHT - TOP - BOTTOM)
+    fn shows(&self, tick: u32) -> bool {
+        let (Some(a), Some(b)) = (self.telemetry.first(), self.telemetry.last()) else {
+            return false;
+        };
+        (a.tick..=b.tick).contains(&tick)
+    }
+    /// The sample at (or just after) `tick`.
+    fn at(&self, tick: u32) -> Option<&Telemetry> {
+        let i = self.telemetry.partition_point(|t| t.tick < tick);
+        self.telemetry.get(i).or(self.telemetry.last()).copied()
+    }
+    fn series(&self, f: impl Fn(&Telemetry) -> f64) -> Vec<(f64, f64)> {
+        let pts: Vec<(f64, f64)> = self
+            .telemetry
+            .iter()
+            .map(|t| (self.t(t.tick), f(t)))
+            .collect();
+        decimate(&pts, self.time.lo, self.time.hi, COLUMNS)
+    }
+    fn span(&self, f: impl Fn(&Telemetry) -> f64) -> (f64, f64) {
+        self.telemetry
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), t| {
+                let v = f(t);
+                (lo.min(v), hi.max(v))
+            })
     }
 }
 
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
+fn position_mm(t: &Telemetry) -> f64 {
+    f64::from(t.position_um) / 1e3
+}
+fn speed_m_s(t: &Telemetry) -> f64 {
+    f64::from(t.speed_um_s) / 1e6
+}
+fn reference_m_s(t: &Telemetry) -> f64 {
+    f64::from(t.speed_setpoint_um_s) / 1e6
+}
+fn current_a(t: &Telemetry) -> f64 {
+    f64::from(t.current_ma) / 1e3
+}
+fn voltage_v(t: &Telemetry) -> f64 {
+    f64::from(t.voltage_mv) / 1e3
 }
 
-/// A "nice" axis step (1, 2 or 5 × 10^n) giving about `n` divisions.
-fn nice_step(span: f64, n: f64) -> f64 {
-    let raw = (span / n).max(1e-9);
-    let mag = 10f64.powf(raw.log10().floor());
-    [1.0, 2.0, 5.0, 10.0]
-        .into_iter()
-        .map(|m| m * mag)
-        .find(|s| *s >= raw)
-        .unwrap_or(10.0 * mag)
-}
-
-/// Min/max per pixel column, so an hour of samples keeps its extremes in
-/// about 2 × width points.
-fn decimated(points: impl Iterator<Item = (f64, f64)>) -> String {
-    let mut out = String::new();
-    let mut column: Option<(i64, f64, f64, f64, f64)> = None; // col, first_x, min, max, last
-    let flush = |c: (i64, f64, f64, f64, f64), out: &mut String| {
-        let (_, x, lo, hi, _) = c;
-        let _ = write!(out, "{x:.1},{lo:.1} {x:.1},{hi:.1} ");
-    };
-    for (x, y) in points {
-        let col = x.floor() as i64;
-        match &mut column {
-            Some(c) if c.0 == col => {
-                c.2 = c.2.min(y);
-                c.3 = c.3.max(y);
-                c.4 = y;
-            }
-            _ => {
-                if let Some(c) = column.take() {
-                    flush(c, &mut out);
-                }
-                column = Some((col, x, y, y, y));
-            }
-        }
-    }
-    if let Some(c) = column {
-        flush(c, &mut out);
-    }
-    out
-}
-
-/// The plot for one run; `data` is the data `result` was judged from.
-pub fn speed_plot_svg(result: &RunResult, data: &RunData) -> String {
-    let mut telemetry: Vec<_> = data.telemetry.iter().collect();
+/// The judged moves (not homing and idle time) with a margin.
+fn view<'a>(result: &'a RunResult, data: &'a RunData) -> View<'a> {
+    let mut telemetry: Vec<&Telemetry> = data.telemetry.iter().collect();
     telemetry.sort_by_key(|t| t.tick);
-    let band = result.limits.oscillation_max_percent / 100.0;
-    let arrival = result.limits.arrival_speed_max_m_s;
-    // Show the judged moves (not homing and idle time) with a margin.
     let margin_ticks = (0.25 / result.tick_s) as u32;
     let first = result.moves.iter().filter_map(|m| m.started_tick).min();
     let last = result
         .moves
         .iter()
-        .filter_map(|m| m.finished_tick.or(m.started_tick))
+        .filter_map(|m| {
+            let rest = m.track.as_ref().and_then(|t| t.rest.map(|r| r.tick));
+            [m.finished_tick, m.started_tick, rest]
+                .into_iter()
+                .flatten()
+                .max()
+        })
         .max();
     if let (Some(a), Some(b)) = (first, last) {
         let (a, b) = (
@@ -113,192 +115,412 @@ pub fn speed_plot_svg(result: &RunResult, data: &RunData) -> String {
         (Some(a), Some(b)) => (a.tick, b.tick),
         _ => (0, 1),
     };
-    let mut v_min = -arrival;
-    let mut v_max = arrival;
-    for t in &telemetry {
-        for v in [t.speed_um_s, t.speed_setpoint_um_s] {
-            let v = f64::from(v) / 1e6;
-            v_min = v_min.min(v);
-            v_max = v_max.max(v);
-        }
-    }
-    let pad = (v_max - v_min) * 0.08;
-    let axes = Axes {
+    let span = (f64::from(t1.saturating_sub(t0)) * result.tick_s).max(1e-3);
+    View {
+        result,
+        telemetry,
         t0,
-        t_span_s: (f64::from(t1.saturating_sub(t0)) * result.tick_s).max(1e-3),
         tick_s: result.tick_s,
-        v_min: v_min - pad,
-        v_max: v_max + pad,
-    };
+        time: Axis::from(0.0, span, 12.0),
+    }
+}
 
-    let mut svg = String::new();
-    let _ = writeln!(
-        svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{HEIGHT}" viewBox="0 0 {WIDTH} {HEIGHT}" font-family="sans-serif" font-size="12">"#
-    );
-    let colour = match result.verdict {
-        Verdict::Pass => "#1a7f37",
-        Verdict::Fail => "#cf222e",
-        Verdict::Error => "#9a6700",
-    };
-    let _ = writeln!(
-        svg,
-        r#"<rect width="100%" height="100%" fill="white"/><text x="{LEFT}" y="22" font-size="15">{} — <tspan fill="{colour}" font-weight="bold">{}</tspan></text>"#,
-        escape(&result.plan.run_name),
-        result.verdict.as_str().to_uppercase()
-    );
+/// One panel: numeric axes with units, light grid.
+fn panel<'a>(
+    area: &'a DrawingArea<Svg, Shift>,
+    tags: &Tags,
+    time: &Axis,
+    y: &Axis,
+    y_desc: &str,
+    bottom: bool,
+) -> Result<Chart<'a>, DrawingAreaErrorKind<std::io::Error>> {
+    let mut c = ChartBuilder::on(area)
+        .margin_left(10)
+        .margin_right(20)
+        .margin_top(8)
+        .x_label_area_size(if bottom { 44 } else { 24 })
+        .y_label_area_size(72)
+        .build_cartesian_2d(time.coord(), y.coord())?;
+    tags.set("axis");
+    let (fx, fy) = (|v: &f64| time.label(*v), |v: &f64| y.label(*v));
+    let mut mesh = c.configure_mesh();
+    mesh.x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 15))
+        .bold_line_style(RGBColor(0xe4, 0xe4, 0xe4));
+    if bottom {
+        mesh.x_desc("time [s]");
+    }
+    mesh.draw()?;
+    tags.clear();
+    Ok(c)
+}
 
-    // Oscillation band over every judged cruise window (settling part lighter).
-    for m in &result.moves {
-        for w in &m.cruise {
-            let (lo, hi) = {
-                let a = w.reference_m_s * (1.0 - band);
-                let b = w.reference_m_s * (1.0 + band);
-                (a.min(b), a.max(b))
-            };
-            let y = axes.y(hi);
-            let h = axes.y(lo) - y;
-            let xs = axes.x(w.start_tick);
-            let xj = axes.x(w.judged_from_tick.min(w.end_tick));
-            let xe = axes.x(w.end_tick);
-            let _ = writeln!(
-                svg,
-                r##"<rect class="band settle" x="{xs:.1}" y="{y:.1}" width="{:.1}" height="{h:.1}" fill="#2da44e" fill-opacity="0.07"/><rect class="band" x="{xj:.1}" y="{y:.1}" width="{:.1}" height="{h:.1}" fill="#2da44e" fill-opacity="0.18"/>"##,
-                xj - xs,
-                xe - xj
-            );
+fn legend(c: &mut Chart, tags: &Tags) -> Draw {
+    tags.set("legend");
+    c.configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(chart::GREY)
+        .label_font(("sans-serif", 14))
+        .draw()?;
+    tags.clear();
+    Ok(())
+}
+
+fn line(
+    c: &mut Chart,
+    tags: &Tags,
+    class: &str,
+    pts: Vec<(f64, f64)>,
+    style: ShapeStyle,
+    dashed: bool,
+    label: &str,
+) -> Draw {
+    tags.set(class);
+    let anno = if dashed {
+        c.draw_series(DashedLineSeries::new(pts, 5, 4, style))?
+    } else {
+        c.draw_series(LineSeries::new(pts, style))?
+    };
+    if !label.is_empty() {
+        anno.label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
+    }
+    tags.clear();
+    Ok(())
+}
+
+/// The markers of one kind of failure, with its legend entry.
+fn draw_marks(
+    c: &mut Chart,
+    tags: &Tags,
+    kind: MarkKind,
+    pts: &[(f64, f64)],
+    label: String,
+) -> Draw {
+    tags.set(kind.class());
+    let bad = chart::VERMILLION;
+    let anno = match kind {
+        MarkKind::Band => c.draw_series(pts.iter().map(|&p| Circle::new(p, 2, bad.filled())))?,
+        MarkKind::Reversal | MarkKind::Braking => {
+            c.draw_series(pts.iter().map(|&p| TriangleMarker::new(p, 7, bad.filled())))?
         }
-    }
+        MarkKind::EndStop | MarkKind::Clamp | MarkKind::Fault => {
+            c.draw_series(pts.iter().map(|&p| Cross::new(p, 6, bad.stroke_width(3))))?
+        }
+        _ => c.draw_series(pts.iter().map(|&p| Circle::new(p, 6, bad.stroke_width(2))))?,
+    };
+    let legend_label = format!("{label} (×{})", pts.len());
+    match kind {
+        MarkKind::Band => anno
+            .label(legend_label)
+            .legend(move |(x, y)| Circle::new((x + 9, y), 3, bad.filled())),
+        MarkKind::Reversal | MarkKind::Braking => anno
+            .label(legend_label)
+            .legend(move |(x, y)| TriangleMarker::new((x + 9, y), 7, bad.filled())),
+        MarkKind::EndStop | MarkKind::Clamp | MarkKind::Fault => anno
+            .label(legend_label)
+            .legend(move |(x, y)| Cross::new((x + 9, y), 6, bad.stroke_width(3))),
+        _ => anno
+            .label(legend_label)
+            .legend(move |(x, y)| Circle::new((x + 9, y), 6, bad.stroke_width(2))),
+    };
+    tags.clear();
+    Ok(())
+}
 
-    // Axes and grid.
-    let v_step = nice_step(axes.v_max - axes.v_min, 8.0);
-    let mut v = (axes.v_min / v_step).ceil() * v_step;
-    while v <= axes.v_max {
-        let y = axes.y(v);
-        let _ = writeln!(
-            svg,
-            r##"<line x1="{LEFT}" x2="{:.1}" y1="{y:.1}" y2="{y:.1}" stroke="#ddd"/><text x="{:.1}" y="{:.1}" text-anchor="end">{v:.2}</text>"##,
-            WIDTH - RIGHT,
-            LEFT - 6.0,
-            y + 4.0
-        );
-        v += v_step;
-    }
-    let t_step = nice_step(axes.t_span_s, 10.0);
-    let mut t = 0.0;
-    while t <= axes.t_span_s + 1e-9 {
-        let x = LEFT + t / axes.t_span_s * (WIDTH - LEFT - RIGHT);
-        let _ = writeln!(
-            svg,
-            r##"<line x1="{x:.1}" x2="{x:.1}" y1="{TOP}" y2="{:.1}" stroke="#eee"/><text x="{x:.1}" y="{:.1}" text-anchor="middle">{t:.2}</text>"##,
-            HEIGHT - BOTTOM,
-            HEIGHT - BOTTOM + 16.0
-        );
-        t += t_step;
-    }
-    let _ = writeln!(
-        svg,
-        r##"<rect x="{LEFT}" y="{TOP}" width="{:.1}" height="{:.1}" fill="none" stroke="#444"/><text x="{:.1}" y="{:.1}" text-anchor="middle">time [s]</text><text transform="translate(16 {:.1}) rotate(-90)" text-anchor="middle">speed [m/s]</text>"##,
-        WIDTH - LEFT - RIGHT,
-        HEIGHT - TOP - BOTTOM,
-        (LEFT + WIDTH - RIGHT) / 2.0,
-        HEIGHT - 12.0,
-        (TOP + HEIGHT - BOTTOM) / 2.0
-    );
-
-    // Arrival / clamp limit, both directions.
-    for v in [arrival, -arrival] {
-        let y = axes.y(v);
-        let _ = writeln!(
-            svg,
-            r##"<line class="arrival" x1="{LEFT}" x2="{:.1}" y1="{y:.1}" y2="{y:.1}" stroke="#cf222e" stroke-dasharray="6 4"/>"##,
-            WIDTH - RIGHT
-        );
-    }
-
-    let reference = decimated(telemetry.iter().map(|t| {
-        (
-            axes.x(t.tick),
-            axes.y(f64::from(t.speed_setpoint_um_s) / 1e6),
-        )
-    }));
-    let speed = decimated(
-        telemetry
+/// The marks shown on `panel`, at `value` of the sample at their tick.
+fn panel_marks(
+    c: &mut Chart,
+    tags: &Tags,
+    v: &View,
+    all: &[Mark],
+    on: Panel,
+    value: fn(&Telemetry) -> f64,
+    y: &Axis,
+) -> Draw {
+    let mut kinds: Vec<MarkKind> = all
+        .iter()
+        .map(|m| m.kind)
+        .filter(|k| k.panel() == on)
+        .collect();
+    kinds.dedup();
+    for kind in kinds {
+        let ticks: Vec<u32> = all
             .iter()
-            .map(|t| (axes.x(t.tick), axes.y(f64::from(t.speed_um_s) / 1e6))),
-    );
-    let _ = writeln!(
-        svg,
-        r##"<polyline class="reference" fill="none" stroke="#888" stroke-dasharray="4 3" points="{reference}"/>"##
-    );
-    let _ = writeln!(
-        svg,
-        r##"<polyline class="speed" fill="none" stroke="#0969da" stroke-width="1.2" points="{speed}"/>"##
-    );
-
-    // Violations: samples outside the band, arrivals above the limit.
-    let speed_at = |tick: u32| {
-        let i = telemetry.partition_point(|t| t.tick < tick);
-        telemetry
-            .get(i)
-            .map(|t| f64::from(t.speed_um_s) / 1e6)
-            .unwrap_or(0.0)
-    };
-    for m in &result.moves {
-        for &tick in &m.violation_ticks {
-            let _ = writeln!(
-                svg,
-                r##"<circle class="violation" cx="{:.1}" cy="{:.1}" r="2.5" fill="#cf222e"/>"##,
-                axes.x(tick),
-                axes.y(speed_at(tick))
-            );
+            .filter(|m| m.kind == kind && v.shows(m.tick))
+            .map(|m| m.tick)
+            .collect();
+        if kind != MarkKind::Band {
+            // A light line through the panel at each one, easy to find.
+            tags.set("violation-tick");
+            for &t in &ticks {
+                let x = v.t(t);
+                c.draw_series(std::iter::once(PathElement::new(
+                    vec![(x, y.lo), (x, y.hi)],
+                    chart::VERMILLION.mix(0.35),
+                )))?;
+            }
         }
-        let sign = if m.to_slot < m.from_slot { -1.0 } else { 1.0 };
-        // Measured: where the sledge entered the slot window, and its rest.
-        if let Some(c) = m.track.as_ref().and_then(|t| t.slot_reached) {
-            let v = c.speed_m_s;
-            let bad = v > arrival;
-            let tick = c.tick.round().clamp(0.0, f64::from(u32::MAX)) as u32;
-            let _ = writeln!(
-                svg,
-                r##"<circle class="{}" cx="{:.1}" cy="{:.1}" r="4" fill="none" stroke="{}" stroke-width="2"><title>slot {} reached (measured): {v:.3} m/s</title></circle>"##,
-                if bad {
-                    "violation arrival-point slot-crossing"
-                } else {
-                    "arrival-point slot-crossing"
-                },
-                axes.x(tick),
-                axes.y(sign * v),
-                if bad { "#cf222e" } else { "#1a7f37" },
-                m.to_slot
+        let pts: Vec<(f64, f64)> = ticks
+            .iter()
+            .filter_map(|&t| v.at(t).map(|s| (v.t(t), value(s))))
+            .collect();
+        draw_marks(c, tags, kind, &pts, kind.label(v.result))?;
+    }
+    Ok(())
+}
+
+fn header(area: &DrawingArea<Svg, Shift>, tags: &Tags, r: &RunResult, untimed: &[String]) -> Draw {
+    let colour = match r.verdict {
+        Verdict::Pass => chart::GREEN,
+        Verdict::Fail => chart::VERMILLION,
+        Verdict::Error => chart::PURPLE,
+    };
+    tags.set("title");
+    area.draw(&Text::new(
+        r.plan.run_name.clone(),
+        (82, 10),
+        ("sans-serif", 19),
+    ))?;
+    let w = (r.plan.run_name.chars().count() as i32) * 9 + 100;
+    area.draw(&Text::new(
+        r.verdict.as_str().to_uppercase(),
+        (w, 10),
+        ("sans-serif", 19)
+            .into_font()
+            .style(FontStyle::Bold)
+            .color(&colour),
+    ))?;
+    let mut notes: Vec<String> = r.errors.clone();
+    if !untimed.is_empty() {
+        notes.push(format!("failed (no tick to mark): {}", untimed.join("; ")));
+    }
+    tags.set("notes");
+    for (i, n) in notes.iter().take(2).enumerate() {
+        area.draw(&Text::new(
+            n.clone(),
+            (82, 32 + 14 * i as i32),
+            ("sans-serif", 14).into_font().color(&chart::DARK),
+        ))?;
+    }
+    tags.clear();
+    Ok(())
+}
+
+fn draw(fig: &Figure, r: &RunResult, data: &RunData) -> Draw {
+    let tags = &fig.tags;
+    let v = view(r, data);
+    let (all, untimed) = marks(r, data);
+    let (head, body) = fig.root.split_vertically(HEADER);
+    header(&head, tags, r, &untimed)?;
+    let areas = body.split_evenly((4, 1));
+    let band = r.limits.oscillation_max_percent / 100.0;
+    let arrival = r.limits.arrival_speed_max_m_s;
+
+    // Position, with the slots.
+    let (lo, hi) = v.span(position_mm);
+    let pos = Axis::nice(lo, hi, 6.0);
+    let mut c = panel(&areas[0], tags, &v.time, &pos, "position [mm]", false)?;
+    let pitch_mm = sledge_core::model::SLOT_PITCH_M * 1e3;
+    tags.set("slot");
+    for n in 0..sledge_core::model::SLOT_COUNT {
+        let y = f64::from(n) * pitch_mm;
+        if (pos.lo..=pos.hi).contains(&y) {
+            c.draw_series(DashedLineSeries::new(
+                [(v.time.lo, y), (v.time.hi, y)],
+                2,
+                4,
+                chart::GREY.into(),
+            ))?;
+        }
+    }
+    line(
+        &mut c,
+        tags,
+        "position",
+        v.series(position_mm),
+        chart::BLUE.stroke_width(2),
+        false,
+        "position",
+    )?;
+    panel_marks(&mut c, tags, &v, &all, Panel::Position, position_mm, &pos)?;
+    legend(&mut c, tags)?;
+
+    // Speed: reference, band, limits, crossings, events, failures.
+    let (mut lo, mut hi) = v.span(speed_m_s);
+    let (rlo, rhi) = v.span(reference_m_s);
+    lo = lo.min(rlo).min(-arrival);
+    hi = hi.max(rhi).max(arrival);
+    let speed = Axis::nice(lo, hi, 8.0);
+    let mut c = panel(&areas[1], tags, &v.time, &speed, "speed [m/s]", false)?;
+    for m in &r.moves {
+        for w in &m.cruise {
+            let (a, b) = (
+                w.reference_m_s * (1.0 - band),
+                w.reference_m_s * (1.0 + band),
             );
+            let (blo, bhi) = (a.min(b), a.max(b));
+            let (xs, xj, xe) = (
+                v.t(w.start_tick),
+                v.t(w.judged_from_tick.min(w.end_tick)),
+                v.t(w.end_tick),
+            );
+            tags.set("band settle");
+            c.draw_series(std::iter::once(Rectangle::new(
+                [(xs, blo), (xj, bhi)],
+                chart::GREEN.mix(0.07).filled(),
+            )))?;
+            tags.set("band");
+            c.draw_series(std::iter::once(Rectangle::new(
+                [(xj, blo), (xe, bhi)],
+                chart::GREEN.mix(0.2).filled(),
+            )))?;
+        }
+    }
+    if r.moves.iter().any(|m| !m.cruise.is_empty()) {
+        // The band's legend entry.
+        tags.set("band-legend");
+        c.draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())?
+            .label(format!("±{} % band", r.limits.oscillation_max_percent))
+            .legend(|(x, y)| {
+                Rectangle::new(
+                    [(x, y - 5), (x + 18, y + 5)],
+                    chart::GREEN.mix(0.3).filled(),
+                )
+            });
+    }
+    for (k, s) in [arrival, -arrival].into_iter().enumerate() {
+        let label = if k == 0 {
+            format!("±{arrival} m/s arrival limit")
+        } else {
+            String::new()
+        };
+        line(
+            &mut c,
+            tags,
+            "arrival",
+            vec![(v.time.lo, s), (v.time.hi, s)],
+            chart::ORANGE.stroke_width(1),
+            true,
+            &label,
+        )?;
+    }
+    line(
+        &mut c,
+        tags,
+        "reference",
+        v.series(reference_m_s),
+        chart::DARK.mix(0.6).stroke_width(1),
+        true,
+        "reference",
+    )?;
+    line(
+        &mut c,
+        tags,
+        "speed",
+        v.series(speed_m_s),
+        chart::BLUE.stroke_width(1),
+        false,
+        "speed",
+    )?;
+    crossings(&mut c, tags, &v, r)?;
+    events(&mut c, tags, &v, data, &speed)?;
+    panel_marks(&mut c, tags, &v, &all, Panel::Speed, speed_m_s, &speed)?;
+    legend(&mut c, tags)?;
+
+    // Current and voltage.
+    for (i, (f, desc, class, colour)) in [
+        (
+            current_a as fn(&Telemetry) -> f64,
+            "current [A]",
+            "current",
+            chart::VERMILLION,
+        ),
+        (voltage_v, "voltage [V]", "voltage", chart::GREEN),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let (lo, hi) = v.span(f);
+        let y = Axis::nice(lo.min(0.0), hi.max(0.0), 6.0);
+        let mut c = panel(&areas[2 + i], tags, &v.time, &y, desc, i == 1)?;
+        line(
+            &mut c,
+            tags,
+            class,
+            v.series(f),
+            colour.stroke_width(1),
+            false,
+            class,
+        )?;
+        legend(&mut c, tags)?;
+    }
+    Ok(())
+}
+
+/// Where each move entered the slot window (measured), its rest, and the
+/// firmware's claimed arrival for comparison.
+fn crossings(c: &mut Chart, tags: &Tags, v: &View, r: &RunResult) -> Draw {
+    let arrival = r.limits.arrival_speed_max_m_s;
+    let (mut reached, mut rests, mut claims) = (vec![], vec![], vec![]);
+    for m in &r.moves {
+        let sign = if m.to_slot < m.from_slot { -1.0 } else { 1.0 };
+        if let Some(x) = m.track.as_ref().and_then(|t| t.slot_reached) {
+            if x.speed_m_s <= arrival {
+                let tick = x.tick.round().clamp(0.0, f64::from(u32::MAX)) as u32;
+                reached.push((v.t(tick), sign * x.speed_m_s));
+            }
         }
         if let Some(rest) = m.track.as_ref().and_then(|t| t.rest) {
-            let slot_m = f64::from(m.to_slot.saturating_sub(1)) * sledge_core::model::SLOT_PITCH_M;
-            let _ = writeln!(
-                svg,
-                r##"<rect class="rest-point" x="{:.1}" y="{:.1}" width="7" height="7" fill="#0969da"><title>at rest, {:+.2} mm from slot {}</title></rect>"##,
-                axes.x(rest.tick) - 3.5,
-                axes.y(0.0) - 3.5,
-                (rest.position_m - slot_m) * 1e3 * sign,
-                m.to_slot
-            );
+            rests.push((v.t(rest.tick), 0.0));
         }
-        // The firmware's claim, for comparison (not a measurement).
-        if let (Some(tick), Some(v)) = (m.finished_tick, m.arrival_speed_m_s) {
-            let _ = writeln!(
-                svg,
-                r##"<circle class="claimed-arrival" cx="{:.1}" cy="{:.1}" r="3" fill="none" stroke="#8c959f" stroke-width="1"><title>firmware's MoveFinished at slot {}: {v:.3} m/s</title></circle>"##,
-                axes.x(tick),
-                axes.y(sign * v),
-                m.to_slot
-            );
+        if let (Some(tick), Some(s)) = (m.finished_tick, m.arrival_speed_m_s) {
+            claims.push((v.t(tick), sign * s));
         }
     }
+    let ok = chart::GREEN;
+    tags.set("arrival-point slot-crossing");
+    if !reached.is_empty() {
+        c.draw_series(
+            reached
+                .iter()
+                .map(|&p| Circle::new(p, 5, ok.stroke_width(2))),
+        )?
+        .label("slot reached (measured)")
+        .legend(move |(x, y)| Circle::new((x + 9, y), 5, ok.stroke_width(2)));
+    }
+    tags.set("rest-point");
+    if !rests.is_empty() {
+        c.draw_series(
+            rests
+                .iter()
+                .map(|&p| TriangleMarker::new(p, 5, chart::BLUE.filled())),
+        )?
+        .label("at rest")
+        .legend(|(x, y)| TriangleMarker::new((x + 9, y), 5, chart::BLUE.filled()));
+    }
+    tags.set("claimed-arrival");
+    if !claims.is_empty() {
+        c.draw_series(
+            claims
+                .iter()
+                .map(|&p| Circle::new(p, 3, chart::GREY.stroke_width(1))),
+        )?
+        .label("firmware's MoveFinished")
+        .legend(|(x, y)| Circle::new((x + 9, y), 3, chart::GREY.stroke_width(1)));
+    }
+    tags.clear();
+    Ok(())
+}
 
-    // Events worth seeing on the time axis.
-    let (shown_from, shown_to) = (t0, t1);
+/// Events worth seeing on the time axis, labels staggered.
+fn events(c: &mut Chart, tags: &Tags, v: &View, data: &RunData, y: &Axis) -> Draw {
     let mut row = 0;
+    tags.set("event");
     for e in &data.events {
         let label = match e.kind {
             EventKind::GlassOpened => "glass opened".to_string(),
@@ -309,36 +531,59 @@ pub fn speed_plot_svg(result: &RunResult, data: &RunData) -> String {
                     f64::from(speed_um_s).abs() / 1e6
                 )
             }
+            EventKind::ClampEngaged { speed_um_s } => {
+                format!(
+                    "clamps engaged at {:.3} m/s",
+                    f64::from(speed_um_s).abs() / 1e6
+                )
+            }
             EventKind::ModeChanged { mode } => format!("mode {mode:?}"),
             EventKind::Fault { kind } => format!("fault {kind:?}"),
             _ => continue,
         };
-        if !(shown_from..=shown_to).contains(&e.tick) {
+        if !v.shows(e.tick) {
             continue;
         }
-        let x = axes.x(e.tick);
-        // Stagger labels so events at the same time stay readable.
-        let label_y = TOP + 12.0 + 12.0 * f64::from(row % 4);
+        let x = v.t(e.tick);
+        let purple = RGBColor(0x82, 0x50, 0xdf);
+        c.draw_series(DashedLineSeries::new(
+            [(x, y.lo), (x, y.hi)],
+            2,
+            3,
+            purple.into(),
+        ))?;
+        let ly = y.hi - (y.hi - y.lo) * (0.06 + 0.07 * f64::from(row % 4));
         row += 1;
-        let _ = writeln!(
-            svg,
-            r##"<g class="event"><line x1="{x:.1}" x2="{x:.1}" y1="{TOP}" y2="{:.1}" stroke="#8250df" stroke-dasharray="2 3"/><text x="{:.1}" y="{:.1}" fill="#8250df" font-size="10">{}</text></g>"##,
-            HEIGHT - BOTTOM,
-            x + 3.0,
-            label_y,
-            escape(&label)
-        );
+        // Left of the line near the right edge, so it stays on the plot.
+        let h = if x > v.time.lo + 0.75 * (v.time.hi - v.time.lo) {
+            HPos::Right
+        } else {
+            HPos::Left
+        };
+        c.draw_series(std::iter::once(Text::new(
+            label,
+            (x, ly),
+            ("sans-serif", 13)
+                .into_font()
+                .color(&purple)
+                .pos(Pos::new(h, VPos::Top)),
+        )))?;
     }
+    tags.clear();
+    Ok(())
+}
 
-    // Legend.
-    let lx = WIDTH - RIGHT - 330.0;
-    let _ = writeln!(
-        svg,
-        r##"<g class="legend" transform="translate({lx} 12)"><line x1="0" x2="20" y1="0" y2="0" stroke="#0969da"/><text x="24" y="4">speed</text><line x1="70" x2="90" y1="0" y2="0" stroke="#888" stroke-dasharray="4 3"/><text x="94" y="4">reference</text><rect x="160" y="-5" width="20" height="10" fill="#2da44e" fill-opacity="0.18"/><text x="184" y="4">±{:.0} %</text><line x1="230" x2="250" y1="0" y2="0" stroke="#cf222e" stroke-dasharray="6 4"/><text x="254" y="4">{arrival} m/s</text></g>"##,
-        band * 100.0
+/// The plot for one run; `data` is the data `result` was judged from.
+pub fn speed_plot_svg(result: &RunResult, data: &RunData) -> String {
+    let fig = Figure::new(
+        WIDTH,
+        HEIGHT,
+        &format!("{} — {}", result.plan.run_name, result.verdict.as_str()),
     );
-    svg.push_str("</svg>\n");
-    svg
+    if let Err(e) = draw(&fig, result, data) {
+        tracing::warn!("{}", chart::drawing_error(e));
+    }
+    fig.finish()
 }
 
 /// File name for a run's plot: the run name with anything odd replaced.
@@ -373,46 +618,29 @@ pub fn write_plot(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::report::chart::check;
     use crate::report::fixtures::three_results;
 
-    fn attr_points(svg: &str, class: &str) -> usize {
-        let start = svg
-            .find(&format!(r#"class="{class}""#))
-            .unwrap_or_else(|| panic!("no {class}"));
-        let rest = &svg[start..];
-        let p = rest.find("points=\"").unwrap() + 8;
-        let end = rest[p..].find('"').unwrap();
-        rest[p..p + end].split_whitespace().count()
+    fn count(svg: &str, class: &str) -> usize {
+        svg.matches(&format!("<g class=\"{class}\">")).count()
     }
 
-    /// Parses the SVG as XML (end names checked, every attribute parsed)
-    /// and returns the class attribute of every element that has one.
-    fn xml_classes(svg: &str) -> Vec<String> {
-        use quick_xml::events::Event;
-        let mut reader = quick_xml::Reader::from_str(svg);
-        let mut classes = Vec::new();
-        let mut root = None;
-        loop {
-            match reader.read_event().expect("well-formed XML") {
-                Event::Start(e) | Event::Empty(e) => {
-                    root.get_or_insert_with(|| e.name().as_ref().to_vec());
-                    for a in e.attributes() {
-                        let a = a.expect("well-formed attribute");
-                        if a.key.as_ref() == b"class" {
-                            classes.push(String::from_utf8(a.value.to_vec()).unwrap());
-                        }
-                    }
-                }
-                Event::Eof => break,
-                _ => {}
-            }
-        }
-        assert_eq!(root.as_deref(), Some(&b"svg"[..]));
-        classes
+    /// The points of the polyline(s) in the group of class `class`.
+    fn points(svg: &str, class: &str) -> usize {
+        let start = svg
+            .find(&format!("<g class=\"{class}\">"))
+            .unwrap_or_else(|| panic!("no {class}"));
+        let rest = &svg[start..];
+        let group = &rest[..rest.find("</g>").unwrap()];
+        group
+            .split("points=\"")
+            .skip(1)
+            .map(|p| p[..p.find('"').unwrap()].split_whitespace().count())
+            .sum()
     }
 
     #[test]
-    fn plot_is_an_svg_with_the_series_and_the_envelope() {
+    fn four_panels_with_numeric_axes_and_units() {
         let (pass, mut data) = three_results().remove(0);
         // Idle time before the judged moves is not plotted.
         let mut idle = data.telemetry[0];
@@ -420,58 +648,115 @@ mod tests {
         idle.speed_um_s = -2_000_000;
         data.telemetry.insert(0, idle);
         let svg = speed_plot_svg(&pass, &data);
-        assert!(!svg.contains(">-1."), "idle sample widened the axis");
         assert!(svg.starts_with("<svg xmlns=\"http://www.w3.org/2000/svg\""));
         assert!(svg.trim_end().ends_with("</svg>"));
-        assert!(attr_points(&svg, "speed") > 100);
-        assert!(attr_points(&svg, "reference") > 100);
+        let axis = check::texts_in(&svg, "axis");
+        for unit in [
+            "time [s]",
+            "position [mm]",
+            "speed [m/s]",
+            "current [A]",
+            "voltage [V]",
+        ] {
+            assert!(axis.iter().any(|t| t == unit), "{unit}: {axis:?}");
+        }
+        let numbers: Vec<f64> = axis.iter().filter_map(|t| t.parse().ok()).collect();
+        assert!(numbers.len() > 20, "{axis:?}");
+        let at = |l: &str| axis.iter().position(|t| t == l).unwrap();
+        let speed_ticks: Vec<f64> = axis[at("speed [m/s]") + 1..at("current [A]")]
+            .iter()
+            .filter_map(|t| t.parse().ok())
+            .collect();
+        let lowest = speed_ticks.iter().copied().fold(f64::INFINITY, f64::min);
+        assert!(
+            lowest > -1.5,
+            "idle sample widened the axis: {speed_ticks:?}"
+        );
+        assert!(
+            check::round_steps(&speed_ticks[..speed_ticks.len() / 2]),
+            "{speed_ticks:?}"
+        );
+        // Time from 0 in round steps.
+        assert!(axis.iter().any(|t| t == "0.0" || t == "0"), "{axis:?}");
+        for class in ["position", "speed", "reference", "current", "voltage"] {
+            assert!(points(&svg, class) > 100, "{class}");
+        }
         // One judged band per cruise window (two moves).
-        assert_eq!(svg.matches(r#"class="band""#).count(), 2);
-        assert_eq!(svg.matches(r#"class="arrival""#).count(), 2);
+        assert_eq!(count(&svg, "band"), 2);
+        // Both arrival limits (±) in one group, dashed.
+        assert_eq!(count(&svg, "arrival"), 1);
+        let group = |class: &str| {
+            let start = svg.find(&format!("<g class=\"{class}\">")).unwrap();
+            svg[start..start + svg[start..].find("</g>").unwrap()].to_string()
+        };
+        assert!(group("arrival").matches("<polyline").count() > 20);
+        // Both moves' slot crossings, rests and claims.
         assert_eq!(
-            svg.matches(r#"class="arrival-point slot-crossing""#)
+            group("arrival-point slot-crossing")
+                .matches("<circle")
                 .count(),
             2
         );
-        assert_eq!(svg.matches(r#"class="rest-point""#).count(), 2);
-        assert_eq!(svg.matches(r#"class="claimed-arrival""#).count(), 2);
-        assert!(!svg.contains(r#"class="violation"#));
-        let classes = xml_classes(&svg);
-        for class in [
+        assert_eq!(group("rest-point").matches("<polygon").count(), 2);
+        assert_eq!(group("claimed-arrival").matches("<circle").count(), 2);
+        assert!(!svg.contains("class=\"violation"));
+        let legend = check::texts_in(&svg, "legend");
+        let band = format!("±{} % band", pass.limits.oscillation_max_percent);
+        for l in [
             "speed",
             "reference",
-            "band",
-            "arrival",
-            "arrival-point",
-            "slot-crossing",
-            "rest-point",
-            "claimed-arrival",
-            "legend",
+            "position",
+            "current",
+            "voltage",
+            &band,
         ] {
-            assert!(
-                classes
-                    .iter()
-                    .any(|c| c.split_whitespace().any(|w| w == class)),
-                "{class}: {classes:?}"
-            );
+            assert!(legend.iter().any(|t| t == l), "{l}: {legend:?}");
         }
     }
 
     #[test]
-    fn violations_are_marked_and_points_decimated() {
+    fn band_violations_are_marked_and_in_the_legend() {
         let (fail, data) = three_results().remove(1);
         let svg = speed_plot_svg(&fail, &data);
-        assert!(svg.matches(r#"class="violation""#).count() > 10);
-        assert!(
-            xml_classes(&svg)
-                .iter()
-                .filter(|c| *c == "violation")
-                .count()
-                > 10
-        );
+        assert!(svg.contains("<g class=\"violation band\">"));
+        let legend = check::texts_in(&svg, "legend");
+        let band = format!("outside ±{} % band (×", fail.limits.oscillation_max_percent);
+        assert!(legend.iter().any(|t| t.starts_with(&band)), "{legend:?}");
         // ~3.5 s × 2 moves at 250 Hz, but at most two points per pixel column.
         assert!(data.telemetry.len() > 1500);
-        assert!(attr_points(&svg, "speed") <= 2 * 1000);
+        assert!(points(&svg, "speed") <= 2 * COLUMNS as usize + 2);
+    }
+
+    #[test]
+    fn a_reversal_is_marked_at_its_tick_and_in_the_legend() {
+        use sledge_judge::eval::synth::{run_data, SynthConfig};
+        use sledge_judge::eval::{evaluate, Limits};
+        let c = sledge_judge::plan::controller_preset("pi-anti-windup").unwrap();
+        let plan = sledge_judge::sequences::builtin("slow-travel", "pi-anti-windup", c)
+            .unwrap()
+            .remove(0);
+        let data = run_data(
+            &plan,
+            SynthConfig {
+                back_off_m: 0.5e-3,
+                ..SynthConfig::default()
+            },
+        );
+        let r = evaluate(&plan, &data, &Limits::default());
+        let svg = speed_plot_svg(&r, &data);
+        let legend = check::texts_in(&svg, "legend");
+        assert!(
+            legend
+                .iter()
+                .any(|t| t.starts_with("reversal before the slot (×")),
+            "{legend:?}"
+        );
+        let start = svg
+            .find("<g class=\"violation reversal\">")
+            .expect("reversal markers");
+        assert!(svg[start..].starts_with("<g class=\"violation reversal\">\n<polygon"));
+        assert!(svg.contains("<g class=\"violation-tick\">"));
+        assert!(check::texts_in(&svg, "title").iter().any(|t| t == "FAIL"));
     }
 
     #[test]
@@ -485,19 +770,19 @@ mod tests {
         let data = run_data(&plan, SynthConfig::default());
         let r = evaluate(&plan, &data, &Limits::default());
         let svg = speed_plot_svg(&r, &data);
-        assert!(svg.contains(">glass opened</text>"), "{svg}");
-        assert!(xml_classes(&svg).iter().any(|c| c == "event"));
-        assert!(svg.contains(">mode Slow</text>"));
+        let ev = check::texts_in(&svg, "event");
+        assert!(ev.iter().any(|t| t == "glass opened"), "{ev:?}");
+        assert!(ev.iter().any(|t| t == "mode Slow"), "{ev:?}");
         // Fast and slow cruise windows both get a band.
-        assert_eq!(svg.matches(r#"class="band""#).count(), 2);
+        assert_eq!(count(&svg, "band"), 2);
     }
 
     #[test]
     fn empty_data_still_gives_an_svg() {
         let (r, _) = three_results().remove(2);
         let svg = speed_plot_svg(&r, &RunData::default());
-        xml_classes(&svg);
-        assert!(!svg.contains("NaN"));
+        check::texts(&svg);
+        assert!(!svg.contains("NaN") && !svg.contains("inf"));
     }
 
     #[test]
@@ -509,7 +794,7 @@ mod tests {
         let path = write_plot(&dir, &r, &data).unwrap();
         assert!(std::fs::read_to_string(&path)
             .unwrap()
-            .contains("class=\"speed\""));
+            .contains("<g class=\"speed\">"));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
