@@ -254,8 +254,8 @@ impl Axis {
         }
         let step = nice_step(hi - lo, n);
         Axis {
-            lo: (lo / step - 1e-9).floor() * step,
-            hi: (hi / step + 1e-9).ceil() * step,
+            lo: (lo / step + 1e-9).floor() * step,
+            hi: (hi / step - 1e-9).ceil() * step,
             step,
         }
     }
@@ -282,10 +282,7 @@ impl Axis {
 
     /// The coordinate with these ticks as its key points.
     pub fn coord(&self) -> Ticked {
-        Ticked {
-            inner: (self.lo..self.hi).into(),
-            ticks: self.ticks(),
-        }
+        Ticked::new(self.lo, self.hi, self.ticks())
     }
 
     /// A tick's label: as many decimals as the step needs.
@@ -298,6 +295,16 @@ impl Axis {
 pub struct Ticked {
     inner: RangedCoordf64,
     ticks: Vec<f64>,
+}
+
+impl Ticked {
+    /// `lo..hi` with grid lines and labels at `ticks` (categories, bins).
+    pub fn new(lo: f64, hi: f64, ticks: Vec<f64>) -> Ticked {
+        Ticked {
+            inner: (lo..hi).into(),
+            ticks,
+        }
+    }
 }
 
 impl Ranged for Ticked {
@@ -446,13 +453,16 @@ pub mod check {
             .collect()
     }
 
-    /// Numeric tick labels (texts that parse as numbers).
-    #[allow(dead_code)]
-    pub fn numbers(svg: &str) -> Vec<f64> {
-        texts(svg)
-            .into_iter()
-            .filter_map(|(_, t)| t.parse::<f64>().ok())
-            .collect()
+    /// Tick labels split into axes: each run of increasing values.
+    pub fn axes(labels: &[String]) -> Vec<Vec<f64>> {
+        let mut out: Vec<Vec<f64>> = Vec::new();
+        for v in labels.iter().filter_map(|t| t.parse::<f64>().ok()) {
+            match out.last_mut() {
+                Some(a) if a.last().is_some_and(|l| *l < v) => a.push(v),
+                _ => out.push(vec![v]),
+            }
+        }
+        out
     }
 
     /// Whether consecutive ticks are a round step apart (1, 2, 2.5 or 5 × 10^n).

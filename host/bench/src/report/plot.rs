@@ -672,10 +672,9 @@ mod tests {
             lowest > -1.5,
             "idle sample widened the axis: {speed_ticks:?}"
         );
-        assert!(
-            check::round_steps(&speed_ticks[..speed_ticks.len() / 2]),
-            "{speed_ticks:?}"
-        );
+        for a in check::axes(&axis) {
+            assert!(a.len() >= 3 && check::round_steps(&a), "{a:?}");
+        }
         // Time from 0 in round steps.
         assert!(axis.iter().any(|t| t == "0.0" || t == "0"), "{axis:?}");
         for class in ["position", "speed", "reference", "current", "voltage"] {

@@ -6,9 +6,12 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use comfy_table::{presets, Cell, ContentArrangement, Table};
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use serde_json::{json, Value};
 
 use super::{Outcome, SweepResult, SweepRun};
+use crate::report::chart::{self, Figure, Svg, Ticked};
 
 /// Counts per outcome.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
@@ -384,13 +387,6 @@ pub fn to_csv(r: &SweepResult) -> String {
     out
 }
 
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
 /// Bin edges for the values of one axis: the distinct values if there are
 /// few (a grid), else 10 equal bins.
 fn bins(values: &[f64]) -> Vec<(f64, f64)> {
@@ -422,9 +418,202 @@ fn bin_of(b: &[(f64, f64)], v: f64) -> Option<usize> {
         .or_else(|| (v == b[last].1).then_some(last))
 }
 
-/// Pass/fail over two swept keys, one panel per controller and mode. Each
-/// cell: the pass rate over its feasible runs (green = all pass, red = none),
-/// grey with a cross where every run is infeasible; the counts inside.
+/// Okabe–Ito colours per outcome (colour-blind safe).
+fn outcome_colour(o: Outcome) -> RGBColor {
+    match o {
+        Outcome::Pass => chart::BLUE,
+        Outcome::Fail => chart::VERMILLION,
+        Outcome::Infeasible => chart::GREY,
+        Outcome::Error => chart::PURPLE,
+    }
+}
+
+/// A swept key with its unit: `supply_v [V]`, `m_total [× nominal]`.
+pub fn key_label(key: &str) -> String {
+    match sledge_plant::Param::from_key(key) {
+        Some((_, false)) => format!("{key} [× nominal]"),
+        Some((p, true)) => {
+            let unit = p.absolute_key();
+            let unit = unit.rsplit('_').next().unwrap_or("");
+            let unit = match unit {
+                "v" => "V",
+                "deg" => "°",
+                "n" => "N",
+                "ohm" => "Ω",
+                "h" => "H",
+                "m" => "m",
+                other => other,
+            };
+            format!("{key} [{unit}]")
+        }
+        None => key.to_string(),
+    }
+}
+
+/// The layout angle of a run's plant, degrees (0 = horizontal).
+fn layout_angle(run: &SweepRun) -> f64 {
+    use sledge_plant::{Param, PlantParams, Setting};
+    let base = PlantParams::default().layout_angle_deg;
+    match run.plant.get(Param::LayoutAngle) {
+        Some(Setting::Absolute(v)) => v,
+        Some(Setting::Scale(k)) => base * k,
+        None => base,
+    }
+}
+
+/// The orientation a layout angle means, for a facet's title.
+pub fn orientation(angle_deg: f64) -> String {
+    if angle_deg.abs() < 1.0 {
+        "horizontal".into()
+    } else if angle_deg >= 89.0 {
+        "vertical, slot 6 up".into()
+    } else if angle_deg <= -89.0 {
+        "vertical, slot 1 up".into()
+    } else {
+        format!("tilted {angle_deg}°")
+    }
+}
+
+type Panel<'a> = ChartContext<'a, Svg, Cartesian2d<Ticked, Ticked>>;
+type Drawn = Result<(), DrawingAreaErrorKind<std::io::Error>>;
+
+fn bin_label(b: (f64, f64)) -> String {
+    let (lo, hi) = b;
+    if lo == hi {
+        format!("{lo}")
+    } else {
+        let step = chart::nice_step(hi - lo, 10.0);
+        chart::tick_label((lo + hi) / 2.0, step / 10.0)
+    }
+}
+
+/// One heat-map facet: cells coloured by pass rate (viridis), the counts
+/// inside, infeasible cells grey and crossed.
+fn heat_facet(
+    area: &DrawingArea<Svg, plotters::coord::Shift>,
+    tags: &chart::Tags,
+    title: &str,
+    runs: &[&SweepRun],
+    keys: (&str, &str),
+    bx: &[(f64, f64)],
+    by: &[(f64, f64)],
+) -> Drawn {
+    let val = |run: &SweepRun, k: &str| run.swept.iter().find(|(kk, _)| kk == k).map(|(_, v)| *v);
+    let centres = |n: usize| (0..n).map(|i| i as f64 + 0.5).collect::<Vec<_>>();
+    let mut c: Panel = ChartBuilder::on(area)
+        .margin(10)
+        .caption(title, ("sans-serif", 16))
+        .x_label_area_size(48)
+        .y_label_area_size(72)
+        .build_cartesian_2d(
+            Ticked::new(0.0, bx.len() as f64, centres(bx.len())),
+            Ticked::new(0.0, by.len() as f64, centres(by.len())),
+        )?;
+    tags.set("axis");
+    let fx = |v: &f64| bx.get(*v as usize).map_or(String::new(), |b| bin_label(*b));
+    let fy = |v: &f64| by.get(*v as usize).map_or(String::new(), |b| bin_label(*b));
+    c.configure_mesh()
+        .disable_mesh()
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .x_desc(key_label(keys.0))
+        .y_desc(key_label(keys.1))
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 14))
+        .draw()?;
+    let mut cells: BTreeMap<(usize, usize), Counts> = BTreeMap::new();
+    for run in runs {
+        let (Some(vx), Some(vy)) = (val(run, keys.0), val(run, keys.1)) else {
+            continue;
+        };
+        if let (Some(i), Some(j)) = (bin_of(bx, vx), bin_of(by, vy)) {
+            cells.entry((i, j)).or_default().add(run.outcome);
+        }
+    }
+    for ((i, j), n) in &cells {
+        let (x, y) = (*i as f64, *j as f64);
+        let rect = [(x + 0.02, y + 0.02), (x + 0.98, y + 0.98)];
+        let p = n.pass_rate();
+        let class = match p {
+            None => "cell infeasible",
+            Some(p) if p >= 1.0 => "cell pass",
+            Some(p) if p <= 0.0 => "cell fail",
+            Some(_) => "cell mixed",
+        };
+        tags.set(class);
+        let fill = p.map_or(RGBColor(0xdd, 0xdd, 0xdd), ViridisRGB::get_color);
+        c.draw_series(std::iter::once(Rectangle::new(rect, fill.filled())))?;
+        if n.infeasible > 0 {
+            tags.set("infeasible-mark");
+            let w = if p.is_none() { 2 } else { 1 };
+            for (a, b) in [
+                ((x + 0.02, y + 0.02), (x + 0.98, y + 0.98)),
+                ((x + 0.02, y + 0.98), (x + 0.98, y + 0.02)),
+            ] {
+                c.draw_series(std::iter::once(PathElement::new(
+                    vec![a, b],
+                    chart::DARK.stroke_width(w),
+                )))?;
+            }
+        }
+        tags.set("cell-count");
+        // Light text on viridis' dark end, dark on its light end.
+        let ink = if p.is_some_and(|p| p < 0.6) {
+            WHITE
+        } else {
+            BLACK
+        };
+        c.draw_series(std::iter::once(Text::new(
+            format!("{}/{}", n.pass, n.total()),
+            (x + 0.5, y + 0.5),
+            ("sans-serif", 13)
+                .into_font()
+                .color(&ink)
+                .pos(Pos::new(HPos::Center, VPos::Center)),
+        )))?;
+    }
+    tags.clear();
+    Ok(())
+}
+
+/// The colour scale: pass rate 0-100 % in viridis, numeric ticks.
+fn colour_scale(area: &DrawingArea<Svg, plotters::coord::Shift>, tags: &chart::Tags) -> Drawn {
+    let axis = chart::Axis::nice(0.0, 100.0, 5.0);
+    let mut c: Panel = ChartBuilder::on(area)
+        .margin_top(40)
+        .margin_bottom(60)
+        .margin_right(10)
+        .y_label_area_size(40)
+        .build_cartesian_2d(Ticked::new(0.0, 1.0, vec![]), axis.coord())?;
+    tags.set("colour-scale");
+    let steps = 50;
+    c.draw_series((0..steps).map(|k| {
+        let (a, b) = (
+            100.0 * k as f64 / steps as f64,
+            100.0 * (k + 1) as f64 / steps as f64,
+        );
+        Rectangle::new(
+            [(0.0, a), (1.0, b)],
+            ViridisRGB::get_color(a / 100.0).filled(),
+        )
+    }))?;
+    let f = |v: &f64| axis.label(*v);
+    c.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_label_formatter(&f)
+        .y_desc("pass rate of feasible runs [%]")
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 13))
+        .draw()?;
+    tags.clear();
+    Ok(())
+}
+
+/// Pass rate over two swept keys: one facet per orientation (rows) and
+/// controller and mode (columns); each cell coloured by the pass rate of
+/// its feasible runs on a colour-blind-safe scale (viridis, shown beside),
+/// its counts inside; grey and crossed where every run is infeasible.
 pub fn heatmap_svg(r: &SweepResult, x_key: &str, y_key: &str) -> Option<String> {
     let val = |run: &SweepRun, k: &str| run.swept.iter().find(|(kk, _)| kk == k).map(|(_, v)| *v);
     let xs: Vec<f64> = r.runs.iter().filter_map(|x| val(x, x_key)).collect();
@@ -434,219 +623,334 @@ pub fn heatmap_svg(r: &SweepResult, x_key: &str, y_key: &str) -> Option<String> 
     }
     let (bx, by) = (bins(&xs), bins(&ys));
     let groups = groups(r);
-    let (cell, left, top, gap) = (36.0, 80.0, 50.0, 40.0);
-    let panel_w = bx.len() as f64 * cell;
-    let w = left + groups.len() as f64 * (panel_w + gap) + 20.0;
-    let h = top + by.len() as f64 * cell + 70.0;
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"11\">\n\
-         <title>{} — pass rate over {x_key} × {y_key}</title>\n",
-        escape(&r.name)
+    let mut angles: Vec<f64> = r.runs.iter().map(layout_angle).collect();
+    angles.sort_by(|a, b| a.abs().total_cmp(&b.abs()).then(b.total_cmp(a)));
+    angles.dedup();
+    let cell = 44u32;
+    let longest = groups
+        .iter()
+        .flat_map(|((c, m), _)| {
+            angles
+                .iter()
+                .map(move |a| format!("{c} / {m} · {}", orientation(*a)).chars().count())
+        })
+        .max()
+        .unwrap_or(0) as u32;
+    let facet_w = (72 + 20 + cell * bx.len() as u32 + 20).max(longest * 8 + 30);
+    let facet_h = 30 + 48 + 20 + cell * by.len() as u32 + 10;
+    let scale_w = 110;
+    let w = facet_w * groups.len() as u32 + scale_w;
+    let h = facet_h * angles.len() as u32 + 30;
+    let fig = Figure::new(
+        w,
+        h,
+        &format!("{} — pass rate over {x_key} × {y_key}", r.name),
     );
-    for (g, ((controller, mode), runs)) in groups.iter().enumerate() {
-        let x0 = left + g as f64 * (panel_w + gap);
-        let _ = writeln!(
-            s,
-            "<text x=\"{x0}\" y=\"20\" font-weight=\"bold\">{} / {mode}</text>",
-            escape(controller)
-        );
-        let mut cells: BTreeMap<(usize, usize), Counts> = BTreeMap::new();
-        for run in runs {
-            let (Some(vx), Some(vy)) = (val(run, x_key), val(run, y_key)) else {
-                continue;
-            };
-            if let (Some(i), Some(j)) = (bin_of(&bx, vx), bin_of(&by, vy)) {
-                cells.entry((i, j)).or_default().add(run.outcome);
+    let drawn = (|| -> Drawn {
+        let (facets, foot) = fig.root.split_vertically(h - 30);
+        let (facets, scale) = facets.split_horizontally(w - scale_w);
+        let cells = facets.split_evenly((angles.len(), groups.len()));
+        for (row, angle) in angles.iter().enumerate() {
+            for (col, ((controller, mode), runs)) in groups.iter().enumerate() {
+                let runs: Vec<&SweepRun> = runs
+                    .iter()
+                    .copied()
+                    .filter(|x| layout_angle(x) == *angle)
+                    .collect();
+                let title = format!("{controller} / {mode} · {}", orientation(*angle));
+                fig.tags.set("facet");
+                heat_facet(
+                    &cells[row * groups.len() + col],
+                    &fig.tags,
+                    &title,
+                    &runs,
+                    (x_key, y_key),
+                    &bx,
+                    &by,
+                )?;
             }
         }
-        for ((i, j), c) in &cells {
-            let (cx, cy) = (
-                x0 + *i as f64 * cell,
-                top + (by.len() - 1 - j) as f64 * cell,
-            );
-            let (fill, class) = match c.pass_rate() {
-                None => ("#bbbbbb".to_string(), "infeasible"),
-                Some(p) => (
-                    format!(
-                        "rgb({},{},{})",
-                        (220.0 * (1.0 - p) + 30.0) as u8,
-                        (180.0 * p + 40.0) as u8,
-                        60
-                    ),
-                    if p >= 1.0 {
-                        "pass"
-                    } else if p <= 0.0 {
-                        "fail"
-                    } else {
-                        "mixed"
-                    },
-                ),
-            };
-            let _ = writeln!(
-                s,
-                "<rect class=\"cell {class}\" x=\"{cx}\" y=\"{cy}\" width=\"{cell}\" height=\"{cell}\" fill=\"{fill}\" stroke=\"white\"><title>pass {} fail {} infeasible {} error {}</title></rect>",
-                c.pass, c.fail, c.infeasible, c.error
-            );
-            if c.infeasible > 0 {
-                let _ = writeln!(
-                    s,
-                    "<path class=\"infeasible-mark\" d=\"M{cx} {cy} l{cell} {cell} M{} {cy} l-{cell} {cell}\" stroke=\"#555\" stroke-width=\"{}\"/>",
-                    cx + cell,
-                    if c.pass_rate().is_none() { 1.5 } else { 0.5 }
-                );
-            }
-            let _ = writeln!(
-                s,
-                "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\" fill=\"white\">{}/{}</text>",
-                cx + cell / 2.0,
-                cy + cell / 2.0 + 4.0,
-                c.pass,
-                c.total()
-            );
-        }
-        for (i, (lo, hi)) in bx.iter().enumerate() {
-            let label = if lo == hi {
-                format!("{lo}")
-            } else {
-                format!("{:.3}", (lo + hi) / 2.0)
-            };
-            let _ = writeln!(
-                s,
-                "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{label}</text>",
-                x0 + (i as f64 + 0.5) * cell,
-                top + by.len() as f64 * cell + 14.0
-            );
-        }
-        let _ = writeln!(
-            s,
-            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{}</text>",
-            x0 + panel_w / 2.0,
-            top + by.len() as f64 * cell + 32.0,
-            escape(x_key)
-        );
+        colour_scale(&scale, &fig.tags)?;
+        fig.tags.set("note");
+        foot.draw(&Text::new(
+            "cell: passing/all runs · grey ✕: infeasible (the physics rules out a demand)",
+            (10, 6),
+            ("sans-serif", 14),
+        ))?;
+        fig.tags.clear();
+        Ok(())
+    })();
+    if let Err(e) = drawn {
+        tracing::warn!("{}", chart::drawing_error(e));
     }
-    for (j, (lo, hi)) in by.iter().enumerate() {
-        let label = if lo == hi {
-            format!("{lo}")
-        } else {
-            format!("{:.3}", (lo + hi) / 2.0)
-        };
-        let _ = writeln!(
-            s,
-            "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{label}</text>",
-            left - 6.0,
-            top + (by.len() - 1 - j) as f64 * cell + cell / 2.0 + 4.0
-        );
-    }
-    let _ = writeln!(
-        s,
-        "<text x=\"12\" y=\"{}\" transform=\"rotate(-90 12 {})\" text-anchor=\"middle\">{}</text>",
-        top + by.len() as f64 * cell / 2.0,
-        top + by.len() as f64 * cell / 2.0,
-        escape(y_key)
-    );
-    let _ = writeln!(
-        s,
-        "<text x=\"{left}\" y=\"{}\">green: all feasible runs pass · red: none · grey ✕: infeasible (physics) · cell text: pass/runs</text>",
-        h - 12.0
-    );
-    s.push_str("</svg>\n");
-    Some(s)
+    Some(fig.finish())
 }
 
-/// Travel time and oscillation per controller and mode: every run as a dot
-/// (colour = outcome) with the limit as a line.
-pub fn spread_svg(r: &SweepResult) -> String {
-    let groups = groups(r);
-    let panels = [
-        ("travel_time", "travel time (s)"),
-        ("oscillation", "oscillation (%)"),
-    ];
-    let (pw, ph, left, top) = (120.0, 300.0, 60.0, 40.0);
-    let w = left + groups.len() as f64 * pw + 20.0;
-    let h = top + panels.len() as f64 * (ph + 60.0);
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"11\">\n<title>{} — spread per controller</title>\n",
-        escape(&r.name)
-    );
-    for (p, (kind, label)) in panels.iter().enumerate() {
-        let y0 = top + p as f64 * (ph + 60.0);
-        let values: Vec<f64> = r.runs.iter().filter_map(|x| x.worst(kind)).collect();
-        let limit = r
-            .runs
-            .iter()
-            .flat_map(|x| x.measurements.iter())
-            .filter(|m| m.id().kind == *kind)
-            .filter_map(|m| m.high)
-            .fold(f64::NAN, f64::min);
-        let vmax = values
-            .iter()
-            .copied()
-            .chain(std::iter::once(if limit.is_finite() { limit } else { 0.0 }))
-            .fold(0.0, f64::max)
-            .max(1e-9)
-            * 1.1;
-        let y = |v: f64| y0 + ph - v / vmax * ph;
-        let _ = writeln!(
-            s,
-            "<text x=\"{left}\" y=\"{}\" font-weight=\"bold\">{label}</text>",
-            y0 - 8.0
-        );
-        let _ = writeln!(
-            s,
-            "<line x1=\"{left}\" y1=\"{}\" x2=\"{left}\" y2=\"{}\" stroke=\"black\"/>",
-            y0,
-            y0 + ph
-        );
-        for k in 0..=4 {
-            let v = vmax * k as f64 / 4.0;
-            let _ = writeln!(
-                s,
-                "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">{v:.2}</text>",
-                left - 4.0,
-                y(v) + 4.0
-            );
+/// The limits of `kind` among `runs`' measurements: `(value, unit)`, distinct.
+fn limits_of(runs: &[&SweepRun], kind: &str) -> Vec<(f64, String)> {
+    let mut out: Vec<(f64, String)> = Vec::new();
+    for m in runs.iter().flat_map(|x| x.measurements.iter()) {
+        if m.id().kind != kind {
+            continue;
         }
-        if limit.is_finite() {
-            let _ = writeln!(
-                s,
-                "<line class=\"limit\" x1=\"{left}\" y1=\"{0}\" x2=\"{1}\" y2=\"{0}\" stroke=\"red\" stroke-dasharray=\"4 3\"/>",
-                y(limit),
-                w - 20.0
-            );
-        }
-        for (g, ((controller, mode), runs)) in groups.iter().enumerate() {
-            let xc = left + (g as f64 + 0.5) * pw;
-            for (n, run) in runs.iter().enumerate() {
-                let Some(v) = run.worst(kind) else { continue };
-                let jitter = ((n * 37) % 60) as f64 - 30.0;
-                let fill = match run.outcome {
-                    Outcome::Pass => "#2a8a3a",
-                    Outcome::Fail => "#c0392b",
-                    Outcome::Infeasible => "#888888",
-                    Outcome::Error => "#d4a017",
-                };
-                let _ = writeln!(
-                    s,
-                    "<circle class=\"run {}\" cx=\"{}\" cy=\"{}\" r=\"2\" fill=\"{fill}\" fill-opacity=\"0.6\"/>",
-                    run.outcome.as_str(),
-                    xc + jitter,
-                    y(v)
-                );
+        if let Some(h) = m.high {
+            if !out.iter().any(|(v, _)| (v - h).abs() < 1e-9) {
+                out.push((h, m.unit.clone()));
             }
-            let _ = writeln!(
-                s,
-                "<text x=\"{xc}\" y=\"{}\" text-anchor=\"middle\">{} / {mode}</text>",
-                y0 + ph + 16.0,
-                escape(controller)
-            );
         }
     }
-    let _ = writeln!(
-        s,
-        "<text x=\"{left}\" y=\"{}\">green pass · red fail · grey infeasible · yellow error · dashed: limit</text>",
-        h - 8.0
+    out.sort_by(|a, b| a.0.total_cmp(&b.0));
+    out
+}
+
+/// The figures the spread plot shows: (measurement kind, axis title).
+pub const SPREAD: [(&str, &str); 2] = [
+    ("travel_time", "travel time [s]"),
+    ("oscillation", "oscillation [%]"),
+];
+
+/// Travel time and oscillation per controller and mode, one panel each
+/// with its own axis: every run as a dot (colour = outcome), the group's
+/// own limit(s) as a dashed line (the fast and the slow travel time
+/// limits differ).
+pub fn spread_svg(r: &SweepResult) -> String {
+    let groups = groups(r);
+    let (col_w, row_h) = (230u32, 330u32);
+    let w = (col_w * groups.len().max(1) as u32).max(620);
+    let h = row_h * SPREAD.len() as u32 + 40;
+    let fig = Figure::new(
+        w,
+        h,
+        &format!("{} — spread per controller and mode", r.name),
     );
-    s.push_str("</svg>\n");
-    s
+    let drawn = (|| -> Drawn {
+        let (panels, foot) = fig.root.split_vertically(h - 40);
+        let areas = panels.split_evenly((SPREAD.len(), groups.len().max(1)));
+        for (row, (kind, desc)) in SPREAD.iter().enumerate() {
+            for (col, ((controller, mode), runs)) in groups.iter().enumerate() {
+                let limits = limits_of(runs, kind);
+                let values: Vec<(usize, &SweepRun, f64)> = runs
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(n, x)| x.worst(kind).map(|v| (n, *x, v)))
+                    .collect();
+                let hi = values
+                    .iter()
+                    .map(|v| v.2)
+                    .chain(limits.iter().map(|l| l.0))
+                    .fold(0.0, f64::max);
+                let axis = chart::Axis::nice(0.0, if hi > 0.0 { hi * 1.05 } else { 1.0 }, 6.0);
+                let mut c: Panel = ChartBuilder::on(&areas[row * groups.len() + col])
+                    .margin(10)
+                    .caption(format!("{controller} / {mode}"), ("sans-serif", 15))
+                    .x_label_area_size(10)
+                    .y_label_area_size(70)
+                    .build_cartesian_2d(Ticked::new(-1.0, 1.0, vec![]), axis.coord())?;
+                fig.tags.set("axis");
+                let f = |v: &f64| axis.label(*v);
+                c.configure_mesh()
+                    .disable_x_mesh()
+                    .y_label_formatter(&f)
+                    .y_desc(*desc)
+                    .label_style(("sans-serif", 13))
+                    .axis_desc_style(("sans-serif", 14))
+                    .bold_line_style(RGBColor(0xe4, 0xe4, 0xe4))
+                    .draw()?;
+                for (n, run, v) in &values {
+                    // Deterministic jitter across the column.
+                    let jitter = ((n * 37) % 61) as f64 / 30.0 - 1.0;
+                    fig.tags.set(&format!("run {}", run.outcome.as_str()));
+                    c.draw_series(std::iter::once(Circle::new(
+                        (jitter * 0.8, *v),
+                        3,
+                        outcome_colour(run.outcome).mix(0.7).filled(),
+                    )))?;
+                }
+                fig.tags.set(&format!("limit group-{col}"));
+                for (v, unit) in &limits {
+                    c.draw_series(DashedLineSeries::new(
+                        [(-1.0, *v), (1.0, *v)],
+                        6,
+                        4,
+                        BLACK.stroke_width(2),
+                    ))?;
+                    c.draw_series(std::iter::once(Text::new(
+                        format!("limit {v} {unit}"),
+                        (1.0, *v),
+                        ("sans-serif", 13)
+                            .into_font()
+                            .color(&BLACK)
+                            .pos(Pos::new(HPos::Right, VPos::Bottom)),
+                    )))?;
+                }
+                fig.tags.clear();
+            }
+        }
+        fig.tags.set("legend");
+        let mut x = 10;
+        for o in [
+            Outcome::Pass,
+            Outcome::Fail,
+            Outcome::Infeasible,
+            Outcome::Error,
+        ] {
+            foot.draw(&Circle::new((x + 5, 18), 5, outcome_colour(o).filled()))?;
+            foot.draw(&Text::new(o.as_str(), (x + 14, 10), ("sans-serif", 14)))?;
+            x += 95;
+        }
+        foot.draw(&Text::new(
+            "dashed: the group's limit",
+            (x + 10, 10),
+            ("sans-serif", 14),
+        ))?;
+        fig.tags.clear();
+        Ok(())
+    })();
+    if let Err(e) = drawn {
+        tracing::warn!("{}", chart::drawing_error(e));
+    }
+    fig.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::chart::check;
+    use sledge_judge::campaign::Campaign;
+    use std::sync::OnceLock;
+
+    /// Fast and slow travel, horizontal and vertical, two masses.
+    fn both_ways() -> &'static SweepResult {
+        static R: OnceLock<SweepResult> = OnceLock::new();
+        R.get_or_init(|| {
+            let text = r#"
+name = "plots"
+sequences = ["fast-travel", "slow-travel"]
+[[controller]]
+preset = "pi-anti-windup"
+[sweep]
+seed = 3
+heatmap = ["m_total", "supply_v"]
+[sweep.grid]
+layout_angle_deg = [0, 90]
+m_total = [0.9, 1.2]
+supply_v = [9, 14]
+"#;
+            let c = Campaign::parse(text, "plots.toml").unwrap_or_else(|e| panic!("{e}"));
+            let opts = super::super::SweepOptions {
+                file: "plots.toml".into(),
+                threads: 2,
+                shard: None,
+            };
+            super::super::run_sweep(&c, &c.plans(), &opts, |_, _| {}).unwrap()
+        })
+    }
+
+    #[test]
+    fn spread_has_numeric_axes_and_each_groups_own_limit() {
+        let r = both_ways();
+        let svg = spread_svg(r);
+        if std::env::var_os("SLEDGE_DUMP_PLOTS").is_some() {
+            std::fs::write("/tmp/spread.svg", &svg).unwrap();
+        }
+        let axis = check::texts_in(&svg, "axis");
+        assert!(axis.iter().any(|t| t == "travel time [s]"), "{axis:?}");
+        assert!(axis.iter().any(|t| t == "oscillation [%]"), "{axis:?}");
+        let ticks: Vec<f64> = axis.iter().filter_map(|t| t.parse().ok()).collect();
+        assert!(ticks.len() >= 8, "{axis:?}");
+        // Round ticks from 0 (not 7.21 / 5.41 / 3.60).
+        assert!(ticks.contains(&0.0));
+        let axes = check::axes(&axis);
+        assert_eq!(axes.len(), 4, "{axis:?}");
+        for a in axes {
+            assert!(
+                a.len() >= 3 && a[0] == 0.0 && check::round_steps(&a),
+                "{a:?}"
+            );
+        }
+        let limits = sledge_judge::eval::Limits::default();
+        let groups = groups(r);
+        assert_eq!(groups.len(), 2);
+        for (i, ((_, mode), _)) in groups.iter().enumerate() {
+            let want = match *mode {
+                "fast" => limits.fast_travel_max_s,
+                _ => limits.slow_travel_max_s,
+            };
+            let texts = check::texts_in(&svg, &format!("group-{i}"));
+            assert!(
+                texts.contains(&format!("limit {want} s")),
+                "{mode}: {texts:?}"
+            );
+            let other = if want == limits.fast_travel_max_s {
+                limits.slow_travel_max_s
+            } else {
+                limits.fast_travel_max_s
+            };
+            assert!(
+                !texts.contains(&format!("limit {other} s")),
+                "{mode}: {texts:?}"
+            );
+        }
+        assert!(svg.contains("<g class=\"run pass\">"));
+        let legend = check::texts_in(&svg, "legend");
+        for o in ["pass", "fail", "infeasible", "error"] {
+            assert!(legend.iter().any(|t| t == o), "{legend:?}");
+        }
+    }
+
+    #[test]
+    fn heat_map_is_faceted_by_orientation_with_a_colour_scale() {
+        let r = both_ways();
+        let svg = heatmap_svg(r, "m_total", "supply_v").unwrap();
+        if std::env::var_os("SLEDGE_DUMP_PLOTS").is_some() {
+            std::fs::write("/tmp/heatmap.svg", &svg).unwrap();
+        }
+        let facets = check::texts_in(&svg, "facet");
+        for o in ["horizontal", "vertical, slot 6 up"] {
+            assert!(
+                facets
+                    .iter()
+                    .filter(|t| t.ends_with(&format!("· {o}")))
+                    .count()
+                    == 2,
+                "{o}: {facets:?}"
+            );
+        }
+        // The colour scale: numeric ticks 0..100 with its unit.
+        let scale = check::texts_in(&svg, "colour-scale");
+        for t in [
+            "0",
+            "20",
+            "40",
+            "60",
+            "80",
+            "100",
+            "pass rate of feasible runs [%]",
+        ] {
+            assert!(scale.iter().any(|s| s == t), "{t}: {scale:?}");
+        }
+        // Viridis, not red/green: its ends are dark purple and yellow.
+        assert!(
+            svg.contains("fill=\"#440154\"")
+                || svg.contains("fill=\"#FDE725\"")
+                || svg.contains("fill=\"#FDE724\""),
+            "viridis"
+        );
+        let axis = check::texts_in(&svg, "axis");
+        assert!(axis.iter().any(|t| t == "m_total [× nominal]"), "{axis:?}");
+        assert!(axis.iter().any(|t| t == "supply_v [V]"), "{axis:?}");
+        for v in ["0.9", "1.2", "9", "14"] {
+            assert!(axis.iter().any(|t| t == v), "{v}: {axis:?}");
+        }
+        assert!(svg.contains("<g class=\"cell "));
+    }
+
+    #[test]
+    fn orientations_and_keys_are_named() {
+        assert_eq!(orientation(0.0), "horizontal");
+        assert_eq!(orientation(90.0), "vertical, slot 6 up");
+        assert_eq!(orientation(-90.0), "vertical, slot 1 up");
+        assert_eq!(key_label("layout_angle_deg"), "layout_angle_deg [°]");
+        assert_eq!(key_label("f_coulomb"), "f_coulomb [× nominal]");
+    }
 }
