@@ -18,7 +18,6 @@
 //! delay (200 µs); the model's speed is its mean over the period, as the
 //! M/T estimator measures it.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
@@ -299,79 +298,125 @@ pub fn drift(
     }
 }
 
-/// Fig. 12 style: measured and model speed (top) and current (bottom).
+/// Fig. 12 style, through plotters: measured and model speed, current and
+/// the replayed armature voltage against time, on numeric axes with units.
+/// A gap in the trace (between moves) breaks the lines.
 pub fn overlay_svg(d: &Drift) -> String {
-    let (w, h, left, top) = (1000.0, 520.0, 70.0, 40.0);
-    let panel = 200.0;
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = writeln!(
-        s,
-        r#"<text x="{left}" y="20">{} — model vs measurement: RMS speed error {:.1} %, τ error {}</text>"#,
-        d.recording.replace('&', "&amp;").replace('<', "&lt;"),
-        d.rms_speed_error_pct,
-        d.tau_error_pct
-            .map_or("n/a".to_string(), |e| format!("{e:+.1} %"))
-    );
-    if d.trace.is_empty() {
-        s += "</svg>\n";
-        return s;
-    }
-    let n = d.trace.len();
-    let x = |k: usize| left + (k as f64) / (n.max(2) - 1) as f64 * (w - left - 20.0);
-    for (panel_i, (label, meas, model, unit)) in
-        [("speed", 1usize, 2usize, "m/s"), ("current", 3, 4, "A")]
-            .into_iter()
-            .enumerate()
-    {
-        let y0 = top + panel_i as f64 * (panel + 40.0);
-        let get = |r: &Sample, c: usize| match c {
-            1 => r.measured_m_s,
-            2 => r.model_m_s,
-            3 => r.measured_a,
-            _ => r.model_a,
-        };
-        let (lo, hi) = d.trace.iter().fold((0.0f64, 0.0f64), |(lo, hi), r| {
-            (
-                lo.min(get(r, meas)).min(get(r, model)),
-                hi.max(get(r, meas)).max(get(r, model)),
-            )
-        });
-        let span = (hi - lo).max(1e-6);
-        let y = |v: f64| y0 + panel - (v - lo) / span * panel;
-        let _ = writeln!(
-            s,
-            r##"<text x="5" y="{:.1}">{label} [{unit}]</text><line x1="{left}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#999"/>"##,
-            y0 + 12.0,
-            y(0.0),
-            w - 20.0,
-            y(0.0)
-        );
-        for (c, class, color) in [(meas, "measured", "#1f77b4"), (model, "model", "#d62728")] {
-            let pts: String = d
-                .trace
-                .iter()
-                .enumerate()
-                .map(|(k, r)| format!("{:.1},{:.1} ", x(k), y(get(r, c))))
-                .collect();
-            let _ = writeln!(
-                s,
-                r#"<polyline class="{label}-{class}" fill="none" stroke="{color}" stroke-width="1" points="{pts}"/>"#
-            );
+    use crate::report::chart::{self, Axis, Figure};
+    use plotters::prelude::*;
+    let (w, h) = (1000u32, 760u32);
+    let fig = Figure::new(w, h, &format!("{} — model vs measurement", d.recording));
+    let ts = f64::from(CONTROL_PERIOD_US) * 1e-6;
+    let t0 = d.trace.first().map_or(0, |r| r.tick);
+    let t = |r: &Sample| f64::from(r.tick.wrapping_sub(t0)) * ts;
+    // Runs of consecutive periods.
+    let mut runs: Vec<&[Sample]> = Vec::new();
+    let mut start = 0;
+    for k in 1..=d.trace.len() {
+        if k == d.trace.len() || d.trace[k].tick != d.trace[k - 1].tick.wrapping_add(1) {
+            runs.push(&d.trace[start..k]);
+            start = k;
         }
     }
-    let _ = writeln!(
-        s,
-        "<text x=\"{left}\" y=\"{:.0}\" fill=\"#1f77b4\">measured</text><text x=\"{:.0}\" y=\"{:.0}\" fill=\"#d62728\">model</text>",
-        h - 10.0,
-        left + 90.0,
-        h - 10.0
-    );
-    s += "</svg>\n";
-    s
+    let time = Axis::from(0.0, d.trace.last().map_or(1.0, t).max(ts), 12.0);
+    type Series = (fn(&Sample) -> f64, &'static str, RGBColor);
+    let panels: [(&str, &str, &[Series]); 3] = [
+        (
+            "speed",
+            "speed [m/s]",
+            &[
+                (|r| r.measured_m_s, "measured", chart::BLUE),
+                (|r| r.model_m_s, "model", chart::VERMILLION),
+            ],
+        ),
+        (
+            "current",
+            "current [A]",
+            &[
+                (|r| r.measured_a, "measured", chart::BLUE),
+                (|r| r.model_a, "model", chart::VERMILLION),
+            ],
+        ),
+        (
+            "voltage",
+            "voltage [V]",
+            &[(|r| r.voltage_v, "applied", chart::GREEN)],
+        ),
+    ];
+    let drawn = (|| -> Result<(), DrawingAreaErrorKind<std::io::Error>> {
+        let (head, body) = fig.root.split_vertically(40);
+        fig.tags.set("title");
+        head.draw(&Text::new(
+            format!(
+                "{} — model vs measurement: RMS speed error {:.1} %, τ error {}",
+                d.recording,
+                d.rms_speed_error_pct,
+                d.tau_error_pct
+                    .map_or("n/a".to_string(), |e| format!("{e:+.1} %"))
+            ),
+            (82, 12),
+            ("sans-serif", 17),
+        ))?;
+        let areas = body.split_evenly((panels.len(), 1));
+        for (i, (name, desc, series)) in panels.iter().enumerate() {
+            let (lo, hi) = d.trace.iter().fold((0.0f64, 0.0f64), |(lo, hi), r| {
+                series
+                    .iter()
+                    .fold((lo, hi), |(lo, hi), (f, _, _)| (lo.min(f(r)), hi.max(f(r))))
+            });
+            let y = Axis::nice(lo, hi, 6.0);
+            let bottom = i + 1 == panels.len();
+            let mut c = ChartBuilder::on(&areas[i])
+                .margin_left(10)
+                .margin_right(20)
+                .margin_top(8)
+                .x_label_area_size(if bottom { 44 } else { 24 })
+                .y_label_area_size(72)
+                .build_cartesian_2d(time.coord(), y.coord())?;
+            fig.tags.set("axis");
+            let (fx, fy) = (|v: &f64| time.label(*v), |v: &f64| y.label(*v));
+            let mut mesh = c.configure_mesh();
+            mesh.x_label_formatter(&fx)
+                .y_label_formatter(&fy)
+                .y_desc(*desc)
+                .label_style(("sans-serif", 14))
+                .axis_desc_style(("sans-serif", 15))
+                .bold_line_style(RGBColor(0xe4, 0xe4, 0xe4));
+            if bottom {
+                mesh.x_desc("time [s] (driven periods only are compared)");
+            }
+            mesh.draw()?;
+            for (f, label, colour) in series.iter() {
+                fig.tags.set(&format!("{name}-{label}"));
+                for (k, run) in runs.iter().enumerate() {
+                    let pts: Vec<(f64, f64)> = run.iter().map(|r| (t(r), f(r))).collect();
+                    let pts = chart::decimate(&pts, time.lo, time.hi, 900);
+                    let style = colour.stroke_width(1);
+                    let anno = c.draw_series(LineSeries::new(pts, style))?;
+                    if k == 0 {
+                        anno.label(*label).legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 18, y)], style)
+                        });
+                    }
+                }
+            }
+            fig.tags.set("legend");
+            if !d.trace.is_empty() {
+                c.configure_series_labels()
+                    .position(SeriesLabelPosition::UpperRight)
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(chart::GREY)
+                    .label_font(("sans-serif", 14))
+                    .draw()?;
+            }
+            fig.tags.clear();
+        }
+        Ok(())
+    })();
+    if let Err(e) = drawn {
+        tracing::warn!("{}", chart::drawing_error(e));
+    }
+    fig.finish()
 }
 
 /// The model of a parameter file, ready to be compared with runs: what
@@ -642,9 +687,32 @@ mod tests {
         );
         assert!(off.tau_error_pct.unwrap() > 5.0, "{:?}", off.tau_error_pct);
         let svg = overlay_svg(&off);
-        assert!(
-            svg.contains("class=\"speed-measured\"") && svg.contains("class=\"current-model\"")
-        );
+        if std::env::var_os("SLEDGE_DUMP_PLOTS").is_some() {
+            std::fs::write("/tmp/overlay.svg", &svg).unwrap();
+        }
+        for class in [
+            "speed-measured",
+            "speed-model",
+            "current-measured",
+            "current-model",
+            "voltage-applied",
+        ] {
+            assert!(svg.contains(&format!("<g class=\"{class}\">")), "{class}");
+        }
+        // Numeric axes with units, round ticks.
+        use crate::report::chart::check;
+        let axis = check::texts_in(&svg, "axis");
+        for unit in ["speed [m/s]", "current [A]", "voltage [V]"] {
+            assert!(axis.iter().any(|t| t == unit), "{unit}: {axis:?}");
+        }
+        assert!(axis.iter().any(|t| t.starts_with("time [s]")), "{axis:?}");
+        let axes = check::axes(&axis);
+        assert!(axes.len() >= 6, "{axes:?}");
+        for a in axes {
+            assert!(a.len() >= 3 && check::round_steps(&a), "{a:?}");
+        }
+        let legend = check::texts_in(&svg, "legend");
+        assert!(legend.iter().any(|t| t == "model") && legend.iter().any(|t| t == "measured"));
         // Nothing to compare: no finding, no panic.
         let empty = drift("empty", &[], &model, 200, 5.0);
         assert_eq!(empty.samples, 0);

@@ -245,6 +245,12 @@ fn identify_recovers_a_perturbed_plant_and_its_design_passes_on_it() {
     assert_eq!(svgs.len(), 5);
     let svg = std::fs::read_to_string(svgs[0].as_ref().unwrap().path()).unwrap();
     assert!(svg.contains("speed-model") && svg.contains("current-measured"));
+    // Numeric axes with units.
+    let ticks = crate::sweep::numeric_labels(&svg);
+    assert!(ticks.len() >= 20, "{ticks:?}");
+    for unit in ["speed [m/s]", "current [A]", "voltage [V]"] {
+        assert!(svg.contains(&format!("\n{unit}\n</text>")), "{unit}");
+    }
     args[2] = params.to_str().unwrap().into();
     args.truncate(3);
     args.push("--json".into());

@@ -103,6 +103,15 @@ fn the_shipped_sweep_writes_every_output_and_its_runs_reproduce_over_the_pty() {
     assert!(heat.contains("infeasible"));
     let spread = std::fs::read_to_string(out_dir.join("spread.svg")).unwrap();
     assert!(spread.contains("class=\"run "));
+    // Numeric axes with units, each group's own travel-time limit.
+    assert!(numeric_labels(&spread).len() >= 8, "{spread}");
+    assert!(
+        spread.contains("\ntravel time [s]\n</text>")
+            && spread.contains("\noscillation [%]\n</text>")
+    );
+    assert!(spread.contains("\nlimit "), "{spread}");
+    assert!(numeric_labels(&heat).len() >= 4, "{heat}");
+    assert!(heat.contains("\npass rate of feasible runs [%]\n</text>"));
     let saved: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("sweep.json")).unwrap())
             .unwrap();
@@ -497,4 +506,12 @@ fn reproduce_commands_use_the_sweeps_exact_integrator() {
         );
         assert_same_measurements(r, p);
     }
+}
+
+/// The `<text>` contents of an SVG that are numbers (tick labels).
+pub fn numeric_labels(svg: &str) -> Vec<f64> {
+    svg.split("</text>")
+        .filter_map(|chunk| chunk.rsplit_once('>'))
+        .filter_map(|(_, text)| text.trim().parse::<f64>().ok())
+        .collect()
 }
