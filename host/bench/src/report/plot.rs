@@ -19,9 +19,11 @@ use sledge_protocol::{EventKind, Telemetry};
 use sledge_judge::eval::{RunData, RunResult, Verdict};
 
 use super::chart::{self, decimate, Axis, Figure, Svg, Tags, Ticked};
-use super::marks::{marks, Mark, MarkKind, Panel};
+use super::marks::{marks, Mark, MarkKind, Panel as On};
 
-const WIDTH: u32 = 1000;
+const WIDTH: u32 = 1240;
+/// Right of the panels: their legends.
+const LEGEND_W: u32 = 250;
 const HEIGHT: u32 = 1040;
 const HEADER: u32 = 56;
 const COLUMNS: u32 = 900;
@@ -125,6 +127,29 @@ fn view<'a>(result: &'a RunResult, data: &'a RunData) -> View<'a> {
     }
 }
 
+/// What a legend entry looks like.
+#[derive(Clone, Copy)]
+enum Glyph {
+    Line(ShapeStyle),
+    Dashed(ShapeStyle),
+    Patch(RGBAColor),
+    Dot(ShapeStyle, u32),
+    Triangle(ShapeStyle),
+    Cross(ShapeStyle),
+}
+
+/// A chart and the entries of its legend (drawn beside it).
+struct Panel<'a> {
+    c: Chart<'a>,
+    legend: Vec<(String, Glyph)>,
+}
+
+impl Panel<'_> {
+    fn entry(&mut self, label: impl Into<String>, g: Glyph) {
+        self.legend.push((label.into(), g));
+    }
+}
+
 /// One panel: numeric axes with units, light grid.
 fn panel<'a>(
     area: &'a DrawingArea<Svg, Shift>,
@@ -133,10 +158,10 @@ fn panel<'a>(
     y: &Axis,
     y_desc: &str,
     bottom: bool,
-) -> Result<Chart<'a>, DrawingAreaErrorKind<std::io::Error>> {
+) -> Result<Panel<'a>, DrawingAreaErrorKind<std::io::Error>> {
     let mut c = ChartBuilder::on(area)
         .margin_left(10)
-        .margin_right(20)
+        .margin_right(10)
         .margin_top(8)
         .x_label_area_size(if bottom { 44 } else { 24 })
         .y_label_area_size(72)
@@ -155,23 +180,42 @@ fn panel<'a>(
     }
     mesh.draw()?;
     tags.clear();
-    Ok(c)
+    Ok(Panel { c, legend: vec![] })
 }
 
-fn legend(c: &mut Chart, tags: &Tags) -> Draw {
+/// The legend of a panel, in the strip beside it (hiding no data).
+fn legend(area: &DrawingArea<Svg, Shift>, tags: &Tags, entries: &[(String, Glyph)]) -> Draw {
     tags.set("legend");
-    c.configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(chart::GREY)
-        .label_font(("sans-serif", 14))
-        .draw()?;
+    for (i, (label, g)) in entries.iter().enumerate() {
+        let (x, y) = (6, 16 + 19 * i as i32);
+        match *g {
+            Glyph::Line(st) => area.draw(&PathElement::new(vec![(x, y), (x + 20, y)], st))?,
+            Glyph::Dashed(st) => {
+                area.draw(&PathElement::new(vec![(x, y), (x + 8, y)], st))?;
+                area.draw(&PathElement::new(vec![(x + 12, y), (x + 20, y)], st))?;
+            }
+            Glyph::Patch(c) => {
+                area.draw(&Rectangle::new([(x, y - 5), (x + 20, y + 5)], c.filled()))?
+            }
+            Glyph::Dot(st, r) => area.draw(&Circle::new((x + 10, y), r, st))?,
+            Glyph::Triangle(st) => area.draw(&TriangleMarker::new((x + 10, y), 7, st))?,
+            Glyph::Cross(st) => area.draw(&Cross::new((x + 10, y), 6, st))?,
+        }
+        area.draw(&Text::new(
+            label.clone(),
+            (x + 28, y),
+            ("sans-serif", 14)
+                .into_font()
+                .color(&BLACK)
+                .pos(Pos::new(HPos::Left, VPos::Center)),
+        ))?;
+    }
     tags.clear();
     Ok(())
 }
 
 fn line(
-    c: &mut Chart,
+    p: &mut Panel,
     tags: &Tags,
     class: &str,
     pts: Vec<(f64, f64)>,
@@ -180,14 +224,18 @@ fn line(
     label: &str,
 ) -> Draw {
     tags.set(class);
-    let anno = if dashed {
-        c.draw_series(DashedLineSeries::new(pts, 5, 4, style))?
+    if dashed {
+        p.c.draw_series(DashedLineSeries::new(pts, 5, 4, style))?;
     } else {
-        c.draw_series(LineSeries::new(pts, style))?
-    };
+        p.c.draw_series(LineSeries::new(pts, style))?;
+    }
     if !label.is_empty() {
-        anno.label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
+        let g = if dashed {
+            Glyph::Dashed(style)
+        } else {
+            Glyph::Line(style)
+        };
+        p.entry(label, g);
     }
     tags.clear();
     Ok(())
@@ -195,7 +243,7 @@ fn line(
 
 /// The markers of one kind of failure, with its legend entry.
 fn draw_marks(
-    c: &mut Chart,
+    p: &mut Panel,
     tags: &Tags,
     kind: MarkKind,
     pts: &[(f64, f64)],
@@ -203,42 +251,36 @@ fn draw_marks(
 ) -> Draw {
     tags.set(kind.class());
     let bad = chart::VERMILLION;
-    let anno = match kind {
-        MarkKind::Band => c.draw_series(pts.iter().map(|&p| Circle::new(p, 2, bad.filled())))?,
+    let glyph = match kind {
+        MarkKind::Band => {
+            p.c.draw_series(pts.iter().map(|&x| Circle::new(x, 2, bad.filled())))?;
+            Glyph::Dot(bad.filled(), 3)
+        }
         MarkKind::Reversal | MarkKind::Braking => {
-            c.draw_series(pts.iter().map(|&p| TriangleMarker::new(p, 7, bad.filled())))?
+            p.c.draw_series(pts.iter().map(|&x| TriangleMarker::new(x, 7, bad.filled())))?;
+            Glyph::Triangle(bad.filled())
         }
         MarkKind::EndStop | MarkKind::Clamp | MarkKind::Fault => {
-            c.draw_series(pts.iter().map(|&p| Cross::new(p, 6, bad.stroke_width(3))))?
+            p.c.draw_series(pts.iter().map(|&x| Cross::new(x, 6, bad.stroke_width(3))))?;
+            Glyph::Cross(bad.stroke_width(3))
         }
-        _ => c.draw_series(pts.iter().map(|&p| Circle::new(p, 6, bad.stroke_width(2))))?,
+        _ => {
+            p.c.draw_series(pts.iter().map(|&x| Circle::new(x, 6, bad.stroke_width(2))))?;
+            Glyph::Dot(bad.stroke_width(2), 6)
+        }
     };
-    let legend_label = format!("{label} (×{})", pts.len());
-    match kind {
-        MarkKind::Band => anno
-            .label(legend_label)
-            .legend(move |(x, y)| Circle::new((x + 9, y), 3, bad.filled())),
-        MarkKind::Reversal | MarkKind::Braking => anno
-            .label(legend_label)
-            .legend(move |(x, y)| TriangleMarker::new((x + 9, y), 7, bad.filled())),
-        MarkKind::EndStop | MarkKind::Clamp | MarkKind::Fault => anno
-            .label(legend_label)
-            .legend(move |(x, y)| Cross::new((x + 9, y), 6, bad.stroke_width(3))),
-        _ => anno
-            .label(legend_label)
-            .legend(move |(x, y)| Circle::new((x + 9, y), 6, bad.stroke_width(2))),
-    };
+    p.entry(format!("{label} (×{})", pts.len()), glyph);
     tags.clear();
     Ok(())
 }
 
 /// The marks shown on `panel`, at `value` of the sample at their tick.
 fn panel_marks(
-    c: &mut Chart,
+    p: &mut Panel,
     tags: &Tags,
     v: &View,
     all: &[Mark],
-    on: Panel,
+    on: On,
     value: fn(&Telemetry) -> f64,
     y: &Axis,
 ) -> Draw {
@@ -259,7 +301,7 @@ fn panel_marks(
             tags.set("violation-tick");
             for &t in &ticks {
                 let x = v.t(t);
-                c.draw_series(std::iter::once(PathElement::new(
+                p.c.draw_series(std::iter::once(PathElement::new(
                     vec![(x, y.lo), (x, y.hi)],
                     chart::VERMILLION.mix(0.35),
                 )))?;
@@ -269,7 +311,7 @@ fn panel_marks(
             .iter()
             .filter_map(|&t| v.at(t).map(|s| (v.t(t), value(s))))
             .collect();
-        draw_marks(c, tags, kind, &pts, kind.label(v.result))?;
+        draw_marks(p, tags, kind, &pts, kind.label(v.result))?;
     }
     Ok(())
 }
@@ -317,20 +359,24 @@ fn draw(fig: &Figure, r: &RunResult, data: &RunData) -> Draw {
     let (all, untimed) = marks(r, data);
     let (head, body) = fig.root.split_vertically(HEADER);
     header(&head, tags, r, &untimed)?;
-    let areas = body.split_evenly((4, 1));
+    let rows = body.split_evenly((4, 1));
+    let areas: Vec<_> = rows
+        .iter()
+        .map(|a| a.split_horizontally(WIDTH - LEGEND_W))
+        .collect();
     let band = r.limits.oscillation_max_percent / 100.0;
     let arrival = r.limits.arrival_speed_max_m_s;
 
     // Position, with the slots.
     let (lo, hi) = v.span(position_mm);
     let pos = Axis::nice(lo, hi, 6.0);
-    let mut c = panel(&areas[0], tags, &v.time, &pos, "position [mm]", false)?;
+    let mut c = panel(&areas[0].0, tags, &v.time, &pos, "position [mm]", false)?;
     let pitch_mm = sledge_core::model::SLOT_PITCH_M * 1e3;
     tags.set("slot");
     for n in 0..sledge_core::model::SLOT_COUNT {
         let y = f64::from(n) * pitch_mm;
         if (pos.lo..=pos.hi).contains(&y) {
-            c.draw_series(DashedLineSeries::new(
+            c.c.draw_series(DashedLineSeries::new(
                 [(v.time.lo, y), (v.time.hi, y)],
                 2,
                 4,
@@ -347,8 +393,8 @@ fn draw(fig: &Figure, r: &RunResult, data: &RunData) -> Draw {
         false,
         "position",
     )?;
-    panel_marks(&mut c, tags, &v, &all, Panel::Position, position_mm, &pos)?;
-    legend(&mut c, tags)?;
+    panel_marks(&mut c, tags, &v, &all, On::Position, position_mm, &pos)?;
+    legend(&areas[0].1, tags, &c.legend)?;
 
     // Speed: reference, band, limits, crossings, events, failures.
     let (mut lo, mut hi) = v.span(speed_m_s);
@@ -356,7 +402,7 @@ fn draw(fig: &Figure, r: &RunResult, data: &RunData) -> Draw {
     lo = lo.min(rlo).min(-arrival);
     hi = hi.max(rhi).max(arrival);
     let speed = Axis::nice(lo, hi, 8.0);
-    let mut c = panel(&areas[1], tags, &v.time, &speed, "speed [m/s]", false)?;
+    let mut c = panel(&areas[1].0, tags, &v.time, &speed, "speed [m/s]", false)?;
     for m in &r.moves {
         for w in &m.cruise {
             let (a, b) = (
@@ -370,28 +416,22 @@ fn draw(fig: &Figure, r: &RunResult, data: &RunData) -> Draw {
                 v.t(w.end_tick),
             );
             tags.set("band settle");
-            c.draw_series(std::iter::once(Rectangle::new(
+            c.c.draw_series(std::iter::once(Rectangle::new(
                 [(xs, blo), (xj, bhi)],
                 chart::GREEN.mix(0.07).filled(),
             )))?;
             tags.set("band");
-            c.draw_series(std::iter::once(Rectangle::new(
+            c.c.draw_series(std::iter::once(Rectangle::new(
                 [(xj, blo), (xe, bhi)],
                 chart::GREEN.mix(0.2).filled(),
             )))?;
         }
     }
     if r.moves.iter().any(|m| !m.cruise.is_empty()) {
-        // The band's legend entry.
-        tags.set("band-legend");
-        c.draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())?
-            .label(format!("±{} % band", r.limits.oscillation_max_percent))
-            .legend(|(x, y)| {
-                Rectangle::new(
-                    [(x, y - 5), (x + 18, y + 5)],
-                    chart::GREEN.mix(0.3).filled(),
-                )
-            });
+        c.entry(
+            format!("±{} % band", r.limits.oscillation_max_percent),
+            Glyph::Patch(chart::GREEN.mix(0.3)),
+        );
     }
     for (k, s) in [arrival, -arrival].into_iter().enumerate() {
         let label = if k == 0 {
@@ -429,8 +469,8 @@ fn draw(fig: &Figure, r: &RunResult, data: &RunData) -> Draw {
     )?;
     crossings(&mut c, tags, &v, r)?;
     events(&mut c, tags, &v, data, &speed)?;
-    panel_marks(&mut c, tags, &v, &all, Panel::Speed, speed_m_s, &speed)?;
-    legend(&mut c, tags)?;
+    panel_marks(&mut c, tags, &v, &all, On::Speed, speed_m_s, &speed)?;
+    legend(&areas[1].1, tags, &c.legend)?;
 
     // Current and voltage.
     for (i, (f, desc, class, colour)) in [
@@ -447,7 +487,7 @@ fn draw(fig: &Figure, r: &RunResult, data: &RunData) -> Draw {
     {
         let (lo, hi) = v.span(f);
         let y = Axis::nice(lo.min(0.0), hi.max(0.0), 6.0);
-        let mut c = panel(&areas[2 + i], tags, &v.time, &y, desc, i == 1)?;
+        let mut c = panel(&areas[2 + i].0, tags, &v.time, &y, desc, i == 1)?;
         line(
             &mut c,
             tags,
@@ -457,14 +497,14 @@ fn draw(fig: &Figure, r: &RunResult, data: &RunData) -> Draw {
             false,
             class,
         )?;
-        legend(&mut c, tags)?;
+        legend(&areas[2 + i].1, tags, &c.legend)?;
     }
     Ok(())
 }
 
 /// Where each move entered the slot window (measured), its rest, and the
 /// firmware's claimed arrival for comparison.
-fn crossings(c: &mut Chart, tags: &Tags, v: &View, r: &RunResult) -> Draw {
+fn crossings(p: &mut Panel, tags: &Tags, v: &View, r: &RunResult) -> Draw {
     let arrival = r.limits.arrival_speed_max_m_s;
     let (mut reached, mut rests, mut claims) = (vec![], vec![], vec![]);
     for m in &r.moves {
@@ -482,43 +522,30 @@ fn crossings(c: &mut Chart, tags: &Tags, v: &View, r: &RunResult) -> Draw {
             claims.push((v.t(tick), sign * s));
         }
     }
-    let ok = chart::GREEN;
+    let ok = chart::GREEN.stroke_width(2);
+    let grey = chart::GREY.stroke_width(1);
+    let blue = chart::BLUE.filled();
     tags.set("arrival-point slot-crossing");
     if !reached.is_empty() {
-        c.draw_series(
-            reached
-                .iter()
-                .map(|&p| Circle::new(p, 5, ok.stroke_width(2))),
-        )?
-        .label("slot reached (measured)")
-        .legend(move |(x, y)| Circle::new((x + 9, y), 5, ok.stroke_width(2)));
+        p.c.draw_series(reached.iter().map(|&x| Circle::new(x, 5, ok)))?;
+        p.entry("slot reached (measured)", Glyph::Dot(ok, 5));
     }
     tags.set("rest-point");
     if !rests.is_empty() {
-        c.draw_series(
-            rests
-                .iter()
-                .map(|&p| TriangleMarker::new(p, 5, chart::BLUE.filled())),
-        )?
-        .label("at rest")
-        .legend(|(x, y)| TriangleMarker::new((x + 9, y), 5, chart::BLUE.filled()));
+        p.c.draw_series(rests.iter().map(|&x| TriangleMarker::new(x, 5, blue)))?;
+        p.entry("at rest", Glyph::Triangle(blue));
     }
     tags.set("claimed-arrival");
     if !claims.is_empty() {
-        c.draw_series(
-            claims
-                .iter()
-                .map(|&p| Circle::new(p, 3, chart::GREY.stroke_width(1))),
-        )?
-        .label("firmware's MoveFinished")
-        .legend(|(x, y)| Circle::new((x + 9, y), 3, chart::GREY.stroke_width(1)));
+        p.c.draw_series(claims.iter().map(|&x| Circle::new(x, 3, grey)))?;
+        p.entry("firmware's MoveFinished", Glyph::Dot(grey, 3));
     }
     tags.clear();
     Ok(())
 }
 
 /// Events worth seeing on the time axis, labels staggered.
-fn events(c: &mut Chart, tags: &Tags, v: &View, data: &RunData, y: &Axis) -> Draw {
+fn events(p: &mut Panel, tags: &Tags, v: &View, data: &RunData, y: &Axis) -> Draw {
     let mut row = 0;
     tags.set("event");
     for e in &data.events {
@@ -546,7 +573,7 @@ fn events(c: &mut Chart, tags: &Tags, v: &View, data: &RunData, y: &Axis) -> Dra
         }
         let x = v.t(e.tick);
         let purple = RGBColor(0x82, 0x50, 0xdf);
-        c.draw_series(DashedLineSeries::new(
+        p.c.draw_series(DashedLineSeries::new(
             [(x, y.lo), (x, y.hi)],
             2,
             3,
@@ -560,7 +587,7 @@ fn events(c: &mut Chart, tags: &Tags, v: &View, data: &RunData, y: &Axis) -> Dra
         } else {
             HPos::Left
         };
-        c.draw_series(std::iter::once(Text::new(
+        p.c.draw_series(std::iter::once(Text::new(
             label,
             (x, ly),
             ("sans-serif", 13)
