@@ -250,7 +250,13 @@ fn draw_marks(
     label: String,
 ) -> Draw {
     tags.set(kind.class());
-    let bad = chart::VERMILLION;
+    // Kinds sharing a shape differ in colour (all Okabe–Ito).
+    let bad = match kind {
+        MarkKind::TravelTime | MarkKind::Braking | MarkKind::Glass => chart::ORANGE,
+        MarkKind::SlotOvershoot | MarkKind::Rest => chart::PURPLE,
+        MarkKind::Clamp | MarkKind::Fault => chart::DARK,
+        _ => chart::VERMILLION,
+    };
     let glyph = match kind {
         MarkKind::Band => {
             p.c.draw_series(pts.iter().map(|&x| Circle::new(x, 2, bad.filled())))?;
