@@ -13,6 +13,14 @@ fn example() -> String {
         .to_string()
 }
 
+/// The `<text>` contents of an SVG that are numbers (tick labels).
+pub fn numeric_labels(svg: &str) -> Vec<f64> {
+    svg.split("</text>")
+        .filter_map(|chunk| chunk.rsplit_once('>'))
+        .filter_map(|(_, text)| text.trim().parse::<f64>().ok())
+        .collect()
+}
+
 /// `sweep FILE --shard SHARD --json --out OUT_DIR`, which must finish with
 /// a verdict (exit 0 or 1), and its JSON.
 fn shard_json(file: &str, shard: &str, out_dir: &Path) -> (sledge_e2e::Output, serde_json::Value) {
@@ -506,12 +514,4 @@ fn reproduce_commands_use_the_sweeps_exact_integrator() {
         );
         assert_same_measurements(r, p);
     }
-}
-
-/// The `<text>` contents of an SVG that are numbers (tick labels).
-pub fn numeric_labels(svg: &str) -> Vec<f64> {
-    svg.split("</text>")
-        .filter_map(|chunk| chunk.rsplit_once('>'))
-        .filter_map(|(_, text)| text.trim().parse::<f64>().ok())
-        .collect()
 }
