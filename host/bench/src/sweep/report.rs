@@ -816,33 +816,104 @@ pub fn spread_svg(r: &SweepResult) -> String {
 mod tests {
     use super::*;
     use crate::report::chart::check;
-    use sledge_judge::campaign::Campaign;
     use std::sync::OnceLock;
 
-    /// Fast and slow travel, horizontal and vertical, two masses.
+    /// Fast and slow travel, horizontal and vertical, two masses and two
+    /// supplies; each run judged against its mode's travel-time limit.
+    /// Made by hand, as a sweep would report it.
     fn both_ways() -> &'static SweepResult {
+        use sledge_judge::eval::{Limits, Measurement, Verdict};
         static R: OnceLock<SweepResult> = OnceLock::new();
         R.get_or_init(|| {
-            let text = r#"
-name = "plots"
-sequences = ["fast-travel", "slow-travel"]
-[[controller]]
-preset = "pi-anti-windup"
-[sweep]
-seed = 3
-heatmap = ["m_total", "supply_v"]
-[sweep.grid]
-layout_angle_deg = [0, 90]
-m_total = [0.9, 1.2]
-supply_v = [9, 14]
-"#;
-            let c = Campaign::parse(text, "plots.toml").unwrap_or_else(|e| panic!("{e}"));
-            let opts = super::super::SweepOptions {
-                file: "plots.toml".into(),
-                threads: 2,
+            let limits = Limits::default();
+            let mut runs = Vec::new();
+            for mode in ["fast", "slow"] {
+                for angle in [0.0, 90.0] {
+                    for m_total in [0.9, 1.2] {
+                        for supply_v in [9.0, 14.0] {
+                            let index = runs.len();
+                            let limit = if mode == "fast" {
+                                limits.fast_travel_max_s
+                            } else {
+                                limits.slow_travel_max_s
+                            };
+                            let t = limit * (0.6 + 0.25 * m_total * 14.0 / supply_v);
+                            let measurements = vec![
+                                Measurement::check(
+                                    "travel_time[1->6]".into(),
+                                    t,
+                                    "s",
+                                    None,
+                                    Some(limit),
+                                ),
+                                Measurement::check(
+                                    "oscillation[1->6]".into(),
+                                    3.0 * m_total,
+                                    "%",
+                                    None,
+                                    Some(limits.oscillation_max_percent),
+                                ),
+                            ];
+                            let fail = measurements.iter().any(|m| m.verdict == Verdict::Fail);
+                            let outcome = if angle > 0.0 && mode == "fast" && supply_v < 10.0 {
+                                Outcome::Infeasible
+                            } else if fail {
+                                Outcome::Fail
+                            } else {
+                                Outcome::Pass
+                            };
+                            let mut plant = sledge_plant::PlantOverrides::new();
+                            plant
+                                .set_text(&format!("layout_angle_deg={angle}"))
+                                .unwrap();
+                            runs.push(SweepRun {
+                                index,
+                                run_name: format!("run-{index}"),
+                                controller: "pi-anti-windup".into(),
+                                sequence: format!("{mode}-travel"),
+                                mode,
+                                repetition: 1,
+                                seed: index as u64,
+                                plant,
+                                swept: vec![
+                                    ("layout_angle_deg".into(), angle),
+                                    ("m_total".into(), m_total),
+                                    ("supply_v".into(), supply_v),
+                                ],
+                                outcome,
+                                verdict: if fail { Verdict::Fail } else { Verdict::Pass },
+                                bounds: vec![],
+                                measurements,
+                                errors: vec![],
+                                sim_s: 4.0,
+                                reproduce: String::new(),
+                            });
+                        }
+                    }
+                }
+            }
+            SweepResult {
+                name: "plots".into(),
+                throughput: super::super::Throughput {
+                    runs: runs.len(),
+                    threads: 1,
+                    simulated_s: 64.0,
+                    wall_s: 1.0,
+                    cpu_s: 1.0,
+                },
+                runs_total: runs.len(),
+                runs,
+                axes: vec![
+                    "layout_angle_deg".into(),
+                    "m_total".into(),
+                    "supply_v".into(),
+                ],
+                heatmap: Some(("m_total".into(), "supply_v".into())),
+                worst: 0,
                 shard: None,
-            };
-            super::super::run_sweep(&c, &c.plans(), &opts, |_, _| {}).unwrap()
+                plans_sha256: String::new(),
+                merged_shards: 0,
+            }
         })
     }
 
