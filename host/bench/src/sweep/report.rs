@@ -926,6 +926,7 @@ mod tests {
                                 errors: vec![],
                                 sim_s: 4.0,
                                 reproduce: String::new(),
+                                core: None,
                             });
                         }
                     }
@@ -952,6 +953,7 @@ mod tests {
                 shard: None,
                 plans_sha256: String::new(),
                 merged_shards: 0,
+                board: None,
             }
         })
     }
