@@ -146,7 +146,30 @@ fn file_names_are_sortable_and_safe() {
 fn foxglove_layout_paths_exist_in_the_schemas() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
-    write_run(&path, 20);
+    // A virtual-bench run: telemetry and the plant's truth beside it.
+    let rec = Recorder::create(&path).unwrap();
+    let tap = rec.tap();
+    for i in 0..20u32 {
+        let (raw, _) = frame(i as u16, i);
+        let truth = DeviceMessage::Truth(sledge_protocol::PlantTruth {
+            tick: i,
+            position_um: i as i32 * 100,
+            speed_um_s: 790_000,
+            current_ma: 880,
+            end_stop: false,
+        });
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let n = encode(0, &truth, &mut buf).unwrap();
+        for raw in [raw, Bytes::copy_from_slice(&buf[..n])] {
+            let f = decode::<DeviceMessage>(&raw).unwrap();
+            tap.tap(Tap::Rx {
+                host_time_ns: 1_000_000_000 + u64::from(i) * 4_000_000,
+                raw,
+                frame: Some(f),
+            });
+        }
+    }
+    rec.finish().unwrap();
     let buf = std::fs::read(&path).unwrap();
     let summary = mcap::Summary::read(&buf).unwrap().unwrap();
     let schemas: BTreeMap<String, serde_json::Value> = summary
@@ -172,7 +195,25 @@ fn foxglove_layout_paths_exist_in_the_schemas() {
             assert_eq!(schemas[t]["title"], "foxglove.Log");
         }
     }
-    assert!(paths.len() >= 8, "{paths:?}");
+    assert!(paths.len() >= 11, "{paths:?}");
+    // Position has its own panel; current and voltage their own axes; the
+    // truth overlays the measurements.
+    let panel = |id: &str| -> Vec<&str> {
+        layout["configById"][id]["paths"]
+            .as_array()
+            .unwrap_or_else(|| panic!("no panel {id}"))
+            .iter()
+            .map(|p| p["value"].as_str().unwrap())
+            .collect()
+    };
+    assert!(panel("Plot!position").contains(&"/plant/truth.position_m"));
+    assert!(panel("Plot!speed").contains(&"/plant/truth.speed_m_s"));
+    assert_eq!(panel("Plot!voltage"), ["/telemetry.voltage_v"]);
+    assert!(!panel("Plot!current").contains(&"/telemetry.voltage_v"));
+    let shown = layout["layout"].to_string();
+    for id in layout["configById"].as_object().unwrap().keys() {
+        assert!(shown.contains(&format!("\"{id}\"")), "{id} is not in the layout");
+    }
     for (id, p) in paths {
         // `/limits/envelope.upper_m_s`: the topic, then fields.
         let (topic, fields) = p.split_once('.').unwrap();
