@@ -513,6 +513,10 @@ pub fn probe(data: &RunData, moves: [usize; 2], base: &ParamFile) -> Result<Prob
 
 /// The three runs with their experiment tags. `virtual_mass` puts the mass
 /// on by simulation command (else the operator does, before run 2).
+/// `identify`'s runs at most: the probe, then [`plans`] (steps, added mass,
+/// break-away, coast-down).
+pub const MAX_PHASES: usize = 5;
+
 pub fn plans(virtual_mass: bool, d: &StepDesign) -> Vec<(RunPlan, Vec<Tagged>)> {
     let mut out = Vec::new();
 
@@ -806,6 +810,19 @@ mod tests {
         Probe {
             f_grav_n: 0.25 * 9.806_65,
             f_coulomb_n: 2.98,
+        }
+    }
+
+    /// The progress counts the probe and every plan: never more than
+    /// `MAX_PHASES`, and all of them when the coast-down runs.
+    #[test]
+    fn identify_has_at_most_max_phases() {
+        for virtual_mass in [false, true] {
+            let mut d = StepDesign::fixed(200);
+            d.coast_down = true;
+            assert_eq!(1 + plans(virtual_mass, &d).len(), MAX_PHASES);
+            d.coast_down = false;
+            assert_eq!(1 + plans(virtual_mass, &d).len(), MAX_PHASES - 1);
         }
     }
 

@@ -212,7 +212,10 @@ fn foxglove_layout_paths_exist_in_the_schemas() {
     assert!(!panel("Plot!current").contains(&"/telemetry.voltage_v"));
     let shown = layout["layout"].to_string();
     for id in layout["configById"].as_object().unwrap().keys() {
-        assert!(shown.contains(&format!("\"{id}\"")), "{id} is not in the layout");
+        assert!(
+            shown.contains(&format!("\"{id}\"")),
+            "{id} is not in the layout"
+        );
     }
     for (id, p) in paths {
         // `/limits/envelope.upper_m_s`: the topic, then fields.

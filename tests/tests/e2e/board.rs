@@ -182,6 +182,14 @@ fn identify_on_the_emulated_board() {
     );
     let files = recordings(&rec);
     assert_eq!(files.len(), 5, "{files:?}");
+    // Each phase counted in the whole (it said `[1/1]` five times).
+    for k in 1..=5 {
+        assert!(
+            out.stderr.contains(&format!("[{k}/5] identify-")),
+            "{}",
+            out.stderr
+        );
+    }
     for f in &files {
         let r = Recording::open(f).unwrap();
         let kind: String = serde_json::from_str(&r.metadata["run"]["device_kind"]).unwrap();

@@ -68,6 +68,18 @@ impl Progress {
         }
     }
 
+    /// Counts from `done` of `total`: one part of a larger job (each of
+    /// `identify`'s phases is its own run, `[2/5]` of the whole).
+    pub fn part_of(mut self, done: usize, total: usize) -> Progress {
+        self.done = done;
+        self.total = total.max(done);
+        if let Sink::Bar(bar) = &self.sink {
+            bar.set_length(self.total as u64);
+            bar.set_position(done as u64);
+        }
+        self
+    }
+
     pub fn start_run(&mut self, plan: &RunPlan) {
         let n = self.done + 1;
         match &mut self.sink {
@@ -127,6 +139,24 @@ mod tests {
         fn flush(&mut self) -> std::io::Result<()> {
             Ok(())
         }
+    }
+
+    #[test]
+    fn a_part_of_a_larger_job_counts_from_its_place() {
+        let runs = three_results();
+        let out = Shared::default();
+        let mut p = Progress::lines(1, Box::new(out.clone())).part_of(2, 5);
+        p.start_run(&runs[0].0.plan);
+        p.finish_run(&runs[0].0);
+        let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
+        assert!(text.starts_with("[3/5] fast-travel"), "{text}");
+        assert!(
+            text.lines()
+                .nth(1)
+                .unwrap()
+                .starts_with("[3/5] fast-travel: pass"),
+            "{text}"
+        );
     }
 
     #[test]

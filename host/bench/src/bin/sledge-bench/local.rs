@@ -31,6 +31,7 @@ pub async fn run_local(
     built_in: BuiltIn,
     campaign: CampaignFile,
     live: Option<std::sync::Arc<sledge_record::live::LiveView>>,
+    part_of: Option<(usize, usize)>,
 ) -> Result<(Vec<RunOutcome>, Option<String>)> {
     let BuiltIn { speed, seed, board } = built_in;
     let cancel = CancellationToken::new();
@@ -68,6 +69,9 @@ pub async fn run_local(
     } else {
         report::Progress::lines(plans.len(), Box::new(std::io::stderr()))
     };
+    if let Some((done, total)) = part_of {
+        progress = progress.part_of(done, total);
+    }
     let verbose = sledge_bench::console::verbose();
     for mut plan in plans {
         if cancel.is_cancelled() {
@@ -316,6 +320,7 @@ pub async fn run_plans(
         built_in,
         campaign_file,
         live,
+        None,
     )
     .await?;
     let runs = outputs.into_iter().map(judged).collect();

@@ -137,7 +137,7 @@ async fn identify_cmd(
     let mut segments = Vec::new();
     let mut bursts = Vec::new();
     let mut recordings = Vec::new();
-    let run = |mut plan: RunPlan| {
+    let run = |mut plan: RunPlan, phase: (usize, usize)| {
         plan.plant = overrides.clone();
         let spec = spec.clone();
         let emulated = emulated.clone();
@@ -148,8 +148,17 @@ async fn identify_cmd(
                 seed,
                 board: emulated,
             };
-            let (outs, stopped) =
-                run_local(vec![plan], spec, port.baud, out, built_in, None, None).await?;
+            let (outs, stopped) = run_local(
+                vec![plan],
+                spec,
+                port.baud,
+                out,
+                built_in,
+                None,
+                None,
+                Some(phase),
+            )
+            .await?;
             if let Some(why) = stopped {
                 bail!("{name}: {why}");
             }
@@ -163,8 +172,10 @@ async fn identify_cmd(
         }
     };
     // The probe first: the open-loop steps are chosen for what it saw.
+    // Counted as phases of the whole: the probe, then its plans (the
+    // coast-down only where the probe allows it: 5 or 4 in all).
     let (probe_plan, moves) = ident_cmd::probe_plan();
-    let o = run(probe_plan).await?;
+    let o = run(probe_plan, (0, ident_cmd::MAX_PHASES)).await?;
     recordings.extend(o.recording.clone());
     let probe = ident_cmd::probe(&o.data, moves, &base)
         .map_err(|e| anyhow::anyhow!("identify-probe: {e}"))?;
@@ -174,13 +185,15 @@ async fn identify_cmd(
         })?;
     sledge_bench::note!("identify-probe: {}", design.note);
     let added_mass_g = design.mass_g;
-    for (plan, tags) in ident_cmd::plans(!board, &design) {
+    let plans = ident_cmd::plans(!board, &design);
+    let phases = 1 + plans.len();
+    for (k, (plan, tags)) in plans.into_iter().enumerate() {
         let mass_run = plan.run_name == "identify-added-mass";
         if board && mass_run {
             operator(&format!("put the {added_mass_g} g mass on the sledge"), yes)?;
         }
         let name = plan.run_name.clone();
-        let o = run(plan).await?;
+        let o = run(plan, (1 + k, phases)).await?;
         segments.extend(ident_cmd::segments(&name, &o.data, &tags));
         bursts.extend(ident_cmd::bursts(&name, &o.data));
         recordings.extend(o.recording);
