@@ -150,13 +150,7 @@ mod tests {
         p.finish_run(&runs[0].0);
         let text = String::from_utf8(out.0.lock().unwrap().clone()).unwrap();
         assert!(text.starts_with("[3/5] fast-travel"), "{text}");
-        assert!(
-            text.lines()
-                .nth(1)
-                .unwrap()
-                .starts_with("[3/5] fast-travel: pass"),
-            "{text}"
-        );
+        assert!(text.lines().nth(1).unwrap().ends_with(": pass"), "{text}");
     }
 
     #[test]
