@@ -201,6 +201,9 @@ pub struct Cpu {
     decoded: Cache,
     /// GIE as `track_gie` last saw it.
     tracked_gie: bool,
+    /// Every instruction through [`Cpu::step_bounded`] and the general
+    /// decoder: the straightforward path the fast one is checked against.
+    reference: bool,
 }
 
 /// A shadow call stack: (entry address, SP after the call or entry) of each
@@ -228,7 +231,15 @@ impl Cpu {
             sp_min_moved: false,
             decoded: Cache::default(),
             tracked_gie: false,
+            reference: false,
         }
+    }
+
+    /// Runs every instruction one [`Cpu::step`] at a time through the
+    /// general decoder (no predecoded cache, no inline run loop): slow, for
+    /// checking that the fast path gives the same cycles and results.
+    pub fn set_reference(&mut self, on: bool) {
+        self.reference = on;
     }
 
     /// From now on, record where the cycles of `vector`'s worst invocation
@@ -303,7 +314,7 @@ impl Cpu {
 
     /// Runs until `cycles >= limit`; returns the last event.
     pub fn run_until<B: Bus>(&mut self, bus: &mut B, limit: u64) -> Result<(), EmuError> {
-        let plain = self.profile.is_none() && self.call_trace.is_none();
+        let plain = self.profile.is_none() && self.call_trace.is_none() && !self.reference;
         while self.cycles < limit {
             if plain {
                 self.run_fast(bus, limit)?;
@@ -455,7 +466,11 @@ impl Cpu {
             Some(_) => bus.fetch(pc).ok(),
             None => None,
         };
-        let d = lookup(self.decoded.slots(self.timing), bus, self.timing, pc);
+        let d = if self.reference {
+            decode::Decoded::SLOW
+        } else {
+            lookup(self.decoded.slots(self.timing), bus, self.timing, pc)
+        };
         if d.is_slow() {
             self.execute(bus)
         } else {

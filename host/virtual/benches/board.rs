@@ -3,7 +3,8 @@
 //! the host's pings, and fast moves 1 <-> 6. Prints emulated MCLK cycles
 //! per second and the real-time factor, per wall second and per second of
 //! this thread's CPU time (the machine is shared: wall time alone measures
-//! the neighbours too). Target: >= 10x real time at 8 MHz with the plant.
+//! the neighbours too), each beside the baseline it is measured against.
+//! Target (issue 26): >= 100x real time per CPU second, goal 200x.
 //!
 //! `cargo bench -p sledge-virtual --bench board` (needs `cargo xtask firmware`)
 
@@ -12,6 +13,12 @@ use std::time::Instant;
 use sledge_protocol::{encode, Command, HostMessage, ModeRequest, MAX_FRAME_LEN};
 use sledge_virtual::board::{default_image, BoardSim};
 use sledge_virtual::SimConfig;
+
+/// The baseline of issue 26: main at 9135c79 on an idle 2-core machine
+/// (MCLK cycles/s, real-time factor).
+const BASELINE: (&str, f64, f64) = ("9135c79", 199.7e6, 25.0);
+/// The target and the goal of issue 26, real-time factor per CPU second.
+const TARGET: (f64, f64) = (100.0, 200.0);
 
 /// CPU time of this thread, s (from the scheduler, ns resolution).
 fn thread_cpu_s() -> f64 {
@@ -82,5 +89,17 @@ fn main() {
         "  per CPU second:  {:.1} M MCLK cycles/s = {:.1}x real time ({cpu:.2} s)",
         cycles / cpu / 1e6,
         sim / cpu
+    );
+    let (at, base_cycles, base_rt) = BASELINE;
+    println!(
+        "  baseline ({at}): {:.1} M MCLK cycles/s = {base_rt:.1}x real time; now {:.2}x the baseline per CPU second (target {:.0}x real time, goal {:.0}x)",
+        base_cycles / 1e6,
+        (sim / cpu) / base_rt,
+        TARGET.0,
+        TARGET.1,
+    );
+    println!(
+        "  USART0 TX interrupts: {} in {sim:.1} s simulated",
+        r.cpu.isr[usize::from(msp430_emu::f149::vector::USART0TX)].count
     );
 }

@@ -100,6 +100,8 @@ pub struct BoardSim {
     pending_sim: VecDeque<(u16, SimCommand)>,
     garbage_rng: Pcg64,
     garbage: VecDeque<u8>,
+    /// The emulator's straightforward path ([`BoardSim::set_reference`]).
+    reference: bool,
 }
 
 impl BoardSim {
@@ -127,6 +129,7 @@ impl BoardSim {
             pending_sim: VecDeque::new(),
             garbage_rng: Pcg64::seed_from_u64(config.seed ^ 0x6a7b_a6e0),
             garbage: VecDeque::new(),
+            reference: false,
             config,
         };
         b.glass = b.plant.state().glass_open;
@@ -170,6 +173,14 @@ impl BoardSim {
     /// The CPU, to switch on its profiler ([`Cpu::profile_isr`]).
     pub fn cpu_mut(&mut self) -> &mut Cpu {
         &mut self.mcu.cpu
+    }
+
+    /// Runs the emulator on its straightforward path (one step at a time,
+    /// the general decoder), also after a reset: slow, for checking that
+    /// the fast path gives the same cycles, registers and bytes.
+    pub fn set_reference(&mut self, on: bool) {
+        self.reference = on;
+        self.mcu.set_reference(on);
     }
 
     /// 4 ms periods run.
@@ -380,6 +391,7 @@ impl BoardSim {
         mcu.chip.drive(now, ENC_A, a);
         mcu.chip.drive(now, ENC_B, b);
         mcu.chip.drive(now, GLASS, self.glass);
+        mcu.set_reference(self.reference);
         self.mcu = mcu;
         self.device_frames = Accumulator::new();
         self.pending_sim.clear();

@@ -419,3 +419,109 @@ fn a_coast_on_the_board_opens_the_bridge() {
         "{rest:?}"
     );
 }
+
+/// The board bench's script (`benches/board.rs`) for `periods`: a ping
+/// every 25 periods, fast mode at period 500, then moves to 6 and back
+/// 1.5 s apart. Returns every byte the image sent.
+fn bench_script(b: &mut BoardSim, periods: u32) -> Vec<u8> {
+    let mut seq = 0u16;
+    let mut out = Vec::new();
+    let mut send = |b: &mut BoardSim, m: sledge_protocol::HostMessage| {
+        let mut buf = [0u8; sledge_protocol::MAX_FRAME_LEN];
+        let n = sledge_protocol::encode(seq, &m, &mut buf).unwrap();
+        seq = seq.wrapping_add(1);
+        b.receive(&buf[..n]);
+    };
+    use sledge_protocol::{Command, HostMessage, ModeRequest};
+    for k in 0..periods {
+        if k % 25 == 0 {
+            send(b, HostMessage::Command(Command::Ping { nonce: k }));
+        }
+        if k == 500 {
+            send(b, HostMessage::Command(Command::SetMode(ModeRequest::Fast)));
+        }
+        if k >= 500 && k % 375 == 125 {
+            let slot = if (k / 375) % 2 == 0 { 6 } else { 1 };
+            send(b, HostMessage::Command(Command::MoveTo { slot }));
+        }
+        b.step_period().unwrap();
+        out.extend(b.take_output());
+    }
+    out
+}
+
+/// FNV-1a, 64 bits: a digest that stays the same across Rust releases.
+fn fnv(bytes: impl IntoIterator<Item = u8>) -> u64 {
+    bytes.into_iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// The emulator's fast path (predecoded run loop, events skipped through
+/// in one step) and its straightforward path (one step at a time, the
+/// general decoder, every peripheral event on its own) give the same
+/// cycles, registers, measurements, bytes and plant: cycle-exactness.
+#[test]
+fn fast_and_reference_emulation_agree() {
+    let Some(elf) = image() else { return };
+    let mut fast = BoardSim::new(SimConfig::default(), &elf).unwrap();
+    let mut slow = BoardSim::new(SimConfig::default(), &elf).unwrap();
+    slow.set_reference(true);
+    let periods = 1_000;
+    let (a, b) = (
+        bench_script(&mut fast, periods),
+        bench_script(&mut slow, periods),
+    );
+    assert!(a.len() > 10_000, "the image talked ({} bytes)", a.len());
+    assert_eq!(a, b, "bytes sent");
+    assert_eq!(fast.cpu().cycles, slow.cpu().cycles);
+    assert_eq!(fast.cpu().regs, slow.cpu().regs);
+    assert_eq!(fast.cpu().stats, slow.cpu().stats);
+    assert_eq!(fast.chip().now_ps(), slow.chip().now_ps());
+    assert_eq!(fast.drive().unwrap(), slow.drive().unwrap());
+    assert_eq!(fast.plant().state(), slow.plant().state());
+}
+
+/// Figures of the bench script measured before the emulator's speed-up
+/// (issue 26), for the image they were measured on: a regression test of
+/// cycle-exactness against the emulator as it was. Another image (the
+/// firmware changed) gives other figures: re-pin them from this test's
+/// message.
+#[test]
+fn pinned_figures_of_the_bench_script() {
+    let Some(elf) = image() else { return };
+    let mut b = BoardSim::new(SimConfig::default(), &elf).unwrap();
+    let image = fnv(b.image().chunks.iter().flat_map(|c| {
+        c.addr
+            .to_le_bytes()
+            .into_iter()
+            .chain(c.bytes.iter().copied())
+    }));
+    let out = bench_script(&mut b, 1_000);
+    let s = &b.cpu().stats;
+    let got = (
+        b.cpu().cycles,
+        s.instructions,
+        s.sleep_cycles,
+        s.isr[usize::from(msp430_emu::f149::vector::USART0TX)].count,
+        s.sp_min,
+        out.len(),
+        fnv(out.iter().copied()),
+    );
+    // Measured at fdda45c (main before the speed-up) on its image.
+    const PINNED_IMAGE: u64 = 0xd831_e845_00fc_b645;
+    const PINNED: (u64, u64, u64, u64, u16, usize, u64) = (
+        31_828_478,
+        7_673_377,
+        17_064_250,
+        31_511,
+        1_946,
+        29_591,
+        10_667_032_441_744_457_731,
+    );
+    if image != PINNED_IMAGE {
+        eprintln!("SKIPPED: pinned for image {PINNED_IMAGE:#x}, this one is {image:#x}: {got:?}");
+        return;
+    }
+    assert_eq!(got, PINNED);
+}

@@ -98,7 +98,7 @@ pub(crate) struct Wide {
 pub(crate) struct Decoded(u64);
 
 impl Decoded {
-    const SLOW: Self = Self(Op::Slow as u64);
+    pub(crate) const SLOW: Self = Self(Op::Slow as u64);
 
     fn pack(pc: u16, w: &Wide) -> Self {
         let words = u64::from(w.next.wrapping_sub(pc) / 2);

@@ -833,6 +833,12 @@ impl Mcu {
         Ok(Self { cpu, chip })
     }
 
+    /// The straightforward path for every step ([`crate::Cpu::set_reference`]),
+    /// to check the fast one against.
+    pub fn set_reference(&mut self, on: bool) {
+        self.cpu.set_reference(on);
+    }
+
     /// Runs until MCLK cycle `limit`.
     #[inline(never)]
     pub fn run_until(&mut self, limit: u64) -> Result<(), crate::EmuError> {
