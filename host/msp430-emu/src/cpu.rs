@@ -343,7 +343,7 @@ impl Cpu {
         // an instruction that changes GIE, RETI among them, changes them).
         let mut prev_gie = self.prev_gie;
         let mut tracked = self.tracked_gie;
-        let r = loop {
+        let r = 'run: loop {
             if self.cycles >= self.next_event.min(limit) {
                 if self.cycles >= limit {
                     break Ok(());
@@ -394,6 +394,39 @@ impl Cpu {
                 self.track_gie(pc);
                 tracked = self.tracked_gie;
                 prev_gie = self.prev_gie;
+            }
+            // Until the next event or an instruction that writes SR, GIE
+            // and CPUOFF stay as they are and the request (if any) stays
+            // what it is: when no request would be accepted at the next
+            // boundary, none is at any before then, and the CPU stays on.
+            // Those instructions then run back to back with only the
+            // checks that can change between them.
+            if d.writes_sr() {
+                continue;
+            }
+            if let Some(irq) = bus.pending() {
+                if irq.non_maskable || self.regs[SR] & GIE != 0 {
+                    continue;
+                }
+            }
+            loop {
+                if self.cycles >= self.next_event.min(limit) {
+                    break;
+                }
+                let pc = self.regs[PC];
+                let d = lookup(slots, bus, timing, pc);
+                if d.is_slow() || d.writes_sr() {
+                    break;
+                }
+                if let Err(e) = self.run_decoded(bus, d) {
+                    break 'run Err(e.at(pc));
+                }
+                done += 1;
+                if self.regs[SP] < self.stats.sp_min {
+                    self.stats.sp_min = self.regs[SP];
+                    self.stats.sp_min_pc = pc;
+                    self.sp_min_moved = true;
+                }
             }
         };
         self.prev_gie = prev_gie;

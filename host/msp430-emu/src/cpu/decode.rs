@@ -90,7 +90,9 @@ pub(crate) struct Wide {
 /// One instruction, ready to run, in one 64-bit word (the cache's working
 /// set is what the hot loop waits for, and a word travels in a register):
 /// bits 0..8 the [`Op`], 8..12 the source and 12..16 the destination
-/// register, 16..25 the handler index, 25 the byte flag, 27..29 the length in words less one, 29..32 the cycles, 32..48 the
+/// register, 16..25 the handler index, 25 the byte flag, 26 whether it
+/// writes SR as a whole (SR as destination, RETI: GIE and CPUOFF may
+/// change), 27..29 the length in words less one, 29..32 the cycles, 32..48 the
 /// source value, address, index or jump target, 48..64 the destination
 /// address or index.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -108,6 +110,7 @@ impl Decoded {
                 | u64::from(w.dst.reg) << 12
                 | u64::from(w.handler) << 16
                 | u64::from(w.byte) << 25
+                | u64::from(w.writes_sr()) << 26
                 | (words - 1) << 27
                 | u64::from(w.cycles) << 29
                 | u64::from(w.src.val) << 32
@@ -128,6 +131,12 @@ impl Decoded {
     #[inline(always)]
     pub fn handler(self) -> usize {
         (self.0 >> 16) as usize & 0x01FF
+    }
+
+    /// Whether it writes SR as a whole (may change GIE or CPUOFF).
+    #[inline(always)]
+    pub fn writes_sr(self) -> bool {
+        self.0 & 1 << 26 != 0
     }
 
     #[inline(always)]
@@ -164,6 +173,19 @@ impl Decoded {
     #[inline(always)]
     pub fn dval(self) -> u16 {
         (self.0 >> 48) as u16
+    }
+}
+
+impl Wide {
+    /// SR as the destination register (format I) or RETI: the one way an
+    /// instruction the cache holds changes GIE or CPUOFF (format II on SR
+    /// runs through the general decoder).
+    fn writes_sr(&self) -> bool {
+        match self.op {
+            Op::Reti => true,
+            Op::Dual => self.dst.mode == Mode::Reg && usize::from(self.dst.reg) == SR,
+            _ => false,
+        }
     }
 }
 

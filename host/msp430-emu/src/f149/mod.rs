@@ -118,6 +118,16 @@ pub struct Chip {
     irq: Option<Irq>,
     /// The time `advance` last brought the chip to.
     now_ps: u64,
+    /// The earliest event of every source but Timer_B, ps, as of the last
+    /// full [`Chip::run_to`]; it holds until `dirty` (a register write, a
+    /// timed read, an acknowledged interrupt, a pin or byte from outside).
+    /// Timer_B's compares and wraps come four to a PWM period and change
+    /// nothing elsewhere (but the ADC trigger): [`Chip::advance`] runs
+    /// them without looking at the other sources.
+    other_next: Option<u64>,
+    dirty: bool,
+    /// Every advance through the full [`Chip::run_to`] (the reference).
+    reference: bool,
 }
 
 impl Chip {
@@ -164,6 +174,9 @@ impl Chip {
             mclk_ps,
             irq: None,
             now_ps: 0,
+            other_next: None,
+            dirty: true,
+            reference: false,
         };
         chip.puc(0);
         Ok(chip)
@@ -171,6 +184,7 @@ impl Chip {
 
     /// Starts the chip's clock at `t` (a board powered up mid-run).
     pub fn start_at(&mut self, t: u64) {
+        self.dirty = true;
         self.anchor_ps = t;
         self.anchor_cycle = 0;
         self.now_ps = t;
@@ -260,6 +274,7 @@ impl Chip {
     /// Schedules the board driving `pin` to `level` at `t` (not before the
     /// chip's present).
     pub fn drive(&mut self, t: u64, pin: Pin, level: bool) {
+        self.dirty = true;
         let t = t.max(self.now_ps);
         let at = self.inputs.partition_point(|&(x, _, _)| x <= t);
         self.inputs.insert(at, (t, pin, level));
@@ -267,6 +282,7 @@ impl Chip {
 
     /// A byte from the host whose start bit begins at `t`.
     pub fn uart_receive(&mut self, t: u64, byte: u8, bit_ps: u64) {
+        self.dirty = true;
         self.usart0.receive(t.max(self.now_ps), byte, bit_ps);
     }
 
@@ -320,10 +336,10 @@ impl Chip {
         self.wdt_period_ps().map(|p| self.wdt.cleared_at + p)
     }
 
-    /// Earliest thing that happens by itself, ps. Written out source by
-    /// source: this runs at every event and every timed access.
+    /// Earliest thing that happens by itself but Timer_B's events, ps.
+    /// Written out source by source: this runs at every full advance.
     #[inline]
-    fn next_event_ps(&self) -> Option<u64> {
+    fn next_other_ps(&self) -> Option<u64> {
         let aclk = self.clocks.aclk_ps();
         let mut next = self.inputs.front().map(|x| x.0);
         let mut take = |t: Option<u64>| {
@@ -332,7 +348,6 @@ impl Chip {
             }
         };
         take(self.timer_a.next_event());
-        take(self.timer_b.next_event());
         take(self.adc.next_event());
         take(self.usart0.next_event(aclk, None));
         take(self.wdt_expiry());
@@ -343,12 +358,15 @@ impl Chip {
     /// Processes every event up to `t`; returns the next one after it.
     fn run_to(&mut self, t: u64) -> Option<u64> {
         loop {
-            let next = self.next_event_ps();
+            let other = self.next_other_ps();
+            let next = min_some(other, self.timer_b.next_event());
             let Some(at) = next.filter(|&at| at <= t) else {
                 self.now_ps = self.now_ps.max(t);
                 if self.clocks.fault(t) {
                     self.ifg1 |= OFIFG;
                 }
+                self.other_next = other;
+                self.dirty = false;
                 return next;
             };
             self.now_ps = self.now_ps.max(at);
@@ -395,6 +413,31 @@ impl Chip {
                 }
             }
         }
+    }
+
+    /// [`Chip::run_to`] while no source but Timer_B has an event by `t`
+    /// (`other_next` is after it and still holds): the same steps in the
+    /// same order, without asking the other sources at every instant. A
+    /// conversion the ADC then ends by `t` hands over to `run_to`.
+    #[inline]
+    fn run_timer_b_to(&mut self, t: u64) -> Option<u64> {
+        while let Some(at) = self.timer_b.next_event().filter(|&at| at <= t) {
+            self.now_ps = self.now_ps.max(at);
+            let fired = self.timer_b.advance(at);
+            if fired.rose & 0x02 != 0 && self.adc.shs() == 3 {
+                self.adc.trigger(at);
+                // Its conversion ends after `at` (sample and 13 clocks).
+                self.other_next = min_some(self.other_next, self.adc.next_event());
+                if self.other_next.is_some_and(|o| o <= t) {
+                    return self.run_to(t);
+                }
+            }
+        }
+        self.now_ps = self.now_ps.max(t);
+        if self.clocks.fault(t) {
+            self.ifg1 |= OFIFG;
+        }
+        min_some(self.other_next, self.timer_b.next_event())
     }
 
     fn uart_flags(&mut self, f: uart::Flags) {
@@ -653,6 +696,7 @@ impl Chip {
 
     #[inline(never)]
     fn periph_read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError> {
+        self.dirty |= self.timed(addr, false);
         let t = self.ps_at(now);
         if addr >= 0x0100 {
             if addr & 1 != 0 {
@@ -671,6 +715,7 @@ impl Chip {
 
     #[inline(never)]
     fn periph_read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError> {
+        self.dirty |= self.timed(addr, false);
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -685,6 +730,7 @@ impl Chip {
 
     #[inline(never)]
     fn periph_write8(&mut self, addr: u16, value: u8, now: u64) -> Result<(), BusError> {
+        self.dirty = true;
         if addr >= 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -699,6 +745,7 @@ impl Chip {
 
     #[inline(never)]
     fn periph_write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError> {
+        self.dirty = true;
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -788,6 +835,7 @@ impl Bus for Chip {
     }
 
     fn acknowledge(&mut self, vector: u8, now: u64) {
+        self.dirty = true;
         match vector {
             RESET_VECTOR => {
                 if let Some(cause) = self.reset.take() {
@@ -811,7 +859,11 @@ impl Bus for Chip {
 
     fn advance(&mut self, now: u64) -> u64 {
         let t = self.ps_at(now);
-        let next = self.run_to(t);
+        let next = if self.dirty || self.reference || self.other_next.is_some_and(|o| o <= t) {
+            self.run_to(t)
+        } else {
+            self.run_timer_b_to(t)
+        };
         self.update_irq();
         next.map_or(u64::MAX, |e| self.cycle_at(e).max(now + 1))
     }
@@ -837,6 +889,7 @@ impl Mcu {
     /// to check the fast one against.
     pub fn set_reference(&mut self, on: bool) {
         self.cpu.set_reference(on);
+        self.chip.reference = on;
     }
 
     /// Runs until MCLK cycle `limit`.
@@ -865,5 +918,14 @@ impl Mcu {
     pub fn run_to_ps(&mut self, t_ps: u64) -> Result<(), crate::EmuError> {
         let limit = self.chip.cycle_at(t_ps);
         self.run_until(limit)
+    }
+}
+
+/// The earlier of two optional times.
+#[inline]
+fn min_some(a: Option<u64>, b: Option<u64>) -> Option<u64> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
     }
 }
