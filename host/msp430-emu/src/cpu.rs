@@ -409,15 +409,17 @@ impl Cpu {
                     continue;
                 }
             }
+            // The decoding of the instruction after this one is loaded
+            // before it runs: straight-line code then does not wait for the
+            // handler's PC to find its next handler.
+            let mut pc = self.regs[PC];
+            let mut d = lookup(slots, bus, timing, pc);
             loop {
-                if self.cycles >= self.next_event.min(limit) {
+                if self.cycles >= self.next_event.min(limit) || d.is_slow() || d.writes_sr() {
                     break;
                 }
-                let pc = self.regs[PC];
-                let d = lookup(slots, bus, timing, pc);
-                if d.is_slow() || d.writes_sr() {
-                    break;
-                }
+                let next_pc = d.next(pc);
+                let next = slots[usize::from(next_pc >> 1)];
                 if let Err(e) = self.run_decoded(bus, d) {
                     break 'run Err(e.at(pc));
                 }
@@ -427,6 +429,13 @@ impl Cpu {
                     self.stats.sp_min_pc = pc;
                     self.sp_min_moved = true;
                 }
+                let at = self.regs[PC];
+                d = if at == next_pc && !next.is_unknown() {
+                    next
+                } else {
+                    lookup(slots, bus, timing, at)
+                };
+                pc = at;
             }
         };
         self.prev_gie = prev_gie;

@@ -120,7 +120,8 @@ pub struct Chip {
     now_ps: u64,
     /// The earliest event of every source but Timer_B, ps, as of the last
     /// full [`Chip::run_to`]; it holds until `dirty` (a register write, a
-    /// timed read, an acknowledged interrupt, a pin or byte from outside).
+    /// PUC, a pin or byte from outside: reads and acceptances clear flags,
+    /// which changes requests, not times).
     /// Timer_B's compares and wraps come four to a PWM period and change
     /// nothing elsewhere (but the ADC trigger): [`Chip::advance`] runs
     /// them without looking at the other sources.
@@ -204,6 +205,7 @@ impl Chip {
     /// The power-up clear: peripherals to their reset state (RAM and the
     /// ports' output latches keep their contents).
     fn puc(&mut self, t: u64) {
+        self.dirty = true;
         self.ie1 = 0;
         self.ie2 = 0;
         self.me1 = 0;
@@ -696,7 +698,6 @@ impl Chip {
 
     #[inline(never)]
     fn periph_read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError> {
-        self.dirty |= self.timed(addr, false);
         let t = self.ps_at(now);
         if addr >= 0x0100 {
             if addr & 1 != 0 {
@@ -715,7 +716,6 @@ impl Chip {
 
     #[inline(never)]
     fn periph_read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError> {
-        self.dirty |= self.timed(addr, false);
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -834,8 +834,9 @@ impl Bus for Chip {
         addr >= FLASH_START
     }
 
+    /// Acceptance clears flags (the request changes, no event moves): only
+    /// a reset's PUC makes `other_next` stale.
     fn acknowledge(&mut self, vector: u8, now: u64) {
-        self.dirty = true;
         match vector {
             RESET_VECTOR => {
                 if let Some(cause) = self.reset.take() {
