@@ -51,6 +51,23 @@ pub trait Bus {
     fn write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError>;
     /// An instruction or extension word; `addr` is even.
     fn fetch(&mut self, addr: u16) -> Result<u16, BusError>;
+    /// The CPU's read of `addr` (a byte, or the word at `addr & !1`) when
+    /// it is plain memory: no side effect, no error, no dependence on the
+    /// time. `None` (the default) sends the CPU to [`Bus::read8`] or
+    /// [`Bus::read16`]. Answered in registers, so the CPU's handlers need
+    /// no stack frame for the error they cannot get here.
+    #[inline(always)]
+    fn mem_read(&self, addr: u16, byte: bool) -> Option<u16> {
+        let _ = (addr, byte);
+        None
+    }
+    /// The CPU's write to plain memory, as [`Bus::mem_read`]: true when
+    /// done, false (the default) for [`Bus::write8`] or [`Bus::write16`].
+    #[inline(always)]
+    fn mem_write(&mut self, addr: u16, value: u16, byte: bool) -> bool {
+        let _ = (addr, value, byte);
+        false
+    }
     /// The highest-priority pending interrupt request, masked or not.
     fn pending(&self) -> Option<Irq>;
     /// The CPU accepted `vector` at cycle `now` (clears single-source flags).

@@ -607,22 +607,20 @@ impl Cpu {
 
     // ------------------------------------------------------------ memory
 
+    /// Plain memory inline (no frame: [`Bus::mem_read`] answers in
+    /// registers), everything else out of line.
     #[inline(always)]
     fn read<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
-        if addr < 0x0200 {
-            return self.read_io(bus, addr, byte);
+        match bus.mem_read(addr, byte) {
+            Some(v) => Ok(v),
+            None => self.read_slow(bus, addr, byte),
         }
-        Ok(if byte {
-            u16::from(bus.read8(addr, self.cycles)?)
-        } else {
-            bus.read16(addr & !1, self.cycles)?
-        })
     }
 
-    /// A peripheral read, out of line (the handlers inline only memory).
+    /// A peripheral read or one [`Bus::mem_read`] left to the full access.
     #[inline(never)]
-    fn read_io<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
-        if bus.timed(addr, false) {
+    fn read_slow<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
+        if addr < 0x0200 && bus.timed(addr, false) {
             self.next_event = 0;
         }
         Ok(if byte {
@@ -634,27 +632,23 @@ impl Cpu {
 
     #[inline(always)]
     fn write<B: Bus>(&mut self, bus: &mut B, addr: u16, v: u16, byte: bool) -> Result<(), Fault> {
-        if addr < 0x0200 {
-            return self.write_io(bus, addr, v, byte);
+        if bus.mem_write(addr, v, byte) {
+            return Ok(());
         }
-        if byte {
-            bus.write8(addr, v as u8, self.cycles)?;
-        } else {
-            bus.write16(addr & !1, v, self.cycles)?;
-        }
-        Ok(())
+        self.write_slow(bus, addr, v, byte)
     }
 
-    /// A peripheral write, out of line.
+    /// A peripheral write or one [`Bus::mem_write`] left to the full
+    /// access.
     #[inline(never)]
-    fn write_io<B: Bus>(
+    fn write_slow<B: Bus>(
         &mut self,
         bus: &mut B,
         addr: u16,
         v: u16,
         byte: bool,
     ) -> Result<(), Fault> {
-        if bus.timed(addr, true) {
+        if addr < 0x0200 && bus.timed(addr, true) {
             self.next_event = 0;
         }
         if byte {

@@ -809,6 +809,37 @@ impl Bus for Chip {
         Ok(u16::from_le_bytes([self.mem[a], self.mem[a + 1]]))
     }
 
+    /// RAM and flash (info and main): what [`Chip::mem_check`] lets read.
+    #[inline(always)]
+    fn mem_read(&self, addr: u16, byte: bool) -> Option<u16> {
+        if addr < RAM.start || (RAM.end..INFO.start).contains(&addr) {
+            return None;
+        }
+        let a = usize::from(addr);
+        Some(if byte {
+            u16::from(self.mem[a])
+        } else {
+            let a = a & !1;
+            u16::from_le_bytes([self.mem[a], self.mem[a | 1]])
+        })
+    }
+
+    /// RAM: what [`Chip::mem_check`] lets write.
+    #[inline(always)]
+    fn mem_write(&mut self, addr: u16, value: u16, byte: bool) -> bool {
+        if !RAM.contains(&addr) {
+            return false;
+        }
+        let a = usize::from(addr);
+        if byte {
+            self.mem[a] = value as u8;
+        } else {
+            let a = a & !1;
+            self.mem[a..a + 2].copy_from_slice(&value.to_le_bytes());
+        }
+        true
+    }
+
     #[inline]
     fn pending(&self) -> Option<Irq> {
         self.irq
