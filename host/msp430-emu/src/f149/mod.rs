@@ -127,6 +127,9 @@ pub struct Chip {
     /// them without looking at the other sources.
     other_next: Option<u64>,
     dirty: bool,
+    /// A register read or write since the last [`Chip::update_irq`] (the
+    /// request may have changed).
+    irq_stale: bool,
     /// Every advance through the full [`Chip::run_to`] (the reference).
     reference: bool,
 }
@@ -177,6 +180,7 @@ impl Chip {
             now_ps: 0,
             other_next: None,
             dirty: true,
+            irq_stale: true,
             reference: false,
         };
         chip.puc(0);
@@ -206,6 +210,7 @@ impl Chip {
     /// ports' output latches keep their contents).
     fn puc(&mut self, t: u64) {
         self.dirty = true;
+        self.irq_stale = true;
         self.ie1 = 0;
         self.ie2 = 0;
         self.me1 = 0;
@@ -431,6 +436,7 @@ impl Chip {
                 // Its conversion ends after `at` (sample and 13 clocks).
                 self.other_next = min_some(self.other_next, self.adc.next_event());
                 if self.other_next.is_some_and(|o| o <= t) {
+                    self.irq_stale = true;
                     return self.run_to(t);
                 }
             }
@@ -457,6 +463,7 @@ impl Chip {
 
     fn update_irq(&mut self) {
         self.irq = self.compute_irq();
+        self.irq_stale = false;
     }
 
     fn compute_irq(&self) -> Option<Irq> {
@@ -698,6 +705,7 @@ impl Chip {
 
     #[inline(never)]
     fn periph_read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError> {
+        self.irq_stale = true;
         let t = self.ps_at(now);
         if addr >= 0x0100 {
             if addr & 1 != 0 {
@@ -716,6 +724,7 @@ impl Chip {
 
     #[inline(never)]
     fn periph_read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError> {
+        self.irq_stale = true;
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -731,6 +740,7 @@ impl Chip {
     #[inline(never)]
     fn periph_write8(&mut self, addr: u16, value: u8, now: u64) -> Result<(), BusError> {
         self.dirty = true;
+        self.irq_stale = true;
         if addr >= 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -746,6 +756,7 @@ impl Chip {
     #[inline(never)]
     fn periph_write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError> {
         self.dirty = true;
+        self.irq_stale = true;
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -891,12 +902,18 @@ impl Bus for Chip {
 
     fn advance(&mut self, now: u64) -> u64 {
         let t = self.ps_at(now);
-        let next = if self.dirty || self.reference || self.other_next.is_some_and(|o| o <= t) {
+        let full = self.dirty || self.reference || self.other_next.is_some_and(|o| o <= t);
+        let ifg1 = self.ifg1;
+        let next = if full {
             self.run_to(t)
         } else {
             self.run_timer_b_to(t)
         };
-        self.update_irq();
+        // Timer_B's events alone change no request unless it enables one
+        // (the ADC trigger changes none, a fault's OFIFG shows in IFG1).
+        if full || self.irq_stale || self.ifg1 != ifg1 || self.timer_b.may_request() {
+            self.update_irq();
+        }
         next.map_or(u64::MAX, |e| self.cycle_at(e).max(now + 1))
     }
 }

@@ -53,7 +53,10 @@ pub struct Fired {
 pub struct Timer {
     pub kind: Kind,
     ctl: u16,
-    ch: Vec<Channel>,
+    /// Channels 0..n (a fixed array: the event loop walks them at every
+    /// compare, without a pointer to follow or a bound to check).
+    ch: [Channel; 7],
+    n: usize,
     /// Counter value at `base_ps` and the tick length (`None`: not counting).
     base_ps: u64,
     base_count: u16,
@@ -80,7 +83,8 @@ impl Timer {
         Self {
             kind,
             ctl: 0,
-            ch: vec![Channel::default(); n],
+            ch: [Channel::default(); 7],
+            n,
             base_ps: 0,
             base_count: 0,
             tick_ps: None,
@@ -178,7 +182,7 @@ impl Timer {
 
     fn reschedule(&mut self, t: u64) {
         self.wrap_ps = self.next_reach(t, 0);
-        for i in 0..self.ch.len() {
+        for i in 0..self.n {
             let v = self.compare_value(i);
             let cap = self.ch[i].cctl & CAP != 0;
             self.ch[i].next_ps = if cap { None } else { self.next_reach(t, v) };
@@ -187,11 +191,11 @@ impl Timer {
     }
 
     fn compute_next(&self) -> Option<u64> {
-        self.ch
-            .iter()
-            .filter_map(|c| c.next_ps)
-            .chain(self.wrap_ps)
-            .min()
+        let mut next = self.wrap_ps.unwrap_or(u64::MAX);
+        for c in &self.ch[..self.n] {
+            next = next.min(c.next_ps.unwrap_or(u64::MAX));
+        }
+        (next != u64::MAX).then_some(next)
     }
 
     /// Earliest pending event.
@@ -229,7 +233,7 @@ impl Timer {
                 self.ctl |= TAIFG;
                 if self.kind == Kind::B {
                     let mut changed = false;
-                    for c in &mut self.ch {
+                    for c in &mut self.ch[..self.n] {
                         if c.load_pending {
                             c.cl = c.ccr;
                             c.load_pending = false;
@@ -248,7 +252,7 @@ impl Timer {
                     self.wrap_ps = period.map(|p| at + p);
                 }
             }
-            for i in 0..self.ch.len() {
+            for i in 0..self.n {
                 if self.ch[i].next_ps == Some(at) {
                     if i == 0 && self.ch[0].cctl & CCIFG == 0 {
                         self.ccr0_set_at = Some(at);
@@ -270,11 +274,7 @@ impl Timer {
     fn output_event(&mut self, i: usize, _at: u64) -> bool {
         let mut rose = false;
         // Only channel 0's compare acts on the other channels' outputs.
-        let (first, last) = if i == 0 {
-            (0, self.ch.len())
-        } else {
-            (i, i + 1)
-        };
+        let (first, last) = if i == 0 { (0, self.n) } else { (i, i + 1) };
         for (k, c) in self.ch.iter_mut().enumerate().take(last).skip(first) {
             let mode = (c.cctl >> 5) & 7;
             let before = c.cctl & OUT != 0;
@@ -327,7 +327,9 @@ impl Timer {
 
     /// An edge on channel `i`'s capture input at `t`.
     pub fn input(&mut self, i: usize, level: bool, t: u64) {
-        let Some(c) = self.ch.get(i) else { return };
+        let Some(c) = self.ch[..self.n].get(i) else {
+            return;
+        };
         if c.input == level {
             return;
         }
@@ -356,11 +358,17 @@ impl Timer {
     /// Interrupt requests: (CCR0 vector pending, other-sources pending).
     pub fn irq(&self) -> (bool, bool) {
         let c0 = self.ch[0].cctl & (CCIE | CCIFG) == CCIE | CCIFG;
-        let rest = self.ch[1..]
+        let rest = self.ch[1..self.n]
             .iter()
             .any(|c| c.cctl & (CCIE | CCIFG) == CCIE | CCIFG)
             || self.ctl & (TAIE | TAIFG) == TAIE | TAIFG;
         (c0, rest)
+    }
+
+    /// Whether any of its flags may request an interrupt (an enable bit
+    /// is set): otherwise its events leave [`Timer::irq`] as it was.
+    pub fn may_request(&self) -> bool {
+        self.ctl & TAIE != 0 || self.ch[..self.n].iter().any(|c| c.cctl & CCIE != 0)
     }
 
     /// CCR0's flag is cleared when its interrupt is accepted.
@@ -373,7 +381,7 @@ impl Timer {
 
     /// TAIV/TBIV: the highest-priority enabled flag; a read clears it.
     pub fn iv(&mut self, clear: bool) -> u16 {
-        for i in 1..self.ch.len() {
+        for i in 1..self.n {
             let c = &mut self.ch[i];
             if c.cctl & (CCIE | CCIFG) == CCIE | CCIFG {
                 if clear {
@@ -393,7 +401,7 @@ impl Timer {
 
     /// Register offset from the control register (0x0160 / 0x0180).
     pub fn read(&mut self, off: u16, t: u64) -> Result<u16, BusError> {
-        let n = self.ch.len() as u16;
+        let n = self.n as u16;
         Ok(match off {
             0x00 => self.ctl,
             0x02..=0x0E if (off - 2) / 2 < n => {
@@ -415,7 +423,7 @@ impl Timer {
     }
 
     pub fn write(&mut self, off: u16, v: u16, t: u64) -> Result<(), BusError> {
-        let n = self.ch.len() as u16;
+        let n = self.n as u16;
         match off {
             0x00 => {
                 if self.kind == Kind::B && v & 0x7800 != 0 {
