@@ -275,30 +275,13 @@ impl Timer {
         let mut rose = false;
         // Only channel 0's compare acts on the other channels' outputs.
         let (first, last) = if i == 0 { (0, self.n) } else { (i, i + 1) };
-        for (k, c) in self.ch.iter_mut().enumerate().take(last).skip(first) {
-            let mode = (c.cctl >> 5) & 7;
+        for k in first..last {
+            let c = &mut self.ch[k];
             let before = c.cctl & OUT != 0;
-            let after = if k == i {
-                match mode {
-                    1 | 3 => true,
-                    5 | 7 => false,
-                    2 | 4 | 6 => !before,
-                    _ => before,
-                }
-            } else if i == 0 && k != 0 {
-                match mode {
-                    2 | 3 => false,
-                    6 | 7 => true,
-                    _ => before,
-                }
-            } else {
-                before
-            };
+            let after = out_after((c.cctl >> 5) & 7, before, k == i);
             if after != before {
                 c.cctl ^= OUT;
-                if after && (k == i || i == 0) {
-                    rose |= k == 1;
-                }
+                rose |= after & (k == 1);
             }
         }
         rose
@@ -488,5 +471,49 @@ impl Timer {
         }
         self.reschedule(t);
         Ok(())
+    }
+}
+
+/// The output of a unit in mode `mode` after a compare: its own (`own`)
+/// or, for another channel, channel 0's. Bit masks of the modes instead of
+/// a match (a jump table the compare loop mispredicts): own compare sets
+/// in modes 1 and 3, resets in 5 and 7, toggles in 2, 4 and 6; channel 0's
+/// resets in 2 and 3 and sets in 6 and 7.
+#[inline(always)]
+fn out_after(mode: u16, before: bool, own: bool) -> bool {
+    let m = 1u8 << mode;
+    if own {
+        (m & 0x0A != 0) | ((m & 0xA0 == 0) & (before ^ (m & 0x54 != 0)))
+    } else {
+        (m & 0xC0 != 0) | ((m & 0x0C == 0) & before)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// The masks against SLAU049's table of output modes, case by case.
+    #[test]
+    fn output_modes_as_the_table() {
+        for mode in 0..8u16 {
+            for before in [false, true] {
+                let own = match mode {
+                    1 | 3 => true,
+                    5 | 7 => false,
+                    2 | 4 | 6 => !before,
+                    _ => before,
+                };
+                let zero = match mode {
+                    2 | 3 => false,
+                    6 | 7 => true,
+                    _ => before,
+                };
+                assert_eq!(super::out_after(mode, before, true), own, "{mode} {before}");
+                assert_eq!(
+                    super::out_after(mode, before, false),
+                    zero,
+                    "{mode} {before}"
+                );
+            }
+        }
     }
 }
