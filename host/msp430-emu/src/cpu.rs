@@ -201,6 +201,9 @@ pub struct Cpu {
     decoded: Cache,
     /// GIE as `track_gie` last saw it.
     tracked_gie: bool,
+    /// Every instruction through [`Cpu::step_bounded`] and the general
+    /// decoder: the straightforward path the fast one is checked against.
+    reference: bool,
 }
 
 /// A shadow call stack: (entry address, SP after the call or entry) of each
@@ -228,7 +231,15 @@ impl Cpu {
             sp_min_moved: false,
             decoded: Cache::default(),
             tracked_gie: false,
+            reference: false,
         }
+    }
+
+    /// Runs every instruction one [`Cpu::step`] at a time through the
+    /// general decoder (no predecoded cache, no inline run loop): slow, for
+    /// checking that the fast path gives the same cycles and results.
+    pub fn set_reference(&mut self, on: bool) {
+        self.reference = on;
     }
 
     /// From now on, record where the cycles of `vector`'s worst invocation
@@ -303,7 +314,7 @@ impl Cpu {
 
     /// Runs until `cycles >= limit`; returns the last event.
     pub fn run_until<B: Bus>(&mut self, bus: &mut B, limit: u64) -> Result<(), EmuError> {
-        let plain = self.profile.is_none() && self.call_trace.is_none();
+        let plain = self.profile.is_none() && self.call_trace.is_none() && !self.reference;
         while self.cycles < limit {
             if plain {
                 self.run_fast(bus, limit)?;
@@ -332,7 +343,7 @@ impl Cpu {
         // an instruction that changes GIE, RETI among them, changes them).
         let mut prev_gie = self.prev_gie;
         let mut tracked = self.tracked_gie;
-        let r = loop {
+        let r = 'run: loop {
             if self.cycles >= self.next_event.min(limit) {
                 if self.cycles >= limit {
                     break Ok(());
@@ -383,6 +394,48 @@ impl Cpu {
                 self.track_gie(pc);
                 tracked = self.tracked_gie;
                 prev_gie = self.prev_gie;
+            }
+            // Until the next event or an instruction that writes SR, GIE
+            // and CPUOFF stay as they are and the request (if any) stays
+            // what it is: when no request would be accepted at the next
+            // boundary, none is at any before then, and the CPU stays on.
+            // Those instructions then run back to back with only the
+            // checks that can change between them.
+            if d.writes_sr() {
+                continue;
+            }
+            if let Some(irq) = bus.pending() {
+                if irq.non_maskable || self.regs[SR] & GIE != 0 {
+                    continue;
+                }
+            }
+            // The decoding of the instruction after this one is loaded
+            // before it runs: straight-line code then does not wait for the
+            // handler's PC to find its next handler.
+            let mut pc = self.regs[PC];
+            let mut d = lookup(slots, bus, timing, pc);
+            loop {
+                if self.cycles >= self.next_event.min(limit) || d.is_slow() || d.writes_sr() {
+                    break;
+                }
+                let next_pc = d.next(pc);
+                let next = slots[usize::from(next_pc >> 1)];
+                if let Err(e) = self.run_decoded(bus, d) {
+                    break 'run Err(e.at(pc));
+                }
+                done += 1;
+                if self.regs[SP] < self.stats.sp_min {
+                    self.stats.sp_min = self.regs[SP];
+                    self.stats.sp_min_pc = pc;
+                    self.sp_min_moved = true;
+                }
+                let at = self.regs[PC];
+                d = if at == next_pc && !next.is_unknown() {
+                    next
+                } else {
+                    lookup(slots, bus, timing, at)
+                };
+                pc = at;
             }
         };
         self.prev_gie = prev_gie;
@@ -455,7 +508,11 @@ impl Cpu {
             Some(_) => bus.fetch(pc).ok(),
             None => None,
         };
-        let d = lookup(self.decoded.slots(self.timing), bus, self.timing, pc);
+        let d = if self.reference {
+            decode::Decoded::SLOW
+        } else {
+            lookup(self.decoded.slots(self.timing), bus, self.timing, pc)
+        };
         if d.is_slow() {
             self.execute(bus)
         } else {
@@ -550,22 +607,20 @@ impl Cpu {
 
     // ------------------------------------------------------------ memory
 
+    /// Plain memory inline (no frame: [`Bus::mem_read`] answers in
+    /// registers), everything else out of line.
     #[inline(always)]
     fn read<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
-        if addr < 0x0200 {
-            return self.read_io(bus, addr, byte);
+        match bus.mem_read(addr, byte) {
+            Some(v) => Ok(v),
+            None => self.read_slow(bus, addr, byte),
         }
-        Ok(if byte {
-            u16::from(bus.read8(addr, self.cycles)?)
-        } else {
-            bus.read16(addr & !1, self.cycles)?
-        })
     }
 
-    /// A peripheral read, out of line (the handlers inline only memory).
+    /// A peripheral read or one [`Bus::mem_read`] left to the full access.
     #[inline(never)]
-    fn read_io<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
-        if bus.timed(addr, false) {
+    fn read_slow<B: Bus>(&mut self, bus: &mut B, addr: u16, byte: bool) -> Result<u16, Fault> {
+        if addr < 0x0200 && bus.timed(addr, false) {
             self.next_event = 0;
         }
         Ok(if byte {
@@ -577,27 +632,23 @@ impl Cpu {
 
     #[inline(always)]
     fn write<B: Bus>(&mut self, bus: &mut B, addr: u16, v: u16, byte: bool) -> Result<(), Fault> {
-        if addr < 0x0200 {
-            return self.write_io(bus, addr, v, byte);
+        if bus.mem_write(addr, v, byte) {
+            return Ok(());
         }
-        if byte {
-            bus.write8(addr, v as u8, self.cycles)?;
-        } else {
-            bus.write16(addr & !1, v, self.cycles)?;
-        }
-        Ok(())
+        self.write_slow(bus, addr, v, byte)
     }
 
-    /// A peripheral write, out of line.
+    /// A peripheral write or one [`Bus::mem_write`] left to the full
+    /// access.
     #[inline(never)]
-    fn write_io<B: Bus>(
+    fn write_slow<B: Bus>(
         &mut self,
         bus: &mut B,
         addr: u16,
         v: u16,
         byte: bool,
     ) -> Result<(), Fault> {
-        if bus.timed(addr, true) {
+        if addr < 0x0200 && bus.timed(addr, true) {
             self.next_event = 0;
         }
         if byte {

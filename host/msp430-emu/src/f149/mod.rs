@@ -118,6 +118,20 @@ pub struct Chip {
     irq: Option<Irq>,
     /// The time `advance` last brought the chip to.
     now_ps: u64,
+    /// The earliest event of every source but Timer_B, ps, as of the last
+    /// full [`Chip::run_to`]; it holds until `dirty` (a register write, a
+    /// PUC, a pin or byte from outside: reads and acceptances clear flags,
+    /// which changes requests, not times).
+    /// Timer_B's compares and wraps come four to a PWM period and change
+    /// nothing elsewhere (but the ADC trigger): [`Chip::advance`] runs
+    /// them without looking at the other sources.
+    other_next: Option<u64>,
+    dirty: bool,
+    /// A register read or write since the last [`Chip::update_irq`] (the
+    /// request may have changed).
+    irq_stale: bool,
+    /// Every advance through the full [`Chip::run_to`] (the reference).
+    reference: bool,
 }
 
 impl Chip {
@@ -164,6 +178,10 @@ impl Chip {
             mclk_ps,
             irq: None,
             now_ps: 0,
+            other_next: None,
+            dirty: true,
+            irq_stale: true,
+            reference: false,
         };
         chip.puc(0);
         Ok(chip)
@@ -171,6 +189,7 @@ impl Chip {
 
     /// Starts the chip's clock at `t` (a board powered up mid-run).
     pub fn start_at(&mut self, t: u64) {
+        self.dirty = true;
         self.anchor_ps = t;
         self.anchor_cycle = 0;
         self.now_ps = t;
@@ -190,6 +209,8 @@ impl Chip {
     /// The power-up clear: peripherals to their reset state (RAM and the
     /// ports' output latches keep their contents).
     fn puc(&mut self, t: u64) {
+        self.dirty = true;
+        self.irq_stale = true;
         self.ie1 = 0;
         self.ie2 = 0;
         self.me1 = 0;
@@ -260,6 +281,7 @@ impl Chip {
     /// Schedules the board driving `pin` to `level` at `t` (not before the
     /// chip's present).
     pub fn drive(&mut self, t: u64, pin: Pin, level: bool) {
+        self.dirty = true;
         let t = t.max(self.now_ps);
         let at = self.inputs.partition_point(|&(x, _, _)| x <= t);
         self.inputs.insert(at, (t, pin, level));
@@ -267,6 +289,7 @@ impl Chip {
 
     /// A byte from the host whose start bit begins at `t`.
     pub fn uart_receive(&mut self, t: u64, byte: u8, bit_ps: u64) {
+        self.dirty = true;
         self.usart0.receive(t.max(self.now_ps), byte, bit_ps);
     }
 
@@ -320,10 +343,10 @@ impl Chip {
         self.wdt_period_ps().map(|p| self.wdt.cleared_at + p)
     }
 
-    /// Earliest thing that happens by itself, ps. Written out source by
-    /// source: this runs at every event and every timed access.
+    /// Earliest thing that happens by itself but Timer_B's events, ps.
+    /// Written out source by source: this runs at every full advance.
     #[inline]
-    fn next_event_ps(&self) -> Option<u64> {
+    fn next_other_ps(&self) -> Option<u64> {
         let aclk = self.clocks.aclk_ps();
         let mut next = self.inputs.front().map(|x| x.0);
         let mut take = |t: Option<u64>| {
@@ -332,7 +355,6 @@ impl Chip {
             }
         };
         take(self.timer_a.next_event());
-        take(self.timer_b.next_event());
         take(self.adc.next_event());
         take(self.usart0.next_event(aclk, None));
         take(self.wdt_expiry());
@@ -343,12 +365,15 @@ impl Chip {
     /// Processes every event up to `t`; returns the next one after it.
     fn run_to(&mut self, t: u64) -> Option<u64> {
         loop {
-            let next = self.next_event_ps();
+            let other = self.next_other_ps();
+            let next = min_some(other, self.timer_b.next_event());
             let Some(at) = next.filter(|&at| at <= t) else {
                 self.now_ps = self.now_ps.max(t);
                 if self.clocks.fault(t) {
                     self.ifg1 |= OFIFG;
                 }
+                self.other_next = other;
+                self.dirty = false;
                 return next;
             };
             self.now_ps = self.now_ps.max(at);
@@ -397,6 +422,32 @@ impl Chip {
         }
     }
 
+    /// [`Chip::run_to`] while no source but Timer_B has an event by `t`
+    /// (`other_next` is after it and still holds): the same steps in the
+    /// same order, without asking the other sources at every instant. A
+    /// conversion the ADC then ends by `t` hands over to `run_to`.
+    #[inline]
+    fn run_timer_b_to(&mut self, t: u64) -> Option<u64> {
+        while let Some(at) = self.timer_b.next_event().filter(|&at| at <= t) {
+            self.now_ps = self.now_ps.max(at);
+            let fired = self.timer_b.advance(at);
+            if fired.rose & 0x02 != 0 && self.adc.shs() == 3 {
+                self.adc.trigger(at);
+                // Its conversion ends after `at` (sample and 13 clocks).
+                self.other_next = min_some(self.other_next, self.adc.next_event());
+                if self.other_next.is_some_and(|o| o <= t) {
+                    self.irq_stale = true;
+                    return self.run_to(t);
+                }
+            }
+        }
+        self.now_ps = self.now_ps.max(t);
+        if self.clocks.fault(t) {
+            self.ifg1 |= OFIFG;
+        }
+        min_some(self.other_next, self.timer_b.next_event())
+    }
+
     fn uart_flags(&mut self, f: uart::Flags) {
         match f.rx {
             Some(true) => self.ifg1 |= URXIFG0,
@@ -412,6 +463,7 @@ impl Chip {
 
     fn update_irq(&mut self) {
         self.irq = self.compute_irq();
+        self.irq_stale = false;
     }
 
     fn compute_irq(&self) -> Option<Irq> {
@@ -653,6 +705,7 @@ impl Chip {
 
     #[inline(never)]
     fn periph_read8(&mut self, addr: u16, now: u64) -> Result<u8, BusError> {
+        self.irq_stale = true;
         let t = self.ps_at(now);
         if addr >= 0x0100 {
             if addr & 1 != 0 {
@@ -671,6 +724,7 @@ impl Chip {
 
     #[inline(never)]
     fn periph_read16(&mut self, addr: u16, now: u64) -> Result<u16, BusError> {
+        self.irq_stale = true;
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -685,6 +739,8 @@ impl Chip {
 
     #[inline(never)]
     fn periph_write8(&mut self, addr: u16, value: u8, now: u64) -> Result<(), BusError> {
+        self.dirty = true;
+        self.irq_stale = true;
         if addr >= 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -699,6 +755,8 @@ impl Chip {
 
     #[inline(never)]
     fn periph_write16(&mut self, addr: u16, value: u16, now: u64) -> Result<(), BusError> {
+        self.dirty = true;
+        self.irq_stale = true;
         if addr < 0x0100 {
             return Err(BusError::Width {
                 addr,
@@ -762,6 +820,37 @@ impl Bus for Chip {
         Ok(u16::from_le_bytes([self.mem[a], self.mem[a + 1]]))
     }
 
+    /// RAM and flash (info and main): what [`Chip::mem_check`] lets read.
+    #[inline(always)]
+    fn mem_read(&self, addr: u16, byte: bool) -> Option<u16> {
+        if addr < RAM.start || (RAM.end..INFO.start).contains(&addr) {
+            return None;
+        }
+        let a = usize::from(addr);
+        Some(if byte {
+            u16::from(self.mem[a])
+        } else {
+            let a = a & !1;
+            u16::from_le_bytes([self.mem[a], self.mem[a | 1]])
+        })
+    }
+
+    /// RAM: what [`Chip::mem_check`] lets write.
+    #[inline(always)]
+    fn mem_write(&mut self, addr: u16, value: u16, byte: bool) -> bool {
+        if !RAM.contains(&addr) {
+            return false;
+        }
+        let a = usize::from(addr);
+        if byte {
+            self.mem[a] = value as u8;
+        } else {
+            let a = a & !1;
+            self.mem[a..a + 2].copy_from_slice(&value.to_le_bytes());
+        }
+        true
+    }
+
     #[inline]
     fn pending(&self) -> Option<Irq> {
         self.irq
@@ -787,6 +876,8 @@ impl Bus for Chip {
         addr >= FLASH_START
     }
 
+    /// Acceptance clears flags (the request changes, no event moves): only
+    /// a reset's PUC makes `other_next` stale.
     fn acknowledge(&mut self, vector: u8, now: u64) {
         match vector {
             RESET_VECTOR => {
@@ -811,8 +902,18 @@ impl Bus for Chip {
 
     fn advance(&mut self, now: u64) -> u64 {
         let t = self.ps_at(now);
-        let next = self.run_to(t);
-        self.update_irq();
+        let full = self.dirty || self.reference || self.other_next.is_some_and(|o| o <= t);
+        let ifg1 = self.ifg1;
+        let next = if full {
+            self.run_to(t)
+        } else {
+            self.run_timer_b_to(t)
+        };
+        // Timer_B's events alone change no request unless it enables one
+        // (the ADC trigger changes none, a fault's OFIFG shows in IFG1).
+        if full || self.irq_stale || self.ifg1 != ifg1 || self.timer_b.may_request() {
+            self.update_irq();
+        }
         next.map_or(u64::MAX, |e| self.cycle_at(e).max(now + 1))
     }
 }
@@ -831,6 +932,13 @@ impl Mcu {
         let mut cpu = crate::Cpu::new(crate::Timing::Slau049);
         cpu.reset(&mut chip)?;
         Ok(Self { cpu, chip })
+    }
+
+    /// The straightforward path for every step ([`crate::Cpu::set_reference`]),
+    /// to check the fast one against.
+    pub fn set_reference(&mut self, on: bool) {
+        self.cpu.set_reference(on);
+        self.chip.reference = on;
     }
 
     /// Runs until MCLK cycle `limit`.
@@ -859,5 +967,14 @@ impl Mcu {
     pub fn run_to_ps(&mut self, t_ps: u64) -> Result<(), crate::EmuError> {
         let limit = self.chip.cycle_at(t_ps);
         self.run_until(limit)
+    }
+}
+
+/// The earlier of two optional times.
+#[inline]
+fn min_some(a: Option<u64>, b: Option<u64>) -> Option<u64> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
     }
 }
