@@ -4,6 +4,18 @@
 /// Control period: 4 ms (250 Hz), the paper's Ts.
 pub const CONTROL_PERIOD_US: u32 = 4_000;
 
+/// From the sample at the start of a period to the new outputs on the
+/// H-bridge, µs, as the MSP430 image does it: the tick interrupt's board
+/// share (≤ 404 cycles) and `Device::tick` (mean 1,731 cycles with the PI,
+/// 2,114 the PID, 2,248 state feedback: `cargo xtask firmware cycles`) are
+/// 265-330 µs at 8 MHz, and Timer_B's compare latches load the new duty at
+/// the next 50 µs PWM boundary. 300 µs is what fits the emulated image's
+/// runs: `sweep --board --compare` of the shipped sweep put the host
+/// core's speed oscillation 0.62 points below the image's at 200 µs (the
+/// old value) and 0.09 at 300 µs. The virtual device holds the old outputs
+/// this long; the designs' sampled model assumes it.
+pub const OUTPUT_DELAY_US: u32 = 300;
+
 /// Timer_B PWM period in SMCLK counts: 8 MHz / 400 = 20 kHz, above hearing.
 pub const PWM_PERIOD_COUNTS: i16 = 400;
 

@@ -15,7 +15,7 @@
 //! The model restarts at every start from rest at the recorded position,
 //! so position errors do not accumulate between moves. Like the virtual
 //! device, a period's new voltage reaches the bridge after the compute
-//! delay (200 µs); the model's speed is its mean over the period, as the
+//! delay (300 µs, the image's); the model's speed is its mean over the period, as the
 //! M/T estimator measures it.
 
 use std::path::{Path, PathBuf};

@@ -5,9 +5,9 @@
 //! loop:
 //!
 //! * **compute delay** `d`: the core's outputs for period k reach the
-//!   bridge `d` after the sample (the virtual device holds the old outputs
-//!   for `sledge_virtual`'s `DEFAULT_COMPUTE_DELAY_US` = 200 µs; the
-//!   MSP430's whole interrupt is ≤ 3,200 cycles = 0.4 ms);
+//!   bridge `d` after the sample (`sledge_core::io::OUTPUT_DELAY_US`,
+//!   300 µs as the MSP430 image does it; the virtual device holds the old
+//!   outputs as long);
 //! * **measurement lag**: the M/T estimator reports the mean speed over the
 //!   last period (its window's centre is ≈ Ts/2 old), not the speed at the
 //!   sample.
@@ -22,8 +22,8 @@ use crate::params::Plant;
 
 /// Control period, s (`sledge_core::model::TS_S`).
 pub const TS_S: f64 = sledge_core::model::TS_S;
-/// Default compute delay, s (the virtual device's).
-pub const COMPUTE_DELAY_S: f64 = 200e-6;
+/// Default compute delay, s (the image's, and the virtual device's).
+pub const COMPUTE_DELAY_S: f64 = sledge_core::io::OUTPUT_DELAY_US as f64 * 1e-6;
 
 /// Continuous model, state `[i, v]`, input `u`: (A, B).
 pub fn continuous(p: &Plant) -> (DMatrix<f64>, DVector<f64>) {

@@ -20,9 +20,9 @@ use std::fmt;
 use std::str::FromStr;
 
 /// Default compute time of one control step, µs: from the sample to the
-/// new outputs (a generous bound on the MSP430's fixed-point step). The
-/// base a scaled `compute_delay` setting applies to.
-pub const DEFAULT_COMPUTE_DELAY_US: u32 = 200;
+/// new outputs, as the MSP430 image does it (`sledge_core::io`). The base
+/// a scaled `compute_delay` setting applies to.
+pub const DEFAULT_COMPUTE_DELAY_US: u32 = sledge_core::io::OUTPUT_DELAY_US;
 
 use serde::{Deserialize, Serialize};
 

@@ -4,7 +4,7 @@
 //! # One control period (4 ms)
 //! 1. the board samples the sensors at the start of the period;
 //! 2. the core computes (`Device::tick`), which takes `compute_delay_us`
-//!    (default 200 µs, a generous bound on the MSP430's fixed-point step);
+//!    (default 300 µs, as the MSP430 image: `sledge_core::io::OUTPUT_DELAY_US`);
 //! 3. during that time the H-bridge still applies the previous outputs;
 //! 4. the new outputs then hold for the rest of the period.
 //!

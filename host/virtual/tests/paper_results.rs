@@ -1,6 +1,6 @@
 //! The paper's results (Sec. 6.3) reproduced in closed loop: the control
 //! core against the simulated plant, in process, on a simulated clock
-//! (`sledge_virtual::Simulation`, 200 µs compute delay, no UART limit).
+//! (`sledge_virtual::Simulation`, 300 µs compute delay, no UART limit).
 //!
 //! Oscillation is defined over the *cruise window*: the periods in which the
 //! core reports `Cruising` (the speed reference equals the cruise speed;

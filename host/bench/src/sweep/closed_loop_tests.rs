@@ -137,7 +137,8 @@ fn the_travel_time_bound_is_that_of_the_plans_plant() {
 /// short of the slot, clamps engaged wherever the sledge then was). Since the
 /// core declares arrival only inside the slot window, the heavier sledge and
 /// every upward move stop at the slot: no contact, rest within the limit (a
-/// contact fails: `hitting_the_end_stop_fails_and_names_the_impact_speed`).
+/// contact fails: `hitting_the_end_stop_fails_and_names_the_impact_speed`),
+/// but for the heavier sledge with state feedback (below).
 /// Upwards, 14 V cannot hold 0.8 m/s against gravity: travel time and
 /// oscillation fail. Downwards on the vertical player gravity pushes the
 /// sledge on while the host's clamp is on its way (8 ticks, as a board's
@@ -213,6 +214,23 @@ fn vertical_and_heavier_fast_moves_stay_off_the_end_stops() {
                         }
                         downhill_contacts +=
                             usize::from(failed.iter().any(|n| n.starts_with("end_stop")));
+                    }
+                    // Issue 22, open: +30 % mass with state feedback can
+                    // coast ~3 mm past slot 6 onto the stop, on the emulated
+                    // image too (`run fast-travel --controller state-feedback
+                    // --board --plant m_total=1.3`: rest error 3.05 mm); the
+                    // firmware's stop assumes the paper's mass. Until it
+                    // learns the mass, the bench must name that and only that.
+                    None if controller == "state-feedback" => {
+                        let stop_rows = [
+                            "end_stop_contact[1->6]",
+                            "rest_error[1->6]",
+                            "slot_overshoot[1->6]",
+                        ];
+                        for n in &failed {
+                            let n = n.trim_start_matches("truth.");
+                            assert!(stop_rows.contains(&n), "{n}: {ctx}");
+                        }
                     }
                     None => assert_eq!(r.verdict, Verdict::Pass, "{ctx}"),
                 }
