@@ -127,3 +127,27 @@ fn every_documented_command_parses() {
         bad.join("\n")
     );
 }
+
+/// The README stays short and is the index: at most 300 lines, and it
+/// links every page of `docs/`.
+#[test]
+fn the_readme_is_short_and_links_every_doc() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    assert!(
+        readme.lines().count() <= 300,
+        "{} lines",
+        readme.lines().count()
+    );
+    let mut missing = Vec::new();
+    for e in std::fs::read_dir(root.join("docs")).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        if name.ends_with(".md") && !readme.contains(&format!("(docs/{name})")) {
+            missing.push(name);
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "not linked from the README: {missing:?}"
+    );
+}
