@@ -508,16 +508,20 @@ fn pinned_figures_of_the_bench_script() {
         out.len(),
         fnv(out.iter().copied()),
     );
-    // Measured at fdda45c (main before the speed-up) on its image.
-    const PINNED_IMAGE: u64 = 0xd831_e845_00fc_b645;
+    // Measured at fdda45c (main before the speed-up) on its image
+    // 0xd831_e845_00fc_b645: (31_828_478, 7_673_377, 17_064_250, 31_511,
+    // 1_946, 29_591, 10_667_032_441_744_457_731). Re-pinned for the image
+    // whose probe keeps the stop's reference (homing's creep back), with the
+    // emulator the fast-vs-reference test above holds to the reference path.
+    const PINNED_IMAGE: u64 = 0xa498_4ac8_114d_e6f6;
     const PINNED: (u64, u64, u64, u64, u16, usize, u64) = (
         31_828_478,
-        7_673_377,
-        17_064_250,
+        7_673_379,
+        17_064_247,
         31_511,
         1_946,
         29_591,
-        10_667_032_441_744_457_731,
+        747_221_300_585_022_424,
     );
     if image != PINNED_IMAGE {
         eprintln!("SKIPPED: pinned for image {PINNED_IMAGE:#x}, this one is {image:#x}: {got:?}");

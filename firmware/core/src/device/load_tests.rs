@@ -23,6 +23,9 @@ struct StandPlant {
     count: i32,
     /// Fastest impact on an end stop, m/s (0 = none).
     impact_m_s: f64,
+    /// A stretch `(from_m, to_m)` of the track with this much stiction, N
+    /// (a tight spot of the guide).
+    tight: Option<(f64, f64, f64)>,
 }
 
 const STOP_LO_M: f64 = -model::END_STOP_OVERTRAVEL_M;
@@ -40,6 +43,7 @@ impl StandPlant {
             edge_interval_us: u16::MAX as u64,
             count: (x_m / model::metres_per_count()).floor() as i32,
             impact_m_s: 0.0,
+            tight: None,
         }
     }
 
@@ -71,8 +75,12 @@ impl StandPlant {
                 0.0
             };
             let push = motor + self.gravity_n;
+            let f_static = match self.tight {
+                Some((lo, hi, f)) if (lo..hi).contains(&self.x_m) => f,
+                _ => model::F_STATIC_N,
+            };
             if self.v_m_s == 0.0 {
-                if push.abs() <= model::F_STATIC_N {
+                if push.abs() <= f_static {
                     continue;
                 }
                 self.v_m_s = push.signum() * 1e-9;
@@ -179,6 +187,44 @@ fn homing_learns_gravity_and_friction_and_ends_at_the_stop() {
             );
         }
     }
+}
+
+/// Slot 1 up, with a tight spot where the probe turns back: 14 V cannot
+/// lift the sledge out of it uphill (8.2 N of motor against 2.5 N of
+/// gravity and 7 N of stiction). The creep back stalls 30 mm short of the
+/// stop; homing ends there, on the reference taken at the stop, never
+/// moving it to where the sledge stalled (a 31 mm error sent the first
+/// fast move into the far stop at 0.8 m/s: `sweep-product-robust` p00).
+#[test]
+fn a_probe_that_stalls_short_of_the_stop_keeps_the_stops_reference() {
+    let mut dev = Device::with_config(
+        ID,
+        DeviceConfig {
+            controller: presets::PI_ANTI_WINDUP,
+            watchdog_ms: 0,
+            ..DeviceConfig::default()
+        },
+    );
+    // From 80 mm: the seek passes the tight spot moving (no stiction).
+    let mut plant = StandPlant::new(-90.0, model::F_COULOMB_N, 0.08);
+    plant.tight = Some((0.015, 0.045, 7.0));
+    let mut ticks = 0;
+    while !dev.is_homed() && ticks < 5_000 {
+        step(&mut dev, &mut plant, 1);
+        ticks += 1;
+    }
+    assert!(dev.is_homed(), "not homed");
+    assert!(
+        plant.x_m > 0.02,
+        "the creep back reached the stop: {}",
+        plant.x_m
+    );
+    let true_um = (plant.x_m * 1e6) as i32;
+    assert!(
+        (dev.position_um() - true_um).abs() < 120,
+        "homed at {} µm, the sledge is at {true_um} µm",
+        dev.position_um()
+    );
 }
 
 #[test]

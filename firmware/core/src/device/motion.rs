@@ -198,7 +198,10 @@ impl Device {
             if out {
                 self.begin_probe(HomingPhase::Back);
             } else {
-                self.finish_homing();
+                // On the reference taken at the stop: a creep back that
+                // stalls short of it (stiction and gravity above what 14 V
+                // lifts) is where the encoder says, not at the stop.
+                self.homed_here(0);
             }
             return None;
         }
@@ -235,8 +238,13 @@ impl Device {
             .wrapping_add(self.position_counts)
             .wrapping_sub(at);
         self.position_counts = at;
+        self.homed_here(if at == 0 { 1 } else { 0 });
+    }
+
+    /// `Homed` on the reference the device has, holding `slot_held`.
+    fn homed_here(&mut self, slot_held: u8) {
         self.homed = true;
-        self.slot_held = if at == 0 { 1 } else { 0 };
+        self.slot_held = slot_held;
         self.still_ticks = 0;
         self.homing_moved_counts = 0;
         self.homing_push = false;
