@@ -15,9 +15,6 @@
 //! alone would take (the budget's estimate): the plans are made run by
 //! run, only the results are held.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use sledge_bench::sweep::{run_sweep, SweepOptions, SweepResult};
 use sledge_judge::campaign::Campaign;
 
@@ -41,39 +38,11 @@ f_coulomb = {{ uniform = [0.7, 1.3] }}
     Campaign::parse(&text, "bench.toml").expect("bench campaign")
 }
 
-/// The system allocator, counting the bytes in use and their peak.
-struct Counting;
-
-static IN_USE: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: every call is forwarded to `System` unchanged; only counters are added.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc(layout) };
-        if !p.is_null() {
-            let now = IN_USE.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
-            PEAK.fetch_max(now, Ordering::Relaxed);
-        }
-        p
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) };
-        IN_USE.fetch_sub(layout.size(), Ordering::Relaxed);
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let p = unsafe { System.realloc(ptr, layout, new_size) };
-        if !p.is_null() {
-            IN_USE.fetch_sub(layout.size(), Ordering::Relaxed);
-            let now = IN_USE.fetch_add(new_size, Ordering::Relaxed) + new_size;
-            PEAK.fetch_max(now, Ordering::Relaxed);
-        }
-        p
-    }
-}
+#[path = "../tests/support/counting_alloc.rs"]
+mod counting_alloc;
 
 #[global_allocator]
-static ALLOC: Counting = Counting;
+static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
 
 fn run(runs: usize, integrator: u8) -> SweepResult {
     let c = campaign(runs, integrator);
@@ -117,10 +86,9 @@ fn main() {
         if only.as_deref().is_some_and(|o| o != key) {
             continue;
         }
-        let before = IN_USE.load(Ordering::Relaxed);
-        PEAK.store(before, Ordering::Relaxed);
+        let before = counting_alloc::start();
         let r = run(runs, kind);
-        let (held, peak) = (IN_USE.load(Ordering::Relaxed), PEAK.load(Ordering::Relaxed));
+        let (held, peak) = counting_alloc::now();
         let t = r.throughput;
         let per_run_wall = t.wall_s / t.runs.max(1) as f64;
         println!("sweep, {name}:");

@@ -2,44 +2,14 @@
 //! about what `result_bytes_per_run` promises (what the budget check uses),
 //! and never the campaign's expanded plans.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use sledge_bench::sweep::{result_bytes_per_run, run_sweep, SweepOptions};
 use sledge_judge::campaign::Campaign;
 
-struct Counting;
-
-static IN_USE: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: every call goes to `System` unchanged; only counters are added.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc(layout) };
-        if !p.is_null() {
-            let now = IN_USE.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
-            PEAK.fetch_max(now, Ordering::Relaxed);
-        }
-        p
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) };
-        IN_USE.fetch_sub(layout.size(), Ordering::Relaxed);
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let p = unsafe { System.realloc(ptr, layout, new_size) };
-        if !p.is_null() {
-            IN_USE.fetch_sub(layout.size(), Ordering::Relaxed);
-            let now = IN_USE.fetch_add(new_size, Ordering::Relaxed) + new_size;
-            PEAK.fetch_max(now, Ordering::Relaxed);
-        }
-        p
-    }
-}
+#[path = "support/counting_alloc.rs"]
+mod counting_alloc;
 
 #[global_allocator]
-static ALLOC: Counting = Counting;
+static ALLOC: counting_alloc::Counting = counting_alloc::Counting;
 
 #[test]
 fn a_sweep_holds_its_results_not_its_plans() {
@@ -69,10 +39,9 @@ fn a_sweep_holds_its_results_not_its_plans() {
         shard: None,
         ..Default::default()
     };
-    let before = IN_USE.load(Ordering::Relaxed);
-    PEAK.store(before, Ordering::Relaxed);
+    let before = counting_alloc::start();
     let r = run_sweep(&c, &opts, |_, _| {}).unwrap();
-    let (held, peak) = (IN_USE.load(Ordering::Relaxed), PEAK.load(Ordering::Relaxed));
+    let (held, peak) = counting_alloc::now();
     assert_eq!(r.runs.len(), runs);
     let held = held.saturating_sub(before);
     let transient = peak.saturating_sub(before).saturating_sub(held);

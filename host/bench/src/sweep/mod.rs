@@ -481,15 +481,7 @@ pub fn judge_plan_on_board(plan: &RunPlan, elf: &Path) -> Judged {
             (evaluate(plan, &data, &plan.limits), 0.0)
         }
     };
-    let (outcome, bounds) = classify(plan, &result, phys.as_ref());
-    Judged {
-        outcome,
-        verdict: result.verdict,
-        bounds,
-        measurements: result.measurements,
-        errors: result.errors,
-        sim_s,
-    }
+    Judged::of(plan, result, phys.as_ref(), sim_s)
 }
 
 /// Runs `plan` in process and judges it, physics included: what a sweep
@@ -503,15 +495,7 @@ pub fn judge_plan(plan: &RunPlan) -> Judged {
         .ok()
         .map(|c| Physics::of(&c.plant, &plan.sim_setup));
     let (result, _data, _ls, sim_s) = run_on(plan, config, false);
-    let (outcome, bounds) = classify(plan, &result, phys.as_ref());
-    Judged {
-        outcome,
-        verdict: result.verdict,
-        bounds,
-        measurements: result.measurements,
-        errors: result.errors,
-        sim_s,
-    }
+    Judged::of(plan, result, phys.as_ref(), sim_s)
 }
 
 /// What a run's judgement adds to its plan: all a shard's file must keep.
@@ -523,6 +507,21 @@ pub struct Judged {
     pub measurements: Vec<Measurement>,
     pub errors: Vec<String>,
     pub sim_s: f64,
+}
+
+impl Judged {
+    /// `result` of `plan`, classified against the physics of its plant.
+    fn of(plan: &RunPlan, result: RunResult, phys: Option<&Physics>, sim_s: f64) -> Judged {
+        let (outcome, bounds) = classify(plan, &result, phys);
+        Judged {
+            outcome,
+            verdict: result.verdict,
+            bounds,
+            measurements: result.measurements,
+            errors: result.errors,
+            sim_s,
+        }
+    }
 }
 
 /// The report's view of run `index` (`plan`) of the campaign `file`.

@@ -161,23 +161,13 @@ impl ShardSpec {
                     return Err(bad());
                 }
                 let engine = "a Slurm job array";
-                let count = match (num("SLURM_ARRAY_TASK_COUNT", "a task count")?, given) {
-                    (Some(c), Some(g)) if c != g => {
-                        return Err(ShardError::CountMismatch {
-                            engine,
-                            var: "SLURM_ARRAY_TASK_COUNT",
-                            engine_count: c,
-                            given: g,
-                        })
-                    }
-                    (Some(c), _) | (None, Some(c)) => c,
-                    (None, None) => {
-                        return Err(ShardError::NoCount {
-                            engine,
-                            count_is: "array size",
-                        })
-                    }
-                };
+                let count = count_of(
+                    engine,
+                    "SLURM_ARRAY_TASK_COUNT",
+                    num("SLURM_ARRAY_TASK_COUNT", "a task count")?,
+                    given,
+                    "array size",
+                )?;
                 (
                     engine,
                     off / step,
@@ -186,23 +176,13 @@ impl ShardSpec {
                 )
             } else if let Some(i) = num("CI_NODE_INDEX", "a node index (1, 2, ...)")? {
                 let engine = "GitLab parallel jobs";
-                let count = match (num("CI_NODE_TOTAL", "a node count")?, given) {
-                    (Some(c), Some(g)) if c != g => {
-                        return Err(ShardError::CountMismatch {
-                            engine,
-                            var: "CI_NODE_TOTAL",
-                            engine_count: c,
-                            given: g,
-                        })
-                    }
-                    (Some(c), _) | (None, Some(c)) => c,
-                    (None, None) => {
-                        return Err(ShardError::NoCount {
-                            engine,
-                            count_is: "`parallel:` count",
-                        })
-                    }
-                };
+                let count = count_of(
+                    engine,
+                    "CI_NODE_TOTAL",
+                    num("CI_NODE_TOTAL", "a node count")?,
+                    given,
+                    "`parallel:` count",
+                )?;
                 // GitLab counts from 1.
                 let index = i.checked_sub(1).ok_or(ShardError::BadVariable {
                     var: "CI_NODE_INDEX",
@@ -231,6 +211,27 @@ impl ShardSpec {
             count,
             from: Some(format!("{engine}, {from}")),
         })
+    }
+}
+
+/// The shard count: the engine's (`var`), which `auto/N` must match, or
+/// `auto/N`'s where the engine's is not set.
+fn count_of(
+    engine: &'static str,
+    var: &'static str,
+    engine_count: Option<usize>,
+    given: Option<usize>,
+    count_is: &'static str,
+) -> Result<usize, ShardError> {
+    match (engine_count, given) {
+        (Some(c), Some(g)) if c != g => Err(ShardError::CountMismatch {
+            engine,
+            var,
+            engine_count: c,
+            given: g,
+        }),
+        (Some(c), _) | (None, Some(c)) => Ok(c),
+        (None, None) => Err(ShardError::NoCount { engine, count_is }),
     }
 }
 
