@@ -321,7 +321,7 @@ fn a_sweep_on_the_image_compares_with_the_core_and_reproduces_over_the_pty() {
     std::fs::write(
         &file,
         "name = \"small\"\nsequences = [\"fast-travel\"]\n[[controller]]\npreset = \"pi-anti-windup\"\n\
-         [sweep]\nseed = 5\nworst = 0\n[sweep.grid]\nm_total = [0.8, 1.2]\nsupply_v = [10, 14]\n",
+         [sweep]\nseed = 5\nworst = 1\n[sweep.grid]\nm_total = [0.8, 1.2]\nsupply_v = [10, 14]\n",
     )
     .unwrap();
     let (file, elf) = (file.to_str().unwrap(), elf.to_str().unwrap());
@@ -341,6 +341,12 @@ fn a_sweep_on_the_image_compares_with_the_core_and_reproduces_over_the_pty() {
     assert_eq!(j["board"], elf);
     let runs = j["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 4);
+    // The worst run is recorded from the image, not from the host core.
+    let worst = recordings(&dir.path().join("board/worst"));
+    assert_eq!(worst.len(), 1, "{worst:?}");
+    let r = Recording::open(&worst[0]).unwrap();
+    let kind: String = serde_json::from_str(&r.metadata["run"]["device_kind"]).unwrap();
+    assert_eq!(kind, "EmulatedBoard", "{}", worst[0].display());
     let cmp = &j["compare"];
     assert_eq!(cmp["runs"], 4);
     let differ = runs

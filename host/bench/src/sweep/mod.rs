@@ -455,33 +455,46 @@ pub fn judge_plan_on_board(plan: &RunPlan, elf: &Path) -> Judged {
         .as_ref()
         .ok()
         .map(|c| Physics::of(&c.plant, &plan.sim_setup));
-    let (result, sim_s) = match config {
-        Ok(config) => {
-            let plant = config.plant.clone();
-            match board::Board::new(config, elf, false) {
-                Ok(b) => {
-                    let (data, ls) = Lockstep::on(b, false).run(plan);
-                    let r = sledge_judge::eval::evaluate_on(plan, &data, &plan.limits, plant);
-                    (r, ls.sim_seconds())
-                }
-                Err(e) => {
-                    let data = RunData {
-                        bench_error: Some(format!("emulated board: {e}")),
-                        ..RunData::default()
-                    };
-                    (evaluate(plan, &data, &plan.limits), 0.0)
-                }
-            }
-        }
-        Err(e) => {
-            let data = RunData {
-                bench_error: Some(format!("plant: {e}")),
-                ..RunData::default()
-            };
-            (evaluate(plan, &data, &plan.limits), 0.0)
-        }
-    };
+    let (result, _data, _ls, sim_s) = run_on_board(plan, config, elf, false);
     Judged::of(plan, result, phys.as_ref(), sim_s)
+}
+
+/// [`run_one`] on the MSP430 image `elf`, emulated.
+pub fn run_one_on_board(
+    plan: &RunPlan,
+    elf: &Path,
+    keep_bytes: bool,
+) -> (RunResult, RunData, Option<Lockstep<board::Board>>, f64) {
+    run_on_board(plan, sim_config(plan), elf, keep_bytes)
+}
+
+fn run_on_board(
+    plan: &RunPlan,
+    config: Result<sledge_virtual::SimConfig, OverrideError>,
+    elf: &Path,
+    keep_bytes: bool,
+) -> (RunResult, RunData, Option<Lockstep<board::Board>>, f64) {
+    let failed = |why: String| {
+        let data = RunData {
+            bench_error: Some(why),
+            ..RunData::default()
+        };
+        (evaluate(plan, &data, &plan.limits), data, None, 0.0)
+    };
+    let config = match config {
+        Ok(c) => c,
+        Err(e) => return failed(format!("plant: {e}")),
+    };
+    let plant = config.plant.clone();
+    match board::Board::new(config, elf, keep_bytes) {
+        Ok(b) => {
+            let (data, ls) = Lockstep::on(b, keep_bytes).run(plan);
+            let r = sledge_judge::eval::evaluate_on(plan, &data, &plan.limits, plant);
+            let s = ls.sim_seconds();
+            (r, data, Some(ls), s)
+        }
+        Err(e) => failed(format!("emulated board: {e}")),
+    }
 }
 
 /// Runs `plan` in process and judges it, physics included: what a sweep

@@ -110,12 +110,11 @@ pub fn write_all(
             let Some(plan) = plans.plan_at(run.index as u64) else {
                 continue;
             };
-            let p = record::record_run(&dir, &plan, campaign.clone()).map_err(|source| {
-                OutputError::Record {
+            let p = record::record_run(&dir, &plan, campaign.clone(), result.board.as_deref())
+                .map_err(|source| OutputError::Record {
                     out: out.to_path_buf(),
                     source,
-                }
-            })?;
+                })?;
             mcaps.push(p);
         }
     }

@@ -15,7 +15,7 @@ use sledge_judge::plan::RunPlan;
 use sledge_link::{decode_rx, Tap};
 use sledge_record::{meta, run_file_name, RecordError, Recorder};
 
-use super::{run_one, Outcome, SweepRun};
+use super::{run_one, run_one_on_board, Outcome, SweepRun};
 
 /// The `n` runs to record: errors, then fails, then infeasible runs, each
 /// by how far their worst measurement went past its limit.
@@ -49,8 +49,20 @@ pub fn record_run(
     dir: &Path,
     plan: &RunPlan,
     campaign: Option<(String, Vec<u8>)>,
+    board: Option<&Path>,
 ) -> Result<PathBuf, RecordError> {
-    let (result, data, ls, _) = run_one(plan, true);
+    // Recorded on the device the sweep ran on: the image's own frames for
+    // `sweep --board`.
+    let (result, data, logs) = match board {
+        None => {
+            let (r, d, ls, _) = run_one(plan, true);
+            (r, d, ls.map(|mut l| (l.rx_log.take(), l.tx_log.take())))
+        }
+        Some(elf) => {
+            let (r, d, ls, _) = run_one_on_board(plan, elf, true);
+            (r, d, ls.map(|mut l| (l.rx_log.take(), l.tx_log.take())))
+        }
+    };
     let now_ns = sledge_link::HostClock::default().now_ns();
     let path = run_file_name(dir, &plan.run_name, now_ns);
     let run_id = path
@@ -60,7 +72,13 @@ pub fn record_run(
     let rec = Recorder::create(&path)?;
     let settings = RunSettings {
         out_dir: dir.to_path_buf(),
-        port: "in-process lock step (sledge-bench sweep)".into(),
+        port: match board {
+            None => "in-process lock step (sledge-bench sweep)".into(),
+            Some(elf) => format!(
+                "in-process lock step, emulated board {} (sledge-bench sweep --board)",
+                elf.display()
+            ),
+        },
         baud: sledge_virtual::DEFAULT_BAUD,
         virtual_seed: plan.plant_seed,
         campaign: campaign.clone(),
@@ -77,12 +95,12 @@ pub fn record_run(
         rec.attach(&name, "application/toml", bytes);
     }
     let tap = rec.tap();
-    if let Some(mut ls) = ls {
+    if let Some((rx_log, tx_log)) = logs {
         let mut events: Vec<(u64, Tap)> = Vec::new();
         // The UART model cuts frames across periods: carry the unfinished
         // tail into the next chunk, a frame is stamped when it completes.
         let mut carry: Vec<u8> = Vec::new();
-        for (t_us, bytes) in ls.rx_log.take().unwrap_or_default() {
+        for (t_us, bytes) in rx_log.unwrap_or_default() {
             carry.extend_from_slice(&bytes);
             let done = carry.iter().rposition(|b| *b == 0).map_or(0, |i| i + 1);
             let complete: Vec<u8> = carry.drain(..done).collect();
@@ -100,7 +118,7 @@ pub fn record_run(
                 ));
             }
         }
-        for (t_us, bytes) in ls.tx_log.take().unwrap_or_default() {
+        for (t_us, bytes) in tx_log.unwrap_or_default() {
             let Ok(frame) = sledge_protocol::decode::<HostMessage>(&bytes) else {
                 continue;
             };
