@@ -719,3 +719,27 @@ fn the_shipped_cluster_manifests_are_consistent() {
         assert_eq!(check.code, 0, "{}", check.stderr);
     }
 }
+
+/// `sweep --board` with an image that is not there is refused before any
+/// run, with the path, and writes nothing; `--compare` needs `--board`.
+#[test]
+fn a_board_sweep_without_its_image_is_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = small_sweep(dir.path(), 18);
+    let out = dir.path().join("o");
+    let o = sledge(&[
+        "sweep",
+        &file,
+        "--board",
+        "/nonexistent/fw.elf",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.code, 2, "{}", o.stderr);
+    assert!(o.stderr.contains("/nonexistent/fw.elf"), "{}", o.stderr);
+    assert!(!o.stderr.contains("runs"), "no run started: {}", o.stderr);
+    assert!(!out.exists());
+    let o = sledge(&["sweep", &file, "--compare"]);
+    assert_eq!(o.code, 2, "{}", o.stderr);
+    assert!(o.stderr.contains("--board"), "{}", o.stderr);
+}

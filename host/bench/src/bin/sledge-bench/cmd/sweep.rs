@@ -63,6 +63,10 @@ impl SweepArgs {
             compare,
         } = self;
         let board = crate::firmware::resolve(board)?.flatten();
+        // Refused once, before any run: not 600 runs each in error.
+        if let Some(elf) = board.as_ref().filter(|p| !p.is_file()) {
+            anyhow::bail!("--board {}: no such MSP430 image", elf.display());
+        }
         if board.is_some() && !merge.is_empty() {
             anyhow::bail!("--merge takes the device from the shards: give it without --board");
         }
